@@ -1,0 +1,71 @@
+cmake_minimum_required(VERSION 3.20)
+# ITK's CMake package needs the C language enabled.
+project(sparse VERSION 0.1.0 LANGUAGES C CXX
+        DESCRIPTION "Direct multimodal volume rendering on OpenVDB")
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(SPARSE_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(SPARSE_BUILD_TOOLS "Build the command tools" ON)
+option(SPARSE_USE_CCACHE "Compile through ccache when it is installed" ON)
+option(SPARSE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+
+if(SPARSE_USE_CCACHE)
+  find_program(SPARSE_CCACHE ccache)
+  if(SPARSE_CCACHE)
+    set(CMAKE_CXX_COMPILER_LAUNCHER ${SPARSE_CCACHE})
+    set(CMAKE_C_COMPILER_LAUNCHER ${SPARSE_CCACHE})
+  endif()
+endif()
+
+if(SPARSE_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+include(GNUInstallDirs)
+
+# OpenVDB ships its Find module in a non-standard place on Debian.
+list(APPEND CMAKE_MODULE_PATH
+  "${CMAKE_CURRENT_SOURCE_DIR}/cmake"
+  "/usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB"
+  "/usr/lib/x86_64-linux-gnu/cmake/OpenVDB")
+
+find_package(OpenVDB REQUIRED COMPONENTS openvdb)
+find_package(TBB REQUIRED)
+find_package(ITK 5 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONIFTI ITKIONRRD ITKIOMeta ITKIOGDCM)
+find_package(ZLIB REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+# Warnings as an interface target, so our flags never leak into users' builds.
+add_library(sparse_warnings INTERFACE)
+target_compile_options(sparse_warnings INTERFACE -Wall -Wextra -Wno-deprecated-declarations)
+
+add_subdirectory(libsparse)
+if(SPARSE_BUILD_TOOLS)
+  add_subdirectory(tools)
+endif()
+
+if(SPARSE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+
+# --- install and find_package(sparse) export --------------------------------
+include(CMakePackageConfigHelpers)
+install(EXPORT sparseTargets NAMESPACE sparse:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sparse)
+configure_package_config_file(cmake/sparseConfig.cmake.in
+  "${CMAKE_CURRENT_BINARY_DIR}/sparseConfig.cmake"
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sparse)
+write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/sparseConfigVersion.cmake"
+  COMPATIBILITY SameMinorVersion)
+install(FILES
+  "${CMAKE_CURRENT_BINARY_DIR}/sparseConfig.cmake"
+  "${CMAKE_CURRENT_BINARY_DIR}/sparseConfigVersion.cmake"
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/sparse)

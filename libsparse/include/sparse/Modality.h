@@ -1,0 +1,116 @@
+/// @file Modality.h
+/// @brief One scan of a study: a named OpenVDB grid whose transform maps index space to the
+/// study's world space (millimetres, LPS), with its metadata stored on the grid itself.
+#pragma once
+
+#include <openvdb/openvdb.h>
+
+#include <string>
+#include <utility>
+
+namespace sparse {
+
+/// What was scanned. Stored as a string in the grid metadata ("MR", "CT", ...).
+enum class ModalityKind { MR, CT, PET, SPECT, MRA, fMRI, Label, Colour, Other };
+
+/// @brief The canonical name of a kind ("MR", "CT", "PET", "SPECT", "MRA", "fMRI", "label",
+/// "colour", "other").
+std::string kindName(ModalityKind kind);
+
+/// @brief Parse a kind name, case-insensitively.
+/// @throw ValueError naming the text and listing the accepted names.
+ModalityKind parseModalityKind(const std::string& text);
+
+/// How voxels are stored and sampled.
+enum class VoxelClass {
+    Scalar, ///< openvdb::FloatGrid, sampled trilinearly
+    Label,  ///< openvdb::Int32Grid, sampled with nearest neighbour, never interpolated
+    Colour  ///< openvdb::Vec3SGrid (RGB scans)
+};
+
+/// @brief A named grid with medical metadata.
+///
+/// The modality does not copy its grid: it is a handle that reads and writes metadata on
+/// the grid (keys prefixed "sparse_"), so a study saved with OpenVDB's own tools keeps it.
+/// Matrices are in the column-vector convention medical tools write (p' = M p, translation
+/// in the last column); OpenVDB's own Mat4 convention is the transpose of that.
+///
+/// Thread safety: const members may be called concurrently; setters may not.
+class Modality
+{
+public:
+    /// An empty modality (no grid); most accessors throw on it.
+    Modality() = default;
+
+    /// @brief Wrap @a grid. Its name is the modality's name.
+    /// @throw ValueError if the grid is null, unnamed, not a FloatGrid, Int32Grid or
+    /// Vec3SGrid, or its transform is not linear.
+    explicit Modality(openvdb::GridBase::Ptr grid);
+
+    bool empty() const { return !mGrid; }
+
+    std::string name() const;
+    void setName(const std::string& name);
+
+    VoxelClass voxelClass() const;
+    ModalityKind kind() const;
+    void setKind(ModalityKind kind);
+
+    std::string units() const;
+    void setUnits(const std::string& units);
+
+    /// The file or directory the scan was converted from (empty if synthetic).
+    std::string sourceFile() const;
+    void setSourceFile(const std::string& path);
+
+    /// @brief The value range of the original scan, after any rescale slope/intercept and
+    /// before windowing. For colour scans, the range over all channels.
+    std::pair<double, double> valueRange() const;
+    void setValueRange(double lo, double hi);
+
+    /// @brief Index dimensions of the scanned field of view (the dense source grid).
+    /// Falls back to the active-voxel bounding box when unknown.
+    openvdb::Coord indexDims() const;
+    /// The scanned field of view in index space, from (0,0,0) to indexDims()-1, or the
+    /// active-voxel bounding box when the dims are unknown.
+    openvdb::CoordBBox indexBBox() const;
+    void setIndexDims(const openvdb::Coord& dims);
+
+    /// @brief Index-to-world matrix of the grid's transform (column-vector convention).
+    openvdb::Mat4d indexToWorld() const;
+    /// Voxel edge lengths in world units (mm).
+    openvdb::Vec3d voxelSize() const;
+
+    /// @brief World-space axis-aligned box of the voxel centres of indexBBox(), from all 8
+    /// corners (so rotated grids are bounded correctly).
+    openvdb::BBoxd worldBBox() const;
+
+    openvdb::Index64 activeVoxelCount() const;
+    /// In-memory size of the grid in bytes.
+    openvdb::Index64 memoryBytes() const;
+
+    /// @brief The accumulated world-to-world registration applied so far (identity if none).
+    openvdb::Mat4d registration() const;
+
+    /// @brief Compose a world-to-world transform onto the grid's index-to-world transform:
+    /// the new index-to-world map is @a worldToWorld * indexToWorld().
+    /// @throw ValueError if the matrix is not affine, not finite or singular.
+    void applyRegistration(const openvdb::Mat4d& worldToWorld);
+
+    openvdb::GridBase::Ptr grid() { return mGrid; }
+    openvdb::GridBase::ConstPtr grid() const { return mGrid; }
+
+    /// The grid cast to its concrete type, or null if it is of another type.
+    template<typename GridT>
+    typename GridT::Ptr gridAs() const { return openvdb::gridPtrCast<GridT>(mGrid); }
+
+private:
+    void requireGrid() const;
+    openvdb::GridBase::Ptr mGrid;
+};
+
+/// @brief Convert between the column-vector convention (medical tools) and OpenVDB's
+/// row-vector Mat4 convention; the operation is its own inverse (a transpose).
+inline openvdb::Mat4d toVdbConvention(const openvdb::Mat4d& m) { return m.transpose(); }
+
+} // namespace sparse

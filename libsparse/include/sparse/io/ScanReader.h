@@ -1,0 +1,87 @@
+/// @file io/ScanReader.h
+/// @brief Conversion of medical and raw scans into modalities.
+///
+/// Readers: NIfTI (.nii, .nii.gz; scl_slope/scl_inter applied, sform/qform honoured, oblique
+/// grids kept oblique), NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd) and DICOM series (a
+/// directory) through ITK, and headerless raw binary. The resulting grid's transform maps
+/// index space to world space in millimetres, LPS (the scanner frame as ITK reads it).
+/// Voxels within a tolerance of the background become inactive, so empty space is empty.
+#pragma once
+
+#include <sparse/Modality.h>
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <utility>
+
+namespace sparse::io {
+
+/// @brief How the voxels of a scan become a modality.
+struct ConversionOptions
+{
+    /// Modality name; empty means the file name without its extensions.
+    std::string name;
+    /// Kind; Label stores an Int32Grid (values must be integers), Colour or any 3-component
+    /// scan a Vec3SGrid, anything else a FloatGrid. Unset: Colour for 3-component scans,
+    /// Other otherwise.
+    std::optional<ModalityKind> kind;
+    std::string units;
+    /// Voxels with |value - background| <= tolerance (after windowing) become inactive and
+    /// read back as the background. For colour scans the test is per channel.
+    double background = 0.0;
+    double tolerance = 0.0;
+    /// If set, values are clamped to [lo, hi] before the background test.
+    std::optional<std::pair<double, double>> window;
+    /// Store float grids as 16-bit half floats in the .vdb file.
+    bool half = false;
+    /// For a DICOM directory holding several series, the SeriesInstanceUID to read.
+    std::string dicomSeries;
+
+    /// @throw ValueError for a negative tolerance, an empty window or a NaN.
+    void validate() const;
+};
+
+/// Voxel types of raw files.
+enum class VoxelType { UInt8, Int8, UInt16, Int16, UInt32, Int32, Float32, Float64 };
+
+/// @brief Parse "u8", "i8", "u16", "i16", "u32", "i32", "f32" or "f64" (also "uint8",
+/// "int16", "float", "double", ...). @throw ValueError listing the accepted names.
+VoxelType parseVoxelType(const std::string& text);
+size_t voxelTypeSize(VoxelType type);
+
+enum class Endian { Little, Big };
+/// @brief Parse "little"/"le" or "big"/"be". @throw ValueError otherwise.
+Endian parseEndian(const std::string& text);
+
+/// @brief Layout of a headerless raw file: x varies fastest, then y, then z.
+struct RawLayout
+{
+    openvdb::Coord dims{0, 0, 0};
+    VoxelType type = VoxelType::UInt8;
+    Endian endian = Endian::Little;
+    /// Voxel size (mm) and world position (LPS, mm) of voxel (0,0,0); axes are aligned.
+    openvdb::Vec3d spacing{1.0, 1.0, 1.0};
+    openvdb::Vec3d origin{0.0, 0.0, 0.0};
+    /// Bytes to skip at the start of the file.
+    std::uint64_t headerOffset = 0;
+
+    /// @throw ValueError for non-positive dims or spacing.
+    void validate() const;
+};
+
+/// @brief Read a raw binary scan.
+/// @throw IoError if the file is missing or unreadable; FormatError if it is shorter
+/// ("truncated") or longer than header offset + dims x voxel size.
+Modality readRaw(const std::string& path, const RawLayout& layout,
+                 const ConversionOptions& options);
+
+/// @brief Read a NIfTI, NRRD or MetaImage file, or the DICOM series in a directory.
+/// @throw IoError if the path is missing; FormatError for an unrecognised, corrupt,
+/// non-3-D or unsupported file, or a directory without (or with several) DICOM series.
+Modality readScan(const std::string& path, const ConversionOptions& options);
+
+/// The default modality name for a path: its file name without ".nii.gz", ".nii", etc.
+std::string defaultModalityName(const std::string& path);
+
+} // namespace sparse::io

@@ -1,0 +1,187 @@
+// Dense scan -> sparse grid. This is the only TU that includes openvdb/tools/Dense.h.
+#include "DenseScan.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Registration.h>
+
+#include <openvdb/tools/Dense.h>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <sstream>
+
+namespace sparse::io {
+
+void ConversionOptions::validate() const
+{
+    if (!std::isfinite(background)) throw ValueError("background must be a finite number");
+    if (!(tolerance >= 0.0) || !std::isfinite(tolerance)) {
+        throw ValueError("tolerance must be a finite number >= 0, got " + std::to_string(tolerance));
+    }
+    if (window) {
+        if (!std::isfinite(window->first) || !std::isfinite(window->second)
+            || !(window->first < window->second)) {
+            std::ostringstream got;
+            got << window->first << " " << window->second;
+            throw ValueError("value window: expected LO < HI, got " + got.str());
+        }
+    }
+}
+
+std::string defaultModalityName(const std::string& path)
+{
+    std::filesystem::path p(path);
+    if (p.filename().empty()) p = p.parent_path();  // "dir/" -> "dir"
+    std::string name = p.filename().string();
+    for (const char* ext : {".nii.gz", ".nii", ".nrrd", ".nhdr", ".mha", ".mhd", ".raw", ".vdb"}) {
+        const std::string e(ext);
+        if (name.size() > e.size() && name.compare(name.size() - e.size(), e.size(), e) == 0) {
+            name.resize(name.size() - e.size());
+            break;
+        }
+    }
+    return name.empty() ? std::string("scan") : name;
+}
+
+namespace detail {
+
+namespace {
+
+struct Range
+{
+    float lo = std::numeric_limits<float>::max(), hi = -std::numeric_limits<float>::max();
+    bool finite = true;
+};
+
+Range valueRange(const std::vector<float>& v)
+{
+    return tbb::parallel_reduce(tbb::blocked_range<size_t>(0, v.size(), 1 << 16), Range(),
+        [&](const tbb::blocked_range<size_t>& r, Range acc) {
+            for (size_t i = r.begin(); i != r.end(); ++i) {
+                acc.finite = acc.finite && std::isfinite(v[i]);
+                acc.lo = std::min(acc.lo, v[i]);
+                acc.hi = std::max(acc.hi, v[i]);
+            }
+            return acc;
+        },
+        [](Range a, const Range& b) {
+            a.lo = std::min(a.lo, b.lo);
+            a.hi = std::max(a.hi, b.hi);
+            a.finite = a.finite && b.finite;
+            return a;
+        });
+}
+
+std::string voxelName(const openvdb::Coord& dims, size_t index)
+{
+    const size_t nx = size_t(dims.x()), ny = size_t(dims.y());
+    std::ostringstream os;
+    os << "(" << index % nx << ", " << (index / nx) % ny << ", " << index / (nx * ny) << ")";
+    return os.str();
+}
+
+template<typename ValueT>
+typename openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>::Ptr
+denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background,
+            const ValueT& tolerance)
+{
+    using GridT = openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>;
+    auto grid = GridT::create(background);
+    const openvdb::CoordBBox bbox(openvdb::Coord(0), dims - openvdb::Coord(1));
+    // Our buffers are x fastest, which OpenVDB calls LayoutXYZ.
+    openvdb::tools::Dense<ValueT, openvdb::tools::LayoutXYZ> dense(bbox, data);
+    openvdb::tools::copyFromDense(dense, *grid, tolerance);
+    return grid;
+}
+
+} // namespace
+
+Modality buildModality(DenseScan& scan, const ConversionOptions& options)
+{
+    options.validate();
+    const std::string& src = scan.source;
+    const size_t n = scan.voxelCount();
+    if (n == 0) throw FormatError(src + ": the scan has no voxels");
+    if (scan.values.size() != n * size_t(scan.components)) {
+        throw FormatError(src + ": internal: voxel buffer size does not match the dims");
+    }
+    if (scan.components != 1 && scan.components != 3) {
+        throw FormatError(src + ": unsupported number of components per voxel: expected 1 or 3, got "
+            + std::to_string(scan.components));
+    }
+    const Range range = valueRange(scan.values);
+    if (!range.finite) {
+        throw FormatError(src + ": the scan holds non-finite values (NaN or infinity)");
+    }
+
+    ModalityKind kind = options.kind ? *options.kind
+        : (scan.components == 3 ? ModalityKind::Colour : ModalityKind::Other);
+    if (scan.components == 3 && kind == ModalityKind::Label) {
+        throw ValueError(src + ": a label volume must have one component per voxel, got 3");
+    }
+    if (scan.components == 1 && kind == ModalityKind::Colour) {
+        throw ValueError(src + ": a colour scan must have 3 components per voxel, got 1");
+    }
+
+    if (options.window) {
+        const float lo = float(options.window->first), hi = float(options.window->second);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, scan.values.size(), 1 << 16),
+            [&](const tbb::blocked_range<size_t>& r) {
+                for (size_t i = r.begin(); i != r.end(); ++i) {
+                    scan.values[i] = std::min(hi, std::max(lo, scan.values[i]));
+                }
+            });
+    }
+
+    const openvdb::Mat4d& m = scan.indexToWorld;
+    validateRegistration(m, src + ": index-to-world matrix");
+
+    openvdb::GridBase::Ptr grid;
+    if (kind == ModalityKind::Label) {
+        std::vector<openvdb::Int32> labels(n);
+        for (size_t i = 0; i < n; ++i) {
+            const float v = scan.values[i];
+            if (v != std::nearbyint(v) || std::abs(v) > float(1 << 24)) {
+                std::ostringstream got;
+                got << v;
+                throw FormatError(src + ": label volume: expected integer label ids, got "
+                    + got.str() + " at voxel " + voxelName(scan.dims, i));
+            }
+            labels[i] = openvdb::Int32(v);
+        }
+        scan.values = std::vector<float>();
+        const auto bg = openvdb::Int32(std::lround(options.background));
+        const auto tol = openvdb::Int32(std::floor(options.tolerance));
+        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), bg, tol);
+    } else if (scan.components == 3) {
+        static_assert(sizeof(openvdb::Vec3s) == 3 * sizeof(float), "Vec3s must be packed");
+        auto* data = reinterpret_cast<openvdb::Vec3s*>(scan.values.data());
+        const auto bg = openvdb::Vec3s(float(options.background));
+        const auto tol = openvdb::Vec3s(float(options.tolerance));
+        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, bg, tol);
+        scan.values = std::vector<float>();
+    } else {
+        grid = denseToGrid<float>(scan.dims, scan.values.data(), float(options.background),
+                                  float(options.tolerance));
+        scan.values = std::vector<float>();
+        grid->setSaveFloatAsHalf(options.half);
+    }
+
+    grid->setTransform(openvdb::math::Transform::createLinearTransform(toVdbConvention(m)));
+    grid->setName(options.name.empty() ? defaultModalityName(src) : options.name);
+    Modality modality(grid);
+    modality.setKind(kind);
+    modality.setUnits(options.units);
+    modality.setSourceFile(src);
+    modality.setValueRange(range.lo, range.hi);
+    modality.setIndexDims(scan.dims);
+    return modality;
+}
+
+} // namespace detail
+} // namespace sparse::io

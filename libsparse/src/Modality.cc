@@ -1,0 +1,237 @@
+#include <sparse/Exceptions.h>
+#include <sparse/Modality.h>
+#include <sparse/Registration.h>
+
+#include <algorithm>
+#include <cctype>
+
+namespace sparse {
+
+namespace {
+
+const char* const kKindKey = "sparse_kind";
+const char* const kUnitsKey = "sparse_units";
+const char* const kSourceKey = "sparse_source";
+const char* const kMinKey = "sparse_value_min";
+const char* const kMaxKey = "sparse_value_max";
+const char* const kDimsKey = "sparse_index_dims";
+const char* const kRegistrationKey = "sparse_registration";
+
+struct KindEntry { ModalityKind kind; const char* name; };
+const KindEntry kKinds[] = {
+    {ModalityKind::MR, "MR"},         {ModalityKind::CT, "CT"},
+    {ModalityKind::PET, "PET"},       {ModalityKind::SPECT, "SPECT"},
+    {ModalityKind::MRA, "MRA"},       {ModalityKind::fMRI, "fMRI"},
+    {ModalityKind::Label, "label"},   {ModalityKind::Colour, "colour"},
+    {ModalityKind::Other, "other"},
+};
+
+std::string lower(std::string s)
+{
+    std::transform(s.begin(), s.end(), s.begin(),
+        [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    return s;
+}
+
+template<typename MetaT, typename ValueT>
+ValueT metaOr(const openvdb::GridBase& grid, const char* key, const ValueT& fallback)
+{
+    if (auto m = grid.getMetadata<MetaT>(key)) return m->value();
+    return fallback;
+}
+
+} // namespace
+
+std::string kindName(ModalityKind kind)
+{
+    for (const auto& e : kKinds) if (e.kind == kind) return e.name;
+    return "other";
+}
+
+ModalityKind parseModalityKind(const std::string& text)
+{
+    const std::string t = lower(text);
+    for (const auto& e : kKinds) if (lower(e.name) == t) return e.kind;
+    if (t == "labels" || t == "atlas") return ModalityKind::Label;
+    if (t == "color" || t == "rgb") return ModalityKind::Colour;
+    std::string names;
+    for (const auto& e : kKinds) names += std::string(names.empty() ? "" : ", ") + e.name;
+    throw ValueError("unknown modality kind '" + text + "': expected one of " + names);
+}
+
+Modality::Modality(openvdb::GridBase::Ptr grid)
+    : mGrid(std::move(grid))
+{
+    if (!mGrid) throw ValueError("modality: null grid");
+    if (mGrid->getName().empty()) throw ValueError("modality: the grid has no name");
+    if (!mGrid->isType<openvdb::FloatGrid>() && !mGrid->isType<openvdb::Int32Grid>()
+        && !mGrid->isType<openvdb::Vec3SGrid>()) {
+        throw ValueError("modality '" + mGrid->getName() + "': unsupported grid type '"
+            + mGrid->type() + "': expected float, int32 or vec3s");
+    }
+    if (!mGrid->transform().isLinear()) {
+        throw ValueError("modality '" + mGrid->getName()
+            + "': the grid transform is not linear (" + mGrid->transform().mapType()
+            + "): expected an affine index-to-world map");
+    }
+}
+
+void Modality::requireGrid() const
+{
+    if (!mGrid) throw ValueError("empty modality (no grid)");
+}
+
+std::string Modality::name() const { requireGrid(); return mGrid->getName(); }
+void Modality::setName(const std::string& name)
+{
+    requireGrid();
+    if (name.empty() || name.find('\n') != std::string::npos) {
+        throw ValueError("modality name must be one non-empty line, got '" + name + "'");
+    }
+    mGrid->setName(name);
+}
+
+VoxelClass Modality::voxelClass() const
+{
+    requireGrid();
+    if (mGrid->isType<openvdb::Int32Grid>()) return VoxelClass::Label;
+    if (mGrid->isType<openvdb::Vec3SGrid>()) return VoxelClass::Colour;
+    return VoxelClass::Scalar;
+}
+
+ModalityKind Modality::kind() const
+{
+    requireGrid();
+    const std::string s = metaOr<openvdb::StringMetadata>(*mGrid, kKindKey, std::string());
+    if (s.empty()) {
+        switch (voxelClass()) {
+        case VoxelClass::Label: return ModalityKind::Label;
+        case VoxelClass::Colour: return ModalityKind::Colour;
+        case VoxelClass::Scalar: return ModalityKind::Other;
+        }
+    }
+    return parseModalityKind(s);
+}
+void Modality::setKind(ModalityKind kind)
+{
+    requireGrid();
+    mGrid->insertMeta(kKindKey, openvdb::StringMetadata(kindName(kind)));
+}
+
+std::string Modality::units() const
+{
+    requireGrid();
+    return metaOr<openvdb::StringMetadata>(*mGrid, kUnitsKey, std::string());
+}
+void Modality::setUnits(const std::string& units)
+{
+    requireGrid();
+    mGrid->insertMeta(kUnitsKey, openvdb::StringMetadata(units));
+}
+
+std::string Modality::sourceFile() const
+{
+    requireGrid();
+    return metaOr<openvdb::StringMetadata>(*mGrid, kSourceKey, std::string());
+}
+void Modality::setSourceFile(const std::string& path)
+{
+    requireGrid();
+    mGrid->insertMeta(kSourceKey, openvdb::StringMetadata(path));
+}
+
+std::pair<double, double> Modality::valueRange() const
+{
+    requireGrid();
+    return {metaOr<openvdb::DoubleMetadata>(*mGrid, kMinKey, 0.0),
+            metaOr<openvdb::DoubleMetadata>(*mGrid, kMaxKey, 0.0)};
+}
+void Modality::setValueRange(double lo, double hi)
+{
+    requireGrid();
+    mGrid->insertMeta(kMinKey, openvdb::DoubleMetadata(lo));
+    mGrid->insertMeta(kMaxKey, openvdb::DoubleMetadata(hi));
+}
+
+openvdb::Coord Modality::indexDims() const
+{
+    return indexBBox().dim();
+}
+
+openvdb::CoordBBox Modality::indexBBox() const
+{
+    requireGrid();
+    const openvdb::Vec3i d =
+        metaOr<openvdb::Vec3IMetadata>(*mGrid, kDimsKey, openvdb::Vec3i(0, 0, 0));
+    if (d[0] > 0 && d[1] > 0 && d[2] > 0) {
+        return openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(d[0] - 1, d[1] - 1, d[2] - 1));
+    }
+    return mGrid->evalActiveVoxelBoundingBox();
+}
+
+void Modality::setIndexDims(const openvdb::Coord& dims)
+{
+    requireGrid();
+    mGrid->insertMeta(kDimsKey, openvdb::Vec3IMetadata(openvdb::Vec3i(dims.x(), dims.y(), dims.z())));
+}
+
+openvdb::Mat4d Modality::indexToWorld() const
+{
+    requireGrid();
+    return toVdbConvention(mGrid->transform().baseMap()->getAffineMap()->getMat4());
+}
+
+openvdb::Vec3d Modality::voxelSize() const
+{
+    requireGrid();
+    return mGrid->voxelSize();
+}
+
+openvdb::BBoxd Modality::worldBBox() const
+{
+    requireGrid();
+    const openvdb::CoordBBox ib = indexBBox();
+    openvdb::BBoxd box;  // starts empty (min = +max, max = -max)
+    if (ib.empty()) return box;
+    const openvdb::math::Transform& xform = mGrid->transform();
+    for (int corner = 0; corner < 8; ++corner) {
+        const openvdb::Vec3d ijk((corner & 1) ? ib.max().x() : ib.min().x(),
+                                 (corner & 2) ? ib.max().y() : ib.min().y(),
+                                 (corner & 4) ? ib.max().z() : ib.min().z());
+        box.expand(xform.indexToWorld(ijk));
+    }
+    return box;
+}
+
+openvdb::Index64 Modality::activeVoxelCount() const
+{
+    requireGrid();
+    return mGrid->activeVoxelCount();
+}
+
+openvdb::Index64 Modality::memoryBytes() const
+{
+    requireGrid();
+    return mGrid->memUsage();
+}
+
+openvdb::Mat4d Modality::registration() const
+{
+    requireGrid();
+    return toVdbConvention(metaOr<openvdb::Mat4DMetadata>(*mGrid, kRegistrationKey,
+                                                          openvdb::Mat4d::identity()));
+}
+
+void Modality::applyRegistration(const openvdb::Mat4d& worldToWorld)
+{
+    requireGrid();
+    validateRegistration(worldToWorld, "registration of modality '" + name() + "'");
+    // Column convention: p_world' = R * A * ijk. OpenVDB composes row vectors, so the
+    // stored map is (R * A)^T = A^T * R^T.
+    const openvdb::Mat4d composed = worldToWorld * indexToWorld();
+    mGrid->setTransform(openvdb::math::Transform::createLinearTransform(toVdbConvention(composed)));
+    const openvdb::Mat4d total = worldToWorld * registration();
+    mGrid->insertMeta(kRegistrationKey, openvdb::Mat4DMetadata(toVdbConvention(total)));
+}
+
+} // namespace sparse

@@ -1,0 +1,95 @@
+#include <sparse/Exceptions.h>
+#include <sparse/Registration.h>
+
+#include <cctype>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <vector>
+
+namespace sparse {
+
+WorldFrame parseWorldFrame(const std::string& text)
+{
+    std::string t;
+    for (char c : text) t += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (t == "lps") return WorldFrame::LPS;
+    if (t == "ras") return WorldFrame::RAS;
+    throw ValueError("unknown world frame '" + text + "': expected lps or ras");
+}
+
+openvdb::Mat4d readMatrixFile(const std::string& path)
+{
+    std::ifstream in(path);
+    if (!in) throw IoError(path + ": cannot open registration matrix file");
+    std::vector<double> values;
+    std::string line;
+    int lineNo = 0;
+    while (std::getline(in, line)) {
+        ++lineNo;
+        const auto first = line.find_first_not_of(" \t\r");
+        if (first == std::string::npos || line[first] == '#') continue;
+        for (char& c : line) if (c == ',' || c == ';' || c == '[' || c == ']') c = ' ';
+        std::istringstream tokens(line);
+        std::string token;
+        while (tokens >> token) {
+            size_t used = 0;
+            double v = 0.0;
+            try {
+                v = std::stod(token, &used);
+            } catch (const std::exception&) {
+                used = 0;
+            }
+            if (used != token.size() || !std::isfinite(v)) {
+                throw FormatError(path + ":" + std::to_string(lineNo)
+                    + ": registration matrix: expected a number, got '" + token + "'");
+            }
+            values.push_back(v);
+        }
+    }
+    if (values.size() != 16) {
+        throw FormatError(path + ": registration matrix: expected 16 numbers (4x4, row by row), got "
+            + std::to_string(values.size()));
+    }
+    openvdb::Mat4d m;
+    for (int r = 0; r < 4; ++r) for (int c = 0; c < 4; ++c) m(r, c) = values[r * 4 + c];
+    return m;
+}
+
+void validateRegistration(const openvdb::Mat4d& m, const std::string& where)
+{
+    for (int r = 0; r < 4; ++r) {
+        for (int c = 0; c < 4; ++c) {
+            if (!std::isfinite(m(r, c))) throw ValueError(where + ": matrix has a non-finite entry");
+        }
+    }
+    const double eps = 1e-9;
+    if (std::abs(m(3, 0)) > eps || std::abs(m(3, 1)) > eps || std::abs(m(3, 2)) > eps
+        || std::abs(m(3, 3) - 1.0) > eps) {
+        std::ostringstream got;
+        got << m(3, 0) << " " << m(3, 1) << " " << m(3, 2) << " " << m(3, 3);
+        throw ValueError(where + ": not an affine matrix: expected last row 0 0 0 1, got " + got.str());
+    }
+    const double det = m.getMat3().det();
+    // Relative to the scale of the linear part, so a 0.001 mm voxel grid is not "singular".
+    double scale = 0.0;
+    for (int r = 0; r < 3; ++r) for (int c = 0; c < 3; ++c) scale = std::max(scale, std::abs(m(r, c)));
+    if (!(std::abs(det) > 1e-12 * scale * scale * scale) || scale == 0.0) {
+        std::ostringstream got;
+        got << det;
+        throw ValueError(where + ": singular matrix (determinant " + got.str()
+            + "): expected an invertible rigid or affine transform");
+    }
+}
+
+openvdb::Mat4d toLps(const openvdb::Mat4d& m, WorldFrame frame)
+{
+    if (frame == WorldFrame::LPS) return m;
+    // F = diag(-1, -1, 1, 1) maps RAS to LPS and back: M_lps = F * M_ras * F.
+    openvdb::Mat4d f = openvdb::Mat4d::identity();
+    f(0, 0) = -1.0;
+    f(1, 1) = -1.0;
+    return f * m * f;
+}
+
+} // namespace sparse

@@ -1,0 +1,265 @@
+#include <sparse/Exceptions.h>
+#include <sparse/Study.h>
+#include <sparse/Version.h>
+
+#include <openvdb/io/File.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <unistd.h>
+
+namespace fs = std::filesystem;
+
+namespace sparse {
+
+namespace {
+const char* const kOrderKey = "sparse_modality_order";
+}
+
+Study Study::load(const std::string& path)
+{
+    openvdb::initialize();
+    std::error_code ec;
+    if (!fs::exists(path, ec)) throw IoError(path + ": no such study file");
+    if (fs::is_directory(path, ec)) throw IoError(path + ": is a directory, expected a .vdb study file");
+    {
+        std::ifstream probe(path, std::ios::binary);
+        if (!probe) throw IoError(path + ": cannot open study file for reading");
+    }
+    openvdb::GridPtrVecPtr grids;
+    std::string order;
+    try {
+        openvdb::io::File file(path);
+        file.open(/*delayLoad=*/false);
+        grids = file.getGrids();
+        if (auto meta = file.getMetadata()) {
+            if (auto o = meta->getMetadata<openvdb::StringMetadata>(kOrderKey)) order = o->value();
+        }
+        file.close();
+    } catch (const openvdb::Exception& e) {
+        throw FormatError(path + ": not a readable VDB study file: " + e.what());
+    }
+    // OpenVDB files list grids by name; the study's own order is kept in the file metadata.
+    std::vector<openvdb::GridBase::Ptr> ordered;
+    std::istringstream names(order);
+    for (std::string name; std::getline(names, name);) {
+        for (auto& grid : *grids) {
+            if (grid && grid->getName() == name) {
+                ordered.push_back(grid);
+                grid.reset();
+                break;
+            }
+        }
+    }
+    for (auto& grid : *grids) if (grid) ordered.push_back(grid);
+
+    Study study;
+    for (auto& grid : ordered) {
+        try {
+            study.add(Modality(grid));
+        } catch (const Exception& e) {
+            throw FormatError(path + ": " + e.what());
+        }
+    }
+    return study;
+}
+
+void Study::save(const std::string& path, bool overwrite) const
+{
+    openvdb::initialize();
+    if (empty()) throw ValueError(path + ": refusing to write a study with no modalities");
+    std::error_code ec;
+    if (!overwrite && fs::exists(path, ec)) {
+        throw IoError(path + ": output exists (use --force / overwrite to replace it)");
+    }
+    if (fs::is_directory(path, ec)) throw IoError(path + ": is a directory, expected a file path");
+
+    // Temporary file in the same directory, so the final rename is atomic.
+    const fs::path target(path);
+    const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
+    static std::atomic<unsigned> counter{0};
+    const fs::path tmp = dir / ("." + target.filename().string() + ".tmp"
+        + std::to_string(::getpid()) + "_" + std::to_string(counter++));
+
+    openvdb::GridCPtrVec grids;
+    for (const auto& m : mModalities) grids.push_back(m.grid());
+    openvdb::MetaMap fileMeta;
+    fileMeta.insertMeta("sparse_version", openvdb::StringMetadata(SPARSE_VERSION_STRING));
+    fileMeta.insertMeta("sparse_world_frame", openvdb::StringMetadata("LPS mm"));
+    std::string order;
+    for (const auto& m : mModalities) order += m.name() + "\n";
+    fileMeta.insertMeta(kOrderKey, openvdb::StringMetadata(order));
+    try {
+        openvdb::io::File file(tmp.string());
+        file.write(grids, fileMeta);
+        file.close();
+    } catch (const std::exception& e) {
+        fs::remove(tmp, ec);
+        throw IoError(path + ": cannot write study: " + e.what());
+    }
+    fs::rename(tmp, target, ec);
+    if (ec) {
+        std::error_code ignored;
+        fs::remove(tmp, ignored);
+        throw IoError(path + ": cannot move the written study into place: " + ec.message());
+    }
+}
+
+const Modality* Study::find(const std::string& name) const
+{
+    for (const auto& m : mModalities) if (m.name() == name) return &m;
+    return nullptr;
+}
+
+const Modality& Study::at(const std::string& name) const
+{
+    if (const Modality* m = find(name)) return *m;
+    std::string list;
+    for (const auto& n : names()) list += (list.empty() ? "" : ", ") + n;
+    throw KeyError("no modality named '" + name + "' in the study (it has: "
+        + (list.empty() ? std::string("none") : list) + ")");
+}
+
+std::vector<std::string> Study::names() const
+{
+    std::vector<std::string> out;
+    for (const auto& m : mModalities) out.push_back(m.name());
+    return out;
+}
+
+void Study::add(Modality modality)
+{
+    if (modality.empty()) throw ValueError("cannot add an empty modality to a study");
+    if (find(modality.name())) {
+        throw ValueError("the study already has a modality named '" + modality.name()
+            + "' (replace it, or choose another name)");
+    }
+    mModalities.push_back(std::move(modality));
+}
+
+void Study::replace(Modality modality)
+{
+    if (modality.empty()) throw ValueError("cannot replace with an empty modality");
+    for (auto& m : mModalities) {
+        if (m.name() == modality.name()) {
+            m = std::move(modality);
+            return;
+        }
+    }
+    at(modality.name());  // throws KeyError with the list of names
+}
+
+void Study::remove(const std::string& name)
+{
+    at(name);
+    mModalities.erase(std::remove_if(mModalities.begin(), mModalities.end(),
+        [&](const Modality& m) { return m.name() == name; }), mModalities.end());
+}
+
+openvdb::BBoxd Study::worldBBox() const
+{
+    openvdb::BBoxd box;
+    for (const auto& m : mModalities) {
+        const openvdb::BBoxd b = m.worldBBox();
+        if (b.min().x() <= b.max().x()) {
+            box.expand(b.min());
+            box.expand(b.max());
+        }
+    }
+    return box;
+}
+
+openvdb::Index64 Study::memoryBytes() const
+{
+    openvdb::Index64 total = 0;
+    for (const auto& m : mModalities) total += m.memoryBytes();
+    return total;
+}
+
+namespace {
+
+double boxVolume(const openvdb::BBoxd& b)
+{
+    const openvdb::Vec3d e = b.max() - b.min();
+    return (e.x() > 0 && e.y() > 0 && e.z() > 0) ? e.x() * e.y() * e.z() : 0.0;
+}
+
+/// Fractions of @a a's active voxels inside @a b's field of view and on @a b's active voxels.
+template<typename GridA, typename GridB>
+std::pair<double, double> activeFractions(const GridA& a, const GridB& b,
+                                          const openvdb::CoordBBox& bField, size_t maxSamples)
+{
+    const openvdb::Index64 count = a.activeVoxelCount();
+    if (count == 0) return {0.0, 0.0};
+    const openvdb::Index64 stride = std::max<openvdb::Index64>(1, count / maxSamples);
+    auto acc = b.getConstAccessor();
+    // Each voxel sample counts once; an active tile is sampled at its centre and weighted
+    // by the number of voxels it covers.
+    double seen = 0, inField = 0, onActive = 0;
+    openvdb::Index64 i = 0;
+    for (auto it = a.cbeginValueOn(); it; ++it) {
+        double weight = 1.0;
+        openvdb::Vec3d ijkA = it.getCoord().asVec3d();
+        if (it.isTileValue()) {
+            const openvdb::CoordBBox tile = it.getBoundingBox();
+            weight = double(tile.volume());
+            ijkA = 0.5 * (tile.min().asVec3d() + tile.max().asVec3d());
+        } else if ((i++ % stride) != 0) {
+            continue;
+        }
+        seen += weight;
+        const openvdb::Vec3d w = a.transform().indexToWorld(ijkA);
+        const openvdb::Coord ijk = b.transform().worldToIndexNodeCentered(w);
+        if (bField.isInside(ijk)) inField += weight;
+        if (acc.isValueOn(ijk)) onActive += weight;
+    }
+    return {inField / seen, onActive / seen};
+}
+
+template<typename GridA>
+std::pair<double, double> activeFractionsDispatchB(const GridA& a, const Modality& b, size_t maxSamples)
+{
+    switch (b.voxelClass()) {
+    case VoxelClass::Scalar:
+        return activeFractions(a, *b.gridAs<openvdb::FloatGrid>(), b.indexBBox(), maxSamples);
+    case VoxelClass::Label:
+        return activeFractions(a, *b.gridAs<openvdb::Int32Grid>(), b.indexBBox(), maxSamples);
+    case VoxelClass::Colour:
+        return activeFractions(a, *b.gridAs<openvdb::Vec3SGrid>(), b.indexBBox(), maxSamples);
+    }
+    return {0.0, 0.0};
+}
+
+std::pair<double, double> activeFractionsDispatch(const Modality& a, const Modality& b, size_t maxSamples)
+{
+    switch (a.voxelClass()) {
+    case VoxelClass::Scalar: return activeFractionsDispatchB(*a.gridAs<openvdb::FloatGrid>(), b, maxSamples);
+    case VoxelClass::Label: return activeFractionsDispatchB(*a.gridAs<openvdb::Int32Grid>(), b, maxSamples);
+    case VoxelClass::Colour: return activeFractionsDispatchB(*a.gridAs<openvdb::Vec3SGrid>(), b, maxSamples);
+    }
+    return {0.0, 0.0};
+}
+
+} // namespace
+
+Overlap computeOverlap(const Modality& a, const Modality& b, size_t maxSamples)
+{
+    Overlap o;
+    const openvdb::BBoxd ba = a.worldBBox(), bb = b.worldBBox();
+    openvdb::BBoxd inter(openvdb::math::maxComponent(ba.min(), bb.min()),
+                         openvdb::math::minComponent(ba.max(), bb.max()));
+    o.bboxVolume = boxVolume(inter);
+    const double va = boxVolume(ba), vb = boxVolume(bb);
+    o.bboxFractionA = va > 0 ? o.bboxVolume / va : 0.0;
+    o.bboxFractionB = vb > 0 ? o.bboxVolume / vb : 0.0;
+    maxSamples = std::max<size_t>(maxSamples, 1);
+    std::tie(o.activeInFieldA, o.activeOnActiveA) = activeFractionsDispatch(a, b, maxSamples);
+    std::tie(o.activeInFieldB, o.activeOnActiveB) = activeFractionsDispatch(b, a, maxSamples);
+    return o;
+}
+
+} // namespace sparse

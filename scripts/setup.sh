@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package sparse needs to build, test and run its main job.
+# Idempotent: does nothing (and needs no network) when all packages are already present.
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake ninja-build pkg-config ccache git
+  libopenvdb-dev libtbb-dev libblosc-dev libimath-dev libopenexr-dev zlib1g-dev libboost-iostreams-dev
+  libopenimageio-dev libglm-dev
+  libinsighttoolkit5-dev
+  libcli11-dev nlohmann-json3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  mricron-data
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+
+if [ "$(id -u)" -ne 0 ]; then
+  echo "setup: missing packages: ${missing[*]}; run this script as root (or install them with apt-get)" >&2
+  exit 1
+fi
+
+echo "setup: installing ${#missing[@]} Debian packages: ${missing[*]}" >&2
+export DEBIAN_FRONTEND=noninteractive
+apt-get update -qq
+apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+echo "setup: done" >&2

@@ -1,0 +1,2 @@
+add_subdirectory(libsparse)
+add_subdirectory(tools)

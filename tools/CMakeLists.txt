@@ -1,0 +1,10 @@
+# Shared scaffolding for the command tools: error reporting, exit codes, version.
+add_library(sparse_toolsupport STATIC common/ToolSupport.cc)
+target_include_directories(sparse_toolsupport PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/common)
+target_link_libraries(sparse_toolsupport PUBLIC sparse::sparse CLI11::CLI11 PRIVATE sparse_warnings)
+
+foreach(tool sparse_convert sparse_info)
+  add_executable(${tool} ${tool}/main.cc)
+  target_link_libraries(${tool} PRIVATE sparse_toolsupport nlohmann_json::nlohmann_json sparse_warnings)
+  install(TARGETS ${tool} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endforeach()

@@ -1,0 +1,59 @@
+// Shared scaffolding of the sparse command tools: exit codes, error lines, threads, paths.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace sparse::tool {
+
+/// Exit codes shared by every tool.
+enum ExitCode : int { kOk = 0, kFailed = 1, kUsage = 2 };
+
+/// Bad usage: reported on one line, exit code 2.
+class UsageError : public std::runtime_error
+{
+public:
+    using std::runtime_error::runtime_error;
+};
+
+/// @brief Run a tool's body, turning exceptions into one line on stderr ("tool: message")
+/// and the exit code: 2 for usage errors (including CLI11's), 1 for sparse and other errors.
+int runTool(const std::string& toolName, const std::function<int()>& body);
+
+/// Limit TBB to @a threads worker threads for the lifetime of the returned handle
+/// (0 = all cores). @throw UsageError for a negative count.
+std::shared_ptr<void> limitThreads(int threads);
+
+/// True if both paths name the same file (existing or not, after normalisation).
+bool samePath(const std::string& a, const std::string& b);
+
+/// "12.3 MiB" style sizes.
+std::string formatBytes(std::uint64_t bytes);
+
+/// Peak resident memory of this process in bytes.
+std::uint64_t peakMemoryBytes();
+
+/// Wall-clock phase timer for -v reports.
+class PhaseTimer
+{
+public:
+    PhaseTimer() : mStart(std::chrono::steady_clock::now()) {}
+    /// Seconds since construction or the last lap, and restart.
+    double lap();
+
+private:
+    std::chrono::steady_clock::time_point mStart;
+};
+
+/// Parse @a args (program name excluded) with @a app; CLI11 errors become UsageError,
+/// except --help and --version, which print and return false.
+bool parseArgs(CLI::App& app, const std::vector<std::string>& args);
+
+} // namespace sparse::tool

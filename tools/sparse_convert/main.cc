@@ -1,0 +1,256 @@
+// sparse_convert: convert medical and raw scans (and the analytic phantom) into a study.
+//
+//   sparse_convert -o study.vdb -i ch2.nii.gz --name T1 --kind MR -i aal.nii.gz --kind label
+//
+// Options after "-i FILE" apply to that input only.
+#include "ToolSupport.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Phantom.h>
+#include <sparse/Registration.h>
+#include <sparse/Study.h>
+#include <sparse/Version.h>
+#include <sparse/io/ScanReader.h>
+
+#include <filesystem>
+#include <iostream>
+#include <optional>
+
+namespace fs = std::filesystem;
+using namespace sparse;
+
+namespace {
+
+struct Settings
+{
+    std::string output;
+    std::string addTo;
+    std::vector<std::string> remove;
+    bool force = false;
+    bool phantom = false;
+    double phantomScale = 1.0;
+    bool verbose = false;
+    bool quiet = false;
+    int threads = 0;
+};
+
+struct InputSpec
+{
+    std::string path;
+    std::string name, kind, units;
+    double background = 0.0, tolerance = 0.0;
+    std::vector<double> window;
+    bool half = false;
+    std::string registration;
+    std::string frame = "lps";
+    bool replace = false;
+    std::string dicomSeries;
+    std::vector<int> rawDims;
+    std::string rawType = "u8", rawEndian = "little";
+    std::vector<double> rawSpacing{1.0, 1.0, 1.0}, rawOrigin{0.0, 0.0, 0.0};
+    std::uint64_t rawOffset = 0;
+};
+
+const char* const kInputHelp = R"(
+Inputs: each "-i FILE" is followed by the options for that input only:
+  --name NAME              modality name (default: file name without extension)
+  --kind KIND              MR, CT, PET, SPECT, MRA, fMRI, label, colour, other (label: Int32 grid)
+  --units TEXT             units of the values (e.g. HU)
+  --background V           voxels within --tolerance of V become inactive (default 0)
+  --tolerance T            (default 0)
+  --window LO HI           clamp values to [LO, HI] before the background test
+  --half                   store the float grid as 16-bit half floats
+  --registration FILE      4x4 world-to-world matrix (16 numbers, row by row) composed onto the
+                           scan's index-to-world transform
+  --registration-frame F   lps (sparse's world frame, default) or ras (NIfTI/nibabel/FSL)
+  --replace                replace the modality of the same name in the --add-to study
+  --dicom-series UID       the series to read from a DICOM directory holding several
+  Raw binary (headerless, x fastest):
+  --raw-dims X Y Z         (required for raw input)
+  --raw-type T             u8 i8 u16 i16 u32 i32 f32 f64 (default u8)
+  --raw-endian E           little or big (default little)
+  --raw-spacing X Y Z      voxel size in mm (default 1 1 1)
+  --raw-origin X Y Z       world (LPS mm) position of voxel 0 (default 0 0 0)
+  --raw-offset BYTES       header bytes to skip (default 0)
+FILE is a NIfTI (.nii, .nii.gz), NRRD, MetaImage (.mha, .mhd) file, a DICOM directory, or raw.)";
+
+void addInputOptions(CLI::App& app, InputSpec& s)
+{
+    app.add_option("--name", s.name);
+    app.add_option("--kind", s.kind);
+    app.add_option("--units", s.units);
+    app.add_option("--background", s.background);
+    app.add_option("--tolerance", s.tolerance);
+    app.add_option("--window", s.window)->expected(2);
+    app.add_flag("--half", s.half);
+    app.add_option("--registration", s.registration);
+    app.add_option("--registration-frame", s.frame);
+    app.add_flag("--replace", s.replace);
+    app.add_option("--dicom-series", s.dicomSeries);
+    app.add_option("--raw-dims", s.rawDims)->expected(3);
+    app.add_option("--raw-type", s.rawType);
+    app.add_option("--raw-endian", s.rawEndian);
+    app.add_option("--raw-spacing", s.rawSpacing)->expected(3);
+    app.add_option("--raw-origin", s.rawOrigin)->expected(3);
+    app.add_option("--raw-offset", s.rawOffset);
+}
+
+bool isInputFlag(const std::string& a) { return a == "-i" || a == "--input"; }
+
+Modality convertInput(const InputSpec& s)
+{
+    io::ConversionOptions conv;
+    conv.name = s.name;
+    if (!s.kind.empty()) conv.kind = parseModalityKind(s.kind);
+    conv.units = s.units;
+    conv.background = s.background;
+    conv.tolerance = s.tolerance;
+    if (!s.window.empty()) conv.window = std::make_pair(s.window[0], s.window[1]);
+    conv.half = s.half;
+    conv.dicomSeries = s.dicomSeries;
+    conv.validate();
+
+    // Read the registration first: a bad matrix fails before a long conversion.
+    std::optional<openvdb::Mat4d> registration;
+    if (!s.registration.empty()) {
+        const openvdb::Mat4d m = toLps(readMatrixFile(s.registration), parseWorldFrame(s.frame));
+        validateRegistration(m, s.registration);
+        registration = m;
+    }
+
+    Modality modality;
+    if (!s.rawDims.empty()) {
+        io::RawLayout layout;
+        layout.dims = openvdb::Coord(s.rawDims[0], s.rawDims[1], s.rawDims[2]);
+        layout.type = io::parseVoxelType(s.rawType);
+        layout.endian = io::parseEndian(s.rawEndian);
+        layout.spacing = openvdb::Vec3d(s.rawSpacing[0], s.rawSpacing[1], s.rawSpacing[2]);
+        layout.origin = openvdb::Vec3d(s.rawOrigin[0], s.rawOrigin[1], s.rawOrigin[2]);
+        layout.headerOffset = s.rawOffset;
+        modality = io::readRaw(s.path, layout, conv);
+    } else {
+        modality = io::readScan(s.path, conv);
+    }
+    if (registration) modality.applyRegistration(*registration);
+    return modality;
+}
+
+int run(int argc, char** argv)
+{
+    // Split argv at each -i/--input: the first group is global, each other group is one input.
+    std::vector<std::vector<std::string>> groups(1);
+    for (int i = 1; i < argc; ++i) {
+        const std::string a = argv[i];
+        if (isInputFlag(a)) {
+            if (i + 1 >= argc) throw tool::UsageError(a + ": expected a file after it");
+            groups.push_back({argv[++i]});
+        } else {
+            groups.back().push_back(a);
+        }
+    }
+
+    Settings st;
+    CLI::App app("sparse_convert " SPARSE_VERSION_STRING
+                 ": convert scans into a sparse study (.vdb, one grid per modality)\n"
+                 "usage: sparse_convert -o OUT.vdb [--add-to STUDY.vdb] [--force] [--phantom]"
+                 " (-i FILE [input options])...", "sparse_convert");
+    app.add_option("-o,--output", st.output, "study file to write (.vdb)");
+    app.add_option("--add-to", st.addTo, "existing study to add to (never overwritten; give another -o)");
+    app.add_option("--remove", st.remove, "remove this modality of the --add-to study (repeatable)");
+    app.add_flag("--force", st.force, "overwrite an existing output file");
+    app.add_flag("--phantom", st.phantom, "add the analytic phantom (CT, MR, PET, labels)");
+    app.add_option("--phantom-scale", st.phantomScale, "multiply the phantom's voxel sizes by this");
+    app.add_flag("-v,--verbose", st.verbose, "report timing per phase and peak memory on stderr");
+    app.add_flag("-q,--quiet", st.quiet, "print nothing on success");
+    app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
+    app.set_version_flag("--version", SPARSE_VERSION_STRING);
+    app.footer(kInputHelp);
+    if (!tool::parseArgs(app, groups[0])) return tool::kOk;
+
+    std::vector<InputSpec> inputs(groups.size() - 1);
+    for (size_t g = 1; g < groups.size(); ++g) {
+        InputSpec& s = inputs[g - 1];
+        s.path = groups[g][0];
+        CLI::App sub("input " + s.path, "sparse_convert");
+        addInputOptions(sub, s);
+        std::vector<std::string> rest(groups[g].begin() + 1, groups[g].end());
+        try {
+            tool::parseArgs(sub, rest);
+        } catch (const tool::UsageError& e) {
+            throw tool::UsageError("input " + s.path + ": " + e.what());
+        }
+    }
+
+    if (st.output.empty()) throw tool::UsageError("no output: give -o OUT.vdb");
+    if (inputs.empty() && !st.phantom && st.addTo.empty()) {
+        throw tool::UsageError("nothing to convert: give -i FILE, --phantom or --add-to STUDY");
+    }
+    // Never write over an input, whatever --force says.
+    std::vector<std::string> readPaths;
+    if (!st.addTo.empty()) readPaths.push_back(st.addTo);
+    for (const auto& s : inputs) {
+        readPaths.push_back(s.path);
+        if (!s.registration.empty()) readPaths.push_back(s.registration);
+    }
+    for (const auto& p : readPaths) {
+        if (tool::samePath(p, st.output)) {
+            throw tool::UsageError("output " + st.output + " is also an input (" + p
+                + "): refusing to write over an input; choose another -o");
+        }
+    }
+    std::error_code ec;
+    if (fs::exists(st.output, ec) && !st.force) {
+        throw IoError(st.output + ": output exists; use --force to overwrite it");
+    }
+    auto threadLimit = tool::limitThreads(st.threads);
+    openvdb::initialize();
+
+    tool::PhaseTimer timer;
+    Study study;
+    if (!st.addTo.empty()) {
+        study = Study::load(st.addTo);
+        if (st.verbose) std::cerr << "load " << st.addTo << ": " << timer.lap() << " s\n";
+    }
+    for (const auto& name : st.remove) study.remove(name);
+    if (st.phantom) {
+        PhantomOptions po;
+        po.voxelScale = st.phantomScale;
+        for (const auto& m : makePhantom(po).modalities()) study.add(m);
+        if (st.verbose) std::cerr << "phantom: " << timer.lap() << " s\n";
+    }
+    for (const auto& s : inputs) {
+        Modality m = convertInput(s);
+        if (s.replace) study.replace(m);
+        else study.add(m);
+        if (st.verbose) std::cerr << "convert " << s.path << ": " << timer.lap() << " s\n";
+    }
+    study.save(st.output, st.force);
+    if (st.verbose) {
+        std::cerr << "write " << st.output << ": " << timer.lap() << " s\n"
+                  << "peak memory: " << tool::formatBytes(tool::peakMemoryBytes()) << "\n";
+    }
+
+    if (!st.quiet) {
+        std::uint64_t dense = 0;
+        for (const auto& m : study.modalities()) {
+            const openvdb::Coord d = m.indexDims();
+            const std::uint64_t voxels = std::uint64_t(d.x()) * d.y() * d.z();
+            dense += voxels * 4u;
+            std::cout << m.name() << ": " << kindName(m.kind()) << ", " << d.x() << "x" << d.y() << "x"
+                      << d.z() << ", " << m.activeVoxelCount() << " active voxels ("
+                      << (voxels ? 100.0 * double(m.activeVoxelCount()) / double(voxels) : 0.0)
+                      << "%), " << tool::formatBytes(m.memoryBytes()) << "\n";
+        }
+        std::cout << "wrote " << st.output << ": " << study.size() << " modalities, "
+                  << tool::formatBytes(study.memoryBytes()) << " in memory (dense float: "
+                  << tool::formatBytes(dense) << ")\n";
+    }
+    return tool::kOk;
+}
+
+} // namespace
+
+int main(int argc, char** argv)
+{
+    return tool::runTool("sparse_convert", [&] { return run(argc, argv); });
+}

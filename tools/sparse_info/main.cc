@@ -1,0 +1,196 @@
+// sparse_info: describe a study: per modality grid type, dims, voxel size, transform, world
+// box, active voxels, memory, value range and metadata; which modalities overlap, how much.
+#include "ToolSupport.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Study.h>
+#include <sparse/Version.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+using namespace sparse;
+using nlohmann::json;
+
+namespace {
+
+struct Settings
+{
+    std::string study;
+    std::vector<std::string> modalities;
+    bool json = false;
+    bool noOverlap = false;
+    int threads = 0;
+};
+
+json vec3(const openvdb::Vec3d& v) { return json::array({v.x(), v.y(), v.z()}); }
+
+json describe(const Modality& m)
+{
+    json j;
+    j["name"] = m.name();
+    j["kind"] = kindName(m.kind());
+    j["grid_type"] = m.grid()->type();
+    const openvdb::Coord d = m.indexDims();
+    j["index_dims"] = json::array({d.x(), d.y(), d.z()});
+    j["voxel_size"] = vec3(m.voxelSize());
+    const openvdb::Mat4d a = m.indexToWorld();
+    json rows = json::array();
+    for (int r = 0; r < 4; ++r) rows.push_back(json::array({a(r, 0), a(r, 1), a(r, 2), a(r, 3)}));
+    j["index_to_world"] = rows;
+    const openvdb::BBoxd wb = m.worldBBox();
+    j["world_bbox"] = {{"min", vec3(wb.min())}, {"max", vec3(wb.max())}};
+    const openvdb::CoordBBox ab = m.grid()->evalActiveVoxelBoundingBox();
+    j["active_index_bbox"] = {{"min", {ab.min().x(), ab.min().y(), ab.min().z()}},
+                              {"max", {ab.max().x(), ab.max().y(), ab.max().z()}}};
+    j["active_voxels"] = m.activeVoxelCount();
+    const std::uint64_t voxels = std::uint64_t(d.x()) * d.y() * d.z();
+    j["active_fraction"] = voxels ? double(m.activeVoxelCount()) / double(voxels) : 0.0;
+    j["memory_bytes"] = m.memoryBytes();
+    j["dense_float_bytes"] = voxels * 4u;
+    const auto range = m.valueRange();
+    j["value_range"] = json::array({range.first, range.second});
+    j["units"] = m.units();
+    j["source"] = m.sourceFile();
+    const openvdb::Mat4d reg = m.registration();
+    if (!reg.eq(openvdb::Mat4d::identity())) {
+        json rr = json::array();
+        for (int r = 0; r < 4; ++r) rr.push_back(json::array({reg(r, 0), reg(r, 1), reg(r, 2), reg(r, 3)}));
+        j["registration"] = rr;
+    }
+    j["save_float_as_half"] = m.grid()->saveFloatAsHalf();
+    return j;
+}
+
+std::string fmt(const char* f, double v)
+{
+    char buf[64];
+    std::snprintf(buf, sizeof buf, f, v);
+    return buf;
+}
+
+std::string fmtVec(const json& v, const char* f = "%.4g")
+{
+    std::string s;
+    for (size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + fmt(f, v[i].get<double>());
+    return s;
+}
+
+void printText(const json& info)
+{
+    std::cout << "study " << info["file"].get<std::string>() << ": " << info["modalities"].size()
+              << " modalities, " << tool::formatBytes(info["memory_bytes"]) << " in memory (dense float: "
+              << tool::formatBytes(info["dense_float_bytes"]) << ")\n";
+    std::cout << "  world bbox (LPS mm): [" << fmtVec(info["world_bbox"]["min"], "%.1f") << "] .. ["
+              << fmtVec(info["world_bbox"]["max"], "%.1f") << "]\n";
+    for (const auto& m : info["modalities"]) {
+        std::cout << "\n" << m["name"].get<std::string>() << " (" << m["kind"].get<std::string>() << ", "
+                  << m["grid_type"].get<std::string>() << ")\n";
+        const auto& d = m["index_dims"];
+        std::cout << "  index dims     " << d[0] << " x " << d[1] << " x " << d[2] << "\n";
+        std::cout << "  voxel size     " << fmtVec(m["voxel_size"]) << " mm\n";
+        std::cout << "  index->world   ";
+        for (int r = 0; r < 3; ++r) {
+            std::cout << (r ? "                 " : "") << "[" << fmtVec(m["index_to_world"][r], "%9.4f") << "]\n";
+        }
+        std::cout << "  world bbox     [" << fmtVec(m["world_bbox"]["min"], "%.1f") << "] .. ["
+                  << fmtVec(m["world_bbox"]["max"], "%.1f") << "] mm (voxel centres)\n";
+        std::cout << "  active voxels  " << m["active_voxels"].get<std::uint64_t>() << " ("
+                  << fmt("%.1f", 100.0 * m["active_fraction"].get<double>()) << "% of the grid)\n";
+        std::cout << "  memory         " << tool::formatBytes(m["memory_bytes"]) << " (dense float "
+                  << tool::formatBytes(m["dense_float_bytes"]) << ")\n";
+        std::cout << "  value range    " << fmtVec(m["value_range"]) 
+                  << (m["units"].get<std::string>().empty() ? "" : " " + m["units"].get<std::string>()) << "\n";
+        if (!m["source"].get<std::string>().empty()) std::cout << "  source         " << m["source"].get<std::string>() << "\n";
+        if (m.contains("registration")) {
+            std::cout << "  registration   ";
+            for (int r = 0; r < 3; ++r) {
+                std::cout << (r ? "                 " : "") << "[" << fmtVec(m["registration"][r], "%9.4f") << "]\n";
+            }
+        }
+        if (m["save_float_as_half"].get<bool>()) std::cout << "  stored as      half float\n";
+    }
+    if (info.contains("overlaps") && !info["overlaps"].empty()) {
+        std::cout << "\noverlaps in world space (bbox intersection; share of A's active voxels inside B's "
+                     "field of view / on B's active voxels):\n";
+        for (const auto& o : info["overlaps"]) {
+            std::cout << "  " << o["a"].get<std::string>() << " & " << o["b"].get<std::string>() << ": "
+                      << fmt("%.0f", o["bbox_volume_mm3"].get<double>() / 1000.0) << " cm^3 ("
+                      << fmt("%.0f", 100 * o["bbox_fraction_a"].get<double>()) << "% of "
+                      << o["a"].get<std::string>() << "'s box, "
+                      << fmt("%.0f", 100 * o["bbox_fraction_b"].get<double>()) << "% of "
+                      << o["b"].get<std::string>() << "'s); active "
+                      << o["a"].get<std::string>() << " in " << o["b"].get<std::string>() << ": "
+                      << fmt("%.1f", 100 * o["active_a_in_field_b"].get<double>()) << "% / "
+                      << fmt("%.1f", 100 * o["active_a_on_active_b"].get<double>()) << "%, "
+                      << o["b"].get<std::string>() << " in " << o["a"].get<std::string>() << ": "
+                      << fmt("%.1f", 100 * o["active_b_in_field_a"].get<double>()) << "% / "
+                      << fmt("%.1f", 100 * o["active_b_on_active_a"].get<double>()) << "%"
+                      << (o["bbox_volume_mm3"].get<double>() > 0 ? "" : "  (disjoint)") << "\n";
+        }
+    }
+}
+
+int run(int argc, char** argv)
+{
+    Settings st;
+    CLI::App app("sparse_info " SPARSE_VERSION_STRING ": describe a sparse study", "sparse_info");
+    app.add_option("study", st.study, "study file (.vdb)")->required();
+    app.add_option("-m,--modality", st.modalities, "describe only these modalities (repeatable)");
+    app.add_flag("--json", st.json, "print JSON on stdout instead of text");
+    app.add_flag("--no-overlap", st.noOverlap, "skip the overlap analysis");
+    app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
+    app.set_version_flag("--version", SPARSE_VERSION_STRING);
+    if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
+    auto threadLimit = tool::limitThreads(st.threads);
+
+    const Study study = Study::load(st.study);
+    std::vector<const Modality*> chosen;
+    if (st.modalities.empty()) {
+        for (const auto& m : study.modalities()) chosen.push_back(&m);
+    } else {
+        for (const auto& n : st.modalities) chosen.push_back(&study.at(n));
+    }
+
+    json info;
+    info["file"] = st.study;
+    info["modalities"] = json::array();
+    std::uint64_t dense = 0;
+    openvdb::BBoxd box;
+    for (const Modality* m : chosen) {
+        json j = describe(*m);
+        dense += j["dense_float_bytes"].get<std::uint64_t>();
+        info["modalities"].push_back(j);
+        box.expand(m->worldBBox().min());
+        box.expand(m->worldBBox().max());
+    }
+    info["memory_bytes"] = study.memoryBytes();
+    info["dense_float_bytes"] = dense;
+    info["world_bbox"] = {{"min", vec3(box.min())}, {"max", vec3(box.max())}};
+    info["overlaps"] = json::array();
+    if (!st.noOverlap) {
+        for (size_t i = 0; i < chosen.size(); ++i) {
+            for (size_t k = i + 1; k < chosen.size(); ++k) {
+                const Overlap o = computeOverlap(*chosen[i], *chosen[k]);
+                info["overlaps"].push_back({{"a", chosen[i]->name()}, {"b", chosen[k]->name()},
+                    {"bbox_volume_mm3", o.bboxVolume}, {"bbox_fraction_a", o.bboxFractionA},
+                    {"bbox_fraction_b", o.bboxFractionB}, {"active_a_in_field_b", o.activeInFieldA},
+                    {"active_a_on_active_b", o.activeOnActiveA}, {"active_b_in_field_a", o.activeInFieldB},
+                    {"active_b_on_active_a", o.activeOnActiveB}});
+            }
+        }
+    }
+    if (st.json) std::cout << info.dump(2) << "\n";
+    else printText(info);
+    return tool::kOk;
+}
+
+} // namespace
+
+int main(int argc, char** argv)
+{
+    return tool::runTool("sparse_info", [&] { return run(argc, argv); });
+}
