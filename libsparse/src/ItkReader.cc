@@ -66,6 +66,8 @@ void copyImage(const ImageT& image, int components, detail::DenseScan& scan)
 
 detail::DenseScan readDicomSeries(const std::string& dir, const std::string& seriesUid)
 {
+    // ITK prints warnings (e.g. "No Series were found") on stderr; a library must not.
+    itk::Object::GlobalWarningDisplayOff();
     auto names = itk::GDCMSeriesFileNames::New();
     names->SetUseSeriesDetails(true);
     names->SetDirectory(dir);

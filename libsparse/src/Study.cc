@@ -197,25 +197,30 @@ std::pair<double, double> activeFractions(const GridA& a, const GridB& b,
     if (count == 0) return {0.0, 0.0};
     const openvdb::Index64 stride = std::max<openvdb::Index64>(1, count / maxSamples);
     auto acc = b.getConstAccessor();
-    // Each voxel sample counts once; an active tile is sampled at its centre and weighted
-    // by the number of voxels it covers.
+    // Each voxel sample counts once. An active tile is sampled on a lattice of at most 8^3
+    // points (every voxel of a leaf-sized tile), each weighted by the voxels it stands for.
     double seen = 0, inField = 0, onActive = 0;
-    openvdb::Index64 i = 0;
-    for (auto it = a.cbeginValueOn(); it; ++it) {
-        double weight = 1.0;
-        openvdb::Vec3d ijkA = it.getCoord().asVec3d();
-        if (it.isTileValue()) {
-            const openvdb::CoordBBox tile = it.getBoundingBox();
-            weight = double(tile.volume());
-            ijkA = 0.5 * (tile.min().asVec3d() + tile.max().asVec3d());
-        } else if ((i++ % stride) != 0) {
-            continue;
-        }
+    auto sample = [&](const openvdb::Vec3d& ijkA, double weight) {
         seen += weight;
         const openvdb::Vec3d w = a.transform().indexToWorld(ijkA);
         const openvdb::Coord ijk = b.transform().worldToIndexNodeCentered(w);
         if (bField.isInside(ijk)) inField += weight;
         if (acc.isValueOn(ijk)) onActive += weight;
+    };
+    openvdb::Index64 i = 0;
+    for (auto it = a.cbeginValueOn(); it; ++it) {
+        if (it.isVoxelValue()) {
+            if ((i++ % stride) == 0) sample(it.getCoord().asVec3d(), double(stride));
+            continue;
+        }
+        const openvdb::CoordBBox tile = it.getBoundingBox();
+        const int dim = tile.dim().x();
+        const int step = std::max(1, dim / 8);
+        const double weight = double(step) * step * step;
+        for (int x = 0; x < dim; x += step)
+            for (int y = 0; y < dim; y += step)
+                for (int z = 0; z < dim; z += step)
+                    sample((tile.min() + openvdb::Coord(x, y, z)).asVec3d(), weight);
     }
     return {inField / seen, onActive / seen};
 }

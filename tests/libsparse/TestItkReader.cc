@@ -1,0 +1,196 @@
+// Readers through ITK: files written here by ITK itself are read back and compared.
+#include "TestUtil.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/io/ScanReader.h>
+
+#include <itkGDCMImageIO.h>
+#include <itkImage.h>
+#include <itkImageFileWriter.h>
+#include <itkMetaImageIO.h>
+#include <itkNiftiImageIO.h>
+#include <itkNrrdImageIO.h>
+
+#include <fstream>
+
+using namespace sparse;
+using namespace sparse::io;
+namespace fs = std::filesystem;
+
+namespace {
+
+using ImageT = itk::Image<short, 3>;
+
+float valueAt(int i, int j, int k) { return ((i + 2 * j + 3 * k) % 5 == 0) ? 0.0f : float(i - 2 * j + 7 * k); }
+
+/// A 9x6x4 image, 0.5x0.8x2 mm, rotated 30 degrees about z, origin (10, -20, 30) (LPS).
+ImageT::Pointer makeImage()
+{
+    auto image = ImageT::New();
+    ImageT::SizeType size = {{9, 6, 4}};
+    image->SetRegions(ImageT::RegionType(size));
+    image->Allocate();
+    ImageT::SpacingType spacing;
+    spacing[0] = 0.5; spacing[1] = 0.8; spacing[2] = 2.0;
+    image->SetSpacing(spacing);
+    ImageT::PointType origin;
+    origin[0] = 10; origin[1] = -20; origin[2] = 30;
+    image->SetOrigin(origin);
+    ImageT::DirectionType dir;
+    dir.SetIdentity();
+    const double c = std::cos(M_PI / 6), s = std::sin(M_PI / 6);
+    dir[0][0] = c; dir[0][1] = -s; dir[1][0] = s; dir[1][1] = c;
+    image->SetDirection(dir);
+    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
+        image->SetPixel({{i, j, k}}, short(valueAt(i, j, k)));
+    }
+    return image;
+}
+
+/// The ITK image IO for a file name (the library registers no IO factories).
+itk::ImageIOBase::Pointer ioFor(const std::string& path)
+{
+    auto endsWith = [&](const std::string& e) {
+        return path.size() >= e.size() && path.compare(path.size() - e.size(), e.size(), e) == 0;
+    };
+    if (endsWith(".nrrd")) return itk::NrrdImageIO::New().GetPointer();
+    if (endsWith(".mha")) return itk::MetaImageIO::New().GetPointer();
+    if (endsWith(".dcm")) return itk::GDCMImageIO::New().GetPointer();
+    return itk::NiftiImageIO::New().GetPointer();
+}
+
+template<typename ImagePtr>
+void write(const ImagePtr& image, const std::string& path)
+{
+    auto writer = itk::ImageFileWriter<typename ImagePtr::ObjectType>::New();
+    writer->SetInput(image);
+    writer->SetFileName(path);
+    writer->SetImageIO(ioFor(path));
+    writer->Update();
+}
+
+void expectMatchesImage(const Modality& m, const ImageT::Pointer& image, double tol = 1e-5)
+{
+    auto grid = m.gridAs<openvdb::FloatGrid>();
+    ASSERT_TRUE(grid);
+    EXPECT_EQ(m.indexDims(), openvdb::Coord(9, 6, 4));
+    auto acc = grid->getConstAccessor();
+    int mismatches = 0;
+    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
+        if (acc.getValue(openvdb::Coord(i, j, k)) != valueAt(i, j, k)) ++mismatches;
+        ImageT::PointType p;
+        image->TransformIndexToPhysicalPoint({{i, j, k}}, p);
+        const openvdb::Vec3d w = grid->transform().indexToWorld(openvdb::Vec3d(i, j, k));
+        for (int a = 0; a < 3; ++a) EXPECT_NEAR(w[a], p[a], tol);
+    }
+    EXPECT_EQ(mismatches, 0);
+}
+
+} // namespace
+
+class ItkFormats : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(ItkFormats, ReadsBackWhatItkWrote)
+{
+    test::TempDir dir;
+    auto image = makeImage();
+    const std::string path = dir.file("scan" + GetParam());
+    write(image, path);
+    ConversionOptions o;
+    o.kind = ModalityKind::CT;
+    const Modality m = readScan(path, o);
+    EXPECT_EQ(m.name(), "scan");
+    EXPECT_EQ(m.kind(), ModalityKind::CT);
+    expectMatchesImage(m, image);
+}
+
+INSTANTIATE_TEST_SUITE_P(Formats, ItkFormats, ::testing::Values(".nrrd", ".mha", ".nii.gz", ".nii"),
+    [](const auto& info) { std::string s = info.param.substr(1); for (char& c : s) if (c == '.') c = '_'; return s; });
+
+TEST(ItkReader, DicomDirectory)
+{
+    // ITK 5.2's GDCM writer takes unsigned pixels here; shift the pattern to be positive.
+    using UImageT = itk::Image<unsigned short, 3>;
+    auto signedImage = makeImage();
+    auto image = UImageT::New();
+    image->SetRegions(signedImage->GetLargestPossibleRegion());
+    image->SetSpacing(signedImage->GetSpacing());
+    image->SetOrigin(signedImage->GetOrigin());
+    image->SetDirection(signedImage->GetDirection());
+    image->Allocate();
+    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
+        image->SetPixel({{i, j, k}}, static_cast<unsigned short>(valueAt(i, j, k) + 100.0f));
+    }
+    test::TempDir dir;
+    fs::create_directories(dir.path() / "series");
+    write(image, dir.file("series/vol.dcm"));
+    ConversionOptions o;
+    o.background = 100.0;
+    const Modality m = readScan(dir.file("series"), o);
+    EXPECT_EQ(m.name(), "series");
+    auto grid = m.gridAs<openvdb::FloatGrid>();
+    ASSERT_TRUE(grid);
+    EXPECT_EQ(m.indexDims(), openvdb::Coord(9, 6, 4));
+    auto acc = grid->getConstAccessor();
+    int mismatches = 0;
+    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
+        if (acc.getValue(openvdb::Coord(i, j, k)) != valueAt(i, j, k) + 100.0f) ++mismatches;
+        UImageT::PointType p;
+        image->TransformIndexToPhysicalPoint({{i, j, k}}, p);
+        const openvdb::Vec3d w = grid->transform().indexToWorld(openvdb::Vec3d(i, j, k));
+        for (int a = 0; a < 3; ++a) EXPECT_NEAR(w[a], p[a], 1e-3);
+    }
+    EXPECT_EQ(mismatches, 0);
+}
+
+TEST(ItkReader, DicomDirectoryWithoutSeries)
+{
+    test::TempDir dir;
+    std::ofstream(dir.file("notes.txt")) << "no images here\n";
+    try {
+        readScan(dir.path().string(), ConversionOptions{});
+        FAIL();
+    } catch (const FormatError& e) {
+        EXPECT_NE(std::string(e.what()).find("no DICOM series"), std::string::npos) << e.what();
+    }
+}
+
+TEST(ItkReader, CorruptAndUnsupportedFiles)
+{
+    test::TempDir dir;
+    auto image = makeImage();
+    const std::string good = dir.file("good.nii.gz");
+    write(image, good);
+    // Truncate the gzip stream in the middle of the voxel data.
+    const std::string corrupt = dir.file("corrupt.nii.gz");
+    {
+        std::ifstream in(good, std::ios::binary);
+        std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        std::ofstream(corrupt, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+    }
+    EXPECT_THROW(readScan(corrupt, ConversionOptions{}), FormatError);
+    const std::string text = dir.file("text.nii");
+    std::ofstream(text) << "hello";
+    EXPECT_THROW(readScan(text, ConversionOptions{}), FormatError);
+    EXPECT_THROW(readScan(dir.file("missing.nii.gz"), ConversionOptions{}), IoError);
+
+    // A 4-D series is refused rather than silently cut to its first volume.
+    using Image4 = itk::Image<short, 4>;
+    auto four = Image4::New();
+    four->SetRegions(Image4::RegionType(Image4::SizeType{{3, 3, 3, 2}}));
+    four->Allocate(true);
+    write(four, dir.file("four.nii.gz"));
+    try {
+        readScan(dir.file("four.nii.gz"), ConversionOptions{});
+        FAIL();
+    } catch (const FormatError& e) {
+        EXPECT_NE(std::string(e.what()).find("3x3x3x2"), std::string::npos) << e.what();
+    }
+}
+
+TEST(ItkReader, DefaultNames)
+{
+    EXPECT_EQ(defaultModalityName("/a/b/ch2.nii.gz"), "ch2");
+    EXPECT_EQ(defaultModalityName("x.mha"), "x");
+    EXPECT_EQ(defaultModalityName("/data/dicom/"), "dicom");
+}

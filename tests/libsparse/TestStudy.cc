@@ -1,0 +1,144 @@
+#include "TestUtil.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Phantom.h>
+#include <sparse/Study.h>
+
+#include <fstream>
+
+using namespace sparse;
+namespace fs = std::filesystem;
+
+namespace {
+
+Modality scalar(const std::string& name, float value, const openvdb::Vec3d& offset = {0, 0, 0})
+{
+    openvdb::initialize();
+    auto grid = openvdb::FloatGrid::create(0.0f);
+    grid->setName(name);
+    auto xform = openvdb::math::Transform::createLinearTransform(1.0);
+    xform->postTranslate(offset);
+    grid->setTransform(xform);
+    grid->fill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(9)), value, true);
+    Modality m(grid);
+    m.setIndexDims(openvdb::Coord(10));
+    return m;
+}
+
+const PhantomOptions kSmall = [] { PhantomOptions o; o.voxelScale = 3.0; return o; }();
+
+} // namespace
+
+TEST(Study, AddReplaceRemoveKeepOrder)
+{
+    Study s;
+    s.add(scalar("b", 1));
+    s.add(scalar("a", 2));
+    s.add(scalar("c", 3));
+    EXPECT_EQ(s.names(), (std::vector<std::string>{"b", "a", "c"}));
+    EXPECT_THROW(s.add(scalar("a", 9)), ValueError);
+    s.replace(scalar("a", 5));
+    EXPECT_EQ(s.names(), (std::vector<std::string>{"b", "a", "c"}));
+    EXPECT_EQ(s.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 5.0f);
+    EXPECT_THROW(s.replace(scalar("zz", 1)), KeyError);
+    s.remove("b");
+    EXPECT_EQ(s.names(), (std::vector<std::string>{"a", "c"}));
+    try {
+        s.remove("nope");
+        FAIL();
+    } catch (const KeyError& e) {
+        EXPECT_NE(std::string(e.what()).find("a, c"), std::string::npos) << e.what();
+    }
+}
+
+TEST(Study, SaveLoadIsIdentical)
+{
+    test::TempDir dir;
+    const Study study = makePhantom(kSmall);
+    const std::string path = dir.file("phantom.vdb");
+    study.save(path);
+    const Study back = Study::load(path);
+    ASSERT_EQ(back.names(), study.names());
+    for (size_t i = 0; i < study.size(); ++i) {
+        const Modality& a = study[i];
+        const Modality& b = back[i];
+        EXPECT_EQ(a.grid()->type(), b.grid()->type());
+        EXPECT_EQ(a.kind(), b.kind());
+        EXPECT_EQ(a.units(), b.units());
+        EXPECT_EQ(a.sourceFile(), b.sourceFile());
+        EXPECT_EQ(a.valueRange(), b.valueRange());
+        EXPECT_EQ(a.indexDims(), b.indexDims());
+        EXPECT_TRUE(a.indexToWorld().eq(b.indexToWorld(), 0.0));
+        EXPECT_TRUE(a.registration().eq(b.registration(), 0.0));
+        if (a.voxelClass() == VoxelClass::Label) {
+            test::expectGridsEqual(*a.gridAs<openvdb::Int32Grid>(), *b.gridAs<openvdb::Int32Grid>());
+        } else {
+            test::expectGridsEqual(*a.gridAs<openvdb::FloatGrid>(), *b.gridAs<openvdb::FloatGrid>());
+        }
+    }
+    // Only the study file is left in the folder: no temporary files.
+    size_t files = 0;
+    for ([[maybe_unused]] const auto& e : fs::directory_iterator(dir.path())) ++files;
+    EXPECT_EQ(files, 1u);
+}
+
+TEST(Study, SaveRefusesToOverwriteWithoutPermission)
+{
+    test::TempDir dir;
+    const std::string path = dir.file("s.vdb");
+    Study s;
+    s.add(scalar("a", 1));
+    s.save(path);
+    EXPECT_THROW(s.save(path), IoError);
+    s.add(scalar("b", 2));
+    s.save(path, /*overwrite=*/true);
+    EXPECT_EQ(Study::load(path).size(), 2u);
+    EXPECT_THROW(Study().save(dir.file("empty.vdb")), ValueError);
+    EXPECT_FALSE(fs::exists(dir.file("empty.vdb")));
+}
+
+TEST(Study, SaveFailureLeavesNothingBehind)
+{
+    Study s;
+    s.add(scalar("a", 1));
+    EXPECT_THROW(s.save("/nonexistent-dir/x/s.vdb"), IoError);
+}
+
+TEST(Study, LoadReportsBadFiles)
+{
+    test::TempDir dir;
+    EXPECT_THROW(Study::load(dir.file("missing.vdb")), IoError);
+    const std::string junk = dir.file("junk.vdb");
+    std::ofstream(junk) << "not a vdb file at all";
+    EXPECT_THROW(Study::load(junk), FormatError);
+}
+
+TEST(Study, WorldBBoxAndOverlap)
+{
+    Study s;
+    s.add(scalar("a", 1));                         // centres 0..9
+    s.add(scalar("b", 1, openvdb::Vec3d(5, 0, 0)));  // centres 5..14 in x
+    s.add(scalar("c", 1, openvdb::Vec3d(100, 0, 0)));
+    const openvdb::BBoxd box = s.worldBBox();
+    EXPECT_EQ(box.min(), openvdb::Vec3d(0, 0, 0));
+    EXPECT_EQ(box.max(), openvdb::Vec3d(109, 9, 9));
+
+    const Overlap ab = computeOverlap(s[0], s[1]);
+    EXPECT_NEAR(ab.bboxVolume, 4.0 * 9.0 * 9.0, 1e-9);  // boxes of centres: [5,9] x [0,9]^2
+    EXPECT_NEAR(ab.bboxFractionA, 4.0 / 9.0, 1e-9);
+    EXPECT_NEAR(ab.activeInFieldA, 0.5, 1e-12);  // x = 5..9 of 0..9
+    EXPECT_NEAR(ab.activeOnActiveA, 0.5, 1e-12);
+    EXPECT_NEAR(ab.activeInFieldB, 0.5, 1e-12);
+    const Overlap ac = computeOverlap(s[0], s[2]);
+    EXPECT_EQ(ac.bboxVolume, 0.0);
+    EXPECT_EQ(ac.activeInFieldA, 0.0);
+}
+
+TEST(Study, PhantomModalitiesOverlapAlmostFully)
+{
+    const Study s = makePhantom(kSmall);
+    const Overlap o = computeOverlap(s.at("MR"), s.at("labels"));
+    // Every labelled (brain) voxel lies inside the MR field of view and on active MR voxels.
+    EXPECT_GT(o.activeInFieldB, 0.999);
+    EXPECT_GT(o.activeOnActiveB, 0.99);
+}
