@@ -215,7 +215,8 @@ int run(int argc, char** argv)
     if (st.phantom) {
         PhantomOptions po;
         po.voxelScale = st.phantomScale;
-        for (const auto& m : makePhantom(po).modalities()) study.add(m);
+        const Study phantom = makePhantom(po);
+        for (const auto& m : phantom.modalities()) study.add(m);
         if (st.verbose) std::cerr << "phantom: " << timer.lap() << " s\n";
     }
     for (const auto& s : inputs) {

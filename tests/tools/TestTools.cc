@@ -1,0 +1,222 @@
+// Command-line cases: sparse_convert and sparse_info run as a user would run them.
+#include "TestUtil.h"
+
+#include <sparse/Study.h>
+
+#include <nlohmann/json.hpp>
+
+#include <fstream>
+#include <sstream>
+
+using namespace sparse;
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+struct Result
+{
+    int rc = -1;
+    std::string out, err;
+    /// Number of non-empty lines on stderr.
+    int errLines() const
+    {
+        std::istringstream s(err);
+        int n = 0;
+        for (std::string line; std::getline(s, line);) n += !line.empty();
+        return n;
+    }
+};
+
+std::string slurp(const std::string& path)
+{
+    std::ifstream in(path);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+Result run(const test::TempDir& dir, const std::string& exe, const std::string& args)
+{
+    const std::string out = dir.file(".stdout"), err = dir.file(".stderr");
+    const std::string cmd = exe + " " + args + " >" + out + " 2>" + err + " </dev/null";
+    const int status = std::system(cmd.c_str());
+    Result r;
+    r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = slurp(out);
+    r.err = slurp(err);
+    fs::remove(out);
+    fs::remove(err);
+    return r;
+}
+
+Result convert(const test::TempDir& dir, const std::string& args) { return run(dir, SPARSE_CONVERT_EXE, args); }
+Result info(const test::TempDir& dir, const std::string& args) { return run(dir, SPARSE_INFO_EXE, args); }
+
+std::vector<std::string> listDir(const test::TempDir& dir)
+{
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir.path())) names.push_back(e.path().filename().string());
+    std::sort(names.begin(), names.end());
+    return names;
+}
+
+void writeBytes(const std::string& path, size_t n)
+{
+    std::ofstream f(path, std::ios::binary);
+    for (size_t i = 0; i < n; ++i) f.put(char(i % 7 == 0 ? 0 : 1 + i % 200));
+}
+
+/// Expect a failed run: exit code @a rc, one line on stderr containing every needle, and no
+/// file added to the folder.
+void expectFailure(const test::TempDir& dir, const std::string& args, int rc,
+                   std::initializer_list<std::string> needles)
+{
+    const std::vector<std::string> before = listDir(dir);
+    const Result r = convert(dir, args);
+    EXPECT_EQ(r.rc, rc) << args << "\n" << r.err;
+    EXPECT_EQ(r.errLines(), 1) << args << "\n" << r.err;
+    for (const auto& n : needles) EXPECT_NE(r.err.find(n), std::string::npos) << "'" << n << "' not in: " << r.err;
+    EXPECT_EQ(listDir(dir), before) << "a failed run left files behind: " << args;
+}
+
+} // namespace
+
+TEST(SparseConvert, BadInputGivesOneClearErrorAndNoOutput)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    writeBytes(d + "vol.raw", 8 * 8 * 8 * 2);
+    const std::string out = " -o " + d + "out.vdb";
+
+    expectFailure(dir, out + " -i " + d + "missing.nii.gz", 1, {"missing.nii.gz", "no such file"});
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8 9 --raw-type u16", 1,
+                  {"vol.raw", "truncated", "1152 bytes", "1024"});
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8 4 --raw-type u16", 1,
+                  {"vol.raw", "do not match the file size"});
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8 8 --raw-type f16", 1,
+                  {"unsupported voxel type 'f16'", "u8"});
+    {
+        std::ofstream f(d + "corrupt.nii.gz", std::ios::binary);
+        const unsigned char gz[] = {0x1f, 0x8b, 0x08, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0x01, 0x02};
+        f.write(reinterpret_cast<const char*>(gz), sizeof gz);
+    }
+    expectFailure(dir, out + " -i " + d + "corrupt.nii.gz", 1, {"corrupt.nii.gz"});
+    fs::create_directories(d + "emptydicom");
+    expectFailure(dir, out + " -i " + d + "emptydicom", 1, {"emptydicom", "no DICOM series"});
+    std::ofstream(d + "singular.txt") << "1 0 0 0\n0 1 0 0\n0 0 0 0\n0 0 0 1\n";
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8 8 --raw-type u16 --registration " + d + "singular.txt",
+                  1, {"singular.txt", "singular matrix"});
+    expectFailure(dir, " -o " + d + "vol.raw -i " + d + "vol.raw --raw-dims 8 8 8 --raw-type u16", 2,
+                  {"is also an input", "vol.raw"});
+    expectFailure(dir, out + " --bogus", 2, {"--bogus"});
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8", 2, {"vol.raw", "--raw-dims"});
+    expectFailure(dir, out, 2, {"nothing to convert"});
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8 8 --raw-type u16 --kind xray", 1,
+                  {"unknown modality kind 'xray'"});
+    // The input itself was never touched.
+    EXPECT_EQ(fs::file_size(d + "vol.raw"), 8u * 8 * 8 * 2);
+}
+
+TEST(SparseConvert, ExistingOutputNeedsForce)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    writeBytes(d + "a.raw", 16 * 16 * 16);
+    const std::string args = " -q -o " + d + "s.vdb -i " + d + "a.raw --raw-dims 16 16 16 --name A";
+    ASSERT_EQ(convert(dir, args).rc, 0);
+    const auto size = fs::file_size(d + "s.vdb");
+    expectFailure(dir, args, 1, {"s.vdb", "output exists", "--force"});
+    EXPECT_EQ(fs::file_size(d + "s.vdb"), size);
+    const Result forced = convert(dir, " --force" + args + " --half");
+    EXPECT_EQ(forced.rc, 0) << forced.err;
+    EXPECT_EQ(Study::load(d + "s.vdb").size(), 1u);
+    // No temporary files left beside the output.
+    EXPECT_EQ(listDir(dir), (std::vector<std::string>{"a.raw", "s.vdb"}));
+}
+
+TEST(SparseConvert, AddReplaceRemoveOnAnExistingStudy)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    writeBytes(d + "a.raw", 16 * 16 * 16);
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 4 -o " + d + "p.vdb").rc, 0);
+    const Result add = convert(dir, "-q --add-to " + d + "p.vdb -o " + d + "q.vdb -i " + d
+        + "a.raw --raw-dims 16 16 16 --name extra --kind SPECT --raw-spacing 4 4 4 --raw-origin -30 -30 -30");
+    ASSERT_EQ(add.rc, 0) << add.err;
+    EXPECT_EQ(Study::load(d + "q.vdb").names(), (std::vector<std::string>{"CT", "MR", "PET", "labels", "extra"}));
+    // Adding a name that exists is an error; --replace replaces it in place.
+    const std::string again = "-q --add-to " + d + "q.vdb -o " + d + "r.vdb -i " + d
+        + "a.raw --raw-dims 16 16 16 --name MR --kind MR";
+    const Result dup = convert(dir, again);
+    EXPECT_EQ(dup.rc, 1);
+    EXPECT_NE(dup.err.find("already has a modality named 'MR'"), std::string::npos) << dup.err;
+    ASSERT_EQ(convert(dir, again + " --replace").rc, 0);
+    const Study r = Study::load(d + "r.vdb");
+    EXPECT_EQ(r.names(), (std::vector<std::string>{"CT", "MR", "PET", "labels", "extra"}));
+    EXPECT_EQ(r.at("MR").indexDims(), openvdb::Coord(16));
+    ASSERT_EQ(convert(dir, "-q --add-to " + d + "r.vdb -o " + d + "s.vdb --remove CT --remove extra").rc, 0);
+    EXPECT_EQ(Study::load(d + "s.vdb").names(), (std::vector<std::string>{"MR", "PET", "labels"}));
+    // The study added to is an input: it cannot be the output.
+    expectFailure(dir, "--force --add-to " + d + "s.vdb -o " + d + "s.vdb --remove MR", 2, {"is also an input"});
+}
+
+TEST(SparseInfo, ReportsModalitiesAndOverlaps)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom -o " + d + "p.vdb").rc, 0);
+    const Result r = info(dir, "--json " + d + "p.vdb");
+    ASSERT_EQ(r.rc, 0) << r.err;
+    const json j = json::parse(r.out);
+    ASSERT_EQ(j["modalities"].size(), 4u);
+    const json& ct = j["modalities"][0];
+    EXPECT_EQ(ct["name"], "CT");
+    EXPECT_EQ(ct["kind"], "CT");
+    EXPECT_EQ(ct["grid_type"], "Tree_float_5_4_3");
+    EXPECT_NEAR(ct["voxel_size"][0].get<double>(), 1.25, 1e-9);
+    EXPECT_LT(ct["memory_bytes"].get<double>(), ct["dense_float_bytes"].get<double>());
+    EXPECT_EQ(j["modalities"][3]["grid_type"], "Tree_int32_5_4_3");
+    EXPECT_EQ(j["overlaps"].size(), 6u);
+    // Every field of view covers the whole head, so all active voxels lie in every other field.
+    for (const auto& o : j["overlaps"]) {
+        EXPECT_GT(o["bbox_volume_mm3"].get<double>(), 0.0) << o.dump();
+        EXPECT_GT(o["active_a_in_field_b"].get<double>(), 0.99) << o.dump();
+        EXPECT_GT(o["active_b_in_field_a"].get<double>(), 0.99) << o.dump();
+    }
+    const Result text = info(dir, d + "p.vdb");
+    EXPECT_EQ(text.rc, 0);
+    EXPECT_NE(text.out.find("index->world"), std::string::npos);
+    EXPECT_NE(text.out.find("overlaps in world space"), std::string::npos);
+
+    const Result missing = info(dir, d + "none.vdb");
+    EXPECT_EQ(missing.rc, 1);
+    EXPECT_EQ(missing.errLines(), 1);
+    EXPECT_NE(missing.err.find("none.vdb"), std::string::npos);
+    const Result unknown = info(dir, "-m nope " + d + "p.vdb");
+    EXPECT_EQ(unknown.rc, 1);
+    EXPECT_NE(unknown.err.find("no modality named 'nope'"), std::string::npos) << unknown.err;
+    EXPECT_EQ(info(dir, "").rc, 2);
+}
+
+TEST(SparseConvert, RealStudyWithRegistration)
+{
+    const std::string data = test::sharedDataDir();
+    const std::string dirp = data + "/mridir_porcine_ct_mr";
+    std::error_code ec;
+    if (data.empty() || !fs::exists(dirp + "/ct_ds2.nii.gz", ec)) {
+        GTEST_SKIP() << "skipped: ../shared/data/mridir_porcine_ct_mr is absent";
+    }
+    test::TempDir dir;
+    const std::string out = dir.file("pig.vdb");
+    const Result r = convert(dir, "-o " + out + " -i " + dirp + "/ct_ds2.nii.gz --name CT --kind CT --units HU"
+        " --window -1024 3071 --background -1024 --tolerance 300 -i " + dirp + "/mr_T2.nii.gz --name T2 --kind MR"
+        " --tolerance 200 --registration " + dirp + "/T_mrworld_to_ctworld.txt --registration-frame ras");
+    ASSERT_EQ(r.rc, 0) << r.err;
+    const json j = json::parse(info(dir, "--json " + out).out);
+    ASSERT_EQ(j["modalities"].size(), 2u);
+    EXPECT_TRUE(j["modalities"][1].contains("registration"));
+    // Air (within 300 HU of -1024) and the out-of-field ring (-2048, clamped to -1024) are
+    // inactive: exactly the 5790459 voxels above -724 HU stay active (count from nibabel).
+    EXPECT_EQ(j["modalities"][0]["active_voxels"].get<std::uint64_t>(), 5790459u);
+    // Registered, most of the MR tissue lies on CT tissue.
+    EXPECT_GT(j["overlaps"][0]["active_b_on_active_a"].get<double>(), 0.8) << j["overlaps"].dump();
+}
