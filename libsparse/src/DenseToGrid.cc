@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <limits>
 #include <sstream>
+#include <type_traits>
 
 namespace sparse::io {
 
@@ -85,17 +86,43 @@ std::string voxelName(const openvdb::Coord& dims, size_t index)
     return os.str();
 }
 
+/// Voxels within @a tolerance of @a background (per channel for vectors) are set to exactly
+/// the background, so that copyFromDense can run with a zero tolerance.
+///
+/// copyFromDense's own tolerance is not a background test: it also collapses any leaf-sized
+/// block whose values lie within the tolerance of each other into one tile, which flattened
+/// 8^3 blocks of soft tissue in the porcine CT at 300 HU. A zero tolerance keeps data exact.
+template<typename ValueT>
+void snapToBackground(ValueT* data, size_t n, const ValueT& background, double tolerance)
+{
+    if (tolerance <= 0.0) return;
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            bool near;
+            if constexpr (std::is_same_v<ValueT, openvdb::Vec3s>) {
+                near = std::abs(data[i][0] - background[0]) <= tolerance
+                    && std::abs(data[i][1] - background[1]) <= tolerance
+                    && std::abs(data[i][2] - background[2]) <= tolerance;
+            } else {
+                near = std::abs(double(data[i]) - double(background)) <= tolerance;
+            }
+            if (near) data[i] = background;
+        }
+    });
+}
+
 template<typename ValueT>
 typename openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>::Ptr
-denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background,
-            const ValueT& tolerance)
+denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background, double tolerance)
 {
     using GridT = openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>;
-    auto grid = GridT::create(background);
     const openvdb::CoordBBox bbox(openvdb::Coord(0), dims - openvdb::Coord(1));
-    // Our buffers are x fastest, which OpenVDB calls LayoutXYZ.
+    snapToBackground(data, size_t(bbox.volume()), background, tolerance);
+    auto grid = GridT::create(background);
+    // Our buffers are x fastest, which OpenVDB calls LayoutXYZ. Exactly uniform leaf-sized
+    // blocks still become tiles (lossless).
     openvdb::tools::Dense<ValueT, openvdb::tools::LayoutXYZ> dense(bbox, data);
-    openvdb::tools::copyFromDense(dense, *grid, tolerance);
+    openvdb::tools::copyFromDense(dense, *grid, openvdb::zeroVal<ValueT>());
     return grid;
 }
 
@@ -156,18 +183,16 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
         }
         scan.values = std::vector<float>();
         const auto bg = openvdb::Int32(std::lround(options.background));
-        const auto tol = openvdb::Int32(std::floor(options.tolerance));
-        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), bg, tol);
+        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), bg, options.tolerance);
     } else if (scan.components == 3) {
         static_assert(sizeof(openvdb::Vec3s) == 3 * sizeof(float), "Vec3s must be packed");
         auto* data = reinterpret_cast<openvdb::Vec3s*>(scan.values.data());
         const auto bg = openvdb::Vec3s(float(options.background));
-        const auto tol = openvdb::Vec3s(float(options.tolerance));
-        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, bg, tol);
+        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, bg, options.tolerance);
         scan.values = std::vector<float>();
     } else {
         grid = denseToGrid<float>(scan.dims, scan.values.data(), float(options.background),
-                                  float(options.tolerance));
+                                  options.tolerance);
         scan.values = std::vector<float>();
         grid->setSaveFloatAsHalf(options.half);
     }

@@ -146,6 +146,38 @@ TEST(RawReader, BackgroundToleranceAndWindow)
     EXPECT_EQ(hi, 50.0f);
 }
 
+TEST(RawReader, ToleranceOnlyDeactivatesVoxelsNearTheBackground)
+{
+    // Regression: values within the tolerance of each other, but far from the background,
+    // must keep their exact values (no leaf-sized block collapses into one tile).
+    test::TempDir dir;
+    const openvdb::Coord dims(16, 16, 16);
+    std::vector<float> values(size_t(dims.x()) * dims.y() * dims.z());
+    for (size_t i = 0; i < values.size(); ++i) {
+        values[i] = (i % 16 < 4) ? float(i % 3) : 100.0f + float(i % 7);  // 0..2 near bg, 100..106
+    }
+    const std::string path = dir.file("noise.raw");
+    std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(values.data()),
+                                                std::streamsize(values.size() * sizeof(float)));
+    RawLayout l;
+    l.dims = dims;
+    l.type = VoxelType::Float32;
+    ConversionOptions o;
+    o.tolerance = 50.0;
+    auto grid = readRaw(path, l, o).gridAs<openvdb::FloatGrid>();
+    auto acc = grid->getConstAccessor();
+    size_t wrong = 0, active = 0;
+    for (size_t i = 0; i < values.size(); ++i) {
+        const openvdb::Coord ijk(int(i % 16), int(i / 16 % 16), int(i / 256));
+        const bool near = values[i] < 50.0f;
+        if (acc.isValueOn(ijk) == near) ++wrong;
+        if (acc.getValue(ijk) != (near ? 0.0f : values[i])) ++wrong;
+        active += !near;
+    }
+    EXPECT_EQ(wrong, 0u);
+    EXPECT_EQ(grid->activeVoxelCount(), active);
+}
+
 TEST(RawReader, LabelsBecomeInt32Grids)
 {
     test::TempDir dir;

@@ -220,3 +220,25 @@ TEST(SparseConvert, RealStudyWithRegistration)
     // Registered, most of the MR tissue lies on CT tissue.
     EXPECT_GT(j["overlaps"][0]["active_b_on_active_a"].get<double>(), 0.8) << j["overlaps"].dump();
 }
+
+TEST(SparseConvert, FullPorcineCtAtScale)
+{
+    const std::string data = test::sharedDataDir();
+    const std::string ct = data + "/mridir_porcine_ct_mr/ct.nii.gz";
+    std::error_code ec;
+    if (data.empty() || !fs::exists(ct, ec)) GTEST_SKIP() << "skipped: " << ct << " is absent";
+    test::TempDir dir;
+    const std::string out = dir.file("ct.vdb");
+    const Result r = convert(dir, "-v -o " + out + " -i " + ct
+        + " --name CT --kind CT --units HU --window -1024 3071 --background -1024 --tolerance 300");
+    ASSERT_EQ(r.rc, 0) << r.err;
+    EXPECT_NE(r.err.find("peak memory"), std::string::npos) << r.err;
+    const json j = json::parse(info(dir, "--json --no-overlap " + out).out);
+    const json& m = j["modalities"][0];
+    EXPECT_EQ(m["index_dims"], json::array({512, 512, 409}));
+    // Air and the -2048 out-of-field ring are inactive; the count of voxels above -724 HU
+    // is from nibabel.
+    EXPECT_EQ(m["active_voxels"].get<std::uint64_t>(), 46201449u);
+    EXPECT_LT(m["memory_bytes"].get<double>(), 0.6 * m["dense_float_bytes"].get<double>());
+    EXPECT_EQ(m["dense_float_bytes"].get<std::uint64_t>(), 512u * 512u * 409u * 4u);
+}

@@ -12,6 +12,7 @@
 #include <sparse/Version.h>
 #include <sparse/io/ScanReader.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <optional>
@@ -237,10 +238,12 @@ int run(int argc, char** argv)
             const openvdb::Coord d = m.indexDims();
             const std::uint64_t voxels = std::uint64_t(d.x()) * d.y() * d.z();
             dense += voxels * 4u;
+            char percent[32];
+            std::snprintf(percent, sizeof percent, "%.1f%%",
+                          voxels ? 100.0 * double(m.activeVoxelCount()) / double(voxels) : 0.0);
             std::cout << m.name() << ": " << kindName(m.kind()) << ", " << d.x() << "x" << d.y() << "x"
-                      << d.z() << ", " << m.activeVoxelCount() << " active voxels ("
-                      << (voxels ? 100.0 * double(m.activeVoxelCount()) / double(voxels) : 0.0)
-                      << "%), " << tool::formatBytes(m.memoryBytes()) << "\n";
+                      << d.z() << ", " << m.activeVoxelCount() << " active voxels (" << percent
+                      << "), " << tool::formatBytes(m.memoryBytes()) << "\n";
         }
         std::cout << "wrote " << st.output << ": " << study.size() << " modalities, "
                   << tool::formatBytes(study.memoryBytes()) << " in memory (dense float: "

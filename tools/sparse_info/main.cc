@@ -50,6 +50,18 @@ json describe(const Modality& m)
     const std::uint64_t voxels = std::uint64_t(d.x()) * d.y() * d.z();
     j["active_fraction"] = voxels ? double(m.activeVoxelCount()) / double(voxels) : 0.0;
     j["memory_bytes"] = m.memoryBytes();
+    openvdb::Index64 leaves = 0, tiles = 0;
+    auto countNodes = [&](const auto& grid) {
+        leaves = grid.tree().leafCount();
+        tiles = grid.tree().activeTileCount();
+    };
+    switch (m.voxelClass()) {
+    case VoxelClass::Scalar: countNodes(*m.gridAs<openvdb::FloatGrid>()); break;
+    case VoxelClass::Label: countNodes(*m.gridAs<openvdb::Int32Grid>()); break;
+    case VoxelClass::Colour: countNodes(*m.gridAs<openvdb::Vec3SGrid>()); break;
+    }
+    j["leaf_nodes"] = leaves;
+    j["active_tiles"] = tiles;
     j["dense_float_bytes"] = voxels * 4u;
     const auto range = m.valueRange();
     j["value_range"] = json::array({range.first, range.second});
@@ -101,7 +113,8 @@ void printText(const json& info)
         std::cout << "  active voxels  " << m["active_voxels"].get<std::uint64_t>() << " ("
                   << fmt("%.1f", 100.0 * m["active_fraction"].get<double>()) << "% of the grid)\n";
         std::cout << "  memory         " << tool::formatBytes(m["memory_bytes"]) << " (dense float "
-                  << tool::formatBytes(m["dense_float_bytes"]) << ")\n";
+                  << tool::formatBytes(m["dense_float_bytes"]) << "); " << m["leaf_nodes"].get<std::uint64_t>()
+                  << " leaf nodes, " << m["active_tiles"].get<std::uint64_t>() << " active tiles\n";
         std::cout << "  value range    " << fmtVec(m["value_range"]) 
                   << (m["units"].get<std::string>().empty() ? "" : " " + m["units"].get<std::string>()) << "\n";
         if (!m["source"].get<std::string>().empty()) std::cout << "  source         " << m["source"].get<std::string>() << "\n";

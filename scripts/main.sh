@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# The main job on a fresh Debian 12 machine: install what is missing, build, convert the
+# Colin27 T1 MRI and the AAL and JHU-WhiteMatter-2mm label atlases (Debian mricron-data)
+# into one study, and print its summary.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+bash scripts/build.sh
+BUILD_DIR=${SPARSE_BUILD_DIR:-build}
+T=/usr/share/mricron/templates
+mkdir -p out
+"$BUILD_DIR/tools/sparse_convert" --force -o out/mni_study.vdb \
+  -i "$T/ch2.nii.gz" --name T1 --kind MR \
+  -i "$T/aal.nii.gz" --name AAL --kind label \
+  -i "$T/JHU-WhiteMatter-labels-2mm.nii.gz" --name JHU --kind label
+echo
+"$BUILD_DIR/tools/sparse_info" out/mni_study.vdb
