@@ -74,7 +74,7 @@ void Study::save(const std::string& path, bool overwrite) const
     if (empty()) throw ValueError(path + ": refusing to write a study with no modalities");
     std::error_code ec;
     if (!overwrite && fs::exists(path, ec)) {
-        throw IoError(path + ": output exists (use --force / overwrite to replace it)");
+        throw IoError(path + ": output exists and overwriting was not asked for");
     }
     if (fs::is_directory(path, ec)) throw IoError(path + ": is a directory, expected a file path");
 

@@ -28,6 +28,9 @@ struct Expected
     double sum;                               // of all voxels, after scl_slope/scl_inter
 };
 
+/// Lets gtest name the case in listings instead of dumping its bytes.
+void PrintTo(const Expected& e, std::ostream* os) { *os << e.key; }
+
 const Expected kFiles[] = {
     {"ch2", "/usr/share/mricron/templates/ch2.nii.gz", false, {181, 217, 181}, {1, 1, 1},
      {{{-1, 0, 0, 90}, {0, -1, 0, 125}, {0, 0, 1, -71}}}, 317151210.0},

@@ -70,6 +70,12 @@ TEST(Study, SaveLoadIsIdentical)
         EXPECT_EQ(a.indexDims(), b.indexDims());
         EXPECT_TRUE(a.indexToWorld().eq(b.indexToWorld(), 0.0));
         EXPECT_TRUE(a.registration().eq(b.registration(), 0.0));
+        // Every metadata entry survives, not only those with accessors.
+        for (auto it = a.grid()->beginMeta(); it != a.grid()->endMeta(); ++it) {
+            auto other = (*b.grid())[it->first];
+            ASSERT_TRUE(other) << "metadata '" << it->first << "' lost";
+            EXPECT_EQ(other->str(), it->second->str()) << it->first;
+        }
         if (a.voxelClass() == VoxelClass::Label) {
             test::expectGridsEqual(*a.gridAs<openvdb::Int32Grid>(), *b.gridAs<openvdb::Int32Grid>());
         } else {

@@ -18,5 +18,6 @@ add_test(NAME install.find_package_example
     -DSPARSE_EXAMPLE_DIR=${PROJECT_SOURCE_DIR}/examples/list_modalities
     -DSPARSE_WORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/install_test
     -DSPARSE_CONVERT=$<TARGET_FILE:sparse_convert>
+    "-DSPARSE_EXAMPLE_FLAGS=$<$<BOOL:${SPARSE_SANITIZE}>:-fsanitize=address,undefined>"
     -P ${CMAKE_CURRENT_SOURCE_DIR}/InstallTest.cmake)
 set_tests_properties(install.find_package_example PROPERTIES LABELS install TIMEOUT 600)

@@ -110,6 +110,7 @@ TEST(SparseConvert, BadInputGivesOneClearErrorAndNoOutput)
     expectFailure(dir, out + " --bogus", 2, {"--bogus"});
     expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8", 2, {"vol.raw", "--raw-dims"});
     expectFailure(dir, out, 2, {"nothing to convert"});
+    expectFailure(dir, out + " -i " + d + "vol.raw --raw-type u16", 2, {"--raw-type needs --raw-dims"});
     expectFailure(dir, out + " -i " + d + "vol.raw --raw-dims 8 8 8 --raw-type u16 --kind xray", 1,
                   {"unknown modality kind 'xray'"});
     // The input itself was never touched.

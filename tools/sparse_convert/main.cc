@@ -178,7 +178,15 @@ int run(int argc, char** argv)
         try {
             tool::parseArgs(sub, rest);
         } catch (const tool::UsageError& e) {
-            throw tool::UsageError("input " + s.path + ": " + e.what());
+            throw tool::UsageError("input " + s.path + ": " + e.what()
+                + " (options after -i FILE apply to that input; global options go before the first -i)");
+        }
+        if (s.rawDims.empty()) {
+            for (const char* raw : {"--raw-type", "--raw-endian", "--raw-spacing", "--raw-origin", "--raw-offset"}) {
+                if (sub.get_option(raw)->count() > 0) {
+                    throw tool::UsageError("input " + s.path + ": " + raw + " needs --raw-dims X Y Z");
+                }
+            }
         }
     }
 
