@@ -66,7 +66,7 @@ Inputs: each "-i FILE" is followed by the options for that input only:
   --registration-frame F   lps (sparse's world frame, default) or ras (NIfTI/nibabel/FSL)
   --replace                replace the modality of the same name in the --add-to study
   --dicom-series UID       the series to read from a DICOM directory holding several
-  Raw binary (headerless, x fastest):
+  Raw binary (x varies fastest; skip a header with --raw-offset):
   --raw-dims X Y Z         (required for raw input)
   --raw-type T             u8 i8 u16 i16 u32 i32 f32 f64 (default u8)
   --raw-endian E           little or big (default little)
