@@ -19,30 +19,31 @@ namespace fs = std::filesystem;
 
 namespace {
 
-using ImageT = itk::Image<short, 3>;
-
 float valueAt(int i, int j, int k) { return ((i + 2 * j + 3 * k) % 5 == 0) ? 0.0f : float(i - 2 * j + 7 * k); }
 
-/// A 9x6x4 image, 0.5x0.8x2 mm, rotated 30 degrees about z, origin (10, -20, 30) (LPS).
-ImageT::Pointer makeImage()
+/// A 9x6x4 image, 0.5x0.8x2 mm, rotated 30 degrees about z, origin (10, -20, 30) (LPS),
+/// holding valueAt() + offset.
+template<typename PixelT = short>
+typename itk::Image<PixelT, 3>::Pointer makeImage(float offset = 0.0f)
 {
-    auto image = ImageT::New();
-    ImageT::SizeType size = {{9, 6, 4}};
-    image->SetRegions(ImageT::RegionType(size));
+    using Image = itk::Image<PixelT, 3>;
+    auto image = Image::New();
+    typename Image::SizeType size = {{9, 6, 4}};
+    image->SetRegions(typename Image::RegionType(size));
     image->Allocate();
-    ImageT::SpacingType spacing;
+    typename Image::SpacingType spacing;
     spacing[0] = 0.5; spacing[1] = 0.8; spacing[2] = 2.0;
     image->SetSpacing(spacing);
-    ImageT::PointType origin;
+    typename Image::PointType origin;
     origin[0] = 10; origin[1] = -20; origin[2] = 30;
     image->SetOrigin(origin);
-    ImageT::DirectionType dir;
+    typename Image::DirectionType dir;
     dir.SetIdentity();
     const double c = std::cos(M_PI / 6), s = std::sin(M_PI / 6);
     dir[0][0] = c; dir[0][1] = -s; dir[1][0] = s; dir[1][1] = c;
     image->SetDirection(dir);
     for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
-        image->SetPixel({{i, j, k}}, short(valueAt(i, j, k)));
+        image->SetPixel({{i, j, k}}, static_cast<PixelT>(valueAt(i, j, k) + offset));
     }
     return image;
 }
@@ -69,7 +70,8 @@ void write(const ImagePtr& image, const std::string& path)
     writer->Update();
 }
 
-void expectMatchesImage(const Modality& m, const ImageT::Pointer& image, double tol = 1e-5)
+template<typename ImagePtr>
+void expectMatchesImage(const Modality& m, const ImagePtr& image, float offset = 0.0f, double tol = 1e-5)
 {
     auto grid = m.gridAs<openvdb::FloatGrid>();
     ASSERT_TRUE(grid);
@@ -77,8 +79,8 @@ void expectMatchesImage(const Modality& m, const ImageT::Pointer& image, double 
     auto acc = grid->getConstAccessor();
     int mismatches = 0;
     for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
-        if (acc.getValue(openvdb::Coord(i, j, k)) != valueAt(i, j, k)) ++mismatches;
-        ImageT::PointType p;
+        if (acc.getValue(openvdb::Coord(i, j, k)) != valueAt(i, j, k) + offset) ++mismatches;
+        typename ImagePtr::ObjectType::PointType p;
         image->TransformIndexToPhysicalPoint({{i, j, k}}, p);
         const openvdb::Vec3d w = grid->transform().indexToWorld(openvdb::Vec3d(i, j, k));
         for (int a = 0; a < 3; ++a) EXPECT_NEAR(w[a], p[a], tol);
@@ -109,18 +111,8 @@ INSTANTIATE_TEST_SUITE_P(Formats, ItkFormats, ::testing::Values(".nrrd", ".mha",
 
 TEST(ItkReader, DicomDirectory)
 {
-    // ITK 5.2's GDCM writer takes unsigned pixels here; shift the pattern to be positive.
-    using UImageT = itk::Image<unsigned short, 3>;
-    auto signedImage = makeImage();
-    auto image = UImageT::New();
-    image->SetRegions(signedImage->GetLargestPossibleRegion());
-    image->SetSpacing(signedImage->GetSpacing());
-    image->SetOrigin(signedImage->GetOrigin());
-    image->SetDirection(signedImage->GetDirection());
-    image->Allocate();
-    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
-        image->SetPixel({{i, j, k}}, static_cast<unsigned short>(valueAt(i, j, k) + 100.0f));
-    }
+    // ITK 5.2's GDCM writer refuses signed short here; shift the pattern to be positive.
+    auto image = makeImage<unsigned short>(100.0f);
     test::TempDir dir;
     fs::create_directories(dir.path() / "series");
     write(image, dir.file("series/vol.dcm"));
@@ -128,19 +120,7 @@ TEST(ItkReader, DicomDirectory)
     o.background = 100.0;
     const Modality m = readScan(dir.file("series"), o);
     EXPECT_EQ(m.name(), "series");
-    auto grid = m.gridAs<openvdb::FloatGrid>();
-    ASSERT_TRUE(grid);
-    EXPECT_EQ(m.indexDims(), openvdb::Coord(9, 6, 4));
-    auto acc = grid->getConstAccessor();
-    int mismatches = 0;
-    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
-        if (acc.getValue(openvdb::Coord(i, j, k)) != valueAt(i, j, k) + 100.0f) ++mismatches;
-        UImageT::PointType p;
-        image->TransformIndexToPhysicalPoint({{i, j, k}}, p);
-        const openvdb::Vec3d w = grid->transform().indexToWorld(openvdb::Vec3d(i, j, k));
-        for (int a = 0; a < 3; ++a) EXPECT_NEAR(w[a], p[a], 1e-3);
-    }
-    EXPECT_EQ(mismatches, 0);
+    expectMatchesImage(m, image, 100.0f, 1e-3);
 }
 
 TEST(ItkReader, DicomDirectoryWithoutSeries)
