@@ -6,6 +6,7 @@
 
 #include <itkGDCMImageIO.h>
 #include <itkImage.h>
+#include <itkRGBPixel.h>
 #include <itkImageFileWriter.h>
 #include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
@@ -121,6 +122,33 @@ TEST(ItkReader, DicomDirectory)
     const Modality m = readScan(dir.file("series"), o);
     EXPECT_EQ(m.name(), "series");
     expectMatchesImage(m, image, 100.0f, 1e-3);
+}
+
+TEST(ItkReader, ColourScansBecomeVec3Grids)
+{
+    using Rgb = itk::RGBPixel<unsigned char>;
+    using RgbImage = itk::Image<Rgb, 3>;
+    auto image = RgbImage::New();
+    image->SetRegions(RgbImage::RegionType(RgbImage::SizeType{{5, 4, 3}}));
+    image->Allocate();
+    for (int k = 0; k < 3; ++k) for (int j = 0; j < 4; ++j) for (int i = 0; i < 5; ++i) {
+        Rgb p;
+        p.Set(static_cast<unsigned char>(10 * i), static_cast<unsigned char>(20 * j), static_cast<unsigned char>(30 * k));
+        image->SetPixel({{i, j, k}}, p);
+    }
+    test::TempDir dir;
+    write(image, dir.file("rgb.mha"));
+    const Modality m = readScan(dir.file("rgb.mha"), ConversionOptions{});
+    ASSERT_EQ(m.voxelClass(), VoxelClass::Colour);
+    EXPECT_EQ(m.kind(), ModalityKind::Colour);
+    auto grid = m.gridAs<openvdb::Vec3SGrid>();
+    EXPECT_EQ(grid->tree().getValue(openvdb::Coord(2, 3, 1)), openvdb::Vec3s(20, 60, 30));
+    EXPECT_FALSE(grid->tree().isValueOn(openvdb::Coord(0, 0, 0)));  // black is background
+    EXPECT_EQ(grid->activeVoxelCount(), 5u * 4u * 3u - 1u);
+    EXPECT_EQ(m.valueRange(), std::make_pair(0.0, 60.0));
+    ConversionOptions asLabel;
+    asLabel.kind = ModalityKind::Label;
+    EXPECT_THROW(readScan(dir.file("rgb.mha"), asLabel), ValueError);
 }
 
 TEST(ItkReader, DicomDirectoryWithoutSeries)

@@ -88,6 +88,37 @@ TEST(Study, SaveLoadIsIdentical)
     EXPECT_EQ(files, 1u);
 }
 
+TEST(Study, HalfFloatStorageShrinksTheFile)
+{
+    // Noisy values (as in a real scan) so that compression does not hide the storage type.
+    test::TempDir dir;
+    auto grid = openvdb::FloatGrid::create(0.0f);
+    grid->setName("noise");
+    grid->denseFill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(63)), 1.0f, true);
+    Modality noisy(grid);
+    unsigned state = 12345;
+    for (auto it = grid->beginValueOn(); it; ++it) {
+        state = state * 1664525u + 1013904223u;
+        it.setValue(float(state >> 8) / float(1 << 24) * 1000.0f);
+    }
+    Study full;
+    full.add(noisy);
+    full.save(dir.file("full.vdb"));
+    Study half;
+    half.add(Modality(grid->deepCopyGrid()));
+    half[0].grid()->setSaveFloatAsHalf(true);
+    half.save(dir.file("half.vdb"));
+    EXPECT_LT(fs::file_size(dir.file("half.vdb")), 0.75 * fs::file_size(dir.file("full.vdb")));
+    const Study back = Study::load(dir.file("half.vdb"));
+    EXPECT_TRUE(back[0].grid()->saveFloatAsHalf());
+    auto acc = back[0].gridAs<openvdb::FloatGrid>()->getConstAccessor();
+    float worst = 0.0f;
+    for (auto it = grid->cbeginValueOn(); it; ++it) {
+        worst = std::max(worst, std::abs(acc.getValue(it.getCoord()) - *it) / std::max(1.0f, std::abs(*it)));
+    }
+    EXPECT_LT(worst, 1e-3f);  // half precision: 11 significant bits
+}
+
 TEST(Study, SaveRefusesToOverwriteWithoutPermission)
 {
     test::TempDir dir;
