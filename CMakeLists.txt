@@ -42,12 +42,20 @@ find_package(ITK 5 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONIFTI ITKIO
 find_package(ZLIB REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+# OpenImageIO's Debian CMake package points at OpenCV headers it does not depend on, so
+# find the library directly.
+find_path(SPARSE_OIIO_INCLUDE_DIR OpenImageIO/imageio.h REQUIRED)
+find_library(SPARSE_OIIO_LIBRARY OpenImageIO REQUIRED)
+find_library(SPARSE_OIIO_UTIL_LIBRARY OpenImageIO_Util REQUIRED)
+add_library(sparse_oiio INTERFACE)
+target_link_libraries(sparse_oiio INTERFACE ${SPARSE_OIIO_LIBRARY} ${SPARSE_OIIO_UTIL_LIBRARY})
 
 # Warnings as an interface target, so our flags never leak into users' builds.
 add_library(sparse_warnings INTERFACE)
 target_compile_options(sparse_warnings INTERFACE -Wall -Wextra -Wno-deprecated-declarations)
 
 add_subdirectory(libsparse)
+add_subdirectory(renderers)
 if(SPARSE_BUILD_TOOLS)
   add_subdirectory(tools)
 endif()

@@ -8,3 +8,7 @@ foreach(tool sparse_convert sparse_info)
   target_link_libraries(${tool} PRIVATE sparse_toolsupport nlohmann_json::nlohmann_json sparse_warnings)
   install(TARGETS ${tool} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endforeach()
+
+add_executable(sparse_render sparse_render/main.cc)
+target_link_libraries(sparse_render PRIVATE sparse_toolsupport sparse::raycast sparse_warnings)
+install(TARGETS sparse_render RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -1,0 +1,59 @@
+/// @file Image.h
+/// @brief Rendered images: premultiplied linear RGBA float, a depth channel, and for the
+/// projection blend modes the projected value; written with OpenImageIO.
+#pragma once
+
+#include <openvdb/Types.h>
+
+#include <limits>
+#include <string>
+#include <vector>
+
+namespace sparse {
+
+/// @brief A float image, row-major from the top-left pixel. RGBA is premultiplied by alpha,
+/// linear (not sRGB). Depth is the world-space distance along the ray where the accumulated
+/// opacity first passed the depth threshold (+inf where it never did).
+class Image
+{
+public:
+    Image() = default;
+    Image(int width, int height);
+
+    int width() const { return mWidth; }
+    int height() const { return mHeight; }
+
+    openvdb::Vec4s& rgba(int x, int y) { return mRgba[index(x, y)]; }
+    const openvdb::Vec4s& rgba(int x, int y) const { return mRgba[index(x, y)]; }
+    float& depth(int x, int y) { return mDepth[index(x, y)]; }
+    float depth(int x, int y) const { return mDepth[index(x, y)]; }
+    /// Projected value (MIP, MinIP, average), NaN where the ray missed every modality.
+    float& value(int x, int y) { return mValue[index(x, y)]; }
+    float value(int x, int y) const { return mValue[index(x, y)]; }
+
+    const std::vector<openvdb::Vec4s>& pixels() const { return mRgba; }
+
+    /// True if every channel of every pixel is bit-identical.
+    bool identical(const Image& other) const;
+
+    /// @brief Write the image, atomically (temporary file beside it, then rename). The format
+    /// follows the extension: .exr (half RGBA, float Z and, if @a withValue, float "value";
+    /// premultiplied), .png (8-bit sRGB RGBA, straight alpha, after compositing over
+    /// @a background), .jpg/.jpeg (8-bit sRGB RGB over @a background).
+    /// @param background straight RGBA; alpha 1 makes the PNG opaque.
+    /// @throw IoError if the file exists and @a overwrite is false, or it cannot be written;
+    /// ValueError for an unknown extension.
+    void write(const std::string& path, const openvdb::Vec4s& background, bool overwrite,
+               bool withValue = false) const;
+
+private:
+    size_t index(int x, int y) const { return size_t(y) * size_t(mWidth) + size_t(x); }
+    int mWidth = 0, mHeight = 0;
+    std::vector<openvdb::Vec4s> mRgba;
+    std::vector<float> mDepth, mValue;
+};
+
+/// Linear to sRGB transfer function on [0, 1].
+float linearToSrgb(float v);
+
+} // namespace sparse

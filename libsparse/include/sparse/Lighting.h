@@ -1,0 +1,92 @@
+/// @file Lighting.h
+/// @brief Lights and the shading models of the per-sample pipeline (paper, equation 3).
+#pragma once
+
+#include <sparse/Material.h>
+
+#include <openvdb/math/Math.h>
+#include <openvdb/Types.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace sparse {
+
+/// A directional light (direction it shines along, world space) or a point light (position).
+struct Light
+{
+    enum class Type { Directional, Point };
+    Type type = Type::Directional;
+    openvdb::Vec3d direction{0.0, 1.0, 0.0}; ///< unit vector the light travels along
+    openvdb::Vec3d position{0.0, 0.0, 0.0};
+    openvdb::Vec3s colour{1.0f};
+    float intensity = 1.0f;
+};
+
+/// Ambient light plus any number of lights.
+struct Lighting
+{
+    openvdb::Vec3s ambient{1.0f};
+    std::vector<Light> lights;
+};
+
+/// How a sample's colour is computed from its material.
+enum class ShadingModel {
+    Volume,          ///< C = E
+    SurfaceAndVolume ///< C = E + ambient + sum of Phong diffuse and specular, weighted by the
+                     ///< gradient magnitude (paper, equation 3)
+};
+
+/// @brief Smooth weight in [0, 1] of the surface term: 0 below @a lo, 1 above @a hi, a
+/// smoothstep between, so shading does not pop where the gradient crosses a threshold.
+inline float surfaceWeight(float gradientMagnitude, float lo, float hi)
+{
+    if (gradientMagnitude <= lo) return 0.0f;
+    if (gradientMagnitude >= hi) return 1.0f;
+    const float t = (gradientMagnitude - lo) / (hi - lo);
+    return t * t * (3.0f - 2.0f * t);
+}
+
+/// @brief Shade one sample with equation (3): emission, plus (weighted by @a weight) the
+/// ambient term and, per light, two-sided Lambert diffuse and Phong specular.
+/// @param normal unit normal (world space); @param toEye unit vector from the sample to the eye.
+inline openvdb::Vec3s shadeSurface(const Material& m, const openvdb::Vec3s& normal,
+                                   const openvdb::Vec3s& toEye, const openvdb::Vec3s& position,
+                                   const Lighting& lighting, float weight)
+{
+    openvdb::Vec3s c = m.emission;
+    if (weight <= 0.0f) return c;
+    openvdb::Vec3s surface = m.ka * m.ambient * lighting.ambient;
+    // Volumes have no inside or outside: light the side facing the viewer.
+    const openvdb::Vec3s n = normal.dot(toEye) < 0.0f ? -normal : normal;
+    for (const Light& l : lighting.lights) {
+        openvdb::Vec3s toLight;
+        if (l.type == Light::Type::Directional) {
+            toLight = -openvdb::Vec3s(l.direction);
+        } else {
+            toLight = openvdb::Vec3s(l.position) - position;
+            const float len = toLight.length();
+            if (len <= 0.0f) continue;
+            toLight /= len;
+        }
+        const float ndl = n.dot(toLight);
+        if (ndl <= 0.0f) continue;
+        const openvdb::Vec3s reflected = 2.0f * ndl * n - toLight;
+        const float rdv = std::max(0.0f, reflected.dot(toEye));
+        const openvdb::Vec3s li = l.intensity * l.colour;
+        surface += li * (m.kd * ndl * m.diffuse + m.ks * std::pow(rdv, m.shininess) * m.specular);
+    }
+    return c + weight * surface;
+}
+
+/// @brief Opacity of a step of length @a step given the opacity @a alpha of a reference step
+/// @a reference: 1 - (1 - alpha)^(step / reference), so images converge as the step shrinks.
+inline float correctOpacity(float alpha, float stepOverReference)
+{
+    if (alpha <= 0.0f) return 0.0f;
+    if (alpha >= 1.0f) return 1.0f;
+    return 1.0f - std::pow(1.0f - alpha, stepOverReference);
+}
+
+} // namespace sparse

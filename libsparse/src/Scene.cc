@@ -1,0 +1,459 @@
+#include <sparse/Exceptions.h>
+#include <sparse/Scene.h>
+#include <sparse/Study.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+using nlohmann::json;
+
+namespace sparse {
+
+namespace {
+
+/// Strict reading of one JSON object: every key must be known, every value of its type.
+class Reader
+{
+public:
+    Reader(const json& obj, std::string path, const std::string& source,
+           std::initializer_list<const char*> allowed)
+        : mObj(obj), mPath(std::move(path)), mSource(source)
+    {
+        if (!mObj.is_object()) fail(mPath.empty() ? "the scene" : mPath, "expected an object", mObj);
+        for (auto it = mObj.begin(); it != mObj.end(); ++it) {
+            bool known = false;
+            for (const char* a : allowed) known = known || it.key() == a;
+            if (!known) {
+                std::string list;
+                for (const char* a : allowed) list += std::string(list.empty() ? "" : ", ") + a;
+                throw FormatError(mSource + ": " + where(it.key()) + ": unknown field (expected one of "
+                                  + list + ")");
+            }
+        }
+    }
+
+    bool has(const char* key) const { return mObj.contains(key); }
+    const json& at(const char* key) const { return mObj.at(key); }
+    std::string where(const std::string& key) const { return mPath.empty() ? key : mPath + "." + key; }
+    const std::string& source() const { return mSource; }
+
+    double number(const char* key, double def, double lo = -HUGE_VAL, double hi = HUGE_VAL) const
+    {
+        if (!has(key)) return def;
+        const json& v = at(key);
+        if (!v.is_number()) fail(where(key), "expected a number", v);
+        return checkRange(key, v.get<double>(), lo, hi);
+    }
+    int integer(const char* key, int def, int lo, int hi) const
+    {
+        if (!has(key)) return def;
+        const json& v = at(key);
+        if (!v.is_number_integer()) fail(where(key), "expected an integer", v);
+        return int(checkRange(key, double(v.get<long long>()), lo, hi));
+    }
+    std::string string(const char* key, const std::string& def) const
+    {
+        if (!has(key)) return def;
+        const json& v = at(key);
+        if (!v.is_string()) fail(where(key), "expected a string", v);
+        return v.get<std::string>();
+    }
+    bool boolean(const char* key, bool def) const
+    {
+        if (!has(key)) return def;
+        const json& v = at(key);
+        if (!v.is_boolean()) fail(where(key), "expected true or false", v);
+        return v.get<bool>();
+    }
+    std::vector<double> numbers(const char* key, size_t minN, size_t maxN, double lo = -HUGE_VAL,
+                                double hi = HUGE_VAL) const
+    {
+        const json& v = at(key);
+        if (!v.is_array() || v.size() < minN || v.size() > maxN) {
+            fail(where(key), minN == maxN ? "expected an array of " + std::to_string(minN) + " numbers"
+                                          : "expected an array of " + std::to_string(minN) + " to "
+                                                + std::to_string(maxN) + " numbers", v);
+        }
+        std::vector<double> out;
+        for (size_t i = 0; i < v.size(); ++i) {
+            if (!v[i].is_number()) fail(where(key) + "[" + std::to_string(i) + "]", "expected a number", v[i]);
+            out.push_back(checkRange(key, v[i].get<double>(), lo, hi));
+        }
+        return out;
+    }
+    openvdb::Vec3d vec3(const char* key, const openvdb::Vec3d& def) const
+    {
+        if (!has(key)) return def;
+        const auto n = numbers(key, 3, 3);
+        return openvdb::Vec3d(n[0], n[1], n[2]);
+    }
+    openvdb::Vec3s colour(const char* key, const openvdb::Vec3s& def) const
+    {
+        if (!has(key)) return def;
+        const auto n = numbers(key, 3, 3, 0.0, 1.0);
+        return openvdb::Vec3s(float(n[0]), float(n[1]), float(n[2]));
+    }
+    template<typename... Names>
+    std::string choice(const char* key, const std::string& def, Names... names) const
+    {
+        const std::string s = string(key, def);
+        for (const char* n : {names...}) if (s == n) return s;
+        std::string list;
+        for (const char* n : {names...}) list += std::string(list.empty() ? "" : ", ") + n;
+        throw ValueError(mSource + ": " + where(key) + ": expected one of " + list + ", got '" + s + "'");
+    }
+
+    [[noreturn]] void fail(const std::string& where, const std::string& expected, const json& got) const
+    {
+        std::string type = got.type_name();
+        if (got.is_number()) type = "a number";
+        else if (got.is_string()) type = "a string";
+        else if (got.is_array()) type = "an array of " + std::to_string(got.size());
+        else if (got.is_object()) type = "an object";
+        else if (got.is_boolean()) type = "a boolean";
+        throw FormatError(mSource + ": " + where + ": " + expected + ", got " + type);
+    }
+
+private:
+    double checkRange(const char* key, double v, double lo, double hi) const
+    {
+        if (!std::isfinite(v) || v < lo || v > hi) {
+            std::ostringstream os;
+            os << mSource << ": " << where(key) << ": expected a value in [" << lo << ", " << hi << "], got " << v;
+            throw ValueError(os.str());
+        }
+        return v;
+    }
+    const json& mObj;
+    std::string mPath;
+    const std::string& mSource;
+};
+
+ControlPoint readPoint(const json& j, const std::string& path, const std::string& source)
+{
+    Reader r(j, path, source, {"value", "colour", "alpha", "ke", "ka", "kd", "ks", "shininess"});
+    if (!r.has("value")) throw FormatError(source + ": " + path + ": missing field 'value'");
+    ControlPoint p;
+    p.value = r.number("value", 0.0);
+    p.colour = r.colour("colour", p.colour);
+    p.alpha = float(r.number("alpha", p.alpha, 0.0, 1.0));
+    p.ke = float(r.number("ke", p.ke, 0.0, 10.0));
+    p.ka = float(r.number("ka", p.ka, 0.0, 10.0));
+    p.kd = float(r.number("kd", p.kd, 0.0, 10.0));
+    p.ks = float(r.number("ks", p.ks, 0.0, 10.0));
+    p.shininess = float(r.number("shininess", p.shininess, 1.0, 1000.0));
+    return p;
+}
+
+std::vector<ControlPoint> readPoints(const Reader& r, const char* key)
+{
+    const json& arr = r.at(key);
+    if (!arr.is_array() || arr.empty()) r.fail(r.where(key), "expected a non-empty array of points", arr);
+    std::vector<ControlPoint> pts;
+    for (size_t i = 0; i < arr.size(); ++i) {
+        pts.push_back(readPoint(arr[i], r.where(key) + "[" + std::to_string(i) + "]", r.source()));
+    }
+    for (size_t i = 1; i < pts.size(); ++i) {
+        if (!(pts[i].value > pts[i - 1].value)) {
+            throw ValueError(r.source() + ": " + r.where(key) + "[" + std::to_string(i)
+                + "].value: values must increase along the points");
+        }
+    }
+    return pts;
+}
+
+LabelTable::Entry readLabelEntry(const Reader& r)
+{
+    LabelTable::Entry e;
+    const openvdb::Vec3s c = r.colour("colour", openvdb::Vec3s(1.0f));
+    e.material.emission = e.material.ambient = e.material.diffuse = c;
+    e.material.alpha = float(r.number("alpha", 0.5, 0.0, 1.0));
+    e.material.ka = float(r.number("ka", e.material.ka, 0.0, 10.0));
+    e.material.kd = float(r.number("kd", e.material.kd, 0.0, 10.0));
+    e.material.ks = float(r.number("ks", e.material.ks, 0.0, 10.0));
+    e.material.shininess = float(r.number("shininess", e.material.shininess, 1.0, 1000.0));
+    e.visible = r.boolean("visible", true);
+    return e;
+}
+
+void readClassification(const json& j, const std::string& source, ClassificationSpec& c)
+{
+    Reader r(j, "transfer_function", source, {"preset", "points", "levels", "labels", "default", "palette", "value_space"});
+    const int given = int(r.has("preset")) + int(r.has("points")) + int(r.has("levels"))
+        + int(r.has("labels") || r.has("palette"));
+    if (given != 1) {
+        throw FormatError(source + ": transfer_function: expected exactly one of preset, points, levels, labels/palette");
+    }
+    c.relative = r.choice("value_space", "absolute", "absolute", "relative") == "relative";
+    if (r.has("preset")) {
+        c.kind = ClassificationSpec::Kind::Preset;
+        c.preset = r.string("preset", "");
+        makePreset(c.preset, 0.0, 1.0);  // validates the name now
+    } else if (r.has("points")) {
+        c.kind = ClassificationSpec::Kind::Points;
+        c.points = readPoints(r, "points");
+    } else if (r.has("levels")) {
+        c.kind = ClassificationSpec::Kind::Function2D;
+        const json& arr = r.at("levels");
+        if (!arr.is_array() || arr.empty()) r.fail("transfer_function.levels", "expected a non-empty array", arr);
+        for (size_t i = 0; i < arr.size(); ++i) {
+            Reader lr(arr[i], "transfer_function.levels[" + std::to_string(i) + "]", source, {"gradient", "points"});
+            if (!lr.has("gradient") || !lr.has("points")) {
+                throw FormatError(source + ": transfer_function.levels[" + std::to_string(i) + "]: needs gradient and points");
+            }
+            c.gradientLevels.push_back(float(lr.number("gradient", 0.0, 0.0)));
+            c.levelPoints.push_back(readPoints(lr, "points"));
+        }
+    } else {
+        c.kind = ClassificationSpec::Kind::Labels;
+        c.labelsGiven = true;
+        const double paletteAlpha = r.has("palette") ? r.number("palette", 0.5, 0.0, 1.0) : -1.0;
+        c.labels = paletteAlpha >= 0.0 ? LabelTable::palette(1023, float(paletteAlpha)) : LabelTable();
+        if (r.has("default")) {
+            Reader dr(r.at("default"), "transfer_function.default", source,
+                      {"colour", "alpha", "ka", "kd", "ks", "shininess", "visible"});
+            c.labels.setDefault(readLabelEntry(dr));
+        }
+        if (r.has("labels")) {
+            const json& arr = r.at("labels");
+            if (!arr.is_array()) r.fail("transfer_function.labels", "expected an array", arr);
+            for (size_t i = 0; i < arr.size(); ++i) {
+                Reader lr(arr[i], "transfer_function.labels[" + std::to_string(i) + "]", source,
+                          {"id", "colour", "alpha", "ka", "kd", "ks", "shininess", "visible"});
+                if (!lr.has("id")) throw FormatError(source + ": " + lr.where("id") + ": missing");
+                c.labels.set(lr.integer("id", 0, -(1 << 30), 1 << 30), readLabelEntry(lr));
+            }
+        }
+    }
+}
+
+} // namespace
+
+void RaycastSettings::validate() const
+{
+    if (!(step > 0.0 && step <= 16.0)) throw ValueError("renderer.step: expected (0, 16] voxels, got " + std::to_string(step));
+    if (!(earlyTermination > 0.0f && earlyTermination <= 1.0f)) throw ValueError("renderer.early_termination: expected (0, 1]");
+    if (!(opacityUnitMm > 0.0f)) throw ValueError("renderer.opacity_unit_mm: expected > 0");
+    if (!(depthThreshold > 0.0f && depthThreshold <= 1.0f)) throw ValueError("renderer.depth_threshold: expected (0, 1]");
+}
+
+void Scene::validate() const
+{
+    raycast.validate();
+    if (width < 1 || height < 1 || width > 32768 || height > 32768) {
+        throw ValueError("image size must be 1..32768 pixels, got " + std::to_string(width) + "x" + std::to_string(height));
+    }
+    if (!(surfaceLo >= 0.0f && surfaceHi > surfaceLo)) throw ValueError("shading.surface_gradient: expected 0 <= lo < hi");
+    if (renderer != "raycast") throw ValueError("renderer '" + renderer + "' is not available: expected raycast");
+}
+
+Scene defaultScene()
+{
+    Scene s;
+    Light key;
+    key.direction = openvdb::Vec3d(0.4, -0.5, 1.0).unit();  // from upper left, into the scene
+    s.lighting.lights.push_back(key);
+    s.lighting.ambient = openvdb::Vec3s(1.0f);
+    s.lightInCameraFrame.push_back(true);
+    return s;
+}
+
+Scene parseScene(const std::string& text, const std::string& source)
+{
+    json j;
+    try {
+        j = json::parse(text);
+    } catch (const json::parse_error& e) {
+        throw FormatError(source + ": not valid JSON: " + e.what());
+    }
+    Scene s = defaultScene();
+    Reader r(j, "", source, {"modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer"});
+    s.modality = r.string("modality", "");
+    if (r.has("transfer_function")) readClassification(r.at("transfer_function"), source, s.classification);
+    if (r.has("shading")) {
+        Reader sr(r.at("shading"), "shading", source, {"model", "surface_gradient"});
+        s.shading = sr.choice("model", "surface-and-volume", "volume", "surface-and-volume") == "volume"
+            ? ShadingModel::Volume : ShadingModel::SurfaceAndVolume;
+        if (sr.has("surface_gradient")) {
+            const auto g = sr.numbers("surface_gradient", 2, 2, 0.0);
+            s.surfaceLo = float(g[0]);
+            s.surfaceHi = float(g[1]);
+            if (!(s.surfaceHi > s.surfaceLo)) throw ValueError(source + ": shading.surface_gradient: expected lo < hi");
+        }
+    }
+    if (r.has("ambient")) s.lighting.ambient = r.colour("ambient", s.lighting.ambient);
+    if (r.has("lights")) {
+        const json& arr = r.at("lights");
+        if (!arr.is_array()) r.fail("lights", "expected an array", arr);
+        s.lighting.lights.clear();
+        s.lightInCameraFrame.clear();
+        for (size_t i = 0; i < arr.size(); ++i) {
+            Reader lr(arr[i], "lights[" + std::to_string(i) + "]", source,
+                      {"type", "direction", "position", "colour", "intensity", "frame"});
+            Light l;
+            l.type = lr.choice("type", "directional", "directional", "point") == "point" ? Light::Type::Point
+                                                                                         : Light::Type::Directional;
+            const bool camera = lr.choice("frame", "camera", "camera", "world") == "camera";
+            if (l.type == Light::Type::Directional) {
+                const openvdb::Vec3d d = lr.vec3("direction", openvdb::Vec3d(0, 0, 1));
+                if (d.length() < 1e-9) throw ValueError(source + ": " + lr.where("direction") + ": must not be zero");
+                l.direction = d.unit();
+            } else {
+                l.position = lr.vec3("position", openvdb::Vec3d(0.0));
+            }
+            l.colour = lr.colour("colour", l.colour);
+            l.intensity = float(lr.number("intensity", 1.0, 0.0, 1000.0));
+            s.lighting.lights.push_back(l);
+            s.lightInCameraFrame.push_back(camera);
+        }
+    }
+    if (r.has("camera")) {
+        Reader cr(r.at("camera"), "camera", source,
+                  {"view", "azimuth", "elevation", "distance", "eye", "target", "up", "projection", "fov", "height"});
+        CameraSpec& c = s.camera;
+        if (cr.has("view")) {
+            c.view = cr.choice("view", "", "anterior", "posterior", "left", "right", "superior", "inferior");
+        }
+        c.azimuth = cr.number("azimuth", c.azimuth, -360.0, 360.0);
+        c.elevation = cr.number("elevation", c.elevation, -90.0, 90.0);
+        c.distance = cr.number("distance", c.distance, 0.0);
+        if (cr.has("eye")) c.eye = cr.vec3("eye", {});
+        if (cr.has("target")) c.target = cr.vec3("target", {});
+        if (cr.has("up")) c.up = cr.vec3("up", {});
+        if (c.eye.has_value() != c.target.has_value()) {
+            throw FormatError(source + ": camera: eye and target go together");
+        }
+        c.orthographic = cr.choice("projection", "perspective", "perspective", "orthographic") == "orthographic";
+        c.fov = cr.number("fov", c.fov, 1e-3, 179.0);
+        c.orthoHeight = cr.number("height", c.orthoHeight, 0.0);
+    }
+    if (r.has("image")) {
+        Reader ir(r.at("image"), "image", source, {"width", "height", "background"});
+        s.width = ir.integer("width", s.width, 1, 32768);
+        s.height = ir.integer("height", s.height, 1, 32768);
+        if (ir.has("background")) {
+            const auto b = ir.numbers("background", 3, 4, 0.0, 1.0);
+            s.background = openvdb::Vec4s(float(b[0]), float(b[1]), float(b[2]), b.size() == 4 ? float(b[3]) : 1.0f);
+        }
+    }
+    if (r.has("renderer")) {
+        Reader rr(r.at("renderer"), "renderer", source,
+                  {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"});
+        s.renderer = rr.choice("name", "raycast", "raycast");
+        RaycastSettings& rc = s.raycast;
+        rc.step = rr.number("step", rc.step, 1e-3, 16.0);
+        const std::string blend = rr.choice("blend", "composite", "composite", "mip", "minip", "average");
+        rc.blend = blend == "mip" ? BlendMode::Maximum : blend == "minip" ? BlendMode::Minimum
+                 : blend == "average" ? BlendMode::Average : BlendMode::Composite;
+        rc.earlyTermination = float(rr.number("early_termination", rc.earlyTermination, 1e-3, 1.0));
+        rc.opacityUnitMm = float(rr.number("opacity_unit_mm", rc.opacityUnitMm, 1e-6));
+        rc.depthThreshold = float(rr.number("depth_threshold", rc.depthThreshold, 1e-3, 1.0));
+    }
+    s.validate();
+    return s;
+}
+
+Scene loadScene(const std::string& path)
+{
+    std::ifstream in(path);
+    if (!in) throw IoError(path + ": cannot open scene file");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return parseScene(ss.str(), path);
+}
+
+const Modality& sceneModality(const Scene& scene, const Study& study)
+{
+    if (study.empty()) throw ValueError("the study has no modalities to render");
+    return scene.modality.empty() ? study[0] : study.at(scene.modality);
+}
+
+Camera resolveCamera(const Scene& scene, const Study& study)
+{
+    const openvdb::BBoxd box = study.worldBBox();
+    const openvdb::Vec3d centre = box.getCenter();
+    const double radius = 0.5 * (box.max() - box.min()).length();
+    const CameraSpec& c = scene.camera;
+    const double fovRad = c.fov * M_PI / 180.0;
+    const double fitDistance = radius / std::sin(0.5 * fovRad) * 1.05;
+    const double distance = c.distance > 0.0 ? c.distance : (c.orthographic ? 3.0 * radius : fitDistance);
+    Camera cam;
+    if (c.eye) {
+        cam = Camera::lookAt(*c.eye, *c.target, c.up.value_or(openvdb::Vec3d(0, 0, 1)));
+    } else if (!c.view.empty()) {
+        cam = Camera::namedView(c.view, centre, distance);
+    } else {
+        cam = Camera::orbit(centre, c.azimuth, c.elevation, distance);
+    }
+    cam.setImageSize(scene.width, scene.height);
+    if (c.orthographic) cam.setOrthographic(c.orthoHeight > 0.0 ? c.orthoHeight : 2.1 * radius);
+    else cam.setPerspective(c.fov);
+    cam.validate();
+    return cam;
+}
+
+Lighting resolveLighting(const Scene& scene, const Camera& camera)
+{
+    Lighting out = scene.lighting;
+    for (size_t i = 0; i < out.lights.size(); ++i) {
+        if (i < scene.lightInCameraFrame.size() && scene.lightInCameraFrame[i]) {
+            Light& l = out.lights[i];
+            const openvdb::Vec3d d = l.direction;
+            l.direction = (d.x() * camera.right() + d.y() * camera.up() + d.z() * camera.forward()).unit();
+            if (l.type == Light::Type::Point) {
+                const openvdb::Vec3d p = l.position;
+                l.position = camera.eye() + p.x() * camera.right() + p.y() * camera.up() + p.z() * camera.forward();
+            }
+        }
+    }
+    return out;
+}
+
+Classifier resolveClassifier(const Scene& scene, const Modality& m)
+{
+    Classifier c;
+    const ClassificationSpec& spec = scene.classification;
+    const auto [lo, hi] = m.valueRange();
+    const bool isLabel = m.voxelClass() == VoxelClass::Label;
+    if (isLabel) {
+        if (spec.kind != ClassificationSpec::Kind::Labels && !(spec.kind == ClassificationSpec::Kind::Preset && spec.preset.empty())) {
+            throw ValueError("modality '" + m.name() + "' is a label volume: its transfer function must be a label table (labels/palette)");
+        }
+        c.kind = Classifier::Kind::Labels;
+        c.labels = spec.labelsGiven ? spec.labels : LabelTable::palette(1023, 0.5f);
+        return c;
+    }
+    if (spec.kind == ClassificationSpec::Kind::Labels) {
+        throw ValueError("modality '" + m.name() + "' is not a label volume: a label table cannot classify it");
+    }
+    auto place = [&, lo = lo, hi = hi](std::vector<ControlPoint> pts) {
+        if (spec.relative) for (auto& p : pts) p.value = lo + p.value * (hi - lo);
+        return pts;
+    };
+    switch (spec.kind) {
+    case ClassificationSpec::Kind::Preset: {
+        std::string name = spec.preset;
+        if (name.empty()) name = m.kind() == ModalityKind::CT ? "ct-bone" : m.kind() == ModalityKind::MR ? "mr-skin" : "grey";
+        c.tf1 = makePreset(name, lo, hi);
+        break;
+    }
+    case ClassificationSpec::Kind::Points:
+        c.tf1 = TransferFunction1D(place(spec.points));
+        break;
+    case ClassificationSpec::Kind::Function2D: {
+        std::vector<TransferFunction1D> fs;
+        for (const auto& pts : spec.levelPoints) fs.emplace_back(place(pts));
+        c.kind = Classifier::Kind::Function2D;
+        c.tf2 = TransferFunction2D(spec.gradientLevels, fs);
+        break;
+    }
+    case ClassificationSpec::Kind::Labels:
+        break;
+    }
+    return c;
+}
+
+} // namespace sparse

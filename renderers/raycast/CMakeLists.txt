@@ -1,0 +1,11 @@
+# Raycasting: OpenVDB VolumeRayIntersector per modality, uniform world-space steps.
+add_library(sparse_raycast SHARED Raycaster.cc)
+add_library(sparse::raycast ALIAS sparse_raycast)
+set_target_properties(sparse_raycast PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME raycast)
+target_include_directories(sparse_raycast PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(sparse_raycast PUBLIC sparse::sparse PRIVATE sparse_warnings)
+install(TARGETS sparse_raycast EXPORT sparseTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY include/sparse DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")

@@ -1,0 +1,346 @@
+#include <sparse/raycast/Raycaster.h>
+
+#include <sparse/Exceptions.h>
+#include <sparse/Gradient.h>
+#include <sparse/Lighting.h>
+#include <sparse/Sampling.h>
+
+#include <openvdb/tools/RayIntersector.h>
+
+#include <tbb/blocked_range2d.h>
+#include <tbb/parallel_for.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <mutex>
+
+namespace sparse::raycast {
+
+namespace {
+
+using RayT = openvdb::math::Ray<double>;
+constexpr int kTile = 16;
+
+double seconds(std::chrono::steady_clock::time_point since)
+{
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+/// Everything about one modality that does not change with the camera.
+template<typename GridT>
+struct Volume
+{
+    /// Leaf-level HDDA: spans are runs of active (dilated) leaves.
+    using Intersector = openvdb::tools::VolumeRayIntersector<GridT, 0, RayT>;
+
+    typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
+    typename GridT::Ptr unitGrid;       ///< shares the tree, unit transform (see below)
+    std::unique_ptr<Intersector> intersector;
+    openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient
+    openvdb::Mat4d worldToIndex;        ///< column convention
+    openvdb::CoordBBox field;
+    double finestVoxel = 1.0;
+
+    explicit Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
+        : grid(std::move(g)), field(fieldBox)
+    {
+        // VolumeRayIntersector only takes grids with uniform voxels, but scans are often
+        // anisotropic or oblique. It marches in index space, so we give it a shallow copy
+        // with a unit transform and map the rays to index space ourselves. The index ray
+        // keeps the world direction's length, so its parameter t stays the world distance.
+        unitGrid = openvdb::ConstPtrCast<GridT>(grid)->copy();
+        unitGrid->setTransform(openvdb::math::Transform::createLinearTransform(1.0));
+        intersector = std::make_unique<Intersector>(*unitGrid, /*dilationCount=*/1);
+        worldToIndex = grid->transform().baseMap()->getAffineMap()->getMat4().inverse().transpose();
+        const openvdb::Vec3d vs = grid->voxelSize();
+        finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
+        gradient = worldGradient(*grid);
+    }
+
+    RayT indexRay(const openvdb::Vec3d& o, const openvdb::Vec3d& d) const
+    {
+        const openvdb::Vec4d oi = worldToIndex * openvdb::Vec4d(o.x(), o.y(), o.z(), 1.0);
+        const openvdb::Vec4d di = worldToIndex * openvdb::Vec4d(d.x(), d.y(), d.z(), 0.0);
+        return RayT(openvdb::Vec3d(oi.x(), oi.y(), oi.z()), openvdb::Vec3d(di.x(), di.y(), di.z()), 0.0);
+    }
+};
+
+/// Per-frame constants of the sample loop.
+struct Frame
+{
+    Camera camera;
+    Lighting lighting;
+    RaycastSettings settings;
+    double step = 0.5;                   ///< world step (mm)
+    float stepOverUnit = 0.5f;           ///< step / opacity unit length
+    float surfaceLo = 0, surfaceHi = 1;  ///< absolute gradient magnitudes per mm
+    float valueLo = 0, valueHi = 1;      ///< window for the grey of projections
+};
+
+/// What one ray produced.
+struct RayResult
+{
+    openvdb::Vec4s rgba{0.0f};
+    float depth = std::numeric_limits<float>::infinity();
+    float value = std::numeric_limits<float>::quiet_NaN();
+    std::uint64_t samples = 0;
+};
+
+/// Per-task state: intersector copy (shares the master's tree) and leaf-cached samplers.
+template<typename GridT>
+struct TaskState
+{
+    typename Volume<GridT>::Intersector inter;
+    LeafCachedSampler<typename GridT::TreeType> sampler;
+    LeafCachedSampler<openvdb::Vec3STree> gradient;
+    explicit TaskState(const Volume<GridT>& v)
+        : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()) {}
+};
+
+enum class ClassKind { Tf1, Tf2, Labels };
+
+/// Front-to-back composition of one ray, equation (2). Templated on the classification and
+/// shading so the sample loop has no per-sample dispatch.
+template<typename GridT, ClassKind K, bool Shade>
+RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f, const RayT& ray,
+                    const openvdb::Vec3d& worldDir)
+{
+    RayResult r;
+    openvdb::Vec3s rgb(0.0f);
+    float alpha = 0.0f;
+    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    double t0, t1;
+    while (ts.inter.march(t0, t1)) {
+        // Samples sit on a lattice fixed to the ray origin, so spans never shift them.
+        for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
+            const double t = k * f.step;
+            const openvdb::Vec3d p = ray(t);
+            ++r.samples;
+            Material mat;
+            openvdb::Vec3s g(0.0f);
+            if constexpr (K == ClassKind::Labels) {
+                mat = cls.labels.classify(int(ts.sampler.nearest(p)));
+                if (mat.alpha <= 0.0f) continue;
+                if constexpr (Shade) g = ts.gradient.trilinear(p);
+            } else if constexpr (K == ClassKind::Tf1) {
+                mat = cls.tf1.classify(float(ts.sampler.trilinear(p)));
+                if (mat.alpha <= 0.0f) continue;  // empty: no gradient, no shading
+                if constexpr (Shade) g = ts.gradient.trilinear(p);
+            } else {
+                const float v = float(ts.sampler.trilinear(p));
+                g = ts.gradient.trilinear(p);
+                mat = cls.tf2.classify(v, g.length());
+                if (mat.alpha <= 0.0f) continue;
+            }
+            const float a = correctOpacity(mat.alpha, f.stepOverUnit);
+            openvdb::Vec3s c = mat.emission;
+            if constexpr (Shade) {
+                const float gm = g.length();
+                const float w = surfaceWeight(gm, f.surfaceLo, f.surfaceHi);
+                if (w > 0.0f) {
+                    const openvdb::Vec3s pw(f.camera.eye() + t * worldDir);
+                    c = shadeSurface(mat, g / gm, toEye, pw, f.lighting, w);
+                }
+            }
+            const float wgt = (1.0f - alpha) * a;
+            rgb += wgt * c;
+            const float before = alpha;
+            alpha += wgt;
+            if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = float(t);
+            if (alpha >= f.settings.earlyTermination) {
+                r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+                return r;
+            }
+        }
+    }
+    r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+    return r;
+}
+
+/// Maximum, minimum or average intensity projection of one ray. The projected value goes to
+/// the image's value channel, and as grey (windowed on the value range) to RGB.
+template<typename GridT, BlendMode B>
+RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f, const RayT& ray)
+{
+    RayResult r;
+    double best = B == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL, sum = 0.0, bestT = 0.0;
+    double t0, t1;
+    while (ts.inter.march(t0, t1)) {
+        for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
+            const double t = k * f.step;
+            const double v = double(ts.sampler.trilinear(ray(t)));
+            ++r.samples;
+            if constexpr (B == BlendMode::Average) {
+                sum += v;
+            } else if (B == BlendMode::Maximum ? v > best : v < best) {
+                best = v;
+                bestT = t;
+            }
+        }
+    }
+    if (r.samples == 0) return r;
+    double value = best;
+    if constexpr (B == BlendMode::Average) {
+        // Average over the whole length inside the field of view: skipped empty space counts
+        // as background, as in a radiograph.
+        RayT fov = ray;
+        const openvdb::BBoxd box(vol.field.min().asVec3d() - openvdb::Vec3d(0.5),
+                                 vol.field.max().asVec3d() + openvdb::Vec3d(0.5));
+        double total = double(r.samples);
+        if (fov.clip(box)) {
+            total = std::max(total, std::floor(fov.t1() / f.step) - std::ceil(fov.t0() / f.step) + 1.0);
+        }
+        value = (sum + (total - double(r.samples)) * double(vol.grid->background())) / total;
+    } else {
+        r.depth = float(bestT);
+    }
+    const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
+    r.rgba = openvdb::Vec4s(grey, grey, grey, 1.0f);
+    r.value = float(value);
+    return r;
+}
+
+/// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, const Vec3d& dir)).
+template<typename GridT, typename RayFn>
+void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image& image, RenderStats& stats,
+                 const ProgressFn& progress, const RayFn& rayFn)
+{
+    const int w = image.width(), h = image.height();
+    const int tilesX = (w + kTile - 1) / kTile, tilesY = (h + kTile - 1) / kTile;
+    std::atomic<std::uint64_t> samples{0}, hits{0};
+    std::atomic<int> done{0};
+    std::mutex progressMutex;
+    auto tile = [&](int tx, int ty) {
+        TaskState<GridT> ts(vol);
+        std::uint64_t localSamples = 0, localHits = 0;
+        for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
+            for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
+                openvdb::Vec3d o, d;
+                f.camera.ray(x + 0.5, y + 0.5, o, d);
+                const RayT ray = vol.indexRay(o, d);
+                if (!ts.inter.setIndexRay(ray)) continue;
+                const RayResult r = rayFn(ts, ray, d);
+                localSamples += r.samples;
+                localHits += r.samples > 0;
+                image.rgba(x, y) = r.rgba;
+                image.depth(x, y) = r.depth;
+                image.value(x, y) = r.value;
+            }
+        }
+        samples += localSamples;
+        hits += localHits;
+        if (progress) {
+            const int n = ++done;
+            std::lock_guard<std::mutex> lock(progressMutex);
+            progress(double(n) / double(tilesX * tilesY));
+        }
+    };
+    if (threaded) {
+        tbb::parallel_for(tbb::blocked_range2d<int>(0, tilesY, 1, 0, tilesX, 1),
+            [&](const tbb::blocked_range2d<int>& r) {
+                for (int ty = r.rows().begin(); ty != r.rows().end(); ++ty)
+                    for (int tx = r.cols().begin(); tx != r.cols().end(); ++tx) tile(tx, ty);
+            },
+            tbb::simple_partitioner());
+    } else {
+        for (int ty = 0; ty < tilesY; ++ty)
+            for (int tx = 0; tx < tilesX; ++tx) tile(tx, ty);
+    }
+    stats.samples += samples;
+    stats.raysHit += hits;
+    stats.rays += std::uint64_t(w) * std::uint64_t(h);
+}
+
+template<typename GridT>
+void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& f, ShadingModel shading,
+                  bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress)
+{
+    auto run = [&](auto fn) { renderImage(vol, f, threaded, image, stats, progress, fn); };
+    const bool shade = shading == ShadingModel::SurfaceAndVolume;
+    switch (f.settings.blend) {
+    case BlendMode::Maximum:
+        return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d&) { return project<GridT, BlendMode::Maximum>(ts, vol, f, r); });
+    case BlendMode::Minimum:
+        return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d&) { return project<GridT, BlendMode::Minimum>(ts, vol, f, r); });
+    case BlendMode::Average:
+        return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d&) { return project<GridT, BlendMode::Average>(ts, vol, f, r); });
+    case BlendMode::Composite:
+        break;
+    }
+#define SPARSE_COMPOSITE(KIND, SHADE) \
+    return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d& d) { return composite<GridT, KIND, SHADE>(ts, cls, f, r, d); })
+    if constexpr (std::is_same_v<GridT, openvdb::Int32Grid>) {
+        if (shade) SPARSE_COMPOSITE(ClassKind::Labels, true);
+        SPARSE_COMPOSITE(ClassKind::Labels, false);
+    } else {
+        if (cls.kind == Classifier::Kind::Function2D) {
+            if (shade) SPARSE_COMPOSITE(ClassKind::Tf2, true);
+            SPARSE_COMPOSITE(ClassKind::Tf2, false);
+        }
+        if (shade) SPARSE_COMPOSITE(ClassKind::Tf1, true);
+        SPARSE_COMPOSITE(ClassKind::Tf1, false);
+    }
+#undef SPARSE_COMPOSITE
+}
+
+} // namespace
+
+/// Cached preparation of the last rendered modality.
+struct Raycaster::Prepared
+{
+    openvdb::GridBase::ConstPtr source;
+    std::unique_ptr<Volume<openvdb::FloatGrid>> scalar;
+    std::unique_ptr<Volume<openvdb::Int32Grid>> label;
+};
+
+Raycaster::Raycaster() = default;
+Raycaster::~Raycaster() = default;
+
+Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
+{
+    scene.validate();
+    RenderStats stats;
+    const auto setupStart = std::chrono::steady_clock::now();
+    const Modality& m = sceneModality(scene, study);
+    if (m.voxelClass() == VoxelClass::Colour) {
+        throw ValueError("modality '" + m.name() + "': colour (RGB) grids are not rendered by the raycaster yet");
+    }
+    if (m.activeVoxelCount() == 0) throw ValueError("modality '" + m.name() + "' has no active voxels to render");
+    const Classifier cls = resolveClassifier(scene, m);
+    if (!mPrepared || mPrepared->source != m.grid()) {
+        mPrepared = std::make_unique<Prepared>();
+        mPrepared->source = m.grid();
+        if (m.voxelClass() == VoxelClass::Label) {
+            mPrepared->label = std::make_unique<Volume<openvdb::Int32Grid>>(m.gridAs<openvdb::Int32Grid>(), m.indexBBox());
+        } else {
+            mPrepared->scalar = std::make_unique<Volume<openvdb::FloatGrid>>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox());
+        }
+    }
+    Frame f;
+    f.camera = resolveCamera(scene, study);
+    f.lighting = resolveLighting(scene, f.camera);
+    f.settings = scene.raycast;
+    const double finest = mPrepared->scalar ? mPrepared->scalar->finestVoxel : mPrepared->label->finestVoxel;
+    f.step = scene.raycast.step * finest;
+    f.stepOverUnit = float(f.step / scene.raycast.opacityUnitMm);
+    const auto [lo, hi] = m.valueRange();
+    const double range = hi > lo ? hi - lo : 1.0;
+    // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
+    const double gradScale = m.voxelClass() == VoxelClass::Label ? 1.0 / finest : range;
+    f.surfaceLo = float(scene.surfaceLo * gradScale);
+    f.surfaceHi = float(scene.surfaceHi * gradScale);
+    f.valueLo = float(lo);
+    f.valueHi = float(hi > lo ? hi : lo + 1.0);
+    stats.setupSeconds = seconds(setupStart);
+
+    const auto renderStart = std::chrono::steady_clock::now();
+    Image image(scene.width, scene.height);
+    if (mPrepared->scalar) renderVolume(*mPrepared->scalar, cls, f, scene.shading, mThreaded, image, stats, progress);
+    else renderVolume(*mPrepared->label, cls, f, scene.shading, mThreaded, image, stats, progress);
+    stats.renderSeconds = seconds(renderStart);
+    if (statsOut) *statsOut = stats;
+    return image;
+}
+
+} // namespace sparse::raycast

@@ -1,0 +1,38 @@
+/// @file raycast/Raycaster.h
+/// @brief The raycasting renderer.
+#pragma once
+
+#include <sparse/Renderer.h>
+
+#include <memory>
+
+namespace sparse::raycast {
+
+/// @brief Raycaster: per pixel a world-space ray, transformed into the modality's index space
+/// and clipped to its active leaves with openvdb::tools::VolumeRayIntersector (hierarchical
+/// DDA, so empty space costs nothing); uniform world-space steps inside the spans on a lattice
+/// fixed to the eye (no seams between spans); front-to-back composition with opacity corrected
+/// for the step length and early ray termination; or maximum, minimum and average intensity
+/// projection. Image tiles of 16x16 pixels render in parallel; each pixel depends only on its
+/// ray, so threaded and serial renders are identical bit for bit.
+///
+/// Between renders of the same grid it keeps the intersector and the world-space gradient grid.
+/// Not thread-safe: one render at a time per instance.
+class Raycaster : public Renderer
+{
+public:
+    Raycaster();
+    ~Raycaster() override;
+    std::string name() const override { return "raycast"; }
+    Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr,
+                 const ProgressFn& progress = {}) override;
+    /// Render serially (no TBB), for tests of determinism.
+    void setThreaded(bool threaded) { mThreaded = threaded; }
+
+private:
+    struct Prepared;
+    std::unique_ptr<Prepared> mPrepared;
+    bool mThreaded = true;
+};
+
+} // namespace sparse::raycast
