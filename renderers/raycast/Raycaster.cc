@@ -164,12 +164,28 @@ template<typename GridT, BlendMode B>
 RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f, const RayT& ray)
 {
     RayResult r;
+    // The average runs over the whole length inside the field of view: skipped empty space
+    // counts as background, as in a radiograph.
+    double fovT0 = -HUGE_VAL, fovT1 = HUGE_VAL;
+    if constexpr (B == BlendMode::Average) {
+        RayT fov = ray;
+        const openvdb::BBoxd box(vol.field.min().asVec3d() - openvdb::Vec3d(0.5),
+                                 vol.field.max().asVec3d() + openvdb::Vec3d(0.5));
+        if (!fov.clip(box)) return r;
+        fovT0 = fov.t0();
+        fovT1 = fov.t1();
+    }
     double best = B == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL, sum = 0.0, bestT = 0.0;
     double t0, t1;
     while (ts.inter.march(t0, t1)) {
+        t0 = std::max(t0, fovT0);
+        t1 = std::min(t1, fovT1);
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
-            const double v = double(ts.sampler.trilinear(ray(t)));
+            const openvdb::Vec3d p = ray(t);
+            // The minimum of empty space is the background: look inside the data only.
+            if (B == BlendMode::Minimum && !ts.sampler.cellActive(p)) continue;
+            const double v = double(ts.sampler.trilinear(p));
             ++r.samples;
             if constexpr (B == BlendMode::Average) {
                 sum += v;
@@ -182,15 +198,8 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
     if (r.samples == 0) return r;
     double value = best;
     if constexpr (B == BlendMode::Average) {
-        // Average over the whole length inside the field of view: skipped empty space counts
-        // as background, as in a radiograph.
-        RayT fov = ray;
-        const openvdb::BBoxd box(vol.field.min().asVec3d() - openvdb::Vec3d(0.5),
-                                 vol.field.max().asVec3d() + openvdb::Vec3d(0.5));
-        double total = double(r.samples);
-        if (fov.clip(box)) {
-            total = std::max(total, std::floor(fov.t1() / f.step) - std::ceil(fov.t0() / f.step) + 1.0);
-        }
+        const double total = std::max(double(r.samples),
+                                      std::floor(fovT1 / f.step) - std::ceil(fovT0 / f.step) + 1.0);
         value = (sum + (total - double(r.samples)) * double(vol.grid->background())) / total;
     } else {
         r.depth = float(bestT);

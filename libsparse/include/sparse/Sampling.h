@@ -62,6 +62,16 @@ public:
                                             int(std::floor(p.z() + 0.5))));
     }
 
+    /// Whether all eight voxels of the trilinear cell around @a p are active.
+    bool cellActive(const openvdb::Vec3d& p)
+    {
+        const openvdb::Coord c0(int(std::floor(p.x())), int(std::floor(p.y())), int(std::floor(p.z())));
+        for (int i = 0; i < 8; ++i) {
+            if (!mAcc.isValueOn(c0.offsetBy((i >> 2) & 1, (i >> 1) & 1, i & 1))) return false;
+        }
+        return true;
+    }
+
 private:
     openvdb::tree::ValueAccessor<const TreeT> mAcc;
     const LeafT* mLeaf = nullptr;
