@@ -84,8 +84,12 @@ Material TransferFunction1D::evaluate(double value) const
 
 double TransferFunction1D::firstOpaqueValue() const
 {
-    for (size_t i = 0; i < mPoints.size(); ++i) {
-        if (mPoints[i].alpha > 0.0f) return i == 0 ? -std::numeric_limits<double>::infinity() : mPoints[i - 1].value;
+    // From the table classify() reads, so that no value below the result classifies as
+    // visible: entry i serves values from (i - 0.5) / scale above the low end.
+    for (int i = 0; i < kTableSize; ++i) {
+        if (mTable[size_t(i)].alpha > 0.0f) {
+            return i == 0 ? -std::numeric_limits<double>::infinity() : double(mLo) + (double(i) - 0.5) / double(mScale);
+        }
     }
     return std::numeric_limits<double>::infinity();
 }
@@ -151,7 +155,8 @@ LabelTable LabelTable::palette(int count, float alpha)
             : h < 5 ? openvdb::Vec3s(x, 0, 1) : openvdb::Vec3s(1, 0, x);
         Entry e;
         e.material.alpha = alpha;
-        e.material.emission = e.material.ambient = e.material.diffuse = rgb;
+        e.material.emission = 0.3f * rgb;
+        e.material.ambient = e.material.diffuse = rgb;
         t.mEntries[id] = e;
     }
     t.rebuild();

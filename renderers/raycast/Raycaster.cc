@@ -7,13 +7,16 @@
 
 #include <openvdb/tools/RayIntersector.h>
 
+#include <tbb/blocked_range.h>
 #include <tbb/blocked_range2d.h>
 #include <tbb/parallel_for.h>
 
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <mutex>
+#include <type_traits>
 
 namespace sparse::raycast {
 
@@ -31,31 +34,74 @@ double seconds(std::chrono::steady_clock::time_point since)
 template<typename GridT>
 struct Volume
 {
-    /// Leaf-level HDDA: spans are runs of active (dilated) leaves.
-    using Intersector = openvdb::tools::VolumeRayIntersector<GridT, 0, RayT>;
+    /// Leaf-level HDDA over a boolean mask of the leaves worth sampling.
+    using Intersector = openvdb::tools::VolumeRayIntersector<openvdb::BoolGrid, 0, RayT>;
+    using ValueT = typename GridT::ValueType;
 
     typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
-    typename GridT::Ptr unitGrid;       ///< shares the tree, unit transform (see below)
-    std::unique_ptr<Intersector> intersector;
     openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient
     openvdb::Mat4d worldToIndex;        ///< column convention
     openvdb::CoordBBox field;
     double finestVoxel = 1.0;
+    /// Per leaf: origin and the largest value in the leaf and its one-voxel margin (every
+    /// voxel a trilinear sample inside the leaf can touch).
+    std::vector<openvdb::Coord> leafOrigins;
+    std::vector<ValueT> leafMax;
+    /// Spans: VolumeRayIntersector only takes grids with uniform voxels, but scans are often
+    /// anisotropic or oblique. It marches in index space, so it gets a boolean mask with a
+    /// unit transform and we map the rays to index space ourselves. The index ray keeps the
+    /// world direction's length, so its parameter t stays the world distance.
+    openvdb::BoolGrid::Ptr spanMask;
+    std::unique_ptr<Intersector> intersector;
+    double spanThreshold = std::numeric_limits<double>::quiet_NaN();
 
-    explicit Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
+    Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
         : grid(std::move(g)), field(fieldBox)
     {
-        // VolumeRayIntersector only takes grids with uniform voxels, but scans are often
-        // anisotropic or oblique. It marches in index space, so we give it a shallow copy
-        // with a unit transform and map the rays to index space ourselves. The index ray
-        // keeps the world direction's length, so its parameter t stays the world distance.
-        unitGrid = openvdb::ConstPtrCast<GridT>(grid)->copy();
-        unitGrid->setTransform(openvdb::math::Transform::createLinearTransform(1.0));
-        intersector = std::make_unique<Intersector>(*unitGrid, /*dilationCount=*/1);
         worldToIndex = grid->transform().baseMap()->getAffineMap()->getMat4().inverse().transpose();
         const openvdb::Vec3d vs = grid->voxelSize();
         finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
         gradient = worldGradient(*grid);
+        if constexpr (std::is_same_v<ValueT, float>) {
+            for (auto it = grid->tree().cbeginLeaf(); it; ++it) leafOrigins.push_back(it->origin());
+            leafMax.resize(leafOrigins.size());
+            tbb::parallel_for(tbb::blocked_range<size_t>(0, leafOrigins.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
+                typename GridT::ConstAccessor acc = grid->getConstAccessor();
+                for (size_t i = r.begin(); i != r.end(); ++i) {
+                    float m = -std::numeric_limits<float>::max();
+                    const openvdb::Coord o = leafOrigins[i];
+                    for (int x = -1; x <= 8; ++x) for (int y = -1; y <= 8; ++y) for (int z = -1; z <= 8; ++z) {
+                        m = std::max(m, acc.getValue(o.offsetBy(x, y, z)));
+                    }
+                    leafMax[i] = m;
+                }
+            });
+        }
+    }
+
+    /// @brief Restrict the spans to leaves that can hold a sample of at least @a threshold
+    /// (empty-space leaping inside the active region: for a transfer function, whatever is
+    /// below its first opaque value is empty). -inf: every active voxel.
+    /// @return false if nothing is left to sample.
+    bool setSpanThreshold(double threshold)
+    {
+        if (threshold == HUGE_VAL) return false;
+        if (intersector && threshold == spanThreshold) return true;
+        spanThreshold = threshold;
+        spanMask = openvdb::BoolGrid::create(false);
+        int dilation = 1;
+        if (leafMax.empty() || threshold == -HUGE_VAL) {
+            spanMask->tree().topologyUnion(grid->tree());
+        } else {
+            dilation = 0;  // the margin is in leafMax already
+            for (size_t i = 0; i < leafOrigins.size(); ++i) {
+                if (double(leafMax[i]) >= threshold) spanMask->tree().touchLeaf(leafOrigins[i])->setValuesOn();
+            }
+        }
+        intersector.reset();
+        if (spanMask->tree().empty()) return false;
+        intersector = std::make_unique<Intersector>(*spanMask, dilation);
+        return true;
     }
 
     RayT indexRay(const openvdb::Vec3d& o, const openvdb::Vec3d& d) const
@@ -76,6 +122,9 @@ struct Frame
     float stepOverUnit = 0.5f;           ///< step / opacity unit length
     float surfaceLo = 0, surfaceHi = 1;  ///< absolute gradient magnitudes per mm
     float valueLo = 0, valueHi = 1;      ///< window for the grey of projections
+    /// Opacity of each 1D transfer-function table entry corrected for this frame's step
+    /// (one pow per entry per frame instead of one per sample).
+    std::vector<float> stepAlpha;
 };
 
 /// What one ray produced.
@@ -117,30 +166,36 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
             const double t = k * f.step;
             const openvdb::Vec3d p = ray(t);
             ++r.samples;
-            Material mat;
+            const Material* mat = nullptr;
+            Material mat2;
+            float a = 0.0f;
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
-                mat = cls.labels.classify(int(ts.sampler.nearest(p)));
-                if (mat.alpha <= 0.0f) continue;
+                mat = &cls.labels.classify(int(ts.sampler.nearest(p)));
+                if (mat->alpha <= 0.0f) continue;
+                a = correctOpacity(mat->alpha, f.stepOverUnit);
                 if constexpr (Shade) g = ts.gradient.trilinear(p);
             } else if constexpr (K == ClassKind::Tf1) {
-                mat = cls.tf1.classify(float(ts.sampler.trilinear(p)));
-                if (mat.alpha <= 0.0f) continue;  // empty: no gradient, no shading
+                const int index = cls.tf1.tableIndex(float(ts.sampler.trilinear(p)));
+                a = f.stepAlpha[size_t(index)];
+                if (a <= 0.0f) continue;  // empty: no gradient, no shading
+                mat = &cls.tf1.tableEntry(index);
                 if constexpr (Shade) g = ts.gradient.trilinear(p);
             } else {
                 const float v = float(ts.sampler.trilinear(p));
                 g = ts.gradient.trilinear(p);
-                mat = cls.tf2.classify(v, g.length());
-                if (mat.alpha <= 0.0f) continue;
+                mat2 = cls.tf2.classify(v, g.length());
+                if (mat2.alpha <= 0.0f) continue;
+                mat = &mat2;
+                a = correctOpacity(mat2.alpha, f.stepOverUnit);
             }
-            const float a = correctOpacity(mat.alpha, f.stepOverUnit);
-            openvdb::Vec3s c = mat.emission;
+            openvdb::Vec3s c = mat->emission;
             if constexpr (Shade) {
                 const float gm = g.length();
                 const float w = surfaceWeight(gm, f.surfaceLo, f.surfaceHi);
                 if (w > 0.0f) {
                     const openvdb::Vec3s pw(f.camera.eye() + t * worldDir);
-                    c = shadeSurface(mat, g / gm, toEye, pw, f.lighting, w);
+                    c = shadeSurface(*mat, g / gm, toEye, pw, f.lighting, w);
                 }
             }
             const float wgt = (1.0f - alpha) * a;
@@ -339,14 +394,31 @@ Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* sta
     const double gradScale = m.voxelClass() == VoxelClass::Label ? 1.0 / finest : range;
     f.surfaceLo = float(scene.surfaceLo * gradScale);
     f.surfaceHi = float(scene.surfaceHi * gradScale);
+    if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() == VoxelClass::Scalar) {
+        f.stepAlpha.resize(TransferFunction1D::kTableSize);
+        for (int i = 0; i < TransferFunction1D::kTableSize; ++i) {
+            f.stepAlpha[size_t(i)] = correctOpacity(cls.tf1.tableEntry(i).alpha, f.stepOverUnit);
+        }
+    }
     f.valueLo = float(lo);
     f.valueHi = float(hi > lo ? hi : lo + 1.0);
+
+    // Composition with a 1D function samples only leaves that reach its first opaque value.
+    const bool leap = scene.raycast.blend == BlendMode::Composite && cls.kind == Classifier::Kind::Function1D;
+    const double threshold = leap ? cls.tf1.firstOpaqueValue() : -HUGE_VAL;
+    const bool anything = mPrepared->scalar ? mPrepared->scalar->setSpanThreshold(threshold)
+                                            : mPrepared->label->setSpanThreshold(-HUGE_VAL);
     stats.setupSeconds = seconds(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
-    if (mPrepared->scalar) renderVolume(*mPrepared->scalar, cls, f, scene.shading, mThreaded, image, stats, progress);
-    else renderVolume(*mPrepared->label, cls, f, scene.shading, mThreaded, image, stats, progress);
+    if (!anything) {
+        // Nothing can be visible: the image stays transparent.
+    } else if (mPrepared->scalar) {
+        renderVolume(*mPrepared->scalar, cls, f, scene.shading, mThreaded, image, stats, progress);
+    } else {
+        renderVolume(*mPrepared->label, cls, f, scene.shading, mThreaded, image, stats, progress);
+    }
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
     return image;

@@ -5,6 +5,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include <OpenImageIO/imageio.h>
+
 #include <fstream>
 #include <sstream>
 
@@ -50,6 +52,7 @@ Result run(const test::TempDir& dir, const std::string& exe, const std::string& 
 
 Result convert(const test::TempDir& dir, const std::string& args) { return run(dir, SPARSE_CONVERT_EXE, args); }
 Result info(const test::TempDir& dir, const std::string& args) { return run(dir, SPARSE_INFO_EXE, args); }
+Result render(const test::TempDir& dir, const std::string& args) { return run(dir, SPARSE_RENDER_EXE, args); }
 
 std::vector<std::string> listDir(const test::TempDir& dir)
 {
@@ -68,10 +71,10 @@ void writeBytes(const std::string& path, size_t n)
 /// Expect a failed run: exit code @a rc, one line on stderr containing every needle, and no
 /// file added to the folder.
 void expectFailure(const test::TempDir& dir, const std::string& args, int rc,
-                   std::initializer_list<std::string> needles)
+                   std::initializer_list<std::string> needles, const std::string& exe = SPARSE_CONVERT_EXE)
 {
     const std::vector<std::string> before = listDir(dir);
-    const Result r = convert(dir, args);
+    const Result r = run(dir, exe, args);
     EXPECT_EQ(r.rc, rc) << args << "\n" << r.err;
     EXPECT_EQ(r.errLines(), 1) << args << "\n" << r.err;
     for (const auto& n : needles) EXPECT_NE(r.err.find(n), std::string::npos) << "'" << n << "' not in: " << r.err;
@@ -242,4 +245,71 @@ TEST(SparseConvert, FullPorcineCtAtScale)
     EXPECT_EQ(m["active_voxels"].get<std::uint64_t>(), 46201449u);
     EXPECT_LT(m["memory_bytes"].get<double>(), 0.6 * m["dense_float_bytes"].get<double>());
     EXPECT_EQ(m["dense_float_bytes"].get<std::uint64_t>(), 512u * 512u * 409u * 4u);
+}
+
+TEST(SparseRender, WritesPngAndExrWithDepth)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 2 -o " + d + "p.vdb").rc, 0);
+    const Result png = render(dir, d + "p.vdb -o " + d + "ct.png -m CT --view left --size 96x64 -v");
+    ASSERT_EQ(png.rc, 0) << png.err;
+    EXPECT_NE(png.err.find("render"), std::string::npos);
+    EXPECT_NE(png.err.find("samples"), std::string::npos) << png.err;
+    ASSERT_EQ(render(dir, d + "p.vdb -o " + d + "ct.exr -m CT --view left --size 96x64 -q").rc, 0);
+    auto in = OIIO::ImageInput::open(d + "ct.exr");
+    ASSERT_TRUE(in);
+    const OIIO::ImageSpec& spec = in->spec();
+    EXPECT_EQ(spec.width, 96);
+    EXPECT_EQ(spec.height, 64);
+    ASSERT_EQ(spec.nchannels, 5);
+    EXPECT_EQ(spec.channelnames[4], "Z");
+    EXPECT_EQ(spec.channelformat(0), OIIO::TypeDesc::HALF);
+    std::vector<float> px(size_t(96) * 64 * 5);
+    ASSERT_TRUE(in->read_image(0, 0, 0, 5, OIIO::TypeDesc::FLOAT, px.data()));
+    in->close();
+    // The centre pixel sees the skull: opaque, at a depth between the eye and the centre.
+    const float* c = &px[(size_t(32) * 96 + 48) * 5];
+    EXPECT_GT(c[3], 0.9f);
+    EXPECT_GT(c[4], 0.0f);
+    EXPECT_LT(c[4], 1000.0f);
+    // A corner pixel misses: transparent, depth "infinitely" far.
+    EXPECT_EQ(px[3], 0.0f);
+    EXPECT_GT(px[4], 1e30f);
+    // The PNG went through sRGB and is opaque over the default black background.
+    auto pin = OIIO::ImageInput::open(d + "ct.png");
+    ASSERT_TRUE(pin);
+    EXPECT_EQ(pin->spec().nchannels, 4);
+    EXPECT_EQ(pin->spec().format, OIIO::TypeDesc::UINT8);
+    pin->close();
+}
+
+TEST(SparseRender, BadScenesAndInputsWriteNoImage)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 3 -o " + d + "p.vdb").rc, 0);
+    auto scene = [&](const std::string& name, const std::string& text) {
+        std::ofstream(d + name) << text;
+        return d + name;
+    };
+    const std::string out = " -o " + d + "img.png";
+    const std::string r = SPARSE_RENDER_EXE;
+    expectFailure(dir, d + "p.vdb" + out + " -s " + scene("unknown.json", R"({"camera": {"zoom": 2}})"), 1,
+                  {"unknown.json", "camera.zoom: unknown field"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " -s " + scene("type.json", R"({"image": {"width": "big"}})"), 1,
+                  {"type.json", "image.width: expected an integer, got a string"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " -s " + scene("range.json", R"({"renderer": {"early_termination": 2}})"), 1,
+                  {"range.json", "renderer.early_termination", "got 2"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " -s " + scene("mod.json", R"({"modality": "SPECT"})"), 1,
+                  {"no modality named 'SPECT'", "CT, MR, PET, labels"}, r);
+    expectFailure(dir, d + "missing.vdb" + out, 1, {"missing.vdb", "no such study file"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " --size 12by4", 2, {"--size", "12by4"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " --tf rainbow", 1, {"unknown transfer-function preset 'rainbow'"}, r);
+    expectFailure(dir, d + "p.vdb -o " + d + "img.tiff", 2, {"img.tiff", ".png, .jpg or .exr"}, r);
+    expectFailure(dir, d + "p.vdb -o " + d + "p.vdb", 2, {"is also an input"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " -m labels --tf ct-bone", 1, {"label volume"}, r);
+    ASSERT_EQ(render(dir, d + "p.vdb -q" + out + " --size 32x32").rc, 0);
+    expectFailure(dir, d + "p.vdb" + out + " --size 32x32", 1, {"img.png", "output exists", "--force"}, r);
+    EXPECT_EQ(render(dir, d + "p.vdb -q --force" + out + " --size 32x32").rc, 0);
 }

@@ -28,31 +28,62 @@ public:
     explicit LeafCachedSampler(const TreeT& tree) : mAcc(tree) {}
 
     /// Trilinear interpolation at index-space position @a p.
-    ValueT trilinear(const openvdb::Vec3d& p)
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline ValueT trilinear(const openvdb::Vec3d& p)
     {
-        const openvdb::Coord c0(int(std::floor(p.x())), int(std::floor(p.y())), int(std::floor(p.z())));
-        const float fx = float(p.x() - c0.x()), fy = float(p.y() - c0.y()), fz = float(p.z() - c0.z());
+        const double px = std::floor(p.x()), py = std::floor(p.y()), pz = std::floor(p.z());
+        const openvdb::Coord c0{int(px), int(py), int(pz)};
+        const float fx = float(p.x() - px), fy = float(p.y() - py), fz = float(p.z() - pz);
         ValueT v[8];
-        const openvdb::Coord local = c0 - mOrigin;
-        if (!(mLeaf && unsigned(local.x()) < 7u && unsigned(local.y()) < 7u && unsigned(local.z()) < 7u)) {
-            mLeaf = mAcc.probeConstLeaf(c0);
-            if (mLeaf) mOrigin = mLeaf->origin();
+        openvdb::Coord l = c0 - mOrigin;
+        if (!(mData && unsigned(l.x()) < 7u && unsigned(l.y()) < 7u && unsigned(l.z()) < 7u)) {
+            // New leaf: look it up once and keep its buffer (data() is not free under
+            // OpenVDB's delayed loading, so it is not called per sample).
+            if (const LeafT* leaf = mAcc.probeConstLeaf(c0)) {
+                mOrigin = leaf->origin();
+                mData = leaf->buffer().data();
+            } else {
+                mData = nullptr;
+            }
+            l = c0 - mOrigin;
         }
-        const openvdb::Coord l = c0 - mOrigin;
-        if (mLeaf && unsigned(l.x()) < 7u && unsigned(l.y()) < 7u && unsigned(l.z()) < 7u) {
-            const ValueT* d = mLeaf->buffer().data() + ((l.x() << 6) | (l.y() << 3) | l.z());
+        if (mData && unsigned(l.x()) < 7u && unsigned(l.y()) < 7u && unsigned(l.z()) < 7u) {
+            const ValueT* d = mData + ((l.x() << 6) | (l.y() << 3) | l.z());
             v[0] = d[0];  v[1] = d[1];  v[2] = d[8];  v[3] = d[9];
             v[4] = d[64]; v[5] = d[65]; v[6] = d[72]; v[7] = d[73];
         } else {
-            for (int i = 0; i < 8; ++i) {
-                v[i] = mAcc.getValue(c0.offsetBy((i >> 2) & 1, (i >> 1) & 1, i & 1));
-            }
+            gatherAcrossLeaves(c0, v);
         }
         // v index bits: x (4), y (2), z (1).
         const ValueT z00 = v[0] + (v[1] - v[0]) * fz, z01 = v[2] + (v[3] - v[2]) * fz;
         const ValueT z10 = v[4] + (v[5] - v[4]) * fz, z11 = v[6] + (v[7] - v[6]) * fz;
         const ValueT y0 = z00 + (z01 - z00) * fy, y1 = z10 + (z11 - z10) * fy;
         return y0 + (y1 - y0) * fx;
+    }
+
+    /// The eight corners of a cell that straddles leaves (a third of all cells): the up to
+    /// eight leaves involved are looked up once and kept while the cell stays in that block.
+    void gatherAcrossLeaves(const openvdb::Coord& c0, ValueT* v)
+    {
+        const openvdb::Coord base = c0 & ~7;
+        if (base != mBlockOrigin || !mBlockValid) {
+            mBlockOrigin = base;
+            mBlockValid = true;
+            for (int i = 0; i < 8; ++i) {
+                const LeafT* leaf = mAcc.probeConstLeaf(base.offsetBy(8 * ((i >> 2) & 1), 8 * ((i >> 1) & 1), 8 * (i & 1)));
+                mBlock[i] = leaf ? leaf->buffer().data() : nullptr;
+            }
+        }
+        for (int i = 0; i < 8; ++i) {
+            const openvdb::Coord c = c0.offsetBy((i >> 2) & 1, (i >> 1) & 1, i & 1);
+            const openvdb::Coord rel = c - base;
+            const int block = ((rel.x() >> 3) << 2) | ((rel.y() >> 3) << 1) | (rel.z() >> 3);
+            const ValueT* d = mBlock[block];
+            // A missing leaf may be a tile: ask the tree.
+            v[i] = d ? d[((c.x() & 7) << 6) | ((c.y() & 7) << 3) | (c.z() & 7)] : mAcc.getValue(c);
+        }
     }
 
     /// Value of the voxel nearest to @a p.
@@ -74,8 +105,11 @@ public:
 
 private:
     openvdb::tree::ValueAccessor<const TreeT> mAcc;
-    const LeafT* mLeaf = nullptr;
+    const ValueT* mData = nullptr;  ///< buffer of the cached leaf
     openvdb::Coord mOrigin{0};
+    const ValueT* mBlock[8] = {};   ///< buffers of the 2x2x2 leaves from mBlockOrigin
+    openvdb::Coord mBlockOrigin{0};
+    bool mBlockValid = false;
 };
 
 } // namespace sparse

@@ -42,17 +42,23 @@ public:
     const std::vector<ControlPoint>& points() const { return mPoints; }
 
     /// Material at @a value (table lookup, nearest of kTableSize entries).
-    const Material& classify(float value) const
+    const Material& classify(float value) const { return mTable[size_t(tableIndex(value))]; }
+
+    /// The table entry classify() uses for @a value, so that a renderer can keep per-frame
+    /// tables beside it (e.g. opacity corrected for its step length).
+    int tableIndex(float value) const
     {
         float t = (value - mLo) * mScale;
         t = t < 0.0f ? 0.0f : (t > float(kTableSize - 1) ? float(kTableSize - 1) : t);
-        return mTable[size_t(t + 0.5f)];
+        return int(t + 0.5f);
     }
+    const Material& tableEntry(int index) const { return mTable[size_t(index)]; }
 
     /// Exact piecewise-linear evaluation (no table), for tests and table building.
     Material evaluate(double value) const;
 
-    /// Lowest value whose opacity is non-zero (+inf if none): samples below it are empty.
+    /// A value below which classify() returns zero opacity (-inf if none, +inf if nothing
+    /// is ever visible): samples below it are empty.
     double firstOpaqueValue() const;
 
 private:
