@@ -34,7 +34,9 @@ double seconds(std::chrono::steady_clock::time_point since)
 template<typename GridT>
 struct Volume
 {
-    /// Leaf-level HDDA over a boolean mask of the leaves worth sampling.
+    /// Leaf-level HDDA over a boolean mask of the leaves worth sampling. (Marching internal
+    /// nodes and leaping over absent leaves in the sample loop instead measured 20% slower
+    /// on Colin27.)
     using Intersector = openvdb::tools::VolumeRayIntersector<openvdb::BoolGrid, 0, RayT>;
     using ValueT = typename GridT::ValueType;
 
@@ -53,6 +55,8 @@ struct Volume
     /// world direction's length, so its parameter t stays the world distance.
     openvdb::BoolGrid::Ptr spanMask;
     std::unique_ptr<Intersector> intersector;
+    /// Set when spanMask marks visible cells (composition with a 1D transfer function).
+    openvdb::BoolGrid::Ptr visible;
     double spanThreshold = std::numeric_limits<double>::quiet_NaN();
 
     Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
@@ -79,9 +83,11 @@ struct Volume
         }
     }
 
-    /// @brief Restrict the spans to leaves that can hold a sample of at least @a threshold
-    /// (empty-space leaping inside the active region: for a transfer function, whatever is
-    /// below its first opaque value is empty). -inf: every active voxel.
+    /// @brief Restrict sampling to where a sample can reach @a threshold (empty-space leaping
+    /// inside the active region: for a transfer function, whatever lies below its first
+    /// opaque value is empty). A voxel of the mask is on when the largest of its trilinear
+    /// cell's eight corners reaches the threshold; the spans are the mask's leaves.
+    /// -inf: every active voxel (dilated by one for the interpolation kernel), no mask.
     /// @return false if nothing is left to sample.
     bool setSpanThreshold(double threshold)
     {
@@ -89,18 +95,45 @@ struct Volume
         if (intersector && threshold == spanThreshold) return true;
         spanThreshold = threshold;
         spanMask = openvdb::BoolGrid::create(false);
-        int dilation = 1;
+        visible.reset();
         if (leafMax.empty() || threshold == -HUGE_VAL) {
+            // Every cell a trilinear sample can take from an active voxel: the active voxels
+            // dilated over all 26 neighbours.
             spanMask->tree().topologyUnion(grid->tree());
+            openvdb::tools::dilateActiveValues(spanMask->tree(), 1, openvdb::tools::NN_FACE_EDGE_VERTEX,
+                                               openvdb::tools::EXPAND_TILES);
         } else {
-            dilation = 0;  // the margin is in leafMax already
-            for (size_t i = 0; i < leafOrigins.size(); ++i) {
-                if (double(leafMax[i]) >= threshold) spanMask->tree().touchLeaf(leafOrigins[i])->setValuesOn();
-            }
+            // The mask already covers every cell a visible sample can use.
+            using MaskLeaf = openvdb::BoolTree::LeafNodeType;
+            std::vector<std::unique_ptr<MaskLeaf>> masks(leafOrigins.size());
+            tbb::parallel_for(tbb::blocked_range<size_t>(0, leafOrigins.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
+                typename GridT::ConstAccessor acc = grid->getConstAccessor();
+                float local[9][9][9];
+                for (size_t i = r.begin(); i != r.end(); ++i) {
+                    if (double(leafMax[i]) < threshold) continue;
+                    const openvdb::Coord o = leafOrigins[i];
+                    for (int x = 0; x < 9; ++x) for (int y = 0; y < 9; ++y) for (int z = 0; z < 9; ++z) {
+                        local[x][y][z] = acc.getValue(o.offsetBy(x, y, z));
+                    }
+                    auto leaf = std::make_unique<MaskLeaf>(o, false);
+                    bool any = false;
+                    for (int x = 0; x < 8; ++x) for (int y = 0; y < 8; ++y) for (int z = 0; z < 8; ++z) {
+                        float m = local[x][y][z];
+                        for (int c = 1; c < 8; ++c) m = std::max(m, local[x + (c >> 2)][y + ((c >> 1) & 1)][z + (c & 1)]);
+                        if (double(m) >= threshold) {
+                            leaf->setValueOn(openvdb::Coord(x, y, z) + o, true);
+                            any = true;
+                        }
+                    }
+                    if (any) masks[i] = std::move(leaf);
+                }
+            });
+            for (auto& leaf : masks) if (leaf) spanMask->tree().addLeaf(leaf.release());
+            visible = spanMask;
         }
         intersector.reset();
         if (spanMask->tree().empty()) return false;
-        intersector = std::make_unique<Intersector>(*spanMask, dilation);
+        intersector = std::make_unique<Intersector>(*spanMask, 0);
         return true;
     }
 
@@ -136,6 +169,50 @@ struct RayResult
     std::uint64_t samples = 0;
 };
 
+/// Reads a boolean voxel mask with the current leaf cached, and finds where a ray leaves an
+/// absent leaf so that the sample loop can leap over it.
+class MaskReader
+{
+public:
+    enum State { kNoLeaf, kOff, kOn };
+
+    explicit MaskReader(const openvdb::BoolTree& tree) : mAcc(tree) {}
+
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline State state(const openvdb::Coord& c)
+    {
+        const openvdb::Coord origin = c & ~7;
+        if (origin != mOrigin || !mValid) {
+            mLeaf = mAcc.probeConstLeaf(c);
+            mOrigin = origin;
+            mValid = true;
+        }
+        if (!mLeaf) return kNoLeaf;
+        return mLeaf->getValueMask().isOn(openvdb::BoolTree::LeafNodeType::coordToOffset(c)) ? kOn : kOff;
+    }
+
+    /// Ray parameter where @a ray leaves the 8^3 block of the last state() call.
+    double blockExit(const RayT& ray) const
+    {
+        double t = HUGE_VAL;
+        for (int a = 0; a < 3; ++a) {
+            const double d = ray.dir()[a];
+            if (d == 0.0) continue;
+            const double bound = mOrigin[a] + (d > 0.0 ? 8.0 : 0.0);
+            t = std::min(t, (bound - ray.eye()[a]) * ray.invDir()[a]);
+        }
+        return t;
+    }
+
+private:
+    openvdb::tree::ValueAccessor<const openvdb::BoolTree> mAcc;
+    const openvdb::BoolTree::LeafNodeType* mLeaf = nullptr;
+    openvdb::Coord mOrigin{0};
+    bool mValid = false;
+};
+
 /// Per-task state: intersector copy (shares the master's tree) and leaf-cached samplers.
 template<typename GridT>
 struct TaskState
@@ -143,8 +220,40 @@ struct TaskState
     typename Volume<GridT>::Intersector inter;
     LeafCachedSampler<typename GridT::TreeType> sampler;
     LeafCachedSampler<openvdb::Vec3STree> gradient;
+    MaskReader mask;
+    bool masked;  ///< the mask marks visible cells (else: cells near active voxels)
     explicit TaskState(const Volume<GridT>& v)
-        : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()) {}
+        : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()),
+          mask(v.spanMask->tree()), masked(bool(v.visible)) {}
+
+    /// Whether to sample in the cell @a c; if not, @a k is moved to the next lattice index
+    /// to try.
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline bool wanted(const RayT& ray, const openvdb::Coord& c, double step, double& k)
+    {
+        const MaskReader::State st = mask.state(c);
+        if (st == MaskReader::kOn || (st == MaskReader::kOff && !masked)) return true;
+        if (st == MaskReader::kNoLeaf) k = std::max(k + 1.0, std::ceil(mask.blockExit(ray) / step));
+        else k += 1.0;
+        return false;
+    }
+};
+
+/// A sample position split into its cell and the fractions inside it.
+struct Cell
+{
+    openvdb::Coord c;
+    float fx, fy, fz;
+    explicit Cell(const openvdb::Vec3d& p)
+    {
+        const double x = std::floor(p.x()), y = std::floor(p.y()), z = std::floor(p.z());
+        c = openvdb::Coord{int(x), int(y), int(z)};
+        fx = float(p.x() - x);
+        fy = float(p.y() - y);
+        fz = float(p.z() - z);
+    }
 };
 
 enum class ClassKind { Tf1, Tf2, Labels };
@@ -165,25 +274,32 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
             const openvdb::Vec3d p = ray(t);
-            ++r.samples;
+            const Cell cell(p);
+            if (!ts.wanted(ray, cell.c, f.step, k)) {
+                k -= 1.0;  // the loop adds it back
+                continue;
+            }
             const Material* mat = nullptr;
             Material mat2;
             float a = 0.0f;
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
+                ++r.samples;
                 mat = &cls.labels.classify(int(ts.sampler.nearest(p)));
                 if (mat->alpha <= 0.0f) continue;
                 a = correctOpacity(mat->alpha, f.stepOverUnit);
-                if constexpr (Shade) g = ts.gradient.trilinear(p);
+                if constexpr (Shade) g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
             } else if constexpr (K == ClassKind::Tf1) {
-                const int index = cls.tf1.tableIndex(float(ts.sampler.trilinear(p)));
+                ++r.samples;
+                const int index = cls.tf1.tableIndex(float(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz)));
                 a = f.stepAlpha[size_t(index)];
                 if (a <= 0.0f) continue;  // empty: no gradient, no shading
                 mat = &cls.tf1.tableEntry(index);
-                if constexpr (Shade) g = ts.gradient.trilinear(p);
+                if constexpr (Shade) g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
             } else {
-                const float v = float(ts.sampler.trilinear(p));
-                g = ts.gradient.trilinear(p);
+                ++r.samples;
+                const float v = float(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
+                g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 mat2 = cls.tf2.classify(v, g.length());
                 if (mat2.alpha <= 0.0f) continue;
                 mat = &mat2;
@@ -238,6 +354,10 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
             const openvdb::Vec3d p = ray(t);
+            if (!ts.wanted(ray, Cell(p).c, f.step, k)) {
+                k -= 1.0;
+                continue;
+            }
             // The minimum of empty space is the background: look inside the data only.
             if (B == BlendMode::Minimum && !ts.sampler.cellActive(p)) continue;
             const double v = double(ts.sampler.trilinear(p));

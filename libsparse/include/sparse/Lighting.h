@@ -48,9 +48,26 @@ inline float surfaceWeight(float gradientMagnitude, float lo, float hi)
     return t * t * (3.0f - 2.0f * t);
 }
 
+/// x^n for x in [0, 1]: by repeated squaring when n is a whole number up to 128 (the usual
+/// case, several times faster than std::pow), else std::pow.
+inline float specularPower(float x, float n)
+{
+    const int k = int(n + 0.5f);
+    if (std::abs(float(k) - n) > 1e-3f || k > 128) return std::pow(x, n);
+    float result = 1.0f, base = x;
+    for (int e = k; e > 0; e >>= 1) {
+        if (e & 1) result *= base;
+        base *= base;
+    }
+    return result;
+}
+
 /// @brief Shade one sample with equation (3): emission, plus (weighted by @a weight) the
 /// ambient term and, per light, two-sided Lambert diffuse and Phong specular.
 /// @param normal unit normal (world space); @param toEye unit vector from the sample to the eye.
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
 inline openvdb::Vec3s shadeSurface(const Material& m, const openvdb::Vec3s& normal,
                                    const openvdb::Vec3s& toEye, const openvdb::Vec3s& position,
                                    const Lighting& lighting, float weight)
@@ -75,7 +92,7 @@ inline openvdb::Vec3s shadeSurface(const Material& m, const openvdb::Vec3s& norm
         const openvdb::Vec3s reflected = 2.0f * ndl * n - toLight;
         const float rdv = std::max(0.0f, reflected.dot(toEye));
         const openvdb::Vec3s li = l.intensity * l.colour;
-        surface += li * (m.kd * ndl * m.diffuse + m.ks * std::pow(rdv, m.shininess) * m.specular);
+        surface += li * (m.kd * ndl * m.diffuse + m.ks * specularPower(rdv, m.shininess) * m.specular);
     }
     return c + weight * surface;
 }

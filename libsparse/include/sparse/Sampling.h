@@ -34,8 +34,17 @@ public:
     inline ValueT trilinear(const openvdb::Vec3d& p)
     {
         const double px = std::floor(p.x()), py = std::floor(p.y()), pz = std::floor(p.z());
-        const openvdb::Coord c0{int(px), int(py), int(pz)};
-        const float fx = float(p.x() - px), fy = float(p.y() - py), fz = float(p.z() - pz);
+        return trilinear(openvdb::Coord{int(px), int(py), int(pz)},
+                         float(p.x() - px), float(p.y() - py), float(p.z() - pz));
+    }
+
+    /// Trilinear interpolation in the cell at @a c0 with fractions (fx, fy, fz) in [0, 1),
+    /// for callers that already split the position.
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline ValueT trilinear(const openvdb::Coord& c0, float fx, float fy, float fz)
+    {
         ValueT v[8];
         openvdb::Coord l = c0 - mOrigin;
         if (!(mData && unsigned(l.x()) < 7u && unsigned(l.y()) < 7u && unsigned(l.z()) < 7u)) {
