@@ -6,6 +6,7 @@
 #include <sparse/Sampling.h>
 
 #include <openvdb/tools/RayIntersector.h>
+#include <openvdb/tree/LeafManager.h>
 
 #include <tbb/blocked_range.h>
 #include <tbb/blocked_range2d.h>
@@ -16,6 +17,7 @@
 #include <cmath>
 #include <limits>
 #include <mutex>
+#include <optional>
 #include <type_traits>
 
 namespace sparse::raycast {
@@ -30,6 +32,27 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
+using Vec4STree = openvdb::tree::Tree4<openvdb::Vec4s, 5, 4, 3>::Type;
+
+/// (gradient, value) per voxel on the gradient grid's leaves, leaf-parallel.
+std::shared_ptr<Vec4STree> fuseValueAndGradient(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradient)
+{
+    auto tree = std::make_shared<Vec4STree>(openvdb::Vec4s(0.0f, 0.0f, 0.0f, grid.background()));
+    tree->topologyUnion(gradient.tree());
+    openvdb::tree::LeafManager<Vec4STree> leaves(*tree);
+    leaves.foreach([&](Vec4STree::LeafNodeType& leaf, size_t) {
+        // One accessor per call: cheap next to the 512 voxels it serves.
+        openvdb::FloatGrid::ConstAccessor values = grid.getConstAccessor();
+        openvdb::Vec3SGrid::ConstAccessor grads = gradient.getConstAccessor();
+        for (openvdb::Index i = 0; i < Vec4STree::LeafNodeType::SIZE; ++i) {
+            const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
+            const openvdb::Vec3s g = grads.getValue(c);
+            leaf.setValueOnly(i, openvdb::Vec4s(g[0], g[1], g[2], values.getValue(c)));
+        }
+    });
+    return tree;
+}
+
 /// Everything about one modality that does not change with the camera.
 template<typename GridT>
 struct Volume
@@ -42,6 +65,10 @@ struct Volume
 
     typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
     openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient
+    /// Value and gradient interleaved (xyz: gradient, w: value) for scalar grids: one leaf
+    /// lookup and eight 16-byte loads give both at a sample, where two separate grids took
+    /// two lookups and 32 loads (measured about 15% of the frame on Colin27).
+    std::shared_ptr<Vec4STree> fused;
     openvdb::Mat4d worldToIndex;        ///< column convention
     openvdb::CoordBBox field;
     double finestVoxel = 1.0;
@@ -66,6 +93,7 @@ struct Volume
         const openvdb::Vec3d vs = grid->voxelSize();
         finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
         gradient = worldGradient(*grid);
+        if constexpr (std::is_same_v<ValueT, float>) fused = fuseValueAndGradient(*grid, *gradient);
         if constexpr (std::is_same_v<ValueT, float>) {
             for (auto it = grid->tree().cbeginLeaf(); it; ++it) leafOrigins.push_back(it->origin());
             leafMax.resize(leafOrigins.size());
@@ -194,13 +222,16 @@ public:
     }
 
     /// Ray parameter where @a ray leaves the 8^3 block of the last state() call.
-    double blockExit(const RayT& ray) const
+    double blockExit(const RayT& ray) const { return cellExit(ray, mOrigin, 8.0); }
+
+    /// Ray parameter where @a ray leaves the cube of side @a size at @a origin.
+    static double cellExit(const RayT& ray, const openvdb::Coord& origin, double size)
     {
         double t = HUGE_VAL;
         for (int a = 0; a < 3; ++a) {
             const double d = ray.dir()[a];
             if (d == 0.0) continue;
-            const double bound = mOrigin[a] + (d > 0.0 ? 8.0 : 0.0);
+            const double bound = origin[a] + (d > 0.0 ? size : 0.0);
             t = std::min(t, (bound - ray.eye()[a]) * ray.invDir()[a]);
         }
         return t;
@@ -220,11 +251,15 @@ struct TaskState
     typename Volume<GridT>::Intersector inter;
     LeafCachedSampler<typename GridT::TreeType> sampler;
     LeafCachedSampler<openvdb::Vec3STree> gradient;
+    std::optional<LeafCachedSampler<Vec4STree>> fused;
     MaskReader mask;
     bool masked;  ///< the mask marks visible cells (else: cells near active voxels)
     explicit TaskState(const Volume<GridT>& v)
         : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()),
-          mask(v.spanMask->tree()), masked(bool(v.visible)) {}
+          mask(v.spanMask->tree()), masked(bool(v.visible))
+    {
+        if (v.fused) fused.emplace(*v.fused);
+    }
 
     /// Whether to sample in the cell @a c; if not, @a k is moved to the next lattice index
     /// to try.
@@ -235,24 +270,28 @@ struct TaskState
     {
         const MaskReader::State st = mask.state(c);
         if (st == MaskReader::kOn || (st == MaskReader::kOff && !masked)) return true;
+        // Leap to where the ray leaves an empty leaf; step over an invisible cell (leaping to
+        // the cell's exit measured slower: cells are only two samples long).
         if (st == MaskReader::kNoLeaf) k = std::max(k + 1.0, std::ceil(mask.blockExit(ray) / step));
         else k += 1.0;
         return false;
     }
 };
 
-/// A sample position split into its cell and the fractions inside it.
+/// A sample position split into its cell and the fractions inside it. Single precision:
+/// index coordinates stay far below 2^24, and float floors and products are cheaper in the
+/// sample loop.
 struct Cell
 {
     openvdb::Coord c;
     float fx, fy, fz;
-    explicit Cell(const openvdb::Vec3d& p)
+    explicit Cell(const openvdb::Vec3s& p)
     {
-        const double x = std::floor(p.x()), y = std::floor(p.y()), z = std::floor(p.z());
-        c = openvdb::Coord{int(x), int(y), int(z)};
-        fx = float(p.x() - x);
-        fy = float(p.y() - y);
-        fz = float(p.z() - z);
+        const int x = floorToInt(p.x()), y = floorToInt(p.y()), z = floorToInt(p.z());
+        c = openvdb::Coord{x, y, z};
+        fx = p.x() - float(x);
+        fy = p.y() - float(y);
+        fz = p.z() - float(z);
     }
 };
 
@@ -268,13 +307,14 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
     openvdb::Vec3s rgb(0.0f);
     float alpha = 0.0f;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
     double t0, t1;
     while (ts.inter.march(t0, t1)) {
         // Samples sit on a lattice fixed to the ray origin, so spans never shift them.
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
-            const openvdb::Vec3d p = ray(t);
-            const Cell cell(p);
+            const openvdb::Vec3s ps = eye + dir * float(t);
+            const Cell cell(ps);
             if (!ts.wanted(ray, cell.c, f.step, k)) {
                 k -= 1.0;  // the loop adds it back
                 continue;
@@ -285,21 +325,28 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
                 ++r.samples;
-                mat = &cls.labels.classify(int(ts.sampler.nearest(p)));
+                mat = &cls.labels.classify(int(ts.sampler.nearest(openvdb::Vec3d(ps))));
                 if (mat->alpha <= 0.0f) continue;
                 a = correctOpacity(mat->alpha, f.stepOverUnit);
                 if constexpr (Shade) g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
             } else if constexpr (K == ClassKind::Tf1) {
                 ++r.samples;
-                const int index = cls.tf1.tableIndex(float(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz)));
+                int index;
+                if constexpr (Shade) {
+                    const openvdb::Vec4s vg = ts.fused->trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                    index = cls.tf1.tableIndex(vg[3]);
+                    g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                } else {
+                    index = cls.tf1.tableIndex(float(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz)));
+                }
                 a = f.stepAlpha[size_t(index)];
-                if (a <= 0.0f) continue;  // empty: no gradient, no shading
+                if (a <= 0.0f) continue;  // empty: no shading
                 mat = &cls.tf1.tableEntry(index);
-                if constexpr (Shade) g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
             } else {
                 ++r.samples;
-                const float v = float(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
-                g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const openvdb::Vec4s vg = ts.fused->trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const float v = vg[3];
+                g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 mat2 = cls.tf2.classify(v, g.length());
                 if (mat2.alpha <= 0.0f) continue;
                 mat = &mat2;
@@ -354,7 +401,7 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
             const openvdb::Vec3d p = ray(t);
-            if (!ts.wanted(ray, Cell(p).c, f.step, k)) {
+            if (!ts.wanted(ray, Cell(openvdb::Vec3s(p)).c, f.step, k)) {
                 k -= 1.0;
                 continue;
             }

@@ -8,6 +8,19 @@
 
 namespace sparse {
 
+/// floor() as an int, without a libm call: baseline x86-64 has no SSE4.1 round instruction,
+/// so std::floor is a function call (measured 6% of a raycast frame).
+inline int floorToInt(float x)
+{
+    const int i = int(x);
+    return i - int(x < float(i));
+}
+inline int floorToInt(double x)
+{
+    const int i = int(x);
+    return i - int(x < double(i));
+}
+
 /// @brief Trilinear and nearest-neighbour sampling that caches the current leaf and reads its
 /// buffer directly when all eight corners lie in it (7 of 8 cells of a leaf), falling back
 /// to a ValueAccessor otherwise.
@@ -33,9 +46,8 @@ public:
 #endif
     inline ValueT trilinear(const openvdb::Vec3d& p)
     {
-        const double px = std::floor(p.x()), py = std::floor(p.y()), pz = std::floor(p.z());
-        return trilinear(openvdb::Coord{int(px), int(py), int(pz)},
-                         float(p.x() - px), float(p.y() - py), float(p.z() - pz));
+        const int x = floorToInt(p.x()), y = floorToInt(p.y()), z = floorToInt(p.z());
+        return trilinear(openvdb::Coord{x, y, z}, float(p.x() - x), float(p.y() - y), float(p.z() - z));
     }
 
     /// Trilinear interpolation in the cell at @a c0 with fractions (fx, fy, fz) in [0, 1),
@@ -98,14 +110,13 @@ public:
     /// Value of the voxel nearest to @a p.
     ValueT nearest(const openvdb::Vec3d& p)
     {
-        return mAcc.getValue(openvdb::Coord(int(std::floor(p.x() + 0.5)), int(std::floor(p.y() + 0.5)),
-                                            int(std::floor(p.z() + 0.5))));
+        return mAcc.getValue(openvdb::Coord{floorToInt(p.x() + 0.5), floorToInt(p.y() + 0.5), floorToInt(p.z() + 0.5)});
     }
 
     /// Whether all eight voxels of the trilinear cell around @a p are active.
     bool cellActive(const openvdb::Vec3d& p)
     {
-        const openvdb::Coord c0(int(std::floor(p.x())), int(std::floor(p.y())), int(std::floor(p.z())));
+        const openvdb::Coord c0{floorToInt(p.x()), floorToInt(p.y()), floorToInt(p.z())};
         for (int i = 0; i < 8; ++i) {
             if (!mAcc.isValueOn(c0.offsetBy((i >> 2) & 1, (i >> 1) & 1, i & 1))) return false;
         }
