@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job on a fresh Debian 12 machine: install what is missing, build, convert the
 # Colin27 T1 MRI and the AAL and JHU-WhiteMatter-2mm label atlases (Debian mricron-data)
-# into one study, and print its summary.
+# into one study, print its summary, and render the T1 and the AAL labels to PNG.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -15,3 +15,6 @@ mkdir -p out
   -i "$T/JHU-WhiteMatter-labels-2mm.nii.gz" --name JHU --kind label
 echo
 "$BUILD_DIR/tools/sparse_info" out/mni_study.vdb
+echo
+"$BUILD_DIR/tools/sparse_render" --force -v out/mni_study.vdb -m T1 -o out/colin27_t1.png
+"$BUILD_DIR/tools/sparse_render" --force -v out/mni_study.vdb -m AAL --azimuth 120 --elevation 30 -o out/aal_labels.png

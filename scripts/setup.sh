@@ -3,6 +3,11 @@
 # Idempotent: does nothing (and needs no network) when all packages are already present.
 set -euo pipefail
 
+# --bench also installs the peers of the benchmarks in bench/: VTK 9 (python3-vtk9, which
+# needs an X server: xvfb), vdb_render (libopenvdb-tools) and perf.
+BENCH=0
+[ "${1:-}" = "--bench" ] && BENCH=1
+
 PACKAGES=(
   build-essential cmake ninja-build pkg-config ccache git
   libopenvdb-dev libtbb-dev libblosc-dev libimath-dev libopenexr-dev zlib1g-dev libboost-iostreams-dev
@@ -12,6 +17,9 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   mricron-data
 )
+if [ "$BENCH" = 1 ]; then
+  PACKAGES+=(python3-vtk9 xvfb xauth libopenvdb-tools linux-perf)
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

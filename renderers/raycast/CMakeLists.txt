@@ -6,6 +6,8 @@ target_include_directories(sparse_raycast PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(sparse_raycast PUBLIC sparse::sparse PRIVATE sparse_warnings)
+# sqrt and friends inline without errno bookkeeping (no code here reads errno).
+target_compile_options(sparse_raycast PRIVATE -fno-math-errno)
 install(TARGETS sparse_raycast EXPORT sparseTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY include/sparse DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")
