@@ -64,7 +64,7 @@ struct Volume
     using ValueT = typename GridT::ValueType;
 
     typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
-    openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient
+    openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient (label grids; empty for scalars)
     /// Value and gradient interleaved (xyz: gradient, w: value) for scalar grids: one leaf
     /// lookup and eight 16-byte loads give both at a sample, where two separate grids took
     /// two lookups and 32 loads (measured about 15% of the frame on Colin27).
@@ -93,7 +93,10 @@ struct Volume
         const openvdb::Vec3d vs = grid->voxelSize();
         finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
         gradient = worldGradient(*grid);
-        if constexpr (std::is_same_v<ValueT, float>) fused = fuseValueAndGradient(*grid, *gradient);
+        if constexpr (std::is_same_v<ValueT, float>) {
+            fused = fuseValueAndGradient(*grid, *gradient);
+            gradient = openvdb::Vec3SGrid::create();  // the fused tree holds it now
+        }
         if constexpr (std::is_same_v<ValueT, float>) {
             for (auto it = grid->tree().cbeginLeaf(); it; ++it) leafOrigins.push_back(it->origin());
             leafMax.resize(leafOrigins.size());
@@ -222,16 +225,13 @@ public:
     }
 
     /// Ray parameter where @a ray leaves the 8^3 block of the last state() call.
-    double blockExit(const RayT& ray) const { return cellExit(ray, mOrigin, 8.0); }
-
-    /// Ray parameter where @a ray leaves the cube of side @a size at @a origin.
-    static double cellExit(const RayT& ray, const openvdb::Coord& origin, double size)
+    double blockExit(const RayT& ray) const
     {
         double t = HUGE_VAL;
         for (int a = 0; a < 3; ++a) {
             const double d = ray.dir()[a];
             if (d == 0.0) continue;
-            const double bound = origin[a] + (d > 0.0 ? size : 0.0);
+            const double bound = mOrigin[a] + (d > 0.0 ? 8.0 : 0.0);
             t = std::min(t, (bound - ray.eye()[a]) * ray.invDir()[a]);
         }
         return t;

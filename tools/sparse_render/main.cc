@@ -18,11 +18,14 @@ using namespace sparse;
 
 namespace {
 
+/// Marks an angle not given on the command line.
+constexpr double kUnset = 1e9;
+
 struct Settings
 {
     std::string study, scene, output;
     std::string modality, view, size, tf, blend, shading, projection;
-    double step = 0.0, azimuth = 1e9, elevation = 1e9;
+    double step = 0.0, azimuth = kUnset, elevation = kUnset;
     bool force = false, verbose = false, quiet = false;
     int threads = 0;
 };
@@ -88,12 +91,12 @@ int run(int argc, char** argv)
         scene.camera.eye.reset();
         scene.camera.target.reset();
     }
-    if (st.azimuth != 1e9 || st.elevation != 1e9) {
+    if (st.azimuth != kUnset || st.elevation != kUnset) {
         scene.camera.view.clear();
         scene.camera.eye.reset();
         scene.camera.target.reset();
-        if (st.azimuth != 1e9) scene.camera.azimuth = st.azimuth;
-        if (st.elevation != 1e9) scene.camera.elevation = st.elevation;
+        if (st.azimuth != kUnset) scene.camera.azimuth = st.azimuth;
+        if (st.elevation != kUnset) scene.camera.elevation = st.elevation;
     }
     if (!st.size.empty()) parseSize(st.size, scene.width, scene.height);
     if (st.step != 0.0) scene.raycast.step = st.step;
