@@ -58,6 +58,7 @@ void Camera::setPerspective(double fovDeg)
 {
     mProjection = Projection::Perspective;
     mFovDeg = fovDeg;
+    mTanHalfFov = std::tan(0.5 * fovDeg * kDegToRad);
 }
 
 void Camera::setOrthographic(double heightMm)
@@ -91,7 +92,7 @@ void Camera::ray(double x, double y, openvdb::Vec3d& origin, openvdb::Vec3d& dir
         origin = mEye + (u * h) * mRight + (v * h) * mUp;
         direction = mForward;
     } else {
-        const double t = std::tan(0.5 * mFovDeg * kDegToRad);
+        const double t = mTanHalfFov;
         origin = mEye;
         direction = mForward + (u * t) * mRight + (v * t) * mUp;
         direction.normalize();
@@ -109,7 +110,7 @@ bool Camera::project(const openvdb::Vec3d& world, double& x, double& y) const
         v = d.dot(mUp) / h;
     } else {
         if (depth <= 0.0) return false;
-        const double t = std::tan(0.5 * mFovDeg * kDegToRad);
+        const double t = mTanHalfFov;
         u = d.dot(mRight) / (depth * t);
         v = d.dot(mUp) / (depth * t);
     }

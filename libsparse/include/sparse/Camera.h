@@ -68,6 +68,7 @@ private:
     openvdb::Vec3d mEye{0, -500, 0}, mForward{0, 1, 0}, mUp{0, 0, 1}, mRight{1, 0, 0};
     Projection mProjection = Projection::Perspective;
     double mFovDeg = 30.0;
+    double mTanHalfFov = 0.2679491924311227;  ///< tan(mFovDeg / 2), kept for ray()
     double mOrthoHeight = 250.0;
     int mWidth = 512, mHeight = 512;
 };
