@@ -261,20 +261,20 @@ struct TaskState
         if (v.fused) fused.emplace(*v.fused);
     }
 
-    /// Whether to sample in the cell @a c; if not, @a k is moved to the next lattice index
-    /// to try.
+    /// Whether to skip the sample in the cell @a c. For an absent leaf of the mask, @a k (the
+    /// lattice index) moves to the last sample inside the leaf, so that the loop's next step
+    /// leaps past it.
 #if defined(__GNUC__)
     __attribute__((always_inline))
 #endif
-    inline bool wanted(const RayT& ray, const openvdb::Coord& c, double step, double& k)
+    inline bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
     {
         const MaskReader::State st = mask.state(c);
-        if (st == MaskReader::kOn || (st == MaskReader::kOff && !masked)) return true;
-        // Leap to where the ray leaves an empty leaf; step over an invisible cell (leaping to
-        // the cell's exit measured slower: cells are only two samples long).
-        if (st == MaskReader::kNoLeaf) k = std::max(k + 1.0, std::ceil(mask.blockExit(ray) / step));
-        else k += 1.0;
-        return false;
+        if (st == MaskReader::kOn || (st == MaskReader::kOff && !masked)) return false;
+        // Step over an invisible cell (leaping to the cell's exit measured slower: cells are
+        // only two samples long).
+        if (st == MaskReader::kNoLeaf) k = std::max(k, std::ceil(mask.blockExit(ray) / step) - 1.0);
+        return true;
     }
 };
 
@@ -315,10 +315,7 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
             const double t = k * f.step;
             const openvdb::Vec3s ps = eye + dir * float(t);
             const Cell cell(ps);
-            if (!ts.wanted(ray, cell.c, f.step, k)) {
-                k -= 1.0;  // the loop adds it back
-                continue;
-            }
+            if (ts.skip(ray, cell.c, f.step, k)) continue;
             const Material* mat = nullptr;
             Material mat2;
             float a = 0.0f;
@@ -401,10 +398,7 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
             const openvdb::Vec3d p = ray(t);
-            if (!ts.wanted(ray, Cell(openvdb::Vec3s(p)).c, f.step, k)) {
-                k -= 1.0;
-                continue;
-            }
+            if (ts.skip(ray, Cell(openvdb::Vec3s(p)).c, f.step, k)) continue;
             // The minimum of empty space is the background: look inside the data only.
             if (B == BlendMode::Minimum && !ts.sampler.cellActive(p)) continue;
             const double v = double(ts.sampler.trilinear(p));
