@@ -10,6 +10,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/blocked_range2d.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include <atomic>
@@ -238,7 +239,7 @@ public:
     }
 
 private:
-    openvdb::tree::ValueAccessor<const openvdb::BoolTree> mAcc;
+    openvdb::tree::ValueAccessor<const openvdb::BoolTree, false> mAcc;
     const openvdb::BoolTree::LeafNodeType* mLeaf = nullptr;
     openvdb::Coord mOrigin{0};
     bool mValid = false;
@@ -436,8 +437,13 @@ void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image&
     std::atomic<std::uint64_t> samples{0}, hits{0};
     std::atomic<int> done{0};
     std::mutex progressMutex;
+    // One task state per thread, kept across its tiles (leaf caches stay warm). Pixels do not
+    // depend on the caches, so the image does not depend on the schedule.
+    tbb::enumerable_thread_specific<std::unique_ptr<TaskState<GridT>>> states;
     auto tile = [&](int tx, int ty) {
-        TaskState<GridT> ts(vol);
+        auto& state = states.local();
+        if (!state) state = std::make_unique<TaskState<GridT>>(vol);
+        TaskState<GridT>& ts = *state;
         std::uint64_t localSamples = 0, localHits = 0;
         for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
             for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {

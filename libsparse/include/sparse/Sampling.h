@@ -30,7 +30,8 @@ inline int floorToInt(double x)
 /// tools::BoxSampler through an accessor on Colin27).
 ///
 /// Not thread-safe: make one per thread (copying is cheap). Positions are in index space,
-/// where voxel centres are at integer coordinates.
+/// where voxel centres are at integer coordinates. The tree must not change while a sampler
+/// reads it.
 template<typename TreeT>
 class LeafCachedSampler
 {
@@ -124,7 +125,10 @@ public:
     }
 
 private:
-    openvdb::tree::ValueAccessor<const TreeT> mAcc;
+    /// Unregistered (IsSafe = false): the tree must outlive the sampler and keep its topology
+    /// while the sampler is used, which renders guarantee; registering costs a lock per
+    /// sampler.
+    openvdb::tree::ValueAccessor<const TreeT, false> mAcc;
     const ValueT* mData = nullptr;  ///< buffer of the cached leaf
     openvdb::Coord mOrigin{0};
     const ValueT* mBlock[8] = {};   ///< buffers of the 2x2x2 leaves from mBlockOrigin
