@@ -8,6 +8,7 @@
 #include <sparse/Version.h>
 #include <sparse/raycast/Raycaster.h>
 
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -126,8 +127,9 @@ int run(int argc, char** argv)
     scene.validate();
     {
         // Refuse an unknown output format before any work.
-        const std::string ext = fs::path(st.output).extension().string();
-        if (ext != ".png" && ext != ".exr" && ext != ".jpg" && ext != ".jpeg" && ext != ".PNG" && ext != ".EXR") {
+        std::string ext = fs::path(st.output).extension().string();
+        for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+        if (ext != ".png" && ext != ".exr" && ext != ".jpg" && ext != ".jpeg") {
             throw tool::UsageError("output " + st.output + ": expected a .png, .jpg or .exr file name");
         }
     }
