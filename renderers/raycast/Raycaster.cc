@@ -181,7 +181,7 @@ struct Volume
 struct Frame
 {
     Camera camera;
-    Lighting lighting;
+    ShadingLights lights;
     RaycastSettings settings;
     double step = 0.5;                   ///< world step (mm)
     float stepOverUnit = 0.5f;           ///< step / opacity unit length
@@ -355,8 +355,9 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
                 const float gm = g.length();
                 const float w = surfaceWeight(gm, f.surfaceLo, f.surfaceHi);
                 if (w > 0.0f) {
-                    const openvdb::Vec3s pw(f.camera.eye() + t * worldDir);
-                    c = shadeSurface(*mat, g / gm, toEye, pw, f.lighting, w);
+                    const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir)
+                                                                : openvdb::Vec3s(0.0f);
+                    c = shadeSurface(*mat, g / gm, toEye, pw, f.lights, w);
                 }
             }
             const float wgt = (1.0f - alpha) * a;
@@ -550,7 +551,7 @@ Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* sta
     }
     Frame f;
     f.camera = resolveCamera(scene, study);
-    f.lighting = resolveLighting(scene, f.camera);
+    f.lights = ShadingLights(resolveLighting(scene, f.camera));
     f.settings = scene.raycast;
     const double finest = mPrepared->scalar ? mPrepared->scalar->finestVoxel : mPrepared->label->finestVoxel;
     f.step = scene.raycast.step * finest;

@@ -62,27 +62,54 @@ inline float specularPower(float x, float n)
     return result;
 }
 
+/// @brief Lights made ready for a per-sample loop: single precision, directional lights as
+/// the unit vector towards the light, intensity folded into the colour.
+struct ShadingLights
+{
+    struct Entry
+    {
+        bool point = false;
+        openvdb::Vec3s vector{0.0f};    ///< towards a directional light, or a point light's position
+        openvdb::Vec3s radiance{1.0f};  ///< colour x intensity
+    };
+    openvdb::Vec3s ambient{1.0f};
+    std::vector<Entry> lights;
+    bool anyPoint = false;  ///< whether shading needs the sample position
+
+    ShadingLights() = default;
+    explicit ShadingLights(const Lighting& lighting) : ambient(lighting.ambient)
+    {
+        for (const Light& l : lighting.lights) {
+            Entry e;
+            e.point = l.type == Light::Type::Point;
+            e.vector = e.point ? openvdb::Vec3s(l.position) : -openvdb::Vec3s(l.direction);
+            e.radiance = l.intensity * l.colour;
+            anyPoint = anyPoint || e.point;
+            lights.push_back(e);
+        }
+    }
+};
+
 /// @brief Shade one sample with equation (3): emission, plus (weighted by @a weight) the
 /// ambient term and, per light, two-sided Lambert diffuse and Phong specular.
-/// @param normal unit normal (world space); @param toEye unit vector from the sample to the eye.
+/// @param normal unit normal (world space); @param toEye unit vector from the sample to the
+/// eye; @param position world position (read only for point lights).
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
 inline openvdb::Vec3s shadeSurface(const Material& m, const openvdb::Vec3s& normal,
                                    const openvdb::Vec3s& toEye, const openvdb::Vec3s& position,
-                                   const Lighting& lighting, float weight)
+                                   const ShadingLights& lighting, float weight)
 {
     openvdb::Vec3s c = m.emission;
     if (weight <= 0.0f) return c;
     openvdb::Vec3s surface = m.ka * m.ambient * lighting.ambient;
     // Volumes have no inside or outside: light the side facing the viewer.
     const openvdb::Vec3s n = normal.dot(toEye) < 0.0f ? -normal : normal;
-    for (const Light& l : lighting.lights) {
-        openvdb::Vec3s toLight;
-        if (l.type == Light::Type::Directional) {
-            toLight = -openvdb::Vec3s(l.direction);
-        } else {
-            toLight = openvdb::Vec3s(l.position) - position;
+    for (const ShadingLights::Entry& l : lighting.lights) {
+        openvdb::Vec3s toLight = l.vector;
+        if (l.point) {
+            toLight -= position;
             const float len = toLight.length();
             if (len <= 0.0f) continue;
             toLight /= len;
@@ -91,8 +118,7 @@ inline openvdb::Vec3s shadeSurface(const Material& m, const openvdb::Vec3s& norm
         if (ndl <= 0.0f) continue;
         const openvdb::Vec3s reflected = 2.0f * ndl * n - toLight;
         const float rdv = std::max(0.0f, reflected.dot(toEye));
-        const openvdb::Vec3s li = l.intensity * l.colour;
-        surface += li * (m.kd * ndl * m.diffuse + m.ks * specularPower(rdv, m.shininess) * m.specular);
+        surface += l.radiance * (m.kd * ndl * m.diffuse + m.ks * specularPower(rdv, m.shininess) * m.specular);
     }
     return c + weight * surface;
 }
