@@ -73,8 +73,8 @@ struct Volume
     openvdb::Mat4d worldToIndex;        ///< column convention
     openvdb::CoordBBox field;
     double finestVoxel = 1.0;
-    /// Per leaf: origin and the largest value in the leaf and its one-voxel margin (every
-    /// voxel a trilinear sample inside the leaf can touch).
+    /// Per leaf: origin and the largest value over the voxels its cells' trilinear corners
+    /// reach (origin + 0..8 on each axis), so a leaf below a threshold has no visible cell.
     std::vector<openvdb::Coord> leafOrigins;
     std::vector<ValueT> leafMax;
     /// Spans: VolumeRayIntersector only takes grids with uniform voxels, but scans are often
@@ -83,8 +83,9 @@ struct Volume
     /// world direction's length, so its parameter t stays the world distance.
     openvdb::BoolGrid::Ptr spanMask;
     std::unique_ptr<Intersector> intersector;
-    /// Set when spanMask marks visible cells (composition with a 1D transfer function).
-    openvdb::BoolGrid::Ptr visible;
+    /// Whether spanMask marks visible cells (composition with a 1D transfer function) rather
+    /// than the cells near active voxels.
+    bool maskIsVisibility = false;
     double spanThreshold = std::numeric_limits<double>::quiet_NaN();
 
     Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
@@ -97,8 +98,6 @@ struct Volume
         if constexpr (std::is_same_v<ValueT, float>) {
             fused = fuseValueAndGradient(*grid, *gradient);
             gradient = openvdb::Vec3SGrid::create();  // the fused tree holds it now
-        }
-        if constexpr (std::is_same_v<ValueT, float>) {
             for (auto it = grid->tree().cbeginLeaf(); it; ++it) leafOrigins.push_back(it->origin());
             leafMax.resize(leafOrigins.size());
             tbb::parallel_for(tbb::blocked_range<size_t>(0, leafOrigins.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
@@ -106,7 +105,7 @@ struct Volume
                 for (size_t i = r.begin(); i != r.end(); ++i) {
                     float m = -std::numeric_limits<float>::max();
                     const openvdb::Coord o = leafOrigins[i];
-                    for (int x = -1; x <= 8; ++x) for (int y = -1; y <= 8; ++y) for (int z = -1; z <= 8; ++z) {
+                    for (int x = 0; x <= 8; ++x) for (int y = 0; y <= 8; ++y) for (int z = 0; z <= 8; ++z) {
                         m = std::max(m, acc.getValue(o.offsetBy(x, y, z)));
                     }
                     leafMax[i] = m;
@@ -127,7 +126,7 @@ struct Volume
         if (intersector && threshold == spanThreshold) return true;
         spanThreshold = threshold;
         spanMask = openvdb::BoolGrid::create(false);
-        visible.reset();
+        maskIsVisibility = false;
         if (leafMax.empty() || threshold == -HUGE_VAL) {
             // Every cell a trilinear sample can take from an active voxel: the active voxels
             // dilated over all 26 neighbours.
@@ -161,7 +160,7 @@ struct Volume
                 }
             });
             for (auto& leaf : masks) if (leaf) spanMask->tree().addLeaf(leaf.release());
-            visible = spanMask;
+            maskIsVisibility = true;
         }
         intersector.reset();
         if (spanMask->tree().empty()) return false;
@@ -257,7 +256,7 @@ struct TaskState
     bool masked;  ///< the mask marks visible cells (else: cells near active voxels)
     explicit TaskState(const Volume<GridT>& v)
         : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()),
-          mask(v.spanMask->tree()), masked(bool(v.visible))
+          mask(v.spanMask->tree()), masked(v.maskIsVisibility)
     {
         if (v.fused) fused.emplace(*v.fused);
     }
@@ -400,10 +399,11 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
         for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
             const openvdb::Vec3d p = ray(t);
-            if (ts.skip(ray, Cell(openvdb::Vec3s(p)).c, f.step, k)) continue;
+            const Cell cell{openvdb::Vec3s(p)};
+            if (ts.skip(ray, cell.c, f.step, k)) continue;
             // The minimum of empty space is the background: look inside the data only.
             if (B == BlendMode::Minimum && !ts.sampler.cellActive(p)) continue;
-            const double v = double(ts.sampler.trilinear(p));
+            const double v = double(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
             ++r.samples;
             if constexpr (B == BlendMode::Average) {
                 sum += v;

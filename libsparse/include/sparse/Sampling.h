@@ -26,8 +26,7 @@ inline int floorToInt(double x)
 /// to a ValueAccessor otherwise.
 ///
 /// Sampling along a ray stays in one leaf for several samples; reading the leaf buffer
-/// avoids the accessor's per-corner tree walk (measured about 3x faster than
-/// tools::BoxSampler through an accessor on Colin27).
+/// avoids the accessor's tree walk for each of the eight corners.
 ///
 /// Not thread-safe: make one per thread (copying is cheap). Positions are in index space,
 /// where voxel centres are at integer coordinates. The tree must not change while a sampler
