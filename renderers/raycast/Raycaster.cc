@@ -1,5 +1,7 @@
 #include <sparse/raycast/Raycaster.h>
 
+#include "Bricks.h"
+
 #include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
 #include <sparse/Lighting.h>
@@ -33,27 +35,6 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-using Vec4STree = openvdb::tree::Tree4<openvdb::Vec4s, 5, 4, 3>::Type;
-
-/// (gradient, value) per voxel on the gradient grid's leaves, leaf-parallel.
-std::shared_ptr<Vec4STree> fuseValueAndGradient(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradient)
-{
-    auto tree = std::make_shared<Vec4STree>(openvdb::Vec4s(0.0f, 0.0f, 0.0f, grid.background()));
-    tree->topologyUnion(gradient.tree());
-    openvdb::tree::LeafManager<Vec4STree> leaves(*tree);
-    leaves.foreach([&](Vec4STree::LeafNodeType& leaf, size_t) {
-        // One accessor per call: cheap next to the 512 voxels it serves.
-        openvdb::FloatGrid::ConstAccessor values = grid.getConstAccessor();
-        openvdb::Vec3SGrid::ConstAccessor grads = gradient.getConstAccessor();
-        for (openvdb::Index i = 0; i < Vec4STree::LeafNodeType::SIZE; ++i) {
-            const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
-            const openvdb::Vec3s g = grads.getValue(c);
-            leaf.setValueOnly(i, openvdb::Vec4s(g[0], g[1], g[2], values.getValue(c)));
-        }
-    });
-    return tree;
-}
-
 /// Everything about one modality that does not change with the camera.
 template<typename GridT>
 struct Volume
@@ -66,26 +47,19 @@ struct Volume
 
     typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
     openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient (label grids; empty for scalars)
-    /// Value and gradient interleaved (xyz: gradient, w: value) for scalar grids: one leaf
-    /// lookup and eight 16-byte loads give both at a sample, where two separate grids took
-    /// two lookups and 32 loads (measured about 15% of the frame on Colin27).
-    std::shared_ptr<Vec4STree> fused;
+    /// Scalar grids: value and gradient in padded bricks, and per brick the cells worth
+    /// sampling (those that can reach the span threshold).
+    std::unique_ptr<Bricks> bricks;
+    std::vector<Bricks::CellMask> visible;
     openvdb::Mat4d worldToIndex;        ///< column convention
     openvdb::CoordBBox field;
     double finestVoxel = 1.0;
-    /// Per leaf: origin and the largest value over the voxels its cells' trilinear corners
-    /// reach (origin + 0..8 on each axis), so a leaf below a threshold has no visible cell.
-    std::vector<openvdb::Coord> leafOrigins;
-    std::vector<ValueT> leafMax;
     /// Spans: VolumeRayIntersector only takes grids with uniform voxels, but scans are often
     /// anisotropic or oblique. It marches in index space, so it gets a boolean mask with a
     /// unit transform and we map the rays to index space ourselves. The index ray keeps the
     /// world direction's length, so its parameter t stays the world distance.
     openvdb::BoolGrid::Ptr spanMask;
     std::unique_ptr<Intersector> intersector;
-    /// Whether spanMask marks visible cells (composition with a 1D transfer function) rather
-    /// than the cells near active voxels.
-    bool maskIsVisibility = false;
     double spanThreshold = std::numeric_limits<double>::quiet_NaN();
 
     Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
@@ -96,29 +70,16 @@ struct Volume
         finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
         gradient = worldGradient(*grid);
         if constexpr (std::is_same_v<ValueT, float>) {
-            fused = fuseValueAndGradient(*grid, *gradient);
-            gradient = openvdb::Vec3SGrid::create();  // the fused tree holds it now
-            for (auto it = grid->tree().cbeginLeaf(); it; ++it) leafOrigins.push_back(it->origin());
-            leafMax.resize(leafOrigins.size());
-            tbb::parallel_for(tbb::blocked_range<size_t>(0, leafOrigins.size(), 64), [&](const tbb::blocked_range<size_t>& r) {
-                typename GridT::ConstAccessor acc = grid->getConstAccessor();
-                for (size_t i = r.begin(); i != r.end(); ++i) {
-                    float m = -std::numeric_limits<float>::max();
-                    const openvdb::Coord o = leafOrigins[i];
-                    for (int x = 0; x <= 8; ++x) for (int y = 0; y <= 8; ++y) for (int z = 0; z <= 8; ++z) {
-                        m = std::max(m, acc.getValue(o.offsetBy(x, y, z)));
-                    }
-                    leafMax[i] = m;
-                }
-            });
+            bricks = std::make_unique<Bricks>(*grid, *gradient);
+            gradient = openvdb::Vec3SGrid::create();  // the bricks hold it now
         }
     }
 
     /// @brief Restrict sampling to where a sample can reach @a threshold (empty-space leaping
     /// inside the active region: for a transfer function, whatever lies below its first
-    /// opaque value is empty). A voxel of the mask is on when the largest of its trilinear
-    /// cell's eight corners reaches the threshold; the spans are the mask's leaves.
-    /// -inf: every active voxel (dilated by one for the interpolation kernel), no mask.
+    /// opaque value is empty). Scalar grids: a cell is sampled when the largest of its eight
+    /// corners reaches the threshold, and the spans are the leaves holding such cells.
+    /// -inf: every cell near an active voxel. Label grids take -inf only.
     /// @return false if nothing is left to sample.
     bool setSpanThreshold(double threshold)
     {
@@ -126,41 +87,20 @@ struct Volume
         if (intersector && threshold == spanThreshold) return true;
         spanThreshold = threshold;
         spanMask = openvdb::BoolGrid::create(false);
-        maskIsVisibility = false;
-        if (leafMax.empty() || threshold == -HUGE_VAL) {
+        if (bricks) {
+            visible = bricks->cellsReaching(threshold);
+            for (size_t i = 0; i < bricks->size(); ++i) {
+                if (visible[i].isOff()) continue;
+                auto* leaf = new openvdb::BoolTree::LeafNodeType(bricks->brick(i).origin, false);
+                leaf->getValueMask() = visible[i];
+                spanMask->tree().addLeaf(leaf);
+            }
+        } else {
             // Every cell a trilinear sample can take from an active voxel: the active voxels
             // dilated over all 26 neighbours.
             spanMask->tree().topologyUnion(grid->tree());
             openvdb::tools::dilateActiveValues(spanMask->tree(), 1, openvdb::tools::NN_FACE_EDGE_VERTEX,
                                                openvdb::tools::EXPAND_TILES);
-        } else {
-            // The mask already covers every cell a visible sample can use.
-            using MaskLeaf = openvdb::BoolTree::LeafNodeType;
-            std::vector<std::unique_ptr<MaskLeaf>> masks(leafOrigins.size());
-            tbb::parallel_for(tbb::blocked_range<size_t>(0, leafOrigins.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
-                typename GridT::ConstAccessor acc = grid->getConstAccessor();
-                float local[9][9][9];
-                for (size_t i = r.begin(); i != r.end(); ++i) {
-                    if (double(leafMax[i]) < threshold) continue;
-                    const openvdb::Coord o = leafOrigins[i];
-                    for (int x = 0; x < 9; ++x) for (int y = 0; y < 9; ++y) for (int z = 0; z < 9; ++z) {
-                        local[x][y][z] = acc.getValue(o.offsetBy(x, y, z));
-                    }
-                    auto leaf = std::make_unique<MaskLeaf>(o, false);
-                    bool any = false;
-                    for (int x = 0; x < 8; ++x) for (int y = 0; y < 8; ++y) for (int z = 0; z < 8; ++z) {
-                        float m = local[x][y][z];
-                        for (int c = 1; c < 8; ++c) m = std::max(m, local[x + (c >> 2)][y + ((c >> 1) & 1)][z + (c & 1)]);
-                        if (double(m) >= threshold) {
-                            leaf->setValueOn(openvdb::Coord(x, y, z) + o, true);
-                            any = true;
-                        }
-                    }
-                    if (any) masks[i] = std::move(leaf);
-                }
-            });
-            for (auto& leaf : masks) if (leaf) spanMask->tree().addLeaf(leaf.release());
-            maskIsVisibility = true;
         }
         intersector.reset();
         if (spanMask->tree().empty()) return false;
@@ -200,19 +140,38 @@ struct RayResult
     std::uint64_t samples = 0;
 };
 
-/// Reads a boolean voxel mask with the current leaf cached, and finds where a ray leaves an
-/// absent leaf so that the sample loop can leap over it.
+enum class CellState { kNoLeaf, kOff, kOn };
+
+/// Ray parameter where @a ray leaves the 8^3 block at @a origin.
+double blockExit(const RayT& ray, const openvdb::Coord& origin)
+{
+    double t = HUGE_VAL;
+    for (int a = 0; a < 3; ++a) {
+        const double d = ray.dir()[a];
+        if (d == 0.0) continue;
+        const double bound = origin[a] + (d > 0.0 ? 8.0 : 0.0);
+        t = std::min(t, (bound - ray.eye()[a]) * ray.invDir()[a]);
+    }
+    return t;
+}
+
+/// Leaps over an absent leaf: moves the lattice index @a k to the last sample inside the
+/// block at @a origin, so that the loop's next step lands past it.
+inline void leapBlock(const RayT& ray, const openvdb::Coord& origin, double step, double& k)
+{
+    k = std::max(k, std::ceil(blockExit(ray, origin) / step) - 1.0);
+}
+
+/// Reads a boolean voxel mask with the current leaf cached.
 class MaskReader
 {
 public:
-    enum State { kNoLeaf, kOff, kOn };
-
     explicit MaskReader(const openvdb::BoolTree& tree) : mAcc(tree) {}
 
 #if defined(__GNUC__)
     __attribute__((always_inline))
 #endif
-    inline State state(const openvdb::Coord& c)
+    inline CellState state(const openvdb::Coord& c)
     {
         const openvdb::Coord origin = c & ~7;
         if (origin != mOrigin || !mValid) {
@@ -220,22 +179,11 @@ public:
             mOrigin = origin;
             mValid = true;
         }
-        if (!mLeaf) return kNoLeaf;
-        return mLeaf->getValueMask().isOn(openvdb::BoolTree::LeafNodeType::coordToOffset(c)) ? kOn : kOff;
+        if (!mLeaf) return CellState::kNoLeaf;
+        return mLeaf->getValueMask().isOn(openvdb::BoolTree::LeafNodeType::coordToOffset(c)) ? CellState::kOn
+                                                                                              : CellState::kOff;
     }
-
-    /// Ray parameter where @a ray leaves the 8^3 block of the last state() call.
-    double blockExit(const RayT& ray) const
-    {
-        double t = HUGE_VAL;
-        for (int a = 0; a < 3; ++a) {
-            const double d = ray.dir()[a];
-            if (d == 0.0) continue;
-            const double bound = mOrigin[a] + (d > 0.0 ? 8.0 : 0.0);
-            t = std::min(t, (bound - ray.eye()[a]) * ray.invDir()[a]);
-        }
-        return t;
-    }
+    const openvdb::Coord& origin() const { return mOrigin; }
 
 private:
     openvdb::tree::ValueAccessor<const openvdb::BoolTree, false> mAcc;
@@ -244,36 +192,95 @@ private:
     bool mValid = false;
 };
 
-/// Per-task state: intersector copy (shares the master's tree) and leaf-cached samplers.
-template<typename GridT>
-struct TaskState
+/// Finds the brick and visibility of a cell, with the current brick cached.
+class BrickCursor
 {
-    typename Volume<GridT>::Intersector inter;
-    LeafCachedSampler<typename GridT::TreeType> sampler;
-    LeafCachedSampler<openvdb::Vec3STree> gradient;
-    std::optional<LeafCachedSampler<Vec4STree>> fused;
-    MaskReader mask;
-    bool masked;  ///< the mask marks visible cells (else: cells near active voxels)
-    explicit TaskState(const Volume<GridT>& v)
-        : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()),
-          mask(v.spanMask->tree()), masked(v.maskIsVisibility)
+public:
+    BrickCursor(const Bricks& bricks, const std::vector<Bricks::CellMask>& visible)
+        : mBricks(&bricks), mVisible(&visible) {}
+
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline CellState state(const openvdb::Coord& c)
     {
-        if (v.fused) fused.emplace(*v.fused);
+        const openvdb::Coord origin = c & ~7;
+        if (origin != mOrigin || !mValid) {
+            mBrick = mBricks->find(c);
+            if (mBrick) mMask = &(*mVisible)[mBricks->indexOf(mBrick)];
+            mOrigin = origin;
+            mValid = true;
+        }
+        if (!mBrick) return CellState::kNoLeaf;
+        return mMask->isOn(openvdb::Index(((c.x() & 7) << 6) | ((c.y() & 7) << 3) | (c.z() & 7))) ? CellState::kOn
+                                                                                                 : CellState::kOff;
+    }
+    const openvdb::Coord& origin() const { return mOrigin; }
+
+    /// (gradient, value) in the cell of the last state() call, which must have been kOn.
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline openvdb::Vec4s trilinear(const openvdb::Coord& c, float fx, float fy, float fz) const
+    {
+        return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
     }
 
-    /// Whether to skip the sample in the cell @a c. For an absent leaf of the mask, @a k (the
-    /// lattice index) moves to the last sample inside the leaf, so that the loop's next step
-    /// leaps past it.
+private:
+    const Bricks* mBricks;
+    const std::vector<Bricks::CellMask>* mVisible;
+    const Bricks::Brick* mBrick = nullptr;
+    const Bricks::CellMask* mMask = nullptr;
+    openvdb::Coord mOrigin{0};
+    bool mValid = false;
+};
+
+/// Per-task state: intersector copy (shares the master's tree) and cached readers.
+template<typename GridT>
+struct TaskState;
+
+/// Scalar grids: cells are read from the bricks; invisible cells are skipped.
+template<>
+struct TaskState<openvdb::FloatGrid>
+{
+    Volume<openvdb::FloatGrid>::Intersector inter;
+    LeafCachedSampler<openvdb::FloatTree> sampler;  ///< exact values, for projections
+    BrickCursor cursor;
+    explicit TaskState(const Volume<openvdb::FloatGrid>& v)
+        : inter(*v.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible) {}
+
+    /// Whether to skip the sample in the cell @a c (leaping over an absent brick).
 #if defined(__GNUC__)
     __attribute__((always_inline))
 #endif
     inline bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
     {
-        const MaskReader::State st = mask.state(c);
-        if (st == MaskReader::kOn || (st == MaskReader::kOff && !masked)) return false;
-        // Step over an invisible cell (leaping to the cell's exit measured slower: cells are
-        // only two samples long).
-        if (st == MaskReader::kNoLeaf) k = std::max(k, std::ceil(mask.blockExit(ray) / step) - 1.0);
+        const CellState st = cursor.state(c);
+        if (st == CellState::kOn) return false;
+        if (st == CellState::kNoLeaf) leapBlock(ray, cursor.origin(), step, k);
+        return true;
+    }
+};
+
+/// Label grids: nearest ids and a gradient grid; every cell of the span mask's leaves is
+/// sampled.
+template<>
+struct TaskState<openvdb::Int32Grid>
+{
+    Volume<openvdb::Int32Grid>::Intersector inter;
+    LeafCachedSampler<openvdb::Int32Tree> sampler;
+    LeafCachedSampler<openvdb::Vec3STree> gradient;
+    MaskReader mask;
+    explicit TaskState(const Volume<openvdb::Int32Grid>& v)
+        : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()), mask(v.spanMask->tree()) {}
+
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
+    {
+        if (mask.state(c) != CellState::kNoLeaf) return false;
+        leapBlock(ray, mask.origin(), step, k);
         return true;
     }
 };
@@ -329,19 +336,15 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
             } else if constexpr (K == ClassKind::Tf1) {
                 ++r.samples;
                 int index;
-                if constexpr (Shade) {
-                    const openvdb::Vec4s vg = ts.fused->trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                    index = cls.tf1.tableIndex(vg[3]);
-                    g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
-                } else {
-                    index = cls.tf1.tableIndex(float(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz)));
-                }
+                const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                index = cls.tf1.tableIndex(vg[3]);
+                if constexpr (Shade) g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 a = f.stepAlpha[size_t(index)];
                 if (a <= 0.0f) continue;  // empty: no shading
                 mat = &cls.tf1.tableEntry(index);
             } else {
                 ++r.samples;
-                const openvdb::Vec4s vg = ts.fused->trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 const float v = vg[3];
                 g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 mat2 = cls.tf2.classify(v, g.length());

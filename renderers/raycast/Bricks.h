@@ -1,0 +1,128 @@
+/// @file raycast/Bricks.h
+/// @brief A scalar modality's value and world gradient in padded, quantised bricks: the data
+/// the raycaster's sample loop reads.
+///
+/// One brick per leaf of the sampled region, holding the leaf's 8^3 voxels plus the next
+/// voxel along +x, +y and +z (9^3), so the eight corners of every trilinear cell whose
+/// origin lies in the leaf are in one brick: no cell straddles leaves. (With plain leaves a
+/// third of all cells do, and gathering their corners from up to eight leaves measured 9% of
+/// a frame.) Each voxel is (gradient xyz, value) as four 16-bit integers scaled over the
+/// modality's value and gradient ranges: 8 bytes a voxel where float value plus float
+/// gradient take 16, so a ray's samples touch half the cache lines. The quantisation step is
+/// range / 65534 (0.06 HU on a 4096 HU CT window), well below what a 4096-entry transfer
+/// function resolves. Interpolating the integers and scaling after is exactly interpolating
+/// the scaled values, since both are linear.
+#pragma once
+
+#include <openvdb/openvdb.h>
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+namespace sparse::raycast {
+
+class Bricks
+{
+public:
+    static constexpr int kSide = 9;
+    static constexpr int kVoxels = kSide * kSide * kSide;
+    using Voxel = std::array<std::int16_t, 4>;  ///< gradient x, y, z, value
+    using CellMask = openvdb::util::NodeMask<3>;
+
+    struct Brick
+    {
+        openvdb::Coord origin;          ///< of the leaf
+        alignas(16) Voxel voxels[kVoxels];  ///< [x][y][z], x slowest
+    };
+
+    /// Bricks for every leaf whose cells reach an active voxel of @a grid (its leaves and the
+    /// leaves just below them on each axis), with the gradient from @a gradient (same index
+    /// space). Leaf-parallel when @a threaded; the result does not depend on it.
+    Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradient, bool threaded = true);
+
+    size_t size() const { return mBricks.size(); }
+    const Brick& brick(size_t i) const { return mBricks[i]; }
+
+    /// The brick of the leaf holding @a c, or nullptr.
+    const Brick* find(const openvdb::Coord& c) const
+    {
+        const openvdb::Coord leaf(c.x() >> 3, c.y() >> 3, c.z() >> 3);
+        const openvdb::Coord l = leaf - mLeafMin;
+        if (unsigned(l.x()) >= unsigned(mLeafDim.x()) || unsigned(l.y()) >= unsigned(mLeafDim.y()) ||
+            unsigned(l.z()) >= unsigned(mLeafDim.z())) {
+            return nullptr;
+        }
+        const std::int32_t block =
+            mTop[size_t(((l.x() >> 4) * mTopDim.y() + (l.y() >> 4)) * mTopDim.z() + (l.z() >> 4))];
+        if (block < 0) return nullptr;
+        const std::int32_t b = mBlocks[size_t(block) * 4096 + size_t(((l.x() & 15) << 8) | ((l.y() & 15) << 4) | (l.z() & 15))];
+        return b < 0 ? nullptr : &mBricks[size_t(b)];
+    }
+
+    /// Index of @a b in brick(i) order.
+    size_t indexOf(const Brick* b) const { return size_t(b - mBricks.data()); }
+
+    /// Per brick, the cells (by origin voxel) whose eight corners include a value of at least
+    /// @a threshold: a trilinear sample below it can only come from the other cells. -inf:
+    /// every cell.
+    std::vector<CellMask> cellsReaching(double threshold, bool threaded = true) const;
+
+    /// Value at voxel @a i of a brick (dequantised).
+    float value(const Voxel& v) const { return float(v[3]) * mScale[3] + mOffset[3]; }
+
+    /// (gradient, value) interpolated in the cell at local voxel (x, y, z) of @a b with
+    /// fractions (fx, fy, fz) in [0, 1).
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline openvdb::Vec4s trilinear(const Brick& b, int x, int y, int z, float fx, float fy, float fz) const
+    {
+        const Voxel* d = b.voxels + (x * kSide + y) * kSide + z;
+#if defined(__SSE2__)
+        // Sign-extend four int16 to float.
+        auto load = [](const Voxel& v) {
+            const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(v.data()));
+            return _mm_cvtepi32_ps(_mm_srai_epi32(_mm_unpacklo_epi16(q, q), 16));
+        };
+        auto lerp = [](__m128 a, __m128 b, __m128 f) { return _mm_add_ps(a, _mm_mul_ps(_mm_sub_ps(b, a), f)); };
+        const __m128 wz = _mm_set1_ps(fz), wy = _mm_set1_ps(fy), wx = _mm_set1_ps(fx);
+        constexpr int Y = kSide, X = kSide * kSide;
+        const __m128 z00 = lerp(load(d[0]), load(d[1]), wz), z01 = lerp(load(d[Y]), load(d[Y + 1]), wz);
+        const __m128 z10 = lerp(load(d[X]), load(d[X + 1]), wz), z11 = lerp(load(d[X + Y]), load(d[X + Y + 1]), wz);
+        const __m128 r = lerp(lerp(z00, z01, wy), lerp(z10, z11, wy), wx);
+        alignas(16) float out[4];
+        _mm_store_ps(out, _mm_add_ps(_mm_mul_ps(r, _mm_loadu_ps(mScale)), _mm_loadu_ps(mOffset)));
+        return openvdb::Vec4s(out[0], out[1], out[2], out[3]);
+#else
+        constexpr int Y = kSide, X = kSide * kSide;
+        openvdb::Vec4s v[8];
+        const int off[8] = {0, 1, Y, Y + 1, X, X + 1, X + Y, X + Y + 1};
+        for (int i = 0; i < 8; ++i) v[i] = openvdb::Vec4s(d[off[i]][0], d[off[i]][1], d[off[i]][2], d[off[i]][3]);
+        const openvdb::Vec4s z00 = v[0] + (v[1] - v[0]) * fz, z01 = v[2] + (v[3] - v[2]) * fz;
+        const openvdb::Vec4s z10 = v[4] + (v[5] - v[4]) * fz, z11 = v[6] + (v[7] - v[6]) * fz;
+        const openvdb::Vec4s y0 = z00 + (z01 - z00) * fy, y1 = z10 + (z11 - z10) * fy;
+        const openvdb::Vec4s r = y0 + (y1 - y0) * fx;
+        return openvdb::Vec4s(r[0] * mScale[0] + mOffset[0], r[1] * mScale[1] + mOffset[1],
+                              r[2] * mScale[2] + mOffset[2], r[3] * mScale[3] + mOffset[3]);
+#endif
+    }
+
+private:
+    std::vector<Brick> mBricks;
+    /// Brick lookup by leaf: a dense table of 16^3-leaf blocks (128^3 voxels) over the leaves'
+    /// bounding box, each present block a dense 16^3 table of brick indices (-1: none). Two
+    /// loads per leaf change, and memory bounded by the occupied blocks however sparse the
+    /// grid.
+    openvdb::Coord mLeafMin{0}, mLeafDim{0}, mTopDim{0};
+    std::vector<std::int32_t> mTop;
+    std::vector<std::int32_t> mBlocks;
+    float mScale[4] = {1, 1, 1, 1};
+    float mOffset[4] = {0, 0, 0, 0};
+};
+
+} // namespace sparse::raycast
