@@ -1,5 +1,5 @@
 # Raycasting: OpenVDB VolumeRayIntersector per modality, uniform world-space steps.
-add_library(sparse_raycast SHARED Raycaster.cc Bricks.cc)
+add_library(sparse_raycast SHARED Raycaster.cc Bricks.cc Proximity.cc)
 add_library(sparse::raycast ALIAS sparse_raycast)
 set_target_properties(sparse_raycast PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME raycast)
 target_include_directories(sparse_raycast PUBLIC

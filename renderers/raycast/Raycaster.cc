@@ -1,6 +1,7 @@
 #include <sparse/raycast/Raycaster.h>
 
 #include "Bricks.h"
+#include "Proximity.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
@@ -60,6 +61,7 @@ struct Volume
     /// world direction's length, so its parameter t stays the world distance.
     openvdb::BoolGrid::Ptr spanMask;
     std::unique_ptr<Intersector> intersector;
+    std::unique_ptr<LeafProximity> proximity;  ///< of the span mask's leaves
     double spanThreshold = std::numeric_limits<double>::quiet_NaN();
 
     Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
@@ -105,6 +107,9 @@ struct Volume
         intersector.reset();
         if (spanMask->tree().empty()) return false;
         intersector = std::make_unique<Intersector>(*spanMask, 0);
+        std::vector<openvdb::Coord> origins;
+        for (auto leaf = spanMask->tree().cbeginLeaf(); leaf; ++leaf) origins.push_back(leaf->origin());
+        proximity = std::make_unique<LeafProximity>(origins);
         return true;
     }
 
@@ -123,6 +128,7 @@ struct Frame
     ShadingLights lights;
     RaycastSettings settings;
     double step = 0.5;                   ///< world step (mm)
+    double window = 32.0;                ///< first span window (mm; SpanWindows, 32 voxels measured best)
     float stepOverUnit = 0.5f;           ///< step / opacity unit length
     float surfaceLo = 0, surfaceHi = 1;  ///< absolute gradient magnitudes per mm
     float valueLo = 0, valueHi = 1;      ///< window for the grey of projections
@@ -302,12 +308,56 @@ struct Cell
     }
 };
 
+/// @brief The spans of a ray from @a start, marched in windows of growing length.
+///
+/// The intersector reports a span only once it has marched to the span's end, so a ray that
+/// terminates early in a long span (the chord of a head) would pay for marching all of it.
+/// Windows split spans at their ends; the sample lattice is fixed to the eye, so the samples
+/// do not change (the caller skips lattice points it has taken).
+template<typename IntersectorT>
+class SpanWindows
+{
+public:
+    SpanWindows(IntersectorT& inter, const RayT& ray, double start, double window)
+        : mInter(inter), mRay(ray), mWindow(window)
+    {
+        RayT r = ray;
+        r.setTimes(start, std::numeric_limits<double>::max());
+        const openvdb::CoordBBox& b = inter.bbox();
+        if (r.clip(openvdb::BBoxd(b.min().asVec3d(), b.max().asVec3d()))) {
+            mFrom = r.t0();
+            mEnd = r.t1();
+        }
+    }
+
+    bool next(double& t0, double& t1)
+    {
+        for (;;) {
+            if (mOpen && mInter.march(t0, t1)) return true;
+            mOpen = false;
+            if (!(mFrom < mEnd)) return false;
+            const double to = std::min(mEnd, mFrom + mWindow);
+            RayT w = mRay;
+            w.setTimes(mFrom, to);
+            mOpen = mInter.setIndexRay(w);
+            mFrom = to;
+            mWindow *= 2.0;
+        }
+    }
+
+private:
+    IntersectorT& mInter;
+    RayT mRay;
+    double mWindow, mFrom = 0.0, mEnd = -1.0;
+    bool mOpen = false;
+};
+
 enum class ClassKind { Tf1, Tf2, Labels };
 
 /// Front-to-back composition of one ray, equation (2). Templated on the classification and
 /// shading so the sample loop has no per-sample dispatch.
 template<typename GridT, ClassKind K, bool Shade>
-RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f, const RayT& ray,
+RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f, const RayT& ray, double start,
                     const openvdb::Vec3d& worldDir)
 {
     RayResult r;
@@ -315,10 +365,12 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
     float alpha = 0.0f;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
-    double t0, t1;
-    while (ts.inter.march(t0, t1)) {
-        // Samples sit on a lattice fixed to the ray origin, so spans never shift them.
-        for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
+    SpanWindows<typename Volume<GridT>::Intersector> spans(ts.inter, ray, start, f.window);
+    double t0, t1, k = -HUGE_VAL;
+    while (spans.next(t0, t1)) {
+        // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
+        // carries over so that a lattice point on a window's end is not taken twice.
+        for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
             const openvdb::Vec3s ps = eye + dir * float(t);
             const Cell cell(ps);
@@ -380,9 +432,12 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
 /// Maximum, minimum or average intensity projection of one ray. The projected value goes to
 /// the image's value channel, and as grey (windowed on the value range) to RGB.
 template<typename GridT, BlendMode B>
-RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f, const RayT& ray)
+RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f, const RayT& ray, double start)
 {
     RayResult r;
+    RayT spans = ray;
+    spans.setMinTime(start);
+    if (!ts.inter.setIndexRay(spans)) return r;
     // The average runs over the whole length inside the field of view: skipped empty space
     // counts as background, as in a radiograph.
     double fovT0 = -HUGE_VAL, fovT1 = HUGE_VAL;
@@ -431,7 +486,8 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
     return r;
 }
 
-/// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, const Vec3d& dir)).
+/// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, double start, const Vec3d& dir)):
+/// the index ray from the eye and where its first leaf can be.
 template<typename GridT, typename RayFn>
 void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image& image, RenderStats& stats,
                  const ProgressFn& progress, const RayFn& rayFn)
@@ -454,8 +510,11 @@ void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image&
                 openvdb::Vec3d o, d;
                 f.camera.ray(x + 0.5, y + 0.5, o, d);
                 const RayT ray = vol.indexRay(o, d);
-                if (!ts.inter.setIndexRay(ray)) continue;
-                const RayResult r = rayFn(ts, ray, d);
+                // Leap to the first leaf the ray can meet; the intersector takes it from just
+                // before there, so its spans are the same as from the eye.
+                double start = 0.0;
+                if (!vol.proximity->advance(ray, start)) continue;
+                const RayResult r = rayFn(ts, ray, std::max(0.0, start - 1e-3), d);
                 localSamples += r.samples;
                 localHits += r.samples > 0;
                 image.rgba(x, y) = r.rgba;
@@ -495,16 +554,16 @@ void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& 
     const bool shade = shading == ShadingModel::SurfaceAndVolume;
     switch (f.settings.blend) {
     case BlendMode::Maximum:
-        return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d&) { return project<GridT, BlendMode::Maximum>(ts, vol, f, r); });
+        return run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, BlendMode::Maximum>(ts, vol, f, r, t); });
     case BlendMode::Minimum:
-        return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d&) { return project<GridT, BlendMode::Minimum>(ts, vol, f, r); });
+        return run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, BlendMode::Minimum>(ts, vol, f, r, t); });
     case BlendMode::Average:
-        return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d&) { return project<GridT, BlendMode::Average>(ts, vol, f, r); });
+        return run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, BlendMode::Average>(ts, vol, f, r, t); });
     case BlendMode::Composite:
         break;
     }
 #define SPARSE_COMPOSITE(KIND, SHADE) \
-    return run([&](TaskState<GridT>& ts, const RayT& r, const openvdb::Vec3d& d) { return composite<GridT, KIND, SHADE>(ts, cls, f, r, d); })
+    return run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d& d) { return composite<GridT, KIND, SHADE>(ts, cls, f, r, t, d); })
     if constexpr (std::is_same_v<GridT, openvdb::Int32Grid>) {
         if (shade) SPARSE_COMPOSITE(ClassKind::Labels, true);
         SPARSE_COMPOSITE(ClassKind::Labels, false);
@@ -558,6 +617,7 @@ Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* sta
     f.settings = scene.raycast;
     const double finest = mPrepared->scalar ? mPrepared->scalar->finestVoxel : mPrepared->label->finestVoxel;
     f.step = scene.raycast.step * finest;
+    f.window = 32.0 * finest;
     f.stepOverUnit = float(f.step / scene.raycast.opacityUnitMm);
     const auto [lo, hi] = m.valueRange();
     const double range = hi > lo ? hi - lo : 1.0;
