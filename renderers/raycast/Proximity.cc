@@ -1,5 +1,7 @@
 #include "Proximity.h"
 
+#include <sparse/Sampling.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -7,6 +9,11 @@
 namespace sparse::raycast {
 
 namespace {
+
+openvdb::Coord leafOf(const openvdb::Vec3d& p)
+{
+    return openvdb::Coord(floorToInt(0.125 * p.x()), floorToInt(0.125 * p.y()), floorToInt(0.125 * p.z()));
+}
 
 /// One pass of the separable chessboard distance transform along the line @a line (stride
 /// @a stride, @a n cells): d(i) = min over j of max(|i - j|, d(j)).
@@ -64,9 +71,7 @@ bool LeafProximity::advance(const RayT& ray, double& t) const
     const openvdb::Vec3d boxMin = 8.0 * mMin.asVec3d(), boxMax = 8.0 * (mMin + mDim).asVec3d();
     if (!r.clip(openvdb::BBoxd(boxMin, boxMax))) return false;
     t = r.t0();
-    const openvdb::Vec3d p0 = ray(t);
-    openvdb::Coord leaf(int(std::floor(p0.x() / 8.0)), int(std::floor(p0.y() / 8.0)), int(std::floor(p0.z() / 8.0)));
-    leaf -= mMin;
+    openvdb::Coord leaf = leafOf(ray(t)) - mMin;
     leaf.maxComponent(openvdb::Coord(0));
     leaf.minComponent(mDim - openvdb::Coord(1));
     const size_t sy = size_t(mDim.z()), sx = size_t(mDim.y()) * sy;
@@ -89,9 +94,7 @@ bool LeafProximity::advance(const RayT& ray, double& t) const
         }
         if (axis < 0) return false;
         t = std::max(t, exit);
-        const openvdb::Vec3d p = ray(t);
-        openvdb::Coord next(int(std::floor(p.x() / 8.0)), int(std::floor(p.y() / 8.0)), int(std::floor(p.z() / 8.0)));
-        next -= mMin;
+        openvdb::Coord next = leafOf(ray(t)) - mMin;
         // The exit axis is known exactly; the others are where the point lies, and never
         // behind the cube (rounding at a face).
         for (int a = 0; a < 3; ++a) {

@@ -9,15 +9,22 @@
 namespace sparse::raycast {
 
 /// @brief Raycaster: per pixel a world-space ray, transformed into the modality's index space
-/// and clipped to its active leaves with openvdb::tools::VolumeRayIntersector (hierarchical
-/// DDA, so empty space costs nothing); uniform world-space steps inside the spans on a lattice
-/// fixed to the eye (no seams between spans); front-to-back composition with opacity corrected
-/// for the step length and early ray termination; or maximum, minimum and average intensity
+/// and clipped to the leaves worth sampling with openvdb::tools::VolumeRayIntersector
+/// (hierarchical DDA); uniform world-space steps inside the spans on a lattice fixed to the
+/// eye (no seams between spans); front-to-back composition with opacity corrected for the
+/// step length and early ray termination; or maximum, minimum and average intensity
 /// projection. Image tiles of 16x16 pixels render in parallel; each pixel depends only on its
 /// ray, so threaded and serial renders are identical bit for bit.
 ///
-/// Between renders of the same grid it keeps the intersector and the world-space gradient grid.
-/// Not thread-safe: one render at a time per instance.
+/// Speed: scalar samples come from padded, quantised bricks of (gradient, value), so no
+/// trilinear cell straddles leaves; cells that cannot reach the transfer function's first
+/// opaque value are skipped; a leaf-level proximity cloud lets a ray leap to the first leaf
+/// it can meet before the intersector starts; and spans are marched in growing windows so
+/// that early termination does not pay for marching a whole span.
+///
+/// Between renders of the same grid it keeps the bricks and the intersector (rebuilt when
+/// the transfer function's first opaque value changes). Not thread-safe: one render at a
+/// time per instance.
 class Raycaster : public Renderer
 {
 public:
