@@ -10,6 +10,7 @@ add_library(sparse SHARED
   src/Camera.cc
   src/TransferFunction.cc
   src/Scene.cc
+  src/Fusion.cc
   src/Image.cc
   src/Gradient.cc
 )

@@ -179,13 +179,13 @@ LabelTable::Entry readLabelEntry(const Reader& r)
     return e;
 }
 
-void readClassification(const json& j, const std::string& source, ClassificationSpec& c)
+void readClassification(const json& j, const std::string& path, const std::string& source, ClassificationSpec& c)
 {
-    Reader r(j, "transfer_function", source, {"preset", "points", "levels", "labels", "default", "palette", "value_space"});
+    Reader r(j, path, source, {"preset", "points", "levels", "labels", "default", "palette", "value_space"});
     const int given = int(r.has("preset")) + int(r.has("points")) + int(r.has("levels"))
         + int(r.has("labels") || r.has("palette"));
     if (given != 1) {
-        throw FormatError(source + ": transfer_function: expected exactly one of preset, points, levels, labels/palette");
+        throw FormatError(source + ": " + path + ": expected exactly one of preset, points, levels, labels/palette");
     }
     c.relative = r.choice("value_space", "absolute", "absolute", "relative") == "relative";
     if (r.has("preset")) {
@@ -198,11 +198,11 @@ void readClassification(const json& j, const std::string& source, Classification
     } else if (r.has("levels")) {
         c.kind = ClassificationSpec::Kind::Function2D;
         const json& arr = r.at("levels");
-        if (!arr.is_array() || arr.empty()) r.fail("transfer_function.levels", "expected a non-empty array", arr);
+        if (!arr.is_array() || arr.empty()) r.fail(path + ".levels", "expected a non-empty array", arr);
         for (size_t i = 0; i < arr.size(); ++i) {
-            Reader lr(arr[i], "transfer_function.levels[" + std::to_string(i) + "]", source, {"gradient", "points"});
+            Reader lr(arr[i], path + ".levels[" + std::to_string(i) + "]", source, {"gradient", "points"});
             if (!lr.has("gradient") || !lr.has("points")) {
-                throw FormatError(source + ": transfer_function.levels[" + std::to_string(i) + "]: needs gradient and points");
+                throw FormatError(source + ": " + path + ".levels[" + std::to_string(i) + "]: needs gradient and points");
             }
             c.gradientLevels.push_back(float(lr.number("gradient", 0.0, 0.0)));
             c.levelPoints.push_back(readPoints(lr, "points"));
@@ -213,21 +213,126 @@ void readClassification(const json& j, const std::string& source, Classification
         const double paletteAlpha = r.has("palette") ? r.number("palette", 0.5, 0.0, 1.0) : -1.0;
         c.labels = paletteAlpha >= 0.0 ? LabelTable::palette(1023, float(paletteAlpha)) : LabelTable();
         if (r.has("default")) {
-            Reader dr(r.at("default"), "transfer_function.default", source,
+            Reader dr(r.at("default"), path + ".default", source,
                       {"colour", "alpha", "ka", "kd", "ks", "shininess", "visible"});
             c.labels.setDefault(readLabelEntry(dr));
         }
         if (r.has("labels")) {
             const json& arr = r.at("labels");
-            if (!arr.is_array()) r.fail("transfer_function.labels", "expected an array", arr);
+            if (!arr.is_array()) r.fail(path + ".labels", "expected an array", arr);
             for (size_t i = 0; i < arr.size(); ++i) {
-                Reader lr(arr[i], "transfer_function.labels[" + std::to_string(i) + "]", source,
+                Reader lr(arr[i], path + ".labels[" + std::to_string(i) + "]", source,
                           {"id", "colour", "alpha", "ka", "kd", "ks", "shininess", "visible"});
                 if (!lr.has("id")) throw FormatError(source + ": " + lr.where("id") + ": missing");
                 c.labels.set(lr.integer("id", 0, -(1 << 30), 1 << 30), readLabelEntry(lr));
             }
         }
     }
+}
+
+
+std::vector<float> readWeights(const Reader& r, const char* key)
+{
+    std::vector<float> w;
+    for (double v : r.numbers(key, 1, 8)) w.push_back(float(v));
+    return w;
+}
+
+void readFusion(const json& j, const std::string& source, FusionSpec& f)
+{
+    Reader r(j, "fusion", source, {"mode", "inputs", "weights", "transfer_function"});
+    f.mode = parseFusionMode(r.choice("mode", "mf", "pf", "pgf", "mf", "sf", "cf", "image"));
+    if (!r.has("inputs")) throw FormatError(source + ": fusion.inputs: missing (1 to 8 modalities)");
+    const json& arr = r.at("inputs");
+    if (!arr.is_array() || arr.empty() || arr.size() > 8) r.fail("fusion.inputs", "expected an array of 1 to 8 inputs", arr);
+    for (size_t i = 0; i < arr.size(); ++i) {
+        const std::string path = "fusion.inputs[" + std::to_string(i) + "]";
+        Reader ir(arr[i], path, source, {"modality", "window", "transfer_function"});
+        FusionInput in;
+        if (!ir.has("modality")) throw FormatError(source + ": " + path + ".modality: missing");
+        in.modality = ir.string("modality", "");
+        for (const FusionInput& other : f.inputs) {
+            if (other.modality == in.modality) throw ValueError(source + ": " + path + ".modality: '" + in.modality + "' is already an input");
+        }
+        if (ir.has("window")) {
+            const auto w = ir.numbers("window", 2, 2);
+            if (!(w[1] > w[0])) throw ValueError(source + ": " + path + ".window: expected lo < hi");
+            in.windowGiven = true;
+            in.windowLo = w[0];
+            in.windowHi = w[1];
+        }
+        if (ir.has("transfer_function")) readClassification(ir.at("transfer_function"), path + ".transfer_function", source, in.classification);
+        f.inputs.push_back(in);
+    }
+    auto inputIndex = [&](const Reader& cr) {
+        const std::string name = cr.string("modality", "");
+        for (size_t i = 0; i < f.inputs.size(); ++i) if (f.inputs[i].modality == name) return int(i);
+        throw ValueError(source + ": " + cr.where("modality") + ": '" + name + "' is not one of the fusion's inputs");
+    };
+    if (r.has("weights")) {
+        Reader wr(r.at("weights"), "fusion.weights", source, {"constant", "rules", "otherwise", "table", "opacity"});
+        WeightFunction& w = f.weights;
+        const int given = int(wr.has("constant")) + int(wr.has("rules")) + int(wr.has("table")) + int(wr.has("opacity"));
+        if (given != 1) throw FormatError(source + ": fusion.weights: expected exactly one of constant, rules, table, opacity");
+        if (wr.has("constant")) {
+            w.kind = WeightFunction::Kind::Constant;
+            w.constant = readWeights(wr, "constant");
+        } else if (wr.has("rules")) {
+            w.kind = WeightFunction::Kind::Rules;
+            const json& rules = wr.at("rules");
+            if (!rules.is_array() || rules.empty()) wr.fail("fusion.weights.rules", "expected a non-empty array", rules);
+            for (size_t k = 0; k < rules.size(); ++k) {
+                const std::string rp = "fusion.weights.rules[" + std::to_string(k) + "]";
+                Reader rr(rules[k], rp, source, {"if", "weights"});
+                if (!rr.has("if") || !rr.has("weights")) throw FormatError(source + ": " + rp + ": needs if and weights");
+                WeightRule rule;
+                const json& conds = rr.at("if");
+                if (!conds.is_array() || conds.empty()) rr.fail(rp + ".if", "expected a non-empty array", conds);
+                for (size_t c = 0; c < conds.size(); ++c) {
+                    Reader cr(conds[c], rp + ".if[" + std::to_string(c) + "]", source,
+                              {"modality", "above", "below", "gradient_above", "gradient_below", "ids"});
+                    if (!cr.has("modality")) throw FormatError(source + ": " + cr.where("modality") + ": missing");
+                    WeightCondition cond;
+                    cond.input = inputIndex(cr);
+                    cond.above = cr.number("above", cond.above);
+                    cond.below = cr.number("below", cond.below);
+                    cond.gradientAbove = cr.number("gradient_above", cond.gradientAbove);
+                    cond.gradientBelow = cr.number("gradient_below", cond.gradientBelow);
+                    if (cr.has("ids")) for (double id : cr.numbers("ids", 1, 100000)) cond.ids.push_back(int(id));
+                    rule.conditions.push_back(cond);
+                }
+                rule.weights = readWeights(rr, "weights");
+                w.rules.push_back(rule);
+            }
+            if (!wr.has("otherwise")) throw FormatError(source + ": fusion.weights.otherwise: missing (weights where no rule holds)");
+            w.otherwise = readWeights(wr, "otherwise");
+        } else if (wr.has("table")) {
+            w.kind = WeightFunction::Kind::Table;
+            Reader tr(wr.at("table"), "fusion.weights.table", source, {"modality", "points"});
+            if (!tr.has("modality") || !tr.has("points")) throw FormatError(source + ": fusion.weights.table: needs modality and points");
+            w.tableInput = inputIndex(tr);
+            const json& pts = tr.at("points");
+            if (!pts.is_array() || pts.empty()) tr.fail("fusion.weights.table.points", "expected a non-empty array", pts);
+            for (size_t k = 0; k < pts.size(); ++k) {
+                Reader pr(pts[k], "fusion.weights.table.points[" + std::to_string(k) + "]", source, {"value", "weights"});
+                if (!pr.has("value") || !pr.has("weights")) throw FormatError(source + ": " + pr.where("value") + ": needs value and weights");
+                w.tableValues.push_back(float(pr.number("value", 0.0)));
+                w.tableWeights.push_back(readWeights(pr, "weights"));
+            }
+        } else {
+            if (!wr.boolean("opacity", true)) throw ValueError(source + ": fusion.weights.opacity: expected true");
+            w.kind = WeightFunction::Kind::Opacity;
+        }
+    }
+    if (r.has("transfer_function")) {
+        if (f.mode != FusionMode::Property) {
+            throw ValueError(source + ": fusion.transfer_function: only property fusion (pf) classifies a fused property; "
+                             "give each input its own transfer_function");
+        }
+        readClassification(r.at("transfer_function"), "fusion.transfer_function", source, f.fused);
+        f.fusedGiven = true;
+    }
+    f.weights.validate(f.inputs.size(), f.mode, source + ": fusion.weights");
 }
 
 } // namespace
@@ -248,6 +353,11 @@ void Scene::validate() const
     }
     if (!(surfaceLo >= 0.0f && surfaceHi > surfaceLo)) throw ValueError("shading.surface_gradient: expected 0 <= lo < hi");
     if (renderer != "raycast") throw ValueError("renderer '" + renderer + "' is not available: expected raycast");
+    if (fusion) {
+        if (fusion->inputs.empty() || fusion->inputs.size() > 8) throw ValueError("fusion: expected 1 to 8 inputs");
+        fusion->weights.validate(fusion->inputs.size(), fusion->mode, "fusion.weights");
+        if (raycast.blend != BlendMode::Composite) throw ValueError("fusion: renders by composition only (renderer.blend)");
+    }
 }
 
 Scene defaultScene()
@@ -270,9 +380,9 @@ Scene parseScene(const std::string& text, const std::string& source)
         throw FormatError(source + ": not valid JSON: " + e.what());
     }
     Scene s = defaultScene();
-    Reader r(j, "", source, {"modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer"});
+    Reader r(j, "", source, {"modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer", "fusion"});
     s.modality = r.string("modality", "");
-    if (r.has("transfer_function")) readClassification(r.at("transfer_function"), source, s.classification);
+    if (r.has("transfer_function")) readClassification(r.at("transfer_function"), "transfer_function", source, s.classification);
     if (r.has("shading")) {
         Reader sr(r.at("shading"), "shading", source, {"model", "surface_gradient"});
         s.shading = sr.choice("model", "surface-and-volume", "volume", "surface-and-volume") == "volume"
@@ -352,6 +462,10 @@ Scene parseScene(const std::string& text, const std::string& source)
         rc.opacityUnitMm = float(rr.number("opacity_unit_mm", rc.opacityUnitMm, 1e-6));
         rc.depthThreshold = float(rr.number("depth_threshold", rc.depthThreshold, 1e-3, 1.0));
     }
+    if (r.has("fusion")) {
+        s.fusion.emplace();
+        readFusion(r.at("fusion"), source, *s.fusion);
+    }
     s.validate();
     return s;
 }
@@ -414,8 +528,32 @@ Lighting resolveLighting(const Scene& scene, const Camera& camera)
 
 Classifier resolveClassifier(const Scene& scene, const Modality& m)
 {
+    return resolveClassifier(scene.classification, m);
+}
+
+Classifier resolveFusedClassifier(const FusionSpec& fusion)
+{
+    ClassificationSpec spec = fusion.fused;
+    if (!fusion.fusedGiven) spec.preset = "grey";
+    if (spec.kind == ClassificationSpec::Kind::Labels) throw ValueError("fusion.transfer_function: a fused property takes no label table");
+    // The fused property lives on [0, 1]: absolute and relative coincide.
+    auto fused = openvdb::FloatGrid::create(0.0f);
+    fused->setName("fused");
+    Modality m(fused);
+    m.setValueRange(0.0, 1.0);
+    return resolveClassifier(spec, m);
+}
+
+std::pair<double, double> fusionWindow(const FusionInput& input, const Modality& m)
+{
+    if (input.windowGiven) return {input.windowLo, input.windowHi};
+    const auto [lo, hi] = m.valueRange();
+    return {lo, hi > lo ? hi : lo + 1.0};
+}
+
+Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& m)
+{
     Classifier c;
-    const ClassificationSpec& spec = scene.classification;
     const auto [lo, hi] = m.valueRange();
     const bool isLabel = m.voxelClass() == VoxelClass::Label;
     if (isLabel) {

@@ -16,6 +16,7 @@
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -578,47 +579,427 @@ void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& 
 #undef SPARSE_COMPOSITE
 }
 
+
+// ---------------------------------------------------------------------------------------
+// Fused rendering of several modalities (DESIGN.md section 4).
+
+/// One input of a fused render, ready for the sample loop.
+struct FusedInput
+{
+    const Volume<openvdb::FloatGrid>* scalar = nullptr;
+    const Volume<openvdb::Int32Grid>* label = nullptr;
+    bool present = false;         ///< has spans (an empty modality has none)
+    Classifier cls;
+    float lo = 0.0f, invRange = 1.0f;  ///< window: u = (v - lo) * invRange
+    float background = 0.0f;
+    int labelBackground = 0;
+};
+
+struct FusedFrame
+{
+    FusionMode mode = FusionMode::Material;
+    std::vector<FusedInput> inputs;
+    WeightFunction weights;
+    Classifier fused;                 ///< property fusion's transfer function on [0, 1]
+    std::vector<float> fusedStepAlpha;
+    bool shade = true;
+};
+
+/// Per-task state of a fused render: one scalar or label task state per present input.
+struct FusedTask
+{
+    std::vector<std::unique_ptr<TaskState<openvdb::FloatGrid>>> scalar;
+    std::vector<std::unique_ptr<TaskState<openvdb::Int32Grid>>> label;
+    explicit FusedTask(const FusedFrame& ff) : scalar(ff.inputs.size()), label(ff.inputs.size())
+    {
+        for (size_t i = 0; i < ff.inputs.size(); ++i) {
+            const FusedInput& in = ff.inputs[i];
+            if (!in.present) continue;
+            if (in.scalar) scalar[i] = std::make_unique<TaskState<openvdb::FloatGrid>>(*in.scalar);
+            else label[i] = std::make_unique<TaskState<openvdb::Int32Grid>>(*in.label);
+        }
+    }
+};
+
+using Intersector = Volume<openvdb::FloatGrid>::Intersector;
+static_assert(std::is_same_v<Intersector, Volume<openvdb::Int32Grid>::Intersector>);
+
+/// @brief The union of the spans of several inputs' rays, in order, merged from their
+/// SpanWindows (all rays share the world parameter t).
+class SpanUnion
+{
+public:
+    void add(Intersector& inter, const RayT& ray, double start, double window)
+    {
+        mStreams.push_back(Stream{SpanWindows<Intersector>(inter, ray, start, window), 0.0, 0.0, false});
+        mStreams.back().pull();
+    }
+
+    bool next(double& t0, double& t1)
+    {
+        Stream* first = nullptr;
+        for (Stream& s : mStreams) if (s.live && (!first || s.a < first->a)) first = &s;
+        if (!first) return false;
+        t0 = first->a;
+        t1 = first->b;
+        first->pull();
+        for (bool grew = true; grew;) {
+            grew = false;
+            for (Stream& s : mStreams) {
+                while (s.live && s.a <= t1) {
+                    t1 = std::max(t1, s.b);
+                    s.pull();
+                    grew = true;
+                }
+            }
+        }
+        return true;
+    }
+
+private:
+    struct Stream
+    {
+        SpanWindows<Intersector> windows;
+        double a, b;
+        bool live;
+        void pull() { live = windows.next(a, b); }
+    };
+    std::vector<Stream> mStreams;
+};
+
+/// Material sum: sum of w_i m_i over the components (weights sum to one).
+inline void addMaterial(Material& out, const Material& m, float w)
+{
+    out.alpha += w * m.alpha;
+    out.emission += w * m.emission;
+    out.ka += w * m.ka;
+    out.kd += w * m.kd;
+    out.ks += w * m.ks;
+    out.shininess += w * m.shininess;
+    out.ambient += w * m.ambient;
+    out.diffuse += w * m.diffuse;
+    out.specular += w * m.specular;
+}
+
+/// Colour of material @a m under the frame's shading with common-scale gradient @a g.
+inline openvdb::Vec3s shadeFused(const Material& m, const openvdb::Vec3s& g, bool shade, const Frame& f,
+                                 const openvdb::Vec3s& toEye, const openvdb::Vec3s& pw)
+{
+    if (!shade) return m.emission;
+    const float gm = g.length();
+    const float w = surfaceWeight(gm, f.surfaceLo, f.surfaceHi);
+    return w > 0.0f ? shadeSurface(m, g / gm, toEye, pw, f.lights, w) : m.emission;
+}
+
+/// Front-to-back composition of one ray through all inputs, fused in mode @a M.
+template<FusionMode M>
+RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const std::vector<RayT>& rays,
+                         const std::vector<double>& starts, const openvdb::Vec3d& worldDir)
+{
+    RayResult r;
+    const size_t n = ff.inputs.size();
+    SpanUnion spans;
+    for (size_t i = 0; i < n; ++i) {
+        if (starts[i] < 0.0) continue;
+        Intersector& inter = ts.scalar[i] ? ts.scalar[i]->inter : ts.label[i]->inter;
+        spans.add(inter, rays[i], starts[i], f.window);
+    }
+    openvdb::Vec3s rgb(0.0f);
+    float alpha = 0.0f;
+    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    float u[8], gm[8], beta[8], alphas[8];
+    int ids[8];
+    openvdb::Vec3s g[8];
+    Material mats[8];
+        double t0, t1, k = -HUGE_VAL;
+    while (spans.next(t0, t1)) {
+        for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
+            const double t = k * f.step;
+            bool anyVisible = false;
+            for (size_t i = 0; i < n; ++i) {
+                const FusedInput& in = ff.inputs[i];
+                ids[i] = 0;
+                g[i] = openvdb::Vec3s(0.0f);
+                u[i] = (in.background - in.lo) * in.invRange;
+                if (!in.present || starts[i] < 0.0) {
+                    if (in.label) u[i] = 0.0f;
+                    gm[i] = 0.0f;
+                    continue;
+                }
+                const openvdb::Vec3s p = openvdb::Vec3s(rays[i].eye()) + openvdb::Vec3s(rays[i].dir()) * float(t);
+                if (in.scalar) {
+                    TaskState<openvdb::FloatGrid>& st = *ts.scalar[i];
+                    const Cell cell(p);
+                    const CellState cs = st.cursor.state(cell.c);
+                    if (cs != CellState::kNoLeaf) {
+                        const openvdb::Vec4s vg = st.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                        u[i] = (vg[3] - in.lo) * in.invRange;
+                        g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
+                        anyVisible = anyVisible || cs == CellState::kOn;
+                    }
+                } else {
+                    TaskState<openvdb::Int32Grid>& st = *ts.label[i];
+                    const int id = int(st.sampler.nearest(openvdb::Vec3d(p)));
+                    ids[i] = id;
+                    u[i] = id != in.labelBackground ? 1.0f : 0.0f;
+                    if (st.mask.state(Cell(p).c) != CellState::kNoLeaf) {
+                        g[i] = st.gradient.trilinear(openvdb::Vec3d(p));
+                        anyVisible = anyVisible || (M == FusionMode::Property || in.cls.labels.classify(id).alpha > 0.0f);
+                    }
+                }
+                gm[i] = g[i].length();
+            }
+            if (!anyVisible) continue;
+            ++r.samples;
+            // Materials (all modes but PF) from each input's own transfer function.
+            if constexpr (M != FusionMode::Property) {
+                for (size_t i = 0; i < n; ++i) {
+                    const FusedInput& in = ff.inputs[i];
+                    if (in.label) {
+                        mats[i] = in.cls.labels.classify(ids[i]);
+                    } else {
+                        const float v = in.lo + u[i] / in.invRange;
+                        if (in.cls.kind == Classifier::Kind::Function2D) mats[i] = in.cls.tf2.classify(v, gm[i] / in.invRange);
+                        else mats[i] = in.cls.tf1.classify(v);
+                    }
+                    alphas[i] = mats[i].alpha;
+                }
+            }
+            const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
+            float a = 0.0f;
+            openvdb::Vec3s c(0.0f);
+            if constexpr (M == FusionMode::Colour) {
+                for (size_t i = 0; i < n; ++i) alphas[i] = correctOpacity(mats[i].alpha, f.stepOverUnit);
+            }
+            ff.weights.evaluate(u, gm, ids, alphas, beta, n);
+            if constexpr (M == FusionMode::Property) {
+                float pv = 0.0f;
+                openvdb::Vec3s gf(0.0f);
+                for (size_t i = 0; i < n; ++i) {
+                    pv += beta[i] * u[i];
+                    gf += beta[i] * g[i];
+                }
+                Material m2;
+                const Material* m;
+                if (ff.fused.kind == Classifier::Kind::Function2D) {
+                    m2 = ff.fused.tf2.classify(pv, gf.length());
+                    m = &m2;
+                    a = correctOpacity(m2.alpha, f.stepOverUnit);
+                } else {
+                    const int index = ff.fused.tf1.tableIndex(pv);
+                    a = ff.fusedStepAlpha[size_t(index)];
+                    m = &ff.fused.tf1.tableEntry(index);
+                }
+                if (a <= 0.0f) continue;
+                c = shadeFused(*m, gf, ff.shade, f, toEye, pw);
+            } else if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+                Material m;
+                m.alpha = 0.0f;
+                m.emission = m.ambient = m.diffuse = m.specular = openvdb::Vec3s(0.0f);
+                m.ka = m.kd = m.ks = m.shininess = 0.0f;
+                openvdb::Vec3s gf(0.0f);
+                for (size_t i = 0; i < n; ++i) {
+                    if (beta[i] <= 0.0f) continue;
+                    addMaterial(m, mats[i], beta[i]);
+                    gf += beta[i] * g[i];
+                }
+                a = correctOpacity(m.alpha, f.stepOverUnit);
+                if (a <= 0.0f) continue;
+                c = shadeFused(m, gf, ff.shade, f, toEye, pw);
+            } else if constexpr (M == FusionMode::Shading) {
+                float am = 0.0f;
+                for (size_t i = 0; i < n; ++i) {
+                    if (beta[i] <= 0.0f) continue;
+                    am += beta[i] * mats[i].alpha;
+                    c += beta[i] * shadeFused(mats[i], g[i], ff.shade, f, toEye, pw);
+                }
+                a = correctOpacity(am, f.stepOverUnit);
+                if (a <= 0.0f) continue;
+            } else {  // Colour: opacity-weighted RGBA of each input's whole pipeline
+                openvdb::Vec3s premult(0.0f);
+                for (size_t i = 0; i < n; ++i) {
+                    if (beta[i] <= 0.0f || alphas[i] <= 0.0f) continue;
+                    a += beta[i] * alphas[i];
+                    premult += beta[i] * alphas[i] * shadeFused(mats[i], g[i], ff.shade, f, toEye, pw);
+                }
+                if (a <= 0.0f) continue;
+                c = premult / a;
+            }
+            const float wgt = (1.0f - alpha) * a;
+            rgb += wgt * c;
+            const float before = alpha;
+            alpha += wgt;
+            if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = float(t);
+            if (alpha >= f.settings.earlyTermination) {
+                r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+                return r;
+            }
+        }
+    }
+    r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+    return r;
+}
+
+/// Render all pixels of a fused frame (tiles as renderImage).
+void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image& image, RenderStats& stats,
+                      const ProgressFn& progress)
+{
+    const int w = image.width(), h = image.height();
+    const int tilesX = (w + kTile - 1) / kTile, tilesY = (h + kTile - 1) / kTile;
+    std::atomic<std::uint64_t> samples{0}, hits{0};
+    std::atomic<int> done{0};
+    std::mutex progressMutex;
+    tbb::enumerable_thread_specific<std::unique_ptr<FusedTask>> states;
+    const size_t n = ff.inputs.size();
+    auto tile = [&](int tx, int ty) {
+        auto& state = states.local();
+        if (!state) state = std::make_unique<FusedTask>(ff);
+        FusedTask& ts = *state;
+        std::vector<RayT> rays(n);
+        std::vector<double> starts(n);
+        std::uint64_t localSamples = 0, localHits = 0;
+        for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
+            for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
+                openvdb::Vec3d o, d;
+                f.camera.ray(x + 0.5, y + 0.5, o, d);
+                bool any = false;
+                for (size_t i = 0; i < n; ++i) {
+                    const FusedInput& in = ff.inputs[i];
+                    starts[i] = -1.0;
+                    if (!in.present) continue;
+                    rays[i] = in.scalar ? in.scalar->indexRay(o, d) : in.label->indexRay(o, d);
+                    double start = 0.0;
+                    const LeafProximity& prox = in.scalar ? *in.scalar->proximity : *in.label->proximity;
+                    if (!prox.advance(rays[i], start)) continue;
+                    starts[i] = std::max(0.0, start - 1e-3);
+                    any = true;
+                }
+                if (!any) continue;
+                RayResult r;
+                switch (ff.mode) {
+                case FusionMode::Property: r = fusedComposite<FusionMode::Property>(ts, ff, f, rays, starts, d); break;
+                case FusionMode::PropertyGradient: r = fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, rays, starts, d); break;
+                case FusionMode::Material: r = fusedComposite<FusionMode::Material>(ts, ff, f, rays, starts, d); break;
+                case FusionMode::Shading: r = fusedComposite<FusionMode::Shading>(ts, ff, f, rays, starts, d); break;
+                case FusionMode::Colour:
+                case FusionMode::Image: r = fusedComposite<FusionMode::Colour>(ts, ff, f, rays, starts, d); break;
+                }
+                localSamples += r.samples;
+                localHits += r.samples > 0;
+                image.rgba(x, y) = r.rgba;
+                image.depth(x, y) = r.depth;
+            }
+        }
+        samples += localSamples;
+        hits += localHits;
+        if (progress) {
+            const int nd = ++done;
+            std::lock_guard<std::mutex> lock(progressMutex);
+            progress(double(nd) / double(tilesX * tilesY));
+        }
+    };
+    if (threaded) {
+        tbb::parallel_for(tbb::blocked_range2d<int>(0, tilesY, 1, 0, tilesX, 1),
+            [&](const tbb::blocked_range2d<int>& rg) {
+                for (int ty = rg.rows().begin(); ty != rg.rows().end(); ++ty)
+                    for (int tx = rg.cols().begin(); tx != rg.cols().end(); ++tx) tile(tx, ty);
+            },
+            tbb::simple_partitioner());
+    } else {
+        for (int ty = 0; ty < tilesY; ++ty)
+            for (int tx = 0; tx < tilesX; ++tx) tile(tx, ty);
+    }
+    stats.samples += samples;
+    stats.raysHit += hits;
+    stats.rays += std::uint64_t(w) * std::uint64_t(h);
+}
+
 } // namespace
 
 /// Cached preparation of the last rendered modality.
+/// Cached preparation of the grids last rendered (bricks, gradients, masks), by grid.
 struct Raycaster::Prepared
 {
-    openvdb::GridBase::ConstPtr source;
-    std::unique_ptr<Volume<openvdb::FloatGrid>> scalar;
-    std::unique_ptr<Volume<openvdb::Int32Grid>> label;
+    struct Entry
+    {
+        openvdb::GridBase::ConstPtr source;
+        std::unique_ptr<Volume<openvdb::FloatGrid>> scalar;
+        std::unique_ptr<Volume<openvdb::Int32Grid>> label;
+    };
+    std::vector<Entry> entries;
+
+    Entry& get(const Modality& m)
+    {
+        for (Entry& e : entries) if (e.source == m.grid()) return e;
+        Entry e;
+        e.source = m.grid();
+        if (m.voxelClass() == VoxelClass::Label) {
+            e.label = std::make_unique<Volume<openvdb::Int32Grid>>(m.gridAs<openvdb::Int32Grid>(), m.indexBBox());
+        } else {
+            e.scalar = std::make_unique<Volume<openvdb::FloatGrid>>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox());
+        }
+        entries.push_back(std::move(e));
+        return entries.back();
+    }
+
+    /// Drop the grids not in @a used.
+    void keep(const std::vector<openvdb::GridBase::ConstPtr>& used)
+    {
+        entries.erase(std::remove_if(entries.begin(), entries.end(), [&](const Entry& e) {
+            return std::find(used.begin(), used.end(), e.source) == used.end();
+        }), entries.end());
+    }
 };
 
-Raycaster::Raycaster() = default;
+Raycaster::Raycaster() : mPrepared(std::make_unique<Prepared>()) {}
 Raycaster::~Raycaster() = default;
 
-Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
+namespace {
+
+void checkRenderable(const Modality& m)
 {
-    scene.validate();
-    RenderStats stats;
-    const auto setupStart = std::chrono::steady_clock::now();
-    const Modality& m = sceneModality(scene, study);
     if (m.voxelClass() == VoxelClass::Colour) {
         throw ValueError("modality '" + m.name() + "': colour (RGB) grids are not rendered by the raycaster yet");
     }
-    if (m.activeVoxelCount() == 0) throw ValueError("modality '" + m.name() + "' has no active voxels to render");
-    const Classifier cls = resolveClassifier(scene, m);
-    if (!mPrepared || mPrepared->source != m.grid()) {
-        mPrepared = std::make_unique<Prepared>();
-        mPrepared->source = m.grid();
-        if (m.voxelClass() == VoxelClass::Label) {
-            mPrepared->label = std::make_unique<Volume<openvdb::Int32Grid>>(m.gridAs<openvdb::Int32Grid>(), m.indexBBox());
-        } else {
-            mPrepared->scalar = std::make_unique<Volume<openvdb::FloatGrid>>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox());
-        }
-    }
+}
+
+/// Per-frame camera, lights and step, for a frame whose finest voxel is @a finest.
+Frame makeFrame(const Scene& scene, const Study& study, double finest)
+{
     Frame f;
     f.camera = resolveCamera(scene, study);
     f.lights = ShadingLights(resolveLighting(scene, f.camera));
     f.settings = scene.raycast;
-    const double finest = mPrepared->scalar ? mPrepared->scalar->finestVoxel : mPrepared->label->finestVoxel;
     f.step = scene.raycast.step * finest;
     f.window = 32.0 * finest;
     f.stepOverUnit = float(f.step / scene.raycast.opacityUnitMm);
+    return f;
+}
+
+std::vector<float> stepAlphaTable(const TransferFunction1D& tf, float stepOverUnit)
+{
+    std::vector<float> out(TransferFunction1D::kTableSize);
+    for (int i = 0; i < TransferFunction1D::kTableSize; ++i) out[size_t(i)] = correctOpacity(tf.tableEntry(i).alpha, stepOverUnit);
+    return out;
+}
+
+} // namespace
+
+Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
+{
+    scene.validate();
+    if (scene.fusion) return renderFused(study, scene, statsOut, progress);
+    RenderStats stats;
+    const auto setupStart = std::chrono::steady_clock::now();
+    const Modality& m = sceneModality(scene, study);
+    checkRenderable(m);
+    if (m.activeVoxelCount() == 0) throw ValueError("modality '" + m.name() + "' has no active voxels to render");
+    const Classifier cls = resolveClassifier(scene, m);
+    mPrepared->get(m);
+    mPrepared->keep({m.grid()});
+    Prepared::Entry& e = mPrepared->entries.front();
+    const double finest = e.scalar ? e.scalar->finestVoxel : e.label->finestVoxel;
+    Frame f = makeFrame(scene, study, finest);
     const auto [lo, hi] = m.valueRange();
     const double range = hi > lo ? hi - lo : 1.0;
     // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
@@ -626,10 +1007,7 @@ Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* sta
     f.surfaceLo = float(scene.surfaceLo * gradScale);
     f.surfaceHi = float(scene.surfaceHi * gradScale);
     if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() == VoxelClass::Scalar) {
-        f.stepAlpha.resize(TransferFunction1D::kTableSize);
-        for (int i = 0; i < TransferFunction1D::kTableSize; ++i) {
-            f.stepAlpha[size_t(i)] = correctOpacity(cls.tf1.tableEntry(i).alpha, f.stepOverUnit);
-        }
+        f.stepAlpha = stepAlphaTable(cls.tf1, f.stepOverUnit);
     }
     f.valueLo = float(lo);
     f.valueHi = float(hi > lo ? hi : lo + 1.0);
@@ -637,19 +1015,107 @@ Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* sta
     // Composition with a 1D function samples only leaves that reach its first opaque value.
     const bool leap = scene.raycast.blend == BlendMode::Composite && cls.kind == Classifier::Kind::Function1D;
     const double threshold = leap ? cls.tf1.firstOpaqueValue() : -HUGE_VAL;
-    const bool anything = mPrepared->scalar ? mPrepared->scalar->setSpanThreshold(threshold)
-                                            : mPrepared->label->setSpanThreshold(-HUGE_VAL);
+    const bool anything = e.scalar ? e.scalar->setSpanThreshold(threshold) : e.label->setSpanThreshold(-HUGE_VAL);
     stats.setupSeconds = seconds(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
     if (!anything) {
         // Nothing can be visible: the image stays transparent.
-    } else if (mPrepared->scalar) {
-        renderVolume(*mPrepared->scalar, cls, f, scene.shading, mThreaded, image, stats, progress);
+    } else if (e.scalar) {
+        renderVolume(*e.scalar, cls, f, scene.shading, mThreaded, image, stats, progress);
     } else {
-        renderVolume(*mPrepared->label, cls, f, scene.shading, mThreaded, image, stats, progress);
+        renderVolume(*e.label, cls, f, scene.shading, mThreaded, image, stats, progress);
     }
+    stats.renderSeconds = seconds(renderStart);
+    if (statsOut) *statsOut = stats;
+    return image;
+}
+
+Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
+{
+    const FusionSpec& spec = *scene.fusion;
+    RenderStats stats;
+    if (spec.mode == FusionMode::Image) {
+        // Image-level intermixing: each input rendered alone, premultiplied images blended.
+        if (spec.weights.kind != WeightFunction::Kind::Constant) {
+            throw ValueError("fusion.weights: image-level intermixing takes constant weights only");
+        }
+        const size_t n = spec.inputs.size();
+        Image out(scene.width, scene.height);
+        for (size_t i = 0; i < n; ++i) {
+            Scene one = scene;
+            one.fusion.reset();
+            one.modality = spec.inputs[i].modality;
+            one.classification = spec.inputs[i].classification;
+            const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
+            RenderStats s1;
+            const Image img = Raycaster::render(study, one, &s1, {});
+            stats.setupSeconds += s1.setupSeconds;
+            stats.renderSeconds += s1.renderSeconds;
+            stats.samples += s1.samples;
+            stats.rays += s1.rays;
+            stats.raysHit = std::max(stats.raysHit, s1.raysHit);
+            for (int y = 0; y < out.height(); ++y) for (int x = 0; x < out.width(); ++x) {
+                out.rgba(x, y) += b * img.rgba(x, y);
+                out.depth(x, y) = std::min(out.depth(x, y), img.depth(x, y));
+            }
+            if (progress) progress(double(i + 1) / double(n));
+        }
+        if (statsOut) *statsOut = stats;
+        return out;
+    }
+
+    const auto setupStart = std::chrono::steady_clock::now();
+    FusedFrame ff;
+    ff.mode = spec.mode;
+    ff.weights = spec.weights;
+    ff.shade = scene.shading == ShadingModel::SurfaceAndVolume;
+    std::vector<openvdb::GridBase::ConstPtr> used;
+    double finest = HUGE_VAL;
+    for (const FusionInput& input : spec.inputs) {
+        const Modality& m = study.at(input.modality);
+        checkRenderable(m);
+        used.push_back(m.grid());
+    }
+    for (const FusionInput& input : spec.inputs) {
+        const Modality& m = study.at(input.modality);
+        Prepared::Entry& e = mPrepared->get(m);
+        FusedInput in;
+        in.scalar = e.scalar.get();
+        in.label = e.label.get();
+        in.cls = resolveClassifier(input.classification, m);
+        if (in.scalar) {
+            const auto [lo, hi] = fusionWindow(input, m);
+            in.lo = float(lo);
+            in.invRange = float(1.0 / (hi - lo));
+            in.background = in.scalar->grid->background();
+            // Only property fusion classifies after fusing: elsewhere a cell is worth sampling
+            // when some input's own transfer function can see it.
+            const bool leap = spec.mode != FusionMode::Property && in.cls.kind == Classifier::Kind::Function1D;
+            in.present = e.scalar->setSpanThreshold(leap ? in.cls.tf1.firstOpaqueValue() : -HUGE_VAL);
+            finest = std::min(finest, in.scalar->finestVoxel);
+        } else {
+            in.labelBackground = in.label->grid->background();
+            in.present = e.label->setSpanThreshold(-HUGE_VAL);
+            finest = std::min(finest, in.label->finestVoxel);
+        }
+        ff.inputs.push_back(std::move(in));
+    }
+    mPrepared->keep(used);
+    Frame f = makeFrame(scene, study, finest);
+    // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
+    f.surfaceLo = scene.surfaceLo;
+    f.surfaceHi = scene.surfaceHi;
+    if (spec.mode == FusionMode::Property) {
+        ff.fused = resolveFusedClassifier(spec);
+        if (ff.fused.kind == Classifier::Kind::Function1D) ff.fusedStepAlpha = stepAlphaTable(ff.fused.tf1, f.stepOverUnit);
+    }
+    stats.setupSeconds = seconds(setupStart);
+
+    const auto renderStart = std::chrono::steady_clock::now();
+    Image image(scene.width, scene.height);
+    renderFusedImage(ff, f, mThreaded, image, stats, progress);
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
     return image;

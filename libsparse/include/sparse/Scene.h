@@ -4,6 +4,7 @@
 #pragma once
 
 #include <sparse/Camera.h>
+#include <sparse/Fusion.h>
 #include <sparse/Lighting.h>
 #include <sparse/TransferFunction.h>
 
@@ -46,6 +47,29 @@ struct CameraSpec
     double orthoHeight = 0.0;  ///< 0: fit the study
 };
 
+/// @brief One modality of a fusion: its value window (mapped to [0, 1], the common scale
+/// of property fusion and of the weight rules; default: the modality's value range) and its
+/// own transfer function.
+struct FusionInput
+{
+    std::string modality;
+    bool windowGiven = false;
+    double windowLo = 0.0, windowHi = 1.0;
+    ClassificationSpec classification;
+};
+
+/// @brief A fused render of 1 to 8 modalities (see FusionMode).
+struct FusionSpec
+{
+    FusionMode mode = FusionMode::Material;
+    std::vector<FusionInput> inputs;
+    WeightFunction weights;  ///< default: uniform constant weights
+    /// Property fusion: the transfer function of the fused property, on [0, 1]; default
+    /// the "grey" preset.
+    ClassificationSpec fused;
+    bool fusedGiven = false;
+};
+
 /// Settings of the raycaster.
 struct RaycastSettings
 {
@@ -75,6 +99,9 @@ struct Scene
     openvdb::Vec4s background{0.0f, 0.0f, 0.0f, 1.0f};  ///< straight RGBA
     std::string renderer = "raycast";
     RaycastSettings raycast;
+    /// When set, the scene renders these modalities fused and @c modality and
+    /// @c classification are not used.
+    std::optional<FusionSpec> fusion;
 
     /// @throw ValueError for out-of-range values.
     void validate() const;
@@ -116,5 +143,14 @@ struct Classifier
 /// points placed on its value range; label volumes default to a palette).
 /// @throw ValueError if a label table is given for a scalar modality or the reverse.
 Classifier resolveClassifier(const Scene& scene, const Modality& modality);
+/// The same for a transfer function given apart (a fusion input's).
+Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& modality);
+
+/// @brief The transfer function of property fusion's fused property, on [0, 1].
+/// @throw ValueError for a label table.
+Classifier resolveFusedClassifier(const FusionSpec& fusion);
+
+/// @brief The window of fusion input @a input on @a modality: given, or its value range.
+std::pair<double, double> fusionWindow(const FusionInput& input, const Modality& modality);
 
 } // namespace sparse

@@ -37,6 +37,7 @@ public:
     void setThreaded(bool threaded) { mThreaded = threaded; }
 
 private:
+    Image renderFused(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     struct Prepared;
     std::unique_ptr<Prepared> mPrepared;
     bool mThreaded = true;
