@@ -1094,15 +1094,17 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
             // when some input's own transfer function can see it.
             const bool leap = spec.mode != FusionMode::Property && in.cls.kind == Classifier::Kind::Function1D;
             in.present = e.scalar->setSpanThreshold(leap ? in.cls.tf1.firstOpaqueValue() : -HUGE_VAL);
-            finest = std::min(finest, in.scalar->finestVoxel);
+            // The step follows the finest grid with something to show.
+            if (in.present) finest = std::min(finest, in.scalar->finestVoxel);
         } else {
             in.labelBackground = in.label->grid->background();
             in.present = e.label->setSpanThreshold(-HUGE_VAL);
-            finest = std::min(finest, in.label->finestVoxel);
+            if (in.present) finest = std::min(finest, in.label->finestVoxel);
         }
         ff.inputs.push_back(std::move(in));
     }
     mPrepared->keep(used);
+    if (finest == HUGE_VAL) finest = 1.0;  // nothing to show: any step
     Frame f = makeFrame(scene, study, finest);
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
     f.surfaceLo = scene.surfaceLo;
