@@ -18,3 +18,9 @@ echo
 echo
 "$BUILD_DIR/tools/sparse_render" --force -v out/mni_study.vdb -m T1 -o out/colin27_t1.png
 "$BUILD_DIR/tools/sparse_render" --force -v out/mni_study.vdb -m AAL --azimuth 120 --elevation 30 -o out/aal_labels.png
+# The fusion modes on T1 + AAL (examples/scenes/t1_aal_fusion.json), one image per mode.
+for mode in pf pgf mf sf cf image; do
+  "$BUILD_DIR/tools/sparse_render" --force -q out/mni_study.vdb -s examples/scenes/t1_aal_fusion.json \
+    --fusion "$mode" -o "out/fusion_$mode.png"
+done
+echo "wrote out/fusion_{pf,pgf,mf,sf,cf,image}.png"

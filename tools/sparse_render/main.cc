@@ -17,6 +17,8 @@
 namespace fs = std::filesystem;
 using namespace sparse;
 
+#include <sstream>
+
 namespace {
 
 /// Marks an angle not given on the command line.
@@ -25,7 +27,7 @@ constexpr double kUnset = 1e9;
 struct Settings
 {
     std::string study, scene, output;
-    std::string modality, view, size, tf, blend, shading, projection;
+    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse;
     double step = 0.0, azimuth = kUnset, elevation = kUnset;
     bool force = false, verbose = false, quiet = false;
     int threads = 0;
@@ -57,6 +59,8 @@ int run(int argc, char** argv)
     app.add_option("-o,--output", st.output, "image to write: .png, .jpg (8-bit sRGB) or .exr (half RGBA + Z)")->required();
     app.add_option("-s,--scene", st.scene, "JSON scene file (every field has a default)");
     app.add_option("-m,--modality", st.modality, "modality to render (default: the scene's, else the first)");
+    app.add_option("--fusion", st.fusion, "fusion mode: pf, pgf, mf, sf, cf or image (the scene's inputs, or --fuse)");
+    app.add_option("--fuse", st.fuse, "fuse these modalities (comma-separated), default transfer functions, equal weights");
     app.add_option("--view", st.view, "anterior, posterior, left, right, superior or inferior");
     app.add_option("--azimuth", st.azimuth, "orbit azimuth in degrees (0 = anterior, 90 = left)");
     app.add_option("--elevation", st.elevation, "orbit elevation in degrees");
@@ -86,6 +90,27 @@ int run(int argc, char** argv)
     // Scene first: a bad scene fails before the study is loaded.
     Scene scene = st.scene.empty() ? defaultScene() : loadScene(st.scene);
     if (!st.modality.empty()) scene.modality = st.modality;
+    if (!st.fuse.empty()) {
+        FusionSpec f;
+        if (scene.fusion) f.mode = scene.fusion->mode;
+        std::stringstream names(st.fuse);
+        for (std::string name; std::getline(names, name, ',');) {
+            if (name.empty()) throw tool::UsageError("--fuse: expected NAME,NAME,..., got '" + st.fuse + "'");
+            FusionInput in;
+            in.modality = name;
+            f.inputs.push_back(in);
+        }
+        if (f.inputs.size() > 8) throw tool::UsageError("--fuse: at most 8 modalities, got " + std::to_string(f.inputs.size()));
+        scene.fusion = f;
+    }
+    if (!st.fusion.empty()) {
+        if (!scene.fusion) throw tool::UsageError("--fusion: the scene has no fusion block; name the modalities with --fuse");
+        try {
+            scene.fusion->mode = parseFusionMode(st.fusion);
+        } catch (const ValueError& e) {
+            throw tool::UsageError(std::string("--fusion: ") + e.what());
+        }
+    }
     if (!st.view.empty()) {
         Camera::namedView(st.view, openvdb::Vec3d(0), 1.0);  // validates the name
         scene.camera.view = st.view;
