@@ -487,35 +487,26 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
     return r;
 }
 
-/// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, double start, const Vec3d& dir)):
-/// the index ray from the eye and where its first leaf can be.
-template<typename GridT, typename RayFn>
-void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image& image, RenderStats& stats,
-                 const ProgressFn& progress, const RayFn& rayFn)
+/// @brief Render every pixel of @a image: @a pixel(TaskT&, x, y) returns its RayResult, with
+/// one TaskT per thread from @a makeTask, kept across its tiles (caches stay warm; pixels do
+/// not depend on them, so the image does not depend on the schedule).
+template<typename TaskT, typename MakeFn, typename PixelFn>
+void renderTiles(Image& image, bool threaded, RenderStats& stats, const ProgressFn& progress, const MakeFn& makeTask,
+                 const PixelFn& pixel)
 {
     const int w = image.width(), h = image.height();
     const int tilesX = (w + kTile - 1) / kTile, tilesY = (h + kTile - 1) / kTile;
     std::atomic<std::uint64_t> samples{0}, hits{0};
     std::atomic<int> done{0};
     std::mutex progressMutex;
-    // One task state per thread, kept across its tiles (leaf caches stay warm). Pixels do not
-    // depend on the caches, so the image does not depend on the schedule.
-    tbb::enumerable_thread_specific<std::unique_ptr<TaskState<GridT>>> states;
+    tbb::enumerable_thread_specific<std::unique_ptr<TaskT>> states;
     auto tile = [&](int tx, int ty) {
         auto& state = states.local();
-        if (!state) state = std::make_unique<TaskState<GridT>>(vol);
-        TaskState<GridT>& ts = *state;
+        if (!state) state = makeTask();
         std::uint64_t localSamples = 0, localHits = 0;
         for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
             for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
-                openvdb::Vec3d o, d;
-                f.camera.ray(x + 0.5, y + 0.5, o, d);
-                const RayT ray = vol.indexRay(o, d);
-                // Leap to the first leaf the ray can meet; the intersector takes it from just
-                // before there, so its spans are the same as from the eye.
-                double start = 0.0;
-                if (!vol.proximity->advance(ray, start)) continue;
-                const RayResult r = rayFn(ts, ray, std::max(0.0, start - 1e-3), d);
+                const RayResult r = pixel(*state, x, y);
                 localSamples += r.samples;
                 localHits += r.samples > 0;
                 image.rgba(x, y) = r.rgba;
@@ -545,6 +536,26 @@ void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image&
     stats.samples += samples;
     stats.raysHit += hits;
     stats.rays += std::uint64_t(w) * std::uint64_t(h);
+}
+
+/// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, double start, const Vec3d& dir)):
+/// the index ray from the eye and where its first leaf can be.
+template<typename GridT, typename RayFn>
+void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image& image, RenderStats& stats,
+                 const ProgressFn& progress, const RayFn& rayFn)
+{
+    renderTiles<TaskState<GridT>>(image, threaded, stats, progress,
+        [&] { return std::make_unique<TaskState<GridT>>(vol); },
+        [&](TaskState<GridT>& ts, int x, int y) {
+            openvdb::Vec3d o, d;
+            f.camera.ray(x + 0.5, y + 0.5, o, d);
+            const RayT ray = vol.indexRay(o, d);
+            // Leap to the first leaf the ray can meet; the intersector takes it from just
+            // before there, so its spans are the same as from the eye.
+            double start = 0.0;
+            if (!vol.proximity->advance(ray, start)) return RayResult{};
+            return rayFn(ts, ray, std::max(0.0, start - 1e-3), d);
+        });
 }
 
 template<typename GridT>
@@ -610,7 +621,10 @@ struct FusedTask
 {
     std::vector<std::unique_ptr<TaskState<openvdb::FloatGrid>>> scalar;
     std::vector<std::unique_ptr<TaskState<openvdb::Int32Grid>>> label;
-    explicit FusedTask(const FusedFrame& ff) : scalar(ff.inputs.size()), label(ff.inputs.size())
+    std::vector<RayT> rays;      ///< this pixel's index ray per input
+    std::vector<double> starts;  ///< where each ray's first leaf can be; < 0: none
+    explicit FusedTask(const FusedFrame& ff)
+        : scalar(ff.inputs.size()), label(ff.inputs.size()), rays(ff.inputs.size()), starts(ff.inputs.size())
     {
         for (size_t i = 0; i < ff.inputs.size(); ++i) {
             const FusedInput& in = ff.inputs[i];
@@ -693,10 +707,11 @@ inline openvdb::Vec3s shadeFused(const Material& m, const openvdb::Vec3s& g, boo
 
 /// Front-to-back composition of one ray through all inputs, fused in mode @a M.
 template<FusionMode M>
-RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const std::vector<RayT>& rays,
-                         const std::vector<double>& starts, const openvdb::Vec3d& worldDir)
+RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir)
 {
     RayResult r;
+    const std::vector<RayT>& rays = ts.rays;
+    const std::vector<double>& starts = ts.starts;
     const size_t n = ff.inputs.size();
     SpanUnion spans;
     for (size_t i = 0; i < n; ++i) {
@@ -840,78 +855,38 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     return r;
 }
 
-/// Render all pixels of a fused frame (tiles as renderImage).
+/// Render all pixels of a fused frame.
 void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image& image, RenderStats& stats,
                       const ProgressFn& progress)
 {
-    const int w = image.width(), h = image.height();
-    const int tilesX = (w + kTile - 1) / kTile, tilesY = (h + kTile - 1) / kTile;
-    std::atomic<std::uint64_t> samples{0}, hits{0};
-    std::atomic<int> done{0};
-    std::mutex progressMutex;
-    tbb::enumerable_thread_specific<std::unique_ptr<FusedTask>> states;
     const size_t n = ff.inputs.size();
-    auto tile = [&](int tx, int ty) {
-        auto& state = states.local();
-        if (!state) state = std::make_unique<FusedTask>(ff);
-        FusedTask& ts = *state;
-        std::vector<RayT> rays(n);
-        std::vector<double> starts(n);
-        std::uint64_t localSamples = 0, localHits = 0;
-        for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
-            for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
-                openvdb::Vec3d o, d;
-                f.camera.ray(x + 0.5, y + 0.5, o, d);
-                bool any = false;
-                for (size_t i = 0; i < n; ++i) {
-                    const FusedInput& in = ff.inputs[i];
-                    starts[i] = -1.0;
-                    if (!in.present) continue;
-                    rays[i] = in.scalar ? in.scalar->indexRay(o, d) : in.label->indexRay(o, d);
-                    double start = 0.0;
-                    const LeafProximity& prox = in.scalar ? *in.scalar->proximity : *in.label->proximity;
-                    if (!prox.advance(rays[i], start)) continue;
-                    starts[i] = std::max(0.0, start - 1e-3);
-                    any = true;
-                }
-                if (!any) continue;
-                RayResult r;
-                switch (ff.mode) {
-                case FusionMode::Property: r = fusedComposite<FusionMode::Property>(ts, ff, f, rays, starts, d); break;
-                case FusionMode::PropertyGradient: r = fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, rays, starts, d); break;
-                case FusionMode::Material: r = fusedComposite<FusionMode::Material>(ts, ff, f, rays, starts, d); break;
-                case FusionMode::Shading: r = fusedComposite<FusionMode::Shading>(ts, ff, f, rays, starts, d); break;
-                case FusionMode::Colour:
-                case FusionMode::Image: r = fusedComposite<FusionMode::Colour>(ts, ff, f, rays, starts, d); break;
-                }
-                localSamples += r.samples;
-                localHits += r.samples > 0;
-                image.rgba(x, y) = r.rgba;
-                image.depth(x, y) = r.depth;
+    renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(ff); },
+        [&](FusedTask& ts, int x, int y) {
+            openvdb::Vec3d o, d;
+            f.camera.ray(x + 0.5, y + 0.5, o, d);
+            bool any = false;
+            for (size_t i = 0; i < n; ++i) {
+                const FusedInput& in = ff.inputs[i];
+                ts.starts[i] = -1.0;
+                if (!in.present) continue;
+                ts.rays[i] = in.scalar ? in.scalar->indexRay(o, d) : in.label->indexRay(o, d);
+                double start = 0.0;
+                const LeafProximity& prox = in.scalar ? *in.scalar->proximity : *in.label->proximity;
+                if (!prox.advance(ts.rays[i], start)) continue;
+                ts.starts[i] = std::max(0.0, start - 1e-3);
+                any = true;
             }
-        }
-        samples += localSamples;
-        hits += localHits;
-        if (progress) {
-            const int nd = ++done;
-            std::lock_guard<std::mutex> lock(progressMutex);
-            progress(double(nd) / double(tilesX * tilesY));
-        }
-    };
-    if (threaded) {
-        tbb::parallel_for(tbb::blocked_range2d<int>(0, tilesY, 1, 0, tilesX, 1),
-            [&](const tbb::blocked_range2d<int>& rg) {
-                for (int ty = rg.rows().begin(); ty != rg.rows().end(); ++ty)
-                    for (int tx = rg.cols().begin(); tx != rg.cols().end(); ++tx) tile(tx, ty);
-            },
-            tbb::simple_partitioner());
-    } else {
-        for (int ty = 0; ty < tilesY; ++ty)
-            for (int tx = 0; tx < tilesX; ++tx) tile(tx, ty);
-    }
-    stats.samples += samples;
-    stats.raysHit += hits;
-    stats.rays += std::uint64_t(w) * std::uint64_t(h);
+            if (!any) return RayResult{};
+            switch (ff.mode) {
+            case FusionMode::Property: return fusedComposite<FusionMode::Property>(ts, ff, f, d);
+            case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, d);
+            case FusionMode::Material: return fusedComposite<FusionMode::Material>(ts, ff, f, d);
+            case FusionMode::Shading: return fusedComposite<FusionMode::Shading>(ts, ff, f, d);
+            case FusionMode::Colour:
+            case FusionMode::Image: break;
+            }
+            return fusedComposite<FusionMode::Colour>(ts, ff, f, d);
+        });
 }
 
 } // namespace
