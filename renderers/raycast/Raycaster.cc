@@ -353,6 +353,28 @@ private:
     bool mOpen = false;
 };
 
+/// Front-to-back composition, equation (2), with early ray termination.
+struct Accumulator
+{
+    openvdb::Vec3s rgb{0.0f};
+    float alpha = 0.0f;
+
+    /// Add a sample of colour @a c and step opacity @a a at @a t (recording the depth where
+    /// the opacity passes the threshold); true once the ray may stop (then @a r is final).
+    bool add(const openvdb::Vec3s& c, float a, double t, const RaycastSettings& s, RayResult& r)
+    {
+        const float wgt = (1.0f - alpha) * a;
+        rgb += wgt * c;
+        const float before = alpha;
+        alpha += wgt;
+        if (before < s.depthThreshold && alpha >= s.depthThreshold) r.depth = float(t);
+        if (alpha < s.earlyTermination) return false;
+        finish(r);
+        return true;
+    }
+    void finish(RayResult& r) const { r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha); }
+};
+
 enum class ClassKind { Tf1, Tf2, Labels };
 
 /// Front-to-back composition of one ray, equation (2). Templated on the classification and
@@ -362,8 +384,7 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
                     const openvdb::Vec3d& worldDir)
 {
     RayResult r;
-    openvdb::Vec3s rgb(0.0f);
-    float alpha = 0.0f;
+    Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
     SpanWindows<typename Volume<GridT>::Intersector> spans(ts.inter, ray, start, f.window);
@@ -415,18 +436,10 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
                     c = shadeSurface(*mat, g / gm, toEye, pw, f.lights, w);
                 }
             }
-            const float wgt = (1.0f - alpha) * a;
-            rgb += wgt * c;
-            const float before = alpha;
-            alpha += wgt;
-            if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = float(t);
-            if (alpha >= f.settings.earlyTermination) {
-                r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
-                return r;
-            }
+            if (acc.add(c, a, t, f.settings, r)) return r;
         }
     }
-    r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+    acc.finish(r);
     return r;
 }
 
@@ -719,8 +732,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
         Intersector& inter = ts.scalar[i] ? ts.scalar[i]->inter : ts.label[i]->inter;
         spans.add(inter, rays[i], starts[i], f.window);
     }
-    openvdb::Vec3s rgb(0.0f);
-    float alpha = 0.0f;
+    Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     float u[8], gm[8], beta[8], alphas[8];
     int ids[8];
@@ -840,18 +852,10 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 if (a <= 0.0f) continue;
                 c = premult / a;
             }
-            const float wgt = (1.0f - alpha) * a;
-            rgb += wgt * c;
-            const float before = alpha;
-            alpha += wgt;
-            if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = float(t);
-            if (alpha >= f.settings.earlyTermination) {
-                r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
-                return r;
-            }
+            if (acc.add(c, a, t, f.settings, r)) return r;
         }
     }
-    r.rgba = openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+    acc.finish(r);
     return r;
 }
 
