@@ -1,0 +1,84 @@
+#!/usr/bin/python3
+"""Fusion benchmark: every fusion mode with 2 (T1 + SPECT) and 3 (T1 + AAL + SPECT)
+modalities on the MNI study, beside the monomodal T1 render with the same T1 transfer
+function, in the same run: 512x512, step 0.5 of the finest voxel, 2 threads, a camera orbit,
+load excluded.
+
+  bench/fusion_modes.py [--rounds 3] [--frames 6] [--build build]
+
+Needs Colin27 and AAL (Debian mricron-data) and the SPM SPECT template from
+../shared/data/mni_pet_spect_fmri. Prints ms per frame (min and median over the rounds'
+medians) and each mode's ratio to the monomodal render of the same round.
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+T = "/usr/share/mricron/templates"
+SPECT = os.path.join(ROOT, "..", "shared", "data", "mni_pet_spect_fmri", "spm12_OldNorm_SPECT.nii.gz")
+
+T1_TF = {"preset": "mr-skin"}
+INPUTS = {
+    "T1": {"modality": "T1", "transfer_function": T1_TF},
+    "AAL": {"modality": "AAL", "transfer_function": {"palette": 0.5}},
+    "SPECT": {"modality": "SPECT", "transfer_function": {"preset": "hot-metal"}},
+}
+MODES = ["pf", "pgf", "mf", "sf", "cf"]
+
+
+def run(cmd):
+    return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+
+
+def bench(build, study, scene, frames, tmp, name):
+    path = os.path.join(tmp, name + ".json")
+    with open(path, "w") as f:
+        json.dump(scene, f)
+    out = run([f"{build}/tools/sparse_bench", "raycast", study, "-s", path, "--frames", str(frames),
+               "--threads", "2", "--json"])
+    return json.loads(out)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument("--build", default=os.path.join(ROOT, "build"))
+    args = ap.parse_args()
+    if not os.path.exists(SPECT):
+        sys.exit(f"skipped: {SPECT} not found (../shared/data is needed)")
+    with tempfile.TemporaryDirectory() as tmp:
+        study = f"{tmp}/mni.vdb"
+        run([f"{args.build}/tools/sparse_convert", "-q", "-o", study,
+             "-i", f"{T}/ch2.nii.gz", "--name", "T1", "--kind", "MR",
+             "-i", f"{T}/aal.nii.gz", "--name", "AAL", "--kind", "label",
+             "-i", SPECT, "--name", "SPECT", "--kind", "SPECT"])
+        cases = [("monomodal T1", {"modality": "T1", "transfer_function": T1_TF})]
+        for mode in MODES:
+            for names in (["T1", "SPECT"], ["T1", "AAL", "SPECT"]):
+                n = len(names)
+                weights = {"constant": [round(1.0 / n, 6)] * (n - 1) + [round(1.0 - (n - 1) * round(1.0 / n, 6), 6)]}
+                fusion = {"mode": mode, "inputs": [INPUTS[k] for k in names], "weights": weights}
+                cases.append((f"{mode} {'+'.join(names)}", {"fusion": fusion}))
+        results = {name: [] for name, _ in cases}
+        for r in range(args.rounds):
+            for i, (name, scene) in enumerate(cases):
+                results[name].append(bench(args.build, study, scene, args.frames, tmp, f"c{i}"))
+            print(f"round {r + 1} done", file=sys.stderr)
+    mono = results["monomodal T1"]
+    print("| render (512x512, step 0.5 finest voxel, 2 threads) | min ms/frame | median ms/frame | / monomodal (median of rounds) |")
+    print("|---|---|---|---|")
+    for name, _ in cases:
+        rs = results[name]
+        ratio = statistics.median(rs[i]["median_ms"] / mono[i]["median_ms"] for i in range(len(rs)))
+        print(f"| {name} | {min(x['min_ms'] for x in rs):.1f} | {statistics.median(x['median_ms'] for x in rs):.1f} | {ratio:.2f}x |")
+
+
+if __name__ == "__main__":
+    main()
