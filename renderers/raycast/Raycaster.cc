@@ -1050,6 +1050,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     ff.mode = spec.mode;
     ff.weights = spec.weights;
     ff.shade = scene.shading == ShadingModel::SurfaceAndVolume;
+    if (spec.mode == FusionMode::Property) ff.fused = resolveFusedClassifier(spec);
     std::vector<openvdb::GridBase::ConstPtr> used;
     double finest = HUGE_VAL;
     for (const FusionInput& input : spec.inputs) {
@@ -1069,10 +1070,19 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
             in.lo = float(lo);
             in.invRange = float(1.0 / (hi - lo));
             in.background = in.scalar->grid->background();
-            // Only property fusion classifies after fusing: elsewhere a cell is worth sampling
-            // when some input's own transfer function can see it.
-            const bool leap = spec.mode != FusionMode::Property && in.cls.kind == Classifier::Kind::Function1D;
-            in.present = e.scalar->setSpanThreshold(leap ? in.cls.tf1.firstOpaqueValue() : -HUGE_VAL);
+            // A cell is worth sampling when some input's own transfer function can see it; for
+            // property fusion, when some input's windowed value reaches the fused function's
+            // first opaque value (the fused value is a convex mix, never above the largest).
+            double threshold = -HUGE_VAL;
+            if (spec.mode == FusionMode::Property) {
+                if (ff.fused.kind == Classifier::Kind::Function1D) {
+                    const double p0 = ff.fused.tf1.firstOpaqueValue();
+                    threshold = std::isfinite(p0) ? lo + p0 * (hi - lo) : p0;
+                }
+            } else if (in.cls.kind == Classifier::Kind::Function1D) {
+                threshold = in.cls.tf1.firstOpaqueValue();
+            }
+            in.present = e.scalar->setSpanThreshold(threshold);
             // The step follows the finest grid with something to show.
             if (in.present) finest = std::min(finest, in.scalar->finestVoxel);
         } else {
@@ -1088,9 +1098,8 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
     f.surfaceLo = scene.surfaceLo;
     f.surfaceHi = scene.surfaceHi;
-    if (spec.mode == FusionMode::Property) {
-        ff.fused = resolveFusedClassifier(spec);
-        if (ff.fused.kind == Classifier::Kind::Function1D) ff.fusedStepAlpha = stepAlphaTable(ff.fused.tf1, f.stepOverUnit);
+    if (spec.mode == FusionMode::Property && ff.fused.kind == Classifier::Kind::Function1D) {
+        ff.fusedStepAlpha = stepAlphaTable(ff.fused.tf1, f.stepOverUnit);
     }
     stats.setupSeconds = seconds(setupStart);
 

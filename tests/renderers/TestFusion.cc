@@ -8,6 +8,7 @@
 #include <sparse/raycast/Raycaster.h>
 
 #include <cmath>
+#include <filesystem>
 
 using namespace sparse;
 
@@ -244,4 +245,15 @@ TEST(Fusion, WeightFunctionsEvaluate)
     EXPECT_FLOAT_EQ(beta[0], 0.25f);
     EXPECT_FLOAT_EQ(beta[1], 0.75f);
     EXPECT_THROW(op.validate(2, FusionMode::Property, "w"), ValueError);
+}
+
+TEST(Fusion, EveryExampleSceneParses)
+{
+    int n = 0;
+    for (const auto& entry : std::filesystem::directory_iterator(std::string(SPARSE_SOURCE_DIR) + "/examples/scenes")) {
+        if (entry.path().extension() != ".json") continue;
+        EXPECT_NO_THROW(loadScene(entry.path().string())) << entry.path();
+        ++n;
+    }
+    EXPECT_GE(n, 7);
 }
