@@ -7,6 +7,8 @@
 #include <sparse/Phantom.h>
 #include <sparse/raycast/Raycaster.h>
 
+#include <openvdb/tools/GridTransformer.h>
+
 #include <cmath>
 #include <filesystem>
 
@@ -256,4 +258,49 @@ TEST(Fusion, EveryExampleSceneParses)
         ++n;
     }
     EXPECT_GE(n, 7);
+}
+
+TEST(Fusion, NonAlignedPairRendersLikeThePairResampledIntoOneGrid)
+{
+    // MR (1 mm, rotated) and PET (3x3x2.5 mm, rotated the other way), fused as they are and
+    // after resampling both into one axis-aligned 1 mm grid: the images agree within the
+    // resampling error, and well below the difference the MR misregistered by 4 mm makes.
+    const Study& native = phantomStudy();
+    auto resampled = [&](double shiftMm) {
+        Study s;
+        const auto target = openvdb::math::Transform::createLinearTransform(1.0);
+        for (const char* name : {"MR", "PET"}) {
+            const Modality& m = native.at(name);
+            auto src = m.gridAs<openvdb::FloatGrid>();
+            auto dst = openvdb::FloatGrid::create(src->background());
+            dst->setName(name);
+            if (std::string(name) == "MR" && shiftMm != 0.0) {
+                auto moved = src->deepCopy();
+                moved->transform().postTranslate(openvdb::Vec3d(shiftMm, 0.0, 0.0));
+                src = moved;
+            }
+            dst->setTransform(target->copy());
+            openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(*src, *dst);
+            Modality r(dst);
+            const auto [lo, hi] = m.valueRange();
+            r.setValueRange(lo, hi);
+            s.add(r);
+        }
+        return s;
+    };
+    Scene s = baseScene();
+    s.fusion = mrPet(FusionMode::Colour, {0.5f, 0.5f});
+    // The resampled grids have other boxes: fix the camera rather than fit it to the study.
+    s.camera.eye = openvdb::Vec3d(260.0, -420.0, 180.0);
+    s.camera.target = openvdb::Vec3d(0.0);
+    s.camera.up = openvdb::Vec3d(0.0, 0.0, 1.0);
+    raycast::Raycaster r;
+    const Image a = r.render(native, s);
+    const Image b = r.render(resampled(0.0), s);
+    const Image c = r.render(resampled(4.0), s);
+    const double aligned = meanAbsDiff(a, b), misregistered = meanAbsDiff(a, c);
+    ASSERT_GT(meanAlpha(a), 0.05);
+    EXPECT_LT(aligned, 0.01);
+    // Measured: 0.008 against 0.022.
+    EXPECT_LT(aligned * 2.0, misregistered) << aligned << " vs " << misregistered;
 }
