@@ -2,7 +2,9 @@
 """Fusion benchmark: every fusion mode with 2 (T1 + SPECT) and 3 (T1 + AAL + SPECT)
 modalities on the MNI study, beside the monomodal T1 render with the same T1 transfer
 function, in the same run: 512x512, step 0.5 of the finest voxel, 2 threads, a camera orbit,
-load excluded.
+load excluded. Also MF of T1 + AAL beside VTK's vtkMultiVolume on the same pair
+(vtk_multivolume.py: GPU mapper on Mesa llvmpipe under Xvfb, the only multi-volume path VTK
+has; needs python3-vtk9 and xvfb, from scripts/setup.sh --bench).
 
   bench/fusion_modes.py [--rounds 3] [--frames 6] [--build build]
 
@@ -66,10 +68,16 @@ def main():
                 weights = {"constant": [round(1.0 / n, 6)] * (n - 1) + [round(1.0 - (n - 1) * round(1.0 / n, 6), 6)]}
                 fusion = {"mode": mode, "inputs": [INPUTS[k] for k in names], "weights": weights}
                 cases.append((f"{mode} {'+'.join(names)}", {"fusion": fusion}))
+        cases.append(("mf T1+AAL", {"fusion": {"mode": "mf", "inputs": [INPUTS["T1"], INPUTS["AAL"]],
+                                               "weights": {"constant": [0.5, 0.5]}}}))
         results = {name: [] for name, _ in cases}
+        vtk = []
         for r in range(args.rounds):
             for i, (name, scene) in enumerate(cases):
                 results[name].append(bench(args.build, study, scene, args.frames, tmp, f"c{i}"))
+            out = run(["xvfb-run", "-a", "/usr/bin/python3", f"{HERE}/vtk_multivolume.py", f"{T}/ch2.nii.gz",
+                       f"{T}/aal.nii.gz", str(max(3, args.frames // 2))])
+            vtk.append(json.loads(out.strip().splitlines()[-1]))
             print(f"round {r + 1} done", file=sys.stderr)
     mono = results["monomodal T1"]
     print("| render (512x512, step 0.5 finest voxel, 2 threads) | min ms/frame | median ms/frame | / monomodal (median of rounds) |")
@@ -78,6 +86,11 @@ def main():
         rs = results[name]
         ratio = statistics.median(rs[i]["median_ms"] / mono[i]["median_ms"] for i in range(len(rs)))
         print(f"| {name} | {min(x['min_ms'] for x in rs):.1f} | {statistics.median(x['median_ms'] for x in rs):.1f} | {ratio:.2f}x |")
+    mf = results["mf T1+AAL"]
+    print(f"| VTK vtkMultiVolume T1+AAL ({vtk[0]['gl'].split('/')[0].replace('OpenGL renderer string:', '').strip()}) "
+          f"| {min(v['min_ms'] for v in vtk):.1f} | {statistics.median(v['median_ms'] for v in vtk):.1f} | |")
+    speedup = [vtk[i]["median_ms"] / mf[i]["median_ms"] for i in range(len(vtk))]
+    print(f"\nVTK multi-volume / sparse mf (T1+AAL): min {min(speedup):.1f}x, median {statistics.median(speedup):.1f}x faster")
 
 
 if __name__ == "__main__":

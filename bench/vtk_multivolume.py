@@ -1,0 +1,119 @@
+#!/usr/bin/python3
+"""VTK's multi-volume path on T1 + AAL: vtkMultiVolume with vtkGPUVolumeRayCastMapper (the
+only mapper VTK has that renders several volumes in one ray pass), here on Mesa's llvmpipe
+(software OpenGL) under Xvfb. 512x512, sample distance 0.5 mm, shading on, the same orbit
+as `sparse_bench raycast`. Prints ms per frame as JSON.
+
+  xvfb-run -a bench/vtk_multivolume.py T1.nii.gz LABELS.nii.gz [frames] [out.png]
+"""
+import json
+import math
+import statistics
+import sys
+import time
+
+import vtk
+
+t1_path, label_path = sys.argv[1], sys.argv[2]
+frames = int(sys.argv[3]) if len(sys.argv) > 3 else 6
+size = 512
+
+
+def reader_of(path):
+    r = vtk.vtkNIFTIImageReader()
+    r.SetFileName(path)
+    r.Update()
+    return r
+
+
+t1, labels = reader_of(t1_path), reader_of(label_path)
+lo, hi = t1.GetOutput().GetScalarRange()
+
+# T1: sparse's mr-skin ramp; labels: every id 0.5 opaque with a colour by id.
+otf = vtk.vtkPiecewiseFunction()
+otf.AddPoint(lo + 0.12 * (hi - lo), 0.0)
+otf.AddPoint(lo + 0.25 * (hi - lo), 0.5)
+otf.AddPoint(hi, 0.9)
+ctf = vtk.vtkColorTransferFunction()
+ctf.AddRGBPoint(lo + 0.12 * (hi - lo), 0.85, 0.65, 0.55)
+ctf.AddRGBPoint(hi, 0.95, 0.85, 0.8)
+p1 = vtk.vtkVolumeProperty()
+p1.SetScalarOpacity(otf)
+p1.SetColor(ctf)
+p1.SetInterpolationTypeToLinear()
+p1.ShadeOn()
+p1.SetScalarOpacityUnitDistance(1.0)
+
+lotf = vtk.vtkPiecewiseFunction()
+lotf.AddPoint(0.0, 0.0)
+lotf.AddPoint(0.5, 0.5)
+lotf.AddPoint(200.0, 0.5)
+lctf = vtk.vtkColorTransferFunction()
+for i in range(1, 117):
+    lctf.AddRGBPoint(i, (i * 37 % 100) / 100.0, (i * 61 % 100) / 100.0, (i * 83 % 100) / 100.0)
+p2 = vtk.vtkVolumeProperty()
+p2.SetScalarOpacity(lotf)
+p2.SetColor(lctf)
+p2.SetInterpolationTypeToNearest()
+p2.ShadeOn()
+p2.SetScalarOpacityUnitDistance(1.0)
+
+mapper = vtk.vtkGPUVolumeRayCastMapper()
+mapper.SetInputConnection(0, t1.GetOutputPort())
+mapper.SetInputConnection(1, labels.GetOutputPort())
+mapper.SetSampleDistance(0.5)
+mapper.SetAutoAdjustSampleDistances(0)
+mapper.SetUseJittering(0)
+
+v1, v2 = vtk.vtkVolume(), vtk.vtkVolume()
+v1.SetProperty(p1)
+v2.SetProperty(p2)
+multi = vtk.vtkMultiVolume()
+multi.SetMapper(mapper)
+multi.SetVolume(v1, 0)
+multi.SetVolume(v2, 1)
+
+renderer = vtk.vtkRenderer()
+renderer.AddVolume(multi)
+renderer.SetBackground(0, 0, 0)
+window = vtk.vtkRenderWindow()
+window.SetOffScreenRendering(1)
+window.AddRenderer(renderer)
+window.SetSize(size, size)
+bounds = t1.GetOutput().GetBounds()
+centre = [(bounds[0] + bounds[1]) / 2, (bounds[2] + bounds[3]) / 2, (bounds[4] + bounds[5]) / 2]
+radius = 0.5 * ((bounds[1] - bounds[0]) ** 2 + (bounds[3] - bounds[2]) ** 2 + (bounds[5] - bounds[4]) ** 2) ** 0.5
+distance = radius / math.sin(math.radians(15.0)) * 1.05
+camera = renderer.GetActiveCamera()
+camera.SetViewAngle(30)
+camera.SetFocalPoint(*centre)
+camera.SetPosition(centre[0], centre[1] + distance, centre[2])
+camera.SetViewUp(0, 0, 1)
+camera.Elevation(15)
+camera.OrthogonalizeViewUp()
+light = vtk.vtkLight()
+light.SetLightTypeToHeadlight()
+renderer.AddLight(light)
+renderer.ResetCameraClippingRange()
+
+window.Render()  # first frame: uploads the textures, compiles the shaders
+times = []
+for i in range(frames):
+    if i:
+        camera.Azimuth(360.0 / frames)
+    renderer.ResetCameraClippingRange()
+    t0 = time.perf_counter()
+    window.Render()
+    times.append(1000.0 * (time.perf_counter() - t0))
+if len(sys.argv) > 4:
+    w2i = vtk.vtkWindowToImageFilter()
+    w2i.SetInput(window)
+    w2i.Update()
+    png = vtk.vtkPNGWriter()
+    png.SetFileName(sys.argv[4])
+    png.SetInputConnection(w2i.GetOutputPort())
+    png.Write()
+gl = window.ReportCapabilities().splitlines()
+print(json.dumps({"renderer": "VTK vtkMultiVolume + vtkGPUVolumeRayCastMapper", "frames": frames,
+                  "min_ms": round(min(times), 2), "median_ms": round(statistics.median(times), 2),
+                  "gl": " / ".join(l.strip() for l in gl if "OpenGL renderer" in l or "OpenGL version" in l)}))
