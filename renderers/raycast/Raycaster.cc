@@ -136,6 +136,22 @@ struct Frame
     /// Opacity of each 1D transfer-function table entry corrected for this frame's step
     /// (one pow per entry per frame instead of one per sample).
     std::vector<float> stepAlpha;
+    /// correctOpacity(a, stepOverUnit) at a = i / kOpacitySteps, for stepOpacity().
+    static constexpr int kOpacitySteps = 1024;
+    std::vector<float> opacityTable;
+
+    /// Opacity @a a corrected for the step, from the table (linear between entries: within
+    /// 1e-6 for a <= 0.9), so that fused samples, whose materials are mixed per sample, do
+    /// not pay a pow each.
+    float stepOpacity(float a) const
+    {
+        if (a <= 0.0f) return 0.0f;
+        if (a >= 1.0f) return 1.0f;
+        const float x = a * float(kOpacitySteps);
+        const int i = int(x);
+        const float t = x - float(i);
+        return opacityTable[size_t(i)] + t * (opacityTable[size_t(i) + 1] - opacityTable[size_t(i)]);
+    }
 };
 
 /// What one ray produced.
@@ -737,7 +753,8 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     float u[8], gm[8], beta[8], alphas[8];
     int ids[8];
     openvdb::Vec3s g[8];
-    Material mats[8];
+    Material store[8];           ///< 2D transfer functions classify into these
+    const Material* mats[8];
         double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
         for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
@@ -783,20 +800,24 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 for (size_t i = 0; i < n; ++i) {
                     const FusedInput& in = ff.inputs[i];
                     if (in.label) {
-                        mats[i] = in.cls.labels.classify(ids[i]);
+                        mats[i] = &in.cls.labels.classify(ids[i]);
                     } else {
                         const float v = in.lo + u[i] / in.invRange;
-                        if (in.cls.kind == Classifier::Kind::Function2D) mats[i] = in.cls.tf2.classify(v, gm[i] / in.invRange);
-                        else mats[i] = in.cls.tf1.classify(v);
+                        if (in.cls.kind == Classifier::Kind::Function2D) {
+                            store[i] = in.cls.tf2.classify(v, gm[i] / in.invRange);
+                            mats[i] = &store[i];
+                        } else {
+                            mats[i] = &in.cls.tf1.classify(v);
+                        }
                     }
-                    alphas[i] = mats[i].alpha;
+                    alphas[i] = mats[i]->alpha;
                 }
             }
             const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
             float a = 0.0f;
             openvdb::Vec3s c(0.0f);
             if constexpr (M == FusionMode::Colour) {
-                for (size_t i = 0; i < n; ++i) alphas[i] = correctOpacity(mats[i].alpha, f.stepOverUnit);
+                for (size_t i = 0; i < n; ++i) alphas[i] = f.stepOpacity(mats[i]->alpha);
             }
             ff.weights.evaluate(u, gm, ids, alphas, beta, n);
             if constexpr (M == FusionMode::Property) {
@@ -811,7 +832,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 if (ff.fused.kind == Classifier::Kind::Function2D) {
                     m2 = ff.fused.tf2.classify(pv, gf.length());
                     m = &m2;
-                    a = correctOpacity(m2.alpha, f.stepOverUnit);
+                    a = f.stepOpacity(m2.alpha);
                 } else {
                     const int index = ff.fused.tf1.tableIndex(pv);
                     a = ff.fusedStepAlpha[size_t(index)];
@@ -827,27 +848,27 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 openvdb::Vec3s gf(0.0f);
                 for (size_t i = 0; i < n; ++i) {
                     if (beta[i] <= 0.0f) continue;
-                    addMaterial(m, mats[i], beta[i]);
+                    addMaterial(m, *mats[i], beta[i]);
                     gf += beta[i] * g[i];
                 }
-                a = correctOpacity(m.alpha, f.stepOverUnit);
+                a = f.stepOpacity(m.alpha);
                 if (a <= 0.0f) continue;
                 c = shadeFused(m, gf, ff.shade, f, toEye, pw);
             } else if constexpr (M == FusionMode::Shading) {
                 float am = 0.0f;
                 for (size_t i = 0; i < n; ++i) {
                     if (beta[i] <= 0.0f) continue;
-                    am += beta[i] * mats[i].alpha;
-                    c += beta[i] * shadeFused(mats[i], g[i], ff.shade, f, toEye, pw);
+                    am += beta[i] * mats[i]->alpha;
+                    c += beta[i] * shadeFused(*mats[i], g[i], ff.shade, f, toEye, pw);
                 }
-                a = correctOpacity(am, f.stepOverUnit);
+                a = f.stepOpacity(am);
                 if (a <= 0.0f) continue;
             } else {  // Colour: opacity-weighted RGBA of each input's whole pipeline
                 openvdb::Vec3s premult(0.0f);
                 for (size_t i = 0; i < n; ++i) {
                     if (beta[i] <= 0.0f || alphas[i] <= 0.0f) continue;
                     a += beta[i] * alphas[i];
-                    premult += beta[i] * alphas[i] * shadeFused(mats[i], g[i], ff.shade, f, toEye, pw);
+                    premult += beta[i] * alphas[i] * shadeFused(*mats[i], g[i], ff.shade, f, toEye, pw);
                 }
                 if (a <= 0.0f) continue;
                 c = premult / a;
@@ -952,6 +973,10 @@ Frame makeFrame(const Scene& scene, const Study& study, double finest)
     f.step = scene.raycast.step * finest;
     f.window = 32.0 * finest;
     f.stepOverUnit = float(f.step / scene.raycast.opacityUnitMm);
+    f.opacityTable.resize(Frame::kOpacitySteps + 1);
+    for (int i = 0; i <= Frame::kOpacitySteps; ++i) {
+        f.opacityTable[size_t(i)] = correctOpacity(float(i) / float(Frame::kOpacitySteps), f.stepOverUnit);
+    }
     return f;
 }
 
