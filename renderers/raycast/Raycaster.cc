@@ -725,6 +725,9 @@ inline void addMaterial(Material& out, const Material& m, float w)
 }
 
 /// Colour of material @a m under the frame's shading with common-scale gradient @a g.
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
 inline openvdb::Vec3s shadeFused(const Material& m, const openvdb::Vec3s& g, bool shade, const Frame& f,
                                  const openvdb::Vec3s& toEye, const openvdb::Vec3s& pw)
 {
