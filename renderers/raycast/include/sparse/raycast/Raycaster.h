@@ -22,6 +22,10 @@ namespace sparse::raycast {
 /// it can meet before the intersector starts; and spans are marched in growing windows so
 /// that early termination does not pay for marching a whole span.
 ///
+/// A scene with a fusion block renders its inputs fused (sparse::FusionMode): each input's
+/// ray in its own index space with its own intersector, the union of their spans sampled on
+/// one world lattice, each input sampled there without resampling.
+///
 /// Between renders of the same grid it keeps the bricks and the intersector (rebuilt when
 /// the transfer function's first opaque value changes). Not thread-safe: one render at a
 /// time per instance.
