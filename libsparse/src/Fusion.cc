@@ -65,6 +65,9 @@ bool holds(const WeightCondition& c, const float* u, const float* gm, const int*
 
 void WeightFunction::validate(size_t n, FusionMode mode, const std::string& where) const
 {
+    if (mode == FusionMode::Image && kind != Kind::Constant) {
+        throw ValueError(where + ": image-level intermixing blends whole images: constant weights only");
+    }
     switch (kind) {
     case Kind::Constant:
         if (!constant.empty()) checkWeights(constant, n, where + ".constant");

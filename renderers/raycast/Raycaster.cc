@@ -1081,9 +1081,13 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     if (spec.mode == FusionMode::Property) ff.fused = resolveFusedClassifier(spec);
     std::vector<openvdb::GridBase::ConstPtr> used;
     double finest = HUGE_VAL;
-    for (const FusionInput& input : spec.inputs) {
-        const Modality& m = study.at(input.modality);
+    for (size_t i = 0; i < spec.inputs.size(); ++i) {
+        const Modality& m = study.at(spec.inputs[i].modality);
         checkRenderable(m);
+        if (m.voxelClass() == VoxelClass::Label && spec.inputs[i].windowGiven) {
+            throw ValueError("fusion.inputs[" + std::to_string(i) + "].window: '" + m.name()
+                             + "' is a label volume, whose fusion value is 1 inside a label and 0 outside: it takes no window");
+        }
         used.push_back(m.grid());
     }
     for (const FusionInput& input : spec.inputs) {

@@ -225,6 +225,8 @@ TEST(Fusion, BadWeightsAreRejectedNamingTheRule)
                 "'CT' is not one of the fusion's inputs");
     expectError(R"({"constant": [1]})", "expected 2 weights (one per input), got 1");
     expectError(R"({"opacity": true})", "opacity weights need per-modality materials", "pf");
+    expectError(R"({"table": {"modality": "PET", "points": [{"value": 0, "weights": [1, 0]}]}})",
+                "image-level intermixing blends whole images: constant weights only", "image");
 }
 
 TEST(Fusion, WeightFunctionsEvaluate)
