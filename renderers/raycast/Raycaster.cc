@@ -786,11 +786,13 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     }
                 } else {
                     TaskState<openvdb::Int32Grid>& st = *ts.label[i];
-                    const int id = int(st.sampler.nearest(openvdb::Vec3d(p)));
+                    const Cell cell(p);
+                    // Nearest voxel: the cell's corner on the near side of each half.
+                    const int id = int(st.sampler.value(cell.c.offsetBy(cell.fx >= 0.5f, cell.fy >= 0.5f, cell.fz >= 0.5f)));
                     ids[i] = id;
                     u[i] = id != in.labelBackground ? 1.0f : 0.0f;
-                    if (st.mask.state(Cell(p).c) != CellState::kNoLeaf) {
-                        g[i] = st.gradient.trilinear(openvdb::Vec3d(p));
+                    if (st.mask.state(cell.c) != CellState::kNoLeaf) {
+                        g[i] = st.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                         anyVisible = anyVisible || (M == FusionMode::Property || in.cls.labels.classify(id).alpha > 0.0f);
                     }
                 }
