@@ -998,15 +998,20 @@ Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* sta
 {
     scene.validate();
     if (scene.fusion) return renderFused(study, scene, statsOut, progress);
+    Image image = renderMonomodal(study, scene, statsOut, progress);
+    mPrepared->keep({sceneModality(scene, study).grid()});
+    return image;
+}
+
+Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
+{
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
     const Modality& m = sceneModality(scene, study);
     checkRenderable(m);
     if (m.activeVoxelCount() == 0) throw ValueError("modality '" + m.name() + "' has no active voxels to render");
     const Classifier cls = resolveClassifier(scene, m);
-    mPrepared->get(m);
-    mPrepared->keep({m.grid()});
-    Prepared::Entry& e = mPrepared->entries.front();
+    Prepared::Entry& e = mPrepared->get(m);
     const double finest = e.scalar ? e.scalar->finestVoxel : e.label->finestVoxel;
     Frame f = makeFrame(scene, study, finest);
     const auto [lo, hi] = m.valueRange();
@@ -1052,6 +1057,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
         }
         const size_t n = spec.inputs.size();
         Image out(scene.width, scene.height);
+        std::vector<openvdb::GridBase::ConstPtr> used;
         for (size_t i = 0; i < n; ++i) {
             Scene one = scene;
             one.fusion.reset();
@@ -1059,7 +1065,8 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
             one.classification = spec.inputs[i].classification;
             const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
             RenderStats s1;
-            const Image img = Raycaster::render(study, one, &s1, {});
+            used.push_back(study.at(one.modality).grid());
+            const Image img = renderMonomodal(study, one, &s1, {});
             stats.setupSeconds += s1.setupSeconds;
             stats.renderSeconds += s1.renderSeconds;
             stats.samples += s1.samples;
@@ -1071,6 +1078,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
             }
             if (progress) progress(double(i + 1) / double(n));
         }
+        mPrepared->keep(used);
         if (statsOut) *statsOut = stats;
         return out;
     }

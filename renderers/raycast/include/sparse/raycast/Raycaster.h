@@ -41,6 +41,7 @@ public:
     void setThreaded(bool threaded) { mThreaded = threaded; }
 
 private:
+    Image renderMonomodal(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     Image renderFused(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     struct Prepared;
     std::unique_ptr<Prepared> mPrepared;
