@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on a fresh Debian 12 machine: install what is missing, build, convert the
 # Colin27 T1 MRI and the AAL and JHU-WhiteMatter-2mm label atlases (Debian mricron-data)
-# into one study, print its summary, and render the T1 and the AAL labels to PNG.
+# into one study, print its summary, render the T1 and the AAL labels to PNG, and render
+# T1 + AAL fused in every fusion mode.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
