@@ -7,12 +7,12 @@ as `sparse_bench raycast`. Prints ms per frame as JSON.
   xvfb-run -a bench/vtk_multivolume.py T1.nii.gz LABELS.nii.gz [frames] [out.png]
 """
 import json
-import math
 import statistics
 import sys
-import time
 
 import vtk
+
+from vtk_orbit import orbit_frames
 
 t1_path, label_path = sys.argv[1], sys.argv[2]
 frames = int(sys.argv[3]) if len(sys.argv) > 3 else 6
@@ -73,46 +73,8 @@ multi.SetMapper(mapper)
 multi.SetVolume(v1, 0)
 multi.SetVolume(v2, 1)
 
-renderer = vtk.vtkRenderer()
-renderer.AddVolume(multi)
-renderer.SetBackground(0, 0, 0)
-window = vtk.vtkRenderWindow()
-window.SetOffScreenRendering(1)
-window.AddRenderer(renderer)
-window.SetSize(size, size)
-bounds = t1.GetOutput().GetBounds()
-centre = [(bounds[0] + bounds[1]) / 2, (bounds[2] + bounds[3]) / 2, (bounds[4] + bounds[5]) / 2]
-radius = 0.5 * ((bounds[1] - bounds[0]) ** 2 + (bounds[3] - bounds[2]) ** 2 + (bounds[5] - bounds[4]) ** 2) ** 0.5
-distance = radius / math.sin(math.radians(15.0)) * 1.05
-camera = renderer.GetActiveCamera()
-camera.SetViewAngle(30)
-camera.SetFocalPoint(*centre)
-camera.SetPosition(centre[0], centre[1] + distance, centre[2])
-camera.SetViewUp(0, 0, 1)
-camera.Elevation(15)
-camera.OrthogonalizeViewUp()
-light = vtk.vtkLight()
-light.SetLightTypeToHeadlight()
-renderer.AddLight(light)
-renderer.ResetCameraClippingRange()
-
-window.Render()  # first frame: uploads the textures, compiles the shaders
-times = []
-for i in range(frames):
-    if i:
-        camera.Azimuth(360.0 / frames)
-    renderer.ResetCameraClippingRange()
-    t0 = time.perf_counter()
-    window.Render()
-    times.append(1000.0 * (time.perf_counter() - t0))
-if len(sys.argv) > 4:
-    w2i = vtk.vtkWindowToImageFilter()
-    w2i.SetInput(window)
-    w2i.Update()
-    png = vtk.vtkPNGWriter()
-    png.SetFileName(sys.argv[4])
-    png.SetInputConnection(w2i.GetOutputPort())
-    png.Write()
+times, window = orbit_frames(multi, t1.GetOutput().GetBounds(), frames, size,
+                             sys.argv[4] if len(sys.argv) > 4 else None)
 gl = window.ReportCapabilities().splitlines()
 print(json.dumps({"renderer": "VTK vtkMultiVolume + vtkGPUVolumeRayCastMapper", "frames": frames,
                   "min_ms": round(min(times), 2), "median_ms": round(statistics.median(times), 2),
