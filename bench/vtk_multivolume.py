@@ -12,7 +12,7 @@ import sys
 
 import vtk
 
-from vtk_orbit import orbit_frames
+from vtk_common import mr_skin_property, orbit_frames
 
 t1_path, label_path = sys.argv[1], sys.argv[2]
 frames = int(sys.argv[3]) if len(sys.argv) > 3 else 6
@@ -29,20 +29,8 @@ def reader_of(path):
 t1, labels = reader_of(t1_path), reader_of(label_path)
 lo, hi = t1.GetOutput().GetScalarRange()
 
-# T1: sparse's mr-skin ramp; labels: every id 0.5 opaque with a colour by id.
-otf = vtk.vtkPiecewiseFunction()
-otf.AddPoint(lo + 0.12 * (hi - lo), 0.0)
-otf.AddPoint(lo + 0.25 * (hi - lo), 0.5)
-otf.AddPoint(hi, 0.9)
-ctf = vtk.vtkColorTransferFunction()
-ctf.AddRGBPoint(lo + 0.12 * (hi - lo), 0.85, 0.65, 0.55)
-ctf.AddRGBPoint(hi, 0.95, 0.85, 0.8)
-p1 = vtk.vtkVolumeProperty()
-p1.SetScalarOpacity(otf)
-p1.SetColor(ctf)
-p1.SetInterpolationTypeToLinear()
-p1.ShadeOn()
-p1.SetScalarOpacityUnitDistance(1.0)
+# T1: sparse's mr-skin preset; labels: every id 0.5 opaque with a colour by id.
+p1 = mr_skin_property(lo, hi)
 
 lotf = vtk.vtkPiecewiseFunction()
 lotf.AddPoint(0.0, 0.0)

@@ -31,8 +31,8 @@ public:
 
     bool empty() const { return mDist.empty(); }
 
-    /// @brief Move @a t forward along the index-space @a ray past empty leaves, up to the
-    /// boundary of the first leaf within one leaf of a mask leaf.
+    /// @brief Move @a t forward along the index-space @a ray past empty leaves, up to where
+    /// the ray enters the first mask leaf it meets.
     /// @return false if the ray leaves the box without meeting a mask leaf (nothing to
     /// sample); always true when empty().
     bool advance(const RayT& ray, double& t) const;

@@ -632,6 +632,7 @@ struct FusedInput
     Classifier cls;
     float lo = 0.0f, invRange = 1.0f;  ///< window: u = (v - lo) * invRange
     float background = 0.0f;
+    float uEmpty = 0.0f;  ///< u where the input has no data (background; 0 for labels)
     int labelBackground = 0;
 };
 
@@ -753,7 +754,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     }
     Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
-    float u[8], gm[8], beta[8], alphas[8];
+    float values[8], u[8], gm[8], beta[8], alphas[8];
     int ids[8];
     openvdb::Vec3s g[8];
     Material store[8];           ///< 2D transfer functions classify into these
@@ -767,9 +768,9 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 const FusedInput& in = ff.inputs[i];
                 ids[i] = 0;
                 g[i] = openvdb::Vec3s(0.0f);
-                u[i] = (in.background - in.lo) * in.invRange;
+                values[i] = in.background;
+                u[i] = in.uEmpty;
                 if (!in.present || starts[i] < 0.0) {
-                    if (in.label) u[i] = 0.0f;
                     gm[i] = 0.0f;
                     continue;
                 }
@@ -780,6 +781,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     const CellState cs = st.cursor.state(cell.c);
                     if (cs != CellState::kNoLeaf) {
                         const openvdb::Vec4s vg = st.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                        values[i] = vg[3];
                         u[i] = (vg[3] - in.lo) * in.invRange;
                         g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
                         anyVisible = anyVisible || cs == CellState::kOn;
@@ -807,12 +809,12 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     if (in.label) {
                         mats[i] = &in.cls.labels.classify(ids[i]);
                     } else {
-                        const float v = in.lo + u[i] / in.invRange;
                         if (in.cls.kind == Classifier::Kind::Function2D) {
-                            store[i] = in.cls.tf2.classify(v, gm[i] / in.invRange);
+                            // The function's gradient axis is in the modality's own units.
+                            store[i] = in.cls.tf2.classify(values[i], gm[i] / in.invRange);
                             mats[i] = &store[i];
                         } else {
-                            mats[i] = &in.cls.tf1.classify(v);
+                            mats[i] = &in.cls.tf1.classify(values[i]);
                         }
                     }
                     alphas[i] = mats[i]->alpha;
@@ -1112,6 +1114,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
             in.lo = float(lo);
             in.invRange = float(1.0 / (hi - lo));
             in.background = in.scalar->grid->background();
+            in.uEmpty = (in.background - in.lo) * in.invRange;
             // A cell is worth sampling when some input's own transfer function can see it; for
             // property fusion, when some input's windowed value reaches the fused function's
             // first opaque value (the fused value is a convex mix, never above the largest).

@@ -1,4 +1,5 @@
-"""What the VTK peers share: an off-screen window with the volume, the orbit of
+"""What the VTK peers share: sparse's mr-skin preset as a VTK volume property, and an
+off-screen window with the volume, the orbit of
 `sparse_bench raycast` (start anterior, elevation 15 deg, up superior, 30 deg field of view,
 about the volume centre; vtkNIFTIImageReader keeps the voxel axes, and the MNI files are
 RAS, so anterior is +y), a headlight, and ms per frame after a first, untimed frame (which
@@ -9,6 +10,31 @@ import math
 import time
 
 import vtk
+
+
+def mr_skin_property(lo, hi):
+    """sparse's mr-skin preset on [lo, hi]: transparent below 12% of the range, alpha 0.5 at
+    25%, 0.9 at 100%, per mm (VTK's unit distance 1, like sparse's opacity_unit_mm = 1);
+    shaded with the preset's terms (ambient 0.25, diffuse 0.75, specular 0.25, power 24)."""
+    otf = vtk.vtkPiecewiseFunction()
+    otf.AddPoint(lo + 0.12 * (hi - lo), 0.0)
+    otf.AddPoint(lo + 0.25 * (hi - lo), 0.5)
+    otf.AddPoint(hi, 0.9)
+    ctf = vtk.vtkColorTransferFunction()
+    ctf.AddRGBPoint(lo + 0.12 * (hi - lo), 0.85, 0.65, 0.55)
+    ctf.AddRGBPoint(lo + 0.25 * (hi - lo), 0.9, 0.7, 0.6)
+    ctf.AddRGBPoint(hi, 0.95, 0.85, 0.8)
+    prop = vtk.vtkVolumeProperty()
+    prop.SetScalarOpacity(otf)
+    prop.SetColor(ctf)
+    prop.SetInterpolationTypeToLinear()
+    prop.ShadeOn()
+    prop.SetAmbient(0.25)
+    prop.SetDiffuse(0.75)
+    prop.SetSpecular(0.25)
+    prop.SetSpecularPower(24)
+    prop.SetScalarOpacityUnitDistance(1.0)
+    return prop
 
 
 def orbit_frames(volume, bounds, frames, size=512, png=None):
