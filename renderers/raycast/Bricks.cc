@@ -8,6 +8,8 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <type_traits>
+#include <unordered_set>
 
 namespace sparse::raycast {
 
@@ -45,8 +47,10 @@ std::int16_t quantise(float v, float offset, float inverseScale)
 
 } // namespace
 
-Bricks::Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradient, bool threaded)
+template<typename GridT>
+Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded)
 {
+    using ValueT = typename GridT::ValueType;
     // Leaves whose cells reach an active voxel: the gradient's leaves (the grid's, with active
     // tiles voxelised) and, for cells whose +1 corners cross into them, the leaves below.
     openvdb::BoolTree topology(false);
@@ -62,12 +66,30 @@ Bricks::Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradien
     }
     if (mBricks.empty()) return;
 
-    // Quantisation: value over [lo, hi] and each gradient component over [-g, g].
-    float lo = std::numeric_limits<float>::max(), hi = -lo, g = 0.0f;
-    forEachStoredValue(grid.tree(), [&](float v) { lo = std::min(lo, v); hi = std::max(hi, v); });
+    // Quantisation: each gradient component over [-g, g]; scalar values over [lo, hi], label
+    // ids as their index among the distinct ids.
+    float g = 0.0f;
     forEachStoredValue(gradient.tree(), [&](const openvdb::Vec3s& v) {
         g = std::max(g, std::max(std::abs(v[0]), std::max(std::abs(v[1]), std::abs(v[2]))));
     });
+    float lo = std::numeric_limits<float>::max(), hi = -lo;
+    if constexpr (std::is_same_v<ValueT, float>) {
+        forEachStoredValue(grid.tree(), [&](float v) { lo = std::min(lo, v); hi = std::max(hi, v); });
+    } else {
+        std::unordered_set<ValueT> ids;
+        ValueT last = grid.background();
+        ids.insert(last);
+        forEachStoredValue(grid.tree(), [&](ValueT v) {
+            if (v != last) ids.insert(last = v);
+        });
+        if (ids.size() > 65536) {
+            throw ValueError("label grid '" + grid.getName() + "': expected at most 65536 distinct ids, got "
+                             + std::to_string(ids.size()));
+        }
+        mLabels.assign(ids.begin(), ids.end());
+        std::sort(mLabels.begin(), mLabels.end());
+        lo = hi = 0.0f;
+    }
     if (!std::isfinite(lo) || !std::isfinite(hi) || !std::isfinite(g)) {
         throw ValueError("grid '" + grid.getName() + "' holds non-finite values; cannot raycast it");
     }
@@ -79,8 +101,23 @@ Bricks::Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradien
     const float invValue = 1.0f / mScale[3], invGrad = 1.0f / gScale, mid = mOffset[3];
 
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
-        openvdb::FloatGrid::ConstAccessor values = grid.getConstAccessor();
+        typename GridT::ConstAccessor values = grid.getConstAccessor();
         openvdb::Vec3SGrid::ConstAccessor grads = gradient.getConstAccessor();
+        ValueT lastId{};
+        std::int16_t lastCode = 0;
+        bool haveLast = false;
+        auto encode = [&](ValueT v) -> std::int16_t {
+            if constexpr (std::is_same_v<ValueT, float>) {
+                return quantise(v, mid, invValue);
+            } else {
+                if (!haveLast || v != lastId) {
+                    haveLast = true;
+                    lastId = v;
+                    lastCode = std::int16_t(std::lower_bound(mLabels.begin(), mLabels.end(), v) - mLabels.begin() - 32768);
+                }
+                return lastCode;
+            }
+        };
         for (size_t b = begin; b != end; ++b) {
             Brick& brick = mBricks[b];
             Voxel* out = brick.voxels;
@@ -88,7 +125,7 @@ Bricks::Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradien
                 const openvdb::Coord c = brick.origin.offsetBy(x, y, z);
                 const openvdb::Vec3s gv = grads.getValue(c);
                 *out++ = Voxel{quantise(gv[0], 0.0f, invGrad), quantise(gv[1], 0.0f, invGrad),
-                               quantise(gv[2], 0.0f, invGrad), quantise(values.getValue(c), mid, invValue)};
+                               quantise(gv[2], 0.0f, invGrad), encode(values.getValue(c))};
             }
         }
     });
@@ -121,19 +158,16 @@ Bricks::Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradien
     }
 }
 
-std::vector<Bricks::CellMask> Bricks::cellsReaching(double threshold, bool threaded) const
+template<typename Fn>
+std::vector<Bricks::CellMask> Bricks::cellsWith(Fn reaches, bool threaded) const
 {
     std::vector<CellMask> masks(mBricks.size());
-    if (threshold == -HUGE_VAL) {
-        for (CellMask& m : masks) m.setOn();
-        return masks;
-    }
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
         bool reach[kSide][kSide][kSide];
         for (size_t b = begin; b != end; ++b) {
             const Voxel* v = mBricks[b].voxels;
             for (int x = 0; x < kSide; ++x) for (int y = 0; y < kSide; ++y) for (int z = 0; z < kSide; ++z) {
-                reach[x][y][z] = double(value(*v++)) >= threshold;
+                reach[x][y][z] = reaches(*v++);
             }
             CellMask& m = masks[b];
             for (int x = 0; x < 8; ++x) for (int y = 0; y < 8; ++y) for (int z = 0; z < 8; ++z) {
@@ -145,5 +179,25 @@ std::vector<Bricks::CellMask> Bricks::cellsReaching(double threshold, bool threa
     });
     return masks;
 }
+
+std::vector<Bricks::CellMask> Bricks::cellsReaching(double threshold, bool threaded) const
+{
+    if (threshold == -HUGE_VAL) {
+        std::vector<CellMask> masks(mBricks.size());
+        for (CellMask& m : masks) m.setOn();
+        return masks;
+    }
+    return cellsWith([&](const Voxel& v) { return double(value(v)) >= threshold; }, threaded);
+}
+
+std::vector<Bricks::CellMask> Bricks::cellsWithLabels(const std::function<bool(int)>& visible, bool threaded) const
+{
+    std::vector<char> byCode(mLabels.size());
+    for (size_t i = 0; i < mLabels.size(); ++i) byCode[i] = visible(mLabels[i]);
+    return cellsWith([&](const Voxel& v) { return byCode[size_t(int(v[3]) + 32768)] != 0; }, threaded);
+}
+
+template Bricks::Bricks(const openvdb::FloatGrid&, const openvdb::Vec3SGrid&, bool);
+template Bricks::Bricks(const openvdb::Int32Grid&, const openvdb::Vec3SGrid&, bool);
 
 } // namespace sparse::raycast

@@ -1,6 +1,6 @@
 /// @file raycast/Bricks.h
-/// @brief A scalar modality's value and world gradient in padded, quantised bricks: the data
-/// the raycaster's sample loop reads.
+/// @brief A modality's value and world gradient in padded, quantised bricks: the data the
+/// raycaster's sample loop reads.
 ///
 /// One brick per leaf of the sampled region, holding the leaf's 8^3 voxels plus the next
 /// voxel along +x, +y and +z (9^3), so the eight corners of every trilinear cell whose
@@ -12,12 +12,17 @@
 /// range / 65534 (0.06 HU on a 4096 HU CT window), well below what a 4096-entry transfer
 /// function resolves. Interpolating the integers and scaling after is exactly interpolating
 /// the scaled values, since both are linear.
+///
+/// Label grids store, in place of the value, the index of the voxel's id among the grid's
+/// distinct ids (exact: label() reads it back), and the gradient of the labelled region's
+/// indicator; the sample loop takes the nearest id and interpolates the gradient.
 #pragma once
 
 #include <openvdb/openvdb.h>
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #if defined(__SSE2__)
@@ -42,8 +47,10 @@ public:
 
     /// Bricks for every leaf whose cells reach an active voxel of @a grid (its leaves and the
     /// leaves just below them on each axis), with the gradient from @a gradient (same index
-    /// space). Leaf-parallel when @a threaded; the result does not depend on it.
-    Bricks(const openvdb::FloatGrid& grid, const openvdb::Vec3SGrid& gradient, bool threaded = true);
+    /// space). Leaf-parallel when @a threaded; the result does not depend on it. GridT is
+    /// FloatGrid (scalars) or Int32Grid (labels; at most 65536 distinct ids).
+    template<typename GridT>
+    Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded = true);
 
     size_t size() const { return mBricks.size(); }
     const Brick& brick(size_t i) const { return mBricks[i]; }
@@ -64,6 +71,9 @@ public:
         return b < 0 ? nullptr : &mBricks[size_t(b)];
     }
 
+    /// Label bricks: the distinct ids, ascending.
+    const std::vector<int>& labels() const { return mLabels; }
+
     /// Index of @a b in brick(i) order.
     size_t indexOf(const Brick* b) const { return size_t(b - mBricks.data()); }
 
@@ -72,8 +82,22 @@ public:
     /// every cell.
     std::vector<CellMask> cellsReaching(double threshold, bool threaded = true) const;
 
+    /// Label bricks: per brick, the cells with a corner whose id is @a visible (the nearest
+    /// id of a sample is one of its cell's corners).
+    std::vector<CellMask> cellsWithLabels(const std::function<bool(int)>& visible, bool threaded = true) const;
+
     /// Value at voxel @a i of a brick (dequantised).
     float value(const Voxel& v) const { return float(v[3]) * mScale[3] + mOffset[3]; }
+
+    /// Label bricks: the id of a voxel.
+    int label(const Voxel& v) const { return mLabels[size_t(int(v[3]) + 32768)]; }
+
+    /// Label bricks: the id nearest to fractions (fx, fy, fz) in the cell at local voxel
+    /// (x, y, z) of @a b, i.e. the corner on the same side of each half.
+    int nearestLabel(const Brick& b, int x, int y, int z, float fx, float fy, float fz) const
+    {
+        return label(b.voxels[((x + (fx >= 0.5f)) * kSide + y + (fy >= 0.5f)) * kSide + z + (fz >= 0.5f)]);
+    }
 
     /// (gradient, value) interpolated in the cell at local voxel (x, y, z) of @a b with
     /// fractions (fx, fy, fz) in [0, 1).
@@ -123,6 +147,10 @@ private:
     std::vector<std::int32_t> mBlocks;
     float mScale[4] = {1, 1, 1, 1};
     float mOffset[4] = {0, 0, 0, 0};
+    std::vector<int> mLabels;  ///< label bricks: the distinct ids, ascending
+
+    template<typename Fn>
+    std::vector<CellMask> cellsWith(Fn reaches, bool threaded) const;
 };
 
 } // namespace sparse::raycast

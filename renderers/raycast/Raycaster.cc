@@ -37,73 +37,47 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-/// Everything about one modality that does not change with the camera.
-template<typename GridT>
-struct Volume
-{
-    /// Leaf-level HDDA over a boolean mask of the leaves worth sampling. (Marching internal
-    /// nodes and leaping over absent leaves in the sample loop instead measured 20% slower
-    /// on Colin27.)
-    using Intersector = openvdb::tools::VolumeRayIntersector<openvdb::BoolGrid, 0, RayT>;
-    using ValueT = typename GridT::ValueType;
+/// Leaf-level HDDA over a boolean mask of the leaves worth sampling. (Marching internal nodes
+/// and leaping over absent leaves in the sample loop instead measured 20% slower on Colin27.)
+using Intersector = openvdb::tools::VolumeRayIntersector<openvdb::BoolGrid, 0, RayT>;
 
-    typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
-    openvdb::Vec3SGrid::Ptr gradient;   ///< world-space gradient (label grids; empty for scalars)
-    /// Scalar grids: value and gradient in padded bricks, and per brick the cells worth
-    /// sampling (those that can reach the span threshold).
+/// What the sample loop reads of one modality, scalar or label: bricks, the cells worth
+/// sampling and the spans that hold them.
+struct VolumeBase
+{
+    /// Value (scalars) or label id (labels) and world gradient in padded bricks, and per
+    /// brick the cells worth sampling (where a sample can be visible).
     std::unique_ptr<Bricks> bricks;
     std::vector<Bricks::CellMask> visible;
     openvdb::Mat4d worldToIndex;        ///< column convention
-    openvdb::CoordBBox field;
     double finestVoxel = 1.0;
     /// Spans: VolumeRayIntersector only takes grids with uniform voxels, but scans are often
-    /// anisotropic or oblique. It marches in index space, so it gets a boolean mask with a
-    /// unit transform and we map the rays to index space ourselves. The index ray keeps the
-    /// world direction's length, so its parameter t stays the world distance.
+    /// anisotropic or oblique. It marches in index space, so it gets a boolean mask (the
+    /// leaves holding visible cells) with a unit transform and we map the rays to index space
+    /// ourselves. The index ray keeps the world direction's length, so its parameter t stays
+    /// the world distance.
     openvdb::BoolGrid::Ptr spanMask;
     std::unique_ptr<Intersector> intersector;
     std::unique_ptr<LeafProximity> proximity;  ///< of the span mask's leaves
-    double spanThreshold = std::numeric_limits<double>::quiet_NaN();
 
-    Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
-        : grid(std::move(g)), field(fieldBox)
+    RayT indexRay(const openvdb::Vec3d& o, const openvdb::Vec3d& d) const
     {
-        worldToIndex = grid->transform().baseMap()->getAffineMap()->getMat4().inverse().transpose();
-        const openvdb::Vec3d vs = grid->voxelSize();
-        finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
-        gradient = worldGradient(*grid);
-        if constexpr (std::is_same_v<ValueT, float>) {
-            bricks = std::make_unique<Bricks>(*grid, *gradient);
-            gradient = openvdb::Vec3SGrid::create();  // the bricks hold it now
-        }
+        const openvdb::Vec4d oi = worldToIndex * openvdb::Vec4d(o.x(), o.y(), o.z(), 1.0);
+        const openvdb::Vec4d di = worldToIndex * openvdb::Vec4d(d.x(), d.y(), d.z(), 0.0);
+        return RayT(openvdb::Vec3d(oi.x(), oi.y(), oi.z()), openvdb::Vec3d(di.x(), di.y(), di.z()), 0.0);
     }
 
-    /// @brief Restrict sampling to where a sample can reach @a threshold (empty-space leaping
-    /// inside the active region: for a transfer function, whatever lies below its first
-    /// opaque value is empty). Scalar grids: a cell is sampled when the largest of its eight
-    /// corners reaches the threshold, and the spans are the leaves holding such cells.
-    /// -inf: every cell near an active voxel. Label grids take -inf only.
-    /// @return false if nothing is left to sample.
-    bool setSpanThreshold(double threshold)
+protected:
+    /// Sample only the cells of @a masks (per brick); false if there are none.
+    bool setVisible(std::vector<Bricks::CellMask> masks)
     {
-        if (threshold == HUGE_VAL) return false;
-        if (intersector && threshold == spanThreshold) return true;
-        spanThreshold = threshold;
+        visible = std::move(masks);
         spanMask = openvdb::BoolGrid::create(false);
-        if (bricks) {
-            visible = bricks->cellsReaching(threshold);
-            for (size_t i = 0; i < bricks->size(); ++i) {
-                if (visible[i].isOff()) continue;
-                auto* leaf = new openvdb::BoolTree::LeafNodeType(bricks->brick(i).origin, false);
-                leaf->getValueMask() = visible[i];
-                spanMask->tree().addLeaf(leaf);
-            }
-        } else {
-            // Every cell a trilinear sample can take from an active voxel: the active voxels
-            // dilated over all 26 neighbours.
-            spanMask->tree().topologyUnion(grid->tree());
-            openvdb::tools::dilateActiveValues(spanMask->tree(), 1, openvdb::tools::NN_FACE_EDGE_VERTEX,
-                                               openvdb::tools::EXPAND_TILES);
+        for (size_t i = 0; i < bricks->size(); ++i) {
+            if (visible[i].isOff()) continue;
+            auto* leaf = new openvdb::BoolTree::LeafNodeType(bricks->brick(i).origin, false);
+            leaf->getValueMask() = visible[i];
+            spanMask->tree().addLeaf(leaf);
         }
         intersector.reset();
         if (spanMask->tree().empty()) return false;
@@ -113,13 +87,53 @@ struct Volume
         proximity = std::make_unique<LeafProximity>(origins);
         return true;
     }
+};
 
-    RayT indexRay(const openvdb::Vec3d& o, const openvdb::Vec3d& d) const
+/// Everything about one modality that does not change with the camera.
+template<typename GridT>
+struct Volume : VolumeBase
+{
+    typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
+    openvdb::CoordBBox field;
+
+    Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
+        : grid(std::move(g)), field(fieldBox)
     {
-        const openvdb::Vec4d oi = worldToIndex * openvdb::Vec4d(o.x(), o.y(), o.z(), 1.0);
-        const openvdb::Vec4d di = worldToIndex * openvdb::Vec4d(d.x(), d.y(), d.z(), 0.0);
-        return RayT(openvdb::Vec3d(oi.x(), oi.y(), oi.z()), openvdb::Vec3d(di.x(), di.y(), di.z()), 0.0);
+        worldToIndex = grid->transform().baseMap()->getAffineMap()->getMat4().inverse().transpose();
+        const openvdb::Vec3d vs = grid->voxelSize();
+        finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
+        bricks = std::make_unique<Bricks>(*grid, *worldGradient(*grid));
     }
+
+    /// @brief Scalar grids: restrict sampling to where a sample can reach @a threshold
+    /// (empty-space leaping inside the active region: for a transfer function, whatever lies
+    /// below its first opaque value is empty). A cell is sampled when the largest of its
+    /// eight corners reaches the threshold. -inf: every cell near an active voxel.
+    /// @return false if nothing is left to sample.
+    bool setSpanThreshold(double threshold)
+    {
+        static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
+        if (threshold == HUGE_VAL) return false;
+        if (intersector && threshold == mThreshold) return true;
+        mThreshold = threshold;
+        return setVisible(bricks->cellsReaching(threshold));
+    }
+
+    /// Label grids: sample only the cells with a corner whose id is @a visible.
+    /// @return false if nothing is left to sample.
+    bool setVisibleLabels(const std::function<bool(int)>& isVisible)
+    {
+        static_assert(std::is_same_v<GridT, openvdb::Int32Grid>);
+        std::vector<char> key;
+        for (int id : bricks->labels()) key.push_back(isVisible(id));
+        if (intersector && key == mVisibleIds) return true;
+        mVisibleIds = std::move(key);
+        return setVisible(bricks->cellsWithLabels(isVisible));
+    }
+
+private:
+    double mThreshold = std::numeric_limits<double>::quiet_NaN();  ///< of the current spans
+    std::vector<char> mVisibleIds;                                  ///< of the current spans
 };
 
 /// Per-frame constants of the sample loop.
@@ -185,36 +199,6 @@ inline void leapBlock(const RayT& ray, const openvdb::Coord& origin, double step
     k = std::max(k, std::ceil(blockExit(ray, origin) / step) - 1.0);
 }
 
-/// Reads a boolean voxel mask with the current leaf cached.
-class MaskReader
-{
-public:
-    explicit MaskReader(const openvdb::BoolTree& tree) : mAcc(tree) {}
-
-#if defined(__GNUC__)
-    __attribute__((always_inline))
-#endif
-    inline CellState state(const openvdb::Coord& c)
-    {
-        const openvdb::Coord origin = c & ~7;
-        if (origin != mOrigin || !mValid) {
-            mLeaf = mAcc.probeConstLeaf(c);
-            mOrigin = origin;
-            mValid = true;
-        }
-        if (!mLeaf) return CellState::kNoLeaf;
-        return mLeaf->getValueMask().isOn(openvdb::BoolTree::LeafNodeType::coordToOffset(c)) ? CellState::kOn
-                                                                                              : CellState::kOff;
-    }
-    const openvdb::Coord& origin() const { return mOrigin; }
-
-private:
-    openvdb::tree::ValueAccessor<const openvdb::BoolTree, false> mAcc;
-    const openvdb::BoolTree::LeafNodeType* mLeaf = nullptr;
-    openvdb::Coord mOrigin{0};
-    bool mValid = false;
-};
-
 /// Finds the brick and visibility of a cell, with the current brick cached.
 class BrickCursor
 {
@@ -249,6 +233,12 @@ public:
         return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
     }
 
+    /// Label bricks: the nearest id in the cell of the last state() call (not kNoLeaf).
+    int nearestLabel(const openvdb::Coord& c, float fx, float fy, float fz) const
+    {
+        return mBricks->nearestLabel(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
+    }
+
 private:
     const Bricks* mBricks;
     const std::vector<Bricks::CellMask>* mVisible;
@@ -258,18 +248,15 @@ private:
     bool mValid = false;
 };
 
-/// Per-task state: intersector copy (shares the master's tree) and cached readers.
+/// Per-task state: intersector copy (shares the master's tree) and cached readers. Cells
+/// are read from the bricks; invisible cells are skipped.
 template<typename GridT>
-struct TaskState;
-
-/// Scalar grids: cells are read from the bricks; invisible cells are skipped.
-template<>
-struct TaskState<openvdb::FloatGrid>
+struct TaskState
 {
-    Volume<openvdb::FloatGrid>::Intersector inter;
-    LeafCachedSampler<openvdb::FloatTree> sampler;  ///< exact values, for projections
+    Intersector inter;
+    LeafCachedSampler<typename GridT::TreeType> sampler;  ///< exact values, for projections
     BrickCursor cursor;
-    explicit TaskState(const Volume<openvdb::FloatGrid>& v)
+    explicit TaskState(const Volume<GridT>& v)
         : inter(*v.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible) {}
 
     /// Whether to skip the sample in the cell @a c (leaping over an absent brick).
@@ -285,36 +272,14 @@ struct TaskState<openvdb::FloatGrid>
     }
 };
 
-/// Label grids: nearest ids and a gradient grid; every cell of the span mask's leaves is
-/// sampled.
-template<>
-struct TaskState<openvdb::Int32Grid>
-{
-    Volume<openvdb::Int32Grid>::Intersector inter;
-    LeafCachedSampler<openvdb::Int32Tree> sampler;
-    LeafCachedSampler<openvdb::Vec3STree> gradient;
-    MaskReader mask;
-    explicit TaskState(const Volume<openvdb::Int32Grid>& v)
-        : inter(*v.intersector), sampler(v.grid->tree()), gradient(v.gradient->tree()), mask(v.spanMask->tree()) {}
-
-#if defined(__GNUC__)
-    __attribute__((always_inline))
-#endif
-    inline bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
-    {
-        if (mask.state(c) != CellState::kNoLeaf) return false;
-        leapBlock(ray, mask.origin(), step, k);
-        return true;
-    }
-};
-
 /// A sample position split into its cell and the fractions inside it. Single precision:
 /// index coordinates stay far below 2^24, and float floors and products are cheaper in the
 /// sample loop.
 struct Cell
 {
     openvdb::Coord c;
-    float fx, fy, fz;
+    float fx = 0, fy = 0, fz = 0;
+    Cell() = default;
     explicit Cell(const openvdb::Vec3s& p)
     {
         const int x = floorToInt(p.x()), y = floorToInt(p.y()), z = floorToInt(p.z());
@@ -403,7 +368,7 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
     Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
-    SpanWindows<typename Volume<GridT>::Intersector> spans(ts.inter, ray, start, f.window);
+    SpanWindows<Intersector> spans(ts.inter, ray, start, f.window);
     double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
         // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
@@ -419,10 +384,13 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
                 ++r.samples;
-                mat = &cls.labels.classify(int(ts.sampler.nearest(openvdb::Vec3d(ps))));
+                mat = &cls.labels.classify(ts.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz));
                 if (mat->alpha <= 0.0f) continue;
                 a = correctOpacity(mat->alpha, f.stepOverUnit);
-                if constexpr (Shade) g = ts.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                if constexpr (Shade) {
+                    const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                    g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                }
             } else if constexpr (K == ClassKind::Tf1) {
                 ++r.samples;
                 int index;
@@ -626,9 +594,10 @@ void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& 
 /// One input of a fused render, ready for the sample loop.
 struct FusedInput
 {
-    const Volume<openvdb::FloatGrid>* scalar = nullptr;
-    const Volume<openvdb::Int32Grid>* label = nullptr;
+    const VolumeBase* volume = nullptr;
+    bool label = false;
     bool present = false;         ///< has spans (an empty modality has none)
+    bool needGradientMagnitude = false;  ///< for a 2D transfer function or the weights
     Classifier cls;
     float lo = 0.0f, invRange = 1.0f;  ///< window: u = (v - lo) * invRange
     float background = 0.0f;
@@ -646,27 +615,26 @@ struct FusedFrame
     bool shade = true;
 };
 
-/// Per-task state of a fused render: one scalar or label task state per present input.
+/// Per-task state of a fused render: per present input, an intersector and a brick cursor.
 struct FusedTask
 {
-    std::vector<std::unique_ptr<TaskState<openvdb::FloatGrid>>> scalar;
-    std::vector<std::unique_ptr<TaskState<openvdb::Int32Grid>>> label;
+    struct Lane
+    {
+        Intersector inter;
+        BrickCursor cursor;
+        explicit Lane(const VolumeBase& v) : inter(*v.intersector), cursor(*v.bricks, v.visible) {}
+    };
+    std::vector<std::unique_ptr<Lane>> lanes;
     std::vector<RayT> rays;      ///< this pixel's index ray per input
     std::vector<double> starts;  ///< where each ray's first leaf can be; < 0: none
     explicit FusedTask(const FusedFrame& ff)
-        : scalar(ff.inputs.size()), label(ff.inputs.size()), rays(ff.inputs.size()), starts(ff.inputs.size())
+        : lanes(ff.inputs.size()), rays(ff.inputs.size()), starts(ff.inputs.size())
     {
         for (size_t i = 0; i < ff.inputs.size(); ++i) {
-            const FusedInput& in = ff.inputs[i];
-            if (!in.present) continue;
-            if (in.scalar) scalar[i] = std::make_unique<TaskState<openvdb::FloatGrid>>(*in.scalar);
-            else label[i] = std::make_unique<TaskState<openvdb::Int32Grid>>(*in.label);
+            if (ff.inputs[i].present) lanes[i] = std::make_unique<Lane>(*ff.inputs[i].volume);
         }
     }
 };
-
-using Intersector = Volume<openvdb::FloatGrid>::Intersector;
-static_assert(std::is_same_v<Intersector, Volume<openvdb::Int32Grid>::Intersector>);
 
 /// @brief The union of the spans of several inputs' rays, in order, merged from their
 /// SpanWindows (all rays share the world parameter t).
@@ -748,57 +716,74 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     const size_t n = ff.inputs.size();
     SpanUnion spans;
     for (size_t i = 0; i < n; ++i) {
-        if (starts[i] < 0.0) continue;
-        Intersector& inter = ts.scalar[i] ? ts.scalar[i]->inter : ts.label[i]->inter;
-        spans.add(inter, rays[i], starts[i], f.window);
+        if (starts[i] >= 0.0) spans.add(ts.lanes[i]->inter, rays[i], starts[i], f.window);
     }
     Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     float values[8], u[8], gm[8], beta[8], alphas[8];
     int ids[8];
-    openvdb::Vec3s g[8];
+    openvdb::Vec3s g[8], eyes[8], dirs[8];
+    Cell cells[8];
+    CellState states[8];
     Material store[8];           ///< 2D transfer functions classify into these
     const Material* mats[8];
-        double t0, t1, k = -HUGE_VAL;
+    // Inputs without a ray keep the value of empty space throughout.
+    size_t live[8], nLive = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const FusedInput& in = ff.inputs[i];
+        ids[i] = in.labelBackground;
+        g[i] = openvdb::Vec3s(0.0f);
+        gm[i] = 0.0f;
+        values[i] = in.background;
+        u[i] = in.uEmpty;
+        states[i] = CellState::kNoLeaf;
+        if (starts[i] < 0.0) continue;
+        live[nLive++] = i;
+        eyes[i] = openvdb::Vec3s(rays[i].eye());
+        dirs[i] = openvdb::Vec3s(rays[i].dir());
+    }
+    double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
         for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
+            // First the cells alone: most lattice points inside the union of spans lie in no
+            // input's visible cells and need no interpolation.
+            bool anyOn = false;
+            for (size_t j = 0; j < nLive; ++j) {
+                const size_t i = live[j];
+                cells[i] = Cell(eyes[i] + dirs[i] * float(t));
+                states[i] = ts.lanes[i]->cursor.state(cells[i].c);
+                anyOn = anyOn || states[i] == CellState::kOn;
+            }
+            if (!anyOn) continue;
             bool anyVisible = false;
-            for (size_t i = 0; i < n; ++i) {
+            for (size_t j = 0; j < nLive; ++j) {
+                const size_t i = live[j];
                 const FusedInput& in = ff.inputs[i];
-                ids[i] = 0;
-                g[i] = openvdb::Vec3s(0.0f);
-                values[i] = in.background;
-                u[i] = in.uEmpty;
-                if (!in.present || starts[i] < 0.0) {
+                const Cell& cell = cells[i];
+                if (states[i] == CellState::kNoLeaf) {
+                    ids[i] = in.labelBackground;
+                    g[i] = openvdb::Vec3s(0.0f);
                     gm[i] = 0.0f;
+                    values[i] = in.background;
+                    u[i] = in.uEmpty;
                     continue;
                 }
-                const openvdb::Vec3s p = openvdb::Vec3s(rays[i].eye()) + openvdb::Vec3s(rays[i].dir()) * float(t);
-                if (in.scalar) {
-                    TaskState<openvdb::FloatGrid>& st = *ts.scalar[i];
-                    const Cell cell(p);
-                    const CellState cs = st.cursor.state(cell.c);
-                    if (cs != CellState::kNoLeaf) {
-                        const openvdb::Vec4s vg = st.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                        values[i] = vg[3];
-                        u[i] = (vg[3] - in.lo) * in.invRange;
-                        g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
-                        anyVisible = anyVisible || cs == CellState::kOn;
-                    }
-                } else {
-                    TaskState<openvdb::Int32Grid>& st = *ts.label[i];
-                    const Cell cell(p);
-                    // Nearest voxel: the cell's corner on the near side of each half.
-                    const int id = int(st.sampler.value(cell.c.offsetBy(cell.fx >= 0.5f, cell.fy >= 0.5f, cell.fz >= 0.5f)));
+                const BrickCursor& cursor = ts.lanes[i]->cursor;
+                const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
+                if (in.label) {
+                    const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
                     ids[i] = id;
                     u[i] = id != in.labelBackground ? 1.0f : 0.0f;
-                    if (st.mask.state(cell.c) != CellState::kNoLeaf) {
-                        g[i] = st.gradient.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                        anyVisible = anyVisible || (M == FusionMode::Property || in.cls.labels.classify(id).alpha > 0.0f);
-                    }
+                    anyVisible = anyVisible || (states[i] == CellState::kOn &&
+                        (M == FusionMode::Property || in.cls.labels.classify(id).alpha > 0.0f));
+                } else {
+                    values[i] = vg[3];
+                    u[i] = (vg[3] - in.lo) * in.invRange;
+                    anyVisible = anyVisible || states[i] == CellState::kOn;
                 }
-                gm[i] = g[i].length();
+                if (in.needGradientMagnitude) gm[i] = g[i].length();
             }
             if (!anyVisible) continue;
             ++r.samples;
@@ -901,10 +886,9 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
                 const FusedInput& in = ff.inputs[i];
                 ts.starts[i] = -1.0;
                 if (!in.present) continue;
-                ts.rays[i] = in.scalar ? in.scalar->indexRay(o, d) : in.label->indexRay(o, d);
+                ts.rays[i] = in.volume->indexRay(o, d);
                 double start = 0.0;
-                const LeafProximity& prox = in.scalar ? *in.scalar->proximity : *in.label->proximity;
-                if (!prox.advance(ts.rays[i], start)) continue;
+                if (!in.volume->proximity->advance(ts.rays[i], start)) continue;
                 ts.starts[i] = std::max(0.0, start - 1e-3);
                 any = true;
             }
@@ -1031,7 +1015,14 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     // Composition with a 1D function samples only leaves that reach its first opaque value.
     const bool leap = scene.raycast.blend == BlendMode::Composite && cls.kind == Classifier::Kind::Function1D;
     const double threshold = leap ? cls.tf1.firstOpaqueValue() : -HUGE_VAL;
-    const bool anything = e.scalar ? e.scalar->setSpanThreshold(threshold) : e.label->setSpanThreshold(-HUGE_VAL);
+    bool anything;
+    if (e.scalar) {
+        anything = e.scalar->setSpanThreshold(threshold);
+    } else if (scene.raycast.blend == BlendMode::Composite) {
+        anything = e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; });
+    } else {
+        anything = e.label->setVisibleLabels([](int) { return true; });
+    }
     stats.setupSeconds = seconds(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
@@ -1093,6 +1084,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     if (spec.mode == FusionMode::Property) ff.fused = resolveFusedClassifier(spec);
     std::vector<openvdb::GridBase::ConstPtr> used;
     double finest = HUGE_VAL;
+    const bool gradientWeights = spec.weights.usesGradients();
     for (size_t i = 0; i < spec.inputs.size(); ++i) {
         const Modality& m = study.at(spec.inputs[i].modality);
         checkRenderable(m);
@@ -1106,35 +1098,40 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
         const Modality& m = study.at(input.modality);
         Prepared::Entry& e = mPrepared->get(m);
         FusedInput in;
-        in.scalar = e.scalar.get();
-        in.label = e.label.get();
+        in.label = e.label != nullptr;
+        in.volume = in.label ? static_cast<const VolumeBase*>(e.label.get()) : e.scalar.get();
         in.cls = resolveClassifier(input.classification, m);
-        if (in.scalar) {
+        in.needGradientMagnitude = gradientWeights || in.cls.kind == Classifier::Kind::Function2D;
+        // A cell is worth sampling when its input's own transfer function can see it; for
+        // property fusion, when the input's value on the common scale reaches the fused
+        // function's first opaque value p0 (the fused value is a convex mix, never above the
+        // largest).
+        const double p0 = spec.mode != FusionMode::Property ? std::numeric_limits<double>::quiet_NaN()
+                        : ff.fused.kind == Classifier::Kind::Function1D ? ff.fused.tf1.firstOpaqueValue()
+                        : -HUGE_VAL;
+        if (!in.label) {
             const auto [lo, hi] = fusionWindow(input, m);
             in.lo = float(lo);
             in.invRange = float(1.0 / (hi - lo));
-            in.background = in.scalar->grid->background();
+            in.background = e.scalar->grid->background();
             in.uEmpty = (in.background - in.lo) * in.invRange;
-            // A cell is worth sampling when some input's own transfer function can see it; for
-            // property fusion, when some input's windowed value reaches the fused function's
-            // first opaque value (the fused value is a convex mix, never above the largest).
             double threshold = -HUGE_VAL;
             if (spec.mode == FusionMode::Property) {
-                if (ff.fused.kind == Classifier::Kind::Function1D) {
-                    const double p0 = ff.fused.tf1.firstOpaqueValue();
-                    threshold = std::isfinite(p0) ? lo + p0 * (hi - lo) : p0;
-                }
+                threshold = std::isfinite(p0) ? lo + p0 * (hi - lo) : p0;
             } else if (in.cls.kind == Classifier::Kind::Function1D) {
                 threshold = in.cls.tf1.firstOpaqueValue();
             }
             in.present = e.scalar->setSpanThreshold(threshold);
-            // The step follows the finest grid with something to show.
-            if (in.present) finest = std::min(finest, in.scalar->finestVoxel);
         } else {
-            in.labelBackground = in.label->grid->background();
-            in.present = e.label->setSpanThreshold(-HUGE_VAL);
-            if (in.present) finest = std::min(finest, in.label->finestVoxel);
+            const int bg = e.label->grid->background();
+            in.labelBackground = bg;
+            const Classifier& cls = in.cls;
+            in.present = spec.mode == FusionMode::Property
+                ? e.label->setVisibleLabels([&](int id) { return (id != bg ? 1.0 : 0.0) >= p0; })
+                : e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; });
         }
+        // The step follows the finest grid with something to show.
+        if (in.present) finest = std::min(finest, in.volume->finestVoxel);
         ff.inputs.push_back(std::move(in));
     }
     mPrepared->keep(used);
