@@ -41,24 +41,31 @@ double seconds(std::chrono::steady_clock::time_point since)
 /// and leaping over absent leaves in the sample loop instead measured 20% slower on Colin27.)
 using Intersector = openvdb::tools::VolumeRayIntersector<openvdb::BoolGrid, 0, RayT>;
 
-/// What the sample loop reads of one modality, scalar or label: bricks, the cells worth
-/// sampling and the spans that hold them.
-struct VolumeBase
+/// @brief The spans a ray crosses in a boolean mask of leaves, and how far it may leap to the
+/// first. VolumeRayIntersector only takes grids with uniform voxels, but scans are often
+/// anisotropic or oblique. It marches in index space, so the mask has a unit transform and
+/// the rays are mapped to its index space here. The index ray keeps the world direction's
+/// length, so its parameter t stays the world distance.
+struct Spans
 {
-    /// Value (scalars) or label id (labels) and world gradient in padded bricks, and per
-    /// brick the cells worth sampling (where a sample can be visible).
-    std::unique_ptr<Bricks> bricks;
-    std::vector<Bricks::CellMask> visible;
-    openvdb::Mat4d worldToIndex;        ///< column convention
-    double finestVoxel = 1.0;
-    /// Spans: VolumeRayIntersector only takes grids with uniform voxels, but scans are often
-    /// anisotropic or oblique. It marches in index space, so it gets a boolean mask (the
-    /// leaves holding visible cells) with a unit transform and we map the rays to index space
-    /// ourselves. The index ray keeps the world direction's length, so its parameter t stays
-    /// the world distance.
-    openvdb::BoolGrid::Ptr spanMask;
+    openvdb::Mat4d worldToIndex;  ///< column convention
+    openvdb::BoolGrid::Ptr mask;
     std::unique_ptr<Intersector> intersector;
-    std::unique_ptr<LeafProximity> proximity;  ///< of the span mask's leaves
+    std::unique_ptr<LeafProximity> proximity;  ///< of the mask's leaves
+
+    /// Use @a leaves (in the index space of worldToIndex); false if it is empty.
+    bool set(openvdb::BoolGrid::Ptr leaves)
+    {
+        mask = std::move(leaves);
+        intersector.reset();
+        proximity.reset();
+        if (mask->tree().empty()) return false;
+        intersector = std::make_unique<Intersector>(*mask, 0);
+        std::vector<openvdb::Coord> origins;
+        for (auto leaf = mask->tree().cbeginLeaf(); leaf; ++leaf) origins.push_back(leaf->origin());
+        proximity = std::make_unique<LeafProximity>(origins);
+        return true;
+    }
 
     RayT indexRay(const openvdb::Vec3d& o, const openvdb::Vec3d& d) const
     {
@@ -67,25 +74,41 @@ struct VolumeBase
         return RayT(openvdb::Vec3d(oi.x(), oi.y(), oi.z()), openvdb::Vec3d(di.x(), di.y(), di.z()), 0.0);
     }
 
+    /// Where the index ray @a ray may start marching: past the empty leaves before the first
+    /// mask leaf it can meet (the intersector takes it from just before there, so its spans
+    /// are the same as from the eye). < 0: it meets none.
+    double start(const RayT& ray) const
+    {
+        double t = 0.0;
+        return proximity->advance(ray, t) ? std::max(0.0, t - 1e-3) : -1.0;
+    }
+};
+
+/// What the sample loop reads of one modality, scalar or label: bricks, the cells worth
+/// sampling and the spans of the leaves that hold them.
+struct VolumeBase
+{
+    /// Value (scalars) or label id (labels) and world gradient in padded bricks, and per
+    /// brick the cells worth sampling (where a sample can be visible).
+    std::unique_ptr<Bricks> bricks;
+    std::vector<Bricks::CellMask> visible;
+    openvdb::Mat4d indexToWorld;  ///< column convention
+    double finestVoxel = 1.0;
+    Spans spans;  ///< of the leaves holding visible cells
+
 protected:
     /// Sample only the cells of @a masks (per brick); false if there are none.
     bool setVisible(std::vector<Bricks::CellMask> masks)
     {
         visible = std::move(masks);
-        spanMask = openvdb::BoolGrid::create(false);
+        auto leaves = openvdb::BoolGrid::create(false);
         for (size_t i = 0; i < bricks->size(); ++i) {
             if (visible[i].isOff()) continue;
             auto* leaf = new openvdb::BoolTree::LeafNodeType(bricks->brick(i).origin, false);
             leaf->getValueMask() = visible[i];
-            spanMask->tree().addLeaf(leaf);
+            leaves->tree().addLeaf(leaf);
         }
-        intersector.reset();
-        if (spanMask->tree().empty()) return false;
-        intersector = std::make_unique<Intersector>(*spanMask, 0);
-        std::vector<openvdb::Coord> origins;
-        for (auto leaf = spanMask->tree().cbeginLeaf(); leaf; ++leaf) origins.push_back(leaf->origin());
-        proximity = std::make_unique<LeafProximity>(origins);
-        return true;
+        return spans.set(leaves);
     }
 };
 
@@ -99,7 +122,8 @@ struct Volume : VolumeBase
     Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
         : grid(std::move(g)), field(fieldBox)
     {
-        worldToIndex = grid->transform().baseMap()->getAffineMap()->getMat4().inverse().transpose();
+        indexToWorld = grid->transform().baseMap()->getAffineMap()->getMat4().transpose();
+        spans.worldToIndex = indexToWorld.inverse();
         const openvdb::Vec3d vs = grid->voxelSize();
         finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
         bricks = std::make_unique<Bricks>(*grid, *worldGradient(*grid));
@@ -113,10 +137,10 @@ struct Volume : VolumeBase
     bool setSpanThreshold(double threshold)
     {
         static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
-        if (threshold == HUGE_VAL) return false;
-        if (intersector && threshold == mThreshold) return true;
+        if (spans.intersector && threshold == mThreshold) return true;
         mThreshold = threshold;
-        return setVisible(bricks->cellsReaching(threshold));
+        return setVisible(threshold == HUGE_VAL ? std::vector<Bricks::CellMask>(bricks->size())
+                                                : bricks->cellsReaching(threshold));
     }
 
     /// Label grids: sample only the cells with a corner whose id is @a visible.
@@ -126,7 +150,7 @@ struct Volume : VolumeBase
         static_assert(std::is_same_v<GridT, openvdb::Int32Grid>);
         std::vector<char> key;
         for (int id : bricks->labels()) key.push_back(isVisible(id));
-        if (intersector && key == mVisibleIds) return true;
+        if (spans.intersector && key == mVisibleIds) return true;
         mVisibleIds = std::move(key);
         return setVisible(bricks->cellsWithLabels(isVisible));
     }
@@ -257,7 +281,7 @@ struct TaskState
     LeafCachedSampler<typename GridT::TreeType> sampler;  ///< exact values, for projections
     BrickCursor cursor;
     explicit TaskState(const Volume<GridT>& v)
-        : inter(*v.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible) {}
+        : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible) {}
 
     /// Whether to skip the sample in the cell @a c (leaping over an absent brick).
 #if defined(__GNUC__)
@@ -546,12 +570,10 @@ void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image&
         [&](TaskState<GridT>& ts, int x, int y) {
             openvdb::Vec3d o, d;
             f.camera.ray(x + 0.5, y + 0.5, o, d);
-            const RayT ray = vol.indexRay(o, d);
-            // Leap to the first leaf the ray can meet; the intersector takes it from just
-            // before there, so its spans are the same as from the eye.
-            double start = 0.0;
-            if (!vol.proximity->advance(ray, start)) return RayResult{};
-            return rayFn(ts, ray, std::max(0.0, start - 1e-3), d);
+            const RayT ray = vol.spans.indexRay(o, d);
+            const double start = vol.spans.start(ray);
+            if (start < 0.0) return RayResult{};
+            return rayFn(ts, ray, start, d);
         });
 }
 
@@ -596,7 +618,8 @@ struct FusedInput
 {
     const VolumeBase* volume = nullptr;
     bool label = false;
-    bool present = false;         ///< has spans (an empty modality has none)
+    bool readable = false;  ///< has bricks (an empty modality has none)
+    bool visible = false;   ///< has cells where it can be visible, and so spans
     bool needGradientMagnitude = false;  ///< for a 2D transfer function or the weights
     Classifier cls;
     float lo = 0.0f, invRange = 1.0f;  ///< window: u = (v - lo) * invRange
@@ -609,75 +632,65 @@ struct FusedFrame
 {
     FusionMode mode = FusionMode::Material;
     std::vector<FusedInput> inputs;
+    const Spans* spans = nullptr;     ///< the union of the inputs' spans
     WeightFunction weights;
     Classifier fused;                 ///< property fusion's transfer function on [0, 1]
     std::vector<float> fusedStepAlpha;
     bool shade = true;
 };
 
-/// Per-task state of a fused render: per present input, an intersector and a brick cursor.
+/// Per-task state of a fused render: the union's intersector, and per readable input a brick
+/// cursor.
 struct FusedTask
 {
-    struct Lane
-    {
-        Intersector inter;
-        BrickCursor cursor;
-        explicit Lane(const VolumeBase& v) : inter(*v.intersector), cursor(*v.bricks, v.visible) {}
-    };
-    std::vector<std::unique_ptr<Lane>> lanes;
-    std::vector<RayT> rays;      ///< this pixel's index ray per input
-    std::vector<double> starts;  ///< where each ray's first leaf can be; < 0: none
+    Intersector inter;
+    std::vector<std::optional<BrickCursor>> cursors;
+    RayT ray;                    ///< this pixel's ray in the union's index space
+    double start = 0.0;          ///< where it may start marching
+    std::vector<RayT> rays;      ///< and in each input's
     explicit FusedTask(const FusedFrame& ff)
-        : lanes(ff.inputs.size()), rays(ff.inputs.size()), starts(ff.inputs.size())
+        : inter(*ff.spans->intersector), cursors(ff.inputs.size()), rays(ff.inputs.size())
     {
         for (size_t i = 0; i < ff.inputs.size(); ++i) {
-            if (ff.inputs[i].present) lanes[i] = std::make_unique<Lane>(*ff.inputs[i].volume);
+            const FusedInput& in = ff.inputs[i];
+            if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible);
         }
     }
 };
 
-/// @brief The union of the spans of several inputs' rays, in order, merged from their
-/// SpanWindows (all rays share the world parameter t).
-class SpanUnion
+/// @brief The leaves, in the index space of @a common, that may hold a visible cell of one of
+/// @a inputs: each input's span leaves mapped there conservatively (the box around the
+/// mapped corners of the leaf's cells). One intersector then finds the spans of all inputs
+/// at once; the sample loop still tests each input's own cells.
+openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common)
 {
-public:
-    void add(Intersector& inter, const RayT& ray, double start, double window)
-    {
-        mStreams.push_back(Stream{SpanWindows<Intersector>(inter, ray, start, window), 0.0, 0.0, false});
-        mStreams.back().pull();
-    }
-
-    bool next(double& t0, double& t1)
-    {
-        Stream* first = nullptr;
-        for (Stream& s : mStreams) if (s.live && (!first || s.a < first->a)) first = &s;
-        if (!first) return false;
-        t0 = first->a;
-        t1 = first->b;
-        first->pull();
-        for (bool grew = true; grew;) {
-            grew = false;
-            for (Stream& s : mStreams) {
-                while (s.live && s.a <= t1) {
-                    t1 = std::max(t1, s.b);
-                    s.pull();
-                    grew = true;
-                }
+    auto out = openvdb::BoolGrid::create(false);
+    openvdb::BoolTree& tree = out->tree();
+    for (const VolumeBase* in : inputs) {
+        const openvdb::Mat4d toCommon = common.spans.worldToIndex * in->indexToWorld;
+        for (auto leaf = in->spans.mask->tree().cbeginLeaf(); leaf; ++leaf) {
+            // The leaf's cells cover [origin, origin + 8) on each axis.
+            openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
+            for (int corner = 0; corner < 8; ++corner) {
+                const openvdb::Vec3d c = leaf->origin().asVec3d() +
+                    8.0 * openvdb::Vec3d((corner >> 2) & 1, (corner >> 1) & 1, corner & 1);
+                const openvdb::Vec4d m = toCommon * openvdb::Vec4d(c.x(), c.y(), c.z(), 1.0);
+                lo = openvdb::math::minComponent(lo, openvdb::Vec3d(m.x(), m.y(), m.z()));
+                hi = openvdb::math::maxComponent(hi, openvdb::Vec3d(m.x(), m.y(), m.z()));
             }
+            // A leaf of the common space holds the cells [8 l, 8 l + 8); the tolerance keeps
+            // an input in the common space's own index space from touching its neighbours.
+            const openvdb::Coord a(floorToInt(lo.x() + 1e-6), floorToInt(lo.y() + 1e-6), floorToInt(lo.z() + 1e-6));
+            const openvdb::Coord b(floorToInt(hi.x() - 1e-6), floorToInt(hi.y() - 1e-6), floorToInt(hi.z() - 1e-6));
+            for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
+                for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
+                    for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) tree.touchLeaf(openvdb::Coord(x << 3, y << 3, z << 3));
         }
-        return true;
     }
-
-private:
-    struct Stream
-    {
-        SpanWindows<Intersector> windows;
-        double a, b;
-        bool live;
-        void pull() { live = windows.next(a, b); }
-    };
-    std::vector<Stream> mStreams;
-};
+    // The intersector bounds its rays by the active voxels.
+    for (auto leaf = tree.beginLeaf(); leaf; ++leaf) leaf->setValuesOn();
+    return out;
+}
 
 /// Material sum: sum of w_i m_i over the components (weights sum to one).
 inline void addMaterial(Material& out, const Material& m, float w)
@@ -712,12 +725,8 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
 {
     RayResult r;
     const std::vector<RayT>& rays = ts.rays;
-    const std::vector<double>& starts = ts.starts;
     const size_t n = ff.inputs.size();
-    SpanUnion spans;
-    for (size_t i = 0; i < n; ++i) {
-        if (starts[i] >= 0.0) spans.add(ts.lanes[i]->inter, rays[i], starts[i], f.window);
-    }
+    SpanWindows<Intersector> spans(ts.inter, ts.ray, ts.start, f.window);
     Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     float values[8], u[8], gm[8], beta[8], alphas[8];
@@ -737,7 +746,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
         values[i] = in.background;
         u[i] = in.uEmpty;
         states[i] = CellState::kNoLeaf;
-        if (starts[i] < 0.0) continue;
+        if (!in.readable) continue;
         live[nLive++] = i;
         eyes[i] = openvdb::Vec3s(rays[i].eye());
         dirs[i] = openvdb::Vec3s(rays[i].dir());
@@ -752,7 +761,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
             for (size_t j = 0; j < nLive; ++j) {
                 const size_t i = live[j];
                 cells[i] = Cell(eyes[i] + dirs[i] * float(t));
-                states[i] = ts.lanes[i]->cursor.state(cells[i].c);
+                states[i] = ts.cursors[i]->state(cells[i].c);
                 anyOn = anyOn || states[i] == CellState::kOn;
             }
             if (!anyOn) continue;
@@ -769,7 +778,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     u[i] = in.uEmpty;
                     continue;
                 }
-                const BrickCursor& cursor = ts.lanes[i]->cursor;
+                const BrickCursor& cursor = *ts.cursors[i];
                 const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
                 if (in.label) {
@@ -881,18 +890,12 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
         [&](FusedTask& ts, int x, int y) {
             openvdb::Vec3d o, d;
             f.camera.ray(x + 0.5, y + 0.5, o, d);
-            bool any = false;
+            ts.ray = ff.spans->indexRay(o, d);
+            ts.start = ff.spans->start(ts.ray);
+            if (ts.start < 0.0) return RayResult{};
             for (size_t i = 0; i < n; ++i) {
-                const FusedInput& in = ff.inputs[i];
-                ts.starts[i] = -1.0;
-                if (!in.present) continue;
-                ts.rays[i] = in.volume->indexRay(o, d);
-                double start = 0.0;
-                if (!in.volume->proximity->advance(ts.rays[i], start)) continue;
-                ts.starts[i] = std::max(0.0, start - 1e-3);
-                any = true;
+                if (ff.inputs[i].readable) ts.rays[i] = ff.inputs[i].volume->spans.indexRay(o, d);
             }
-            if (!any) return RayResult{};
             switch (ff.mode) {
             case FusionMode::Property: return fusedComposite<FusionMode::Property>(ts, ff, f, d);
             case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, d);
@@ -918,6 +921,10 @@ struct Raycaster::Prepared
         std::unique_ptr<Volume<openvdb::Int32Grid>> label;
     };
     std::vector<Entry> entries;
+    /// The union of the last fused render's spans, and what it was built from: the common
+    /// space's span mask, then each visible input's.
+    std::vector<openvdb::BoolGrid::ConstPtr> unionKey;
+    Spans unionSpans;
 
     Entry& get(const Modality& m)
     {
@@ -1121,21 +1128,42 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
             } else if (in.cls.kind == Classifier::Kind::Function1D) {
                 threshold = in.cls.tf1.firstOpaqueValue();
             }
-            in.present = e.scalar->setSpanThreshold(threshold);
+            in.visible = e.scalar->setSpanThreshold(threshold);
         } else {
             const int bg = e.label->grid->background();
             in.labelBackground = bg;
             const Classifier& cls = in.cls;
-            in.present = spec.mode == FusionMode::Property
+            in.visible = spec.mode == FusionMode::Property
                 ? e.label->setVisibleLabels([&](int id) { return (id != bg ? 1.0 : 0.0) >= p0; })
                 : e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; });
         }
         // The step follows the finest grid with something to show.
-        if (in.present) finest = std::min(finest, in.volume->finestVoxel);
+        in.readable = in.volume->bricks->size() > 0;
+        if (in.visible) finest = std::min(finest, in.volume->finestVoxel);
         ff.inputs.push_back(std::move(in));
     }
     mPrepared->keep(used);
     if (finest == HUGE_VAL) finest = 1.0;  // nothing to show: any step
+    // One set of spans for all inputs, in the index space of the finest.
+    const VolumeBase* common = nullptr;
+    std::vector<const VolumeBase*> visible;
+    for (const FusedInput& in : ff.inputs) {
+        if (!in.visible) continue;
+        visible.push_back(in.volume);
+        if (!common || in.volume->finestVoxel < common->finestVoxel) common = in.volume;
+    }
+    bool anything = common != nullptr;
+    if (anything) {
+        std::vector<openvdb::BoolGrid::ConstPtr> key{common->spans.mask};
+        for (const VolumeBase* v : visible) key.push_back(v->spans.mask);
+        Prepared& p = *mPrepared;
+        if (key != p.unionKey) {
+            p.unionSpans.worldToIndex = common->spans.worldToIndex;
+            p.unionSpans.set(unionLeaves(visible, *common));
+            p.unionKey = key;
+        }
+        ff.spans = &p.unionSpans;
+    }
     Frame f = makeFrame(scene, study, finest);
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
     f.surfaceLo = scene.surfaceLo;
@@ -1147,7 +1175,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
-    renderFusedImage(ff, f, mThreaded, image, stats, progress);
+    if (anything) renderFusedImage(ff, f, mThreaded, image, stats, progress);
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
     return image;

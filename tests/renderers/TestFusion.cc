@@ -179,6 +179,36 @@ TEST(Fusion, AnEmptyModalityWithWeightZeroChangesNothing)
     EXPECT_EQ(meanAbsDiff(two, three), 0.0);
 }
 
+TEST(Fusion, AnInvisibleInputStillSteersTheWeights)
+{
+    // MR shown only where the labels say so (plate 5's pattern); the labels themselves are
+    // transparent, so they make no sample visible but must still be read wherever the MR is.
+    Scene s = baseScene();
+    s.fusion = mrPet(FusionMode::Material, {});
+    FusionInput labels;
+    labels.modality = "labels";
+    labels.classification.kind = ClassificationSpec::Kind::Labels;
+    labels.classification.labels = LabelTable::palette(8, 0.0f);
+    labels.classification.labelsGiven = true;
+    s.fusion->inputs[1] = labels;
+    WeightFunction inside;
+    inside.kind = WeightFunction::Kind::Rules;
+    WeightRule rule;
+    WeightCondition cond;
+    cond.input = 1;
+    cond.above = 0.5;
+    rule.conditions = {cond};
+    rule.weights = {1.0f, 0.0f};
+    inside.rules = {rule};
+    inside.otherwise = {0.0f, 1.0f};
+    s.fusion->weights = inside;
+    const Image fused = render(s);
+    const Image mr = monomodalFirst(*s.fusion);
+    // Some of the MR shows, not all of it.
+    EXPECT_GT(meanAlpha(fused), 0.1 * meanAlpha(mr));
+    EXPECT_GT(meanAbsDiff(fused, mr), 1e-3);
+}
+
 TEST(Fusion, NonAlignedMultiResolutionPairFusesInOneRender)
 {
     // CT (1.25 mm, axis-aligned) and MR (1 mm, rotated) sample the same analytic head:
