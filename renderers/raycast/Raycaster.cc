@@ -796,31 +796,34 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
             }
             if (!anyVisible) continue;
             ++r.samples;
-            // Materials (all modes but PF) from each input's own transfer function.
-            if constexpr (M != FusionMode::Property) {
-                for (size_t i = 0; i < n; ++i) {
-                    const FusedInput& in = ff.inputs[i];
-                    if (in.label) {
-                        mats[i] = &in.cls.labels.classify(ids[i]);
-                    } else {
-                        if (in.cls.kind == Classifier::Kind::Function2D) {
-                            // The function's gradient axis is in the modality's own units.
-                            store[i] = in.cls.tf2.classify(values[i], gm[i] / in.invRange);
-                            mats[i] = &store[i];
-                        } else {
-                            mats[i] = &in.cls.tf1.classify(values[i]);
-                        }
-                    }
-                    alphas[i] = mats[i]->alpha;
+            // Materials (all modes but PF) from each input's own transfer function: only of the
+            // inputs with a weight, unless the weights are derived from the materials.
+            auto classify = [&](size_t i) {
+                const FusedInput& in = ff.inputs[i];
+                if (in.label) {
+                    mats[i] = &in.cls.labels.classify(ids[i]);
+                } else if (in.cls.kind == Classifier::Kind::Function2D) {
+                    // The function's gradient axis is in the modality's own units.
+                    store[i] = in.cls.tf2.classify(values[i], gm[i] / in.invRange);
+                    mats[i] = &store[i];
+                } else {
+                    mats[i] = &in.cls.tf1.classify(values[i]);
                 }
+                // Colour fusion mixes the step opacities of whole pipelines.
+                alphas[i] = M == FusionMode::Colour ? f.stepOpacity(mats[i]->alpha) : mats[i]->alpha;
+            };
+            if constexpr (M == FusionMode::Property) {
+                ff.weights.evaluate(u, gm, ids, alphas, beta, n);
+            } else if (ff.weights.kind == WeightFunction::Kind::Opacity) {
+                for (size_t i = 0; i < n; ++i) classify(i);
+                ff.weights.evaluate(u, gm, ids, alphas, beta, n);
+            } else {
+                ff.weights.evaluate(u, gm, ids, alphas, beta, n);
+                for (size_t i = 0; i < n; ++i) if (beta[i] > 0.0f) classify(i);
             }
             const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
             float a = 0.0f;
             openvdb::Vec3s c(0.0f);
-            if constexpr (M == FusionMode::Colour) {
-                for (size_t i = 0; i < n; ++i) alphas[i] = f.stepOpacity(mats[i]->alpha);
-            }
-            ff.weights.evaluate(u, gm, ids, alphas, beta, n);
             if constexpr (M == FusionMode::Property) {
                 float pv = 0.0f;
                 openvdb::Vec3s gf(0.0f);
