@@ -67,6 +67,10 @@ def main():
                 n = len(names)
                 weights = {"constant": [round(1.0 / n, 6)] * (n - 1) + [round(1.0 - (n - 1) * round(1.0 / n, 6), 6)]}
                 fusion = {"mode": mode, "inputs": [INPUTS[k] for k in names], "weights": weights}
+                if mode == "pf":
+                    # The fused property on [0, 1] takes the monomodal T1's function (mr-skin on
+                    # the T1 window, which is the T1's range).
+                    fusion["transfer_function"] = T1_TF
                 cases.append((f"{mode} {'+'.join(names)}", {"fusion": fusion}))
         cases.append(("mf T1+AAL", {"fusion": {"mode": "mf", "inputs": [INPUTS["T1"], INPUTS["AAL"]],
                                                "weights": {"constant": [0.5, 0.5]}}}))
@@ -80,12 +84,15 @@ def main():
             vtk.append(json.loads(out.strip().splitlines()[-1]))
             print(f"round {r + 1} done", file=sys.stderr)
     mono = results["monomodal T1"]
-    print("| render (512x512, step 0.5 finest voxel, 2 threads) | min ms/frame | median ms/frame | / monomodal (median of rounds) |")
-    print("|---|---|---|---|")
+    print("| render (512x512, step 0.5 finest voxel, 2 threads) | min ms/frame | median ms/frame "
+          "| / monomodal (median of rounds) | samples/frame | / monomodal |")
+    print("|---|---|---|---|---|---|")
     for name, _ in cases:
         rs = results[name]
         ratio = statistics.median(rs[i]["median_ms"] / mono[i]["median_ms"] for i in range(len(rs)))
-        print(f"| {name} | {min(x['min_ms'] for x in rs):.1f} | {statistics.median(x['median_ms'] for x in rs):.1f} | {ratio:.2f}x |")
+        samples = rs[0]["samples_per_frame"]
+        print(f"| {name} | {min(x['min_ms'] for x in rs):.1f} | {statistics.median(x['median_ms'] for x in rs):.1f} "
+              f"| {ratio:.2f}x | {samples / 1e6:.2f} M | {samples / mono[0]['samples_per_frame']:.2f}x |")
     mf = results["mf T1+AAL"]
     print(f"| VTK vtkMultiVolume T1+AAL ({vtk[0]['gl'].split('/')[0].replace('OpenGL renderer string:', '').strip()}) "
           f"| {min(v['min_ms'] for v in vtk):.1f} | {statistics.median(v['median_ms'] for v in vtk):.1f} | |")
