@@ -13,6 +13,9 @@ add_library(sparse SHARED
   src/Fusion.cc
   src/Image.cc
   src/Gradient.cc
+  src/Models.cc
+  src/ModelCache.cc
+  src/RenderSession.cc
 )
 add_library(sparse::sparse ALIAS sparse)
 set_target_properties(sparse PROPERTIES

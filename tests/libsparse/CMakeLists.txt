@@ -9,6 +9,7 @@ add_executable(sparse_tests
   TestItkReader.cc
   TestPhantom.cc
   TestSharedData.cc
+  TestModels.cc
 )
 target_include_directories(sparse_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tests PRIVATE

@@ -46,4 +46,11 @@ public:
     using Exception::Exception;
 };
 
+/// A long computation was stopped by its interrupter.
+class InterruptedError : public Exception
+{
+public:
+    using Exception::Exception;
+};
+
 } // namespace sparse

@@ -80,6 +80,7 @@ public:
     Material classify(float value, float gradientMagnitude) const;
     bool empty() const { return mFunctions.empty(); }
     const std::vector<float>& levels() const { return mLevels; }
+    const std::vector<TransferFunction1D>& functions() const { return mFunctions; }
 
 private:
     std::vector<float> mLevels;
@@ -109,6 +110,12 @@ public:
     }
     /// An evenly spread palette for ids 1..count (0 stays transparent), opacity @a alpha.
     static LabelTable palette(int count, float alpha);
+
+    /// What classify() returns, for fingerprints: ids 0..1023, the other listed ids, and
+    /// the material of every unlisted id.
+    const std::vector<Material>& denseMaterials() const { return mDense; }
+    const std::map<int, Material>& sparseMaterials() const { return mSparse; }
+    const Material& defaultMaterial() const { return mDefaultMaterial; }
 
 private:
     void rebuild();

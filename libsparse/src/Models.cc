@@ -1,0 +1,301 @@
+#include <sparse/Models.h>
+
+#include <sparse/Exceptions.h>
+#include <sparse/Sampling.h>
+
+#include <openvdb/tree/LeafManager.h>
+
+#include <cmath>
+#include <string>
+
+namespace sparse {
+
+namespace {
+
+void poll(openvdb::util::NullInterrupter* interrupter, const char* what)
+{
+    if (interrupter && interrupter->wasInterrupted()) throw InterruptedError(std::string(what) + ": interrupted");
+}
+
+/// A grid of @a ValueT with the leaves of @a source (active tiles voxelised) and its
+/// transform; every voxel is filled by the builder.
+template<typename OutGridT, typename SrcTreeT>
+typename OutGridT::Ptr gridLike(const SrcTreeT& source, const openvdb::math::Transform& xform,
+                                const typename OutGridT::ValueType& background, const std::string& name)
+{
+    auto out = OutGridT::create(background);
+    out->setTransform(xform.copy());
+    out->setName(name);
+    out->tree().topologyUnion(source);
+    out->tree().voxelizeActiveTiles();
+    return out;
+}
+
+void store(const Material& m, openvdb::Vec4s& colourAlpha, openvdb::Vec4s& emission, openvdb::Vec3s& phong)
+{
+    colourAlpha = openvdb::Vec4s(m.diffuse[0], m.diffuse[1], m.diffuse[2], m.alpha);
+    emission = openvdb::Vec4s(m.emission[0], m.emission[1], m.emission[2], m.shininess);
+    phong = openvdb::Vec3s(m.ka, m.kd, m.ks);
+}
+
+Material load(const openvdb::Vec4s& colourAlpha, const openvdb::Vec4s& emission, const openvdb::Vec3s& phong)
+{
+    Material m;
+    m.alpha = colourAlpha[3];
+    m.ambient = m.diffuse = openvdb::Vec3s(colourAlpha[0], colourAlpha[1], colourAlpha[2]);
+    m.specular = openvdb::Vec3s(1.0f);
+    m.emission = openvdb::Vec3s(emission[0], emission[1], emission[2]);
+    m.shininess = emission[3];
+    m.ka = phong[0];
+    m.kd = phong[1];
+    m.ks = phong[2];
+    return m;
+}
+
+/// Fill material grids over the leaves of @a source with @a materialAt(accessor, ijk).
+template<typename SrcGridT, typename MaterialFn>
+MaterialGrids classifyLeaves(const SrcGridT& source, const Material& background, bool threaded,
+                             openvdb::util::NullInterrupter* interrupter, const MaterialFn& materialAt)
+{
+    MaterialGrids out;
+    openvdb::Vec4s ca, em;
+    openvdb::Vec3s ph;
+    store(background, ca, em, ph);
+    const std::string name = source.getName();
+    out.colourAlpha = gridLike<Vec4SGrid>(source.tree(), source.transform(), ca, name + "_colour_alpha");
+    out.emission = gridLike<Vec4SGrid>(source.tree(), source.transform(), em, name + "_emission");
+    out.phong = gridLike<openvdb::Vec3SGrid>(source.tree(), source.transform(), ph, name + "_phong");
+    Vec4STree& emTree = out.emission->tree();
+    openvdb::Vec3STree& phTree = out.phong->tree();
+    openvdb::tree::LeafManager<Vec4STree> leaves(out.colourAlpha->tree());
+    leaves.foreach([&](Vec4STree::LeafNodeType& leaf, size_t) {
+        poll(interrupter, "preclassify");
+        typename SrcGridT::ConstAccessor acc = source.getConstAccessor();
+        auto* emLeaf = emTree.probeLeaf(leaf.origin());
+        auto* phLeaf = phTree.probeLeaf(leaf.origin());
+        for (openvdb::Index i = 0; i < Vec4STree::LeafNodeType::SIZE; ++i) {
+            openvdb::Vec4s c, e;
+            openvdb::Vec3s p;
+            store(materialAt(acc, leaf.offsetToGlobalCoord(i)), c, e, p);
+            leaf.setValueOnly(i, c);
+            emLeaf->setValueOnly(i, e);
+            phLeaf->setValueOnly(i, p);
+        }
+    }, threaded);
+    return out;
+}
+
+} // namespace
+
+Material MaterialGrids::material(const openvdb::Coord& ijk) const
+{
+    return load(colourAlpha->tree().getValue(ijk), emission->tree().getValue(ijk), phong->tree().getValue(ijk));
+}
+
+size_t MaterialGrids::memUsage() const
+{
+    return size_t(colourAlpha->memUsage() + emission->memUsage() + phong->memUsage());
+}
+
+MaterialGrids preclassify(const openvdb::FloatGrid& grid, const Classifier& cls, const openvdb::Vec3SGrid* gradient,
+                          bool threaded, openvdb::util::NullInterrupter* interrupter)
+{
+    if (cls.kind == Classifier::Kind::Labels) {
+        throw ValueError("preclassify: grid '" + grid.getName() + "' is scalar; expected a transfer function, got a label table");
+    }
+    if (cls.kind == Classifier::Kind::Function2D) {
+        if (!gradient) throw ValueError("preclassify: a 2D transfer function needs the gradient of grid '" + grid.getName() + "'");
+        return classifyLeaves(grid, cls.tf2.classify(grid.background(), 0.0f), threaded, interrupter,
+            [&, grads = gradient](const openvdb::FloatGrid::ConstAccessor& acc, const openvdb::Coord& c) {
+                // One accessor per call would be slow; the gradient tree is read directly
+                // (its root lookups are cheap next to the classification).
+                return cls.tf2.classify(acc.getValue(c), grads->tree().getValue(c).length());
+            });
+    }
+    return classifyLeaves(grid, cls.tf1.classify(grid.background()), threaded, interrupter,
+        [&](const openvdb::FloatGrid::ConstAccessor& acc, const openvdb::Coord& c) { return cls.tf1.classify(acc.getValue(c)); });
+}
+
+MaterialGrids preclassify(const openvdb::Int32Grid& grid, const Classifier& cls, bool threaded,
+                          openvdb::util::NullInterrupter* interrupter)
+{
+    if (cls.kind != Classifier::Kind::Labels) {
+        throw ValueError("preclassify: grid '" + grid.getName() + "' holds labels; expected a label table, got a transfer function");
+    }
+    return classifyLeaves(grid, cls.labels.classify(grid.background()), threaded, interrupter,
+        [&](const openvdb::Int32Grid::ConstAccessor& acc, const openvdb::Coord& c) { return cls.labels.classify(acc.getValue(c)); });
+}
+
+Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid& gradient, const Lighting& lighting,
+                                 const PreshadeOptions& options, bool threaded, openvdb::util::NullInterrupter* interrupter)
+{
+    const ShadingLights lights(lighting);
+    const openvdb::math::Transform& xform = materials.colourAlpha->transform();
+    const bool surface = options.shading == ShadingModel::SurfaceAndVolume;
+    const Camera* camera = options.camera;
+    auto shade = [&](const Material& m, const openvdb::Vec3s& g, const openvdb::Coord& ijk) {
+        const float gm = g.length();
+        const float w = surface ? surfaceWeight(gm, options.surfaceLo, options.surfaceHi) : 0.0f;
+        if (w <= 0.0f || gm <= 0.0f) return m.emission;
+        const openvdb::Vec3s n = g / gm;
+        const openvdb::Vec3d pw = xform.indexToWorld(ijk);
+        if (camera) {
+            const openvdb::Vec3d toEye = camera->projection() == Camera::Projection::Perspective
+                ? (camera->eye() - pw).unitSafe() : -camera->forward();
+            return shadeSurface(m, n, openvdb::Vec3s(toEye), openvdb::Vec3s(pw), lights, w);
+        }
+        // View-independent: ambient plus two-sided Lambert diffuse.
+        openvdb::Vec3s sum = m.ka * m.ambient * lights.ambient;
+        for (const ShadingLights::Entry& l : lights.lights) {
+            openvdb::Vec3s toLight = l.vector;
+            if (l.point) toLight = (toLight - openvdb::Vec3s(pw)).unitSafe();
+            sum += l.radiance * (m.kd * std::abs(n.dot(toLight)) * m.diffuse);
+        }
+        return m.emission + w * sum;
+    };
+    const Material bg = load(materials.colourAlpha->background(), materials.emission->background(),
+                             materials.phong->background());
+    auto out = gridLike<Vec4SGrid>(materials.colourAlpha->tree(), xform,
+                                            openvdb::Vec4s(bg.emission[0], bg.emission[1], bg.emission[2], bg.alpha),
+                                            materials.colourAlpha->getName() + "_shaded");
+    openvdb::tree::LeafManager<Vec4STree> leaves(out->tree());
+    leaves.foreach([&](Vec4STree::LeafNodeType& leaf, size_t) {
+        poll(interrupter, "preshade");
+        Vec4SGrid::ConstAccessor ca = materials.colourAlpha->getConstAccessor(), em = materials.emission->getConstAccessor();
+        openvdb::Vec3SGrid::ConstAccessor ph = materials.phong->getConstAccessor(), gr = gradient.getConstAccessor();
+        for (openvdb::Index i = 0; i < Vec4STree::LeafNodeType::SIZE; ++i) {
+            const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
+            const Material m = load(ca.getValue(c), em.getValue(c), ph.getValue(c));
+            const openvdb::Vec3s rgb = shade(m, gr.getValue(c), c);
+            leaf.setValueOnly(i, openvdb::Vec4s(rgb[0], rgb[1], rgb[2], m.alpha));
+        }
+    }, threaded);
+    return out;
+}
+
+openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fusion, const openvdb::math::Transform& target,
+                                       const std::vector<openvdb::Vec3SGrid::ConstPtr>& gradients, bool threaded,
+                                       openvdb::util::NullInterrupter* interrupter)
+{
+    const size_t n = fusion.inputs.size();
+    if (n == 0 || n > 8) throw ValueError("fuseProperties: expected 1 to 8 inputs, got " + std::to_string(n));
+    if (fusion.weights.kind == WeightFunction::Kind::Opacity) {
+        throw ValueError("fuseProperties: opacity weights need materials; the fused property has none");
+    }
+    const bool needGradients = fusion.weights.usesGradients();
+    if (needGradients && gradients.size() != n) {
+        throw ValueError("fuseProperties: the weights read gradient magnitudes: expected " + std::to_string(n) +
+                         " gradient grids, got " + std::to_string(gradients.size()));
+    }
+    struct Input
+    {
+        openvdb::FloatGrid::ConstPtr scalar;
+        openvdb::Int32Grid::ConstPtr label;
+        openvdb::math::Transform::ConstPtr xform;
+        float lo = 0.0f, invRange = 1.0f, uEmpty = 0.0f;
+        int labelBackground = 0;
+    };
+    std::vector<Input> inputs;
+    openvdb::BoolTree topology(false);
+    for (size_t i = 0; i < n; ++i) {
+        const Modality& m = study.at(fusion.inputs[i].modality);
+        Input in;
+        openvdb::BoolTree active(false);
+        if (m.voxelClass() == VoxelClass::Label) {
+            in.label = m.gridAs<openvdb::Int32Grid>();
+            in.labelBackground = in.label->background();
+            in.xform = in.label->transformPtr();
+            active.topologyUnion(in.label->tree());
+        } else if (m.voxelClass() == VoxelClass::Scalar) {
+            in.scalar = m.gridAs<openvdb::FloatGrid>();
+            const auto [lo, hi] = fusionWindow(fusion.inputs[i], m);
+            in.lo = float(lo);
+            in.invRange = float(1.0 / (hi - lo));
+            in.uEmpty = (in.scalar->background() - in.lo) * in.invRange;
+            in.xform = in.scalar->transformPtr();
+            active.topologyUnion(in.scalar->tree());
+        } else {
+            throw ValueError("fuseProperties: modality '" + m.name() + "' is a colour grid; expected scalars or labels");
+        }
+        if (needGradients && !in.label && !gradients[i]) {
+            throw ValueError("fuseProperties: no gradient given for input " + std::to_string(i) + " ('" + m.name() + "')");
+        }
+        // The target leaves that the input's leaves reach (the box around their mapped
+        // corners; the leaf's cells cover [origin, origin + 8)).
+        active.voxelizeActiveTiles();
+        for (auto leaf = active.cbeginLeaf(); leaf; ++leaf) {
+            openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
+            for (int corner = 0; corner < 8; ++corner) {
+                const openvdb::Vec3d c = leaf->origin().asVec3d() +
+                    8.0 * openvdb::Vec3d((corner >> 2) & 1, (corner >> 1) & 1, corner & 1);
+                const openvdb::Vec3d t = target.worldToIndex(in.xform->indexToWorld(c));
+                lo = openvdb::math::minComponent(lo, t);
+                hi = openvdb::math::maxComponent(hi, t);
+            }
+            for (int x = floorToInt(lo.x()) >> 3; x <= floorToInt(hi.x()) >> 3; ++x)
+                for (int y = floorToInt(lo.y()) >> 3; y <= floorToInt(hi.y()) >> 3; ++y)
+                    for (int z = floorToInt(lo.z()) >> 3; z <= floorToInt(hi.z()) >> 3; ++z)
+                        topology.touchLeaf(openvdb::Coord(x << 3, y << 3, z << 3));
+        }
+        inputs.push_back(std::move(in));
+    }
+
+    // Where no input has data: every input at its empty value.
+    auto fuse = [&](const float* u, const float* gm, const int* ids) {
+        float beta[8], alphas[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+        fusion.weights.evaluate(u, gm, ids, alphas, beta, n);
+        float p = 0.0f;
+        for (size_t i = 0; i < n; ++i) p += beta[i] * u[i];
+        return p;
+    };
+    float u0[8], gm0[8];
+    int ids0[8];
+    for (size_t i = 0; i < n; ++i) {
+        u0[i] = inputs[i].uEmpty;
+        gm0[i] = 0.0f;
+        ids0[i] = inputs[i].labelBackground;
+    }
+    auto out = openvdb::FloatGrid::create(fuse(u0, gm0, ids0));
+    out->setTransform(target.copy());
+    out->setName("fused_property");
+    out->tree().topologyUnion(topology);
+    out->tree().voxelizeActiveTiles();
+    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(out->tree());
+    leaves.foreach([&](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
+        poll(interrupter, "fuseProperties");
+        std::vector<std::unique_ptr<LeafCachedSampler<openvdb::FloatTree>>> scalars(n);
+        std::vector<std::unique_ptr<LeafCachedSampler<openvdb::Int32Tree>>> labels(n);
+        std::vector<std::unique_ptr<LeafCachedSampler<openvdb::Vec3STree>>> grads(n);
+        for (size_t i = 0; i < n; ++i) {
+            if (inputs[i].label) labels[i] = std::make_unique<LeafCachedSampler<openvdb::Int32Tree>>(inputs[i].label->tree());
+            else scalars[i] = std::make_unique<LeafCachedSampler<openvdb::FloatTree>>(inputs[i].scalar->tree());
+            if (needGradients && gradients[i]) grads[i] = std::make_unique<LeafCachedSampler<openvdb::Vec3STree>>(gradients[i]->tree());
+        }
+        float u[8], gm[8];
+        int ids[8];
+        for (openvdb::Index v = 0; v < openvdb::FloatTree::LeafNodeType::SIZE; ++v) {
+            const openvdb::Vec3d w = target.indexToWorld(leaf.offsetToGlobalCoord(v));
+            bool active = false;
+            for (size_t i = 0; i < n; ++i) {
+                const Input& in = inputs[i];
+                const openvdb::Vec3d p = in.xform->worldToIndex(w);
+                ids[i] = in.labelBackground;
+                gm[i] = 0.0f;
+                if (in.label) {
+                    ids[i] = labels[i]->nearest(p);
+                    u[i] = ids[i] != in.labelBackground ? 1.0f : 0.0f;
+                    active = active || ids[i] != in.labelBackground;
+                } else {
+                    u[i] = (scalars[i]->trilinear(p) - in.lo) * in.invRange;
+                    active = active || scalars[i]->cellActive(p);
+                }
+                if (grads[i]) gm[i] = grads[i]->trilinear(p).length() * in.invRange;
+            }
+            leaf.setValueOnly(v, fuse(u, gm, ids));
+            leaf.setActiveState(v, active);
+        }
+    }, threaded);
+    return out;
+}
+
+} // namespace sparse

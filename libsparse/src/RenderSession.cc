@@ -1,0 +1,197 @@
+#include <sparse/RenderSession.h>
+
+#include <sparse/Exceptions.h>
+#include <sparse/Gradient.h>
+
+#include <sstream>
+
+namespace sparse {
+
+namespace {
+
+std::string hex(std::uint64_t v)
+{
+    std::ostringstream os;
+    os << std::hex << v;
+    return os.str();
+}
+
+/// A modality's part of a key: its name and grid (the session's study does not change).
+std::string dataKey(const Modality& m)
+{
+    std::ostringstream os;
+    os << m.name() << "@" << static_cast<const void*>(m.grid().get());
+    return os.str();
+}
+
+template<typename GridT>
+size_t gridBytes(const GridT& g) { return size_t(g.memUsage()); }
+
+} // namespace
+
+RenderSession::RenderSession(Study study, Scene scene, std::unique_ptr<Renderer> renderer, size_t cacheBudgetBytes)
+    : mStudy(std::move(study)), mScene(std::move(scene)), mRenderer(std::move(renderer)), mCache(cacheBudgetBytes)
+{
+    if (!mRenderer) throw ValueError("RenderSession: expected a renderer, got none");
+}
+
+void RenderSession::setLighting(const Lighting& lighting, std::vector<bool> inCameraFrame)
+{
+    if (inCameraFrame.empty()) inCameraFrame.assign(lighting.lights.size(), false);
+    if (inCameraFrame.size() != lighting.lights.size()) {
+        throw ValueError("setLighting: expected " + std::to_string(lighting.lights.size()) +
+                         " camera-frame flags (one per light), got " + std::to_string(inCameraFrame.size()));
+    }
+    mScene.lighting = lighting;
+    mScene.lightInCameraFrame = std::move(inCameraFrame);
+}
+
+void RenderSession::setTransferFunction(size_t input, const ClassificationSpec& classification)
+{
+    if (!mScene.fusion) {
+        if (input != 0) throw KeyError("setTransferFunction: the scene renders one modality; expected input 0, got " + std::to_string(input));
+        mScene.classification = classification;
+        return;
+    }
+    if (input >= mScene.fusion->inputs.size()) {
+        throw KeyError("setTransferFunction: the fusion has " + std::to_string(mScene.fusion->inputs.size()) +
+                       " inputs; got input " + std::to_string(input));
+    }
+    mScene.fusion->inputs[input].classification = classification;
+}
+
+void RenderSession::setFusionMode(FusionMode mode)
+{
+    if (!mScene.fusion) throw ValueError("setFusionMode: the scene has no fusion block");
+    mScene.fusion->mode = mode;
+}
+
+void RenderSession::setWeights(const WeightFunction& weights)
+{
+    if (!mScene.fusion) throw ValueError("setWeights: the scene has no fusion block");
+    weights.validate(mScene.fusion->inputs.size(), mScene.fusion->mode, "weights");
+    mScene.fusion->weights = weights;
+}
+
+std::shared_ptr<const openvdb::Vec3SGrid> RenderSession::gradient(const Modality& m)
+{
+    return mCache.get<openvdb::Vec3SGrid>("gradient/" + dataKey(m),
+        [&]() -> std::shared_ptr<const openvdb::Vec3SGrid> {
+            if (m.voxelClass() == VoxelClass::Label) return worldGradient(*m.gridAs<openvdb::Int32Grid>());
+            return worldGradient(*m.gridAs<openvdb::FloatGrid>());
+        },
+        gridBytes<openvdb::Vec3SGrid>);
+}
+
+std::shared_ptr<const MaterialGrids> RenderSession::materials(const Modality& m, const Classifier& cls)
+{
+    // A 2D function reads the gradient: look it up first, outside the build.
+    std::shared_ptr<const openvdb::Vec3SGrid> g;
+    if (cls.kind == Classifier::Kind::Function2D) g = gradient(m);
+    return mCache.get<MaterialGrids>("materials/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)),
+        [&]() -> std::shared_ptr<const MaterialGrids> {
+            if (m.voxelClass() == VoxelClass::Label) {
+                return std::make_shared<MaterialGrids>(preclassify(*m.gridAs<openvdb::Int32Grid>(), cls));
+            }
+            return std::make_shared<MaterialGrids>(preclassify(*m.gridAs<openvdb::FloatGrid>(), cls, g.get()));
+        },
+        [](const MaterialGrids& mg) { return mg.memUsage(); });
+}
+
+IntermediateModels RenderSession::models()
+{
+    mScene.validate();
+    if (!mScene.fusion) throw ValueError("models: the scene has no fusion block; intermediate models serve fused renders");
+    const FusionSpec& spec = *mScene.fusion;
+    mCache.takeEvents();
+    IntermediateModels out;
+    const size_t n = spec.inputs.size();
+    std::vector<const Modality*> mods;
+    for (const FusionInput& in : spec.inputs) {
+        const Modality& m = mStudy.at(in.modality);
+        if (m.voxelClass() == VoxelClass::Colour) {
+            throw ValueError("models: modality '" + m.name() + "' is a colour grid; expected scalars or labels");
+        }
+        mods.push_back(&m);
+    }
+    switch (spec.mode) {
+    case FusionMode::Property: {
+        // The fused property on the finest input's grid, keyed by the data, the windows and
+        // the weights (gradients join the key's data when the weights read them).
+        const Modality* finest = mods[0];
+        std::ostringstream key;
+        key << "fused";
+        for (size_t i = 0; i < n; ++i) {
+            if (mods[i]->grid()->voxelSize().x() < finest->grid()->voxelSize().x()) finest = mods[i];
+            const auto [lo, hi] = mods[i]->voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0)
+                                                                              : fusionWindow(spec.inputs[i], *mods[i]);
+            key << "/" << dataKey(*mods[i]) << "[" << lo << "," << hi << "]";
+        }
+        key << "/beta=" << hex(fingerprint(spec.weights)) << "/on=" << dataKey(*finest);
+        std::vector<openvdb::Vec3SGrid::ConstPtr> grads;
+        if (spec.weights.usesGradients()) {
+            for (const Modality* m : mods) grads.push_back(gradient(*m));
+        }
+        out.fusedProperty = mCache.get<openvdb::FloatGrid>(key.str(),
+            [&]() -> std::shared_ptr<const openvdb::FloatGrid> {
+                return fuseProperties(mStudy, spec, finest->grid()->transform(), grads);
+            },
+            gridBytes<openvdb::FloatGrid>);
+        out.fusedGradient = mCache.get<openvdb::Vec3SGrid>("gradient/" + key.str(),
+            [&]() -> std::shared_ptr<const openvdb::Vec3SGrid> { return worldGradient(*out.fusedProperty); },
+            gridBytes<openvdb::Vec3SGrid>);
+        break;
+    }
+    case FusionMode::PropertyGradient:
+        for (const Modality* m : mods) out.gradients.push_back(gradient(*m));
+        break;
+    case FusionMode::Material:
+    case FusionMode::Shading:
+    case FusionMode::Colour: {
+        const Camera camera = resolveCamera(mScene, mStudy);
+        const Lighting lights = resolveLighting(mScene, camera);
+        for (size_t i = 0; i < n; ++i) {
+            const Modality& m = *mods[i];
+            const Classifier cls = resolveClassifier(spec.inputs[i].classification, m);
+            out.gradients.push_back(gradient(m));
+            out.materials.push_back(materials(m, cls));
+            if (spec.mode != FusionMode::Colour) continue;
+            PreshadeOptions opt;
+            opt.shading = mScene.shading;
+            // The scene's surface thresholds are on the common scale (windows mapped to
+            // [0, 1]); the model is in the modality's own units.
+            double scale = 1.0;
+            if (m.voxelClass() != VoxelClass::Label) {
+                const auto [lo, hi] = fusionWindow(spec.inputs[i], m);
+                scale = hi - lo;
+            }
+            opt.surfaceLo = float(mScene.surfaceLo * scale);
+            opt.surfaceHi = float(mScene.surfaceHi * scale);
+            std::string key = "shaded/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)) + "/lights=" + hex(fingerprint(lights)) +
+                              "/shading=" + std::to_string(int(opt.shading)) + "/surface=" + std::to_string(opt.surfaceLo) +
+                              "," + std::to_string(opt.surfaceHi);
+            if (mPreshadeSpecular) {
+                opt.camera = &camera;
+                key += "/camera=" + hex(fingerprint(camera));
+            }
+            const auto& mats = out.materials.back();
+            const auto& grad = out.gradients.back();
+            out.shaded.push_back(mCache.get<Vec4SGrid>(key,
+                [&]() -> std::shared_ptr<const Vec4SGrid> { return preshade(*mats, *grad, lights, opt); },
+                gridBytes<Vec4SGrid>));
+        }
+        break;
+    }
+    case FusionMode::Image:
+        break;
+    }
+    mEvents = mCache.takeEvents();
+    return out;
+}
+
+Image RenderSession::render(RenderStats* stats, const ProgressFn& progress)
+{
+    return mRenderer->render(mStudy, mScene, stats, progress);
+}
+
+} // namespace sparse

@@ -1,0 +1,228 @@
+// Intermediate-model builders and the model cache, on the analytic phantom.
+#include "TestUtil.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Gradient.h>
+#include <sparse/ModelCache.h>
+#include <sparse/Models.h>
+#include <sparse/Phantom.h>
+
+#include <openvdb/tools/Interpolation.h>
+
+#include <cmath>
+
+using namespace sparse;
+
+namespace {
+
+const Study& phantomStudy()
+{
+    static const Study s = [] {
+        openvdb::initialize();
+        return makePhantom();
+    }();
+    return s;
+}
+
+Classifier presetClassifier(const std::string& modality, const std::string& preset)
+{
+    ClassificationSpec spec;
+    spec.preset = preset;
+    return resolveClassifier(spec, phantomStudy().at(modality));
+}
+
+void expectSameMaterial(const Material& a, const Material& b)
+{
+    EXPECT_FLOAT_EQ(a.alpha, b.alpha);
+    for (int c = 0; c < 3; ++c) {
+        EXPECT_FLOAT_EQ(a.emission[c], b.emission[c]);
+        EXPECT_FLOAT_EQ(a.diffuse[c], b.diffuse[c]);
+        EXPECT_FLOAT_EQ(a.ambient[c], b.ambient[c]);
+        EXPECT_FLOAT_EQ(a.specular[c], b.specular[c]);
+    }
+    EXPECT_FLOAT_EQ(a.ka, b.ka);
+    EXPECT_FLOAT_EQ(a.kd, b.kd);
+    EXPECT_FLOAT_EQ(a.ks, b.ks);
+    EXPECT_FLOAT_EQ(a.shininess, b.shininess);
+}
+
+/// Every voxel of every leaf of @a a equals @a b's.
+template<typename GridT>
+void expectSameGrid(const GridT& a, const GridT& b)
+{
+    ASSERT_EQ(a.tree().leafCount(), b.tree().leafCount());
+    auto acc = b.getConstAccessor();
+    for (auto leaf = a.tree().cbeginLeaf(); leaf; ++leaf) {
+        for (openvdb::Index i = 0; i < GridT::TreeType::LeafNodeType::SIZE; ++i) {
+            const openvdb::Coord c = leaf->offsetToGlobalCoord(i);
+            ASSERT_EQ(leaf->getValue(i), acc.getValue(c)) << c;
+            ASSERT_EQ(leaf->isValueOn(i), acc.isValueOn(c)) << c;
+        }
+    }
+}
+
+/// Stops at once.
+struct StopNow : openvdb::util::NullInterrupter
+{
+    bool wasInterrupted(int = -1) override { return true; }
+};
+
+} // namespace
+
+TEST(Models, PreclassifiedMaterialsAreTheClassifierAtEachVoxelAndThreadedEqualsSerial)
+{
+    const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
+    const Classifier cls = presetClassifier("MR", "mr-brain");
+    const MaterialGrids a = preclassify(*mr, cls, nullptr, true), b = preclassify(*mr, cls, nullptr, false);
+    expectSameGrid(*a.colourAlpha, *b.colourAlpha);
+    expectSameGrid(*a.emission, *b.emission);
+    expectSameGrid(*a.phong, *b.phong);
+    // The leaves of the data with its active tiles voxelised, as the gradient has them.
+    EXPECT_EQ(a.colourAlpha->tree().leafCount(), worldGradient(*mr)->tree().leafCount());
+    int visible = 0, n = 0;
+    for (auto it = mr->tree().cbeginValueOn(); it; ++it) {
+        if ((n++ % 97) != 0) continue;
+        const Material want = cls.tf1.classify(*it);
+        expectSameMaterial(a.material(it.getCoord()), want);
+        visible += want.alpha > 0.0f;
+    }
+    EXPECT_GT(visible, 10) << "the function must show some of the phantom";
+    EXPECT_GT(a.memUsage(), 0u);
+    // Labels: the material of the id.
+    const auto labels = phantomStudy().at("labels").gridAs<openvdb::Int32Grid>();
+    const Classifier lc = resolveClassifier(ClassificationSpec{}, phantomStudy().at("labels"));
+    const MaterialGrids l = preclassify(*labels, lc);
+    for (auto it = labels->tree().cbeginValueOn(); it; ++it) expectSameMaterial(l.material(it.getCoord()), lc.labels.classify(*it));
+    EXPECT_THROW(preclassify(*labels, cls), ValueError);
+    EXPECT_THROW(preclassify(*mr, lc), ValueError);
+}
+
+TEST(Models, PreShadedColoursAreEquationThreeAtEachVoxel)
+{
+    const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
+    const Classifier cls = presetClassifier("MR", "mr-brain");
+    const MaterialGrids mats = preclassify(*mr, cls);
+    const auto grad = worldGradient(*mr);
+    Lighting lights;
+    Light l;
+    l.direction = openvdb::Vec3d(0.3, 0.8, -0.52).unit();
+    lights.lights = {l};
+    const Camera camera = Camera::lookAt(openvdb::Vec3d(0, -400, 50), openvdb::Vec3d(0), openvdb::Vec3d(0, 0, 1));
+    PreshadeOptions opt;
+    opt.surfaceLo = 0.5f;
+    opt.surfaceHi = 2.0f;
+    opt.camera = &camera;
+    const auto withView = preshade(mats, *grad, lights, opt, true);
+    expectSameGrid(*withView, *preshade(mats, *grad, lights, opt, false));
+    opt.camera = nullptr;
+    const auto independent = preshade(mats, *grad, lights, opt);
+    const ShadingLights sl(lights);
+    int surfaces = 0, n = 0;
+    for (auto it = mr->tree().cbeginValueOn(); it; ++it) {
+        if ((n++ % 53) != 0) continue;
+        const openvdb::Coord c = it.getCoord();
+        const Material m = cls.tf1.classify(*it);
+        const openvdb::Vec3s g = grad->tree().getValue(c);
+        const float w = surfaceWeight(g.length(), opt.surfaceLo, opt.surfaceHi);
+        const openvdb::Vec3d pw = mr->transform().indexToWorld(c);
+        openvdb::Vec3s want = m.emission, flat = m.emission;
+        if (w > 0.0f) {
+            ++surfaces;
+            const openvdb::Vec3s nrm = g.unitSafe();
+            want = shadeSurface(m, nrm, openvdb::Vec3s((camera.eye() - pw).unitSafe()), openvdb::Vec3s(pw), sl, w);
+            flat = m.emission + w * (m.ka * m.ambient + m.kd * std::abs(nrm.dot(-openvdb::Vec3s(l.direction))) * m.diffuse);
+        }
+        const openvdb::Vec4s got = withView->tree().getValue(c), gotFlat = independent->tree().getValue(c);
+        for (int k = 0; k < 3; ++k) {
+            EXPECT_NEAR(got[k], want[k], 1e-5) << c;
+            EXPECT_NEAR(gotFlat[k], flat[k], 1e-5) << c;
+        }
+        EXPECT_FLOAT_EQ(got[3], m.alpha);
+    }
+    EXPECT_GT(surfaces, 10);
+}
+
+TEST(Models, FusedPropertyIsTheWeightedSumOfWindowedValues)
+{
+    FusionSpec f;
+    f.mode = FusionMode::Property;
+    FusionInput mr, pet;
+    mr.modality = "MR";
+    pet.modality = "PET";
+    pet.windowGiven = true;
+    pet.windowLo = 0.0;
+    pet.windowHi = 2.0;
+    f.inputs = {mr, pet};
+    f.weights.constant = {0.25f, 0.75f};
+    const Study& s = phantomStudy();
+    const auto target = openvdb::math::Transform::createLinearTransform(2.0);
+    const auto a = fuseProperties(s, f, *target, {}, true), b = fuseProperties(s, f, *target, {}, false);
+    expectSameGrid(*a, *b);
+    const auto mrGrid = s.at("MR").gridAs<openvdb::FloatGrid>(), petGrid = s.at("PET").gridAs<openvdb::FloatGrid>();
+    const auto [lo, hi] = s.at("MR").valueRange();
+    int n = 0, checked = 0;
+    for (auto it = a->tree().cbeginValueOn(); it; ++it) {
+        if ((n++ % 31) != 0) continue;
+        const openvdb::Vec3d w = target->indexToWorld(it.getCoord());
+        const double um = (openvdb::tools::BoxSampler::sample(mrGrid->tree(), mrGrid->transform().worldToIndex(w)) - lo) / (hi - lo);
+        const double up = openvdb::tools::BoxSampler::sample(petGrid->tree(), petGrid->transform().worldToIndex(w)) / 2.0;
+        EXPECT_NEAR(*it, 0.25 * um + 0.75 * up, 1e-5);
+        ++checked;
+    }
+    EXPECT_GT(checked, 100);
+    // Opacity weights have no materials to read here.
+    f.weights.kind = WeightFunction::Kind::Opacity;
+    EXPECT_THROW(fuseProperties(s, f, *target), ValueError);
+}
+
+TEST(Models, AnInterrupterStopsTheBuild)
+{
+    const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
+    StopNow stop;
+    EXPECT_THROW(preclassify(*mr, presetClassifier("MR", "grey"), nullptr, true, &stop), InterruptedError);
+}
+
+TEST(ModelCache, HitsDoNotRebuildAndTheBudgetHolds)
+{
+    ModelCache cache(100);
+    int builds = 0;
+    auto get = [&](const std::string& key, size_t bytes) {
+        return cache.get<int>(key, [&]() { ++builds; return std::make_shared<const int>(int(bytes)); },
+                              [](const int& v) { return size_t(v); });
+    };
+    get("a", 40);
+    get("b", 40);
+    EXPECT_EQ(*get("a", 40), 40);  // a hit, and now the most recent
+    EXPECT_EQ(builds, 2);
+    get("c", 40);                  // evicts b, the least recently used
+    EXPECT_LE(cache.bytes(), cache.budget());
+    EXPECT_TRUE(cache.contains("a"));
+    EXPECT_FALSE(cache.contains("b"));
+    EXPECT_TRUE(cache.contains("c"));
+    EXPECT_EQ(*get("big", 150), 150);  // larger than the budget: returned, not kept
+    EXPECT_FALSE(cache.contains("big"));
+    EXPECT_LE(cache.bytes(), cache.budget());
+    const auto events = cache.takeEvents();
+    ASSERT_EQ(events.size(), 5u);
+    EXPECT_TRUE(events[2].hit);
+    EXPECT_FALSE(events[3].hit);
+    // Many random sizes: the budget is never exceeded.
+    for (int i = 0; i < 200; ++i) {
+        get("k" + std::to_string(i % 37), size_t((i * 7919) % 60 + 1));
+        ASSERT_LE(cache.bytes(), cache.budget());
+    }
+}
+
+TEST(ModelCache, FingerprintsFollowWhatAModelDependsOn)
+{
+    const Classifier a = presetClassifier("MR", "mr-brain"), b = presetClassifier("MR", "mr-brain");
+    EXPECT_EQ(fingerprint(a), fingerprint(b));
+    EXPECT_NE(fingerprint(a), fingerprint(presetClassifier("MR", "grey")));
+    WeightFunction w1, w2;
+    w1.constant = {0.5f, 0.5f};
+    w2.constant = {0.4f, 0.6f};
+    EXPECT_NE(fingerprint(w1), fingerprint(w2));
+    Lighting l1, l2;
+    l2.ambient = openvdb::Vec3s(0.5f);
+    EXPECT_NE(fingerprint(l1), fingerprint(l2));
+}

@@ -1,0 +1,138 @@
+// RenderSession: each kind of parameter change rebuilds exactly the models it invalidates.
+#include "TestUtil.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Phantom.h>
+#include <sparse/RenderSession.h>
+#include <sparse/raycast/Raycaster.h>
+
+#include <set>
+
+using namespace sparse;
+
+namespace {
+
+const Study& phantomStudy()
+{
+    static const Study s = [] {
+        openvdb::initialize();
+        return makePhantom();
+    }();
+    return s;
+}
+
+Scene fusedScene(FusionMode mode)
+{
+    Scene s = defaultScene();
+    s.width = s.height = 32;
+    FusionSpec f;
+    f.mode = mode;
+    for (const char* name : {"MR", "PET", "labels"}) {
+        FusionInput in;
+        in.modality = name;
+        if (std::string(name) != "labels") in.classification.preset = "mr-brain";
+        f.inputs.push_back(in);
+    }
+    f.weights.constant = {0.4f, 0.3f, 0.3f};
+    s.fusion = f;
+    return s;
+}
+
+/// The kinds of model ("gradient", "materials", "shaded", "fused", "gradient/fused") built by
+/// the session's last models() call, with the modality for per-modality ones.
+std::multiset<std::string> built(const RenderSession& session)
+{
+    std::multiset<std::string> out;
+    for (const ModelCache::Event& e : session.lastEvents()) {
+        if (e.hit) continue;
+        const std::string& k = e.key;
+        if (k.rfind("gradient/fused", 0) == 0) out.insert("gradient/fused");
+        else if (k.rfind("fused", 0) == 0) out.insert("fused");
+        else out.insert(k.substr(0, k.find('@')));  // kind/modality
+    }
+    return out;
+}
+
+} // namespace
+
+TEST(RenderSession, EachChangeRebuildsExactlyWhatItInvalidates)
+{
+    using Set = std::multiset<std::string>;
+    const Set none;
+    const Set gradients{"gradient/MR", "gradient/PET", "gradient/labels"};
+    const Set materials{"materials/MR", "materials/PET", "materials/labels"};
+    const Set shaded{"shaded/MR", "shaded/PET", "shaded/labels"};
+    struct Expect
+    {
+        FusionMode mode;
+        Set first, camera, light, tf, beta;
+    };
+    Set all = gradients;
+    all.insert(materials.begin(), materials.end());
+    Set cfFirst = all;
+    cfFirst.insert(shaded.begin(), shaded.end());
+    const Expect table[] = {
+        {FusionMode::Property, {"fused", "gradient/fused"}, none, none, none, {"fused", "gradient/fused"}},
+        {FusionMode::PropertyGradient, gradients, none, none, none, none},
+        {FusionMode::Material, all, none, none, {"materials/PET"}, none},
+        {FusionMode::Shading, all, none, none, {"materials/PET"}, none},
+        // Pre-shaded colours with the specular term follow the camera and the lights.
+        {FusionMode::Colour, cfFirst, shaded, shaded, {"materials/PET", "shaded/PET"}, none},
+    };
+    for (const Expect& e : table) {
+        SCOPED_TRACE(fusionModeName(e.mode));
+        RenderSession session(phantomStudy(), fusedScene(e.mode), std::make_unique<raycast::Raycaster>());
+        session.models();
+        EXPECT_EQ(built(session), e.first);
+        session.models();
+        EXPECT_EQ(built(session), none) << "nothing changed";
+
+        CameraSpec cam = session.scene().camera;
+        cam.azimuth += 40.0;
+        session.setCamera(cam);
+        session.models();
+        EXPECT_EQ(built(session), e.camera) << "camera";
+
+        Lighting lights = session.scene().lighting;
+        lights.ambient = openvdb::Vec3s(0.6f);
+        session.setLighting(lights, session.scene().lightInCameraFrame);
+        session.models();
+        EXPECT_EQ(built(session), e.light) << "light";
+
+        ClassificationSpec tf;
+        tf.preset = "hot-metal";
+        session.setTransferFunction(1, tf);
+        session.models();
+        EXPECT_EQ(built(session), e.tf) << "transfer function of PET";
+
+        WeightFunction w;
+        w.constant = {0.2f, 0.5f, 0.3f};
+        session.setWeights(w);
+        session.models();
+        EXPECT_EQ(built(session), e.beta) << "weights";
+    }
+}
+
+TEST(RenderSession, TheCacheBudgetBoundsTheModels)
+{
+    // A budget below one modality's models: every call rebuilds, and the cache stays within it.
+    RenderSession session(phantomStudy(), fusedScene(FusionMode::Material), std::make_unique<raycast::Raycaster>(), 1 << 20);
+    for (int i = 0; i < 2; ++i) {
+        const IntermediateModels m = session.models();
+        ASSERT_EQ(m.materials.size(), 3u);
+        EXPECT_LE(session.cache().bytes(), session.cache().budget());
+    }
+}
+
+TEST(RenderSession, SettersCheckTheirInput)
+{
+    RenderSession session(phantomStudy(), fusedScene(FusionMode::Material), std::make_unique<raycast::Raycaster>());
+    EXPECT_THROW(session.setTransferFunction(3, ClassificationSpec{}), KeyError);
+    WeightFunction bad;
+    bad.constant = {0.5f, 0.5f, 0.5f};
+    EXPECT_THROW(session.setWeights(bad), ValueError);
+    session.setFusionMode(FusionMode::Colour);
+    EXPECT_EQ(session.scene().fusion->mode, FusionMode::Colour);
+    const Image img = session.render();
+    EXPECT_EQ(img.width(), 32);
+}
