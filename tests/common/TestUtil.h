@@ -2,6 +2,7 @@
 #pragma once
 
 #include <sparse/Modality.h>
+#include <sparse/Phantom.h>
 
 #include <gtest/gtest.h>
 
@@ -33,6 +34,16 @@ public:
 private:
     std::filesystem::path mPath;
 };
+
+/// The default analytic phantom, built once per test binary.
+inline const Study& phantomStudy()
+{
+    static const Study s = [] {
+        openvdb::initialize();
+        return makePhantom();
+    }();
+    return s;
+}
 
 /// The folder of shared real scans, or empty when it is absent (tests then skip).
 inline std::string sharedDataDir()

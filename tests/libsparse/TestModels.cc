@@ -12,17 +12,9 @@
 #include <cmath>
 
 using namespace sparse;
+using sparse::test::phantomStudy;
 
 namespace {
-
-const Study& phantomStudy()
-{
-    static const Study s = [] {
-        openvdb::initialize();
-        return makePhantom();
-    }();
-    return s;
-}
 
 Classifier presetClassifier(const std::string& modality, const std::string& preset)
 {

@@ -13,17 +13,9 @@
 #include <filesystem>
 
 using namespace sparse;
+using sparse::test::phantomStudy;
 
 namespace {
-
-const Study& phantomStudy()
-{
-    static const Study s = [] {
-        openvdb::initialize();
-        return makePhantom();
-    }();
-    return s;
-}
 
 Scene baseScene()
 {

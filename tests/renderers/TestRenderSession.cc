@@ -9,17 +9,9 @@
 #include <set>
 
 using namespace sparse;
+using sparse::test::phantomStudy;
 
 namespace {
-
-const Study& phantomStudy()
-{
-    static const Study s = [] {
-        openvdb::initialize();
-        return makePhantom();
-    }();
-    return s;
-}
 
 Scene fusedScene(FusionMode mode)
 {
