@@ -57,6 +57,22 @@ FusionSpec mrPet(FusionMode mode, std::vector<float> beta)
     return f;
 }
 
+/// Binary selection of two inputs: (1, 0) where input @a input is above @a above, else (0, 1).
+WeightFunction selection(int input, double above)
+{
+    WeightFunction w;
+    w.kind = WeightFunction::Kind::Rules;
+    WeightRule rule;
+    WeightCondition cond;
+    cond.input = input;
+    cond.above = above;
+    rule.conditions = {cond};
+    rule.weights = {1.0f, 0.0f};
+    w.rules = {rule};
+    w.otherwise = {0.0f, 1.0f};
+    return w;
+}
+
 double meanAbsDiff(const Image& a, const Image& b)
 {
     double sum = 0.0;
@@ -126,16 +142,7 @@ TEST(Fusion, MaterialAndShadingFusionAgreeUnderVolumeShadingOnly)
 TEST(Fusion, PropertyGradientWithGradientFreeRulesEqualsPropertyFusionSelection)
 {
     // "MR where MR > 0.6, else PET" as a binary selection.
-    WeightFunction select;
-    select.kind = WeightFunction::Kind::Rules;
-    WeightRule rule;
-    WeightCondition cond;
-    cond.input = 0;
-    cond.above = 0.6;
-    rule.conditions = {cond};
-    rule.weights = {1.0f, 0.0f};
-    select.rules = {rule};
-    select.otherwise = {0.0f, 1.0f};
+    const WeightFunction select = selection(0, 0.6);
 
     Scene s = baseScene();
     s.fusion = mrPet(FusionMode::Property, {});
@@ -183,17 +190,7 @@ TEST(Fusion, AnInvisibleInputStillSteersTheWeights)
     labels.classification.labels = LabelTable::palette(8, 0.0f);
     labels.classification.labelsGiven = true;
     s.fusion->inputs[1] = labels;
-    WeightFunction inside;
-    inside.kind = WeightFunction::Kind::Rules;
-    WeightRule rule;
-    WeightCondition cond;
-    cond.input = 1;
-    cond.above = 0.5;
-    rule.conditions = {cond};
-    rule.weights = {1.0f, 0.0f};
-    inside.rules = {rule};
-    inside.otherwise = {0.0f, 1.0f};
-    s.fusion->weights = inside;
+    s.fusion->weights = selection(1, 0.5);
     const Image fused = render(s);
     const Image mr = monomodalFirst(*s.fusion);
     // Some of the MR shows, not all of it.
