@@ -73,9 +73,11 @@ void RenderSession::setWeights(const WeightFunction& weights)
     mScene.fusion->weights = weights;
 }
 
-std::shared_ptr<const openvdb::Vec3SGrid> RenderSession::gradient(const Modality& m)
+namespace {
+
+std::shared_ptr<const openvdb::Vec3SGrid> gradientModel(ModelCache& cache, const Modality& m)
 {
-    return mCache.get<openvdb::Vec3SGrid>("gradient/" + dataKey(m),
+    return cache.get<openvdb::Vec3SGrid>("gradient/" + dataKey(m),
         [&]() -> std::shared_ptr<const openvdb::Vec3SGrid> {
             if (m.voxelClass() == VoxelClass::Label) return worldGradient(*m.gridAs<openvdb::Int32Grid>());
             return worldGradient(*m.gridAs<openvdb::FloatGrid>());
@@ -83,12 +85,12 @@ std::shared_ptr<const openvdb::Vec3SGrid> RenderSession::gradient(const Modality
         gridBytes<openvdb::Vec3SGrid>);
 }
 
-std::shared_ptr<const MaterialGrids> RenderSession::materials(const Modality& m, const Classifier& cls)
+std::shared_ptr<const MaterialGrids> materialModel(ModelCache& cache, const Modality& m, const Classifier& cls)
 {
     // A 2D function reads the gradient: look it up first, outside the build.
     std::shared_ptr<const openvdb::Vec3SGrid> g;
-    if (cls.kind == Classifier::Kind::Function2D) g = gradient(m);
-    return mCache.get<MaterialGrids>("materials/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)),
+    if (cls.kind == Classifier::Kind::Function2D) g = gradientModel(cache, m);
+    return cache.get<MaterialGrids>("materials/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)),
         [&]() -> std::shared_ptr<const MaterialGrids> {
             if (m.voxelClass() == VoxelClass::Label) {
                 return std::make_shared<MaterialGrids>(preclassify(*m.gridAs<openvdb::Int32Grid>(), cls));
@@ -98,17 +100,17 @@ std::shared_ptr<const MaterialGrids> RenderSession::materials(const Modality& m,
         [](const MaterialGrids& mg) { return mg.memUsage(); });
 }
 
-IntermediateModels RenderSession::models()
+} // namespace
+
+IntermediateModels buildIntermediateModels(const Study& study, const Scene& scene, ModelCache& cache, bool preshadeSpecular)
 {
-    mScene.validate();
-    if (!mScene.fusion) throw ValueError("models: the scene has no fusion block; intermediate models serve fused renders");
-    const FusionSpec& spec = *mScene.fusion;
-    mCache.takeEvents();
+    if (!scene.fusion) throw ValueError("models: the scene has no fusion block; intermediate models serve fused renders");
+    const FusionSpec& spec = *scene.fusion;
     IntermediateModels out;
     const size_t n = spec.inputs.size();
     std::vector<const Modality*> mods;
     for (const FusionInput& in : spec.inputs) {
-        const Modality& m = mStudy.at(in.modality);
+        const Modality& m = study.at(in.modality);
         if (m.voxelClass() == VoxelClass::Colour) {
             throw ValueError("models: modality '" + m.name() + "' is a colour grid; expected scalars or labels");
         }
@@ -130,34 +132,34 @@ IntermediateModels RenderSession::models()
         key << "/beta=" << hex(fingerprint(spec.weights)) << "/on=" << dataKey(*finest);
         std::vector<openvdb::Vec3SGrid::ConstPtr> grads;
         if (spec.weights.usesGradients()) {
-            for (const Modality* m : mods) grads.push_back(gradient(*m));
+            for (const Modality* m : mods) grads.push_back(gradientModel(cache, *m));
         }
-        out.fusedProperty = mCache.get<openvdb::FloatGrid>(key.str(),
+        out.fusedProperty = cache.get<openvdb::FloatGrid>(key.str(),
             [&]() -> std::shared_ptr<const openvdb::FloatGrid> {
-                return fuseProperties(mStudy, spec, finest->grid()->transform(), grads);
+                return fuseProperties(study, spec, finest->grid()->transform(), grads);
             },
             gridBytes<openvdb::FloatGrid>);
-        out.fusedGradient = mCache.get<openvdb::Vec3SGrid>("gradient/" + key.str(),
+        out.fusedGradient = cache.get<openvdb::Vec3SGrid>("gradient/" + key.str(),
             [&]() -> std::shared_ptr<const openvdb::Vec3SGrid> { return worldGradient(*out.fusedProperty); },
             gridBytes<openvdb::Vec3SGrid>);
         break;
     }
     case FusionMode::PropertyGradient:
-        for (const Modality* m : mods) out.gradients.push_back(gradient(*m));
+        for (const Modality* m : mods) out.gradients.push_back(gradientModel(cache, *m));
         break;
     case FusionMode::Material:
     case FusionMode::Shading:
     case FusionMode::Colour: {
-        const Camera camera = resolveCamera(mScene, mStudy);
-        const Lighting lights = resolveLighting(mScene, camera);
+        const Camera camera = resolveCamera(scene, study);
+        const Lighting lights = resolveLighting(scene, camera);
         for (size_t i = 0; i < n; ++i) {
             const Modality& m = *mods[i];
             const Classifier cls = resolveClassifier(spec.inputs[i].classification, m);
-            out.gradients.push_back(gradient(m));
-            out.materials.push_back(materials(m, cls));
+            out.gradients.push_back(gradientModel(cache, m));
+            out.materials.push_back(materialModel(cache, m, cls));
             if (spec.mode != FusionMode::Colour) continue;
             PreshadeOptions opt;
-            opt.shading = mScene.shading;
+            opt.shading = scene.shading;
             // The scene's surface thresholds are on the common scale (windows mapped to
             // [0, 1]); the model is in the modality's own units.
             double scale = 1.0;
@@ -165,18 +167,18 @@ IntermediateModels RenderSession::models()
                 const auto [lo, hi] = fusionWindow(spec.inputs[i], m);
                 scale = hi - lo;
             }
-            opt.surfaceLo = float(mScene.surfaceLo * scale);
-            opt.surfaceHi = float(mScene.surfaceHi * scale);
+            opt.surfaceLo = float(scene.surfaceLo * scale);
+            opt.surfaceHi = float(scene.surfaceHi * scale);
             std::string key = "shaded/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)) + "/lights=" + hex(fingerprint(lights)) +
                               "/shading=" + std::to_string(int(opt.shading)) + "/surface=" + std::to_string(opt.surfaceLo) +
                               "," + std::to_string(opt.surfaceHi);
-            if (mPreshadeSpecular) {
+            if (preshadeSpecular) {
                 opt.camera = &camera;
                 key += "/camera=" + hex(fingerprint(camera));
             }
             const auto& mats = out.materials.back();
             const auto& grad = out.gradients.back();
-            out.shaded.push_back(mCache.get<Vec4SGrid>(key,
+            out.shaded.push_back(cache.get<Vec4SGrid>(key,
                 [&]() -> std::shared_ptr<const Vec4SGrid> { return preshade(*mats, *grad, lights, opt); },
                 gridBytes<Vec4SGrid>));
         }
@@ -185,12 +187,25 @@ IntermediateModels RenderSession::models()
     case FusionMode::Image:
         break;
     }
+    return out;
+}
+
+IntermediateModels RenderSession::models()
+{
+    mScene.validate();
+    mCache.takeEvents();
+    IntermediateModels out = buildIntermediateModels(mStudy, mScene, mCache, mPreshadeSpecular);
     mEvents = mCache.takeEvents();
     return out;
 }
 
 Image RenderSession::render(RenderStats* stats, const ProgressFn& progress)
 {
+    if (mScene.fusion && mScene.pipeline == Scene::Pipeline::Intermediate) {
+        mRenderer->setIntermediateModels(std::make_shared<const IntermediateModels>(models()));
+    } else {
+        mRenderer->setIntermediateModels(nullptr);
+    }
     return mRenderer->render(mStudy, mScene, stats, progress);
 }
 

@@ -380,7 +380,8 @@ Scene parseScene(const std::string& text, const std::string& source)
         throw FormatError(source + ": not valid JSON: " + e.what());
     }
     Scene s = defaultScene();
-    Reader r(j, "", source, {"comment", "modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer", "fusion"});
+    Reader r(j, "", source, {"comment", "modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer", "fusion",
+                                  "pipeline"});
     r.string("comment", "");  // free text for the reader of the file: checked to be a string, unused
     s.modality = r.string("modality", "");
     if (r.has("transfer_function")) readClassification(r.at("transfer_function"), "transfer_function", source, s.classification);
@@ -467,6 +468,8 @@ Scene parseScene(const std::string& text, const std::string& source)
         s.fusion.emplace();
         readFusion(r.at("fusion"), source, *s.fusion);
     }
+    s.pipeline = r.choice("pipeline", "full", "full", "intermediate") == "intermediate" ? Scene::Pipeline::Intermediate
+                                                                                        : Scene::Pipeline::Full;
     s.validate();
     return s;
 }

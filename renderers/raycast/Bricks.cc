@@ -1,6 +1,7 @@
 #include "Bricks.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Models.h>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -158,6 +159,50 @@ Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threa
     }
 }
 
+template<typename GridT, typename Fn>
+void Bricks::fill(const GridT& grid, bool threaded, const Fn& fn)
+{
+    forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
+        typename GridT::ConstAccessor acc = grid.getConstAccessor();
+        for (size_t b = begin; b != end; ++b) {
+            Brick& brick = mBricks[b];
+            Voxel* out = brick.voxels;
+            for (int x = 0; x < kSide; ++x) for (int y = 0; y < kSide; ++y) for (int z = 0; z < kSide; ++z) {
+                *out++ = fn(acc, brick.origin.offsetBy(x, y, z));
+            }
+        }
+    });
+}
+
+template<typename Vec4GridT>
+Bricks::Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded)
+    : mLeafMin(layout.mLeafMin), mLeafDim(layout.mLeafDim), mTopDim(layout.mTopDim), mTop(layout.mTop),
+      mBlocks(layout.mBlocks)
+{
+    mBricks.resize(layout.mBricks.size());
+    for (size_t i = 0; i < mBricks.size(); ++i) mBricks[i].origin = layout.mBricks[i].origin;
+    openvdb::Vec4s lo(std::numeric_limits<float>::max()), hi(-std::numeric_limits<float>::max());
+    forEachStoredValue(grid.tree(), [&](const openvdb::Vec4s& v) {
+        lo = openvdb::math::minComponent(lo, v);
+        hi = openvdb::math::maxComponent(hi, v);
+    });
+    float inv[4];
+    for (int c = 0; c < 4; ++c) {
+        if (!std::isfinite(lo[c]) || !std::isfinite(hi[c])) {
+            throw ValueError("grid '" + grid.getName() + "' holds non-finite values; cannot raycast it");
+        }
+        const float half = hi[c] > lo[c] ? 0.5f * (hi[c] - lo[c]) : 1.0f;
+        mScale[c] = half / 32767.0f;
+        mOffset[c] = 0.5f * (lo[c] + hi[c]);
+        inv[c] = 1.0f / mScale[c];
+    }
+    fill(grid, threaded, [&](const typename Vec4GridT::ConstAccessor& acc, const openvdb::Coord& c) {
+        const openvdb::Vec4s v = acc.getValue(c);
+        return Voxel{quantise(v[0], mOffset[0], inv[0]), quantise(v[1], mOffset[1], inv[1]),
+                     quantise(v[2], mOffset[2], inv[2]), quantise(v[3], mOffset[3], inv[3])};
+    });
+}
+
 template<typename Fn>
 std::vector<Bricks::CellMask> Bricks::cellsWith(Fn reaches, bool threaded) const
 {
@@ -199,5 +244,6 @@ std::vector<Bricks::CellMask> Bricks::cellsWithLabels(const std::function<bool(i
 
 template Bricks::Bricks(const openvdb::FloatGrid&, const openvdb::Vec3SGrid&, bool);
 template Bricks::Bricks(const openvdb::Int32Grid&, const openvdb::Vec3SGrid&, bool);
+template Bricks::Bricks(const Bricks&, const Vec4SGrid&, bool);
 
 } // namespace sparse::raycast

@@ -52,6 +52,12 @@ public:
     template<typename GridT>
     Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded = true);
 
+    /// @brief Bricks with the leaves (and so the brick indices) of @a layout, holding the
+    /// four channels of @a grid (a grid of Vec4s in the same index space, e.g. pre-shaded
+    /// RGBA), each quantised over its own range.
+    template<typename Vec4GridT>
+    Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded = true);
+
     size_t size() const { return mBricks.size(); }
     const Brick& brick(size_t i) const { return mBricks[i]; }
 
@@ -151,6 +157,9 @@ private:
 
     template<typename Fn>
     std::vector<CellMask> cellsWith(Fn reaches, bool threaded) const;
+    /// Fill every brick's voxels with fn(accessor, coordinate) -> Voxel.
+    template<typename GridT, typename Fn>
+    void fill(const GridT& grid, bool threaded, const Fn& fn);
 };
 
 } // namespace sparse::raycast

@@ -6,6 +6,7 @@
 #include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
 #include <sparse/Lighting.h>
+#include <sparse/RenderSession.h>
 #include <sparse/Sampling.h>
 
 #include <openvdb/tools/RayIntersector.h>
@@ -256,6 +257,9 @@ public:
     {
         return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
     }
+
+    /// Index of the brick of the last state() call (not kNoLeaf).
+    size_t index() const { return mBricks->indexOf(mBrick); }
 
     /// Label bricks: the nearest id in the cell of the last state() call (not kNoLeaf).
     int nearestLabel(const openvdb::Coord& c, float fx, float fy, float fz) const
@@ -621,6 +625,9 @@ struct FusedInput
     bool readable = false;  ///< has bricks (an empty modality has none)
     bool visible = false;   ///< has cells where it can be visible, and so spans
     bool needGradientMagnitude = false;  ///< for a 2D transfer function or the weights
+    const Bricks* shaded = nullptr;      ///< pre-shaded RGBA, same brick indices as volume's
+    openvdb::Vec3s shadedEmpty{0.0f};    ///< its colour and step opacity where it has no data
+    float shadedEmptyAlpha = 0.0f;
     Classifier cls;
     float lo = 0.0f, invRange = 1.0f;  ///< window: u = (v - lo) * invRange
     float background = 0.0f;
@@ -637,6 +644,8 @@ struct FusedFrame
     Classifier fused;                 ///< property fusion's transfer function on [0, 1]
     std::vector<float> fusedStepAlpha;
     bool shade = true;
+    bool preshaded = false;         ///< cf from pre-shaded models (the intermediate pipeline)
+    bool weightsReadValues = false;  ///< rules or tables: the inputs' values are needed
 };
 
 /// Per-task state of a fused render: the union's intersector, and per readable input a brick
@@ -720,7 +729,7 @@ inline openvdb::Vec3s shadeFused(const Material& m, const openvdb::Vec3s& g, boo
 }
 
 /// Front-to-back composition of one ray through all inputs, fused in mode @a M.
-template<FusionMode M>
+template<FusionMode M, bool Preshaded = false>
 RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir)
 {
     RayResult r;
@@ -731,7 +740,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     float values[8], u[8], gm[8], beta[8], alphas[8];
     int ids[8];
-    openvdb::Vec3s g[8], eyes[8], dirs[8];
+    openvdb::Vec3s g[8], eyes[8], dirs[8], shaded[8];
     Cell cells[8];
     CellState states[8];
     Material store[8];           ///< 2D transfer functions classify into these
@@ -746,6 +755,8 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
         values[i] = in.background;
         u[i] = in.uEmpty;
         states[i] = CellState::kNoLeaf;
+        shaded[i] = in.shadedEmpty;
+        alphas[i] = in.shadedEmptyAlpha;
         if (!in.readable) continue;
         live[nLive++] = i;
         eyes[i] = openvdb::Vec3s(rays[i].eye());
@@ -771,6 +782,8 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 const FusedInput& in = ff.inputs[i];
                 const Cell& cell = cells[i];
                 if (states[i] == CellState::kNoLeaf) {
+                    shaded[i] = in.shadedEmpty;
+                    alphas[i] = in.shadedEmptyAlpha;
                     ids[i] = in.labelBackground;
                     g[i] = openvdb::Vec3s(0.0f);
                     gm[i] = 0.0f;
@@ -779,6 +792,25 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     continue;
                 }
                 const BrickCursor& cursor = *ts.cursors[i];
+                if constexpr (Preshaded) {
+                    // Colour and opacity interpolated from the pre-shaded voxels (the brick of
+                    // the same index); the value only where the weights read it.
+                    const Bricks& sb = *in.shaded;
+                    const openvdb::Vec4s c = sb.trilinear(sb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
+                                                          cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
+                    shaded[i] = openvdb::Vec3s(c[0], c[1], c[2]);
+                    alphas[i] = f.stepOpacity(c[3]);
+                    anyVisible = anyVisible || states[i] == CellState::kOn;
+                    if (!ff.weightsReadValues) continue;
+                    if (in.label) {
+                        ids[i] = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
+                        u[i] = ids[i] != in.labelBackground ? 1.0f : 0.0f;
+                    } else {
+                        values[i] = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz)[3];
+                        u[i] = (values[i] - in.lo) * in.invRange;
+                    }
+                    continue;
+                }
                 const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
                 if (in.label) {
@@ -812,7 +844,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 // Colour fusion mixes the step opacities of whole pipelines.
                 alphas[i] = M == FusionMode::Colour ? f.stepOpacity(mats[i]->alpha) : mats[i]->alpha;
             };
-            if constexpr (M == FusionMode::Property) {
+            if constexpr (M == FusionMode::Property || Preshaded) {
                 ff.weights.evaluate(u, gm, ids, alphas, beta, n);
             } else if (ff.weights.kind == WeightFunction::Kind::Opacity) {
                 for (size_t i = 0; i < n; ++i) classify(i);
@@ -872,7 +904,8 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 for (size_t i = 0; i < n; ++i) {
                     if (beta[i] <= 0.0f || alphas[i] <= 0.0f) continue;
                     a += beta[i] * alphas[i];
-                    premult += beta[i] * alphas[i] * shadeFused(*mats[i], g[i], ff.shade, f, toEye, pw);
+                    if constexpr (Preshaded) premult += beta[i] * alphas[i] * shaded[i];
+                    else premult += beta[i] * alphas[i] * shadeFused(*mats[i], g[i], ff.shade, f, toEye, pw);
                 }
                 if (a <= 0.0f) continue;
                 c = premult / a;
@@ -907,6 +940,7 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
             case FusionMode::Colour:
             case FusionMode::Image: break;
             }
+            if (ff.preshaded) return fusedComposite<FusionMode::Colour, true>(ts, ff, f, d);
             return fusedComposite<FusionMode::Colour>(ts, ff, f, d);
         });
 }
@@ -928,6 +962,24 @@ struct Raycaster::Prepared
     /// space's span mask, then each visible input's.
     std::vector<openvdb::BoolGrid::ConstPtr> unionKey;
     Spans unionSpans;
+    /// Pre-shaded models in bricks (the last intermediate render's), by model grid.
+    struct Shaded
+    {
+        std::shared_ptr<const Vec4SGrid> source;
+        const Bricks* layout = nullptr;
+        std::unique_ptr<Bricks> bricks;
+    };
+    std::vector<Shaded> shaded;
+
+    const Bricks& shadedBricks(const std::shared_ptr<const Vec4SGrid>& model, const Bricks& layout)
+    {
+        for (const Shaded& s : shaded) if (s.source == model && s.layout == &layout) return *s.bricks;
+        // One model per input at a time: a new one replaces the input's old one.
+        shaded.erase(std::remove_if(shaded.begin(), shaded.end(), [&](const Shaded& s) { return s.layout == &layout; }),
+                     shaded.end());
+        shaded.push_back(Shaded{model, &layout, std::make_unique<Bricks>(layout, *model)});
+        return *shaded.back().bricks;
+    }
 
     Entry& get(const Modality& m)
     {
@@ -949,6 +1001,13 @@ struct Raycaster::Prepared
         entries.erase(std::remove_if(entries.begin(), entries.end(), [&](const Entry& e) {
             return std::find(used.begin(), used.end(), e.source) == used.end();
         }), entries.end());
+        // Pre-shaded bricks live as long as the bricks whose layout they share.
+        shaded.erase(std::remove_if(shaded.begin(), shaded.end(), [&](const Shaded& s) {
+            return std::none_of(entries.begin(), entries.end(), [&](const Entry& e) {
+                const VolumeBase* v = e.scalar ? static_cast<const VolumeBase*>(e.scalar.get()) : e.label.get();
+                return v && v->bricks.get() == s.layout;
+            });
+        }), shaded.end());
     }
 };
 
@@ -1092,6 +1151,21 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     ff.weights = spec.weights;
     ff.shade = scene.shading == ShadingModel::SurfaceAndVolume;
     if (spec.mode == FusionMode::Property) ff.fused = resolveFusedClassifier(spec);
+    ff.preshaded = scene.pipeline == Scene::Pipeline::Intermediate;
+    ff.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
+    std::shared_ptr<const IntermediateModels> models;
+    if (ff.preshaded) {
+        if (spec.mode != FusionMode::Colour) {
+            throw ValueError(std::string("pipeline: the raycaster reads intermediate models for cf only so far; got ")
+                             + fusionModeName(spec.mode) + " (use \"pipeline\": \"full\")");
+        }
+        models = mModels;
+        if (!models || models->shaded.size() != spec.inputs.size()) {
+            // No session: build them for this render alone.
+            ModelCache scratch;
+            models = std::make_shared<const IntermediateModels>(buildIntermediateModels(study, scene, scratch));
+        }
+    }
     std::vector<openvdb::GridBase::ConstPtr> used;
     double finest = HUGE_VAL;
     const bool gradientWeights = spec.weights.usesGradients();
@@ -1140,6 +1214,13 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
                 ? e.label->setVisibleLabels([&](int id) { return (id != bg ? 1.0 : 0.0) >= p0; })
                 : e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; });
         }
+        if (models) {
+            const auto& model = models->shaded[ff.inputs.size()];
+            in.shaded = &mPrepared->shadedBricks(model, *in.volume->bricks);
+            const openvdb::Vec4s bg = model->background();
+            in.shadedEmpty = openvdb::Vec3s(bg[0], bg[1], bg[2]);
+            in.shadedEmptyAlpha = bg[3];  // corrected for the step below
+        }
         // The step follows the finest grid with something to show.
         in.readable = in.volume->bricks->size() > 0;
         if (in.visible) finest = std::min(finest, in.volume->finestVoxel);
@@ -1168,6 +1249,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
         ff.spans = &p.unionSpans;
     }
     Frame f = makeFrame(scene, study, finest);
+    for (FusedInput& in : ff.inputs) in.shadedEmptyAlpha = f.stepOpacity(in.shadedEmptyAlpha);
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
     f.surfaceLo = scene.surfaceLo;
     f.surfaceHi = scene.surfaceHi;

@@ -128,3 +128,42 @@ TEST(RenderSession, SettersCheckTheirInput)
     const Image img = session.render();
     EXPECT_EQ(img.width(), 32);
 }
+
+TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
+{
+    // Pre-shading classifies and shades before interpolating: the images differ by design,
+    // within the bound measured here (mean abs 0.0057, max 0.50 on the phantom at 96x96: a
+    // few silhouette pixels where the interpolated opacity crosses the surface differently).
+    Scene scene = fusedScene(FusionMode::Colour);
+    scene.width = scene.height = 96;
+    RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+    const Image full = session.render();
+    scene.pipeline = Scene::Pipeline::Intermediate;
+    session.setScene(scene);
+    const Image pre = session.render();
+    double sum = 0.0, worst = 0.0, alpha = 0.0;
+    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) {
+        alpha += full.rgba(x, y)[3];
+        for (int c = 0; c < 4; ++c) {
+            const double d = std::abs(double(full.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
+            sum += d;
+            worst = std::max(worst, d);
+        }
+    }
+    ASSERT_GT(alpha / (96 * 96), 0.05) << "the view must show the phantom";
+    EXPECT_LT(sum / (4 * 96 * 96), 0.01) << "max " << worst;
+    EXPECT_LT(worst, 0.6) << "mean " << sum / (4 * 96 * 96);
+    // Re-fusion: a new beta reuses every model.
+    WeightFunction w;
+    w.constant = {0.6f, 0.2f, 0.2f};
+    session.setWeights(w);
+    const Image refused = session.render();
+    for (const ModelCache::Event& e : session.lastEvents()) EXPECT_TRUE(e.hit) << e.key;
+    double changed = 0.0;
+    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) changed += std::abs(refused.rgba(x, y)[0] - pre.rgba(x, y)[0]);
+    EXPECT_GT(changed, 1.0) << "the weights must show";
+    // Other modes do not read models yet: a clear error.
+    scene.fusion->mode = FusionMode::Material;
+    session.setScene(scene);
+    EXPECT_THROW(session.render(), ValueError);
+}

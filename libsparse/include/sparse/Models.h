@@ -25,6 +25,9 @@
 #include <openvdb/openvdb.h>
 #include <openvdb/util/NullInterrupter.h>
 
+#include <memory>
+#include <vector>
+
 namespace sparse {
 
 /// Grids of four floats (RGBA, material parts): OpenVDB has the value type but names no grid.
@@ -61,6 +64,17 @@ MaterialGrids preclassify(const openvdb::FloatGrid& grid, const Classifier& clas
 /// @throw ValueError for a classifier that is not a label table.
 MaterialGrids preclassify(const openvdb::Int32Grid& grid, const Classifier& classifier, bool threaded = true,
                           openvdb::util::NullInterrupter* interrupter = nullptr);
+
+/// @brief The intermediate models a fusion mode reads (DESIGN.md section 5), per input in
+/// the fusion's order; empty where the mode needs none.
+struct IntermediateModels
+{
+    std::vector<std::shared_ptr<const openvdb::Vec3SGrid>> gradients;  ///< P&GF, MF, SF, CF
+    std::vector<std::shared_ptr<const MaterialGrids>> materials;        ///< MF, SF, CF
+    std::vector<std::shared_ptr<const Vec4SGrid>> shaded;      ///< CF
+    std::shared_ptr<const openvdb::FloatGrid> fusedProperty;            ///< PF
+    std::shared_ptr<const openvdb::Vec3SGrid> fusedGradient;            ///< PF
+};
 
 /// How preshade() shades.
 struct PreshadeOptions

@@ -12,16 +12,13 @@
 
 namespace sparse {
 
-/// @brief The intermediate models a fusion mode reads (DESIGN.md section 5), per input in
-/// the fusion's order; empty where the mode needs none.
-struct IntermediateModels
-{
-    std::vector<std::shared_ptr<const openvdb::Vec3SGrid>> gradients;  ///< P&GF, MF, SF, CF
-    std::vector<std::shared_ptr<const MaterialGrids>> materials;        ///< MF, SF, CF
-    std::vector<std::shared_ptr<const Vec4SGrid>> shaded;      ///< CF
-    std::shared_ptr<const openvdb::FloatGrid> fusedProperty;            ///< PF
-    std::shared_ptr<const openvdb::Vec3SGrid> fusedGradient;            ///< PF
-};
+/// @brief The intermediate models the fused render of @a scene reads, found in @a cache or
+/// built into it (RenderSession's key scheme: the data, the resolved transfer function, the
+/// world-space lights, the camera when @a preshadeSpecular, the windows and the weights).
+/// Grids are named by address in the keys: @a study must outlive the cache's use.
+/// @throw ValueError without a fusion in the scene.
+IntermediateModels buildIntermediateModels(const Study& study, const Scene& scene, ModelCache& cache,
+                                           bool preshadeSpecular = true);
 
 /// @brief Holds a study, a scene and a cache of intermediate models keyed by exactly what
 /// each depends on: data (gradients), transfer function (materials), lights and, when the
@@ -60,16 +57,14 @@ public:
     /// @throw ValueError without a fusion in the scene.
     IntermediateModels models();
 
-    /// @brief Render the scene with the session's renderer.
+    /// @brief Render the scene with the session's renderer (from the cached models when the
+    /// scene asks for the intermediate pipeline).
     Image render(RenderStats* stats = nullptr, const ProgressFn& progress = {});
 
     /// What the last models() call found (hits) and built, with build times.
     const std::vector<ModelCache::Event>& lastEvents() const { return mEvents; }
 
 private:
-    std::shared_ptr<const openvdb::Vec3SGrid> gradient(const Modality& m);
-    std::shared_ptr<const MaterialGrids> materials(const Modality& m, const Classifier& cls);
-
     Study mStudy;
     Scene mScene;
     std::unique_ptr<Renderer> mRenderer;

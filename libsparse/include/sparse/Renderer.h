@@ -3,11 +3,13 @@
 #pragma once
 
 #include <sparse/Image.h>
+#include <sparse/Models.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 
 namespace sparse {
@@ -37,6 +39,13 @@ public:
     /// @throw sparse::Exception for a scene the study cannot satisfy.
     virtual Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr,
                          const ProgressFn& progress = {}) = 0;
+    /// @brief The intermediate models the next renders of a scene asking for the
+    /// intermediate pipeline read (a RenderSession sets them from its cache); null: the
+    /// renderer builds what it needs itself.
+    virtual void setIntermediateModels(std::shared_ptr<const IntermediateModels> models) { mModels = std::move(models); }
+
+protected:
+    std::shared_ptr<const IntermediateModels> mModels;
 };
 
 } // namespace sparse

@@ -102,6 +102,10 @@ struct Scene
     /// When set, the scene renders these modalities fused and @c modality and
     /// @c classification are not used.
     std::optional<FusionSpec> fusion;
+    /// Fused renders: from the data (full) or from intermediate models (pre-shaded colours
+    /// for cf; see Models.h), which classify before interpolating.
+    enum class Pipeline { Full, Intermediate };
+    Pipeline pipeline = Pipeline::Full;
 
     /// @throw ValueError for out-of-range values.
     void validate() const;
