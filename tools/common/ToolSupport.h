@@ -34,6 +34,10 @@ std::shared_ptr<void> limitThreads(int threads);
 /// True if both paths name the same file (existing or not, after normalisation).
 bool samePath(const std::string& a, const std::string& b);
 
+/// Write @a text to @a path atomically (a temporary file beside it, renamed over it).
+/// @throw sparse::IoError when it cannot be written.
+void writeTextAtomically(const std::string& path, const std::string& text);
+
 /// "12.3 MiB" style sizes.
 std::string formatBytes(std::uint64_t bytes);
 

@@ -1,24 +1,201 @@
 // sparse_bench: benchmarks of the renderers (see bench/ for the side-by-side comparisons).
 //
 //   sparse_bench raycast STUDY.vdb [-m T1] [--size 512x512] [--step 0.5] [--frames 12]
+//   sparse_bench table1 STUDY.vdb [--inputs T1,AAL,SPECT] [--size 512x512] [--repeats 5] [--json F]
 //
-// Renders a camera orbit (load excluded, per-modality setup reported apart) and prints ms
-// per frame: min and median.
+// raycast renders a camera orbit (load excluded, per-modality setup reported apart) and
+// prints ms per frame: min and median. table1 is the paper's Table 1 through a
+// RenderSession: per fusion mode the full-pipeline render after a change of beta, the
+// re-fusion from intermediate models (beta changed, models built), the models' one-off
+// build time and the image difference between the two paths; then the cost of a camera and
+// of a transfer-function change.
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/RenderSession.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
 #include <sparse/raycast/Raycaster.h>
 
 #include <algorithm>
+#include <chrono>
+#include <cmath>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
+#include <numeric>
+#include <sstream>
 
 using namespace sparse;
 
 namespace {
+
+struct MinMedian
+{
+    double min = 0.0, median = 0.0;
+};
+
+MinMedian minMedian(std::vector<double> v)
+{
+    std::sort(v.begin(), v.end());
+    const size_t n = v.size();
+    return {v.front(), n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2])};
+}
+
+double wallMs(const std::function<void()>& fn)
+{
+    const auto start = std::chrono::steady_clock::now();
+    fn();
+    return 1000.0 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+/// PSNR (dB, RGB on [0, 1]) and max abs difference (RGBA) of two images.
+std::pair<double, double> compare(const Image& a, const Image& b)
+{
+    double se = 0.0, worst = 0.0;
+    for (int y = 0; y < a.height(); ++y) for (int x = 0; x < a.width(); ++x) {
+        for (int c = 0; c < 4; ++c) {
+            const double d = double(a.rgba(x, y)[c]) - double(b.rgba(x, y)[c]);
+            if (c < 3) se += d * d;
+            worst = std::max(worst, std::abs(d));
+        }
+    }
+    const double mse = se / (3.0 * a.width() * a.height());
+    return {mse > 0.0 ? 10.0 * std::log10(1.0 / mse) : HUGE_VAL, worst};
+}
+
+/// The paper's Table 1 on @a study (see the file comment).
+int table1(const std::string& studyPath, const std::string& inputList, int width, int height, int repeats,
+           const std::string& jsonPath)
+{
+    Study study = Study::load(studyPath);
+    Scene base = defaultScene();
+    base.width = width;
+    base.height = height;
+    FusionSpec f;
+    std::stringstream names(inputList);
+    for (std::string name; std::getline(names, name, ',');) {
+        const Modality& m = study.at(name);  // KeyError names what is missing
+        FusionInput in;
+        in.modality = name;
+        in.classification.preset = m.voxelClass() == VoxelClass::Label ? "" : m.kind() == ModalityKind::MR ? "mr-skin" : "hot-metal";
+        f.inputs.push_back(in);
+    }
+    const size_t n = f.inputs.size();
+    // Two constant weight vectors, alternated so that every timed render follows a change.
+    std::vector<float> b1(n, 1.0f / float(n)), b2(n);
+    for (size_t i = 0; i < n; ++i) b2[i] = i == 0 ? 0.5f : 0.5f / float(n - 1);
+    b1.back() = 1.0f - std::accumulate(b1.begin(), b1.end() - 1, 0.0f);
+    f.weights.constant = b1;
+    f.fused = f.inputs[0].classification;
+    f.fusedGiven = true;
+    WeightFunction w1 = f.weights, w2 = f.weights;
+    w2.constant = b2;
+
+    struct Row
+    {
+        FusionMode mode;
+        MinMedian full, refuse, camera, tf, cameraPre, tfPre;
+        double build = 0.0, psnr = 0.0, maxAbs = 0.0;
+        bool intermediate = false;
+    };
+    std::vector<Row> rows;
+    for (FusionMode mode : {FusionMode::Property, FusionMode::PropertyGradient, FusionMode::Material,
+                            FusionMode::Shading, FusionMode::Colour}) {
+        Row row;
+        row.mode = mode;
+        row.intermediate = mode == FusionMode::Colour;  // the raycaster reads cf's models so far
+        Image fullImage;
+        for (Scene::Pipeline pipeline : {Scene::Pipeline::Full, Scene::Pipeline::Intermediate}) {
+            if (pipeline == Scene::Pipeline::Intermediate && !row.intermediate) continue;
+            Scene scene = base;
+            scene.fusion = f;
+            scene.fusion->mode = mode;
+            scene.pipeline = pipeline;
+            RenderSession session(study, scene, std::make_unique<raycast::Raycaster>());
+            session.render();  // builds the preparation and, for the intermediate path, the models
+            double built = 0.0;
+            for (const auto& e : session.lastEvents()) built += e.seconds;
+            std::vector<double> refuse, camera, tf;
+            for (int r = 0; r < repeats; ++r) {
+                session.setWeights(r % 2 ? w1 : w2);
+                refuse.push_back(wallMs([&] { session.render(); }));
+            }
+            session.setWeights(w1);
+            const Image last = session.render();
+            for (int r = 0; r < repeats; ++r) {
+                CameraSpec cam = session.scene().camera;
+                cam.azimuth += 7.0;
+                session.setCamera(cam);
+                camera.push_back(wallMs([&] { session.render(); }));
+            }
+            for (int r = 0; r < repeats; ++r) {
+                ClassificationSpec c = session.scene().fusion->inputs[0].classification;
+                c.preset = r % 2 ? "mr-skin" : "mr-brain";
+                session.setTransferFunction(0, c);
+                tf.push_back(wallMs([&] { session.render(); }));
+            }
+            if (pipeline == Scene::Pipeline::Full) {
+                row.full = minMedian(refuse);
+                row.camera = minMedian(camera);
+                row.tf = minMedian(tf);
+                fullImage = last;
+            } else {
+                row.refuse = minMedian(refuse);
+                row.cameraPre = minMedian(camera);
+                row.tfPre = minMedian(tf);
+                row.build = 1000.0 * built;
+                std::tie(row.psnr, row.maxAbs) = compare(fullImage, last);
+            }
+        }
+        rows.push_back(row);
+    }
+    std::printf("Table 1 (%s, %dx%d, %zu modalities, %d repeats; wall ms of RenderSession::render, min / median)\n\n",
+                inputList.c_str(), width, height, n, repeats);
+    std::printf("| mode | full pipeline, beta changed | from intermediate models, beta changed | full / intermediate (median) "
+                "| models built once | PSNR / max abs |\n|---|---|---|---|---|---|\n");
+    for (const Row& r : rows) {
+        if (r.intermediate) {
+            std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.2fx | %.0f ms | %.1f dB / %.3f |\n", fusionModeName(r.mode),
+                        r.full.min, r.full.median, r.refuse.min, r.refuse.median, r.full.median / r.refuse.median, r.build,
+                        r.psnr, r.maxAbs);
+        } else {
+            std::printf("| %s | %.1f / %.1f | not yet | | | |\n", fusionModeName(r.mode), r.full.min, r.full.median);
+        }
+    }
+    std::printf("\n| mode | camera changed: full | intermediate | transfer function changed: full | intermediate |\n|---|---|---|---|---|\n");
+    for (const Row& r : rows) {
+        if (r.intermediate) {
+            std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.1f / %.1f | %.1f / %.1f |\n", fusionModeName(r.mode), r.camera.min,
+                        r.camera.median, r.cameraPre.min, r.cameraPre.median, r.tf.min, r.tf.median, r.tfPre.min, r.tfPre.median);
+        } else {
+            std::printf("| %s | %.1f / %.1f | | %.1f / %.1f | |\n", fusionModeName(r.mode), r.camera.min, r.camera.median,
+                        r.tf.min, r.tf.median);
+        }
+    }
+    if (!jsonPath.empty()) {
+        std::ostringstream js;
+        js << "{\"study\": \"" << studyPath << "\", \"inputs\": \"" << inputList << "\", \"width\": " << width
+           << ", \"height\": " << height << ", \"repeats\": " << repeats << ", \"modes\": [";
+        for (size_t i = 0; i < rows.size(); ++i) {
+            const Row& r = rows[i];
+            js << (i ? ", " : "") << "{\"mode\": \"" << fusionModeName(r.mode) << "\", \"full_ms\": [" << r.full.min << ", "
+               << r.full.median << "], \"camera_full_ms\": [" << r.camera.min << ", " << r.camera.median
+               << "], \"tf_full_ms\": [" << r.tf.min << ", " << r.tf.median << "]";
+            if (r.intermediate) {
+                js << ", \"refusion_ms\": [" << r.refuse.min << ", " << r.refuse.median << "], \"build_ms\": " << r.build
+                   << ", \"psnr_db\": " << r.psnr << ", \"max_abs\": " << r.maxAbs << ", \"camera_intermediate_ms\": ["
+                   << r.cameraPre.min << ", " << r.cameraPre.median << "], \"tf_intermediate_ms\": [" << r.tfPre.min << ", "
+                   << r.tfPre.median << "]";
+            }
+            js << "}";
+        }
+        js << "]}\n";
+        tool::writeTextAtomically(jsonPath, js.str());
+    }
+    return tool::kOk;
+}
 
 int run(int argc, char** argv)
 {
@@ -39,14 +216,24 @@ int run(int argc, char** argv)
     rc->add_option("--frames", frames, "frames over a full orbit (>= 1)")->check(CLI::Range(1, 10000));
     rc->add_option("--threads", threads, "worker threads (0 = all cores)");
     rc->add_flag("--json", json, "print one JSON line");
+    std::string inputs = "T1,AAL,SPECT", jsonPath;
+    int repeats = 5;
+    CLI::App* t1 = app.add_subcommand("table1", "the paper's Table 1: full vs intermediate pipeline per fusion mode");
+    t1->add_option("study", study, "study file (.vdb)")->required();
+    t1->add_option("--inputs", inputs, "modalities to fuse, comma-separated");
+    t1->add_option("--size", size, "image size WIDTHxHEIGHT");
+    t1->add_option("--repeats", repeats, "renders per measurement (>= 1)")->check(CLI::Range(1, 1000));
+    t1->add_option("--threads", threads, "worker threads (0 = all cores)");
+    t1->add_option("--json", jsonPath, "also write the tables as JSON to this file");
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
     auto threadLimit = tool::limitThreads(threads);
 
-    Scene scene = scenePath.empty() ? defaultScene() : loadScene(scenePath);
-    if (!modality.empty()) scene.modality = modality;
     const auto x = size.find('x');
     if (x == std::string::npos) throw tool::UsageError("--size: expected WIDTHxHEIGHT, got '" + size + "'");
+    if (t1->parsed()) return table1(study, inputs, std::stoi(size.substr(0, x)), std::stoi(size.substr(x + 1)), repeats, jsonPath);
+    Scene scene = scenePath.empty() ? defaultScene() : loadScene(scenePath);
+    if (!modality.empty()) scene.modality = modality;
     scene.width = std::stoi(size.substr(0, x));
     scene.height = std::stoi(size.substr(x + 1));
     scene.raycast.step = step;
