@@ -139,9 +139,6 @@ IntermediateModels buildIntermediateModels(const Study& study, const Scene& scen
                 return fuseProperties(study, spec, finest->grid()->transform(), grads);
             },
             gridBytes<openvdb::FloatGrid>);
-        out.fusedGradient = cache.get<openvdb::Vec3SGrid>("gradient/" + key.str(),
-            [&]() -> std::shared_ptr<const openvdb::Vec3SGrid> { return worldGradient(*out.fusedProperty); },
-            gridBytes<openvdb::Vec3SGrid>);
         break;
     }
     case FusionMode::PropertyGradient:

@@ -1108,6 +1108,37 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     return image;
 }
 
+Image Raycaster::renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
+                                     RenderStats* statsOut, const ProgressFn& progress)
+{
+    // The fused property is one scalar grid on [0, 1]: render it as a modality with the
+    // fused transfer function, under the camera the study itself gives.
+    const FusionSpec& spec = *scene.fusion;
+    Modality m(std::const_pointer_cast<openvdb::FloatGrid>(fused));
+    m.setValueRange(0.0, 1.0);
+    Study one;
+    one.add(m);
+    Scene s = scene;
+    s.fusion.reset();
+    s.modality = m.name();
+    s.classification = spec.fused;
+    if (!spec.fusedGiven) {
+        s.classification = ClassificationSpec{};
+        s.classification.preset = "grey";
+    }
+    const Camera cam = resolveCamera(scene, study);
+    s.camera.eye = cam.eye();
+    s.camera.target = cam.eye() + cam.forward();
+    s.camera.up = cam.up();
+    s.camera.view.clear();
+    if (cam.projection() == Camera::Projection::Orthographic) s.camera.orthoHeight = cam.orthoHeight();
+    Image image = renderMonomodal(one, s, statsOut, progress);
+    std::vector<openvdb::GridBase::ConstPtr> used{fused};
+    for (const FusionInput& in : spec.inputs) used.push_back(study.at(in.modality).grid());
+    mPrepared->keep(used);
+    return image;
+}
+
 Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
 {
     const FusionSpec& spec = *scene.fusion;
@@ -1151,20 +1182,23 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     ff.weights = spec.weights;
     ff.shade = scene.shading == ShadingModel::SurfaceAndVolume;
     if (spec.mode == FusionMode::Property) ff.fused = resolveFusedClassifier(spec);
-    ff.preshaded = scene.pipeline == Scene::Pipeline::Intermediate;
+    ff.preshaded = scene.pipeline == Scene::Pipeline::Intermediate && spec.mode == FusionMode::Colour;
     ff.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
     std::shared_ptr<const IntermediateModels> models;
-    if (ff.preshaded) {
-        if (spec.mode != FusionMode::Colour) {
-            throw ValueError(std::string("pipeline: the raycaster reads intermediate models for cf only so far; got ")
+    if (scene.pipeline == Scene::Pipeline::Intermediate) {
+        if (spec.mode != FusionMode::Colour && spec.mode != FusionMode::Property) {
+            throw ValueError(std::string("pipeline: the raycaster reads intermediate models for pf and cf only so far; got ")
                              + fusionModeName(spec.mode) + " (use \"pipeline\": \"full\")");
         }
         models = mModels;
-        if (!models || models->shaded.size() != spec.inputs.size()) {
+        const bool fits = models && (spec.mode == FusionMode::Property ? models->fusedProperty != nullptr
+                                                                        : models->shaded.size() == spec.inputs.size());
+        if (!fits) {
             // No session: build them for this render alone.
             ModelCache scratch;
             models = std::make_shared<const IntermediateModels>(buildIntermediateModels(study, scene, scratch));
         }
+        if (spec.mode == FusionMode::Property) return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
     }
     std::vector<openvdb::GridBase::ConstPtr> used;
     double finest = HUGE_VAL;

@@ -30,7 +30,7 @@ Scene fusedScene(FusionMode mode)
     return s;
 }
 
-/// The kinds of model ("gradient", "materials", "shaded", "fused", "gradient/fused") built by
+/// The kinds of model ("gradient", "materials", "shaded", "fused") built by
 /// the session's last models() call, with the modality for per-modality ones.
 std::multiset<std::string> built(const RenderSession& session)
 {
@@ -38,8 +38,7 @@ std::multiset<std::string> built(const RenderSession& session)
     for (const ModelCache::Event& e : session.lastEvents()) {
         if (e.hit) continue;
         const std::string& k = e.key;
-        if (k.rfind("gradient/fused", 0) == 0) out.insert("gradient/fused");
-        else if (k.rfind("fused", 0) == 0) out.insert("fused");
+        if (k.rfind("fused", 0) == 0) out.insert("fused");
         else out.insert(k.substr(0, k.find('@')));  // kind/modality
     }
     return out;
@@ -64,7 +63,7 @@ TEST(RenderSession, EachChangeRebuildsExactlyWhatItInvalidates)
     Set cfFirst = all;
     cfFirst.insert(shaded.begin(), shaded.end());
     const Expect table[] = {
-        {FusionMode::Property, {"fused", "gradient/fused"}, none, none, none, {"fused", "gradient/fused"}},
+        {FusionMode::Property, {"fused"}, none, none, none, {"fused"}},
         {FusionMode::PropertyGradient, gradients, none, none, none, none},
         {FusionMode::Material, all, none, none, {"materials/PET"}, none},
         {FusionMode::Shading, all, none, none, {"materials/PET"}, none},
@@ -166,4 +165,36 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
     scene.fusion->mode = FusionMode::Material;
     session.setScene(scene);
     EXPECT_THROW(session.render(), ValueError);
+}
+
+TEST(RenderSession, PropertyFusionFromTheFusedGridMatchesTheFullPipeline)
+{
+    // The fused property sampled once on the finest input's grid, then interpolated, against
+    // the inputs interpolated and then fused: equal where the weights are constant, up to the
+    // resampling (measured: mean abs 0.0030 on the phantom at 96x96).
+    Scene scene = fusedScene(FusionMode::Property);
+    scene.width = scene.height = 96;
+    scene.fusion->fused = scene.fusion->inputs[0].classification;
+    scene.fusion->fused.relative = true;
+    scene.fusion->fusedGiven = true;
+    RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+    const Image full = session.render();
+    scene.pipeline = Scene::Pipeline::Intermediate;
+    session.setScene(scene);
+    const Image pre = session.render();
+    double sum = 0.0, alpha = 0.0;
+    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) {
+        alpha += full.rgba(x, y)[3];
+        for (int c = 0; c < 4; ++c) sum += std::abs(double(full.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
+    }
+    ASSERT_GT(alpha / (96 * 96), 0.05);
+    EXPECT_LT(sum / (4 * 96 * 96), 0.01);
+    // And a changed beta rebuilds the fused property only.
+    WeightFunction w;
+    w.constant = {0.6f, 0.2f, 0.2f};
+    session.setWeights(w);
+    session.render();
+    size_t builds = 0;
+    for (const ModelCache::Event& e : session.lastEvents()) builds += !e.hit;
+    EXPECT_EQ(builds, 1u);
 }

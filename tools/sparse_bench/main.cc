@@ -105,7 +105,8 @@ int table1(const std::string& studyPath, const std::string& inputList, int width
                             FusionMode::Shading, FusionMode::Colour}) {
         Row row;
         row.mode = mode;
-        row.intermediate = mode == FusionMode::Colour;  // the raycaster reads cf's models so far
+        // The raycaster reads pf's and cf's models so far.
+        row.intermediate = mode == FusionMode::Colour || mode == FusionMode::Property;
         Image fullImage;
         for (Scene::Pipeline pipeline : {Scene::Pipeline::Full, Scene::Pipeline::Intermediate}) {
             if (pipeline == Scene::Pipeline::Intermediate && !row.intermediate) continue;

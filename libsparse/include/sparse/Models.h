@@ -72,8 +72,8 @@ struct IntermediateModels
     std::vector<std::shared_ptr<const openvdb::Vec3SGrid>> gradients;  ///< P&GF, MF, SF, CF
     std::vector<std::shared_ptr<const MaterialGrids>> materials;        ///< MF, SF, CF
     std::vector<std::shared_ptr<const Vec4SGrid>> shaded;      ///< CF
-    std::shared_ptr<const openvdb::FloatGrid> fusedProperty;            ///< PF
-    std::shared_ptr<const openvdb::Vec3SGrid> fusedGradient;            ///< PF
+    /// PF (a renderer takes its gradient from it, as from any scalar grid).
+    std::shared_ptr<const openvdb::FloatGrid> fusedProperty;
 };
 
 /// How preshade() shades.

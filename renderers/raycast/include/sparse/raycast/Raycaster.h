@@ -43,6 +43,8 @@ public:
 private:
     Image renderMonomodal(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     Image renderFused(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
+    Image renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
+                              RenderStats* stats, const ProgressFn& progress);
     struct Prepared;
     std::unique_ptr<Prepared> mPrepared;
     bool mThreaded = true;
