@@ -107,8 +107,8 @@ MaterialGrids preclassify(const openvdb::FloatGrid& grid, const Classifier& cls,
         if (!gradient) throw ValueError("preclassify: a 2D transfer function needs the gradient of grid '" + grid.getName() + "'");
         return classifyLeaves(grid, cls.tf2.classify(grid.background(), 0.0f), threaded, interrupter,
             [&, grads = gradient](const openvdb::FloatGrid::ConstAccessor& acc, const openvdb::Coord& c) {
-                // One accessor per call would be slow; the gradient tree is read directly
-                // (its root lookups are cheap next to the classification).
+                // The gradient is read through the tree, without an accessor of its own: 2D
+                // functions are the rare case.
                 return cls.tf2.classify(acc.getValue(c), grads->tree().getValue(c).length());
             });
     }

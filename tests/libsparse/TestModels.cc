@@ -89,6 +89,31 @@ TEST(Models, PreclassifiedMaterialsAreTheClassifierAtEachVoxelAndThreadedEqualsS
     EXPECT_THROW(preclassify(*mr, lc), ValueError);
 }
 
+TEST(Models, PreclassifiedTwoDimensionalFunctionsReadTheGradient)
+{
+    const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
+    ClassificationSpec spec;
+    spec.kind = ClassificationSpec::Kind::Function2D;
+    spec.relative = true;
+    ControlPoint a, b;
+    a.value = 0.2;
+    b.value = 1.0;
+    b.alpha = 0.6f;
+    spec.gradientLevels = {0.0f, 50.0f};
+    spec.levelPoints = {{a, b}, {a, b}};
+    spec.levelPoints[1][1].colour = openvdb::Vec3s(1.0f, 0.0f, 0.0f);
+    const Classifier cls = resolveClassifier(spec, phantomStudy().at("MR"));
+    ASSERT_EQ(cls.kind, Classifier::Kind::Function2D);
+    EXPECT_THROW(preclassify(*mr, cls), ValueError);
+    const auto grad = worldGradient(*mr);
+    const MaterialGrids m = preclassify(*mr, cls, grad.get());
+    int n = 0;
+    for (auto it = mr->tree().cbeginValueOn(); it; ++it) {
+        if ((n++ % 211) != 0) continue;
+        expectSameMaterial(m.material(it.getCoord()), cls.tf2.classify(*it, grad->tree().getValue(it.getCoord()).length()));
+    }
+}
+
 TEST(Models, PreShadedColoursAreEquationThreeAtEachVoxel)
 {
     const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
