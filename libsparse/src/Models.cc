@@ -235,7 +235,7 @@ openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fus
             for (int x = floorToInt(lo.x()) >> 3; x <= floorToInt(hi.x()) >> 3; ++x)
                 for (int y = floorToInt(lo.y()) >> 3; y <= floorToInt(hi.y()) >> 3; ++y)
                     for (int z = floorToInt(lo.z()) >> 3; z <= floorToInt(hi.z()) >> 3; ++z)
-                        topology.touchLeaf(openvdb::Coord(x << 3, y << 3, z << 3));
+                        topology.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
         }
         inputs.push_back(std::move(in));
     }

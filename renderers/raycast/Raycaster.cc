@@ -693,7 +693,7 @@ openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs,
             const openvdb::Coord b(floorToInt(hi.x() - 1e-6), floorToInt(hi.y() - 1e-6), floorToInt(hi.z() - 1e-6));
             for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
                 for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
-                    for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) tree.touchLeaf(openvdb::Coord(x << 3, y << 3, z << 3));
+                    for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) tree.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
         }
     }
     // The intersector bounds its rays by the active voxels.
