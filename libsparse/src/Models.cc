@@ -220,22 +220,11 @@ openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fus
         if (needGradients && !in.label && !gradients[i]) {
             throw ValueError("fuseProperties: no gradient given for input " + std::to_string(i) + " ('" + m.name() + "')");
         }
-        // The target leaves that the input's leaves reach (the box around their mapped
-        // corners; the leaf's cells cover [origin, origin + 8)).
+        // The target leaves that the input's leaves reach.
         active.voxelizeActiveTiles();
         for (auto leaf = active.cbeginLeaf(); leaf; ++leaf) {
-            openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
-            for (int corner = 0; corner < 8; ++corner) {
-                const openvdb::Vec3d c = leaf->origin().asVec3d() +
-                    8.0 * openvdb::Vec3d((corner >> 2) & 1, (corner >> 1) & 1, corner & 1);
-                const openvdb::Vec3d t = target.worldToIndex(in.xform->indexToWorld(c));
-                lo = openvdb::math::minComponent(lo, t);
-                hi = openvdb::math::maxComponent(hi, t);
-            }
-            for (int x = floorToInt(lo.x()) >> 3; x <= floorToInt(hi.x()) >> 3; ++x)
-                for (int y = floorToInt(lo.y()) >> 3; y <= floorToInt(hi.y()) >> 3; ++y)
-                    for (int z = floorToInt(lo.z()) >> 3; z <= floorToInt(hi.z()) >> 3; ++z)
-                        topology.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
+            touchLeavesReached(topology, leaf->origin(),
+                               [&](const openvdb::Vec3d& p) { return target.worldToIndex(in.xform->indexToWorld(p)); });
         }
         inputs.push_back(std::move(in));
     }

@@ -678,22 +678,10 @@ openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs,
     for (const VolumeBase* in : inputs) {
         const openvdb::Mat4d toCommon = common.spans.worldToIndex * in->indexToWorld;
         for (auto leaf = in->spans.mask->tree().cbeginLeaf(); leaf; ++leaf) {
-            // The leaf's cells cover [origin, origin + 8) on each axis.
-            openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
-            for (int corner = 0; corner < 8; ++corner) {
-                const openvdb::Vec3d c = leaf->origin().asVec3d() +
-                    8.0 * openvdb::Vec3d((corner >> 2) & 1, (corner >> 1) & 1, corner & 1);
-                const openvdb::Vec4d m = toCommon * openvdb::Vec4d(c.x(), c.y(), c.z(), 1.0);
-                lo = openvdb::math::minComponent(lo, openvdb::Vec3d(m.x(), m.y(), m.z()));
-                hi = openvdb::math::maxComponent(hi, openvdb::Vec3d(m.x(), m.y(), m.z()));
-            }
-            // A leaf of the common space holds the cells [8 l, 8 l + 8); the tolerance keeps
-            // an input in the common space's own index space from touching its neighbours.
-            const openvdb::Coord a(floorToInt(lo.x() + 1e-6), floorToInt(lo.y() + 1e-6), floorToInt(lo.z() + 1e-6));
-            const openvdb::Coord b(floorToInt(hi.x() - 1e-6), floorToInt(hi.y() - 1e-6), floorToInt(hi.z() - 1e-6));
-            for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
-                for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
-                    for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) tree.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
+            touchLeavesReached(tree, leaf->origin(), [&](const openvdb::Vec3d& p) {
+                const openvdb::Vec4d m = toCommon * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
+                return openvdb::Vec3d(m.x(), m.y(), m.z());
+            });
         }
     }
     // The intersector bounds its rays by the active voxels.

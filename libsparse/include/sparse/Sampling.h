@@ -21,6 +21,27 @@ inline int floorToInt(double x)
     return i - int(x < double(i));
 }
 
+/// @brief Touch in @a out every leaf that the cells of the leaf at @a origin of another index
+/// space reach, conservatively: the box around the corners of [origin, origin + 8)^3 mapped
+/// by @a toOut (a point of the other index space to one of @a out's). A tolerance keeps a
+/// leaf mapped by (nearly) the identity from touching its neighbours.
+template<typename MapFn>
+void touchLeavesReached(openvdb::BoolTree& out, const openvdb::Coord& origin, const MapFn& toOut)
+{
+    openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
+    for (int corner = 0; corner < 8; ++corner) {
+        const openvdb::Vec3d p = toOut(origin.asVec3d() + 8.0 * openvdb::Vec3d((corner >> 2) & 1, (corner >> 1) & 1, corner & 1));
+        lo = openvdb::math::minComponent(lo, p);
+        hi = openvdb::math::maxComponent(hi, p);
+    }
+    // A leaf of @a out holds the cells [8 l, 8 l + 8).
+    const openvdb::Coord a(floorToInt(lo.x() + 1e-6), floorToInt(lo.y() + 1e-6), floorToInt(lo.z() + 1e-6));
+    const openvdb::Coord b(floorToInt(hi.x() - 1e-6), floorToInt(hi.y() - 1e-6), floorToInt(hi.z() - 1e-6));
+    for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
+        for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
+            for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) out.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
+}
+
 /// @brief Trilinear and nearest-neighbour sampling that caches the current leaf and reads its
 /// buffer directly when all eight corners lie in it (7 of 8 cells of a leaf), falling back
 /// to a ValueAccessor otherwise.
