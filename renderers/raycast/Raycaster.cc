@@ -790,11 +790,13 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     alphas[i] = f.stepOpacity(c[3]);
                     anyVisible = anyVisible || states[i] == CellState::kOn;
                     if (!ff.weightsReadValues) continue;
+                    const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                    if (in.needGradientMagnitude) gm[i] = (openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange).length();
                     if (in.label) {
                         ids[i] = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
                         u[i] = ids[i] != in.labelBackground ? 1.0f : 0.0f;
                     } else {
-                        values[i] = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz)[3];
+                        values[i] = vg[3];
                         u[i] = (values[i] - in.lo) * in.invRange;
                     }
                     continue;

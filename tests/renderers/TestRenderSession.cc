@@ -198,3 +198,36 @@ TEST(RenderSession, PropertyFusionFromTheFusedGridMatchesTheFullPipeline)
     for (const ModelCache::Event& e : session.lastEvents()) builds += !e.hit;
     EXPECT_EQ(builds, 1u);
 }
+
+TEST(RenderSession, ColourFusionFromModelsHonoursRulesOnValuesAndGradients)
+{
+    // "MR where its gradient is steep, else PET": the intermediate path still reads the
+    // inputs' values and gradients for the weights.
+    Scene scene = fusedScene(FusionMode::Colour);
+    scene.width = scene.height = 96;
+    WeightFunction w;
+    w.kind = WeightFunction::Kind::Rules;
+    WeightRule rule;
+    WeightCondition cond;
+    cond.input = 0;
+    cond.gradientAbove = 0.02;
+    rule.conditions = {cond};
+    rule.weights = {1.0f, 0.0f, 0.0f};
+    w.rules = {rule};
+    w.otherwise = {0.0f, 1.0f, 0.0f};
+    scene.fusion->weights = w;
+    RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+    const Image full = session.render();
+    scene.pipeline = Scene::Pipeline::Intermediate;
+    session.setScene(scene);
+    const Image pre = session.render();
+    scene.fusion->weights.rules.clear();  // PET everywhere: what ignoring the rule would give
+    session.setScene(scene);
+    const Image petOnly = session.render();
+    double same = 0.0, differ = 0.0;
+    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) for (int c = 0; c < 4; ++c) {
+        same += std::abs(double(full.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
+        differ += std::abs(double(petOnly.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
+    }
+    EXPECT_LT(same, 0.5 * differ) << same << " vs " << differ;
+}
