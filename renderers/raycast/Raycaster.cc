@@ -733,18 +733,22 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     CellState states[8];
     Material store[8];           ///< 2D transfer functions classify into these
     const Material* mats[8];
-    // Inputs without a ray keep the value of empty space throughout.
-    size_t live[8], nLive = 0;
-    for (size_t i = 0; i < n; ++i) {
+    // What input i reads where it has no data; inputs without data keep it throughout.
+    auto setEmpty = [&](size_t i) {
         const FusedInput& in = ff.inputs[i];
         ids[i] = in.labelBackground;
         g[i] = openvdb::Vec3s(0.0f);
         gm[i] = 0.0f;
         values[i] = in.background;
         u[i] = in.uEmpty;
-        states[i] = CellState::kNoLeaf;
         shaded[i] = in.shadedEmpty;
         alphas[i] = in.shadedEmptyAlpha;
+    };
+    size_t live[8], nLive = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const FusedInput& in = ff.inputs[i];
+        setEmpty(i);
+        states[i] = CellState::kNoLeaf;
         if (!in.readable) continue;
         live[nLive++] = i;
         eyes[i] = openvdb::Vec3s(rays[i].eye());
@@ -770,16 +774,11 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 const FusedInput& in = ff.inputs[i];
                 const Cell& cell = cells[i];
                 if (states[i] == CellState::kNoLeaf) {
-                    shaded[i] = in.shadedEmpty;
-                    alphas[i] = in.shadedEmptyAlpha;
-                    ids[i] = in.labelBackground;
-                    g[i] = openvdb::Vec3s(0.0f);
-                    gm[i] = 0.0f;
-                    values[i] = in.background;
-                    u[i] = in.uEmpty;
+                    setEmpty(i);
                     continue;
                 }
                 const BrickCursor& cursor = *ts.cursors[i];
+                const bool on = states[i] == CellState::kOn;
                 if constexpr (Preshaded) {
                     // Colour and opacity interpolated from the pre-shaded voxels (the brick of
                     // the same index); the value only where the weights read it.
@@ -788,18 +787,8 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                                                           cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
                     shaded[i] = openvdb::Vec3s(c[0], c[1], c[2]);
                     alphas[i] = f.stepOpacity(c[3]);
-                    anyVisible = anyVisible || states[i] == CellState::kOn;
+                    anyVisible = anyVisible || on;
                     if (!ff.weightsReadValues) continue;
-                    const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                    if (in.needGradientMagnitude) gm[i] = (openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange).length();
-                    if (in.label) {
-                        ids[i] = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
-                        u[i] = ids[i] != in.labelBackground ? 1.0f : 0.0f;
-                    } else {
-                        values[i] = vg[3];
-                        u[i] = (values[i] - in.lo) * in.invRange;
-                    }
-                    continue;
                 }
                 const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
@@ -807,12 +796,14 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
                     ids[i] = id;
                     u[i] = id != in.labelBackground ? 1.0f : 0.0f;
-                    anyVisible = anyVisible || (states[i] == CellState::kOn &&
-                        (M == FusionMode::Property || in.cls.labels.classify(id).alpha > 0.0f));
+                    if constexpr (!Preshaded) {
+                        anyVisible = anyVisible ||
+                            (on && (M == FusionMode::Property || in.cls.labels.classify(id).alpha > 0.0f));
+                    }
                 } else {
                     values[i] = vg[3];
                     u[i] = (vg[3] - in.lo) * in.invRange;
-                    anyVisible = anyVisible || states[i] == CellState::kOn;
+                    if constexpr (!Preshaded) anyVisible = anyVisible || on;
                 }
                 if (in.needGradientMagnitude) gm[i] = g[i].length();
             }
@@ -946,6 +937,10 @@ struct Raycaster::Prepared
         openvdb::GridBase::ConstPtr source;
         std::unique_ptr<Volume<openvdb::FloatGrid>> scalar;
         std::unique_ptr<Volume<openvdb::Int32Grid>> label;
+        const VolumeBase* volume() const
+        {
+            return scalar ? static_cast<const VolumeBase*>(scalar.get()) : label.get();
+        }
     };
     std::vector<Entry> entries;
     /// The union of the last fused render's spans, and what it was built from: the common
@@ -993,10 +988,8 @@ struct Raycaster::Prepared
         }), entries.end());
         // Pre-shaded bricks live as long as the bricks whose layout they share.
         shaded.erase(std::remove_if(shaded.begin(), shaded.end(), [&](const Shaded& s) {
-            return std::none_of(entries.begin(), entries.end(), [&](const Entry& e) {
-                const VolumeBase* v = e.scalar ? static_cast<const VolumeBase*>(e.scalar.get()) : e.label.get();
-                return v && v->bricks.get() == s.layout;
-            });
+            return std::none_of(entries.begin(), entries.end(),
+                                [&](const Entry& e) { return e.volume()->bricks.get() == s.layout; });
         }), shaded.end());
     }
 };
@@ -1207,7 +1200,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
         Prepared::Entry& e = mPrepared->get(m);
         FusedInput in;
         in.label = e.label != nullptr;
-        in.volume = in.label ? static_cast<const VolumeBase*>(e.label.get()) : e.scalar.get();
+        in.volume = e.volume();
         in.cls = resolveClassifier(input.classification, m);
         in.needGradientMagnitude = gradientWeights || in.cls.kind == Classifier::Kind::Function2D;
         // A cell is worth sampling when its input's own transfer function can see it; for

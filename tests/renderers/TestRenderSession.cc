@@ -30,6 +30,30 @@ Scene fusedScene(FusionMode mode)
     return s;
 }
 
+/// Mean and largest absolute difference over the RGBA channels of two images.
+struct Difference
+{
+    double mean = 0.0, max = 0.0;
+};
+Difference difference(const Image& a, const Image& b)
+{
+    Difference d;
+    for (int y = 0; y < a.height(); ++y) for (int x = 0; x < a.width(); ++x) for (int c = 0; c < 4; ++c) {
+        const double e = std::abs(double(a.rgba(x, y)[c]) - double(b.rgba(x, y)[c]));
+        d.mean += e;
+        d.max = std::max(d.max, e);
+    }
+    d.mean /= 4.0 * a.width() * a.height();
+    return d;
+}
+
+double meanAlpha(const Image& a)
+{
+    double sum = 0.0;
+    for (int y = 0; y < a.height(); ++y) for (int x = 0; x < a.width(); ++x) sum += a.rgba(x, y)[3];
+    return sum / (a.width() * a.height());
+}
+
 /// The kinds of model ("gradient", "materials", "shaded", "fused") built by
 /// the session's last models() call, with the modality for per-modality ones.
 std::multiset<std::string> built(const RenderSession& session)
@@ -140,18 +164,10 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
     scene.pipeline = Scene::Pipeline::Intermediate;
     session.setScene(scene);
     const Image pre = session.render();
-    double sum = 0.0, worst = 0.0, alpha = 0.0;
-    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) {
-        alpha += full.rgba(x, y)[3];
-        for (int c = 0; c < 4; ++c) {
-            const double d = std::abs(double(full.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
-            sum += d;
-            worst = std::max(worst, d);
-        }
-    }
-    ASSERT_GT(alpha / (96 * 96), 0.05) << "the view must show the phantom";
-    EXPECT_LT(sum / (4 * 96 * 96), 0.01) << "max " << worst;
-    EXPECT_LT(worst, 0.6) << "mean " << sum / (4 * 96 * 96);
+    const Difference d = difference(full, pre);
+    ASSERT_GT(meanAlpha(full), 0.05) << "the view must show the phantom";
+    EXPECT_LT(d.mean, 0.01) << "max " << d.max;
+    EXPECT_LT(d.max, 0.6) << "mean " << d.mean;
     // Re-fusion: a new beta reuses every model.
     WeightFunction w;
     w.constant = {0.6f, 0.2f, 0.2f};
@@ -182,13 +198,8 @@ TEST(RenderSession, PropertyFusionFromTheFusedGridMatchesTheFullPipeline)
     scene.pipeline = Scene::Pipeline::Intermediate;
     session.setScene(scene);
     const Image pre = session.render();
-    double sum = 0.0, alpha = 0.0;
-    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) {
-        alpha += full.rgba(x, y)[3];
-        for (int c = 0; c < 4; ++c) sum += std::abs(double(full.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
-    }
-    ASSERT_GT(alpha / (96 * 96), 0.05);
-    EXPECT_LT(sum / (4 * 96 * 96), 0.01);
+    ASSERT_GT(meanAlpha(full), 0.05);
+    EXPECT_LT(difference(full, pre).mean, 0.01);
     // And a changed beta rebuilds the fused property only.
     WeightFunction w;
     w.constant = {0.6f, 0.2f, 0.2f};
@@ -224,10 +235,6 @@ TEST(RenderSession, ColourFusionFromModelsHonoursRulesOnValuesAndGradients)
     scene.fusion->weights.rules.clear();  // PET everywhere: what ignoring the rule would give
     session.setScene(scene);
     const Image petOnly = session.render();
-    double same = 0.0, differ = 0.0;
-    for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) for (int c = 0; c < 4; ++c) {
-        same += std::abs(double(full.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
-        differ += std::abs(double(petOnly.rgba(x, y)[c]) - double(pre.rgba(x, y)[c]));
-    }
+    const double same = difference(full, pre).mean, differ = difference(petOnly, pre).mean;
     EXPECT_LT(same, 0.5 * differ) << same << " vs " << differ;
 }
