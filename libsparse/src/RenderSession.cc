@@ -102,10 +102,22 @@ std::shared_ptr<const MaterialGrids> materialModel(ModelCache& cache, const Moda
 
 } // namespace
 
-IntermediateModels buildIntermediateModels(const Study& study, const Scene& scene, ModelCache& cache, bool preshadeSpecular)
+ModelNeeds ModelNeeds::forMode(FusionMode mode)
+{
+    ModelNeeds n;
+    n.fusedProperty = mode == FusionMode::Property;
+    n.gradients = mode != FusionMode::Property && mode != FusionMode::Image;
+    n.materials = mode == FusionMode::Material || mode == FusionMode::Shading || mode == FusionMode::Colour;
+    n.shaded = mode == FusionMode::Colour;
+    return n;
+}
+
+IntermediateModels buildIntermediateModels(const Study& study, const Scene& scene, ModelCache& cache, bool preshadeSpecular,
+                                           const std::optional<ModelNeeds>& needs)
 {
     if (!scene.fusion) throw ValueError("models: the scene has no fusion block; intermediate models serve fused renders");
     const FusionSpec& spec = *scene.fusion;
+    const ModelNeeds need = needs ? *needs : ModelNeeds::forMode(spec.mode);
     IntermediateModels out;
     const size_t n = spec.inputs.size();
     std::vector<const Modality*> mods;
@@ -116,8 +128,7 @@ IntermediateModels buildIntermediateModels(const Study& study, const Scene& scen
         }
         mods.push_back(&m);
     }
-    switch (spec.mode) {
-    case FusionMode::Property: {
+    if (need.fusedProperty) {
         // The fused property on the finest input's grid, keyed by the data, the windows and
         // the weights (gradients join the key's data when the weights read them).
         const Modality* finest = mods[0];
@@ -139,50 +150,41 @@ IntermediateModels buildIntermediateModels(const Study& study, const Scene& scen
                 return fuseProperties(study, spec, finest->grid()->transform(), grads);
             },
             gridBytes<openvdb::FloatGrid>);
-        break;
     }
-    case FusionMode::PropertyGradient:
-        for (const Modality* m : mods) out.gradients.push_back(gradientModel(cache, *m));
-        break;
-    case FusionMode::Material:
-    case FusionMode::Shading:
-    case FusionMode::Colour: {
-        const Camera camera = resolveCamera(scene, study);
-        const Lighting lights = resolveLighting(scene, camera);
-        for (size_t i = 0; i < n; ++i) {
-            const Modality& m = *mods[i];
-            const Classifier cls = resolveClassifier(spec.inputs[i].classification, m);
-            out.gradients.push_back(gradientModel(cache, m));
-            out.materials.push_back(materialModel(cache, m, cls));
-            if (spec.mode != FusionMode::Colour) continue;
-            PreshadeOptions opt;
-            opt.shading = scene.shading;
-            // The scene's surface thresholds are on the common scale (windows mapped to
-            // [0, 1]); the model is in the modality's own units.
-            double scale = 1.0;
-            if (m.voxelClass() != VoxelClass::Label) {
-                const auto [lo, hi] = fusionWindow(spec.inputs[i], m);
-                scale = hi - lo;
-            }
-            opt.surfaceLo = float(scene.surfaceLo * scale);
-            opt.surfaceHi = float(scene.surfaceHi * scale);
-            std::string key = "shaded/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)) + "/lights=" + hex(fingerprint(lights)) +
-                              "/shading=" + std::to_string(int(opt.shading)) + "/surface=" + std::to_string(opt.surfaceLo) +
-                              "," + std::to_string(opt.surfaceHi);
-            if (preshadeSpecular) {
-                opt.camera = &camera;
-                key += "/camera=" + hex(fingerprint(camera));
-            }
-            const auto& mats = out.materials.back();
-            const auto& grad = out.gradients.back();
-            out.shaded.push_back(cache.get<Vec4SGrid>(key,
-                [&]() -> std::shared_ptr<const Vec4SGrid> { return preshade(*mats, *grad, lights, opt); },
-                gridBytes<Vec4SGrid>));
+    // Pre-shading reads the materials and gradients.
+    const bool shaded = need.shaded, materials = need.materials || shaded, gradients = need.gradients || shaded;
+    if (!materials && !gradients) return out;
+    const Camera camera = resolveCamera(scene, study);
+    const Lighting lights = resolveLighting(scene, camera);
+    for (size_t i = 0; i < n; ++i) {
+        const Modality& m = *mods[i];
+        const Classifier cls = resolveClassifier(spec.inputs[i].classification, m);
+        if (gradients) out.gradients.push_back(gradientModel(cache, m));
+        if (materials) out.materials.push_back(materialModel(cache, m, cls));
+        if (!shaded) continue;
+        PreshadeOptions opt;
+        opt.shading = scene.shading;
+        // The scene's surface thresholds are on the common scale (windows mapped to [0, 1]);
+        // the model is in the modality's own units.
+        double scale = 1.0;
+        if (m.voxelClass() != VoxelClass::Label) {
+            const auto [lo, hi] = fusionWindow(spec.inputs[i], m);
+            scale = hi - lo;
         }
-        break;
-    }
-    case FusionMode::Image:
-        break;
+        opt.surfaceLo = float(scene.surfaceLo * scale);
+        opt.surfaceHi = float(scene.surfaceHi * scale);
+        std::string key = "shaded/" + dataKey(m) + "/tf=" + hex(fingerprint(cls)) + "/lights=" + hex(fingerprint(lights)) +
+                          "/shading=" + std::to_string(int(opt.shading)) + "/surface=" + std::to_string(opt.surfaceLo) +
+                          "," + std::to_string(opt.surfaceHi);
+        if (preshadeSpecular) {
+            opt.camera = &camera;
+            key += "/camera=" + hex(fingerprint(camera));
+        }
+        const auto& mats = out.materials.back();
+        const auto& grad = out.gradients.back();
+        out.shaded.push_back(cache.get<Vec4SGrid>(key,
+            [&]() -> std::shared_ptr<const Vec4SGrid> { return preshade(*mats, *grad, lights, opt); },
+            gridBytes<Vec4SGrid>));
     }
     return out;
 }
@@ -191,19 +193,26 @@ IntermediateModels RenderSession::models()
 {
     mScene.validate();
     mCache.takeEvents();
-    IntermediateModels out = buildIntermediateModels(mStudy, mScene, mCache, mPreshadeSpecular);
+    IntermediateModels out = buildIntermediateModels(mStudy, mScene, mCache, mPreshadeSpecular,
+                                                     mRenderer->modelNeeds(mScene.fusion ? mScene.fusion->mode : FusionMode::Image));
     mEvents = mCache.takeEvents();
     return out;
 }
 
 Image RenderSession::render(RenderStats* stats, const ProgressFn& progress)
 {
+    mEvents.clear();
+    mCache.takeEvents();
     if (mScene.fusion && mScene.pipeline == Scene::Pipeline::Intermediate) {
         mRenderer->setIntermediateModels(std::make_shared<const IntermediateModels>(models()));
     } else {
         mRenderer->setIntermediateModels(nullptr);
     }
-    return mRenderer->render(mStudy, mScene, stats, progress);
+    // The renderer's own models (the raycaster's ray records) live in the same cache.
+    mRenderer->setModelCache(&mCache);
+    Image image = mRenderer->render(mStudy, mScene, stats, progress);
+    for (ModelCache::Event& e : mCache.takeEvents()) mEvents.push_back(std::move(e));
+    return image;
 }
 
 } // namespace sparse

@@ -77,6 +77,9 @@ public:
         return b < 0 ? nullptr : &mBricks[size_t(b)];
     }
 
+    /// The gradient per quantisation unit (every gradient component lies within 32767 of them).
+    float gradientStep() const { return mScale[0]; }
+
     /// Label bricks: the distinct ids, ascending.
     const std::vector<int>& labels() const { return mLabels; }
 

@@ -21,9 +21,11 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <mutex>
 #include <optional>
+#include <sstream>
 #include <type_traits>
 
 namespace sparse::raycast {
@@ -200,6 +202,7 @@ struct RayResult
     float depth = std::numeric_limits<float>::infinity();
     float value = std::numeric_limits<float>::quiet_NaN();
     std::uint64_t samples = 0;
+    std::uint64_t replayed = 0;  ///< of them, re-fused from a ray record
 };
 
 enum class CellState { kNoLeaf, kOff, kOn };
@@ -521,18 +524,19 @@ void renderTiles(Image& image, bool threaded, RenderStats& stats, const Progress
 {
     const int w = image.width(), h = image.height();
     const int tilesX = (w + kTile - 1) / kTile, tilesY = (h + kTile - 1) / kTile;
-    std::atomic<std::uint64_t> samples{0}, hits{0};
+    std::atomic<std::uint64_t> samples{0}, replayed{0}, hits{0};
     std::atomic<int> done{0};
     std::mutex progressMutex;
     tbb::enumerable_thread_specific<std::unique_ptr<TaskT>> states;
     auto tile = [&](int tx, int ty) {
         auto& state = states.local();
         if (!state) state = makeTask();
-        std::uint64_t localSamples = 0, localHits = 0;
+        std::uint64_t localSamples = 0, localReplayed = 0, localHits = 0;
         for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
             for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
                 const RayResult r = pixel(*state, x, y);
                 localSamples += r.samples;
+                localReplayed += r.replayed;
                 localHits += r.samples > 0;
                 image.rgba(x, y) = r.rgba;
                 image.depth(x, y) = r.depth;
@@ -540,6 +544,7 @@ void renderTiles(Image& image, bool threaded, RenderStats& stats, const Progress
             }
         }
         samples += localSamples;
+        replayed += localReplayed;
         hits += localHits;
         if (progress) {
             const int n = ++done;
@@ -559,6 +564,7 @@ void renderTiles(Image& image, bool threaded, RenderStats& stats, const Progress
             for (int tx = 0; tx < tilesX; ++tx) tile(tx, ty);
     }
     stats.samples += samples;
+    stats.replayed += replayed;
     stats.raysHit += hits;
     stats.rays += std::uint64_t(w) * std::uint64_t(h);
 }
@@ -648,25 +654,6 @@ struct FusedFrame
     bool weightsReadValues = false;  ///< rules or tables: the inputs' values are needed
 };
 
-/// Per-task state of a fused render: the union's intersector, and per readable input a brick
-/// cursor.
-struct FusedTask
-{
-    Intersector inter;
-    std::vector<std::optional<BrickCursor>> cursors;
-    RayT ray;                    ///< this pixel's ray in the union's index space
-    double start = 0.0;          ///< where it may start marching
-    std::vector<RayT> rays;      ///< and in each input's
-    explicit FusedTask(const FusedFrame& ff)
-        : inter(*ff.spans->intersector), cursors(ff.inputs.size()), rays(ff.inputs.size())
-    {
-        for (size_t i = 0; i < ff.inputs.size(); ++i) {
-            const FusedInput& in = ff.inputs[i];
-            if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible);
-        }
-    }
-};
-
 /// @brief The leaves, in the index space of @a common, that may hold a visible cell of one of
 /// @a inputs: each input's span leaves mapped there conservatively (the box around the
 /// mapped corners of the leaf's cells). One intersector then finds the spans of all inputs
@@ -711,38 +698,209 @@ inline openvdb::Vec3s shadeFused(const Material& m, const openvdb::Vec3s& g, boo
                                  const openvdb::Vec3s& toEye, const openvdb::Vec3s& pw)
 {
     if (!shade) return m.emission;
-    const float gm = g.length();
+    // Below the surface threshold no square root is needed.
+    const float gm2 = g.lengthSqr();
+    if (gm2 <= f.surfaceLo * f.surfaceLo) return m.emission;
+    const float gm = std::sqrt(gm2);
     const float w = surfaceWeight(gm, f.surfaceLo, f.surfaceHi);
     return w > 0.0f ? shadeSurface(m, g / gm, toEye, pw, f.lights, w) : m.emission;
 }
 
-/// Front-to-back composition of one ray through all inputs, fused in mode @a M.
-template<FusionMode M, bool Preshaded = false>
-RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir)
+/// What the fusion stage reads of each input at one sample (all modes but PF).
+struct StageInputs
 {
-    RayResult r;
+    const Material* mats[8];  ///< pgf, mf
+    openvdb::Vec3s g[8];      ///< pgf, mf: gradients on the common scale
+    openvdb::Vec3s shaded[8]; ///< sf, cf: each input's shaded colour
+    float alphas[8];          ///< material opacities (cf: step opacities)
+    float beta[8];
+};
+
+/// @brief Fuse one sample in mode @a M (not PF) into colour @a c and step opacity @a a; false
+/// where the fused sample is transparent. PGF and MF mix the materials and shade the mix with
+/// the mixed gradient (@a pw: the world position, for point lights); SF mixes the shaded
+/// colours and the opacities; CF the opacity-weighted colours and the step opacities.
+template<FusionMode M>
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+inline bool fuseStage(const StageInputs& s, size_t n, const FusedFrame& ff, const Frame& f, const openvdb::Vec3s& toEye,
+                      const openvdb::Vec3s& pw, openvdb::Vec3s& c, float& a)
+{
+    if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+        Material m;
+        m.alpha = 0.0f;
+        m.emission = m.ambient = m.diffuse = m.specular = openvdb::Vec3s(0.0f);
+        m.ka = m.kd = m.ks = m.shininess = 0.0f;
+        openvdb::Vec3s gf(0.0f);
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f) continue;
+            addMaterial(m, *s.mats[i], s.beta[i]);
+            gf += s.beta[i] * s.g[i];
+        }
+        a = f.stepOpacity(m.alpha);
+        if (a <= 0.0f) return false;
+        c = shadeFused(m, gf, ff.shade, f, toEye, pw);
+    } else if constexpr (M == FusionMode::Shading) {
+        float am = 0.0f;
+        c = openvdb::Vec3s(0.0f);
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f) continue;
+            am += s.beta[i] * s.alphas[i];
+            c += s.beta[i] * s.shaded[i];
+        }
+        a = f.stepOpacity(am);
+        if (a <= 0.0f) return false;
+    } else {  // Colour: opacity-weighted RGBA of each input's whole pipeline
+        static_assert(M == FusionMode::Colour);
+        openvdb::Vec3s premult(0.0f);
+        a = 0.0f;
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f || s.alphas[i] <= 0.0f) continue;
+            a += s.beta[i] * s.alphas[i];
+            premult += s.beta[i] * s.alphas[i] * s.shaded[i];
+        }
+        if (a <= 0.0f) return false;
+        c = premult / a;
+    }
+    return true;
+}
+
+/// @brief The ray record: the fusion stage's inputs along every ray of one camera, the
+/// raycaster's intermediate model for re-fusion in pgf, mf, sf and cf (see Raycaster.h).
+///
+/// Per sample its ray parameter and, per input, four 16-bit channels: for pgf and mf the
+/// transfer function's table index (labels: the index of the id among the bricks' ids) and
+/// the gradient on the common scale; for sf the input's shaded colour and material opacity;
+/// for cf its shaded colour and step opacity. Where the weights read values, also each
+/// input's windowed value, gradient magnitude and id. A ray is recorded past the image's
+/// early termination, until its transmittance is a twentieth of the termination's; a
+/// re-fusion whose weights need more marches on from where the record stops.
+struct RayRecord
+{
+    using Channels = std::array<std::uint16_t, 4>;
+    struct Extra
+    {
+        float u, gm;
+        int id;
+    };
+    struct Ray
+    {
+        std::uint32_t begin = 0, count = 0;  ///< samples in the ray's tile
+        double kNext = -1.0;                 ///< lattice index to march on from; < 0: the ray is complete
+    };
+    struct Tile
+    {
+        std::vector<float> t;
+        std::vector<Channels> stage;  ///< inputs per sample
+        std::vector<Extra> extra;     ///< inputs per sample, where the weights read values
+    };
+    static constexpr float kColourMax = 4.0f;  ///< shaded colours are clamped here
+    static constexpr float kMargin = 20.0f;    ///< transmittance ratio recorded past termination
+    static constexpr std::uint16_t kNoLabel = 0xffff;  ///< the label input has no data here
+
+    size_t inputs = 0;
+    bool extra = false;
+    int width = 0, tilesX = 0;
+    std::vector<Ray> rays;    ///< per pixel, row by row
+    std::vector<Tile> tiles;  ///< per image tile, row by row
+    std::vector<float> gradientStep;          ///< per input: gradient per channel unit (pgf, mf)
+    std::vector<std::vector<int>> labelIds;   ///< per label input: its bricks' ids
+    /// What the record's key names by address, held so that no other can take the address.
+    std::vector<std::shared_ptr<const void>> keyed;
+
+    RayRecord(const FusedFrame& ff, int w, int h)
+        : inputs(ff.inputs.size()), extra(ff.weightsReadValues), width(w), tilesX((w + kTile - 1) / kTile),
+          rays(size_t(w) * size_t(h)), tiles(size_t(tilesX) * size_t((h + kTile - 1) / kTile)),
+          gradientStep(inputs, 1.0f), labelIds(inputs)
+    {
+        for (size_t i = 0; i < inputs; ++i) {
+            const FusedInput& in = ff.inputs[i];
+            if (!in.readable) continue;
+            gradientStep[i] = in.volume->bricks->gradientStep() * in.invRange;
+            if (in.label) labelIds[i] = in.volume->bricks->labels();
+        }
+    }
+    Tile& tile(int x, int y) { return tiles[size_t(y / kTile) * size_t(tilesX) + size_t(x / kTile)]; }
+    const Tile& tile(int x, int y) const { return tiles[size_t(y / kTile) * size_t(tilesX) + size_t(x / kTile)]; }
+    Ray& ray(int x, int y) { return rays[size_t(y) * size_t(width) + size_t(x)]; }
+    const Ray& ray(int x, int y) const { return rays[size_t(y) * size_t(width) + size_t(x)]; }
+
+    size_t memUsage() const
+    {
+        size_t bytes = sizeof(*this) + rays.capacity() * sizeof(Ray) + tiles.capacity() * sizeof(Tile);
+        for (const Tile& t : tiles) {
+            bytes += t.t.capacity() * sizeof(float) + t.stage.capacity() * sizeof(Channels) + t.extra.capacity() * sizeof(Extra);
+        }
+        for (const auto& ids : labelIds) bytes += ids.capacity() * sizeof(int);
+        return bytes;
+    }
+
+    static std::uint16_t unorm(float x, float max)
+    {
+        const float q = x / max;
+        return std::uint16_t(q <= 0.0f ? 0.0f : q >= 1.0f ? 65535.0f : q * 65535.0f + 0.5f);
+    }
+    static float fromUnorm(std::uint16_t q, float max) { return float(q) * (max / 65535.0f); }
+    static std::uint16_t snorm(float x, float step)
+    {
+        const float q = std::round(x / step);
+        return std::uint16_t(std::int16_t(q <= -32767.0f ? -32767.0f : q >= 32767.0f ? 32767.0f : q));
+    }
+    static float fromSnorm(std::uint16_t q, float step) { return float(std::int16_t(q)) * step; }
+};
+
+/// Per-task state of a fused render: the union's intersector, and per readable input a brick
+/// cursor; and the tile a recording render writes.
+struct FusedTask
+{
+    Intersector inter;
+    std::vector<std::optional<BrickCursor>> cursors;
+    RayT ray;                    ///< this pixel's ray in the union's index space
+    double start = 0.0;          ///< where it may start marching
+    std::vector<RayT> rays;      ///< and in each input's
+    RayRecord* record = nullptr;       ///< recording renders: the record,
+    RayRecord::Tile* tile = nullptr;   ///< the pixel's tile
+    double kNext = -1.0;               ///< and where its ray's record stops
+    explicit FusedTask(const FusedFrame& ff)
+        : inter(*ff.spans->intersector), cursors(ff.inputs.size()), rays(ff.inputs.size())
+    {
+        for (size_t i = 0; i < ff.inputs.size(); ++i) {
+            const FusedInput& in = ff.inputs[i];
+            if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible);
+        }
+    }
+};
+
+/// @brief Front-to-back composition of one ray through all inputs, fused in mode @a M, from
+/// lattice index @a kFrom with what the ray gathered before in @a acc and @a r. @a Preshaded:
+/// cf from pre-shaded models. @a Record: also write the ray's fusion inputs to the task's
+/// record tile (every input classified and shaded, whatever its weight), past termination.
+template<FusionMode M, bool Preshaded = false, bool Record = false>
+RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir,
+                         Accumulator acc = {}, RayResult r = {}, double kFrom = -HUGE_VAL)
+{
     const std::vector<RayT>& rays = ts.rays;
     const size_t n = ff.inputs.size();
     SpanWindows<Intersector> spans(ts.inter, ts.ray, ts.start, f.window);
-    Accumulator acc;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
-    float values[8], u[8], gm[8], beta[8], alphas[8];
+    float values[8], u[8], gm[8];
     int ids[8];
-    openvdb::Vec3s g[8], eyes[8], dirs[8], shaded[8];
+    openvdb::Vec3s eyes[8], dirs[8];
     Cell cells[8];
     CellState states[8];
     Material store[8];           ///< 2D transfer functions classify into these
-    const Material* mats[8];
+    StageInputs s;
     // What input i reads where it has no data; inputs without data keep it throughout.
     auto setEmpty = [&](size_t i) {
         const FusedInput& in = ff.inputs[i];
         ids[i] = in.labelBackground;
-        g[i] = openvdb::Vec3s(0.0f);
+        s.g[i] = openvdb::Vec3s(0.0f);
         gm[i] = 0.0f;
         values[i] = in.background;
         u[i] = in.uEmpty;
-        shaded[i] = in.shadedEmpty;
-        alphas[i] = in.shadedEmptyAlpha;
+        s.shaded[i] = in.shadedEmpty;
+        s.alphas[i] = in.shadedEmptyAlpha;
     };
     size_t live[8], nLive = 0;
     for (size_t i = 0; i < n; ++i) {
@@ -754,7 +912,11 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
         eyes[i] = openvdb::Vec3s(rays[i].eye());
         dirs[i] = openvdb::Vec3s(rays[i].dir());
     }
-    double t0, t1, k = -HUGE_VAL;
+    // A recording render keeps the image's result at termination and records on.
+    RayResult image;
+    bool imageDone = false;
+    const float recordStop = 1.0f - (1.0f - f.settings.earlyTermination) / RayRecord::kMargin;
+    double t0, t1, k = kFrom;
     while (spans.next(t0, t1)) {
         for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
             const double t = k * f.step;
@@ -785,13 +947,13 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     const Bricks& sb = *in.shaded;
                     const openvdb::Vec4s c = sb.trilinear(sb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
                                                           cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
-                    shaded[i] = openvdb::Vec3s(c[0], c[1], c[2]);
-                    alphas[i] = f.stepOpacity(c[3]);
+                    s.shaded[i] = openvdb::Vec3s(c[0], c[1], c[2]);
+                    s.alphas[i] = f.stepOpacity(c[3]);
                     anyVisible = anyVisible || on;
                     if (!ff.weightsReadValues) continue;
                 }
                 const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
+                s.g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * in.invRange;
                 if (in.label) {
                     const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
                     ids[i] = id;
@@ -805,44 +967,76 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     u[i] = (vg[3] - in.lo) * in.invRange;
                     if constexpr (!Preshaded) anyVisible = anyVisible || on;
                 }
-                if (in.needGradientMagnitude) gm[i] = g[i].length();
+                if (in.needGradientMagnitude) gm[i] = s.g[i].length();
             }
             if (!anyVisible) continue;
             ++r.samples;
+            const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
             // Materials (all modes but PF) from each input's own transfer function: only of the
-            // inputs with a weight, unless the weights are derived from the materials.
+            // inputs with a weight, unless the weights are derived from the materials or the
+            // ray is recorded.
             auto classify = [&](size_t i) {
                 const FusedInput& in = ff.inputs[i];
                 if (in.label) {
-                    mats[i] = &in.cls.labels.classify(ids[i]);
+                    s.mats[i] = &in.cls.labels.classify(ids[i]);
                 } else if (in.cls.kind == Classifier::Kind::Function2D) {
                     // The function's gradient axis is in the modality's own units.
                     store[i] = in.cls.tf2.classify(values[i], gm[i] / in.invRange);
-                    mats[i] = &store[i];
+                    s.mats[i] = &store[i];
                 } else {
-                    mats[i] = &in.cls.tf1.classify(values[i]);
+                    s.mats[i] = &in.cls.tf1.classify(values[i]);
                 }
                 // Colour fusion mixes the step opacities of whole pipelines.
-                alphas[i] = M == FusionMode::Colour ? f.stepOpacity(mats[i]->alpha) : mats[i]->alpha;
+                s.alphas[i] = M == FusionMode::Colour ? f.stepOpacity(s.mats[i]->alpha) : s.mats[i]->alpha;
             };
             if constexpr (M == FusionMode::Property || Preshaded) {
-                ff.weights.evaluate(u, gm, ids, alphas, beta, n);
-            } else if (ff.weights.kind == WeightFunction::Kind::Opacity) {
+                ff.weights.evaluate(u, gm, ids, s.alphas, s.beta, n);
+            } else if (Record || ff.weights.kind == WeightFunction::Kind::Opacity) {
                 for (size_t i = 0; i < n; ++i) classify(i);
-                ff.weights.evaluate(u, gm, ids, alphas, beta, n);
+                ff.weights.evaluate(u, gm, ids, s.alphas, s.beta, n);
             } else {
-                ff.weights.evaluate(u, gm, ids, alphas, beta, n);
-                for (size_t i = 0; i < n; ++i) if (beta[i] > 0.0f) classify(i);
+                ff.weights.evaluate(u, gm, ids, s.alphas, s.beta, n);
+                for (size_t i = 0; i < n; ++i) if (s.beta[i] > 0.0f) classify(i);
             }
-            const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
+            if constexpr ((M == FusionMode::Shading || M == FusionMode::Colour) && !Preshaded) {
+                // Each input shaded with its own normal, equations (7) to (9).
+                for (size_t i = 0; i < n; ++i) {
+                    const bool used = (Record || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
+                    s.shaded[i] = used ? shadeFused(*s.mats[i], s.g[i], ff.shade, f, toEye, pw) : openvdb::Vec3s(0.0f);
+                }
+            }
+            if constexpr (Record && M != FusionMode::Property) {
+                RayRecord& rec = *ts.record;
+                RayRecord::Tile& tile = *ts.tile;
+                tile.t.push_back(float(t));
+                for (size_t i = 0; i < n; ++i) {
+                    const FusedInput& in = ff.inputs[i];
+                    RayRecord::Channels ch;
+                    if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+                        if (in.label) {
+                            const std::vector<int>& known = rec.labelIds[i];
+                            const auto it = std::lower_bound(known.begin(), known.end(), ids[i]);
+                            ch[0] = it != known.end() && *it == ids[i] ? std::uint16_t(it - known.begin()) : RayRecord::kNoLabel;
+                        } else {
+                            ch[0] = std::uint16_t(in.cls.tf1.tableIndex(values[i]));
+                        }
+                        for (int a = 0; a < 3; ++a) ch[size_t(a) + 1] = RayRecord::snorm(s.g[i][a], rec.gradientStep[i]);
+                    } else {
+                        for (int a = 0; a < 3; ++a) ch[size_t(a)] = RayRecord::unorm(s.shaded[i][a], RayRecord::kColourMax);
+                        ch[3] = RayRecord::unorm(s.alphas[i], 1.0f);
+                    }
+                    tile.stage.push_back(ch);
+                    if (rec.extra) tile.extra.push_back(RayRecord::Extra{u[i], gm[i], ids[i]});
+                }
+            }
             float a = 0.0f;
             openvdb::Vec3s c(0.0f);
             if constexpr (M == FusionMode::Property) {
                 float pv = 0.0f;
                 openvdb::Vec3s gf(0.0f);
                 for (size_t i = 0; i < n; ++i) {
-                    pv += beta[i] * u[i];
-                    gf += beta[i] * g[i];
+                    pv += s.beta[i] * u[i];
+                    gf += s.beta[i] * s.g[i];
                 }
                 Material m2;
                 const Material* m;
@@ -857,72 +1051,270 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                 }
                 if (a <= 0.0f) continue;
                 c = shadeFused(*m, gf, ff.shade, f, toEye, pw);
-            } else if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
-                Material m;
-                m.alpha = 0.0f;
-                m.emission = m.ambient = m.diffuse = m.specular = openvdb::Vec3s(0.0f);
-                m.ka = m.kd = m.ks = m.shininess = 0.0f;
-                openvdb::Vec3s gf(0.0f);
-                for (size_t i = 0; i < n; ++i) {
-                    if (beta[i] <= 0.0f) continue;
-                    addMaterial(m, *mats[i], beta[i]);
-                    gf += beta[i] * g[i];
-                }
-                a = f.stepOpacity(m.alpha);
-                if (a <= 0.0f) continue;
-                c = shadeFused(m, gf, ff.shade, f, toEye, pw);
-            } else if constexpr (M == FusionMode::Shading) {
-                float am = 0.0f;
-                for (size_t i = 0; i < n; ++i) {
-                    if (beta[i] <= 0.0f) continue;
-                    am += beta[i] * mats[i]->alpha;
-                    c += beta[i] * shadeFused(*mats[i], g[i], ff.shade, f, toEye, pw);
-                }
-                a = f.stepOpacity(am);
-                if (a <= 0.0f) continue;
-            } else {  // Colour: opacity-weighted RGBA of each input's whole pipeline
-                openvdb::Vec3s premult(0.0f);
-                for (size_t i = 0; i < n; ++i) {
-                    if (beta[i] <= 0.0f || alphas[i] <= 0.0f) continue;
-                    a += beta[i] * alphas[i];
-                    if constexpr (Preshaded) premult += beta[i] * alphas[i] * shaded[i];
-                    else premult += beta[i] * alphas[i] * shadeFused(*mats[i], g[i], ff.shade, f, toEye, pw);
-                }
-                if (a <= 0.0f) continue;
-                c = premult / a;
+            } else if (!fuseStage<M>(s, n, ff, f, toEye, pw, c, a)) {
+                continue;
             }
-            if (acc.add(c, a, t, f.settings, r)) return r;
+            if (acc.add(c, a, t, f.settings, r)) {
+                if constexpr (!Record) return r;
+                if (!imageDone) {
+                    image = r;
+                    imageDone = true;
+                }
+                if (acc.alpha >= recordStop) {
+                    ts.kNext = k + 1.0;
+                    image.samples = r.samples;
+                    return image;
+                }
+            }
+        }
+    }
+    if constexpr (Record) {
+        ts.kNext = -1.0;
+        if (imageDone) {
+            image.samples = r.samples;
+            return image;
         }
     }
     acc.finish(r);
     return r;
 }
 
-/// Render all pixels of a fused frame.
+/// A material's 17 floats in Material's order, padded to 20 and scaled by an input's constant
+/// weight: material fusion's sum becomes five vector additions per input.
+struct alignas(16) PackedMaterial
+{
+    float v[20];
+};
+static_assert(sizeof(Material) == 17 * sizeof(float), "Material is 17 floats");
+
+/// Per input with a weight, its materials by record index (pgf and mf under constant weights;
+/// labels: by id index, the background last), each scaled by the weight.
+struct PackedTables
+{
+    std::vector<size_t> inputs;                      ///< those with a weight
+    std::vector<std::vector<PackedMaterial>> tables;  ///< per such input
+    std::vector<float> gradientScale;                 ///< weight times the record's gradient step
+};
+
+PackedTables packTables(const FusedFrame& ff, const RayRecord& rec, const float* beta)
+{
+    PackedTables out;
+    for (size_t i = 0; i < ff.inputs.size(); ++i) {
+        if (beta[i] <= 0.0f) continue;
+        const FusedInput& in = ff.inputs[i];
+        const std::vector<int>& ids = rec.labelIds[i];
+        const size_t count = in.label ? ids.size() + 1 : size_t(TransferFunction1D::kTableSize);
+        std::vector<PackedMaterial> table(count);
+        for (size_t e = 0; e < count; ++e) {
+            const Material& m = !in.label ? in.cls.tf1.tableEntry(int(e))
+                              : in.cls.labels.classify(e < ids.size() ? ids[e] : in.labelBackground);
+            PackedMaterial& p = table[e];
+            std::memcpy(p.v, &m, sizeof(Material));
+            for (int c = 0; c < 20; ++c) p.v[c] = c < 17 ? p.v[c] * beta[i] : 0.0f;
+        }
+        out.inputs.push_back(i);
+        out.tables.push_back(std::move(table));
+        out.gradientScale.push_back(beta[i] * rec.gradientStep[i]);
+    }
+    return out;
+}
+
+/// @brief Re-fusion of one recorded ray in pgf or mf under constant weights, from @a packed.
+/// As replayRecord(), without a branch or a product per material component.
+bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& ff,
+                  const Frame& f, const openvdb::Vec3d& worldDir, const PackedTables& packed, Accumulator& acc,
+                  RayResult& r)
+{
+    const size_t n = rec.inputs, live = packed.inputs.size();
+    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
+        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
+        alignas(16) float sum[20];
+        openvdb::Vec3s gf(0.0f);
+#if defined(__SSE2__)
+        __m128 s0 = _mm_setzero_ps(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
+        for (size_t l = 0; l < live; ++l) {
+            const size_t i = packed.inputs[l];
+            const std::vector<PackedMaterial>& table = packed.tables[l];
+            const float* v = table[std::min(size_t(ch[i][0]), table.size() - 1)].v;
+            s0 = _mm_add_ps(s0, _mm_load_ps(v));
+            s1 = _mm_add_ps(s1, _mm_load_ps(v + 4));
+            s2 = _mm_add_ps(s2, _mm_load_ps(v + 8));
+            s3 = _mm_add_ps(s3, _mm_load_ps(v + 12));
+            s4 = _mm_add_ps(s4, _mm_load_ps(v + 16));
+            const float gs = packed.gradientScale[l];
+            gf += gs * openvdb::Vec3s(float(std::int16_t(ch[i][1])), float(std::int16_t(ch[i][2])), float(std::int16_t(ch[i][3])));
+        }
+        _mm_store_ps(sum, s0);
+        _mm_store_ps(sum + 4, s1);
+        _mm_store_ps(sum + 8, s2);
+        _mm_store_ps(sum + 12, s3);
+        _mm_store_ps(sum + 16, s4);
+#else
+        std::fill(sum, sum + 20, 0.0f);
+        for (size_t l = 0; l < live; ++l) {
+            const size_t i = packed.inputs[l];
+            const std::vector<PackedMaterial>& table = packed.tables[l];
+            const float* v = table[std::min(size_t(ch[i][0]), table.size() - 1)].v;
+            for (int c = 0; c < 20; ++c) sum[c] += v[c];
+            const float gs = packed.gradientScale[l];
+            gf += gs * openvdb::Vec3s(float(std::int16_t(ch[i][1])), float(std::int16_t(ch[i][2])), float(std::int16_t(ch[i][3])));
+        }
+#endif
+        ++r.samples;
+        Material m;
+        std::memcpy(&m, sum, sizeof(Material));
+        const float a = f.stepOpacity(m.alpha);
+        if (a <= 0.0f) continue;
+        const double t = tile.t[j];
+        const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
+        if (acc.add(shadeFused(m, gf, ff.shade, f, toEye, pw), a, t, f.settings, r)) return true;
+    }
+    return false;
+}
+
+/// @brief Re-fusion of one recorded ray in mode @a M: its recorded samples fused under the
+/// frame's weights into @a acc and @a r; true once the ray terminates.
+template<FusionMode M>
+bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& ff,
+                  const Frame& f, const openvdb::Vec3d& worldDir, const float* constantBeta, Accumulator& acc, RayResult& r)
+{
+    const size_t n = rec.inputs;
+    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    StageInputs s;
+    float u[8], gm[8];
+    int ids[8];
+    if (constantBeta) std::copy(constantBeta, constantBeta + n, s.beta);
+    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
+        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
+        for (size_t i = 0; i < n; ++i) {
+            if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+                const FusedInput& in = ff.inputs[i];
+                if (in.label) {
+                    const int id = ch[i][0] == RayRecord::kNoLabel ? in.labelBackground : rec.labelIds[i][ch[i][0]];
+                    s.mats[i] = &in.cls.labels.classify(id);
+                } else {
+                    s.mats[i] = &in.cls.tf1.tableEntry(ch[i][0]);
+                }
+                const float step = rec.gradientStep[i];
+                s.g[i] = openvdb::Vec3s(RayRecord::fromSnorm(ch[i][1], step), RayRecord::fromSnorm(ch[i][2], step),
+                                        RayRecord::fromSnorm(ch[i][3], step));
+                s.alphas[i] = s.mats[i]->alpha;
+            } else {
+                s.shaded[i] = openvdb::Vec3s(RayRecord::fromUnorm(ch[i][0], RayRecord::kColourMax),
+                                             RayRecord::fromUnorm(ch[i][1], RayRecord::kColourMax),
+                                             RayRecord::fromUnorm(ch[i][2], RayRecord::kColourMax));
+                s.alphas[i] = RayRecord::fromUnorm(ch[i][3], 1.0f);
+            }
+        }
+        if (!constantBeta) {
+            if (rec.extra) {
+                const RayRecord::Extra* e = &tile.extra[size_t(j) * n];
+                for (size_t i = 0; i < n; ++i) {
+                    u[i] = e[i].u;
+                    gm[i] = e[i].gm;
+                    ids[i] = e[i].id;
+                }
+            }
+            ff.weights.evaluate(u, gm, ids, s.alphas, s.beta, n);
+        }
+        ++r.samples;
+        const double t = tile.t[j];
+        const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
+        openvdb::Vec3s c;
+        float a;
+        if (!fuseStage<M>(s, n, ff, f, toEye, pw, c, a)) continue;
+        if (acc.add(c, a, t, f.settings, r)) return true;
+    }
+    return false;
+}
+
+/// @brief Render all pixels of a fused frame; into @a record (which it fills) or from
+/// @a replay (a record of the same rays), when given.
 void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image& image, RenderStats& stats,
-                      const ProgressFn& progress)
+                      const ProgressFn& progress, RayRecord* record = nullptr, const RayRecord* replay = nullptr)
 {
     const size_t n = ff.inputs.size();
+    std::vector<float> constantBeta;
+    if (ff.weights.kind == WeightFunction::Kind::Constant) {
+        constantBeta.resize(n);
+        ff.weights.evaluate(nullptr, nullptr, nullptr, nullptr, constantBeta.data(), n);
+    }
+    std::optional<PackedTables> packed;
+    if (replay && !constantBeta.empty() &&
+        (ff.mode == FusionMode::PropertyGradient || ff.mode == FusionMode::Material)) {
+        packed = packTables(ff, *replay, constantBeta.data());
+    }
     renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(ff); },
         [&](FusedTask& ts, int x, int y) {
             openvdb::Vec3d o, d;
             f.camera.ray(x + 0.5, y + 0.5, o, d);
+            Accumulator acc;
+            RayResult r;
+            double kFrom = -HUGE_VAL;
+            if (replay) {
+                const RayRecord::Ray& ray = replay->ray(x, y);
+                bool done = false;
+                if (packed) {
+                    done = replayPacked(*replay, replay->tile(x, y), ray, ff, f, d, *packed, acc, r);
+                } else switch (ff.mode) {
+                case FusionMode::PropertyGradient:
+                    done = replayRecord<FusionMode::PropertyGradient>(*replay, replay->tile(x, y), ray, ff, f, d,
+                                                                      constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
+                    break;
+                case FusionMode::Material:
+                    done = replayRecord<FusionMode::Material>(*replay, replay->tile(x, y), ray, ff, f, d,
+                                                              constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
+                    break;
+                case FusionMode::Shading:
+                    done = replayRecord<FusionMode::Shading>(*replay, replay->tile(x, y), ray, ff, f, d,
+                                                             constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
+                    break;
+                default:
+                    done = replayRecord<FusionMode::Colour>(*replay, replay->tile(x, y), ray, ff, f, d,
+                                                            constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
+                }
+                r.replayed = r.samples;
+                if (done || ray.kNext < 0.0) {
+                    if (!done) acc.finish(r);
+                    return r;
+                }
+                kFrom = ray.kNext;  // the new weights see deeper than the record: march on
+            }
             ts.ray = ff.spans->indexRay(o, d);
             ts.start = ff.spans->start(ts.ray);
             if (ts.start < 0.0) return RayResult{};
             for (size_t i = 0; i < n; ++i) {
                 if (ff.inputs[i].readable) ts.rays[i] = ff.inputs[i].volume->spans.indexRay(o, d);
             }
+            if (record) {
+                ts.record = record;
+                ts.tile = &record->tile(x, y);
+                RayRecord::Ray& ray = record->ray(x, y);
+                ray.begin = std::uint32_t(ts.tile->t.size());
+                RayResult out;
+                switch (ff.mode) {
+                case FusionMode::PropertyGradient: out = fusedComposite<FusionMode::PropertyGradient, false, true>(ts, ff, f, d); break;
+                case FusionMode::Material: out = fusedComposite<FusionMode::Material, false, true>(ts, ff, f, d); break;
+                case FusionMode::Shading: out = fusedComposite<FusionMode::Shading, false, true>(ts, ff, f, d); break;
+                default:
+                    out = ff.preshaded ? fusedComposite<FusionMode::Colour, true, true>(ts, ff, f, d)
+                                       : fusedComposite<FusionMode::Colour, false, true>(ts, ff, f, d);
+                }
+                ray.count = std::uint32_t(ts.tile->t.size()) - ray.begin;
+                ray.kNext = ts.kNext;
+                return out;
+            }
             switch (ff.mode) {
-            case FusionMode::Property: return fusedComposite<FusionMode::Property>(ts, ff, f, d);
-            case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, d);
-            case FusionMode::Material: return fusedComposite<FusionMode::Material>(ts, ff, f, d);
-            case FusionMode::Shading: return fusedComposite<FusionMode::Shading>(ts, ff, f, d);
+            case FusionMode::Property: return fusedComposite<FusionMode::Property>(ts, ff, f, d, acc, r, kFrom);
+            case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, d, acc, r, kFrom);
+            case FusionMode::Material: return fusedComposite<FusionMode::Material>(ts, ff, f, d, acc, r, kFrom);
+            case FusionMode::Shading: return fusedComposite<FusionMode::Shading>(ts, ff, f, d, acc, r, kFrom);
             case FusionMode::Colour:
             case FusionMode::Image: break;
             }
-            if (ff.preshaded) return fusedComposite<FusionMode::Colour, true>(ts, ff, f, d);
-            return fusedComposite<FusionMode::Colour>(ts, ff, f, d);
+            if (ff.preshaded) return fusedComposite<FusionMode::Colour, true>(ts, ff, f, d, acc, r, kFrom);
+            return fusedComposite<FusionMode::Colour>(ts, ff, f, d, acc, r, kFrom);
         });
 }
 
@@ -1030,7 +1422,47 @@ std::vector<float> stepAlphaTable(const TransferFunction1D& tf, float stepOverUn
     return out;
 }
 
+/// @brief The cache key of a fused frame's ray record: what the fusion stage's inputs along
+/// each ray depend on (the weights only by what they read). Grids and models are named by
+/// address; @a keyed receives them, for the record to hold.
+std::string rayRecordKey(const Study& study, const Scene& scene, const FusedFrame& ff, const Frame& f,
+                         const IntermediateModels* models, std::vector<std::shared_ptr<const void>>& keyed)
+{
+    const FusionSpec& spec = *scene.fusion;
+    const bool shadedBefore = spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour;
+    Fingerprint fp;
+    fp.add(scene.width).add(scene.height).add(f.step).add(f.stepOverUnit).add(f.settings.earlyTermination)
+        .add(f.settings.depthThreshold).add(ff.weightsReadValues).add(spec.weights.usesGradients())
+        .add(ff.shade).add(ff.preshaded);
+    if (shadedBefore) {
+        fp.add(fingerprint(resolveLighting(scene, f.camera))).add(f.surfaceLo).add(f.surfaceHi);
+    }
+    std::ostringstream key;
+    key << "rays/" << fusionModeName(spec.mode) << "/camera=" << std::hex << fingerprint(f.camera);
+    for (size_t i = 0; i < ff.inputs.size(); ++i) {
+        const Modality& m = study.at(spec.inputs[i].modality);
+        const FusedInput& in = ff.inputs[i];
+        keyed.push_back(m.grid());
+        key << "/" << m.name() << "@" << static_cast<const void*>(m.grid().get()) << ",tf=" << fingerprint(in.cls);
+        fp.add(in.lo).add(in.invRange);
+        if (ff.preshaded && models) {
+            keyed.push_back(models->shaded[i]);
+            key << ",shaded@" << static_cast<const void*>(models->shaded[i].get());
+        }
+    }
+    key << "/" << fp.value();
+    return key.str();
+}
+
 } // namespace
+
+ModelNeeds Raycaster::modelNeeds(FusionMode mode) const
+{
+    ModelNeeds n;
+    n.fusedProperty = mode == FusionMode::Property;
+    n.shaded = mode == FusionMode::Colour;
+    return n;
+}
 
 Image Raycaster::render(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
 {
@@ -1167,19 +1599,17 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     if (spec.mode == FusionMode::Property) ff.fused = resolveFusedClassifier(spec);
     ff.preshaded = scene.pipeline == Scene::Pipeline::Intermediate && spec.mode == FusionMode::Colour;
     ff.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
+    const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
     std::shared_ptr<const IntermediateModels> models;
-    if (scene.pipeline == Scene::Pipeline::Intermediate) {
-        if (spec.mode != FusionMode::Colour && spec.mode != FusionMode::Property) {
-            throw ValueError(std::string("pipeline: the raycaster reads intermediate models for pf and cf only so far; got ")
-                             + fusionModeName(spec.mode) + " (use \"pipeline\": \"full\")");
-        }
+    if (intermediate && (spec.mode == FusionMode::Property || spec.mode == FusionMode::Colour)) {
         models = mModels;
         const bool fits = models && (spec.mode == FusionMode::Property ? models->fusedProperty != nullptr
                                                                         : models->shaded.size() == spec.inputs.size());
         if (!fits) {
             // No session: build them for this render alone.
             ModelCache scratch;
-            models = std::make_shared<const IntermediateModels>(buildIntermediateModels(study, scene, scratch));
+            models = std::make_shared<const IntermediateModels>(
+                buildIntermediateModels(study, scene, scratch, true, modelNeeds(spec.mode)));
         }
         if (spec.mode == FusionMode::Property) return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
     }
@@ -1277,7 +1707,34 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
-    if (anything) renderFusedImage(ff, f, mThreaded, image, stats, progress);
+    // The intermediate pipeline of pgf, mf, sf and cf keeps a ray record in the session's
+    // cache; re-fusion (only the weights changed) replays it.
+    const bool recordable = intermediate && mCache && spec.mode != FusionMode::Property &&
+        (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
+         std::none_of(ff.inputs.begin(), ff.inputs.end(),
+                      [](const FusedInput& in) { return in.cls.kind == Classifier::Kind::Function2D; }));
+    if (anything && recordable) {
+        bool rendered = false;
+        std::vector<std::shared_ptr<const void>> keyed;
+        const std::string key = rayRecordKey(study, scene, ff, f, models.get(), keyed);
+        const std::shared_ptr<const RayRecord> record = mCache->get<RayRecord>(key,
+            [&]() -> std::shared_ptr<const RayRecord> {
+                auto out = std::make_shared<RayRecord>(ff, scene.width, scene.height);
+                renderFusedImage(ff, f, mThreaded, image, stats, progress, out.get());
+                for (RayRecord::Tile& t : out->tiles) {
+                    t.t.shrink_to_fit();
+                    t.stage.shrink_to_fit();
+                    t.extra.shrink_to_fit();
+                }
+                out->keyed = std::move(keyed);
+                rendered = true;
+                return out;
+            },
+            [](const RayRecord& r) { return r.memUsage(); });
+        if (!rendered) renderFusedImage(ff, f, mThreaded, image, stats, progress, nullptr, record.get());
+    } else if (anything) {
+        renderFusedImage(ff, f, mThreaded, image, stats, progress);
+    }
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
     return image;

@@ -54,88 +54,146 @@ double meanAlpha(const Image& a)
     return sum / (a.width() * a.height());
 }
 
-/// The kinds of model ("gradient", "materials", "shaded", "fused") built by
-/// the session's last models() call, with the modality for per-modality ones.
-std::multiset<std::string> built(const RenderSession& session)
+/// The kinds of model ("gradient", "materials", "shaded", "fused", "rays") built in
+/// @a events, with the modality for per-modality ones.
+std::multiset<std::string> built(const std::vector<ModelCache::Event>& events)
 {
     std::multiset<std::string> out;
-    for (const ModelCache::Event& e : session.lastEvents()) {
+    for (const ModelCache::Event& e : events) {
         if (e.hit) continue;
         const std::string& k = e.key;
         if (k.rfind("fused", 0) == 0) out.insert("fused");
+        else if (k.rfind("rays/", 0) == 0) out.insert("rays");
         else out.insert(k.substr(0, k.find('@')));  // kind/modality
     }
     return out;
 }
 
+using Set = std::multiset<std::string>;
+
+/// What a matrix row expects each change to rebuild.
+struct Expect
+{
+    FusionMode mode;
+    Set first, camera, light, tf, beta;
+};
+
+/// Apply the matrix's changes in turn to a session, calling @a step after each, and compare
+/// what @a step built with @a e.
+template<typename StepFn>
+void checkInvalidation(RenderSession& session, const Expect& e, const StepFn& step)
+{
+    const Set none;
+    EXPECT_EQ(step(), e.first);
+    EXPECT_EQ(step(), none) << "nothing changed";
+
+    CameraSpec cam = session.scene().camera;
+    cam.azimuth += 40.0;
+    session.setCamera(cam);
+    EXPECT_EQ(step(), e.camera) << "camera";
+
+    Lighting lights = session.scene().lighting;
+    lights.ambient = openvdb::Vec3s(0.6f);
+    session.setLighting(lights, session.scene().lightInCameraFrame);
+    EXPECT_EQ(step(), e.light) << "light";
+
+    ClassificationSpec tf;
+    tf.preset = "hot-metal";
+    session.setTransferFunction(1, tf);
+    EXPECT_EQ(step(), e.tf) << "transfer function of PET";
+
+    WeightFunction w;
+    w.constant = {0.2f, 0.5f, 0.3f};
+    session.setWeights(w);
+    EXPECT_EQ(step(), e.beta) << "weights";
+}
+
+const Set kNone;
+const Set kGradients{"gradient/MR", "gradient/PET", "gradient/labels"};
+const Set kMaterials{"materials/MR", "materials/PET", "materials/labels"};
+const Set kShaded{"shaded/MR", "shaded/PET", "shaded/labels"};
+
+Set unite(std::initializer_list<Set> sets)
+{
+    Set out;
+    for (const Set& s : sets) out.insert(s.begin(), s.end());
+    return out;
+}
+
 } // namespace
 
-TEST(RenderSession, EachChangeRebuildsExactlyWhatItInvalidates)
+TEST(RenderSession, EachChangeRebuildsExactlyTheGridModelsItInvalidates)
 {
-    using Set = std::multiset<std::string>;
-    const Set none;
-    const Set gradients{"gradient/MR", "gradient/PET", "gradient/labels"};
-    const Set materials{"materials/MR", "materials/PET", "materials/labels"};
-    const Set shaded{"shaded/MR", "shaded/PET", "shaded/labels"};
-    struct Expect
-    {
-        FusionMode mode;
-        Set first, camera, light, tf, beta;
-    };
-    Set all = gradients;
-    all.insert(materials.begin(), materials.end());
-    Set cfFirst = all;
-    cfFirst.insert(shaded.begin(), shaded.end());
+    // The grid models of DESIGN.md section 5's table, as buildIntermediateModels() keeps them.
     const Expect table[] = {
-        {FusionMode::Property, {"fused"}, none, none, none, {"fused"}},
-        {FusionMode::PropertyGradient, gradients, none, none, none, none},
-        {FusionMode::Material, all, none, none, {"materials/PET"}, none},
-        {FusionMode::Shading, all, none, none, {"materials/PET"}, none},
+        {FusionMode::Property, {"fused"}, kNone, kNone, kNone, {"fused"}},
+        {FusionMode::PropertyGradient, kGradients, kNone, kNone, kNone, kNone},
+        {FusionMode::Material, unite({kGradients, kMaterials}), kNone, kNone, {"materials/PET"}, kNone},
+        {FusionMode::Shading, unite({kGradients, kMaterials}), kNone, kNone, {"materials/PET"}, kNone},
         // Pre-shaded colours with the specular term follow the camera and the lights.
-        {FusionMode::Colour, cfFirst, shaded, shaded, {"materials/PET", "shaded/PET"}, none},
+        {FusionMode::Colour, unite({kGradients, kMaterials, kShaded}), kShaded, kShaded, {"materials/PET", "shaded/PET"}, kNone},
     };
     for (const Expect& e : table) {
         SCOPED_TRACE(fusionModeName(e.mode));
         RenderSession session(phantomStudy(), fusedScene(e.mode), std::make_unique<raycast::Raycaster>());
-        session.models();
-        EXPECT_EQ(built(session), e.first);
-        session.models();
-        EXPECT_EQ(built(session), none) << "nothing changed";
+        ModelCache cache;
+        checkInvalidation(session, e, [&] {
+            cache.takeEvents();
+            buildIntermediateModels(session.study(), session.scene(), cache);
+            return built(cache.takeEvents());
+        });
+    }
+}
 
-        CameraSpec cam = session.scene().camera;
-        cam.azimuth += 40.0;
-        session.setCamera(cam);
-        session.models();
-        EXPECT_EQ(built(session), e.camera) << "camera";
-
-        Lighting lights = session.scene().lighting;
-        lights.ambient = openvdb::Vec3s(0.6f);
-        session.setLighting(lights, session.scene().lightInCameraFrame);
-        session.models();
-        EXPECT_EQ(built(session), e.light) << "light";
-
-        ClassificationSpec tf;
-        tf.preset = "hot-metal";
-        session.setTransferFunction(1, tf);
-        session.models();
-        EXPECT_EQ(built(session), e.tf) << "transfer function of PET";
-
-        WeightFunction w;
-        w.constant = {0.2f, 0.5f, 0.3f};
-        session.setWeights(w);
-        session.models();
-        EXPECT_EQ(built(session), e.beta) << "weights";
+TEST(RenderSession, EachChangeRebuildsExactlyTheRaycastersModelsItInvalidates)
+{
+    // What the raycaster reads in the intermediate pipeline: pf the fused grid; pgf, mf, sf
+    // and cf a ray record, which follows the camera, the transfer functions and (where the
+    // inputs are shaded before the fusion) the lights, never the weights.
+    const Set rays{"rays"};
+    const Expect table[] = {
+        {FusionMode::Property, {"fused"}, kNone, kNone, kNone, {"fused"}},
+        {FusionMode::PropertyGradient, rays, rays, kNone, rays, kNone},
+        {FusionMode::Material, rays, rays, kNone, rays, kNone},
+        {FusionMode::Shading, rays, rays, rays, rays, kNone},
+        {FusionMode::Colour, unite({kGradients, kMaterials, kShaded, rays}), unite({kShaded, rays}),
+         unite({kShaded, rays}), {"materials/PET", "shaded/PET", "rays"}, kNone},
+    };
+    for (const Expect& e : table) {
+        SCOPED_TRACE(fusionModeName(e.mode));
+        Scene scene = fusedScene(e.mode);
+        scene.pipeline = Scene::Pipeline::Intermediate;
+        RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+        checkInvalidation(session, e, [&] {
+            session.render();
+            return built(session.lastEvents());
+        });
     }
 }
 
 TEST(RenderSession, TheCacheBudgetBoundsTheModels)
 {
     // A budget below one modality's models: every call rebuilds, and the cache stays within it.
-    RenderSession session(phantomStudy(), fusedScene(FusionMode::Material), std::make_unique<raycast::Raycaster>(), 1 << 20);
+    {
+        ModelCache cache(1 << 20);
+        for (int i = 0; i < 2; ++i) {
+            const IntermediateModels m =
+                buildIntermediateModels(phantomStudy(), fusedScene(FusionMode::Material), cache);
+            ASSERT_EQ(m.materials.size(), 3u);
+            EXPECT_LE(cache.bytes(), cache.budget());
+        }
+    }
+    // A budget below one ray record: nothing is kept, and the renders stay right.
+    Scene scene = fusedScene(FusionMode::Material);
+    scene.pipeline = Scene::Pipeline::Intermediate;
+    RenderSession small(phantomStudy(), scene, std::make_unique<raycast::Raycaster>(), 1024);
+    RenderSession large(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
     for (int i = 0; i < 2; ++i) {
-        const IntermediateModels m = session.models();
-        ASSERT_EQ(m.materials.size(), 3u);
-        EXPECT_LE(session.cache().bytes(), session.cache().budget());
+        const Image a = small.render();
+        EXPECT_EQ(built(small.lastEvents()), Set{"rays"}) << "render " << i;
+        EXPECT_LE(small.cache().bytes(), small.cache().budget());
+        // The second large render replays its record: equal up to the record's quantisation.
+        EXPECT_LT(difference(a, large.render()).max, 1e-3);
     }
 }
 
@@ -177,10 +235,46 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
     double changed = 0.0;
     for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) changed += std::abs(refused.rgba(x, y)[0] - pre.rgba(x, y)[0]);
     EXPECT_GT(changed, 1.0) << "the weights must show";
-    // Other modes do not read models yet: a clear error.
-    scene.fusion->mode = FusionMode::Material;
-    session.setScene(scene);
-    EXPECT_THROW(session.render(), ValueError);
+}
+
+TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
+{
+    // The record holds what the full pipeline computes before the fusion, in 16-bit channels:
+    // a re-fusion from it equals the full render at the new weights up to that quantisation
+    // (measured on the phantom at 96x96: mean abs below 1e-5, max below 2e-3), including rays
+    // that the new weights let see deeper than the record and that march on from its end.
+    // cf from the record equals cf from the pre-shaded models it was recorded from.
+    WeightFunction opaqueFirst, clearFirst;
+    opaqueFirst.constant = {0.8f, 0.1f, 0.1f};
+    clearFirst.constant = {0.1f, 0.1f, 0.8f};
+    for (FusionMode mode : {FusionMode::PropertyGradient, FusionMode::Material, FusionMode::Shading, FusionMode::Colour}) {
+        SCOPED_TRACE(fusionModeName(mode));
+        Scene scene = fusedScene(mode);
+        scene.width = scene.height = 96;
+        scene.fusion->weights = opaqueFirst;
+        scene.pipeline = Scene::Pipeline::Intermediate;
+        RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+        RenderStats stats;
+        const Image recorded = session.render(&stats);
+        EXPECT_EQ(built(session.lastEvents()).count("rays"), 1u);
+        EXPECT_EQ(stats.replayed, 0u);
+        session.setWeights(clearFirst);
+        const Image replayed = session.render(&stats);
+        for (const ModelCache::Event& e : session.lastEvents()) EXPECT_TRUE(e.hit) << e.key;
+        EXPECT_GT(stats.replayed, 0u);
+        EXPECT_GT(stats.samples, stats.replayed) << "some rays must march on past the record";
+
+        // The reference: the same pipeline with nothing recorded (no session, no cache).
+        Scene direct = session.scene();
+        if (mode != FusionMode::Colour) direct.pipeline = Scene::Pipeline::Full;
+        raycast::Raycaster raycaster;
+        const Image reference = raycaster.render(session.study(), direct);
+        ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
+        const Difference d = difference(reference, replayed);
+        EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
+        EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+        EXPECT_GT(difference(recorded, replayed).mean, 1e-3) << "the weights must show";
+    }
 }
 
 TEST(RenderSession, PropertyFusionFromTheFusedGridMatchesTheFullPipeline)

@@ -1,7 +1,8 @@
 // sparse_bench: benchmarks of the renderers (see bench/ for the side-by-side comparisons).
 //
 //   sparse_bench raycast STUDY.vdb [-m T1] [--size 512x512] [--step 0.5] [--frames 12]
-//   sparse_bench table1 STUDY.vdb [--inputs T1,AAL,SPECT] [--size 512x512] [--repeats 5] [--json F]
+//   sparse_bench table1 STUDY.vdb [--inputs T1,AAL,SPECT] [--modes pf,pgf,mf,sf,cf] [--size 512x512]
+//                                 [--repeats 5] [--json F]
 //
 // raycast renders a camera orbit (load excluded, per-modality setup reported apart) and
 // prints ms per frame: min and median. table1 is the paper's Table 1 through a
@@ -66,9 +67,12 @@ std::pair<double, double> compare(const Image& a, const Image& b)
 }
 
 /// The paper's Table 1 on @a study (see the file comment).
-int table1(const std::string& studyPath, const std::string& inputList, int width, int height, int repeats,
-           const std::string& jsonPath)
+int table1(const std::string& studyPath, const std::string& inputList, const std::string& modeList, int width, int height,
+           int repeats, const std::string& jsonPath)
 {
+    std::vector<FusionMode> modes;
+    std::stringstream modeNames(modeList);
+    for (std::string name; std::getline(modeNames, name, ',');) modes.push_back(parseFusionMode(name));
     Study study = Study::load(studyPath);
     Scene base = defaultScene();
     base.width = width;
@@ -101,12 +105,10 @@ int table1(const std::string& studyPath, const std::string& inputList, int width
         bool intermediate = false;
     };
     std::vector<Row> rows;
-    for (FusionMode mode : {FusionMode::Property, FusionMode::PropertyGradient, FusionMode::Material,
-                            FusionMode::Shading, FusionMode::Colour}) {
+    for (FusionMode mode : modes) {
         Row row;
         row.mode = mode;
-        // The raycaster reads pf's and cf's models so far.
-        row.intermediate = mode == FusionMode::Colour || mode == FusionMode::Property;
+        row.intermediate = true;
         Image fullImage;
         for (Scene::Pipeline pipeline : {Scene::Pipeline::Full, Scene::Pipeline::Intermediate}) {
             if (pipeline == Scene::Pipeline::Intermediate && !row.intermediate) continue;
@@ -132,8 +134,19 @@ int table1(const std::string& studyPath, const std::string& inputList, int width
                 camera.push_back(wallMs([&] { session.render(); }));
             }
             for (int r = 0; r < repeats; ++r) {
-                ClassificationSpec c = session.scene().fusion->inputs[0].classification;
-                c.preset = r % 2 ? "mr-skin" : "mr-brain";
+                // A new function each time (the cache would find an old one): a skin ramp
+                // whose foot moves.
+                ClassificationSpec c;
+                c.kind = ClassificationSpec::Kind::Points;
+                c.relative = true;
+                ControlPoint p0, p1, p2;
+                p0.value = 0.0;
+                p1.value = 0.2 + 0.005 * r;
+                p2.value = 0.45;
+                p2.alpha = 0.8f;
+                p2.colour = openvdb::Vec3s(0.9f, 0.7f, 0.6f);
+                p2.ke = 0.2f;
+                c.points = {p0, p1, p2};
                 session.setTransferFunction(0, c);
                 tf.push_back(wallMs([&] { session.render(); }));
             }
@@ -217,12 +230,13 @@ int run(int argc, char** argv)
     rc->add_option("--frames", frames, "frames over a full orbit (>= 1)")->check(CLI::Range(1, 10000));
     rc->add_option("--threads", threads, "worker threads (0 = all cores)");
     rc->add_flag("--json", json, "print one JSON line");
-    std::string inputs = "T1,AAL,SPECT", jsonPath;
+    std::string inputs = "T1,AAL,SPECT", modeList = "pf,pgf,mf,sf,cf", jsonPath;
     int repeats = 5;
     CLI::App* t1 = app.add_subcommand("table1", "the paper's Table 1: full vs intermediate pipeline per fusion mode");
     t1->add_option("study", study, "study file (.vdb)")->required();
     t1->add_option("--inputs", inputs, "modalities to fuse, comma-separated");
     t1->add_option("--size", size, "image size WIDTHxHEIGHT");
+    t1->add_option("--modes", modeList, "fusion modes, comma-separated");
     t1->add_option("--repeats", repeats, "renders per measurement (>= 1)")->check(CLI::Range(1, 1000));
     t1->add_option("--threads", threads, "worker threads (0 = all cores)");
     t1->add_option("--json", jsonPath, "also write the tables as JSON to this file");
@@ -232,7 +246,7 @@ int run(int argc, char** argv)
 
     const auto x = size.find('x');
     if (x == std::string::npos) throw tool::UsageError("--size: expected WIDTHxHEIGHT, got '" + size + "'");
-    if (t1->parsed()) return table1(study, inputs, std::stoi(size.substr(0, x)), std::stoi(size.substr(x + 1)), repeats, jsonPath);
+    if (t1->parsed()) return table1(study, inputs, modeList, std::stoi(size.substr(0, x)), std::stoi(size.substr(x + 1)), repeats, jsonPath);
     Scene scene = scenePath.empty() ? defaultScene() : loadScene(scenePath);
     if (!modality.empty()) scene.modality = modality;
     scene.width = std::stoi(size.substr(0, x));

@@ -48,18 +48,22 @@ inline float surfaceWeight(float gradientMagnitude, float lo, float hi)
     return t * t * (3.0f - 2.0f * t);
 }
 
-/// x^n for x in [0, 1]: by repeated squaring when n is a whole number up to 128 (the usual
-/// case, several times faster than std::pow), else std::pow.
+/// x^n for x in [0, 1]. For whole n up to 128 (the usual case) by repeated squaring, exact
+/// and several times faster than std::pow. Fractional n from 8 to 128 (fused or interpolated
+/// materials mix shininesses) as x^k ((1 - f) + f x) with k = floor(n), f = n - k: within
+/// f (1 - f) 2 e^-2 / k^2 of x^n (2e-4 at n = 12.5), and a pow saved. Else std::pow.
 inline float specularPower(float x, float n)
 {
-    const int k = int(n + 0.5f);
-    if (std::abs(float(k) - n) > 1e-3f || k > 128) return std::pow(x, n);
+    const int k = int(n);
+    if (k < 8 && float(k) != n) return std::pow(x, n);
+    if (k > 128) return std::pow(x, n);
     float result = 1.0f, base = x;
     for (int e = k; e > 0; e >>= 1) {
         if (e & 1) result *= base;
         base *= base;
     }
-    return result;
+    const float f = n - float(k);
+    return f > 0.0f ? result * ((1.0f - f) + f * x) : result;
 }
 
 /// @brief Lights made ready for a per-sample loop: single precision, directional lights as

@@ -76,6 +76,15 @@ struct IntermediateModels
     std::shared_ptr<const openvdb::FloatGrid> fusedProperty;
 };
 
+/// @brief Which grid models a renderer reads in the intermediate pipeline (those a model
+/// needs to be built are built with it: materials and gradients for pre-shaded colours).
+struct ModelNeeds
+{
+    bool gradients = false, materials = false, shaded = false, fusedProperty = false;
+    /// DESIGN.md section 5's table: what serves each mode.
+    static ModelNeeds forMode(FusionMode mode);
+};
+
 /// How preshade() shades.
 struct PreshadeOptions
 {

@@ -8,6 +8,7 @@
 #include <sparse/Renderer.h>
 
 #include <memory>
+#include <optional>
 #include <vector>
 
 namespace sparse {
@@ -15,10 +16,12 @@ namespace sparse {
 /// @brief The intermediate models the fused render of @a scene reads, found in @a cache or
 /// built into it (RenderSession's key scheme: the data, the resolved transfer function, the
 /// world-space lights, the camera when @a preshadeSpecular, the windows and the weights).
-/// Grids are named by address in the keys: @a study must outlive the cache's use.
+/// Grids are named by address in the keys: @a study must outlive the cache's use. Only the
+/// models in @a needs are built (default: those DESIGN.md section 5 gives the mode).
 /// @throw ValueError without a fusion in the scene.
 IntermediateModels buildIntermediateModels(const Study& study, const Scene& scene, ModelCache& cache,
-                                           bool preshadeSpecular = true);
+                                           bool preshadeSpecular = true,
+                                           const std::optional<ModelNeeds>& needs = std::nullopt);
 
 /// @brief Holds a study, a scene and a cache of intermediate models keyed by exactly what
 /// each depends on: data (gradients), transfer function (materials), lights and, when the
@@ -52,16 +55,17 @@ public:
     /// when the camera moves) or only the view-independent ones (default: true).
     void setPreshadeSpecular(bool on) { mPreshadeSpecular = on; }
 
-    /// @brief The intermediate models the scene's fusion mode reads, found in the cache or
-    /// built now (lastEvents() says which).
+    /// @brief The grid models the renderer reads for the scene's fusion mode
+    /// (Renderer::modelNeeds()), found in the cache or built now (lastEvents() says which).
     /// @throw ValueError without a fusion in the scene.
     IntermediateModels models();
 
     /// @brief Render the scene with the session's renderer (from the cached models when the
-    /// scene asks for the intermediate pipeline).
+    /// scene asks for the intermediate pipeline; the renderer keeps its own models, such as
+    /// the raycaster's ray records, in the same cache).
     Image render(RenderStats* stats = nullptr, const ProgressFn& progress = {});
 
-    /// What the last models() call found (hits) and built, with build times.
+    /// What the last models() or render() call found (hits) and built, with build times.
     const std::vector<ModelCache::Event>& lastEvents() const { return mEvents; }
 
 private:

@@ -14,6 +14,8 @@
 
 namespace sparse {
 
+class ModelCache;
+
 /// What one render cost.
 struct RenderStats
 {
@@ -22,6 +24,7 @@ struct RenderStats
     std::uint64_t rays = 0;     ///< rays cast (one per pixel)
     std::uint64_t raysHit = 0;  ///< rays that met an active span
     std::uint64_t samples = 0;  ///< samples taken inside active spans
+    std::uint64_t replayed = 0; ///< of them, re-fused from a ray record (not marched)
 };
 
 /// Called with the finished fraction in [0, 1]; may be called from worker threads, one call
@@ -44,8 +47,17 @@ public:
     /// renderer builds what it needs itself.
     virtual void setIntermediateModels(std::shared_ptr<const IntermediateModels> models) { mModels = std::move(models); }
 
+    /// @brief The grid models this renderer reads for @a mode in the intermediate pipeline
+    /// (default: DESIGN.md section 5's table).
+    virtual ModelNeeds modelNeeds(FusionMode mode) const { return ModelNeeds::forMode(mode); }
+    /// @brief A cache in which the renderer may keep models of its own (view-dependent ones,
+    /// keyed by the renderer) between renders of the intermediate pipeline; null: none. A
+    /// RenderSession sets its cache, so its budget and events cover them.
+    void setModelCache(ModelCache* cache) { mCache = cache; }
+
 protected:
     std::shared_ptr<const IntermediateModels> mModels;
+    ModelCache* mCache = nullptr;
 };
 
 } // namespace sparse

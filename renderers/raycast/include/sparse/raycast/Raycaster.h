@@ -26,6 +26,17 @@ namespace sparse::raycast {
 /// ray in its own index space with its own intersector, the union of their spans sampled on
 /// one world lattice, each input sampled there without resampling.
 ///
+/// The intermediate pipeline ("pipeline": "intermediate"): pf renders the fused property
+/// grid; cf reads the pre-shaded RGBA models. With a model cache (a RenderSession's), pgf,
+/// mf, sf and cf also keep a ray record: the fusion stage's inputs at every sample of every
+/// ray of the camera (pgf, mf: each input's transfer-function entry and gradient; sf, cf:
+/// each input's shaded colour and opacity), in 16-bit channels. A render that changes only
+/// the weights replays it: the samples are fused, shaded where the mode shades after the
+/// fusion, and composited, with no marching or interpolation. Rays are recorded past
+/// termination; one that the new weights let see deeper marches on from the record's end.
+/// The raycaster classifies after interpolation, so it reads no pre-classified grids: the
+/// ray record holds the classification per sample instead, at the full pipeline's quality.
+///
 /// Between renders of the same grid it keeps the bricks and the intersector (rebuilt when
 /// the transfer function's first opaque value changes). Not thread-safe: one render at a
 /// time per instance.
@@ -37,6 +48,9 @@ public:
     std::string name() const override { return "raycast"; }
     Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr,
                  const ProgressFn& progress = {}) override;
+    /// pf: the fused property; cf: the pre-shaded models; pgf, mf, sf: none (the ray record
+    /// is the raycaster's own).
+    ModelNeeds modelNeeds(FusionMode mode) const override;
     /// Render serially (no TBB), for tests of determinism.
     void setThreaded(bool threaded) { mThreaded = threaded; }
 
