@@ -173,6 +173,21 @@ struct Frame
     double window = 32.0;                ///< first span window (mm; SpanWindows, 32 voxels measured best)
     float stepOverUnit = 0.5f;           ///< step / opacity unit length
     float surfaceLo = 0, surfaceHi = 1;  ///< absolute gradient magnitudes per mm
+    float surfaceScale = 1;              ///< 1 / (surfaceHi - surfaceLo)
+
+    void setSurface(float lo, float hi)
+    {
+        surfaceLo = lo;
+        surfaceHi = hi;
+        surfaceScale = hi > lo ? 1.0f / (hi - lo) : 0.0f;
+    }
+    /// surfaceWeight(gm, surfaceLo, surfaceHi) for gm > surfaceLo, without a division.
+    float surfaceWeight(float gm) const
+    {
+        if (gm >= surfaceHi) return 1.0f;
+        const float t = (gm - surfaceLo) * surfaceScale;
+        return t * t * (3.0f - 2.0f * t);
+    }
     float valueLo = 0, valueHi = 1;      ///< window for the grey of projections
     /// Opacity of each 1D transfer-function table entry corrected for this frame's step
     /// (one pow per entry per frame instead of one per sample).
@@ -184,7 +199,10 @@ struct Frame
     /// Opacity @a a corrected for the step, from the table (linear between entries: within
     /// 1e-6 for a <= 0.9), so that fused samples, whose materials are mixed per sample, do
     /// not pay a pow each.
-    float stepOpacity(float a) const
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline float stepOpacity(float a) const
     {
         if (a <= 0.0f) return 0.0f;
         if (a >= 1.0f) return 1.0f;
@@ -373,7 +391,10 @@ struct Accumulator
 
     /// Add a sample of colour @a c and step opacity @a a at @a t (recording the depth where
     /// the opacity passes the threshold); true once the ray may stop (then @a r is final).
-    bool add(const openvdb::Vec3s& c, float a, double t, const RaycastSettings& s, RayResult& r)
+#if defined(__GNUC__)
+    __attribute__((always_inline))
+#endif
+    inline bool add(const openvdb::Vec3s& c, float a, double t, const RaycastSettings& s, RayResult& r)
     {
         const float wgt = (1.0f - alpha) * a;
         rgb += wgt * c;
@@ -702,8 +723,7 @@ inline openvdb::Vec3s shadeFused(const Material& m, const openvdb::Vec3s& g, boo
     const float gm2 = g.lengthSqr();
     if (gm2 <= f.surfaceLo * f.surfaceLo) return m.emission;
     const float gm = std::sqrt(gm2);
-    const float w = surfaceWeight(gm, f.surfaceLo, f.surfaceHi);
-    return w > 0.0f ? shadeSurface(m, g / gm, toEye, pw, f.lights, w) : m.emission;
+    return shadeSurface(m, g * (1.0f / gm), toEye, pw, f.lights, f.surfaceWeight(gm));
 }
 
 /// What the fusion stage reads of each input at one sample (all modes but PF).
@@ -1091,9 +1111,15 @@ static_assert(sizeof(Material) == 17 * sizeof(float), "Material is 17 floats");
 /// labels: by id index, the background last), each scaled by the weight.
 struct PackedTables
 {
-    std::vector<size_t> inputs;                      ///< those with a weight
-    std::vector<std::vector<PackedMaterial>> tables;  ///< per such input
-    std::vector<float> gradientScale;                 ///< weight times the record's gradient step
+    struct Input
+    {
+        size_t index = 0;            ///< of the input
+        const PackedMaterial* table = nullptr;
+        size_t last = 0;             ///< the table's last entry (labels: the background)
+        float gradientScale = 0.0f;  ///< weight times the record's gradient step
+    };
+    std::vector<Input> inputs;  ///< those with a weight
+    std::vector<std::vector<PackedMaterial>> tables;
 };
 
 PackedTables packTables(const FusedFrame& ff, const RayRecord& rec, const float* beta)
@@ -1112,9 +1138,8 @@ PackedTables packTables(const FusedFrame& ff, const RayRecord& rec, const float*
             std::memcpy(p.v, &m, sizeof(Material));
             for (int c = 0; c < 20; ++c) p.v[c] = c < 17 ? p.v[c] * beta[i] : 0.0f;
         }
-        out.inputs.push_back(i);
         out.tables.push_back(std::move(table));
-        out.gradientScale.push_back(beta[i] * rec.gradientStep[i]);
+        out.inputs.push_back(PackedTables::Input{i, out.tables.back().data(), count - 1, beta[i] * rec.gradientStep[i]});
     }
     return out;
 }
@@ -1134,16 +1159,15 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
 #if defined(__SSE2__)
         __m128 s0 = _mm_setzero_ps(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
         for (size_t l = 0; l < live; ++l) {
-            const size_t i = packed.inputs[l];
-            const std::vector<PackedMaterial>& table = packed.tables[l];
-            const float* v = table[std::min(size_t(ch[i][0]), table.size() - 1)].v;
+            const PackedTables::Input& in = packed.inputs[l];
+            const RayRecord::Channels& c = ch[in.index];
+            const float* v = in.table[std::min(size_t(c[0]), in.last)].v;
             s0 = _mm_add_ps(s0, _mm_load_ps(v));
             s1 = _mm_add_ps(s1, _mm_load_ps(v + 4));
             s2 = _mm_add_ps(s2, _mm_load_ps(v + 8));
             s3 = _mm_add_ps(s3, _mm_load_ps(v + 12));
             s4 = _mm_add_ps(s4, _mm_load_ps(v + 16));
-            const float gs = packed.gradientScale[l];
-            gf += gs * openvdb::Vec3s(float(std::int16_t(ch[i][1])), float(std::int16_t(ch[i][2])), float(std::int16_t(ch[i][3])));
+            gf += in.gradientScale * openvdb::Vec3s(float(std::int16_t(c[1])), float(std::int16_t(c[2])), float(std::int16_t(c[3])));
         }
         _mm_store_ps(sum, s0);
         _mm_store_ps(sum + 4, s1);
@@ -1153,12 +1177,11 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
 #else
         std::fill(sum, sum + 20, 0.0f);
         for (size_t l = 0; l < live; ++l) {
-            const size_t i = packed.inputs[l];
-            const std::vector<PackedMaterial>& table = packed.tables[l];
-            const float* v = table[std::min(size_t(ch[i][0]), table.size() - 1)].v;
-            for (int c = 0; c < 20; ++c) sum[c] += v[c];
-            const float gs = packed.gradientScale[l];
-            gf += gs * openvdb::Vec3s(float(std::int16_t(ch[i][1])), float(std::int16_t(ch[i][2])), float(std::int16_t(ch[i][3])));
+            const PackedTables::Input& in = packed.inputs[l];
+            const RayRecord::Channels& c = ch[in.index];
+            const float* v = in.table[std::min(size_t(c[0]), in.last)].v;
+            for (int k = 0; k < 20; ++k) sum[k] += v[k];
+            gf += in.gradientScale * openvdb::Vec3s(float(std::int16_t(c[1])), float(std::int16_t(c[2])), float(std::int16_t(c[3])));
         }
 #endif
         ++r.samples;
@@ -1347,6 +1370,8 @@ struct Raycaster::Prepared
         std::unique_ptr<Bricks> bricks;
     };
     std::vector<Shaded> shaded;
+    /// The ray-record key of the last fused render (empty: none could be recorded).
+    std::string lastRayKey;
 
     const Bricks& shadedBricks(const std::shared_ptr<const Vec4SGrid>& model, const Bricks& layout)
     {
@@ -1488,8 +1513,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     const double range = hi > lo ? hi - lo : 1.0;
     // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
     const double gradScale = m.voxelClass() == VoxelClass::Label ? 1.0 / finest : range;
-    f.surfaceLo = float(scene.surfaceLo * gradScale);
-    f.surfaceHi = float(scene.surfaceHi * gradScale);
+    f.setSurface(float(scene.surfaceLo * gradScale), float(scene.surfaceHi * gradScale));
     if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() == VoxelClass::Scalar) {
         f.stepAlpha = stepAlphaTable(cls.tf1, f.stepOverUnit);
     }
@@ -1698,8 +1722,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     Frame f = makeFrame(scene, study, finest);
     for (FusedInput& in : ff.inputs) in.shadedEmptyAlpha = f.stepOpacity(in.shadedEmptyAlpha);
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
-    f.surfaceLo = scene.surfaceLo;
-    f.surfaceHi = scene.surfaceHi;
+    f.setSurface(scene.surfaceLo, scene.surfaceHi);
     if (spec.mode == FusionMode::Property && ff.fused.kind == Classifier::Kind::Function1D) {
         ff.fusedStepAlpha = stepAlphaTable(ff.fused.tf1, f.stepOverUnit);
     }
@@ -1713,10 +1736,13 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
          std::none_of(ff.inputs.begin(), ff.inputs.end(),
                       [](const FusedInput& in) { return in.cls.kind == Classifier::Kind::Function2D; }));
-    if (anything && recordable) {
+    std::vector<std::shared_ptr<const void>> keyed;
+    const std::string rayKey = anything && recordable ? rayRecordKey(study, scene, ff, f, models.get(), keyed) : "";
+    // A record is made by the second render of the same rays, so that a camera orbit never
+    // pays for one, and replayed by every later render of them.
+    if (!rayKey.empty() && (rayKey == mPrepared->lastRayKey || mCache->contains(rayKey))) {
         bool rendered = false;
-        std::vector<std::shared_ptr<const void>> keyed;
-        const std::string key = rayRecordKey(study, scene, ff, f, models.get(), keyed);
+        const std::string& key = rayKey;
         const std::shared_ptr<const RayRecord> record = mCache->get<RayRecord>(key,
             [&]() -> std::shared_ptr<const RayRecord> {
                 auto out = std::make_shared<RayRecord>(ff, scene.width, scene.height);
@@ -1735,6 +1761,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     } else if (anything) {
         renderFusedImage(ff, f, mThreaded, image, stats, progress);
     }
+    mPrepared->lastRayKey = rayKey;
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
     return image;

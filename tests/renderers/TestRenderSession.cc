@@ -149,7 +149,8 @@ TEST(RenderSession, EachChangeRebuildsExactlyTheRaycastersModelsItInvalidates)
 {
     // What the raycaster reads in the intermediate pipeline: pf the fused grid; pgf, mf, sf
     // and cf a ray record, which follows the camera, the transfer functions and (where the
-    // inputs are shaded before the fusion) the lights, never the weights.
+    // inputs are shaded before the fusion) the lights, never the weights. The second render
+    // of the same rays records them: each step renders twice.
     const Set rays{"rays"};
     const Expect table[] = {
         {FusionMode::Property, {"fused"}, kNone, kNone, kNone, {"fused"}},
@@ -166,7 +167,10 @@ TEST(RenderSession, EachChangeRebuildsExactlyTheRaycastersModelsItInvalidates)
         RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
         checkInvalidation(session, e, [&] {
             session.render();
-            return built(session.lastEvents());
+            Set out = built(session.lastEvents());
+            session.render();
+            for (const std::string& k : built(session.lastEvents())) out.insert(k);
+            return out;
         });
     }
 }
@@ -188,6 +192,8 @@ TEST(RenderSession, TheCacheBudgetBoundsTheModels)
     scene.pipeline = Scene::Pipeline::Intermediate;
     RenderSession small(phantomStudy(), scene, std::make_unique<raycast::Raycaster>(), 1024);
     RenderSession large(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+    small.render();  // the first render of the rays records nothing
+    large.render();
     for (int i = 0; i < 2; ++i) {
         const Image a = small.render();
         EXPECT_EQ(built(small.lastEvents()), Set{"rays"}) << "render " << i;
@@ -226,12 +232,12 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
     ASSERT_GT(meanAlpha(full), 0.05) << "the view must show the phantom";
     EXPECT_LT(d.mean, 0.01) << "max " << d.max;
     EXPECT_LT(d.max, 0.6) << "mean " << d.mean;
-    // Re-fusion: a new beta reuses every model.
+    // Re-fusion: a new beta reuses every grid model (and records the rays: their second render).
     WeightFunction w;
     w.constant = {0.6f, 0.2f, 0.2f};
     session.setWeights(w);
     const Image refused = session.render();
-    for (const ModelCache::Event& e : session.lastEvents()) EXPECT_TRUE(e.hit) << e.key;
+    EXPECT_EQ(built(session.lastEvents()), Set{"rays"});
     double changed = 0.0;
     for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) changed += std::abs(refused.rgba(x, y)[0] - pre.rgba(x, y)[0]);
     EXPECT_GT(changed, 1.0) << "the weights must show";
@@ -255,6 +261,8 @@ TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
         scene.pipeline = Scene::Pipeline::Intermediate;
         RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
         RenderStats stats;
+        session.render(&stats);
+        EXPECT_EQ(built(session.lastEvents()).count("rays"), 0u) << "the first render of the rays records nothing";
         const Image recorded = session.render(&stats);
         EXPECT_EQ(built(session.lastEvents()).count("rays"), 1u);
         EXPECT_EQ(stats.replayed, 0u);

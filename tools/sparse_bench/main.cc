@@ -117,9 +117,13 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
             scene.fusion->mode = mode;
             scene.pipeline = pipeline;
             RenderSession session(study, scene, std::make_unique<raycast::Raycaster>());
-            session.render();  // builds the preparation and, for the intermediate path, the models
+            // The first render builds the preparation and, for the intermediate path, the grid
+            // models; the second the raycaster's ray record.
             double built = 0.0;
-            for (const auto& e : session.lastEvents()) built += e.seconds;
+            for (int i = 0; i < 2; ++i) {
+                session.render();
+                for (const auto& e : session.lastEvents()) built += e.hit ? 0.0 : e.seconds;
+            }
             std::vector<double> refuse, camera, tf;
             for (int r = 0; r < repeats; ++r) {
                 session.setWeights(r % 2 ? w1 : w2);
@@ -168,7 +172,7 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
     std::printf("Table 1 (%s, %dx%d, %zu modalities, %d repeats; wall ms of RenderSession::render, min / median)\n\n",
                 inputList.c_str(), width, height, n, repeats);
     std::printf("| mode | full pipeline, beta changed | from intermediate models, beta changed | full / intermediate (median) "
-                "| models built once | PSNR / max abs |\n|---|---|---|---|---|---|\n");
+                "| built once (grid models + ray record) | PSNR / max abs |\n|---|---|---|---|---|---|\n");
     for (const Row& r : rows) {
         if (r.intermediate) {
             std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.2fx | %.0f ms | %.1f dB / %.3f |\n", fusionModeName(r.mode),
@@ -178,6 +182,17 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
             std::printf("| %s | %.1f / %.1f | not yet | | | |\n", fusionModeName(r.mode), r.full.min, r.full.median);
         }
     }
+    // The paper's qualitative result: the full pipeline costs more, and re-fusion less, the
+    // later the fusion.
+    std::printf("\nOrder of the medians, cheapest first: full pipeline ");
+    std::vector<const Row*> order;
+    for (const Row& r : rows) order.push_back(&r);
+    std::sort(order.begin(), order.end(), [](const Row* a, const Row* b) { return a->full.median < b->full.median; });
+    for (const Row* r : order) std::printf("%s ", fusionModeName(r->mode));
+    std::sort(order.begin(), order.end(), [](const Row* a, const Row* b) { return a->refuse.median < b->refuse.median; });
+    std::printf("; re-fusion from models ");
+    for (const Row* r : order) std::printf("%s ", fusionModeName(r->mode));
+    std::printf("\n");
     std::printf("\n| mode | camera changed: full | intermediate | transfer function changed: full | intermediate |\n|---|---|---|---|---|\n");
     for (const Row& r : rows) {
         if (r.intermediate) {

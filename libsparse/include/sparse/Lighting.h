@@ -52,6 +52,9 @@ inline float surfaceWeight(float gradientMagnitude, float lo, float hi)
 /// and several times faster than std::pow. Fractional n from 8 to 128 (fused or interpolated
 /// materials mix shininesses) as x^k ((1 - f) + f x) with k = floor(n), f = n - k: within
 /// f (1 - f) 2 e^-2 / k^2 of x^n (2e-4 at n = 12.5), and a pow saved. Else std::pow.
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
 inline float specularPower(float x, float n)
 {
     const int k = int(n);

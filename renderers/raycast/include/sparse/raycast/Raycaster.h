@@ -30,10 +30,12 @@ namespace sparse::raycast {
 /// grid; cf reads the pre-shaded RGBA models. With a model cache (a RenderSession's), pgf,
 /// mf, sf and cf also keep a ray record: the fusion stage's inputs at every sample of every
 /// ray of the camera (pgf, mf: each input's transfer-function entry and gradient; sf, cf:
-/// each input's shaded colour and opacity), in 16-bit channels. A render that changes only
-/// the weights replays it: the samples are fused, shaded where the mode shades after the
-/// fusion, and composited, with no marching or interpolation. Rays are recorded past
-/// termination; one that the new weights let see deeper marches on from the record's end.
+/// each input's shaded colour and opacity), in 16-bit channels. The second render of the
+/// same rays makes it (so a camera orbit never pays for one) and every later render that
+/// changes only the weights replays it: the samples are fused, shaded where the mode shades
+/// after the fusion, and composited, with no marching or interpolation. Rays are recorded
+/// past termination; one that the new weights let see deeper marches on from the record's
+/// end.
 /// The raycaster classifies after interpolation, so it reads no pre-classified grids: the
 /// ray record holds the classification per sample instead, at the full pipeline's quality.
 ///
