@@ -1099,13 +1099,24 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     return r;
 }
 
-/// A material's 17 floats in Material's order, padded to 20 and scaled by an input's constant
-/// weight: material fusion's sum becomes five vector additions per input.
+/// A material as five groups of four floats, scaled by an input's constant weight, so that
+/// material fusion's sum is five vector additions per input and shading reads colours whole:
+/// (emission, alpha), (ambient colour, k_a), (diffuse colour, k_d), (specular colour, k_s),
+/// (shininess, 0, 0, 0).
 struct alignas(16) PackedMaterial
 {
     float v[20];
+    PackedMaterial() = default;
+    PackedMaterial(const Material& m, float w)
+    {
+        const float in[20] = {m.emission[0], m.emission[1], m.emission[2], m.alpha,
+                              m.ambient[0], m.ambient[1], m.ambient[2], m.ka,
+                              m.diffuse[0], m.diffuse[1], m.diffuse[2], m.kd,
+                              m.specular[0], m.specular[1], m.specular[2], m.ks,
+                              m.shininess, 0.0f, 0.0f, 0.0f};
+        for (int c = 0; c < 20; ++c) v[c] = w * in[c];
+    }
 };
-static_assert(sizeof(Material) == 17 * sizeof(float), "Material is 17 floats");
 
 /// Per input with a weight, its materials by record index (pgf and mf under constant weights;
 /// labels: by id index, the background last), each scaled by the weight.
@@ -1134,9 +1145,7 @@ PackedTables packTables(const FusedFrame& ff, const RayRecord& rec, const float*
         for (size_t e = 0; e < count; ++e) {
             const Material& m = !in.label ? in.cls.tf1.tableEntry(int(e))
                               : in.cls.labels.classify(e < ids.size() ? ids[e] : in.labelBackground);
-            PackedMaterial& p = table[e];
-            std::memcpy(p.v, &m, sizeof(Material));
-            for (int c = 0; c < 20; ++c) p.v[c] = c < 17 ? p.v[c] * beta[i] : 0.0f;
+            table[e] = PackedMaterial(m, beta[i]);
         }
         out.tables.push_back(std::move(table));
         out.inputs.push_back(PackedTables::Input{i, out.tables.back().data(), count - 1, beta[i] * rec.gradientStep[i]});
@@ -1144,20 +1153,30 @@ PackedTables packTables(const FusedFrame& ff, const RayRecord& rec, const float*
     return out;
 }
 
-/// @brief Re-fusion of one recorded ray in pgf or mf under constant weights, from @a packed.
-/// As replayRecord(), without a branch or a product per material component.
+/// @brief Re-fusion of one recorded ray in pgf or mf under constant weights, from @a packed:
+/// as replayRecord() with the fused material summed, shaded (shadeSurface()'s equation (3))
+/// and composited four floats at a time.
 bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& ff,
                   const Frame& f, const openvdb::Vec3d& worldDir, const PackedTables& packed, Accumulator& acc,
                   RayResult& r)
 {
     const size_t n = rec.inputs, live = packed.inputs.size();
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
-    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
-        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
-        alignas(16) float sum[20];
-        openvdb::Vec3s gf(0.0f);
 #if defined(__SSE2__)
+    auto lane = [](__m128 v, int i) {
+        alignas(16) float x[4];
+        _mm_store_ps(x, v);
+        return x[i];
+    };
+    auto vec = [](const openvdb::Vec3s& v) { return _mm_setr_ps(v[0], v[1], v[2], 0.0f); };
+    const __m128 ambientLight = vec(f.lights.ambient);
+    __m128 rgb = _mm_setr_ps(acc.rgb[0], acc.rgb[1], acc.rgb[2], 0.0f);
+    float alpha = acc.alpha;
+    bool done = false;
+    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count && !done; ++j) {
+        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
         __m128 s0 = _mm_setzero_ps(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
+        openvdb::Vec3s gf(0.0f);
         for (size_t l = 0; l < live; ++l) {
             const PackedTables::Input& in = packed.inputs[l];
             const RayRecord::Channels& c = ch[in.index];
@@ -1169,13 +1188,58 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
             s4 = _mm_add_ps(s4, _mm_load_ps(v + 16));
             gf += in.gradientScale * openvdb::Vec3s(float(std::int16_t(c[1])), float(std::int16_t(c[2])), float(std::int16_t(c[3])));
         }
-        _mm_store_ps(sum, s0);
-        _mm_store_ps(sum + 4, s1);
-        _mm_store_ps(sum + 8, s2);
-        _mm_store_ps(sum + 12, s3);
-        _mm_store_ps(sum + 16, s4);
+        ++r.samples;
+        const float a = f.stepOpacity(lane(s0, 3));
+        if (a <= 0.0f) continue;
+        const double t = tile.t[j];
+        // Equation (3) on the fused material: emission, plus the surface terms where the
+        // fused gradient is steep enough.
+        __m128 c = s0;
+        const float gm2 = gf.lengthSqr();
+        if (ff.shade && gm2 > f.surfaceLo * f.surfaceLo) {
+            const float gm = std::sqrt(gm2);
+            const float w = f.surfaceWeight(gm);
+            openvdb::Vec3s nrm = gf * (1.0f / gm);
+            if (nrm.dot(toEye) < 0.0f) nrm = -nrm;
+            const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
+            __m128 surface = _mm_mul_ps(_mm_mul_ps(s1, _mm_shuffle_ps(s1, s1, _MM_SHUFFLE(3, 3, 3, 3))), ambientLight);
+            const __m128 kd = _mm_shuffle_ps(s2, s2, _MM_SHUFFLE(3, 3, 3, 3)), ks = _mm_shuffle_ps(s3, s3, _MM_SHUFFLE(3, 3, 3, 3));
+            const float shininess = lane(s4, 0);
+            for (const ShadingLights::Entry& l : f.lights.lights) {
+                openvdb::Vec3s toLight = l.vector;
+                if (l.point) {
+                    toLight -= pw;
+                    const float len = toLight.length();
+                    if (len <= 0.0f) continue;
+                    toLight /= len;
+                }
+                const float ndl = nrm.dot(toLight);
+                if (ndl <= 0.0f) continue;
+                const openvdb::Vec3s reflected = 2.0f * ndl * nrm - toLight;
+                const float rdv = std::max(0.0f, reflected.dot(toEye));
+                const __m128 lit = _mm_add_ps(_mm_mul_ps(_mm_mul_ps(kd, _mm_set1_ps(ndl)), s2),
+                                              _mm_mul_ps(_mm_mul_ps(ks, _mm_set1_ps(specularPower(rdv, shininess))), s3));
+                surface = _mm_add_ps(surface, _mm_mul_ps(vec(l.radiance), lit));
+            }
+            c = _mm_add_ps(c, _mm_mul_ps(_mm_set1_ps(w), surface));
+        }
+        // Front-to-back, as Accumulator::add().
+        const float wgt = (1.0f - alpha) * a;
+        rgb = _mm_add_ps(rgb, _mm_mul_ps(_mm_set1_ps(wgt), c));
+        const float before = alpha;
+        alpha += wgt;
+        if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = float(t);
+        done = alpha >= f.settings.earlyTermination;
+    }
+    acc.rgb = openvdb::Vec3s(lane(rgb, 0), lane(rgb, 1), lane(rgb, 2));
+    acc.alpha = alpha;
+    if (done) acc.finish(r);
+    return done;
 #else
-        std::fill(sum, sum + 20, 0.0f);
+    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
+        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
+        float sum[20] = {};
+        openvdb::Vec3s gf(0.0f);
         for (size_t l = 0; l < live; ++l) {
             const PackedTables::Input& in = packed.inputs[l];
             const RayRecord::Channels& c = ch[in.index];
@@ -1183,10 +1247,17 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
             for (int k = 0; k < 20; ++k) sum[k] += v[k];
             gf += in.gradientScale * openvdb::Vec3s(float(std::int16_t(c[1])), float(std::int16_t(c[2])), float(std::int16_t(c[3])));
         }
-#endif
         ++r.samples;
         Material m;
-        std::memcpy(&m, sum, sizeof(Material));
+        m.emission = openvdb::Vec3s(sum[0], sum[1], sum[2]);
+        m.alpha = sum[3];
+        m.ambient = openvdb::Vec3s(sum[4], sum[5], sum[6]);
+        m.ka = sum[7];
+        m.diffuse = openvdb::Vec3s(sum[8], sum[9], sum[10]);
+        m.kd = sum[11];
+        m.specular = openvdb::Vec3s(sum[12], sum[13], sum[14]);
+        m.ks = sum[15];
+        m.shininess = sum[16];
         const float a = f.stepOpacity(m.alpha);
         if (a <= 0.0f) continue;
         const double t = tile.t[j];
@@ -1194,6 +1265,7 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
         if (acc.add(shadeFused(m, gf, ff.shade, f, toEye, pw), a, t, f.settings, r)) return true;
     }
     return false;
+#endif
 }
 
 /// @brief Re-fusion of one recorded ray in mode @a M: its recorded samples fused under the
