@@ -313,3 +313,30 @@ TEST(SparseRender, BadScenesAndInputsWriteNoImage)
     expectFailure(dir, d + "p.vdb" + out + " --size 32x32", 1, {"img.png", "output exists", "--force"}, r);
     EXPECT_EQ(render(dir, d + "p.vdb -q --force" + out + " --size 32x32").rc, 0);
 }
+
+TEST(SparseRender, SeveralWeightsReFuseFromTheSessionsModels)
+{
+    // One render per --weights; under the intermediate pipeline the second render of the same
+    // rays records them and the third re-fuses from the record, as -v reports.
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 3 -o " + d + "p.vdb").rc, 0);
+    const std::string args = d + "p.vdb -o " + d + "f.png --fuse MR,PET,labels --fusion mf --pipeline intermediate"
+                             " --size 48x48 -v --weights 0.4,0.3,0.3 --weights 0.2,0.5,0.3 --weights 0.6,0.2,0.2";
+    const Result r = render(dir, args);
+    ASSERT_EQ(r.rc, 0) << r.err;
+    for (const char* name : {"f-1.png", "f-2.png", "f-3.png"}) EXPECT_TRUE(fs::exists(d + name)) << name;
+    EXPECT_FALSE(fs::exists(d + "f.png"));
+    const size_t second = r.err.find("render 2 of 3"), third = r.err.find("render 3 of 3");
+    ASSERT_NE(second, std::string::npos) << r.err;
+    ASSERT_NE(third, std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("model built rays/mf"), r.err.find("model built rays/mf", second)) << r.err;
+    EXPECT_NE(r.err.find("model built rays/mf", second), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("model hit   rays/mf", third), std::string::npos) << r.err;
+    // Existing outputs are refused before any render; bad weights name themselves.
+    const std::string r2 = SPARSE_RENDER_EXE;
+    expectFailure(dir, args, 1, {"f-1.png", "output exists"}, r2);
+    expectFailure(dir, d + "p.vdb -o " + d + "g.png --fuse MR,PET --weights 0.5,0.6", 2, {"--weights 0.5,0.6", "sum to 1"}, r2);
+    expectFailure(dir, d + "p.vdb -o " + d + "g.png --weights 0.5,0.5", 2, {"--weights", "no fusion block"}, r2);
+    expectFailure(dir, d + "p.vdb -o " + d + "g.png --pipeline fast", 2, {"--pipeline", "full or intermediate"}, r2);
+}

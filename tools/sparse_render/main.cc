@@ -1,8 +1,12 @@
 // sparse_render: render a study with a JSON scene (command-line flags override the common
-// fields) to EXR, PNG or JPEG.
+// fields) to EXR, PNG or JPEG. Renders go through a RenderSession: with --weights given
+// several times, one image per weight vector (NAME-1.png, NAME-2.png, ...), re-fused from
+// the session's intermediate models under "pipeline": "intermediate"; -v prints, per
+// render, which models were found in the cache and which were built, with build times.
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/RenderSession.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
@@ -12,6 +16,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <limits>
 #include <unistd.h>
 
 namespace fs = std::filesystem;
@@ -27,8 +32,9 @@ constexpr double kUnset = 1e9;
 struct Settings
 {
     std::string study, scene, output;
-    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse;
-    double step = 0.0, azimuth = kUnset, elevation = kUnset;
+    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline;
+    std::vector<std::string> weights;
+    double step = 0.0, azimuth = kUnset, elevation = kUnset, cacheMb = 0.0;
     bool force = false, verbose = false, quiet = false;
     int threads = 0;
 };
@@ -47,6 +53,51 @@ void parseSize(const std::string& text, int& w, int& h)
     if (used1 == 0 || used1 != x || used2 != text.size() - x - 1 || w < 1 || h < 1 || w > 32768 || h > 32768) {
         throw tool::UsageError("--size: expected WIDTHxHEIGHT (e.g. 512x512), got '" + text + "'");
     }
+}
+
+/// Constant fusion weights from "B1,B2,...".
+WeightFunction parseWeights(const std::string& text, size_t inputs)
+{
+    WeightFunction w;
+    std::stringstream items(text);
+    for (std::string item; std::getline(items, item, ',');) {
+        size_t used = 0;
+        float b = 0.0f;
+        try {
+            b = std::stof(item, &used);
+        } catch (const std::exception&) {
+            used = 0;
+        }
+        if (used == 0 || used != item.size()) {
+            throw tool::UsageError("--weights: expected " + std::to_string(inputs) + " numbers B1,B2,..., got '" + text + "'");
+        }
+        w.constant.push_back(b);
+    }
+    return w;
+}
+
+/// @a output with "-k" before its extension (k from 1), when there are several renders.
+std::string numbered(const std::string& output, size_t k, size_t count)
+{
+    if (count <= 1) return output;
+    const fs::path p(output);
+    return (p.parent_path() / (p.stem().string() + "-" + std::to_string(k + 1) + p.extension().string())).string();
+}
+
+/// A cache key without the addresses that name grids in it.
+std::string readableKey(const std::string& key)
+{
+    std::string out;
+    for (size_t i = 0; i < key.size(); ++i) {
+        if (key.compare(i, 3, "@0x") == 0) {
+            i += 3;
+            while (i < key.size() && std::isxdigit(static_cast<unsigned char>(key[i]))) ++i;
+            --i;
+            continue;
+        }
+        out += key[i];
+    }
+    return out;
 }
 
 int run(int argc, char** argv)
@@ -70,8 +121,14 @@ int run(int argc, char** argv)
     app.add_option("--blend", st.blend, "composite, mip, minip or average");
     app.add_option("--shading", st.shading, "volume or surface-and-volume");
     app.add_option("--projection", st.projection, "perspective or orthographic");
+    app.add_option("--weights", st.weights,
+                   "constant fusion weights B1,B2,...; give it several times for several renders (NAME-1.png, ...)");
+    app.add_option("--pipeline", st.pipeline, "full, or intermediate: fused renders read the session's intermediate models");
+    app.add_option("--cache-mb", st.cacheMb, "memory budget of the intermediate-model cache in MiB (0: no limit)")
+        ->check(CLI::NonNegativeNumber);
     app.add_flag("--force", st.force, "overwrite an existing output image");
-    app.add_flag("-v,--verbose", st.verbose, "print a timing breakdown and the samples taken");
+    app.add_flag("-v,--verbose", st.verbose,
+                 "print a timing breakdown, the samples taken, and the intermediate models found and built");
     app.add_flag("-q,--quiet", st.quiet, "print nothing on success");
     app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
@@ -80,9 +137,11 @@ int run(int argc, char** argv)
     if (tool::samePath(st.output, st.study) || (!st.scene.empty() && tool::samePath(st.output, st.scene))) {
         throw tool::UsageError("output " + st.output + " is also an input: refusing to write over it");
     }
-    std::error_code ec;
-    if (fs::exists(st.output, ec) && !st.force) {
-        throw IoError(st.output + ": output exists; use --force to overwrite it");
+    const size_t renders = std::max<size_t>(1, st.weights.size());
+    for (size_t k = 0; k < renders; ++k) {
+        std::error_code ec;
+        const std::string out = numbered(st.output, k, renders);
+        if (fs::exists(out, ec) && !st.force) throw IoError(out + ": output exists; use --force to overwrite it");
     }
     auto threadLimit = tool::limitThreads(st.threads);
     tool::PhaseTimer timer;
@@ -149,6 +208,21 @@ int run(int argc, char** argv)
         }
         scene.camera.orthographic = st.projection == "orthographic";
     }
+    if (!st.pipeline.empty()) {
+        if (st.pipeline == "full") scene.pipeline = Scene::Pipeline::Full;
+        else if (st.pipeline == "intermediate") scene.pipeline = Scene::Pipeline::Intermediate;
+        else throw tool::UsageError("--pipeline: expected full or intermediate, got '" + st.pipeline + "'");
+    }
+    std::vector<WeightFunction> weights;
+    for (const std::string& text : st.weights) {
+        if (!scene.fusion) throw tool::UsageError("--weights: the scene has no fusion block; name the modalities with --fuse");
+        weights.push_back(parseWeights(text, scene.fusion->inputs.size()));
+        try {
+            weights.back().validate(scene.fusion->inputs.size(), scene.fusion->mode, "weights");
+        } catch (const ValueError& e) {
+            throw tool::UsageError("--weights " + text + ": " + e.what());
+        }
+    }
     scene.validate();
     {
         // Refuse an unknown output format before any work.
@@ -163,37 +237,55 @@ int run(int argc, char** argv)
     sceneModality(scene, study);  // unknown modality: one clear error before rendering
     const double loadSeconds = timer.lap();
 
-    raycast::Raycaster renderer;
-    RenderStats stats;
-    ProgressFn progress;
+    const size_t budget = st.cacheMb > 0.0 ? size_t(st.cacheMb * 1024.0 * 1024.0) : std::numeric_limits<size_t>::max();
+    RenderSession session(study, scene, std::make_unique<raycast::Raycaster>(), budget);
     const bool bar = !st.quiet && ::isatty(2);
-    int lastPercent = -1;
-    if (bar) {
-        progress = [&](double fraction) {
-            const int percent = int(fraction * 100.0);
-            if (percent == lastPercent) return;
-            lastPercent = percent;
-            const int filled = percent / 5;
-            std::fprintf(stderr, "\rrendering [%.*s%*s] %3d%%", filled, "####################", 20 - filled, "", percent);
-            std::fflush(stderr);
-        };
-    }
-    const Image image = renderer.render(study, scene, &stats, progress);
-    if (bar) std::fprintf(stderr, "\n");
-    timer.lap();
-    image.write(st.output, scene.background, st.force, scene.raycast.blend != BlendMode::Composite);
-    const double writeSeconds = timer.lap();
+    for (size_t k = 0; k < renders; ++k) {
+        if (!weights.empty()) session.setWeights(weights[k]);
+        RenderStats stats;
+        ProgressFn progress;
+        int lastPercent = -1;
+        if (bar) {
+            progress = [&](double fraction) {
+                const int percent = int(fraction * 100.0);
+                if (percent == lastPercent) return;
+                lastPercent = percent;
+                const int filled = percent / 5;
+                std::fprintf(stderr, "\rrendering [%.*s%*s] %3d%%", filled, "####################", 20 - filled, "", percent);
+                std::fflush(stderr);
+            };
+        }
+        timer.lap();
+        const Image image = session.render(&stats, progress);
+        if (bar) std::fprintf(stderr, "\n");
+        const double renderWall = timer.lap();
+        const std::string output = numbered(st.output, k, renders);
+        image.write(output, scene.background, st.force, scene.raycast.blend != BlendMode::Composite);
+        const double writeSeconds = timer.lap();
 
-    if (st.verbose) {
-        std::fprintf(stderr,
-                     "load %.3f s, setup %.3f s, render %.3f s, write %.3f s\n"
-                     "rays %llu (%llu hit), samples %llu (%.1f per hit ray)\n",
-                     loadSeconds, stats.setupSeconds, stats.renderSeconds, writeSeconds,
-                     (unsigned long long)stats.rays, (unsigned long long)stats.raysHit,
-                     (unsigned long long)stats.samples,
-                     stats.raysHit ? double(stats.samples) / double(stats.raysHit) : 0.0);
+        if (st.verbose) {
+            if (renders > 1) std::fprintf(stderr, "render %zu of %zu (%s)\n", k + 1, renders, st.weights[k].c_str());
+            std::fprintf(stderr,
+                         "load %.3f s, setup %.3f s, render %.3f s (%.3f s with models), write %.3f s\n"
+                         "rays %llu (%llu hit), samples %llu (%.1f per hit ray; %llu re-fused from a ray record)\n",
+                         loadSeconds, stats.setupSeconds, stats.renderSeconds, renderWall, writeSeconds,
+                         (unsigned long long)stats.rays, (unsigned long long)stats.raysHit,
+                         (unsigned long long)stats.samples,
+                         stats.raysHit ? double(stats.samples) / double(stats.raysHit) : 0.0,
+                         (unsigned long long)stats.replayed);
+            for (const ModelCache::Event& e : session.lastEvents()) {
+                if (e.hit) {
+                    std::fprintf(stderr, "  model hit   %s (%.1f MiB)\n", readableKey(e.key).c_str(), double(e.bytes) / 1048576.0);
+                } else {
+                    std::fprintf(stderr, "  model built %s in %.3f s (%.1f MiB)\n", readableKey(e.key).c_str(), e.seconds,
+                                 double(e.bytes) / 1048576.0);
+                }
+            }
+            std::fprintf(stderr, "  cache %.1f MiB in %zu models\n", double(session.cache().bytes()) / 1048576.0,
+                         session.cache().size());
+        }
+        if (!st.quiet) std::cout << "wrote " << output << " (" << scene.width << "x" << scene.height << ")\n";
     }
-    if (!st.quiet) std::cout << "wrote " << st.output << " (" << scene.width << "x" << scene.height << ")\n";
     return tool::kOk;
 }
 
