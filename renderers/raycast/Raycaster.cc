@@ -892,6 +892,36 @@ struct FusedTask
     }
 };
 
+/// Write sample @a t's fusion inputs (see RayRecord) to the task's record tile.
+template<FusionMode M>
+void recordSample(FusedTask& ts, const FusedFrame& ff, double t, const StageInputs& s, const float* values, const float* u,
+                  const float* gm, const int* ids)
+{
+    const size_t n = ff.inputs.size();
+    RayRecord& rec = *ts.record;
+    RayRecord::Tile& tile = *ts.tile;
+    tile.t.push_back(float(t));
+    for (size_t i = 0; i < n; ++i) {
+        const FusedInput& in = ff.inputs[i];
+        RayRecord::Channels ch;
+        if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+            if (in.label) {
+                const std::vector<int>& known = rec.labelIds[i];
+                const auto it = std::lower_bound(known.begin(), known.end(), ids[i]);
+                ch[0] = it != known.end() && *it == ids[i] ? std::uint16_t(it - known.begin()) : RayRecord::kNoLabel;
+            } else {
+                ch[0] = std::uint16_t(in.cls.tf1.tableIndex(values[i]));
+            }
+            for (int a = 0; a < 3; ++a) ch[size_t(a) + 1] = RayRecord::snorm(s.g[i][a], rec.gradientStep[i]);
+        } else {
+            for (int a = 0; a < 3; ++a) ch[size_t(a)] = RayRecord::unorm(s.shaded[i][a], RayRecord::kColourMax);
+            ch[3] = RayRecord::unorm(s.alphas[i], 1.0f);
+        }
+        tile.stage.push_back(ch);
+        if (rec.extra) tile.extra.push_back(RayRecord::Extra{u[i], gm[i], ids[i]});
+    }
+}
+
 /// @brief Front-to-back composition of one ray through all inputs, fused in mode @a M, from
 /// lattice index @a kFrom with what the ray gathered before in @a acc and @a r. @a Preshaded:
 /// cf from pre-shaded models. @a Record: also write the ray's fusion inputs to the task's
@@ -1025,29 +1055,10 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
                     s.shaded[i] = used ? shadeFused(*s.mats[i], s.g[i], ff.shade, f, toEye, pw) : openvdb::Vec3s(0.0f);
                 }
             }
+            // A sample where no input has opacity is transparent under any weights: it is
+            // not recorded.
             if constexpr (Record && M != FusionMode::Property) {
-                RayRecord& rec = *ts.record;
-                RayRecord::Tile& tile = *ts.tile;
-                tile.t.push_back(float(t));
-                for (size_t i = 0; i < n; ++i) {
-                    const FusedInput& in = ff.inputs[i];
-                    RayRecord::Channels ch;
-                    if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
-                        if (in.label) {
-                            const std::vector<int>& known = rec.labelIds[i];
-                            const auto it = std::lower_bound(known.begin(), known.end(), ids[i]);
-                            ch[0] = it != known.end() && *it == ids[i] ? std::uint16_t(it - known.begin()) : RayRecord::kNoLabel;
-                        } else {
-                            ch[0] = std::uint16_t(in.cls.tf1.tableIndex(values[i]));
-                        }
-                        for (int a = 0; a < 3; ++a) ch[size_t(a) + 1] = RayRecord::snorm(s.g[i][a], rec.gradientStep[i]);
-                    } else {
-                        for (int a = 0; a < 3; ++a) ch[size_t(a)] = RayRecord::unorm(s.shaded[i][a], RayRecord::kColourMax);
-                        ch[3] = RayRecord::unorm(s.alphas[i], 1.0f);
-                    }
-                    tile.stage.push_back(ch);
-                    if (rec.extra) tile.extra.push_back(RayRecord::Extra{u[i], gm[i], ids[i]});
-                }
+                if (std::any_of(s.alphas, s.alphas + n, [](float a) { return a > 0.0f; })) recordSample<M>(ts, ff, t, s, values, u, gm, ids);
             }
             float a = 0.0f;
             openvdb::Vec3s c(0.0f);
