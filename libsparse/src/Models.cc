@@ -287,4 +287,14 @@ openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fus
     return out;
 }
 
+ModelNeeds ModelNeeds::forMode(FusionMode mode)
+{
+    ModelNeeds n;
+    n.fusedProperty = mode == FusionMode::Property;
+    n.gradients = mode != FusionMode::Property && mode != FusionMode::Image;
+    n.materials = mode == FusionMode::Material || mode == FusionMode::Shading || mode == FusionMode::Colour;
+    n.shaded = mode == FusionMode::Colour;
+    return n;
+}
+
 } // namespace sparse

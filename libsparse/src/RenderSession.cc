@@ -102,16 +102,6 @@ std::shared_ptr<const MaterialGrids> materialModel(ModelCache& cache, const Moda
 
 } // namespace
 
-ModelNeeds ModelNeeds::forMode(FusionMode mode)
-{
-    ModelNeeds n;
-    n.fusedProperty = mode == FusionMode::Property;
-    n.gradients = mode != FusionMode::Property && mode != FusionMode::Image;
-    n.materials = mode == FusionMode::Material || mode == FusionMode::Shading || mode == FusionMode::Colour;
-    n.shaded = mode == FusionMode::Colour;
-    return n;
-}
-
 IntermediateModels buildIntermediateModels(const Study& study, const Scene& scene, ModelCache& cache, bool preshadeSpecular,
                                            const std::optional<ModelNeeds>& needs)
 {

@@ -243,3 +243,20 @@ TEST(ModelCache, FingerprintsFollowWhatAModelDependsOn)
     l2.ambient = openvdb::Vec3s(0.5f);
     EXPECT_NE(fingerprint(l1), fingerprint(l2));
 }
+
+TEST(Shading, SpecularPowerIsExactForWholeExponentsAndWithinItsBoundElse)
+{
+    // Whole exponents by squaring: exact up to float rounding. Fractional ones from 8 up: within
+    // 2 f (1 - f) e^-2 / k^2 of pow (the bound Lighting.h states); below 8: std::pow.
+    for (float n : {1.0f, 2.0f, 5.0f, 20.0f, 24.0f, 128.0f, 3.5f, 8.5f, 12.5f, 21.33f, 100.7f, 200.5f}) {
+        const int k = int(n);
+        const float f = n - float(k);
+        const double bound = (k < 8 || k > 128) ? 1e-6 : 2.0 * f * (1.0 - f) * std::exp(-2.0) / (double(k) * k) + 1e-6;
+        double worst = 0.0;
+        for (int i = 0; i <= 1000; ++i) {
+            const float x = float(i) / 1000.0f;
+            worst = std::max(worst, std::abs(double(specularPower(x, n)) - std::pow(double(x), double(n))));
+        }
+        EXPECT_LE(worst, f == 0.0f ? 1e-5 : bound) << "n = " << n;  // whole: float rounding only
+    }
+}

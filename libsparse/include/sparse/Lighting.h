@@ -51,7 +51,7 @@ inline float surfaceWeight(float gradientMagnitude, float lo, float hi)
 /// x^n for x in [0, 1]. For whole n up to 128 (the usual case) by repeated squaring, exact
 /// and several times faster than std::pow. Fractional n from 8 to 128 (fused or interpolated
 /// materials mix shininesses) as x^k ((1 - f) + f x) with k = floor(n), f = n - k: within
-/// f (1 - f) 2 e^-2 / k^2 of x^n (2e-4 at n = 12.5), and a pow saved. Else std::pow.
+/// 2 f (1 - f) e^-2 / k^2 of x^n (4e-4 at n = 12.5, 1e-3 at 8.5), and a pow saved. Else std::pow.
 #if defined(__GNUC__)
 __attribute__((always_inline))
 #endif
