@@ -85,6 +85,15 @@ void ModelCache::clear()
     mBytes = 0;
 }
 
+void ModelCache::erase(const std::string& key)
+{
+    const auto it = mIndex.find(key);
+    if (it == mIndex.end()) return;
+    mBytes -= it->second->bytes;
+    mLru.erase(it->second);
+    mIndex.erase(it);
+}
+
 void ModelCache::insert(const std::string& key, std::shared_ptr<const void> model, size_t bytes)
 {
     if (bytes > mBudget) return;  // could never fit: used once, not kept

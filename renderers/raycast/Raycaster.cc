@@ -1216,18 +1216,9 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
             __m128 surface = _mm_mul_ps(_mm_mul_ps(s1, _mm_shuffle_ps(s1, s1, _MM_SHUFFLE(3, 3, 3, 3))), ambientLight);
             const __m128 kd = _mm_shuffle_ps(s2, s2, _MM_SHUFFLE(3, 3, 3, 3)), ks = _mm_shuffle_ps(s3, s3, _MM_SHUFFLE(3, 3, 3, 3));
             const float shininess = lane(s4, 0);
+            float ndl, rdv;
             for (const ShadingLights::Entry& l : f.lights.lights) {
-                openvdb::Vec3s toLight = l.vector;
-                if (l.point) {
-                    toLight -= pw;
-                    const float len = toLight.length();
-                    if (len <= 0.0f) continue;
-                    toLight /= len;
-                }
-                const float ndl = nrm.dot(toLight);
-                if (ndl <= 0.0f) continue;
-                const openvdb::Vec3s reflected = 2.0f * ndl * nrm - toLight;
-                const float rdv = std::max(0.0f, reflected.dot(toEye));
+                if (!lightGeometry(l, nrm, toEye, pw, ndl, rdv)) continue;
                 const __m128 lit = _mm_add_ps(_mm_mul_ps(_mm_mul_ps(kd, _mm_set1_ps(ndl)), s2),
                                               _mm_mul_ps(_mm_mul_ps(ks, _mm_set1_ps(specularPower(rdv, shininess))), s3));
                 surface = _mm_add_ps(surface, _mm_mul_ps(vec(l.radiance), lit));
@@ -1453,8 +1444,9 @@ struct Raycaster::Prepared
         std::unique_ptr<Bricks> bricks;
     };
     std::vector<Shaded> shaded;
-    /// The ray-record key of the last fused render (empty: none could be recorded).
-    std::string lastRayKey;
+    /// The ray-record key of the last fused render (empty: none could be recorded), and of
+    /// the last record made.
+    std::string lastRayKey, recordKey;
 
     const Bricks& shadedBricks(const std::shared_ptr<const Vec4SGrid>& model, const Bricks& layout)
     {
@@ -1823,11 +1815,14 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, RenderStats
     const std::string rayKey = anything && recordable ? rayRecordKey(study, scene, ff, f, models.get(), keyed) : "";
     // A record is made by the second render of the same rays, so that a camera orbit never
     // pays for one, and replayed by every later render of them.
+    // The renderer keeps one record, its current rays': records of other views are seldom
+    // seen again, and each is the size of several grid models.
     if (!rayKey.empty() && (rayKey == mPrepared->lastRayKey || mCache->contains(rayKey))) {
         bool rendered = false;
-        const std::string& key = rayKey;
-        const std::shared_ptr<const RayRecord> record = mCache->get<RayRecord>(key,
+        const std::shared_ptr<const RayRecord> record = mCache->get<RayRecord>(rayKey,
             [&]() -> std::shared_ptr<const RayRecord> {
+                if (!mPrepared->recordKey.empty()) mCache->erase(mPrepared->recordKey);
+                mPrepared->recordKey = rayKey;
                 auto out = std::make_shared<RayRecord>(ff, scene.width, scene.height);
                 renderFusedImage(ff, f, mThreaded, image, stats, progress, out.get());
                 for (RayRecord::Tile& t : out->tiles) {

@@ -228,6 +228,14 @@ TEST(ModelCache, HitsDoNotRebuildAndTheBudgetHolds)
         get("k" + std::to_string(i % 37), size_t((i * 7919) % 60 + 1));
         ASSERT_LE(cache.bytes(), cache.budget());
     }
+    // erase() drops one model and its bytes.
+    const std::string key = cache.keys().front();
+    const size_t before = cache.bytes(), size = cache.size();
+    cache.erase(key);
+    cache.erase("no such key");
+    EXPECT_FALSE(cache.contains(key));
+    EXPECT_LT(cache.bytes(), before);
+    EXPECT_EQ(cache.size(), size - 1);
 }
 
 TEST(ModelCache, FingerprintsFollowWhatAModelDependsOn)

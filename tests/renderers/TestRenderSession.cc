@@ -282,6 +282,20 @@ TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
         EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
         EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
         EXPECT_GT(difference(recorded, replayed).mean, 1e-3) << "the weights must show";
+
+        // One record at a time: a new view's replaces the old one's.
+        auto records = [&] {
+            const std::vector<std::string> keys = session.cache().keys();
+            return std::count_if(keys.begin(), keys.end(), [](const std::string& k) { return k.rfind("rays/", 0) == 0; });
+        };
+        EXPECT_EQ(records(), 1);
+        CameraSpec cam = session.scene().camera;
+        cam.azimuth += 30.0;
+        session.setCamera(cam);
+        session.render();
+        session.render();
+        EXPECT_EQ(built(session.lastEvents()).count("rays"), 1u);
+        EXPECT_EQ(records(), 1);
     }
 }
 

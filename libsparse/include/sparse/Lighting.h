@@ -97,6 +97,29 @@ struct ShadingLights
     }
 };
 
+/// @brief The Phong geometry of light @a l at @a position with unit normal @a n (facing
+/// @a toEye): @a ndl = N.L and @a rdv = max(0, R.V), R the reflection of L about N; false
+/// where the light does not reach that side.
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+inline bool lightGeometry(const ShadingLights::Entry& l, const openvdb::Vec3s& n, const openvdb::Vec3s& toEye,
+                          const openvdb::Vec3s& position, float& ndl, float& rdv)
+{
+    openvdb::Vec3s toLight = l.vector;
+    if (l.point) {
+        toLight -= position;
+        const float len = toLight.length();
+        if (len <= 0.0f) return false;
+        toLight /= len;
+    }
+    ndl = n.dot(toLight);
+    if (ndl <= 0.0f) return false;
+    const openvdb::Vec3s reflected = 2.0f * ndl * n - toLight;
+    rdv = std::max(0.0f, reflected.dot(toEye));
+    return true;
+}
+
 /// @brief Shade one sample with equation (3): emission, plus (weighted by @a weight) the
 /// ambient term and, per light, two-sided Lambert diffuse and Phong specular.
 /// @param normal unit normal (world space); @param toEye unit vector from the sample to the
@@ -113,18 +136,9 @@ inline openvdb::Vec3s shadeSurface(const Material& m, const openvdb::Vec3s& norm
     openvdb::Vec3s surface = m.ka * m.ambient * lighting.ambient;
     // Volumes have no inside or outside: light the side facing the viewer.
     const openvdb::Vec3s n = normal.dot(toEye) < 0.0f ? -normal : normal;
+    float ndl, rdv;
     for (const ShadingLights::Entry& l : lighting.lights) {
-        openvdb::Vec3s toLight = l.vector;
-        if (l.point) {
-            toLight -= position;
-            const float len = toLight.length();
-            if (len <= 0.0f) continue;
-            toLight /= len;
-        }
-        const float ndl = n.dot(toLight);
-        if (ndl <= 0.0f) continue;
-        const openvdb::Vec3s reflected = 2.0f * ndl * n - toLight;
-        const float rdv = std::max(0.0f, reflected.dot(toEye));
+        if (!lightGeometry(l, n, toEye, position, ndl, rdv)) continue;
         surface += l.radiance * (m.kd * ndl * m.diffuse + m.ks * specularPower(rdv, m.shininess) * m.specular);
     }
     return c + weight * surface;

@@ -95,6 +95,8 @@ public:
     }
 
     bool contains(const std::string& key) const { return mIndex.count(key) != 0; }
+    /// Drop the model under @a key, if any (a render still holding it keeps it alive).
+    void erase(const std::string& key);
     size_t size() const { return mLru.size(); }
     size_t bytes() const { return mBytes; }
     size_t budget() const { return mBudget; }
