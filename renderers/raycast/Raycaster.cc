@@ -935,7 +935,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     SpanWindows<Intersector> spans(ts.inter, ts.ray, ts.start, f.window);
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     float values[8], u[8], gm[8];
-    int ids[8];
+    int ids[8] = {};
     openvdb::Vec3s eyes[8], dirs[8];
     Cell cells[8];
     CellState states[8];
@@ -1279,8 +1279,8 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
     const size_t n = rec.inputs;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     StageInputs s;
-    float u[8], gm[8];
-    int ids[8];
+    float u[8] = {}, gm[8] = {};  // read by the weights only where the record has them
+    int ids[8] = {};
     if (constantBeta) std::copy(constantBeta, constantBeta + n, s.beta);
     for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
         const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
