@@ -1352,24 +1352,16 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
             if (replay) {
                 const RayRecord::Ray& ray = replay->ray(x, y);
                 bool done = false;
-                if (packed) {
-                    done = replayPacked(*replay, replay->tile(x, y), ray, ff, f, d, *packed, acc, r);
-                } else switch (ff.mode) {
-                case FusionMode::PropertyGradient:
-                    done = replayRecord<FusionMode::PropertyGradient>(*replay, replay->tile(x, y), ray, ff, f, d,
-                                                                      constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
-                    break;
+                const RayRecord::Tile& tile = replay->tile(x, y);
+                const float* beta = constantBeta.empty() ? nullptr : constantBeta.data();
+                switch (ff.mode) {
+                case FusionMode::PropertyGradient:  // fused as mf is (equation 5 mixes the materials too)
                 case FusionMode::Material:
-                    done = replayRecord<FusionMode::Material>(*replay, replay->tile(x, y), ray, ff, f, d,
-                                                              constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
+                    done = packed ? replayPacked(*replay, tile, ray, ff, f, d, *packed, acc, r)
+                                  : replayRecord<FusionMode::Material>(*replay, tile, ray, ff, f, d, beta, acc, r);
                     break;
-                case FusionMode::Shading:
-                    done = replayRecord<FusionMode::Shading>(*replay, replay->tile(x, y), ray, ff, f, d,
-                                                             constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
-                    break;
-                default:
-                    done = replayRecord<FusionMode::Colour>(*replay, replay->tile(x, y), ray, ff, f, d,
-                                                            constantBeta.empty() ? nullptr : constantBeta.data(), acc, r);
+                case FusionMode::Shading: done = replayRecord<FusionMode::Shading>(*replay, tile, ray, ff, f, d, beta, acc, r); break;
+                default: done = replayRecord<FusionMode::Colour>(*replay, tile, ray, ff, f, d, beta, acc, r);
                 }
                 r.replayed = r.samples;
                 if (done || ray.kNext < 0.0) {
