@@ -281,8 +281,10 @@ int run(int argc, char** argv)
                                  double(e.bytes) / 1048576.0);
                 }
             }
-            std::fprintf(stderr, "  cache %.1f MiB in %zu models\n", double(session.cache().bytes()) / 1048576.0,
-                         session.cache().size());
+            if (session.cache().size() > 0) {
+                std::fprintf(stderr, "  cache %.1f MiB in %zu models\n", double(session.cache().bytes()) / 1048576.0,
+                             session.cache().size());
+            }
         }
         if (!st.quiet) std::cout << "wrote " << output << " (" << scene.width << "x" << scene.height << ")\n";
     }
