@@ -89,7 +89,8 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
     const size_t n = f.inputs.size();
     // Two constant weight vectors, alternated so that every timed render follows a change.
     std::vector<float> b1(n, 1.0f / float(n)), b2(n);
-    for (size_t i = 0; i < n; ++i) b2[i] = i == 0 ? 0.5f : 0.5f / float(n - 1);
+    // (2, 1, 1, ...) / (n + 1): (0.5, 0.25, 0.25) for three inputs, and never the uniform vector.
+    for (size_t i = 0; i < n; ++i) b2[i] = (i == 0 ? 2.0f : 1.0f) / float(n + 1);
     b1.back() = 1.0f - std::accumulate(b1.begin(), b1.end() - 1, 0.0f);
     f.weights.constant = b1;
     f.fused = f.inputs[0].classification;
@@ -102,16 +103,13 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
         FusionMode mode;
         MinMedian full, refuse, camera, tf, cameraPre, tfPre;
         double build = 0.0, psnr = 0.0, maxAbs = 0.0;
-        bool intermediate = false;
     };
     std::vector<Row> rows;
     for (FusionMode mode : modes) {
         Row row;
         row.mode = mode;
-        row.intermediate = true;
         Image fullImage;
         for (Scene::Pipeline pipeline : {Scene::Pipeline::Full, Scene::Pipeline::Intermediate}) {
-            if (pipeline == Scene::Pipeline::Intermediate && !row.intermediate) continue;
             Scene scene = base;
             scene.fusion = f;
             scene.fusion->mode = mode;
@@ -174,13 +172,9 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
     std::printf("| mode | full pipeline, beta changed | from intermediate models, beta changed | full / intermediate (median) "
                 "| built once (grid models + ray record) | PSNR / max abs |\n|---|---|---|---|---|---|\n");
     for (const Row& r : rows) {
-        if (r.intermediate) {
-            std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.2fx | %.0f ms | %.1f dB / %.3f |\n", fusionModeName(r.mode),
-                        r.full.min, r.full.median, r.refuse.min, r.refuse.median, r.full.median / r.refuse.median, r.build,
-                        r.psnr, r.maxAbs);
-        } else {
-            std::printf("| %s | %.1f / %.1f | not yet | | | |\n", fusionModeName(r.mode), r.full.min, r.full.median);
-        }
+        std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.2fx | %.0f ms | %.1f dB / %.3f |\n", fusionModeName(r.mode),
+                    r.full.min, r.full.median, r.refuse.min, r.refuse.median, r.full.median / r.refuse.median, r.build,
+                    r.psnr, r.maxAbs);
     }
     // The paper's qualitative result: the full pipeline costs more, and re-fusion less, the
     // later the fusion.
@@ -195,13 +189,8 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
     std::printf("\n");
     std::printf("\n| mode | camera changed: full | intermediate | transfer function changed: full | intermediate |\n|---|---|---|---|---|\n");
     for (const Row& r : rows) {
-        if (r.intermediate) {
-            std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.1f / %.1f | %.1f / %.1f |\n", fusionModeName(r.mode), r.camera.min,
-                        r.camera.median, r.cameraPre.min, r.cameraPre.median, r.tf.min, r.tf.median, r.tfPre.min, r.tfPre.median);
-        } else {
-            std::printf("| %s | %.1f / %.1f | | %.1f / %.1f | |\n", fusionModeName(r.mode), r.camera.min, r.camera.median,
-                        r.tf.min, r.tf.median);
-        }
+        std::printf("| %s | %.1f / %.1f | %.1f / %.1f | %.1f / %.1f | %.1f / %.1f |\n", fusionModeName(r.mode), r.camera.min,
+                    r.camera.median, r.cameraPre.min, r.cameraPre.median, r.tf.min, r.tf.median, r.tfPre.min, r.tfPre.median);
     }
     if (!jsonPath.empty()) {
         std::ostringstream js;
@@ -211,14 +200,11 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
             const Row& r = rows[i];
             js << (i ? ", " : "") << "{\"mode\": \"" << fusionModeName(r.mode) << "\", \"full_ms\": [" << r.full.min << ", "
                << r.full.median << "], \"camera_full_ms\": [" << r.camera.min << ", " << r.camera.median
-               << "], \"tf_full_ms\": [" << r.tf.min << ", " << r.tf.median << "]";
-            if (r.intermediate) {
-                js << ", \"refusion_ms\": [" << r.refuse.min << ", " << r.refuse.median << "], \"build_ms\": " << r.build
-                   << ", \"psnr_db\": " << r.psnr << ", \"max_abs\": " << r.maxAbs << ", \"camera_intermediate_ms\": ["
-                   << r.cameraPre.min << ", " << r.cameraPre.median << "], \"tf_intermediate_ms\": [" << r.tfPre.min << ", "
-                   << r.tfPre.median << "]";
-            }
-            js << "}";
+               << "], \"tf_full_ms\": [" << r.tf.min << ", " << r.tf.median << "]"
+               << ", \"refusion_ms\": [" << r.refuse.min << ", " << r.refuse.median << "], \"build_ms\": " << r.build
+               << ", \"psnr_db\": " << r.psnr << ", \"max_abs\": " << r.maxAbs << ", \"camera_intermediate_ms\": ["
+               << r.cameraPre.min << ", " << r.cameraPre.median << "], \"tf_intermediate_ms\": [" << r.tfPre.min << ", "
+               << r.tfPre.median << "]}";
         }
         js << "]}\n";
         tool::writeTextAtomically(jsonPath, js.str());
