@@ -935,7 +935,7 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     SpanWindows<Intersector> spans(ts.inter, ts.ray, ts.start, f.window);
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     float values[8], u[8], gm[8];
-    int ids[8] = {};
+    int ids[8];
     openvdb::Vec3s eyes[8], dirs[8];
     Cell cells[8];
     CellState states[8];
@@ -1110,6 +1110,9 @@ RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, co
     return r;
 }
 
+#if defined(__SSE2__)
+// Packed re-fusion for pgf and mf (without SSE2, replayRecord() serves them).
+
 /// A material as five groups of four floats, scaled by an input's constant weight, so that
 /// material fusion's sum is five vector additions per input and shading reads colours whole:
 /// (emission, alpha), (ambient colour, k_a), (diffuse colour, k_d), (specular colour, k_s),
@@ -1173,7 +1176,6 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
 {
     const size_t n = rec.inputs, live = packed.inputs.size();
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
-#if defined(__SSE2__)
     auto lane = [](__m128 v, int i) {
         alignas(16) float x[4];
         _mm_store_ps(x, v);
@@ -1237,38 +1239,8 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
     acc.alpha = alpha;
     if (done) acc.finish(r);
     return done;
-#else
-    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
-        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
-        float sum[20] = {};
-        openvdb::Vec3s gf(0.0f);
-        for (size_t l = 0; l < live; ++l) {
-            const PackedTables::Input& in = packed.inputs[l];
-            const RayRecord::Channels& c = ch[in.index];
-            const float* v = in.table[std::min(size_t(c[0]), in.last)].v;
-            for (int k = 0; k < 20; ++k) sum[k] += v[k];
-            gf += in.gradientScale * openvdb::Vec3s(float(std::int16_t(c[1])), float(std::int16_t(c[2])), float(std::int16_t(c[3])));
-        }
-        ++r.samples;
-        Material m;
-        m.emission = openvdb::Vec3s(sum[0], sum[1], sum[2]);
-        m.alpha = sum[3];
-        m.ambient = openvdb::Vec3s(sum[4], sum[5], sum[6]);
-        m.ka = sum[7];
-        m.diffuse = openvdb::Vec3s(sum[8], sum[9], sum[10]);
-        m.kd = sum[11];
-        m.specular = openvdb::Vec3s(sum[12], sum[13], sum[14]);
-        m.ks = sum[15];
-        m.shininess = sum[16];
-        const float a = f.stepOpacity(m.alpha);
-        if (a <= 0.0f) continue;
-        const double t = tile.t[j];
-        const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
-        if (acc.add(shadeFused(m, gf, ff.shade, f, toEye, pw), a, t, f.settings, r)) return true;
-    }
-    return false;
-#endif
 }
+#endif
 
 /// @brief Re-fusion of one recorded ray in mode @a M: its recorded samples fused under the
 /// frame's weights into @a acc and @a r; true once the ray terminates.
@@ -1337,11 +1309,13 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
         constantBeta.resize(n);
         ff.weights.evaluate(nullptr, nullptr, nullptr, nullptr, constantBeta.data(), n);
     }
+#if defined(__SSE2__)
     std::optional<PackedTables> packed;
     if (replay && !constantBeta.empty() &&
         (ff.mode == FusionMode::PropertyGradient || ff.mode == FusionMode::Material)) {
         packed = packTables(ff, *replay, constantBeta.data());
     }
+#endif
     renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(ff); },
         [&](FusedTask& ts, int x, int y) {
             openvdb::Vec3d o, d;
@@ -1357,8 +1331,13 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
                 switch (ff.mode) {
                 case FusionMode::PropertyGradient:  // fused as mf is (equation 5 mixes the materials too)
                 case FusionMode::Material:
-                    done = packed ? replayPacked(*replay, tile, ray, ff, f, d, *packed, acc, r)
-                                  : replayRecord<FusionMode::Material>(*replay, tile, ray, ff, f, d, beta, acc, r);
+#if defined(__SSE2__)
+                    if (packed) {
+                        done = replayPacked(*replay, tile, ray, ff, f, d, *packed, acc, r);
+                        break;
+                    }
+#endif
+                    done = replayRecord<FusionMode::Material>(*replay, tile, ray, ff, f, d, beta, acc, r);
                     break;
                 case FusionMode::Shading: done = replayRecord<FusionMode::Shading>(*replay, tile, ray, ff, f, d, beta, acc, r); break;
                 default: done = replayRecord<FusionMode::Colour>(*replay, tile, ray, ff, f, d, beta, acc, r);
