@@ -27,6 +27,9 @@
 #include <optional>
 #include <sstream>
 #include <type_traits>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace sparse::raycast {
 
@@ -1141,7 +1144,9 @@ struct PackedTables
         size_t index = 0;            ///< of the input
         const PackedMaterial* table = nullptr;
         size_t last = 0;             ///< the table's last entry (labels: the background)
-        float gradientScale = 0.0f;  ///< weight times the record's gradient step
+        /// (0, s, s, s) with s the weight times the record's gradient step: the record's
+        /// channels (table index, gradient) to the weighted gradient in lanes 1 to 3.
+        __m128 gradientScale = _mm_setzero_ps();
     };
     std::vector<Input> inputs;  ///< those with a weight
     std::vector<std::vector<PackedMaterial>> tables;
@@ -1162,80 +1167,172 @@ PackedTables packTables(const FusedFrame& ff, const RayRecord& rec, const float*
             table[e] = PackedMaterial(m, beta[i]);
         }
         out.tables.push_back(std::move(table));
-        out.inputs.push_back(PackedTables::Input{i, out.tables.back().data(), count - 1, beta[i] * rec.gradientStep[i]});
+        const float scale = beta[i] * rec.gradientStep[i];
+        out.inputs.push_back(PackedTables::Input{i, out.tables.back().data(), count - 1, _mm_setr_ps(0.0f, scale, scale, scale)});
     }
     return out;
 }
 
+/// specularPower() on four lanes: the same products in the same order, so the same results.
+inline __m128 specularPower4(__m128 x, __m128 n)
+{
+    const __m128i k = _mm_cvttps_epi32(n);
+    const __m128 kf = _mm_cvtepi32_ps(k);
+    // Lanes that specularPower() hands to std::pow: fractional n under 8, or n over 128.
+    const __m128 powMask = _mm_or_ps(_mm_and_ps(_mm_castsi128_ps(_mm_cmplt_epi32(k, _mm_set1_epi32(8))), _mm_cmpneq_ps(kf, n)),
+                                     _mm_castsi128_ps(_mm_cmpgt_epi32(k, _mm_set1_epi32(128))));
+    const int powLanes = _mm_movemask_ps(powMask);
+    alignas(16) int ks[4];
+    _mm_store_si128(reinterpret_cast<__m128i*>(ks), k);
+    int bits = 0;
+    for (int i = 0; i < 4; ++i) bits |= powLanes & (1 << i) ? 0 : ks[i];
+    __m128 result = _mm_set1_ps(1.0f), base = x;
+    for (int bit = 1; bit > 0 && bit <= bits; bit <<= 1) {
+        const __m128i b = _mm_set1_epi32(bit);
+        const __m128 set = _mm_castsi128_ps(_mm_cmpeq_epi32(_mm_and_si128(k, b), b));
+        result = _mm_or_ps(_mm_and_ps(set, _mm_mul_ps(result, base)), _mm_andnot_ps(set, result));
+        base = _mm_mul_ps(base, base);
+    }
+    const __m128 f = _mm_sub_ps(n, kf);
+    const __m128 blended = _mm_mul_ps(result, _mm_add_ps(_mm_sub_ps(_mm_set1_ps(1.0f), f), _mm_mul_ps(f, x)));
+    const __m128 fractional = _mm_cmpgt_ps(f, _mm_setzero_ps());
+    result = _mm_or_ps(_mm_and_ps(fractional, blended), _mm_andnot_ps(fractional, result));
+    if (powLanes) {
+        alignas(16) float xs[4], ns[4], rs[4];
+        _mm_store_ps(xs, x);
+        _mm_store_ps(ns, n);
+        _mm_store_ps(rs, result);
+        for (int i = 0; i < 4; ++i) {
+            if (powLanes & (1 << i)) rs[i] = std::pow(xs[i], ns[i]);
+        }
+        result = _mm_load_ps(rs);
+    }
+    return result;
+}
+
 /// @brief Re-fusion of one recorded ray in pgf or mf under constant weights, from @a packed:
-/// as replayRecord() with the fused material summed, shaded (shadeSurface()'s equation (3))
-/// and composited four floats at a time.
+/// as replayRecord(), four samples at a time: their fused materials summed four floats at a
+/// time, then turned to one sample per lane and shaded together (shadeSurface()'s equation
+/// (3), lane by lane the same operations), then composited in order.
 bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& ff,
                   const Frame& f, const openvdb::Vec3d& worldDir, const PackedTables& packed, Accumulator& acc,
                   RayResult& r)
 {
     const size_t n = rec.inputs, live = packed.inputs.size();
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
-    auto lane = [](__m128 v, int i) {
-        alignas(16) float x[4];
-        _mm_store_ps(x, v);
-        return x[i];
+    const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f), sign = _mm_set1_ps(-0.0f);
+    const __m128 eye[3] = {_mm_set1_ps(toEye[0]), _mm_set1_ps(toEye[1]), _mm_set1_ps(toEye[2])};
+    auto dot = [](const __m128* a, const __m128* b) {
+        return _mm_add_ps(_mm_add_ps(_mm_mul_ps(a[0], b[0]), _mm_mul_ps(a[1], b[1])), _mm_mul_ps(a[2], b[2]));
     };
-    auto vec = [](const openvdb::Vec3s& v) { return _mm_setr_ps(v[0], v[1], v[2], 0.0f); };
-    const __m128 ambientLight = vec(f.lights.ambient);
-    __m128 rgb = _mm_setr_ps(acc.rgb[0], acc.rgb[1], acc.rgb[2], 0.0f);
+    auto select = [](__m128 mask, __m128 a, __m128 b) { return _mm_or_ps(_mm_and_ps(mask, a), _mm_andnot_ps(mask, b)); };
+    openvdb::Vec3s rgb = acc.rgb;
     float alpha = acc.alpha;
     bool done = false;
-    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count && !done; ++j) {
-        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
-        __m128 s0 = _mm_setzero_ps(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
-        openvdb::Vec3s gf(0.0f);
-        for (size_t l = 0; l < live; ++l) {
-            const PackedTables::Input& in = packed.inputs[l];
-            const RayRecord::Channels& c = ch[in.index];
-            const float* v = in.table[std::min(size_t(c[0]), in.last)].v;
-            s0 = _mm_add_ps(s0, _mm_load_ps(v));
-            s1 = _mm_add_ps(s1, _mm_load_ps(v + 4));
-            s2 = _mm_add_ps(s2, _mm_load_ps(v + 8));
-            s3 = _mm_add_ps(s3, _mm_load_ps(v + 12));
-            s4 = _mm_add_ps(s4, _mm_load_ps(v + 16));
-            gf += in.gradientScale * openvdb::Vec3s(float(std::int16_t(c[1])), float(std::int16_t(c[2])), float(std::int16_t(c[3])));
-        }
-        ++r.samples;
-        const float a = f.stepOpacity(lane(s0, 3));
-        if (a <= 0.0f) continue;
-        const double t = tile.t[j];
-        // Equation (3) on the fused material: emission, plus the surface terms where the
-        // fused gradient is steep enough.
-        __m128 c = s0;
-        const float gm2 = gf.lengthSqr();
-        if (ff.shade && gm2 > f.surfaceLo * f.surfaceLo) {
-            const float gm = std::sqrt(gm2);
-            const float w = f.surfaceWeight(gm);
-            openvdb::Vec3s nrm = gf * (1.0f / gm);
-            if (nrm.dot(toEye) < 0.0f) nrm = -nrm;
-            const openvdb::Vec3s pw = f.lights.anyPoint ? openvdb::Vec3s(f.camera.eye() + t * worldDir) : openvdb::Vec3s(0.0f);
-            __m128 surface = _mm_mul_ps(_mm_mul_ps(s1, _mm_shuffle_ps(s1, s1, _MM_SHUFFLE(3, 3, 3, 3))), ambientLight);
-            const __m128 kd = _mm_shuffle_ps(s2, s2, _MM_SHUFFLE(3, 3, 3, 3)), ks = _mm_shuffle_ps(s3, s3, _MM_SHUFFLE(3, 3, 3, 3));
-            const float shininess = lane(s4, 0);
-            float ndl, rdv;
-            for (const ShadingLights::Entry& l : f.lights.lights) {
-                if (!lightGeometry(l, nrm, toEye, pw, ndl, rdv)) continue;
-                const __m128 lit = _mm_add_ps(_mm_mul_ps(_mm_mul_ps(kd, _mm_set1_ps(ndl)), s2),
-                                              _mm_mul_ps(_mm_mul_ps(ks, _mm_set1_ps(specularPower(rdv, shininess))), s3));
-                surface = _mm_add_ps(surface, _mm_mul_ps(vec(l.radiance), lit));
+    const std::uint32_t end = ray.begin + ray.count;
+    for (std::uint32_t j0 = ray.begin; j0 < end && !done; j0 += 4) {
+        const std::uint32_t m = std::min<std::uint32_t>(4, end - j0);
+        // mat[group][sample]: (emission, alpha), (ambient colour, k_a), (diffuse colour, k_d),
+        // (specular colour, k_s), (shininess, 0, 0, 0); grad[sample]: (0, gradient).
+        __m128 mat[5][4], grad[4];
+        for (std::uint32_t q = 0; q < 4; ++q) {
+            __m128 s0 = zero, s1 = zero, s2 = zero, s3 = zero, s4 = zero, g = zero;
+            const RayRecord::Channels* ch = q < m ? &tile.stage[size_t(j0 + q) * n] : nullptr;
+            for (size_t l = 0; ch && l < live; ++l) {
+                const PackedTables::Input& in = packed.inputs[l];
+                const RayRecord::Channels& c = ch[in.index];
+                const float* v = in.table[std::min(size_t(c[0]), in.last)].v;
+                s0 = _mm_add_ps(s0, _mm_load_ps(v));
+                s1 = _mm_add_ps(s1, _mm_load_ps(v + 4));
+                s2 = _mm_add_ps(s2, _mm_load_ps(v + 8));
+                s3 = _mm_add_ps(s3, _mm_load_ps(v + 12));
+                s4 = _mm_add_ps(s4, _mm_load_ps(v + 16));
+                // The four 16-bit channels sign-extended to 32 bits (the scale zeroes the index's lane).
+                const __m128i raw = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(c.data()));
+                const __m128 qs = _mm_cvtepi32_ps(_mm_srai_epi32(_mm_unpacklo_epi16(raw, raw), 16));
+                g = _mm_add_ps(g, _mm_mul_ps(in.gradientScale, qs));
             }
-            c = _mm_add_ps(c, _mm_mul_ps(_mm_set1_ps(w), surface));
+            mat[0][q] = s0;
+            mat[1][q] = s1;
+            mat[2][q] = s2;
+            mat[3][q] = s3;
+            mat[4][q] = s4;
+            grad[q] = g;
+        }
+        // One sample per lane: mat[group][channel], grad[1 + axis].
+        for (auto& group : mat) _MM_TRANSPOSE4_PS(group[0], group[1], group[2], group[3]);
+        _MM_TRANSPOSE4_PS(grad[0], grad[1], grad[2], grad[3]);
+        __m128 c[3] = {mat[0][0], mat[0][1], mat[0][2]};
+        // Equation (3) on the fused materials: emission, plus the surface terms where the
+        // fused gradient is steep enough.
+        const __m128* g = grad + 1;
+        const __m128 gm2 = dot(g, g);
+        const __m128 surfaceLanes = ff.shade ? _mm_cmpgt_ps(gm2, _mm_set1_ps(f.surfaceLo * f.surfaceLo)) : zero;
+        if (_mm_movemask_ps(surfaceLanes)) {
+            const __m128 gm = _mm_sqrt_ps(gm2);
+            const __m128 t = _mm_mul_ps(_mm_sub_ps(gm, _mm_set1_ps(f.surfaceLo)), _mm_set1_ps(f.surfaceScale));
+            const __m128 w = select(_mm_cmpge_ps(gm, _mm_set1_ps(f.surfaceHi)), one,
+                                    _mm_mul_ps(_mm_mul_ps(t, t), _mm_sub_ps(_mm_set1_ps(3.0f), _mm_add_ps(t, t))));
+            const __m128 inv = _mm_div_ps(one, gm);
+            __m128 nrm[3] = {_mm_mul_ps(g[0], inv), _mm_mul_ps(g[1], inv), _mm_mul_ps(g[2], inv)};
+            const __m128 flip = _mm_and_ps(_mm_cmplt_ps(dot(nrm, eye), zero), sign);
+            for (__m128& x : nrm) x = _mm_xor_ps(x, flip);
+            __m128 surface[3];
+            for (int k = 0; k < 3; ++k) {
+                surface[k] = _mm_mul_ps(_mm_mul_ps(mat[1][k], mat[1][3]), _mm_set1_ps(f.lights.ambient[k]));
+            }
+            __m128 pw[3] = {zero, zero, zero};
+            if (f.lights.anyPoint) {
+                alignas(16) float p[3][4] = {};
+                for (std::uint32_t q = 0; q < m; ++q) {
+                    const openvdb::Vec3s x(f.camera.eye() + double(tile.t[j0 + q]) * worldDir);
+                    for (int k = 0; k < 3; ++k) p[k][q] = x[k];
+                }
+                for (int k = 0; k < 3; ++k) pw[k] = _mm_load_ps(p[k]);
+            }
+            for (const ShadingLights::Entry& l : f.lights.lights) {
+                // lightGeometry() lane by lane.
+                __m128 toLight[3] = {_mm_set1_ps(l.vector[0]), _mm_set1_ps(l.vector[1]), _mm_set1_ps(l.vector[2])};
+                __m128 reach = surfaceLanes;
+                if (l.point) {
+                    for (int k = 0; k < 3; ++k) toLight[k] = _mm_sub_ps(toLight[k], pw[k]);
+                    const __m128 len = _mm_sqrt_ps(dot(toLight, toLight));
+                    reach = _mm_and_ps(reach, _mm_cmpgt_ps(len, zero));
+                    for (__m128& x : toLight) x = _mm_div_ps(x, len);
+                }
+                const __m128 ndl = dot(nrm, toLight);
+                reach = _mm_and_ps(reach, _mm_cmpgt_ps(ndl, zero));
+                if (!_mm_movemask_ps(reach)) continue;
+                const __m128 twoNdl = _mm_add_ps(ndl, ndl);
+                __m128 reflected[3];
+                for (int k = 0; k < 3; ++k) reflected[k] = _mm_sub_ps(_mm_mul_ps(twoNdl, nrm[k]), toLight[k]);
+                const __m128 rdv = _mm_max_ps(zero, dot(reflected, eye));
+                const __m128 diffuse = _mm_mul_ps(mat[2][3], ndl);
+                const __m128 specular = _mm_mul_ps(mat[3][3], specularPower4(rdv, mat[4][0]));
+                for (int k = 0; k < 3; ++k) {
+                    const __m128 lit = _mm_add_ps(_mm_mul_ps(diffuse, mat[2][k]), _mm_mul_ps(specular, mat[3][k]));
+                    surface[k] = _mm_add_ps(surface[k], _mm_and_ps(reach, _mm_mul_ps(_mm_set1_ps(l.radiance[k]), lit)));
+                }
+            }
+            for (int k = 0; k < 3; ++k) c[k] = select(surfaceLanes, _mm_add_ps(c[k], _mm_mul_ps(w, surface[k])), c[k]);
         }
         // Front-to-back, as Accumulator::add().
-        const float wgt = (1.0f - alpha) * a;
-        rgb = _mm_add_ps(rgb, _mm_mul_ps(_mm_set1_ps(wgt), c));
-        const float before = alpha;
-        alpha += wgt;
-        if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = float(t);
-        done = alpha >= f.settings.earlyTermination;
+        alignas(16) float colour[3][4], alphas[4];
+        for (int k = 0; k < 3; ++k) _mm_store_ps(colour[k], c[k]);
+        _mm_store_ps(alphas, mat[0][3]);
+        for (std::uint32_t q = 0; q < m && !done; ++q) {
+            ++r.samples;
+            const float a = f.stepOpacity(alphas[q]);
+            if (a <= 0.0f) continue;
+            const float wgt = (1.0f - alpha) * a;
+            for (int k = 0; k < 3; ++k) rgb[k] += wgt * colour[k][q];
+            const float before = alpha;
+            alpha += wgt;
+            if (before < f.settings.depthThreshold && alpha >= f.settings.depthThreshold) r.depth = tile.t[j0 + q];
+            done = alpha >= f.settings.earlyTermination;
+        }
     }
-    acc.rgb = openvdb::Vec3s(lane(rgb, 0), lane(rgb, 1), lane(rgb, 2));
+    acc.rgb = rgb;
     acc.alpha = alpha;
     if (done) acc.finish(r);
     return done;

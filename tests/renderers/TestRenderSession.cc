@@ -243,6 +243,56 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
     EXPECT_GT(changed, 1.0) << "the weights must show";
 }
 
+TEST(RenderSession, ReFusionShadesPointLightsBackLightsAndEveryShininessAsTheFullPipeline)
+{
+    // pgf and mf re-fuse and shade four samples at a time: a point light (its direction
+    // per sample), a light from behind (reaching few samples) and fused shininesses from 2.8
+    // (std::pow's share) to 80 (repeated squaring) must shade as the full pipeline does.
+    ControlPoint p0, p1, p2;
+    p1.value = 0.3;
+    p1.alpha = 0.3f;
+    p0.shininess = p1.shininess = 3.5f;
+    p2.value = 1.0;
+    p2.alpha = 0.9f;
+    p2.colour = openvdb::Vec3s(0.9f, 0.6f, 0.5f);
+    p2.ke = 0.1f;
+    p2.ks = 0.6f;
+    p2.shininess = 100.0f;
+    Light point, back;
+    point.type = Light::Type::Point;
+    point.position = openvdb::Vec3d(40.0, -220.0, 60.0);
+    point.colour = openvdb::Vec3s(1.0f, 0.9f, 0.8f);
+    back.direction = openvdb::Vec3d(0.0, -1.0, 0.0);
+    back.intensity = 0.5f;
+    WeightFunction mostlyFirst;
+    mostlyFirst.constant = {0.8f, 0.1f, 0.1f};
+    for (FusionMode mode : {FusionMode::PropertyGradient, FusionMode::Material}) {
+        SCOPED_TRACE(fusionModeName(mode));
+        Scene scene = fusedScene(mode);
+        scene.width = scene.height = 64;
+        scene.fusion->inputs[0].classification.kind = ClassificationSpec::Kind::Points;
+        scene.fusion->inputs[0].classification.relative = true;
+        scene.fusion->inputs[0].classification.points = {p0, p1, p2};
+        scene.lighting.lights = {point, back};
+        scene.pipeline = Scene::Pipeline::Intermediate;
+        RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+        session.render();
+        session.render();
+        session.setWeights(mostlyFirst);
+        RenderStats stats;
+        const Image replayed = session.render(&stats);
+        EXPECT_GT(stats.replayed, stats.samples / 2);
+        Scene direct = session.scene();
+        direct.pipeline = Scene::Pipeline::Full;
+        raycast::Raycaster raycaster;
+        const Image reference = raycaster.render(session.study(), direct);
+        ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
+        const Difference d = difference(reference, replayed);
+        EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
+        EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+    }
+}
+
 TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
 {
     // The record holds what the full pipeline computes before the fusion, in 16-bit channels:
