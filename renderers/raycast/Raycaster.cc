@@ -1337,6 +1337,58 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
     if (done) acc.finish(r);
     return done;
 }
+
+/// @brief Re-fusion of one recorded ray in sf or cf under the constant weights @a beta: as
+/// replayRecord(), with each input's four channels (shaded colour, opacity) decoded and
+/// weighted as one vector.
+template<FusionMode M>
+bool replayPackedShaded(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& f,
+                        const float* beta, Accumulator& acc, RayResult& r)
+{
+    static_assert(M == FusionMode::Shading || M == FusionMode::Colour);
+    const size_t n = rec.inputs;
+    size_t live[8], count = 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (beta[i] > 0.0f) live[count++] = i;
+    }
+    // RayRecord::fromUnorm() on four lanes: shaded colour, opacity.
+    const float colourUnit = RayRecord::kColourMax / 65535.0f;
+    const __m128 unit = _mm_setr_ps(colourUnit, colourUnit, colourUnit, 1.0f / 65535.0f);
+    const __m128 opacityLane = _mm_castsi128_ps(_mm_setr_epi32(0, 0, 0, -1));
+    const __m128i zeroi = _mm_setzero_si128();
+    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
+        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
+        __m128 sum = _mm_setzero_ps();
+        for (size_t l = 0; l < count; ++l) {
+            const size_t i = live[l];
+            const __m128i raw = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ch[i].data()));
+            const __m128 v = _mm_mul_ps(_mm_cvtepi32_ps(_mm_unpacklo_epi16(raw, zeroi)), unit);
+            if constexpr (M == FusionMode::Shading) {
+                // (colour, opacity) += beta (shaded colour, material opacity)
+                sum = _mm_add_ps(sum, _mm_mul_ps(_mm_set1_ps(beta[i]), v));
+            } else {
+                // (premultiplied colour, opacity) += beta alpha (shaded colour, 1)
+                const __m128 ba = _mm_mul_ps(_mm_set1_ps(beta[i]), _mm_shuffle_ps(v, v, _MM_SHUFFLE(3, 3, 3, 3)));
+                sum = _mm_add_ps(sum, _mm_mul_ps(ba, _mm_or_ps(_mm_andnot_ps(opacityLane, v), _mm_and_ps(opacityLane, _mm_set1_ps(1.0f)))));
+            }
+        }
+        ++r.samples;
+        alignas(16) float x[4];
+        _mm_store_ps(x, sum);
+        float a;
+        openvdb::Vec3s c(x[0], x[1], x[2]);
+        if constexpr (M == FusionMode::Shading) {
+            a = f.stepOpacity(x[3]);
+            if (a <= 0.0f) continue;
+        } else {
+            a = x[3];
+            if (a <= 0.0f) continue;
+            c = c / a;
+        }
+        if (acc.add(c, a, tile.t[j], f.settings, r)) return true;
+    }
+    return false;
+}
 #endif
 
 /// @brief Re-fusion of one recorded ray in mode @a M: its recorded samples fused under the
@@ -1436,8 +1488,23 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
 #endif
                     done = replayRecord<FusionMode::Material>(*replay, tile, ray, ff, f, d, beta, acc, r);
                     break;
-                case FusionMode::Shading: done = replayRecord<FusionMode::Shading>(*replay, tile, ray, ff, f, d, beta, acc, r); break;
-                default: done = replayRecord<FusionMode::Colour>(*replay, tile, ray, ff, f, d, beta, acc, r);
+                case FusionMode::Shading:
+#if defined(__SSE2__)
+                    if (beta) {
+                        done = replayPackedShaded<FusionMode::Shading>(*replay, tile, ray, f, beta, acc, r);
+                        break;
+                    }
+#endif
+                    done = replayRecord<FusionMode::Shading>(*replay, tile, ray, ff, f, d, beta, acc, r);
+                    break;
+                default:
+#if defined(__SSE2__)
+                    if (beta) {
+                        done = replayPackedShaded<FusionMode::Colour>(*replay, tile, ray, f, beta, acc, r);
+                        break;
+                    }
+#endif
+                    done = replayRecord<FusionMode::Colour>(*replay, tile, ray, ff, f, d, beta, acc, r);
                 }
                 r.replayed = r.samples;
                 if (done || ray.kNext < 0.0) {

@@ -293,6 +293,48 @@ TEST(RenderSession, ReFusionShadesPointLightsBackLightsAndEveryShininessAsTheFul
     }
 }
 
+TEST(RenderSession, ReFusionUnderWeightsOnValuesMatchesTheFullPipeline)
+{
+    // Weights that read the inputs' gradients: the record keeps values, gradient magnitudes
+    // and ids too, and a re-fusion under new rules equals the full render under them.
+    auto rules = [](double threshold, std::vector<float> steep, std::vector<float> otherwise) {
+        WeightFunction w;
+        w.kind = WeightFunction::Kind::Rules;
+        WeightRule rule;
+        WeightCondition cond;
+        cond.input = 0;
+        cond.gradientAbove = threshold;
+        rule.conditions = {cond};
+        rule.weights = std::move(steep);
+        w.rules = {rule};
+        w.otherwise = std::move(otherwise);
+        return w;
+    };
+    for (FusionMode mode : {FusionMode::PropertyGradient, FusionMode::Material, FusionMode::Shading, FusionMode::Colour}) {
+        SCOPED_TRACE(fusionModeName(mode));
+        Scene scene = fusedScene(mode);
+        scene.width = scene.height = 64;
+        scene.fusion->weights = rules(0.02, {0.7f, 0.2f, 0.1f}, {0.2f, 0.3f, 0.5f});
+        scene.pipeline = Scene::Pipeline::Intermediate;
+        RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+        session.render();
+        const Image recorded = session.render();
+        session.setWeights(rules(0.05, {0.5f, 0.1f, 0.4f}, {0.6f, 0.2f, 0.2f}));
+        RenderStats stats;
+        const Image replayed = session.render(&stats);
+        EXPECT_GT(stats.replayed, stats.samples / 2);
+        Scene direct = session.scene();
+        if (mode != FusionMode::Colour) direct.pipeline = Scene::Pipeline::Full;
+        raycast::Raycaster raycaster;
+        const Image reference = raycaster.render(session.study(), direct);
+        ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
+        const Difference d = difference(reference, replayed);
+        EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
+        EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+        EXPECT_GT(difference(recorded, replayed).mean, 1e-3) << "the weights must show";
+    }
+}
+
 TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
 {
     // The record holds what the full pipeline computes before the fusion, in 16-bit channels:
