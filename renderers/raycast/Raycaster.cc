@@ -1467,6 +1467,8 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
 #endif
     renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(ff); },
         [&](FusedTask& ts, int x, int y) {
+            // A recorded ray with no samples that is complete shows nothing.
+            if (replay && replay->ray(x, y).count == 0 && replay->ray(x, y).kNext < 0.0) return RayResult{};
             openvdb::Vec3d o, d;
             f.camera.ray(x + 0.5, y + 0.5, o, d);
             Accumulator acc;
