@@ -1479,34 +1479,23 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
                 bool done = false;
                 const RayRecord::Tile& tile = replay->tile(x, y);
                 const float* beta = constantBeta.empty() ? nullptr : constantBeta.data();
+#if defined(__SSE2__)
+                // Constant weights: the packed re-fusions, vectorised (replayRecord() up to rounding).
+                if (packed) {
+                    done = replayPacked(*replay, tile, ray, ff, f, d, *packed, acc, r);
+                } else if (beta && ff.mode == FusionMode::Shading) {
+                    done = replayPackedShaded<FusionMode::Shading>(*replay, tile, ray, f, beta, acc, r);
+                } else if (beta && ff.mode == FusionMode::Colour) {
+                    done = replayPackedShaded<FusionMode::Colour>(*replay, tile, ray, f, beta, acc, r);
+                } else
+#endif
                 switch (ff.mode) {
                 case FusionMode::PropertyGradient:  // fused as mf is (equation 5 mixes the materials too)
                 case FusionMode::Material:
-#if defined(__SSE2__)
-                    if (packed) {
-                        done = replayPacked(*replay, tile, ray, ff, f, d, *packed, acc, r);
-                        break;
-                    }
-#endif
                     done = replayRecord<FusionMode::Material>(*replay, tile, ray, ff, f, d, beta, acc, r);
                     break;
-                case FusionMode::Shading:
-#if defined(__SSE2__)
-                    if (beta) {
-                        done = replayPackedShaded<FusionMode::Shading>(*replay, tile, ray, f, beta, acc, r);
-                        break;
-                    }
-#endif
-                    done = replayRecord<FusionMode::Shading>(*replay, tile, ray, ff, f, d, beta, acc, r);
-                    break;
-                default:
-#if defined(__SSE2__)
-                    if (beta) {
-                        done = replayPackedShaded<FusionMode::Colour>(*replay, tile, ray, f, beta, acc, r);
-                        break;
-                    }
-#endif
-                    done = replayRecord<FusionMode::Colour>(*replay, tile, ray, ff, f, d, beta, acc, r);
+                case FusionMode::Shading: done = replayRecord<FusionMode::Shading>(*replay, tile, ray, ff, f, d, beta, acc, r); break;
+                default: done = replayRecord<FusionMode::Colour>(*replay, tile, ray, ff, f, d, beta, acc, r);
                 }
                 r.replayed = r.samples;
                 if (done || ray.kNext < 0.0) {

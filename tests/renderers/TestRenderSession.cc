@@ -54,6 +54,22 @@ double meanAlpha(const Image& a)
     return sum / (a.width() * a.height());
 }
 
+/// Expect @a replayed, a re-fusion of @a session from its ray record, to equal the render of
+/// the session's scene with nothing recorded (no session, no cache; cf still from its
+/// pre-shaded models) up to the record's 16-bit channels (measured on the phantom: mean abs
+/// below 1e-5, max below 2e-3).
+void expectEqualsUnrecordedRender(const RenderSession& session, const Image& replayed)
+{
+    Scene direct = session.scene();
+    if (direct.fusion->mode != FusionMode::Colour) direct.pipeline = Scene::Pipeline::Full;
+    raycast::Raycaster raycaster;
+    const Image reference = raycaster.render(session.study(), direct);
+    ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
+    const Difference d = difference(reference, replayed);
+    EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
+    EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+}
+
 /// The kinds of model ("gradient", "materials", "shaded", "fused", "rays") built in
 /// @a events, with the modality for per-modality ones.
 std::multiset<std::string> built(const std::vector<ModelCache::Event>& events)
@@ -282,14 +298,7 @@ TEST(RenderSession, ReFusionShadesPointLightsBackLightsAndEveryShininessAsTheFul
         RenderStats stats;
         const Image replayed = session.render(&stats);
         EXPECT_GT(stats.replayed, stats.samples / 2);
-        Scene direct = session.scene();
-        direct.pipeline = Scene::Pipeline::Full;
-        raycast::Raycaster raycaster;
-        const Image reference = raycaster.render(session.study(), direct);
-        ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
-        const Difference d = difference(reference, replayed);
-        EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
-        EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+        expectEqualsUnrecordedRender(session, replayed);
     }
 }
 
@@ -323,14 +332,7 @@ TEST(RenderSession, ReFusionUnderWeightsOnValuesMatchesTheFullPipeline)
         RenderStats stats;
         const Image replayed = session.render(&stats);
         EXPECT_GT(stats.replayed, stats.samples / 2);
-        Scene direct = session.scene();
-        if (mode != FusionMode::Colour) direct.pipeline = Scene::Pipeline::Full;
-        raycast::Raycaster raycaster;
-        const Image reference = raycaster.render(session.study(), direct);
-        ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
-        const Difference d = difference(reference, replayed);
-        EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
-        EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+        expectEqualsUnrecordedRender(session, replayed);
         EXPECT_GT(difference(recorded, replayed).mean, 1e-3) << "the weights must show";
     }
 }
@@ -338,9 +340,9 @@ TEST(RenderSession, ReFusionUnderWeightsOnValuesMatchesTheFullPipeline)
 TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
 {
     // The record holds what the full pipeline computes before the fusion, in 16-bit channels:
-    // a re-fusion from it equals the full render at the new weights up to that quantisation
-    // (measured on the phantom at 96x96: mean abs below 1e-5, max below 2e-3), including rays
-    // that the new weights let see deeper than the record and that march on from its end.
+    // a re-fusion from it equals the full render at the new weights up to that quantisation,
+    // including rays that the new weights let see deeper than the record and that march on
+    // from its end.
     // cf from the record equals cf from the pre-shaded models it was recorded from.
     WeightFunction opaqueFirst, clearFirst;
     opaqueFirst.constant = {0.8f, 0.1f, 0.1f};
@@ -363,16 +365,7 @@ TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
         for (const ModelCache::Event& e : session.lastEvents()) EXPECT_TRUE(e.hit) << e.key;
         EXPECT_GT(stats.replayed, 0u);
         EXPECT_GT(stats.samples, stats.replayed) << "some rays must march on past the record";
-
-        // The reference: the same pipeline with nothing recorded (no session, no cache).
-        Scene direct = session.scene();
-        if (mode != FusionMode::Colour) direct.pipeline = Scene::Pipeline::Full;
-        raycast::Raycaster raycaster;
-        const Image reference = raycaster.render(session.study(), direct);
-        ASSERT_GT(meanAlpha(reference), 0.05) << "the view must show the phantom";
-        const Difference d = difference(reference, replayed);
-        EXPECT_LT(d.mean, 1e-4) << "max " << d.max;
-        EXPECT_LT(d.max, 5e-3) << "mean " << d.mean;
+        expectEqualsUnrecordedRender(session, replayed);
         EXPECT_GT(difference(recorded, replayed).mean, 1e-3) << "the weights must show";
 
         // One record at a time: a new view's replaces the old one's.
