@@ -1187,7 +1187,7 @@ inline __m128 specularPower4(__m128 x, __m128 n)
     int bits = 0;
     for (int i = 0; i < 4; ++i) bits |= powLanes & (1 << i) ? 0 : ks[i];
     __m128 result = _mm_set1_ps(1.0f), base = x;
-    for (int bit = 1; bit > 0 && bit <= bits; bit <<= 1) {
+    for (int bit = 1; bit <= bits; bit <<= 1) {  // bits < 256: the pow lanes hold k > 128
         const __m128i b = _mm_set1_epi32(bit);
         const __m128 set = _mm_castsi128_ps(_mm_cmpeq_epi32(_mm_and_si128(k, b), b));
         result = _mm_or_ps(_mm_and_ps(set, _mm_mul_ps(result, base)), _mm_andnot_ps(set, result));

@@ -262,8 +262,9 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
 TEST(RenderSession, ReFusionShadesPointLightsBackLightsAndEveryShininessAsTheFullPipeline)
 {
     // pgf and mf re-fuse and shade four samples at a time: a point light (its direction
-    // per sample), a light from behind (reaching few samples) and fused shininesses from 2.8
-    // (std::pow's share) to 80 (repeated squaring) must shade as the full pipeline does.
+    // per sample), a light from behind (reaching few samples) and fused shininesses from 6.8
+    // (0.8 x 3.5 + 0.2 x 20: std::pow's share) to 84 (repeated squaring) must shade as the
+    // full pipeline does.
     ControlPoint p0, p1, p2;
     p1.value = 0.3;
     p1.alpha = 0.3f;
