@@ -9,6 +9,9 @@ add_library(sparse SHARED
   src/Phantom.cc
   src/Camera.cc
   src/TransferFunction.cc
+  src/Classifier.cc
+  src/pipeline/Inputs.cc
+  src/pipeline/Composite.cc
   src/Scene.cc
   src/Fusion.cc
   src/Image.cc
@@ -16,6 +19,7 @@ add_library(sparse SHARED
   src/Models.cc
   src/ModelCache.cc
   src/RenderSession.cc
+  src/Renderer.cc
 )
 add_library(sparse::sparse ALIAS sparse)
 set_target_properties(sparse PROPERTIES

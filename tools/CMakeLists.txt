@@ -10,9 +10,9 @@ foreach(tool sparse_convert sparse_info)
 endforeach()
 
 add_executable(sparse_render sparse_render/main.cc)
-target_link_libraries(sparse_render PRIVATE sparse_toolsupport sparse::raycast sparse_warnings)
+target_link_libraries(sparse_render PRIVATE sparse_toolsupport sparse::renderers sparse_warnings)
 install(TARGETS sparse_render RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 add_executable(sparse_bench sparse_bench/main.cc)
-target_link_libraries(sparse_bench PRIVATE sparse_toolsupport sparse::raycast sparse_warnings)
+target_link_libraries(sparse_bench PRIVATE sparse_toolsupport sparse::renderers sparse_warnings)
 install(TARGETS sparse_bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -1,5 +1,7 @@
 #include <sparse/Gradient.h>
 
+#include <sparse/Exceptions.h>
+
 #include <openvdb/tree/LeafManager.h>
 
 namespace sparse {
@@ -7,7 +9,8 @@ namespace sparse {
 namespace {
 
 template<typename GridT, typename ValueFn>
-openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, ValueFn valueOf)
+openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, openvdb::util::NullInterrupter* interrupter,
+                                      ValueFn valueOf)
 {
     using SrcTree = typename GridT::TreeType;
     auto out = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
@@ -28,8 +31,10 @@ openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, ValueFn 
         const SrcTree* src;
         openvdb::Mat3s toWorld;
         ValueFn valueOf;
+        openvdb::util::NullInterrupter* interrupter;
         void operator()(openvdb::Vec3STree::LeafNodeType& leaf, size_t) const
         {
+            if (interrupter && interrupter->wasInterrupted()) throw InterruptedError("worldGradient: interrupted");
             openvdb::tree::ValueAccessor<const SrcTree> acc(*src);
             for (openvdb::Index i = 0; i < openvdb::Vec3STree::LeafNodeType::SIZE; ++i) {
                 const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
@@ -41,21 +46,21 @@ openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, ValueFn 
             }
         }
     };
-    leaves.foreach(Op{&grid.tree(), toWorld, valueOf}, threaded);
+    leaves.foreach(Op{&grid.tree(), toWorld, valueOf, interrupter}, threaded);
     return out;
 }
 
 } // namespace
 
-openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::FloatGrid& grid, bool threaded)
+openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::FloatGrid& grid, bool threaded, openvdb::util::NullInterrupter* interrupter)
 {
-    return buildGradient(grid, threaded, [](float v) { return v; });
+    return buildGradient(grid, threaded, interrupter, [](float v) { return v; });
 }
 
-openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::Int32Grid& grid, bool threaded)
+openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::Int32Grid& grid, bool threaded, openvdb::util::NullInterrupter* interrupter)
 {
     const openvdb::Int32 bg = grid.background();
-    return buildGradient(grid, threaded, [bg](openvdb::Int32 v) { return v != bg ? 1.0f : 0.0f; });
+    return buildGradient(grid, threaded, interrupter, [bg](openvdb::Int32 v) { return v != bg ? 1.0f : 0.0f; });
 }
 
 } // namespace sparse

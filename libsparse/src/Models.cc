@@ -2,6 +2,8 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Sampling.h>
+#include <sparse/pipeline/Fuse.h>
+#include <sparse/pipeline/Inputs.h>
 
 #include <openvdb/tree/LeafManager.h>
 
@@ -133,22 +135,24 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
     const openvdb::math::Transform& xform = materials.colourAlpha->transform();
     const bool surface = options.shading == ShadingModel::SurfaceAndVolume;
     const Camera* camera = options.camera;
+    const pipeline::SurfaceRamp ramp(options.surfaceLo, options.surfaceHi);
     auto shade = [&](const Material& m, const openvdb::Vec3s& g, const openvdb::Coord& ijk) {
-        const float gm = g.length();
-        const float w = surface ? surfaceWeight(gm, options.surfaceLo, options.surfaceHi) : 0.0f;
-        if (w <= 0.0f || gm <= 0.0f) return m.emission;
-        const openvdb::Vec3s n = g / gm;
-        const openvdb::Vec3d pw = xform.indexToWorld(ijk);
+        const openvdb::Vec3d world = xform.indexToWorld(ijk);
+        const openvdb::Vec3s pw(world);
         if (camera) {
             const openvdb::Vec3d toEye = camera->projection() == Camera::Projection::Perspective
-                ? (camera->eye() - pw).unitSafe() : -camera->forward();
-            return shadeSurface(m, n, openvdb::Vec3s(toEye), openvdb::Vec3s(pw), lights, w);
+                ? (camera->eye() - world).unitSafe() : -camera->forward();
+            return pipeline::shadeSample<float>(m, g, surface, ramp, lights, openvdb::Vec3s(toEye), pw);
         }
+        const float gm = g.length();
+        const float w = surface ? ramp.weight(gm) : 0.0f;
+        if (w <= 0.0f) return m.emission;
         // View-independent: ambient plus two-sided Lambert diffuse.
+        const openvdb::Vec3s n = g * (1.0f / gm);
         openvdb::Vec3s sum = m.ka * m.ambient * lights.ambient;
         for (const ShadingLights::Entry& l : lights.lights) {
             openvdb::Vec3s toLight = l.vector;
-            if (l.point) toLight = (toLight - openvdb::Vec3s(pw)).unitSafe();
+            if (l.point) toLight = (toLight - pw).unitSafe();
             sum += l.radiance * (m.kd * std::abs(n.dot(toLight)) * m.diffuse);
         }
         return m.emission + w * sum;
@@ -173,16 +177,19 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
     return out;
 }
 
-openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fusion, const openvdb::math::Transform& target,
+openvdb::FloatGrid::Ptr fuseProperties(const std::vector<FusionGrid>& grids, const WeightFunction& weights,
+                                       const openvdb::math::Transform& target,
                                        const std::vector<openvdb::Vec3SGrid::ConstPtr>& gradients, bool threaded,
                                        openvdb::util::NullInterrupter* interrupter)
 {
-    const size_t n = fusion.inputs.size();
-    if (n == 0 || n > 8) throw ValueError("fuseProperties: expected 1 to 8 inputs, got " + std::to_string(n));
-    if (fusion.weights.kind == WeightFunction::Kind::Opacity) {
+    const size_t n = grids.size();
+    if (n == 0 || n > kMaxInputs) {
+        throw ValueError("fuseProperties: expected 1 to " + std::to_string(kMaxInputs) + " inputs, got " + std::to_string(n));
+    }
+    if (weights.kind == WeightFunction::Kind::Opacity) {
         throw ValueError("fuseProperties: opacity weights need materials; the fused property has none");
     }
-    const bool needGradients = fusion.weights.usesGradients();
+    const bool needGradients = weights.usesGradients();
     if (needGradients && gradients.size() != n) {
         throw ValueError("fuseProperties: the weights read gradient magnitudes: expected " + std::to_string(n) +
                          " gradient grids, got " + std::to_string(gradients.size()));
@@ -191,34 +198,27 @@ openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fus
     {
         openvdb::FloatGrid::ConstPtr scalar;
         openvdb::Int32Grid::ConstPtr label;
-        openvdb::math::Transform::ConstPtr xform;
-        float lo = 0.0f, invRange = 1.0f, uEmpty = 0.0f;
-        int labelBackground = 0;
+        const openvdb::math::Transform* xform = nullptr;
+        pipeline::ResolvedInput resolved;
     };
     std::vector<Input> inputs;
     openvdb::BoolTree topology(false);
     for (size_t i = 0; i < n; ++i) {
-        const Modality& m = study.at(fusion.inputs[i].modality);
+        const FusionGrid& g = grids[i];
+        if (!g.grid) throw ValueError("fuseProperties: input " + std::to_string(i) + ": expected a grid, got none");
         Input in;
+        in.resolved = pipeline::resolveInput(*g.grid, g.lo, g.hi, Classifier{}, FusionMode::Property, nullptr, needGradients);
+        in.xform = &g.grid->transform();
         openvdb::BoolTree active(false);
-        if (m.voxelClass() == VoxelClass::Label) {
-            in.label = m.gridAs<openvdb::Int32Grid>();
-            in.labelBackground = in.label->background();
-            in.xform = in.label->transformPtr();
+        if (in.resolved.label) {
+            in.label = openvdb::gridConstPtrCast<openvdb::Int32Grid>(g.grid);
             active.topologyUnion(in.label->tree());
-        } else if (m.voxelClass() == VoxelClass::Scalar) {
-            in.scalar = m.gridAs<openvdb::FloatGrid>();
-            const auto [lo, hi] = fusionWindow(fusion.inputs[i], m);
-            in.lo = float(lo);
-            in.invRange = float(1.0 / (hi - lo));
-            in.uEmpty = (in.scalar->background() - in.lo) * in.invRange;
-            in.xform = in.scalar->transformPtr();
-            active.topologyUnion(in.scalar->tree());
         } else {
-            throw ValueError("fuseProperties: modality '" + m.name() + "' is a colour grid; expected scalars or labels");
+            in.scalar = openvdb::gridConstPtrCast<openvdb::FloatGrid>(g.grid);
+            active.topologyUnion(in.scalar->tree());
         }
         if (needGradients && !in.label && !gradients[i]) {
-            throw ValueError("fuseProperties: no gradient given for input " + std::to_string(i) + " ('" + m.name() + "')");
+            throw ValueError("fuseProperties: no gradient given for input " + std::to_string(i) + " ('" + g.grid->getName() + "')");
         }
         // The target leaves that the input's leaves reach.
         active.voxelizeActiveTiles();
@@ -231,18 +231,16 @@ openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fus
 
     // Where no input has data: every input at its empty value.
     auto fuse = [&](const float* u, const float* gm, const int* ids) {
-        float beta[8], alphas[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-        fusion.weights.evaluate(u, gm, ids, alphas, beta, n);
-        float p = 0.0f;
-        for (size_t i = 0; i < n; ++i) p += beta[i] * u[i];
-        return p;
+        float beta[kMaxInputs], alphas[kMaxInputs] = {};
+        weights.evaluate(u, gm, ids, alphas, beta, n);
+        return pipeline::fuseProperty(beta, u, n);
     };
-    float u0[8], gm0[8];
-    int ids0[8];
+    float u0[kMaxInputs], gm0[kMaxInputs];
+    int ids0[kMaxInputs];
     for (size_t i = 0; i < n; ++i) {
-        u0[i] = inputs[i].uEmpty;
+        u0[i] = inputs[i].resolved.uEmpty;
         gm0[i] = 0.0f;
-        ids0[i] = inputs[i].labelBackground;
+        ids0[i] = inputs[i].resolved.labelBackground;
     }
     auto out = openvdb::FloatGrid::create(fuse(u0, gm0, ids0));
     out->setTransform(target.copy());
@@ -260,14 +258,14 @@ openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fus
             else scalars[i] = std::make_unique<LeafCachedSampler<openvdb::FloatTree>>(inputs[i].scalar->tree());
             if (needGradients && gradients[i]) grads[i] = std::make_unique<LeafCachedSampler<openvdb::Vec3STree>>(gradients[i]->tree());
         }
-        float u[8], gm[8];
-        int ids[8];
+        float u[kMaxInputs], gm[kMaxInputs];
+        int ids[kMaxInputs];
         for (openvdb::Index v = 0; v < openvdb::FloatTree::LeafNodeType::SIZE; ++v) {
             const openvdb::Vec3d w = target.indexToWorld(leaf.offsetToGlobalCoord(v));
             bool active = false;
             for (size_t i = 0; i < n; ++i) {
-                const Input& in = inputs[i];
-                const openvdb::Vec3d p = in.xform->worldToIndex(w);
+                const pipeline::ResolvedInput& in = inputs[i].resolved;
+                const openvdb::Vec3d p = inputs[i].xform->worldToIndex(w);
                 ids[i] = in.labelBackground;
                 gm[i] = 0.0f;
                 if (in.label) {

@@ -3,6 +3,7 @@
 #include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
 
+#include <algorithm>
 #include <sstream>
 
 namespace sparse {
@@ -121,14 +122,20 @@ IntermediateModels buildIntermediateModels(const Study& study, const Scene& scen
     if (need.fusedProperty) {
         // The fused property on the finest input's grid, keyed by the data, the windows and
         // the weights (gradients join the key's data when the weights read them).
+        auto finestVoxel = [](const Modality& m) {
+            const openvdb::Vec3d vs = m.grid()->voxelSize();
+            return std::min(vs.x(), std::min(vs.y(), vs.z()));
+        };
         const Modality* finest = mods[0];
         std::ostringstream key;
         key << "fused";
+        std::vector<FusionGrid> grids;
         for (size_t i = 0; i < n; ++i) {
-            if (mods[i]->grid()->voxelSize().x() < finest->grid()->voxelSize().x()) finest = mods[i];
+            if (finestVoxel(*mods[i]) < finestVoxel(*finest)) finest = mods[i];
             const auto [lo, hi] = mods[i]->voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0)
                                                                               : fusionWindow(spec.inputs[i], *mods[i]);
             key << "/" << dataKey(*mods[i]) << "[" << lo << "," << hi << "]";
+            grids.push_back(FusionGrid{mods[i]->grid(), lo, hi});
         }
         key << "/beta=" << hex(fingerprint(spec.weights)) << "/on=" << dataKey(*finest);
         std::vector<openvdb::Vec3SGrid::ConstPtr> grads;
@@ -137,7 +144,7 @@ IntermediateModels buildIntermediateModels(const Study& study, const Scene& scen
         }
         out.fusedProperty = cache.get<openvdb::FloatGrid>(key.str(),
             [&]() -> std::shared_ptr<const openvdb::FloatGrid> {
-                return fuseProperties(study, spec, finest->grid()->transform(), grads);
+                return fuseProperties(grids, spec.weights, finest->grid()->transform(), grads);
             },
             gridBytes<openvdb::FloatGrid>);
     }
@@ -193,14 +200,13 @@ Image RenderSession::render(RenderStats* stats, const ProgressFn& progress)
 {
     mEvents.clear();
     mCache.takeEvents();
+    RenderContext context;
     if (mScene.fusion && mScene.pipeline == Scene::Pipeline::Intermediate) {
-        mRenderer->setIntermediateModels(std::make_shared<const IntermediateModels>(models()));
-    } else {
-        mRenderer->setIntermediateModels(nullptr);
+        context.models = std::make_shared<const IntermediateModels>(models());
     }
     // The renderer's own models (the raycaster's ray records) live in the same cache.
-    mRenderer->setModelCache(&mCache);
-    Image image = mRenderer->render(mStudy, mScene, stats, progress);
+    context.cache = &mCache;
+    Image image = mRenderer->render(mStudy, mScene, context, stats, progress);
     for (ModelCache::Event& e : mCache.takeEvents()) mEvents.push_back(std::move(e));
     return image;
 }

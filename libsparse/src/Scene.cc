@@ -4,6 +4,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -234,7 +235,7 @@ void readClassification(const json& j, const std::string& path, const std::strin
 std::vector<float> readWeights(const Reader& r, const char* key)
 {
     std::vector<float> w;
-    for (double v : r.numbers(key, 1, 8)) w.push_back(float(v));
+    for (double v : r.numbers(key, 1, kMaxInputs)) w.push_back(float(v));
     return w;
 }
 
@@ -242,9 +243,11 @@ void readFusion(const json& j, const std::string& source, FusionSpec& f)
 {
     Reader r(j, "fusion", source, {"mode", "inputs", "weights", "transfer_function"});
     f.mode = parseFusionMode(r.choice("mode", "mf", "pf", "pgf", "mf", "sf", "cf", "image"));
-    if (!r.has("inputs")) throw FormatError(source + ": fusion.inputs: missing (1 to 8 modalities)");
+    if (!r.has("inputs")) throw FormatError(source + ": fusion.inputs: missing (1 to " + std::to_string(kMaxInputs) + " modalities)");
     const json& arr = r.at("inputs");
-    if (!arr.is_array() || arr.empty() || arr.size() > 8) r.fail("fusion.inputs", "expected an array of 1 to 8 inputs", arr);
+    if (!arr.is_array() || arr.empty() || arr.size() > kMaxInputs) {
+        r.fail("fusion.inputs", "expected an array of 1 to " + std::to_string(kMaxInputs) + " inputs", arr);
+    }
     for (size_t i = 0; i < arr.size(); ++i) {
         const std::string path = "fusion.inputs[" + std::to_string(i) + "]";
         Reader ir(arr[i], path, source, {"modality", "window", "transfer_function"});
@@ -337,7 +340,81 @@ void readFusion(const json& j, const std::string& source, FusionSpec& f)
 
 } // namespace
 
-void RaycastSettings::validate() const
+void RendererOptions::set(const std::string& key, const std::string& text)
+{
+    try {
+        mValues[key] = json::parse(text).dump();
+    } catch (const json::parse_error& e) {
+        throw FormatError(mWhere + "." + key + ": not valid JSON: " + e.what());
+    }
+}
+
+std::vector<std::string> RendererOptions::keys() const
+{
+    std::vector<std::string> out;
+    for (const auto& kv : mValues) out.push_back(kv.first);
+    return out;
+}
+
+namespace {
+
+/// A one-field object holding option @a key of @a values, for a Reader to check.
+json optionObject(const std::map<std::string, std::string>& values, const std::string& key)
+{
+    json obj = json::object();
+    const auto it = values.find(key);
+    if (it != values.end()) obj[key] = json::parse(it->second);
+    return obj;
+}
+
+/// @a where is "file: renderer": a Reader's source and path.
+std::pair<std::string, std::string> splitWhere(const std::string& where)
+{
+    const size_t colon = where.rfind(": ");
+    if (colon == std::string::npos) return {"scene", where};
+    return {where.substr(0, colon), where.substr(colon + 2)};
+}
+
+} // namespace
+
+double RendererOptions::number(const std::string& key, double fallback, double lo, double hi) const
+{
+    const json obj = optionObject(mValues, key);
+    const auto [source, path] = splitWhere(mWhere);
+    return Reader(obj, path, source, {key.c_str()}).number(key.c_str(), fallback, lo, hi);
+}
+
+bool RendererOptions::boolean(const std::string& key, bool fallback) const
+{
+    const json obj = optionObject(mValues, key);
+    const auto [source, path] = splitWhere(mWhere);
+    return Reader(obj, path, source, {key.c_str()}).boolean(key.c_str(), fallback);
+}
+
+std::string RendererOptions::string(const std::string& key, const std::string& fallback,
+                                    const std::vector<std::string>& choices) const
+{
+    const json obj = optionObject(mValues, key);
+    const auto [source, path] = splitWhere(mWhere);
+    const std::string v = Reader(obj, path, source, {key.c_str()}).string(key.c_str(), fallback);
+    if (choices.empty() || std::find(choices.begin(), choices.end(), v) != choices.end()) return v;
+    std::string list;
+    for (const std::string& c : choices) list += (list.empty() ? "" : ", ") + c;
+    throw ValueError(mWhere + "." + key + ": expected one of " + list + ", got '" + v + "'");
+}
+
+void RendererOptions::expectOnly(const std::vector<std::string>& known, const std::string& renderer) const
+{
+    for (const auto& kv : mValues) {
+        if (std::find(known.begin(), known.end(), kv.first) != known.end()) continue;
+        std::string list = "name, step, blend, early_termination, opacity_unit_mm, depth_threshold";
+        for (const std::string& k : known) list += ", " + k;
+        throw FormatError(mWhere + "." + kv.first + ": unknown field for renderer '" + renderer + "' (expected one of " +
+                          list + ")");
+    }
+}
+
+void RenderSettings::validate() const
 {
     if (!(step > 0.0 && step <= 16.0)) throw ValueError("renderer.step: expected (0, 16] voxels, got " + std::to_string(step));
     if (!(earlyTermination > 0.0f && earlyTermination <= 1.0f)) throw ValueError("renderer.early_termination: expected (0, 1]");
@@ -347,16 +424,18 @@ void RaycastSettings::validate() const
 
 void Scene::validate() const
 {
-    raycast.validate();
+    settings.validate();
     if (width < 1 || height < 1 || width > 32768 || height > 32768) {
         throw ValueError("image size must be 1..32768 pixels, got " + std::to_string(width) + "x" + std::to_string(height));
     }
     if (!(surfaceLo >= 0.0f && surfaceHi > surfaceLo)) throw ValueError("shading.surface_gradient: expected 0 <= lo < hi");
-    if (renderer != "raycast") throw ValueError("renderer '" + renderer + "' is not available: expected raycast");
+    if (renderer.empty()) throw ValueError("renderer.name: expected a renderer name, got an empty string");
     if (fusion) {
-        if (fusion->inputs.empty() || fusion->inputs.size() > 8) throw ValueError("fusion: expected 1 to 8 inputs");
+        if (fusion->inputs.empty() || fusion->inputs.size() > kMaxInputs) {
+            throw ValueError("fusion: expected 1 to " + std::to_string(kMaxInputs) + " inputs, got " + std::to_string(fusion->inputs.size()));
+        }
         fusion->weights.validate(fusion->inputs.size(), fusion->mode, "fusion.weights");
-        if (raycast.blend != BlendMode::Composite) throw ValueError("fusion: renders by composition only (renderer.blend)");
+        if (settings.blend != BlendMode::Composite) throw ValueError("fusion: renders by composition only (renderer.blend)");
     }
 }
 
@@ -452,10 +531,25 @@ Scene parseScene(const std::string& text, const std::string& source)
         }
     }
     if (r.has("renderer")) {
-        Reader rr(r.at("renderer"), "renderer", source,
-                  {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"});
-        s.renderer = rr.choice("name", "raycast", "raycast");
-        RaycastSettings& rc = s.raycast;
+        const json& block = r.at("renderer");
+        static const char* const kCommon[] = {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"};
+        auto common = [](const std::string& key) {
+            return std::any_of(std::begin(kCommon), std::end(kCommon), [&](const char* c) { return key == c; });
+        };
+        // The renderer's own fields go to it unread (Renderer::configure() parses them).
+        json own = json::object();
+        if (block.is_object()) {
+            for (auto it = block.begin(); it != block.end(); ++it) {
+                if (!common(it.key())) own[it.key()] = it.value();
+            }
+        }
+        json rest = block;
+        if (block.is_object()) for (auto it = own.begin(); it != own.end(); ++it) rest.erase(it.key());
+        Reader rr(rest, "renderer", source, {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"});
+        s.renderer = rr.string("name", s.renderer);
+        s.rendererOptions = RendererOptions(source + ": renderer");
+        for (auto it = own.begin(); it != own.end(); ++it) s.rendererOptions.set(it.key(), it.value().dump());
+        RenderSettings& rc = s.settings;
         rc.step = rr.number("step", rc.step, 1e-3, 16.0);
         const std::string blend = rr.choice("blend", "composite", "composite", "mip", "minip", "average");
         rc.blend = blend == "mip" ? BlendMode::Maximum : blend == "minip" ? BlendMode::Minimum
@@ -541,11 +635,9 @@ Classifier resolveFusedClassifier(const FusionSpec& fusion)
     if (!fusion.fusedGiven) spec.preset = "grey";
     if (spec.kind == ClassificationSpec::Kind::Labels) throw ValueError("fusion.transfer_function: a fused property takes no label table");
     // The fused property lives on [0, 1]: absolute and relative coincide.
-    auto fused = openvdb::FloatGrid::create(0.0f);
-    fused->setName("fused");
-    Modality m(fused);
-    m.setValueRange(0.0, 1.0);
-    return resolveClassifier(spec, m);
+    ClassifiedGrid fused;
+    fused.name = "fused";
+    return resolveClassifier(spec, fused);
 }
 
 std::pair<double, double> fusionWindow(const FusionInput& input, const Modality& m)
@@ -553,49 +645,6 @@ std::pair<double, double> fusionWindow(const FusionInput& input, const Modality&
     if (input.windowGiven) return {input.windowLo, input.windowHi};
     const auto [lo, hi] = m.valueRange();
     return {lo, hi > lo ? hi : lo + 1.0};
-}
-
-Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& m)
-{
-    Classifier c;
-    const auto [lo, hi] = m.valueRange();
-    const bool isLabel = m.voxelClass() == VoxelClass::Label;
-    if (isLabel) {
-        if (spec.kind != ClassificationSpec::Kind::Labels && !(spec.kind == ClassificationSpec::Kind::Preset && spec.preset.empty())) {
-            throw ValueError("modality '" + m.name() + "' is a label volume: its transfer function must be a label table (labels/palette)");
-        }
-        c.kind = Classifier::Kind::Labels;
-        c.labels = spec.labelsGiven ? spec.labels : LabelTable::palette(1023, 0.5f);
-        return c;
-    }
-    if (spec.kind == ClassificationSpec::Kind::Labels) {
-        throw ValueError("modality '" + m.name() + "' is not a label volume: a label table cannot classify it");
-    }
-    auto place = [&, lo = lo, hi = hi](std::vector<ControlPoint> pts) {
-        if (spec.relative) for (auto& p : pts) p.value = lo + p.value * (hi - lo);
-        return pts;
-    };
-    switch (spec.kind) {
-    case ClassificationSpec::Kind::Preset: {
-        std::string name = spec.preset;
-        if (name.empty()) name = m.kind() == ModalityKind::CT ? "ct-bone" : m.kind() == ModalityKind::MR ? "mr-skin" : "grey";
-        c.tf1 = makePreset(name, lo, hi);
-        break;
-    }
-    case ClassificationSpec::Kind::Points:
-        c.tf1 = TransferFunction1D(place(spec.points));
-        break;
-    case ClassificationSpec::Kind::Function2D: {
-        std::vector<TransferFunction1D> fs;
-        for (const auto& pts : spec.levelPoints) fs.emplace_back(place(pts));
-        c.kind = Classifier::Kind::Function2D;
-        c.tf2 = TransferFunction2D(spec.gradientLevels, fs);
-        break;
-    }
-    case ClassificationSpec::Kind::Labels:
-        break;
-    }
-    return c;
 }
 
 } // namespace sparse

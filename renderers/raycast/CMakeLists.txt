@@ -1,5 +1,17 @@
 # Raycasting: OpenVDB VolumeRayIntersector per modality, uniform world-space steps.
-add_library(sparse_raycast SHARED Raycaster.cc Bricks.cc Proximity.cc)
+# The private sources by job: spans and leaps (Spans, Proximity), volumes and bricks
+# (Volume, Bricks), the monomodal march, the fused march, the ray record and its replay, the
+# SIMD replay; Raycaster.cc prepares frames and registers the renderer.
+add_library(sparse_raycast SHARED
+  Raycaster.cc
+  Monomodal.cc
+  FusedMarch.cc
+  RayRecord.cc
+  ReplaySimd.cc
+  Volume.cc
+  Spans.cc
+  Bricks.cc
+  Proximity.cc)
 add_library(sparse::raycast ALIAS sparse_raycast)
 set_target_properties(sparse_raycast PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME raycast)
 target_include_directories(sparse_raycast PUBLIC

@@ -6,6 +6,7 @@
 #include <sparse/ModelCache.h>
 #include <sparse/Models.h>
 #include <sparse/Phantom.h>
+#include <sparse/pipeline/Shading.h>
 
 #include <openvdb/tools/Interpolation.h>
 
@@ -140,13 +141,13 @@ TEST(Models, PreShadedColoursAreEquationThreeAtEachVoxel)
         const openvdb::Coord c = it.getCoord();
         const Material m = cls.tf1.classify(*it);
         const openvdb::Vec3s g = grad->tree().getValue(c);
-        const float w = surfaceWeight(g.length(), opt.surfaceLo, opt.surfaceHi);
+        const float w = pipeline::SurfaceRamp(opt.surfaceLo, opt.surfaceHi).weight(g.length());
         const openvdb::Vec3d pw = mr->transform().indexToWorld(c);
         openvdb::Vec3s want = m.emission, flat = m.emission;
         if (w > 0.0f) {
             ++surfaces;
             const openvdb::Vec3s nrm = g.unitSafe();
-            want = shadeSurface(m, nrm, openvdb::Vec3s((camera.eye() - pw).unitSafe()), openvdb::Vec3s(pw), sl, w);
+            want = pipeline::shadeLanes<float>(m, nrm, openvdb::Vec3s((camera.eye() - pw).unitSafe()), openvdb::Vec3s(pw), sl, w, true);
             flat = m.emission + w * (m.ka * m.ambient + m.kd * std::abs(nrm.dot(-openvdb::Vec3s(l.direction))) * m.diffuse);
         }
         const openvdb::Vec4s got = withView->tree().getValue(c), gotFlat = independent->tree().getValue(c);
@@ -173,7 +174,9 @@ TEST(Models, FusedPropertyIsTheWeightedSumOfWindowedValues)
     f.weights.constant = {0.25f, 0.75f};
     const Study& s = phantomStudy();
     const auto target = openvdb::math::Transform::createLinearTransform(2.0);
-    const auto a = fuseProperties(s, f, *target, {}, true), b = fuseProperties(s, f, *target, {}, false);
+    const std::vector<FusionGrid> grids{{s.at("MR").grid(), s.at("MR").valueRange().first, s.at("MR").valueRange().second},
+                                        {s.at("PET").grid(), 0.0, 2.0}};
+    const auto a = fuseProperties(grids, f.weights, *target, {}, true), b = fuseProperties(grids, f.weights, *target, {}, false);
     expectSameGrid(*a, *b);
     const auto mrGrid = s.at("MR").gridAs<openvdb::FloatGrid>(), petGrid = s.at("PET").gridAs<openvdb::FloatGrid>();
     const auto [lo, hi] = s.at("MR").valueRange();
@@ -189,7 +192,10 @@ TEST(Models, FusedPropertyIsTheWeightedSumOfWindowedValues)
     EXPECT_GT(checked, 100);
     // Opacity weights have no materials to read here.
     f.weights.kind = WeightFunction::Kind::Opacity;
-    EXPECT_THROW(fuseProperties(s, f, *target), ValueError);
+    EXPECT_THROW(fuseProperties(grids, f.weights, *target), ValueError);
+    // An empty window and a grid that is neither scalar nor label are refused.
+    EXPECT_THROW(fuseProperties({{s.at("MR").grid(), 1.0, 1.0}}, WeightFunction{}, *target), ValueError);
+    EXPECT_THROW(fuseProperties({{openvdb::Vec3SGrid::create(), 0.0, 1.0}}, WeightFunction{}, *target), ValueError);
 }
 
 TEST(Models, AnInterrupterStopsTheBuild)
@@ -255,7 +261,7 @@ TEST(ModelCache, FingerprintsFollowWhatAModelDependsOn)
 TEST(Shading, SpecularPowerIsExactForWholeExponentsAndWithinItsBoundElse)
 {
     // Whole exponents by squaring: exact up to float rounding. Fractional ones from 8 up: within
-    // 2 f (1 - f) e^-2 / k^2 of pow (the bound Lighting.h states); below 8: std::pow.
+    // 2 f (1 - f) e^-2 / k^2 of pow (the bound pipeline/Shading.h states); below 8: std::pow.
     for (float n : {1.0f, 2.0f, 5.0f, 20.0f, 24.0f, 128.0f, 3.5f, 8.5f, 12.5f, 21.33f, 100.7f, 200.5f}) {
         const int k = int(n);
         const float f = n - float(k);
@@ -263,7 +269,7 @@ TEST(Shading, SpecularPowerIsExactForWholeExponentsAndWithinItsBoundElse)
         double worst = 0.0;
         for (int i = 0; i <= 1000; ++i) {
             const float x = float(i) / 1000.0f;
-            worst = std::max(worst, std::abs(double(specularPower(x, n)) - std::pow(double(x), double(n))));
+            worst = std::max(worst, std::abs(double(pipeline::specularPower(x, n)) - std::pow(double(x), double(n))));
         }
         EXPECT_LE(worst, f == 0.0f ? 1e-5 : bound) << "n = " << n;  // whole: float rounding only
     }

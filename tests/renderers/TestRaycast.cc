@@ -44,8 +44,8 @@ Scene slabScene(float a, double step)
     s.camera.orthographic = true;
     s.camera.orthoHeight = 40.0;
     s.width = s.height = 64;
-    s.raycast.step = step;
-    s.raycast.earlyTermination = 1.0f;
+    s.settings.step = step;
+    s.settings.earlyTermination = 1.0f;
     return s;
 }
 
@@ -83,9 +83,9 @@ TEST(Raycast, StepRefinementConvergesThanksToOpacityCorrection)
     s.modality = "MR";
     s.width = s.height = 96;
     s.classification.preset = "mr-brain";
-    s.raycast.step = 0.5;
+    s.settings.step = 0.5;
     const Image coarse = render(study, s);
-    s.raycast.step = 0.25;
+    s.settings.step = 0.25;
     const Image fine = render(study, s);
     double sum = 0.0, maxDiff = 0.0;
     for (int y = 0; y < 96; ++y) for (int x = 0; x < 96; ++x) {
@@ -103,7 +103,7 @@ TEST(Raycast, MaximumIntensityProjectionOfAConstantIsTheConstant)
 {
     const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-10), openvdb::Coord(10)), 7.5f);
     Scene s = slabScene(0.1f, 0.5);
-    s.raycast.blend = BlendMode::Maximum;
+    s.settings.blend = BlendMode::Maximum;
     const Image img = render(study, s);
     int checked = 0;
     for (int y = 20; y < 44; ++y) for (int x = 20; x < 44; ++x) {
@@ -112,12 +112,12 @@ TEST(Raycast, MaximumIntensityProjectionOfAConstantIsTheConstant)
     }
     EXPECT_EQ(checked, 24 * 24);
     EXPECT_TRUE(std::isnan(img.value(0, 0)));  // the ray missed
-    s.raycast.blend = BlendMode::Minimum;
+    s.settings.blend = BlendMode::Minimum;
     EXPECT_EQ(render(study, s).value(32, 32), 7.5f);
     // Average over the field of view (the box, [-10.5, 10.5] mm along the ray), sampled
     // every 0.5 mm from the eye at y = -100: 43 samples, 7.5 except the two on the faces,
     // where trilinear interpolation with the background gives 3.75.
-    s.raycast.blend = BlendMode::Average;
+    s.settings.blend = BlendMode::Average;
     EXPECT_NEAR(render(study, s).value(32, 32), (41 * 7.5 + 2 * 3.75) / 43.0, 1e-5);
 }
 
@@ -138,7 +138,7 @@ TEST(Raycast, OneBrightVoxelLandsWhereTheCameraProjectsIt)
     Study study;
     study.add(m);
     Scene s = defaultScene();
-    s.raycast.blend = BlendMode::Maximum;
+    s.settings.blend = BlendMode::Maximum;
     s.width = 128;
     s.height = 96;
     s.camera.azimuth = 40;

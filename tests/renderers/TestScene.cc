@@ -2,6 +2,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Scene.h>
+#include <sparse/pipeline/Shading.h>
 
 using namespace sparse;
 
@@ -23,7 +24,7 @@ TEST(Scene, EveryFieldHasADefault)
 {
     const Scene s = parseScene("{}", "s.json");
     EXPECT_EQ(s.width, 512);
-    EXPECT_EQ(s.raycast.blend, BlendMode::Composite);
+    EXPECT_EQ(s.settings.blend, BlendMode::Composite);
     EXPECT_EQ(s.shading, ShadingModel::SurfaceAndVolume);
     EXPECT_EQ(s.lighting.lights.size(), 1u);
 }
@@ -54,8 +55,8 @@ TEST(Scene, ParsesTheFullSchema)
     EXPECT_TRUE(s.camera.orthographic);
     EXPECT_EQ(s.width, 320);
     EXPECT_EQ(s.background[3], 0.0f);
-    EXPECT_EQ(s.raycast.blend, BlendMode::Maximum);
-    EXPECT_DOUBLE_EQ(s.raycast.step, 0.25);
+    EXPECT_EQ(s.settings.blend, BlendMode::Maximum);
+    EXPECT_DOUBLE_EQ(s.settings.step, 0.25);
 }
 
 TEST(Scene, BadScenesNameTheField)
@@ -101,7 +102,7 @@ TEST(Scene, TransferFunctionsInterpolateAndOpacityCorrects)
     EXPECT_EQ(tf.classify(-3.0f).alpha, 0.0f);
     EXPECT_NEAR(tf.classify(30.0f).alpha, 0.8f, 1e-6);
     // Two half steps absorb what one full step does.
-    const float half = correctOpacity(0.5f, 0.5f);
+    const float half = pipeline::correctOpacity(0.5f, 0.5f);
     EXPECT_NEAR(1.0f - (1.0f - half) * (1.0f - half), 0.5f, 1e-6);
     EXPECT_THROW(TransferFunction1D({b, a}), ValueError);
     LabelTable labels;

@@ -1,11 +1,12 @@
 // sparse_bench: benchmarks of the renderers (see bench/ for the side-by-side comparisons).
 //
-//   sparse_bench raycast STUDY.vdb [-m T1] [--size 512x512] [--step 0.5] [--frames 12]
-//   sparse_bench table1 STUDY.vdb [--inputs T1,AAL,SPECT] [--modes pf,pgf,mf,sf,cf] [--size 512x512]
-//                                 [--repeats 5] [--json F]
+//   sparse_bench render STUDY.vdb [-s SCENE] [--renderer NAME] [-m T1] [--size 512x512] [--step 0.5]
+//                                 [--frames 12] [--threads N] [--json]
+//   sparse_bench table1 STUDY.vdb [--renderer NAME] [--inputs T1,AAL,SPECT] [--modes pf,pgf,mf,sf,cf]
+//                                 [--size 512x512] [--repeats 5] [--json F]
 //
-// raycast renders a camera orbit (load excluded, per-modality setup reported apart) and
-// prints ms per frame: min and median. table1 is the paper's Table 1 through a
+// render (alias: raycast) renders a camera orbit with any registered renderer (load
+// excluded, per-modality setup reported apart) and prints ms per frame: min and median. table1 is the paper's Table 1 through a
 // RenderSession: per fusion mode the full-pipeline render after a change of beta, the
 // re-fusion from intermediate models (beta changed, models built), the models' one-off
 // build time and the image difference between the two paths; then the cost of a camera and
@@ -17,7 +18,7 @@
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
-#include <sparse/raycast/Raycaster.h>
+#include <sparse/Renderer.h>
 
 #include <algorithm>
 #include <chrono>
@@ -67,14 +68,16 @@ std::pair<double, double> compare(const Image& a, const Image& b)
 }
 
 /// The paper's Table 1 on @a study (see the file comment).
-int table1(const std::string& studyPath, const std::string& inputList, const std::string& modeList, int width, int height,
-           int repeats, const std::string& jsonPath)
+int table1(const std::string& studyPath, const std::string& rendererName, const std::string& inputList,
+           const std::string& modeList, int width, int height, int repeats, const std::string& jsonPath)
 {
+    makeRenderer(rendererName);  // an unknown name fails before the study loads
     std::vector<FusionMode> modes;
     std::stringstream modeNames(modeList);
     for (std::string name; std::getline(modeNames, name, ',');) modes.push_back(parseFusionMode(name));
     Study study = Study::load(studyPath);
     Scene base = defaultScene();
+    base.renderer = rendererName;
     base.width = width;
     base.height = height;
     FusionSpec f;
@@ -114,9 +117,9 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
             scene.fusion = f;
             scene.fusion->mode = mode;
             scene.pipeline = pipeline;
-            RenderSession session(study, scene, std::make_unique<raycast::Raycaster>());
+            RenderSession session(study, scene, makeRenderer(rendererName));
             // The first render builds the preparation and, for the intermediate path, the grid
-            // models; the second the raycaster's ray record.
+            // models; the second the renderer's own (the raycaster's ray record).
             double built = 0.0;
             for (int i = 0; i < 2; ++i) {
                 session.render();
@@ -214,13 +217,15 @@ int table1(const std::string& studyPath, const std::string& inputList, const std
 
 int run(int argc, char** argv)
 {
-    std::string study, modality, size = "512x512", tf, scenePath;
+    std::string study, modality, size = "512x512", tf, scenePath, rendererName;
     double step = 0.5, elevation = 15.0;
     int frames = 12, threads = 0;
     bool json = false;
     CLI::App app("sparse_bench " SPARSE_VERSION_STRING ": renderer benchmarks", "sparse_bench");
     app.require_subcommand(1);
-    CLI::App* rc = app.add_subcommand("raycast", "raycast a camera orbit; print ms per frame");
+    CLI::App* rc = app.add_subcommand("render", "render a camera orbit with any renderer; print ms per frame");
+    rc->alias("raycast");
+    rc->add_option("--renderer", rendererName, "renderer by name (default: the scene's, else raycast)");
     rc->add_option("study", study, "study file (.vdb)")->required();
     rc->add_option("-m,--modality", modality, "modality (default: first)");
     rc->add_option("-s,--scene", scenePath, "JSON scene (default: the default scene)");
@@ -235,6 +240,7 @@ int run(int argc, char** argv)
     int repeats = 5;
     CLI::App* t1 = app.add_subcommand("table1", "the paper's Table 1: full vs intermediate pipeline per fusion mode");
     t1->add_option("study", study, "study file (.vdb)")->required();
+    t1->add_option("--renderer", rendererName, "renderer by name (default: raycast)");
     t1->add_option("--inputs", inputs, "modalities to fuse, comma-separated");
     t1->add_option("--size", size, "image size WIDTHxHEIGHT");
     t1->add_option("--modes", modeList, "fusion modes, comma-separated");
@@ -247,12 +253,16 @@ int run(int argc, char** argv)
 
     const auto x = size.find('x');
     if (x == std::string::npos) throw tool::UsageError("--size: expected WIDTHxHEIGHT, got '" + size + "'");
-    if (t1->parsed()) return table1(study, inputs, modeList, std::stoi(size.substr(0, x)), std::stoi(size.substr(x + 1)), repeats, jsonPath);
+    if (t1->parsed()) return table1(study, rendererName.empty() ? "raycast" : rendererName, inputs, modeList, std::stoi(size.substr(0, x)), std::stoi(size.substr(x + 1)), repeats, jsonPath);
     Scene scene = scenePath.empty() ? defaultScene() : loadScene(scenePath);
     if (!modality.empty()) scene.modality = modality;
+    if (!rendererName.empty()) {
+        if (rendererName != scene.renderer) scene.rendererOptions = RendererOptions();
+        scene.renderer = rendererName;
+    }
     scene.width = std::stoi(size.substr(0, x));
     scene.height = std::stoi(size.substr(x + 1));
-    scene.raycast.step = step;
+    scene.settings.step = step;
     if (!tf.empty()) {
         scene.classification = ClassificationSpec{};
         scene.classification.preset = tf;
@@ -262,14 +272,14 @@ int run(int argc, char** argv)
     scene.validate();
 
     const Study s = Study::load(study);
-    raycast::Raycaster renderer;
+    const std::unique_ptr<Renderer> renderer = makeRenderer(scene.renderer);
     std::vector<double> ms;
     double setup = 0.0;
     std::uint64_t samples = 0;
     for (int i = 0; i < frames; ++i) {
         scene.camera.azimuth = 360.0 * i / frames;
         RenderStats stats;
-        renderer.render(s, scene, &stats);
+        renderer->render(s, scene, &stats);
         if (i == 0) setup = stats.setupSeconds;
         ms.push_back(1000.0 * stats.renderSeconds);
         samples += stats.samples;
@@ -279,13 +289,13 @@ int run(int argc, char** argv)
     const double median = sorted.size() % 2 ? sorted[sorted.size() / 2]
                                             : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
     if (json) {
-        std::printf("{\"renderer\": \"sparse raycast\", \"frames\": %d, \"min_ms\": %.2f, \"median_ms\": %.2f, "
+        std::printf("{\"renderer\": \"sparse %s\", \"frames\": %d, \"min_ms\": %.2f, \"median_ms\": %.2f, "
                     "\"setup_ms\": %.2f, \"samples_per_frame\": %.0f}\n",
-                    frames, sorted.front(), median, 1000.0 * setup, double(samples) / frames);
+                    scene.renderer.c_str(), frames, sorted.front(), median, 1000.0 * setup, double(samples) / frames);
     } else {
-        std::printf("sparse raycast: %d frames %dx%d step %.2f: min %.1f ms, median %.1f ms per frame "
+        std::printf("sparse %s: %d frames %dx%d step %.2f: min %.1f ms, median %.1f ms per frame "
                     "(setup %.1f ms once, %.2f M samples per frame)\n",
-                    frames, scene.width, scene.height, step, sorted.front(), median, 1000.0 * setup,
+                    scene.renderer.c_str(), frames, scene.width, scene.height, step, sorted.front(), median, 1000.0 * setup,
                     1e-6 * double(samples) / frames);
     }
     return tool::kOk;

@@ -10,7 +10,7 @@
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
-#include <sparse/raycast/Raycaster.h>
+#include <sparse/Renderer.h>
 
 #include <cctype>
 #include <cstdio>
@@ -32,7 +32,7 @@ constexpr double kUnset = 1e9;
 struct Settings
 {
     std::string study, scene, output;
-    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline;
+    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline, renderer;
     std::vector<std::string> weights;
     double step = 0.0, azimuth = kUnset, elevation = kUnset, cacheMb = 0.0;
     bool force = false, verbose = false, quiet = false;
@@ -123,6 +123,7 @@ int run(int argc, char** argv)
     app.add_option("--projection", st.projection, "perspective or orthographic");
     app.add_option("--weights", st.weights,
                    "constant fusion weights B1,B2,...; give it several times for several renders (NAME-1.png, ...)");
+    app.add_option("--renderer", st.renderer, "renderer by name (default: the scene's, else raycast); -h lists them");
     app.add_option("--pipeline", st.pipeline, "full, or intermediate: fused renders read the session's intermediate models");
     app.add_option("--cache-mb", st.cacheMb, "memory budget of the intermediate-model cache in MiB (0: no limit)")
         ->check(CLI::NonNegativeNumber);
@@ -132,6 +133,9 @@ int run(int argc, char** argv)
     app.add_flag("-q,--quiet", st.quiet, "print nothing on success");
     app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
+    std::string names;
+    for (const std::string& n : registeredRenderers()) names += (names.empty() ? "" : ", ") + n;
+    app.footer("renderers: " + names);
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
 
     if (tool::samePath(st.output, st.study) || (!st.scene.empty() && tool::samePath(st.output, st.scene))) {
@@ -159,7 +163,9 @@ int run(int argc, char** argv)
             in.modality = name;
             f.inputs.push_back(in);
         }
-        if (f.inputs.size() > 8) throw tool::UsageError("--fuse: at most 8 modalities, got " + std::to_string(f.inputs.size()));
+        if (f.inputs.size() > kMaxInputs) {
+            throw tool::UsageError("--fuse: at most " + std::to_string(kMaxInputs) + " modalities, got " + std::to_string(f.inputs.size()));
+        }
         scene.fusion = f;
     }
     if (!st.fusion.empty()) {
@@ -184,17 +190,28 @@ int run(int argc, char** argv)
         if (st.elevation != kUnset) scene.camera.elevation = st.elevation;
     }
     if (!st.size.empty()) parseSize(st.size, scene.width, scene.height);
-    if (st.step != 0.0) scene.raycast.step = st.step;
+    if (!st.renderer.empty()) {
+        // A renderer named apart from the scene's takes none of the scene's options.
+        if (st.renderer != scene.renderer) scene.rendererOptions = RendererOptions();
+        scene.renderer = st.renderer;
+    }
+    std::unique_ptr<Renderer> renderer;
+    try {
+        renderer = makeRenderer(scene.renderer);
+    } catch (const KeyError& e) {
+        throw tool::UsageError(std::string(st.renderer.empty() ? "scene: renderer.name: " : "--renderer: ") + e.what());
+    }
+    if (st.step != 0.0) scene.settings.step = st.step;
     if (!st.tf.empty()) {
         makePreset(st.tf, 0.0, 1.0);  // validates the name
         scene.classification = ClassificationSpec{};
         scene.classification.preset = st.tf;
     }
     if (!st.blend.empty()) {
-        if (st.blend == "composite") scene.raycast.blend = BlendMode::Composite;
-        else if (st.blend == "mip") scene.raycast.blend = BlendMode::Maximum;
-        else if (st.blend == "minip") scene.raycast.blend = BlendMode::Minimum;
-        else if (st.blend == "average") scene.raycast.blend = BlendMode::Average;
+        if (st.blend == "composite") scene.settings.blend = BlendMode::Composite;
+        else if (st.blend == "mip") scene.settings.blend = BlendMode::Maximum;
+        else if (st.blend == "minip") scene.settings.blend = BlendMode::Minimum;
+        else if (st.blend == "average") scene.settings.blend = BlendMode::Average;
         else throw tool::UsageError("--blend: expected composite, mip, minip or average, got '" + st.blend + "'");
     }
     if (!st.shading.empty()) {
@@ -238,7 +255,7 @@ int run(int argc, char** argv)
     const double loadSeconds = timer.lap();
 
     const size_t budget = st.cacheMb > 0.0 ? size_t(st.cacheMb * 1024.0 * 1024.0) : std::numeric_limits<size_t>::max();
-    RenderSession session(study, scene, std::make_unique<raycast::Raycaster>(), budget);
+    RenderSession session(study, scene, std::move(renderer), budget);
     const bool bar = !st.quiet && ::isatty(2);
     for (size_t k = 0; k < renders; ++k) {
         if (!weights.empty()) session.setWeights(weights[k]);
@@ -260,7 +277,7 @@ int run(int argc, char** argv)
         if (bar) std::fprintf(stderr, "\n");
         const double renderWall = timer.lap();
         const std::string output = numbered(st.output, k, renders);
-        image.write(output, scene.background, st.force, scene.raycast.blend != BlendMode::Composite);
+        image.write(output, scene.background, st.force, scene.settings.blend != BlendMode::Composite);
         const double writeSeconds = timer.lap();
 
         if (st.verbose) {

@@ -3,11 +3,15 @@
 /// modalities are fused and the weight functions beta.
 #pragma once
 
+#include <cstddef>
 #include <limits>
 #include <string>
 #include <vector>
 
 namespace sparse {
+
+/// The most modalities one fusion takes (the per-sample records are arrays of this size).
+constexpr size_t kMaxInputs = 8;
 
 /// @brief Where in the per-sample pipeline the modalities are fused.
 /// - Property (PF, eq. 4): p = sum beta_i u_i on the common scale (each modality's value

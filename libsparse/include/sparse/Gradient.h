@@ -3,6 +3,7 @@
 #pragma once
 
 #include <openvdb/openvdb.h>
+#include <openvdb/util/NullInterrupter.h>
 
 namespace sparse {
 
@@ -14,10 +15,13 @@ namespace sparse {
 /// interpolation of the gradient is defined wherever the data's is; elsewhere the background
 /// is zero. Same transform as @a grid. Runs through tree::LeafManager, one accessor per task.
 /// @param threaded use TBB (the result does not depend on it).
-openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::FloatGrid& grid, bool threaded = true);
+/// @param interrupter polled once per leaf; stops the build with sparse::InterruptedError.
+openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::FloatGrid& grid, bool threaded = true,
+                                      openvdb::util::NullInterrupter* interrupter = nullptr);
 
 /// @brief The same for a label grid, on the indicator (id != background): its gradient points
 /// into the labelled region and gives label surfaces a normal.
-openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::Int32Grid& grid, bool threaded = true);
+openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::Int32Grid& grid, bool threaded = true,
+                                      openvdb::util::NullInterrupter* interrupter = nullptr);
 
 } // namespace sparse

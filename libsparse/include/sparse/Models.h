@@ -18,9 +18,9 @@
 #pragma once
 
 #include <sparse/Camera.h>
+#include <sparse/Classifier.h>
+#include <sparse/Fusion.h>
 #include <sparse/Lighting.h>
-#include <sparse/Scene.h>
-#include <sparse/Study.h>
 
 #include <openvdb/openvdb.h>
 #include <openvdb/util/NullInterrupter.h>
@@ -105,15 +105,26 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
                                  const Lighting& lights, const PreshadeOptions& options = {},
                                  bool threaded = true, openvdb::util::NullInterrupter* interrupter = nullptr);
 
+/// @brief One input of fuseProperties(): a scalar (FloatGrid) or label (Int32Grid) grid and
+/// its value window [lo, hi], mapped to [0, 1] (labels: 1 inside a label, 0 outside; the
+/// window is not read).
+struct FusionGrid
+{
+    openvdb::GridBase::ConstPtr grid;
+    double lo = 0.0, hi = 1.0;
+};
+
 /// @brief Property fusion's fused property (paper, equation 4): p = sum of beta_i u_i, each
-/// input's value windowed to [0, 1] (labels: 1 inside a label, 0 outside), sampled at the
-/// voxel centres of @a target (trilinear; labels nearest), over the leaves that the
-/// inputs' active voxels reach. Voxels where some input is active are active.
-/// @param gradients the inputs' world gradients, needed only when the weights read
+/// input's value windowed to [0, 1], sampled at the voxel centres of @a target (trilinear;
+/// labels nearest) through each grid's own transform, over the leaves that the inputs'
+/// active voxels reach. Topology: the union of those leaves; voxels where some input is
+/// active are active.
+/// @param gradients the inputs' world gradients, needed only when @a weights read
 /// gradient magnitudes (one per input; null entries for labels allowed).
-/// @throw ValueError for weights that read materials (opacity), or gradient-reading
-/// weights without gradients.
-openvdb::FloatGrid::Ptr fuseProperties(const Study& study, const FusionSpec& fusion,
+/// @throw ValueError for no or too many inputs, a grid that is neither scalar nor label, an
+/// empty window, weights that read materials (opacity), or gradient-reading weights
+/// without gradients.
+openvdb::FloatGrid::Ptr fuseProperties(const std::vector<FusionGrid>& inputs, const WeightFunction& weights,
                                        const openvdb::math::Transform& target,
                                        const std::vector<openvdb::Vec3SGrid::ConstPtr>& gradients = {},
                                        bool threaded = true, openvdb::util::NullInterrupter* interrupter = nullptr);

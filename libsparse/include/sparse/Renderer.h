@@ -1,5 +1,6 @@
 /// @file Renderer.h
-/// @brief The interface every renderer implements: a study and a scene in, an image out.
+/// @brief The interface every renderer implements (a study and a scene in, an image out) and
+/// the registry that names them: sparse::makeRenderer("raycast").
 #pragma once
 
 #include <sparse/Image.h>
@@ -11,6 +12,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace sparse {
 
@@ -31,33 +33,72 @@ struct RenderStats
 /// at a time.
 using ProgressFn = std::function<void(double)>;
 
-/// @brief A rendering algorithm. Virtual per frame; the per-sample loop inside is compiled per
-/// mode, never a virtual call per sample. A renderer may keep per-modality preparation between
-/// renders of the same study (a camera orbit reuses it).
+/// @brief What a render is handed besides the study and the scene.
+struct RenderContext
+{
+    /// The intermediate pipeline: the grid models modelNeeds() names for the scene's
+    /// fusion mode, built by the caller (a RenderSession finds them in its cache).
+    std::shared_ptr<const IntermediateModels> models;
+    /// A cache in which the renderer may keep models of its own (view-dependent ones, keyed
+    /// by the renderer) between renders; null: none.
+    ModelCache* cache = nullptr;
+};
+
+/// @brief A rendering algorithm: a traversal (where samples are) and a compositor (in which
+/// order they combine); everything a sample is comes from the shared pipeline
+/// (sparse/pipeline/). Virtual per frame; the per-sample loop inside is compiled per mode,
+/// never a virtual call per sample. A renderer may keep per-modality preparation between
+/// renders of the same study (a camera orbit reuses it). Not thread-safe: one render at a
+/// time per instance.
 class Renderer
 {
 public:
     virtual ~Renderer() = default;
+    /// The name it is registered under.
     virtual std::string name() const = 0;
-    /// @throw sparse::Exception for a scene the study cannot satisfy.
-    virtual Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr,
-                         const ProgressFn& progress = {}) = 0;
-    /// @brief The intermediate models the next renders of a scene asking for the
-    /// intermediate pipeline read (a RenderSession sets them from its cache); null: the
-    /// renderer builds what it needs itself.
-    virtual void setIntermediateModels(std::shared_ptr<const IntermediateModels> models) { mModels = std::move(models); }
+
+    /// @brief Render @a scene of @a study. In the intermediate pipeline the models it needs
+    /// are built for this render alone (a RenderSession keeps them between renders).
+    /// @throw sparse::Exception for a scene the study cannot satisfy, or renderer options
+    /// this renderer does not take.
+    Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr, const ProgressFn& progress = {});
+    /// @brief Render with what @a context hands over (models from a cache).
+    Image render(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats = nullptr,
+                 const ProgressFn& progress = {});
 
     /// @brief The grid models this renderer reads for @a mode in the intermediate pipeline
     /// (default: DESIGN.md section 5's table).
     virtual ModelNeeds modelNeeds(FusionMode mode) const { return ModelNeeds::forMode(mode); }
-    /// @brief A cache in which the renderer may keep models of its own (view-dependent ones,
-    /// keyed by the renderer) between renders of the intermediate pipeline; null: none. A
-    /// RenderSession sets its cache, so its budget and events cover them.
-    void setModelCache(ModelCache* cache) { mCache = cache; }
+
+    /// Render serially (no TBB), for tests of determinism; the image does not change.
+    void setThreaded(bool threaded) { mThreaded = threaded; }
+    bool threaded() const { return mThreaded; }
 
 protected:
-    std::shared_ptr<const IntermediateModels> mModels;
-    ModelCache* mCache = nullptr;
+    /// @brief Read the renderer-specific fields of the scene's renderer block; the default
+    /// takes none. Called before every render. @throw FormatError or ValueError naming the field.
+    virtual void configure(const RendererOptions& options) { options.expectOnly({}, name()); }
+    /// @brief The render itself: the scene is valid and configure() has accepted its options.
+    virtual Image renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
+                              const ProgressFn& progress) = 0;
+
+private:
+    bool mThreaded = true;
 };
+
+/// Makes a new renderer.
+using RendererFactory = std::function<std::unique_ptr<Renderer>()>;
+
+/// @brief Register @a factory under @a name (renderer libraries do so when they load);
+/// returns true, so that it can initialise a static. A second registration of a name
+/// replaces the first.
+bool registerRenderer(const std::string& name, RendererFactory factory);
+
+/// @brief A new renderer of the registered name @a name.
+/// @throw KeyError naming the registered renderers for an unknown name.
+std::unique_ptr<Renderer> makeRenderer(const std::string& name);
+
+/// The registered names, sorted.
+std::vector<std::string> registeredRenderers();
 
 } // namespace sparse

@@ -4,10 +4,13 @@
 #pragma once
 
 #include <sparse/Camera.h>
+#include <sparse/Classifier.h>
 #include <sparse/Fusion.h>
 #include <sparse/Lighting.h>
 #include <sparse/TransferFunction.h>
 
+#include <cmath>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -19,21 +22,6 @@ class Modality;
 
 /// How samples along a ray combine into a pixel.
 enum class BlendMode { Composite, Maximum, Minimum, Average };
-
-/// @brief A transfer function as the scene gives it: a preset, control points (in absolute
-/// values or relative to the modality's value range), a 2D function, or a label table.
-struct ClassificationSpec
-{
-    enum class Kind { Preset, Points, Function2D, Labels };
-    Kind kind = Kind::Preset;
-    std::string preset;  ///< empty: "ct-bone" for CT, "grey" for label-less others
-    bool relative = false;
-    std::vector<ControlPoint> points;
-    std::vector<float> gradientLevels;
-    std::vector<std::vector<ControlPoint>> levelPoints;
-    LabelTable labels;
-    bool labelsGiven = false;
-};
 
 /// The camera as the scene gives it; resolved against the study by resolveCamera().
 struct CameraSpec
@@ -70,16 +58,51 @@ struct FusionSpec
     bool fusedGiven = false;
 };
 
-/// Settings of the raycaster.
-struct RaycastSettings
+/// @brief The settings every renderer reads from the scene's @c renderer block: where
+/// samples lie along the view, how they compose and when composition stops.
+struct RenderSettings
 {
     double step = 0.5;             ///< in units of the finest voxel size of the rendered modalities
-    float earlyTermination = 0.98f; ///< stop a ray once its opacity reaches this
+    float earlyTermination = 0.98f; ///< stop a ray (or a pixel) once its opacity reaches this
     float opacityUnitMm = 1.0f;    ///< length (mm) over which a TF opacity applies
     float depthThreshold = 0.5f;   ///< opacity at which the depth (Z) is recorded
     BlendMode blend = BlendMode::Composite;
     /// @throw ValueError for out-of-range values.
     void validate() const;
+};
+
+/// @brief The renderer-specific part of the scene's @c renderer block: every field besides
+/// the name and the RenderSettings, kept for the renderer to parse (Renderer::configure()).
+/// Values are held as JSON text; the accessors check their type and range and name the
+/// field in errors ("renderer.splat.kernel: expected a number, got a string").
+class RendererOptions
+{
+public:
+    RendererOptions() = default;
+    /// @a where names the block in errors (the scene file and "renderer").
+    explicit RendererOptions(std::string where) : mWhere(std::move(where)) {}
+
+    /// Set @a key to the JSON text @a json. @throw FormatError if it is not valid JSON.
+    void set(const std::string& key, const std::string& json);
+    bool empty() const { return mValues.empty(); }
+    bool has(const std::string& key) const { return mValues.count(key) != 0; }
+    std::vector<std::string> keys() const;
+
+    /// The number at @a key (default @a fallback), in [@a lo, @a hi].
+    /// @throw FormatError for a value that is not a number; ValueError out of range.
+    double number(const std::string& key, double fallback, double lo = -HUGE_VAL, double hi = HUGE_VAL) const;
+    /// @throw FormatError for a value that is not true or false.
+    bool boolean(const std::string& key, bool fallback) const;
+    /// The string at @a key, one of @a choices (none given: any).
+    /// @throw FormatError for a value that is not a string; ValueError for another string.
+    std::string string(const std::string& key, const std::string& fallback, const std::vector<std::string>& choices = {}) const;
+    /// @brief Refuse every key not in @a known, naming the renderer and the fields it takes.
+    /// @throw FormatError.
+    void expectOnly(const std::vector<std::string>& known, const std::string& renderer) const;
+
+private:
+    std::string mWhere = "renderer";
+    std::map<std::string, std::string> mValues;
 };
 
 /// @brief A whole scene. Light directions flagged camera-relative are given in the camera
@@ -97,8 +120,9 @@ struct Scene
     CameraSpec camera;
     int width = 512, height = 512;
     openvdb::Vec4s background{0.0f, 0.0f, 0.0f, 1.0f};  ///< straight RGBA
-    std::string renderer = "raycast";
-    RaycastSettings raycast;
+    std::string renderer = "raycast";  ///< a name registered with makeRenderer()
+    RenderSettings settings;           ///< what every renderer reads
+    RendererOptions rendererOptions;   ///< what only the named renderer reads
     /// When set, the scene renders these modalities fused and @c modality and
     /// @c classification are not used.
     std::optional<FusionSpec> fusion;
@@ -133,22 +157,10 @@ Camera resolveCamera(const Scene& scene, const Study& study);
 /// @brief Lights in world space for @a camera (camera-relative directions rotated).
 Lighting resolveLighting(const Scene& scene, const Camera& camera);
 
-/// @brief Kinds of classification a modality resolves to.
-struct Classifier
-{
-    enum class Kind { Function1D, Function2D, Labels };
-    Kind kind = Kind::Function1D;
-    TransferFunction1D tf1;
-    TransferFunction2D tf2;
-    LabelTable labels;
-};
-
 /// @brief Resolve the scene's transfer function for @a modality (presets and relative
 /// points placed on its value range; label volumes default to a palette).
 /// @throw ValueError if a label table is given for a scalar modality or the reverse.
 Classifier resolveClassifier(const Scene& scene, const Modality& modality);
-/// The same for a transfer function given apart (a fusion input's).
-Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& modality);
 
 /// @brief The transfer function of property fusion's fused property, on [0, 1].
 /// @throw ValueError for a label table.

@@ -39,6 +39,8 @@ namespace sparse::raycast {
 /// The raycaster classifies after interpolation, so it reads no pre-classified grids: the
 /// ray record holds the classification per sample instead, at the full pipeline's quality.
 ///
+/// Registered as "raycast" (sparse::makeRenderer()). It takes no renderer-specific options.
+///
 /// Between renders of the same grid it keeps the bricks and the intersector (rebuilt when
 /// the transfer function's first opaque value changes). Not thread-safe: one render at a
 /// time per instance.
@@ -48,22 +50,23 @@ public:
     Raycaster();
     ~Raycaster() override;
     std::string name() const override { return "raycast"; }
-    Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr,
-                 const ProgressFn& progress = {}) override;
     /// pf: the fused property; cf: the pre-shaded models; pgf, mf, sf: none (the ray record
     /// is the raycaster's own).
     ModelNeeds modelNeeds(FusionMode mode) const override;
-    /// Render serially (no TBB), for tests of determinism.
-    void setThreaded(bool threaded) { mThreaded = threaded; }
+
+protected:
+    Image renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
+                      const ProgressFn& progress) override;
 
 private:
     Image renderMonomodal(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
-    Image renderFused(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
+    Image renderFused(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
+                      const ProgressFn& progress);
     Image renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
                               RenderStats* stats, const ProgressFn& progress);
+    Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     struct Prepared;
     std::unique_ptr<Prepared> mPrepared;
-    bool mThreaded = true;
 };
 
 } // namespace sparse::raycast

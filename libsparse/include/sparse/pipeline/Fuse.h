@@ -1,0 +1,113 @@
+/// @file pipeline/Fuse.h
+/// @brief The fusion stage (DESIGN.md section 4): fuseSample<Mode>() turns one sample's
+/// record into a colour and a step opacity, with the mode chosen at compile time.
+#pragma once
+
+#include <sparse/pipeline/Sample.h>
+
+namespace sparse::pipeline {
+
+/// Material sum: out += w m over every component (weights sum to one).
+SPARSE_INLINE void addMaterial(Material& out, const Material& m, float w)
+{
+    out.alpha += w * m.alpha;
+    out.emission += w * m.emission;
+    out.ka += w * m.ka;
+    out.kd += w * m.kd;
+    out.ks += w * m.ks;
+    out.shininess += w * m.shininess;
+    out.ambient += w * m.ambient;
+    out.diffuse += w * m.diffuse;
+    out.specular += w * m.specular;
+}
+
+/// A material with every component zero (the start of a material sum).
+inline Material zeroMaterial()
+{
+    Material m;
+    m.alpha = 0.0f;
+    m.emission = m.ambient = m.diffuse = m.specular = openvdb::Vec3s(0.0f);
+    m.ka = m.kd = m.ks = m.shininess = 0.0f;
+    return m;
+}
+
+/// Property fusion's fused value, equation (4): p = sum of beta_i u_i over @a n inputs.
+SPARSE_INLINE float fuseProperty(const float* beta, const float* u, size_t n)
+{
+    float p = 0.0f;
+    for (size_t i = 0; i < n; ++i) p += beta[i] * u[i];
+    return p;
+}
+
+/// Property fusion's gradient: sum of beta_i grad u_i (the fused field's gradient where the
+/// weights are locally constant).
+SPARSE_INLINE openvdb::Vec3s fuseGradient(const float* beta, const openvdb::Vec3s* g, size_t n)
+{
+    openvdb::Vec3s out(0.0f);
+    for (size_t i = 0; i < n; ++i) out += beta[i] * g[i];
+    return out;
+}
+
+/// @brief Fuse one sample in mode @a M into colour @a c and step opacity @a a; false where the
+/// fused sample is transparent. PF fuses the values and gradients, classifies the fused
+/// value with the fused transfer function and shades it; PGF and MF mix the materials and
+/// shade the mix with the mixed gradient; SF mixes the shaded colours and the opacities;
+/// CF the opacity-weighted colours and the step opacities. @a toEye: unit vector to the
+/// eye; @a position: the world position (read for point lights).
+template<FusionMode M>
+SPARSE_INLINE bool fuseSample(const SampleInputs& s, size_t n, const StageFrame& frame, const openvdb::Vec3s& toEye,
+                              const openvdb::Vec3s& position, openvdb::Vec3s& c, float& a)
+{
+    if constexpr (M == FusionMode::Property) {
+        const float pv = fuseProperty(s.beta, s.u, n);
+        const openvdb::Vec3s gf = fuseGradient(s.beta, s.g, n);
+        Material m2;
+        const Material* m;
+        if (frame.fused.kind == Classifier::Kind::Function2D) {
+            m2 = frame.fused.tf2.classify(pv, gf.length());
+            m = &m2;
+            a = frame.stepOpacity(m2.alpha);
+        } else {
+            const int index = frame.fused.tf1.tableIndex(pv);
+            a = frame.fusedStepAlpha[size_t(index)];
+            m = &frame.fused.tf1.tableEntry(index);
+        }
+        if (a <= 0.0f) return false;
+        c = shadeSample<float>(*m, gf, frame.shade, frame.ramp, frame.lights, toEye, position);
+    } else if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+        Material m = zeroMaterial();
+        openvdb::Vec3s gf(0.0f);
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f) continue;
+            addMaterial(m, *s.mats[i], s.beta[i]);
+            gf += s.beta[i] * s.g[i];
+        }
+        a = frame.stepOpacity(m.alpha);
+        if (a <= 0.0f) return false;
+        c = shadeSample<float>(m, gf, frame.shade, frame.ramp, frame.lights, toEye, position);
+    } else if constexpr (M == FusionMode::Shading) {
+        float am = 0.0f;
+        c = openvdb::Vec3s(0.0f);
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f) continue;
+            am += s.beta[i] * s.alphas[i];
+            c += s.beta[i] * s.shaded[i];
+        }
+        a = frame.stepOpacity(am);
+        if (a <= 0.0f) return false;
+    } else {  // Colour: opacity-weighted RGBA of each input's whole pipeline
+        static_assert(M == FusionMode::Colour);
+        openvdb::Vec3s premult(0.0f);
+        a = 0.0f;
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f || s.alphas[i] <= 0.0f) continue;
+            a += s.beta[i] * s.alphas[i];
+            premult += s.beta[i] * s.alphas[i] * s.shaded[i];
+        }
+        if (a <= 0.0f) return false;
+        c = premult / a;
+    }
+    return true;
+}
+
+} // namespace sparse::pipeline

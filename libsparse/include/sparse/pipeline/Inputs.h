@@ -1,0 +1,75 @@
+/// @file pipeline/Inputs.h
+/// @brief The inputs of a fusion resolved once per render: what every stage of the
+/// per-sample pipeline reads of each input besides its samples. Renderers and the model
+/// builders (fuseProperties()) resolve their inputs here and nowhere else.
+#pragma once
+
+#include <sparse/Classifier.h>
+#include <sparse/Fusion.h>
+#include <sparse/Material.h>
+
+#include <openvdb/openvdb.h>
+
+#include <limits>
+#include <vector>
+
+namespace sparse {
+class Study;
+struct FusionSpec;
+}
+
+namespace sparse::pipeline {
+
+/// @brief One input of a fusion, resolved: its classification, its value window on the common
+/// scale, what it reads where it has no data, and which of its cells can be visible.
+struct ResolvedInput
+{
+    bool label = false;
+    Classifier cls;                     ///< its own transfer function (unused by pf)
+    float lo = 0.0f, invRange = 1.0f;   ///< window: u = (v - lo) * invRange (labels: 0, 1)
+    float background = 0.0f;            ///< the grid's background value (scalars)
+    float uEmpty = 0.0f;                ///< u where the input has no data (0 for labels)
+    int labelBackground = 0;            ///< the grid's background id (labels)
+    /// Scalars: cells worth sampling reach this value (-inf: every cell near data; +inf: none).
+    double visibleFrom = -std::numeric_limits<double>::infinity();
+    /// Labels: property fusion shows a label cell when its u (1 inside, 0 outside) reaches this.
+    double labelVisibleFrom = std::numeric_limits<double>::quiet_NaN();
+    bool needGradientMagnitude = false;  ///< for a 2D transfer function or the weights
+
+    /// Whether a cell holding label @a id can be visible (labels).
+    bool labelVisible(int id) const
+    {
+        if (!std::isnan(labelVisibleFrom)) return (id != labelBackground ? 1.0 : 0.0) >= labelVisibleFrom;
+        return cls.labels.classify(id).alpha > 0.0f;
+    }
+
+    /// @brief Classification (stage iii) of one sample: value @a value (scalars), gradient
+    /// magnitude @a gm on the common scale, id @a id (labels). A 2D function classifies
+    /// into @a store, whose address is returned; the others return their table's entry.
+    const Material* classify(float value, float gm, int id, Material& store) const
+    {
+        if (label) return &cls.labels.classify(id);
+        if (cls.kind == Classifier::Kind::Function2D) {
+            // The function's gradient axis is in the modality's own units.
+            store = cls.tf2.classify(value, gm / invRange);
+            return &store;
+        }
+        return &cls.tf1.classify(value);
+    }
+};
+
+/// @brief Resolve one input: @a grid (FloatGrid or Int32Grid) seen through the window
+/// [@a lo, @a hi] and classified by @a cls, for a fusion in @a mode. Property fusion
+/// (@a fused: its transfer function on [0, 1]) samples the cells whose u reaches the fused
+/// function's first opaque value, every other mode those its own function can see;
+/// @a gradientWeights: the weights read gradient magnitudes.
+/// @throw ValueError for a grid that holds neither scalars nor labels, or an empty window.
+ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, Classifier cls, FusionMode mode,
+                           const Classifier* fused, bool gradientWeights);
+
+/// @brief Resolve every input of @a fusion on @a study: each modality's grid, window
+/// (fusionWindow()) and transfer function. @a fused as for resolveInput().
+/// @throw KeyError for an unknown modality; ValueError for a window on a label input.
+std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused = nullptr);
+
+} // namespace sparse::pipeline

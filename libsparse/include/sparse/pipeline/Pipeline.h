@@ -1,0 +1,20 @@
+/// @file pipeline/Pipeline.h
+/// @brief The per-sample pipeline every renderer shares (DESIGN.md sections 4 and 6): a
+/// renderer decides where samples are and in which order they are composited; how a sample
+/// is resolved, classified, fused and shaded comes from here.
+///
+/// | stage | header |
+/// |---|---|
+/// | resolved inputs (windows, empty values, visibility, classifiers) | Inputs.h |
+/// | the sample record, per-frame stage constants | Sample.h |
+/// | classification | ResolvedInput::classify() (Inputs.h) |
+/// | fusion, fuseSample<Mode> | Fuse.h |
+/// | shading, step opacity (scalar and SIMD lanes) | Shading.h, Lanes.h |
+/// | compositors, image blending | Composite.h |
+#pragma once
+
+#include <sparse/pipeline/Composite.h>
+#include <sparse/pipeline/Fuse.h>
+#include <sparse/pipeline/Inputs.h>
+#include <sparse/pipeline/Sample.h>
+#include <sparse/pipeline/Shading.h>

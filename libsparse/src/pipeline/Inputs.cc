@@ -1,0 +1,68 @@
+#include <sparse/pipeline/Inputs.h>
+
+#include <sparse/Exceptions.h>
+#include <sparse/Scene.h>
+#include <sparse/Study.h>
+
+#include <cmath>
+
+namespace sparse::pipeline {
+
+ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, Classifier cls, FusionMode mode,
+                           const Classifier* fused, bool gradientWeights)
+{
+    ResolvedInput in;
+    in.cls = std::move(cls);
+    in.needGradientMagnitude = gradientWeights || in.cls.kind == Classifier::Kind::Function2D;
+    // Property fusion: a cell is worth sampling when its input's value on the common scale
+    // reaches the fused function's first opaque value p0 (the fused value is a convex mix,
+    // never above the largest). Other modes: when its own transfer function can see it.
+    const double p0 = mode != FusionMode::Property ? std::numeric_limits<double>::quiet_NaN()
+                    : fused && fused->kind == Classifier::Kind::Function1D ? fused->tf1.firstOpaqueValue()
+                    : -HUGE_VAL;
+    if (const auto* labels = dynamic_cast<const openvdb::Int32Grid*>(&grid)) {
+        in.label = true;
+        in.labelBackground = labels->background();
+        in.labelVisibleFrom = p0;
+        return in;
+    }
+    const auto* scalars = dynamic_cast<const openvdb::FloatGrid*>(&grid);
+    if (!scalars) {
+        throw ValueError("fusion input '" + grid.getName() + "': expected a scalar (float) or label (int32) grid, got " +
+                         grid.valueType());
+    }
+    if (!(hi > lo)) {
+        throw ValueError("fusion input '" + grid.getName() + "': expected a window lo < hi, got [" + std::to_string(lo) + ", " +
+                         std::to_string(hi) + "]");
+    }
+    in.lo = float(lo);
+    in.invRange = float(1.0 / (hi - lo));
+    in.background = scalars->background();
+    in.uEmpty = (in.background - in.lo) * in.invRange;
+    if (mode == FusionMode::Property) {
+        in.visibleFrom = std::isfinite(p0) ? lo + p0 * (hi - lo) : p0;
+    } else if (in.cls.kind == Classifier::Kind::Function1D) {
+        in.visibleFrom = in.cls.tf1.firstOpaqueValue();
+    }
+    return in;
+}
+
+std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused)
+{
+    std::vector<ResolvedInput> out;
+    const bool gradientWeights = fusion.weights.usesGradients();
+    for (size_t i = 0; i < fusion.inputs.size(); ++i) {
+        const FusionInput& input = fusion.inputs[i];
+        const Modality& m = study.at(input.modality);
+        if (m.voxelClass() == VoxelClass::Label && input.windowGiven) {
+            throw ValueError("fusion.inputs[" + std::to_string(i) + "].window: '" + m.name()
+                             + "' is a label volume, whose fusion value is 1 inside a label and 0 outside: it takes no window");
+        }
+        const auto [lo, hi] = m.voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0) : fusionWindow(input, m);
+        Classifier cls = resolveClassifier(input.classification, m);
+        out.push_back(resolveInput(*m.grid(), lo, hi, std::move(cls), fusion.mode, fused, gradientWeights));
+    }
+    return out;
+}
+
+} // namespace sparse::pipeline

@@ -1,0 +1,210 @@
+#include "Monomodal.h"
+
+#include <sparse/Sampling.h>
+#include <sparse/pipeline/Shading.h>
+
+#include <cmath>
+
+namespace sparse::raycast::detail {
+
+namespace {
+
+/// Per-task state: intersector copy (shares the master's tree) and cached readers. Cells
+/// are read from the bricks; invisible cells are skipped.
+template<typename GridT>
+struct TaskState
+{
+    Intersector inter;
+    LeafCachedSampler<typename GridT::TreeType> sampler;  ///< exact values, for projections
+    BrickCursor cursor;
+    explicit TaskState(const Volume<GridT>& v)
+        : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible) {}
+
+    /// Whether to skip the sample in the cell @a c (leaping over an absent brick).
+    SPARSE_INLINE bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
+    {
+        const CellState st = cursor.state(c);
+        if (st == CellState::kOn) return false;
+        if (st == CellState::kNoLeaf) leapBlock(ray, cursor.origin(), step, k);
+        return true;
+    }
+};
+
+enum class ClassKind { Tf1, Tf2, Labels };
+
+/// Front-to-back composition of one ray, equation (2). Templated on the classification and
+/// shading so the sample loop has no per-sample dispatch.
+template<typename GridT, ClassKind K, bool Shade>
+RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f, const RayT& ray, double start,
+                    const openvdb::Vec3d& worldDir)
+{
+    RayResult r;
+    pipeline::FrontToBack acc;
+    const pipeline::StageFrame& stage = f.stage;
+    const float stepOverUnit = stage.stepOpacity.stepOverReference();
+    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
+    SpanWindows spans(ts.inter, ray, start, f.window);
+    double t0, t1, k = -HUGE_VAL;
+    while (spans.next(t0, t1)) {
+        // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
+        // carries over so that a lattice point on a window's end is not taken twice.
+        for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
+            const double t = k * f.step;
+            const Cell cell(eye + dir * float(t));
+            if (ts.skip(ray, cell.c, f.step, k)) continue;
+            ++r.samples;
+            const Material* mat = nullptr;
+            Material mat2;
+            float a = 0.0f;
+            openvdb::Vec3s g(0.0f);
+            if constexpr (K == ClassKind::Labels) {
+                mat = &cls.labels.classify(ts.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz));
+                if (mat->alpha <= 0.0f) continue;
+                a = pipeline::correctOpacity(mat->alpha, stepOverUnit);
+                if constexpr (Shade) {
+                    const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                    g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                }
+            } else if constexpr (K == ClassKind::Tf1) {
+                const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const int index = cls.tf1.tableIndex(vg[3]);
+                if constexpr (Shade) g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                a = f.stepAlpha[size_t(index)];
+                if (a <= 0.0f) continue;  // empty: no shading
+                mat = &cls.tf1.tableEntry(index);
+            } else {
+                const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                mat2 = cls.tf2.classify(vg[3], g.length());
+                if (mat2.alpha <= 0.0f) continue;
+                mat = &mat2;
+                a = pipeline::correctOpacity(mat2.alpha, stepOverUnit);
+            }
+            const openvdb::Vec3s c = pipeline::shadeSample<float>(*mat, g, Shade, stage.ramp, stage.lights, toEye,
+                                                                  stage.position(f.camera.eye(), t, worldDir));
+            if (addSample(acc, c, a, t, f)) return finished(acc, r);
+        }
+    }
+    return finished(acc, r);
+}
+
+/// Maximum, minimum or average intensity projection of one ray. The projected value goes to
+/// the image's value channel, and as grey (windowed on the value range) to RGB.
+template<typename GridT, BlendMode B>
+RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f, const RayT& ray, double start)
+{
+    RayResult r;
+    RayT spans = ray;
+    spans.setMinTime(start);
+    if (!ts.inter.setIndexRay(spans)) return r;
+    // The average runs over the whole length inside the field of view: skipped empty space
+    // counts as background, as in a radiograph.
+    double fovT0 = -HUGE_VAL, fovT1 = HUGE_VAL;
+    if constexpr (B == BlendMode::Average) {
+        RayT fov = ray;
+        const openvdb::BBoxd box(vol.field.min().asVec3d() - openvdb::Vec3d(0.5),
+                                 vol.field.max().asVec3d() + openvdb::Vec3d(0.5));
+        if (!fov.clip(box)) return r;
+        fovT0 = fov.t0();
+        fovT1 = fov.t1();
+    }
+    double best = B == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL, sum = 0.0, bestT = 0.0;
+    double t0, t1;
+    while (ts.inter.march(t0, t1)) {
+        t0 = std::max(t0, fovT0);
+        t1 = std::min(t1, fovT1);
+        for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
+            const double t = k * f.step;
+            const openvdb::Vec3d p = ray(t);
+            const Cell cell{openvdb::Vec3s(p)};
+            if (ts.skip(ray, cell.c, f.step, k)) continue;
+            // The minimum of empty space is the background: look inside the data only.
+            if (B == BlendMode::Minimum && !ts.sampler.cellActive(p)) continue;
+            const double v = double(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
+            ++r.samples;
+            if constexpr (B == BlendMode::Average) {
+                sum += v;
+            } else if (B == BlendMode::Maximum ? v > best : v < best) {
+                best = v;
+                bestT = t;
+            }
+        }
+    }
+    if (r.samples == 0) return r;
+    double value = best;
+    if constexpr (B == BlendMode::Average) {
+        const double total = std::max(double(r.samples),
+                                      std::floor(fovT1 / f.step) - std::ceil(fovT0 / f.step) + 1.0);
+        value = (sum + (total - double(r.samples)) * double(vol.grid->background())) / total;
+    } else {
+        r.depth = float(bestT);
+    }
+    const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
+    r.rgba = openvdb::Vec4s(grey, grey, grey, 1.0f);
+    r.value = float(value);
+    return r;
+}
+
+/// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, double start, const Vec3d& dir)):
+/// the index ray from the eye and where its first leaf can be.
+template<typename GridT, typename RayFn>
+void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image& image, RenderStats& stats,
+                 const ProgressFn& progress, const RayFn& rayFn)
+{
+    renderTiles<TaskState<GridT>>(image, threaded, stats, progress,
+        [&] { return std::make_unique<TaskState<GridT>>(vol); },
+        [&](TaskState<GridT>& ts, int x, int y) {
+            openvdb::Vec3d o, d;
+            f.camera.ray(x + 0.5, y + 0.5, o, d);
+            const RayT ray = vol.spans.indexRay(o, d);
+            const double start = vol.spans.start(ray);
+            if (start < 0.0) return RayResult{};
+            return rayFn(ts, ray, start, d);
+        });
+}
+
+} // namespace
+
+template<typename GridT>
+void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& f, bool threaded, Image& image,
+                  RenderStats& stats, const ProgressFn& progress)
+{
+    auto run = [&](auto fn) { renderImage(vol, f, threaded, image, stats, progress, fn); };
+    auto projection = [&](auto blend) {
+        constexpr BlendMode B = decltype(blend)::value;
+        run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, B>(ts, vol, f, r, t); });
+    };
+    switch (f.settings.blend) {
+    case BlendMode::Maximum: return projection(std::integral_constant<BlendMode, BlendMode::Maximum>{});
+    case BlendMode::Minimum: return projection(std::integral_constant<BlendMode, BlendMode::Minimum>{});
+    case BlendMode::Average: return projection(std::integral_constant<BlendMode, BlendMode::Average>{});
+    case BlendMode::Composite: break;
+    }
+    auto compose = [&](auto kind, auto shade) {
+        constexpr ClassKind K = decltype(kind)::value;
+        constexpr bool S = decltype(shade)::value;
+        run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d& d) {
+            return composite<GridT, K, S>(ts, cls, f, r, t, d);
+        });
+    };
+    using Shaded = std::true_type;
+    using Unshaded = std::false_type;
+    const bool shade = f.stage.shade;
+    if constexpr (std::is_same_v<GridT, openvdb::Int32Grid>) {
+        using Labels = std::integral_constant<ClassKind, ClassKind::Labels>;
+        return shade ? compose(Labels{}, Shaded{}) : compose(Labels{}, Unshaded{});
+    } else {
+        if (cls.kind == Classifier::Kind::Function2D) {
+            using Tf2 = std::integral_constant<ClassKind, ClassKind::Tf2>;
+            return shade ? compose(Tf2{}, Shaded{}) : compose(Tf2{}, Unshaded{});
+        }
+        using Tf1 = std::integral_constant<ClassKind, ClassKind::Tf1>;
+        return shade ? compose(Tf1{}, Shaded{}) : compose(Tf1{}, Unshaded{});
+    }
+}
+
+template void renderVolume(const ScalarVolume&, const Classifier&, const Frame&, bool, Image&, RenderStats&, const ProgressFn&);
+template void renderVolume(const LabelVolume&, const Classifier&, const Frame&, bool, Image&, RenderStats&, const ProgressFn&);
+
+} // namespace sparse::raycast::detail

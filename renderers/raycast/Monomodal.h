@@ -1,0 +1,19 @@
+/// @file raycast/Monomodal.h
+/// @brief The march of one modality: composition with its transfer function, or maximum,
+/// minimum or average intensity projection.
+#pragma once
+
+#include "Frame.h"
+#include "Volume.h"
+
+#include <sparse/Classifier.h>
+
+namespace sparse::raycast::detail {
+
+/// @brief Render every pixel of @a image from @a volume under @a cls and the frame @a f
+/// (its settings choose composition or a projection; its stage whether to shade).
+template<typename GridT>
+void renderVolume(const Volume<GridT>& volume, const Classifier& cls, const Frame& f, bool threaded, Image& image,
+                  RenderStats& stats, const ProgressFn& progress);
+
+} // namespace sparse::raycast::detail

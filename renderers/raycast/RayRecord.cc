@@ -1,0 +1,137 @@
+#include "RayRecord.h"
+
+#include <sparse/pipeline/Fuse.h>
+
+namespace sparse::raycast::detail {
+
+RayRecord::RayRecord(const FusedFrame& ff, int w, int h)
+    : inputs(ff.inputs.size()), extra(ff.weightsReadValues), width(w), tilesX((w + kTile - 1) / kTile),
+      rays(size_t(w) * size_t(h)), tiles(size_t(tilesX) * size_t((h + kTile - 1) / kTile)),
+      gradientStep(inputs, 1.0f), labelIds(inputs)
+{
+    for (size_t i = 0; i < inputs; ++i) {
+        const FusedInput& in = ff.inputs[i];
+        if (!in.readable) continue;
+        gradientStep[i] = in.volume->bricks->gradientStep() * in.resolved.invRange;
+        if (in.resolved.label) labelIds[i] = in.volume->bricks->labels();
+    }
+}
+
+void RayRecord::shrink()
+{
+    for (Tile& t : tiles) {
+        t.t.shrink_to_fit();
+        t.stage.shrink_to_fit();
+        t.extra.shrink_to_fit();
+    }
+}
+
+size_t RayRecord::memUsage() const
+{
+    size_t bytes = sizeof(*this) + rays.capacity() * sizeof(Ray) + tiles.capacity() * sizeof(Tile);
+    for (const Tile& t : tiles) {
+        bytes += t.t.capacity() * sizeof(float) + t.stage.capacity() * sizeof(Channels) + t.extra.capacity() * sizeof(Extra);
+    }
+    for (const auto& ids : labelIds) bytes += ids.capacity() * sizeof(int);
+    return bytes;
+}
+
+namespace {
+
+/// @brief Re-fusion of one recorded ray in mode @a M: its recorded samples fused under the
+/// frame's weights (@a constantBeta, or evaluated per sample where null) into @a acc and
+/// @a r; true once the ray terminates.
+template<FusionMode M>
+bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& ff,
+                  const Frame& f, const openvdb::Vec3d& worldDir, const float* constantBeta, pipeline::FrontToBack& acc,
+                  RayResult& r)
+{
+    const size_t n = rec.inputs;
+    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
+    pipeline::SampleInputs s;
+    float gm[kMaxInputs] = {};  // read by the weights only where the record has them
+    int ids[kMaxInputs] = {};
+    std::fill(s.u, s.u + n, 0.0f);
+    if (constantBeta) std::copy(constantBeta, constantBeta + n, s.beta);
+    for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
+        const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
+        for (size_t i = 0; i < n; ++i) {
+            if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
+                const pipeline::ResolvedInput& in = ff.inputs[i].resolved;
+                if (in.label) {
+                    const int id = ch[i][0] == RayRecord::kNoLabel ? in.labelBackground : rec.labelIds[i][ch[i][0]];
+                    s.mats[i] = &in.cls.labels.classify(id);
+                } else {
+                    s.mats[i] = &in.cls.tf1.tableEntry(ch[i][0]);
+                }
+                const float step = rec.gradientStep[i];
+                s.g[i] = openvdb::Vec3s(RayRecord::fromSnorm(ch[i][1], step), RayRecord::fromSnorm(ch[i][2], step),
+                                        RayRecord::fromSnorm(ch[i][3], step));
+                s.alphas[i] = s.mats[i]->alpha;
+            } else {
+                s.shaded[i] = openvdb::Vec3s(RayRecord::fromUnorm(ch[i][0], RayRecord::kColourMax),
+                                             RayRecord::fromUnorm(ch[i][1], RayRecord::kColourMax),
+                                             RayRecord::fromUnorm(ch[i][2], RayRecord::kColourMax));
+                s.alphas[i] = RayRecord::fromUnorm(ch[i][3], 1.0f);
+            }
+        }
+        if (!constantBeta) {
+            if (rec.extra) {
+                const RayRecord::Extra* e = &tile.extra[size_t(j) * n];
+                for (size_t i = 0; i < n; ++i) {
+                    s.u[i] = e[i].u;
+                    gm[i] = e[i].gm;
+                    ids[i] = e[i].id;
+                }
+            }
+            ff.weights.evaluate(s.u, gm, ids, s.alphas, s.beta, n);
+        }
+        ++r.samples;
+        const double t = tile.t[j];
+        openvdb::Vec3s c;
+        float a;
+        if (!pipeline::fuseSample<M>(s, n, f.stage, toEye, f.stage.position(f.camera.eye(), t, worldDir), c, a)) continue;
+        if (addSample(acc, c, a, t, f)) return true;
+    }
+    return false;
+}
+
+} // namespace
+
+Replayer::Replayer(const RayRecord& record, const FusedFrame& ff, const Frame& f)
+    : mRecord(record), mFused(ff), mFrame(f)
+{
+    const size_t n = ff.inputs.size();
+    if (ff.weights.kind == WeightFunction::Kind::Constant) {
+        mConstantBeta.resize(n);
+        ff.weights.evaluate(nullptr, nullptr, nullptr, nullptr, mConstantBeta.data(), n);
+    }
+#if defined(__SSE2__)
+    if (!mConstantBeta.empty() && (ff.mode == FusionMode::PropertyGradient || ff.mode == FusionMode::Material)) {
+        mPacked = packTables(ff, record, mConstantBeta.data());
+    }
+#endif
+}
+
+bool Replayer::replay(int x, int y, const openvdb::Vec3d& d, pipeline::FrontToBack& acc, RayResult& r) const
+{
+    const RayRecord::Ray& ray = mRecord.ray(x, y);
+    const RayRecord::Tile& tile = mRecord.tile(x, y);
+    const float* beta = mConstantBeta.empty() ? nullptr : mConstantBeta.data();
+#if defined(__SSE2__)
+    // Constant weights: the packed re-fusions, vectorised (replayRecord() up to rounding).
+    if (mPacked) return replayPacked(mRecord, tile, ray, mFrame, d, *mPacked, acc, r);
+    if (beta && (mFused.mode == FusionMode::Shading || mFused.mode == FusionMode::Colour)) {
+        return replayPackedShaded(mFused.mode == FusionMode::Colour, mRecord, tile, ray, mFrame, beta, acc, r);
+    }
+#endif
+    switch (mFused.mode) {
+    case FusionMode::PropertyGradient:  // fused as mf is (equation 5 mixes the materials too)
+    case FusionMode::Material:
+        return replayRecord<FusionMode::Material>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
+    case FusionMode::Shading: return replayRecord<FusionMode::Shading>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
+    default: return replayRecord<FusionMode::Colour>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
+    }
+}
+
+} // namespace sparse::raycast::detail

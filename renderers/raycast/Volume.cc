@@ -1,0 +1,77 @@
+#include "Volume.h"
+
+#include <sparse/Gradient.h>
+
+#include <type_traits>
+
+namespace sparse::raycast::detail {
+
+bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks)
+{
+    visible = std::move(masks);
+    auto leaves = openvdb::BoolGrid::create(false);
+    for (size_t i = 0; i < bricks->size(); ++i) {
+        if (visible[i].isOff()) continue;
+        auto* leaf = new openvdb::BoolTree::LeafNodeType(bricks->brick(i).origin, false);
+        leaf->getValueMask() = visible[i];
+        leaves->tree().addLeaf(leaf);
+    }
+    return spans.set(leaves);
+}
+
+template<typename GridT>
+Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
+    : grid(std::move(g)), field(fieldBox)
+{
+    indexToWorld = grid->transform().baseMap()->getAffineMap()->getMat4().transpose();
+    spans.worldToIndex = indexToWorld.inverse();
+    const openvdb::Vec3d vs = grid->voxelSize();
+    finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
+    bricks = std::make_unique<Bricks>(*grid, *worldGradient(*grid));
+}
+
+template<typename GridT>
+bool Volume<GridT>::setSpanThreshold(double threshold)
+{
+    static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
+    if (spans.intersector && threshold == mThreshold) return true;
+    mThreshold = threshold;
+    return setVisible(threshold == HUGE_VAL ? std::vector<Bricks::CellMask>(bricks->size())
+                                            : bricks->cellsReaching(threshold));
+}
+
+template<typename GridT>
+bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible)
+{
+    static_assert(std::is_same_v<GridT, openvdb::Int32Grid>);
+    std::vector<char> key;
+    for (int id : bricks->labels()) key.push_back(isVisible(id));
+    if (spans.intersector && key == mVisibleIds) return true;
+    mVisibleIds = std::move(key);
+    return setVisible(bricks->cellsWithLabels(isVisible));
+}
+
+template Volume<openvdb::FloatGrid>::Volume(openvdb::FloatGrid::ConstPtr, const openvdb::CoordBBox&);
+template Volume<openvdb::Int32Grid>::Volume(openvdb::Int32Grid::ConstPtr, const openvdb::CoordBBox&);
+template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double);
+template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&);
+
+openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common)
+{
+    auto out = openvdb::BoolGrid::create(false);
+    openvdb::BoolTree& tree = out->tree();
+    for (const VolumeBase* in : inputs) {
+        const openvdb::Mat4d toCommon = common.spans.worldToIndex * in->indexToWorld;
+        for (auto leaf = in->spans.mask->tree().cbeginLeaf(); leaf; ++leaf) {
+            touchLeavesReached(tree, leaf->origin(), [&](const openvdb::Vec3d& p) {
+                const openvdb::Vec4d m = toCommon * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
+                return openvdb::Vec3d(m.x(), m.y(), m.z());
+            });
+        }
+    }
+    // The intersector bounds its rays by the active voxels.
+    for (auto leaf = tree.beginLeaf(); leaf; ++leaf) leaf->setValuesOn();
+    return out;
+}
+
+} // namespace sparse::raycast::detail

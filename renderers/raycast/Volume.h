@@ -1,0 +1,145 @@
+/// @file raycast/Volume.h
+/// @brief What the raycaster's sample loops read of one modality: its bricks, the cells
+/// worth sampling and the spans of the leaves that hold them; and the cursor that finds a
+/// sample's cell in them.
+#pragma once
+
+#include "Bricks.h"
+#include "Spans.h"
+
+#include <sparse/Sampling.h>
+
+#include <openvdb/openvdb.h>
+
+#include <functional>
+#include <limits>
+#include <memory>
+#include <vector>
+
+namespace sparse::raycast::detail {
+
+/// What the sample loop reads of one modality, scalar or label: bricks, the cells worth
+/// sampling and the spans of the leaves that hold them.
+struct VolumeBase
+{
+    /// Value (scalars) or label id (labels) and world gradient in padded bricks, and per
+    /// brick the cells worth sampling (where a sample can be visible).
+    std::unique_ptr<Bricks> bricks;
+    std::vector<Bricks::CellMask> visible;
+    openvdb::Mat4d indexToWorld;  ///< column convention
+    double finestVoxel = 1.0;     ///< the smallest of the three voxel sides (mm)
+    Spans spans;  ///< of the leaves holding visible cells
+
+protected:
+    /// Sample only the cells of @a masks (per brick); false if there are none.
+    bool setVisible(std::vector<Bricks::CellMask> masks);
+};
+
+/// @brief Everything about one modality that does not change with the camera. GridT:
+/// FloatGrid (scalars) or Int32Grid (labels).
+template<typename GridT>
+struct Volume : VolumeBase
+{
+    typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
+    openvdb::CoordBBox field;
+
+    Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox);
+
+    /// @brief Scalar grids: restrict sampling to where a sample can reach @a threshold
+    /// (empty-space leaping inside the active region: for a transfer function, whatever lies
+    /// below its first opaque value is empty). A cell is sampled when the largest of its
+    /// eight corners reaches the threshold. -inf: every cell near an active voxel.
+    /// @return false if nothing is left to sample.
+    bool setSpanThreshold(double threshold);
+
+    /// Label grids: sample only the cells with a corner whose id is @a visible.
+    /// @return false if nothing is left to sample.
+    bool setVisibleLabels(const std::function<bool(int)>& isVisible);
+
+private:
+    double mThreshold = std::numeric_limits<double>::quiet_NaN();  ///< of the current spans
+    std::vector<char> mVisibleIds;                                  ///< of the current spans
+};
+
+using ScalarVolume = Volume<openvdb::FloatGrid>;
+using LabelVolume = Volume<openvdb::Int32Grid>;
+
+/// @brief The leaves, in the index space of @a common, that may hold a visible cell of one of
+/// @a inputs: each input's span leaves mapped there conservatively (the box around the
+/// mapped corners of the leaf's cells). One intersector then finds the spans of all inputs
+/// at once; the sample loop still tests each input's own cells.
+openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common);
+
+enum class CellState { kNoLeaf, kOff, kOn };
+
+#if defined(__GNUC__)
+#define SPARSE_RAYCAST_INLINE inline __attribute__((always_inline))
+#else
+#define SPARSE_RAYCAST_INLINE inline
+#endif
+
+/// Finds the brick and visibility of a cell, with the current brick cached.
+class BrickCursor
+{
+public:
+    BrickCursor(const Bricks& bricks, const std::vector<Bricks::CellMask>& visible)
+        : mBricks(&bricks), mVisible(&visible) {}
+
+    SPARSE_RAYCAST_INLINE CellState state(const openvdb::Coord& c)
+    {
+        const openvdb::Coord origin = c & ~7;
+        if (origin != mOrigin || !mValid) {
+            mBrick = mBricks->find(c);
+            if (mBrick) mMask = &(*mVisible)[mBricks->indexOf(mBrick)];
+            mOrigin = origin;
+            mValid = true;
+        }
+        if (!mBrick) return CellState::kNoLeaf;
+        return mMask->isOn(openvdb::Index(((c.x() & 7) << 6) | ((c.y() & 7) << 3) | (c.z() & 7))) ? CellState::kOn
+                                                                                                 : CellState::kOff;
+    }
+    const openvdb::Coord& origin() const { return mOrigin; }
+
+    /// (gradient, value) in the cell of the last state() call, which must have been kOn.
+    SPARSE_RAYCAST_INLINE openvdb::Vec4s trilinear(const openvdb::Coord& c, float fx, float fy, float fz) const
+    {
+        return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
+    }
+
+    /// Index of the brick of the last state() call (not kNoLeaf).
+    size_t index() const { return mBricks->indexOf(mBrick); }
+
+    /// Label bricks: the nearest id in the cell of the last state() call (not kNoLeaf).
+    int nearestLabel(const openvdb::Coord& c, float fx, float fy, float fz) const
+    {
+        return mBricks->nearestLabel(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
+    }
+
+private:
+    const Bricks* mBricks;
+    const std::vector<Bricks::CellMask>* mVisible;
+    const Bricks::Brick* mBrick = nullptr;
+    const Bricks::CellMask* mMask = nullptr;
+    openvdb::Coord mOrigin{0};
+    bool mValid = false;
+};
+
+/// A sample position split into its cell and the fractions inside it. Single precision:
+/// index coordinates stay far below 2^24, and float floors and products are cheaper in the
+/// sample loop.
+struct Cell
+{
+    openvdb::Coord c;
+    float fx = 0, fy = 0, fz = 0;
+    Cell() = default;
+    explicit Cell(const openvdb::Vec3s& p)
+    {
+        const int x = floorToInt(p.x()), y = floorToInt(p.y()), z = floorToInt(p.z());
+        c = openvdb::Coord{x, y, z};
+        fx = p.x() - float(x);
+        fy = p.y() - float(y);
+        fz = p.z() - float(z);
+    }
+};
+
+} // namespace sparse::raycast::detail
