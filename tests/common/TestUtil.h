@@ -1,11 +1,13 @@
 // Helpers shared by the test suites.
 #pragma once
 
+#include <sparse/Image.h>
 #include <sparse/Modality.h>
 #include <sparse/Phantom.h>
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -80,6 +82,24 @@ double voxelSum(const GridT& grid, const openvdb::CoordBBox& field)
     }
     const double inactive = double(field.volume()) - double(grid.activeVoxelCount());
     return sum + inactive * double(grid.background());
+}
+
+/// Mean absolute difference over the RGBA channels of two images of one size.
+inline double meanAbsDiff(const Image& a, const Image& b)
+{
+    double sum = 0.0;
+    for (int y = 0; y < a.height(); ++y) for (int x = 0; x < a.width(); ++x) {
+        for (int c = 0; c < 4; ++c) sum += std::abs(double(a.rgba(x, y)[c]) - double(b.rgba(x, y)[c]));
+    }
+    return sum / (4.0 * a.width() * a.height());
+}
+
+/// Mean opacity of an image.
+inline double meanAlpha(const Image& a)
+{
+    double sum = 0.0;
+    for (int y = 0; y < a.height(); ++y) for (int x = 0; x < a.width(); ++x) sum += a.rgba(x, y)[3];
+    return sum / (a.width() * a.height());
 }
 
 } // namespace sparse::test

@@ -10,10 +10,14 @@ add_executable(sparse_tests
   TestPhantom.cc
   TestSharedData.cc
   TestModels.cc
+  TestScene.cc
+  TestFusion.cc
+  TestPipeline.cc
+  TestRenderer.cc
 )
 target_include_directories(sparse_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tests PRIVATE
-  SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}")
+  SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}" SPARSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(sparse_tests PRIVATE sparse::sparse GTest::gtest_main ${ITK_LIBRARIES} sparse_warnings)
 # TestItkReader.cc writes NRRD, MetaImage, NIfTI and DICOM files with ITK to read them back.
 set(SPARSE_TEST_ITK_INCLUDE_DIRS ${ITK_INCLUDE_DIRS})

@@ -1,8 +1,16 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
-add_executable(sparse_render_tests TestRaycast.cc TestRaycastParts.cc TestFusion.cc TestScene.cc TestRenderSession.cc)
-target_include_directories(sparse_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
+# Renderer tests: the conformance suite over every registered renderer, the session, and
+# each renderer's own tests (which may read its private headers through its folder).
+add_executable(sparse_render_tests
+  TestConformance.cc
+  TestRenderSession.cc
+  raycast/TestRaycast.cc
+  raycast/TestRaycastParts.cc
+  raycast/TestRaycastFusion.cc)
+target_include_directories(sparse_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common
+  ${PROJECT_SOURCE_DIR}/renderers/raycast)
 target_compile_definitions(sparse_render_tests PRIVATE SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}"
   SPARSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(sparse_render_tests PRIVATE sparse::raycast GTest::gtest_main sparse_warnings)
+target_link_libraries(sparse_render_tests PRIVATE sparse::renderers GTest::gtest_main sparse_warnings)
 gtest_discover_tests(sparse_render_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS render)

@@ -9,6 +9,7 @@
 #include <set>
 
 using namespace sparse;
+using sparse::test::meanAlpha;
 using sparse::test::phantomStudy;
 
 namespace {
@@ -47,12 +48,6 @@ Difference difference(const Image& a, const Image& b)
     return d;
 }
 
-double meanAlpha(const Image& a)
-{
-    double sum = 0.0;
-    for (int y = 0; y < a.height(); ++y) for (int x = 0; x < a.width(); ++x) sum += a.rgba(x, y)[3];
-    return sum / (a.width() * a.height());
-}
 
 /// Expect @a replayed, a re-fusion of @a session from its ray record, to equal the render of
 /// the session's scene with nothing recorded (no session, no cache; cf still from its

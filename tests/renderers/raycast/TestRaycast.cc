@@ -58,24 +58,6 @@ Image render(const Study& study, const Scene& scene, RenderStats* stats = nullpt
 
 } // namespace
 
-TEST(Raycast, HomogeneousSlabFollowsBeerLambert)
-{
-    // A slab 20 voxels (20 mm) thick along y, wide in x and z: transmittance exp(-sigma L)
-    // with sigma = -ln(1 - a) per mm.
-    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-40, -10, -40), openvdb::Coord(39, 9, 39)), 1.0f);
-    const float a = 0.05f;
-    const Image img = render(study, slabScene(a, 0.25));
-    const double sigma = -std::log(1.0 - a);
-    const double expected = 1.0 - std::exp(-sigma * 20.0);
-    const openvdb::Vec4s& c = img.rgba(32, 32);
-    EXPECT_NEAR(c[3], expected, 0.01) << "alpha";
-    // Volume shading with white emission: premultiplied colour equals alpha.
-    EXPECT_NEAR(c[0], c[3], 1e-5);
-    // The depth is where the accumulated opacity passed 0.5: -ln(0.5)/sigma into the slab.
-    const double depth = 100.0 - 10.5 + std::log(2.0) / sigma;
-    EXPECT_NEAR(img.depth(32, 32), depth, 0.5);
-}
-
 TEST(Raycast, StepRefinementConvergesThanksToOpacityCorrection)
 {
     const Study study = makePhantom([] { PhantomOptions o; o.voxelScale = 2.0; return o; }());
@@ -97,28 +79,6 @@ TEST(Raycast, StepRefinementConvergesThanksToOpacityCorrection)
     // alpha difference is about ten times larger.
     EXPECT_LT(sum / (96 * 96), 0.01);
     EXPECT_LT(maxDiff, 0.15);
-}
-
-TEST(Raycast, MaximumIntensityProjectionOfAConstantIsTheConstant)
-{
-    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-10), openvdb::Coord(10)), 7.5f);
-    Scene s = slabScene(0.1f, 0.5);
-    s.settings.blend = BlendMode::Maximum;
-    const Image img = render(study, s);
-    int checked = 0;
-    for (int y = 20; y < 44; ++y) for (int x = 20; x < 44; ++x) {
-        EXPECT_EQ(img.value(x, y), 7.5f) << x << "," << y;
-        ++checked;
-    }
-    EXPECT_EQ(checked, 24 * 24);
-    EXPECT_TRUE(std::isnan(img.value(0, 0)));  // the ray missed
-    s.settings.blend = BlendMode::Minimum;
-    EXPECT_EQ(render(study, s).value(32, 32), 7.5f);
-    // Average over the field of view (the box, [-10.5, 10.5] mm along the ray), sampled
-    // every 0.5 mm from the eye at y = -100: 43 samples, 7.5 except the two on the faces,
-    // where trilinear interpolation with the background gives 3.75.
-    s.settings.blend = BlendMode::Average;
-    EXPECT_NEAR(render(study, s).value(32, 32), (41 * 7.5 + 2 * 3.75) / 43.0, 1e-5);
 }
 
 TEST(Raycast, OneBrightVoxelLandsWhereTheCameraProjectsIt)
@@ -156,61 +116,6 @@ TEST(Raycast, OneBrightVoxelLandsWhereTheCameraProjectsIt)
     EXPECT_GT(best, 50.0f);
     EXPECT_LE(std::abs(bx + 0.5 - px), 1.0) << "x " << bx << " vs " << px;
     EXPECT_LE(std::abs(by + 0.5 - py), 1.0) << "y " << by << " vs " << py;
-}
-
-TEST(Raycast, RotatingGridAndCameraTogetherChangesNothing)
-{
-    const Study base = makePhantom([] { PhantomOptions o; o.voxelScale = 2.0; return o; }());
-    Scene s = defaultScene();
-    s.modality = "CT";
-    s.width = s.height = 80;
-    const Camera cam = resolveCamera(s, base);
-    const Image before = render(base, s);
-
-    // Rotate the CT 35 degrees about an oblique axis, and the camera with it.
-    openvdb::Mat4d r = openvdb::Mat4d::identity();
-    r.setToRotation(openvdb::Vec3d(1, 2, 3).unit(), 35.0 * M_PI / 180.0);
-    r = r.transpose();  // OpenVDB builds row-vector matrices; ours are column vectors
-    Study rotated;
-    Modality ct(base.at("CT").grid()->deepCopyGrid());
-    ct.applyRegistration(r);
-    rotated.add(ct);
-    auto apply = [&](const openvdb::Vec3d& p, double w) {
-        const openvdb::Vec4d q = r * openvdb::Vec4d(p.x(), p.y(), p.z(), w);
-        return openvdb::Vec3d(q.x(), q.y(), q.z());
-    };
-    s.camera.eye = apply(cam.eye(), 1.0);
-    s.camera.target = apply(cam.eye() + cam.forward(), 1.0);
-    s.camera.up = apply(cam.up(), 0.0);
-    s.camera.fov = cam.fovDeg();
-    const Image after = render(rotated, s);
-    double worst = 0.0, sum = 0.0;
-    for (int y = 0; y < 80; ++y) for (int x = 0; x < 80; ++x) {
-        for (int c = 0; c < 4; ++c) {
-            const double d = std::abs(before.rgba(x, y)[c] - after.rgba(x, y)[c]);
-            worst = std::max(worst, d);
-            sum += d;
-        }
-    }
-    EXPECT_LT(sum / (80 * 80 * 4), 1e-3);
-    EXPECT_LT(worst, 0.05);
-}
-
-TEST(Raycast, ThreadedEqualsSerialBitForBit)
-{
-    const Study study = makePhantom([] { PhantomOptions o; o.voxelScale = 2.0; return o; }());
-    for (const char* name : {"MR", "labels"}) {
-        Scene s = defaultScene();
-        s.modality = name;
-        s.width = 70;  // not a multiple of the tile size
-        s.height = 50;
-        const Image threaded = render(study, s, nullptr, true);
-        const Image serial = render(study, s, nullptr, false);
-        EXPECT_TRUE(threaded.identical(serial)) << name;
-        float alpha = 0.0f;
-        for (const auto& p : threaded.pixels()) alpha += p[3];
-        EXPECT_GT(alpha, 100.0f) << name << " rendered nothing";
-    }
 }
 
 TEST(Raycast, OrthographicBoxHasTheExpectedSilhouette)

@@ -2,8 +2,8 @@
 // bricks against OpenVDB's trilinear sampler, proximity-cloud leaping against stepping.
 #include "TestUtil.h"
 
-#include "../../renderers/raycast/Bricks.h"
-#include "../../renderers/raycast/Proximity.h"
+#include "Bricks.h"
+#include "Proximity.h"
 
 #include <sparse/Gradient.h>
 

@@ -1,0 +1,346 @@
+// The renderer conformance suite (DESIGN.md section 8): closed forms and invariants that
+// every registered renderer must meet, run once per name in sparse::registeredRenderers().
+// A renderer joins by registering itself and being linked into sparse::renderers; its
+// CTest names are Conformance/EveryRenderer.<Test>/<name>.
+#include "TestUtil.h"
+
+#include <sparse/Phantom.h>
+#include <sparse/Renderer.h>
+
+#include <openvdb/tools/GridTransformer.h>
+
+#include <cmath>
+
+using namespace sparse;
+using sparse::test::meanAbsDiff;
+using sparse::test::meanAlpha;
+using sparse::test::phantomStudy;
+
+namespace {
+
+/// A study of one float grid: value @a v on the index box @a box, 1 mm voxels unless given.
+Study boxStudy(const openvdb::CoordBBox& box, float v)
+{
+    openvdb::initialize();
+    auto grid = openvdb::FloatGrid::create(0.0f);
+    grid->setName("box");
+    grid->setTransform(openvdb::math::Transform::createLinearTransform(1.0));
+    grid->denseFill(box, v, true);
+    Modality m(grid);
+    m.setValueRange(0.0, v);
+    Study s;
+    s.add(m);
+    return s;
+}
+
+/// Scene: volume shading, a step transfer function (alpha @a a per mm above value 0.5),
+/// orthographic view along +y, no early termination.
+Scene slabScene(float a, double step)
+{
+    Scene s = defaultScene();
+    s.shading = ShadingModel::Volume;
+    ControlPoint lo, hi;
+    lo.value = 0.49;
+    lo.alpha = 0.0f;
+    hi.value = 0.51;
+    hi.alpha = a;
+    s.classification.kind = ClassificationSpec::Kind::Points;
+    s.classification.points = {lo, hi};
+    s.camera.eye = openvdb::Vec3d(0, -100, 0);
+    s.camera.target = openvdb::Vec3d(0, 0, 0);
+    s.camera.up = openvdb::Vec3d(0, 0, 1);
+    s.camera.orthographic = true;
+    s.camera.orthoHeight = 40.0;
+    s.width = s.height = 64;
+    s.settings.step = step;
+    s.settings.earlyTermination = 1.0f;
+    return s;
+}
+
+/// The phantom's view of the fusion tests.
+Scene phantomScene()
+{
+    Scene s = defaultScene();
+    s.width = s.height = 96;
+    s.camera.azimuth = 35.0;
+    s.camera.elevation = 20.0;
+    return s;
+}
+
+/// A fusion of the phantom's MR and PET with transfer functions in relative values (so
+/// the same function on the common scale classifies PF's fused property alike).
+FusionSpec mrPet(FusionMode mode, std::vector<float> beta)
+{
+    FusionSpec f;
+    f.mode = mode;
+    for (const char* name : {"MR", "PET"}) {
+        FusionInput in;
+        in.modality = name;
+        in.classification.kind = ClassificationSpec::Kind::Points;
+        in.classification.relative = true;
+        ControlPoint a, b, c;
+        a.value = 0.2; a.alpha = 0.0f; a.colour = openvdb::Vec3s(0.9f, 0.7f, 0.6f);
+        b.value = 0.5; b.alpha = 0.3f; b.colour = openvdb::Vec3s(0.9f, 0.8f, 0.7f);
+        c.value = 1.0; c.alpha = 0.8f; c.colour = openvdb::Vec3s(1.0f, 0.3f, 0.2f);
+        in.classification.points = {a, b, c};
+        f.inputs.push_back(in);
+    }
+    f.weights.constant = std::move(beta);
+    f.fused = f.inputs[0].classification;
+    f.fusedGiven = true;
+    return f;
+}
+
+/// Binary selection of two inputs: (1, 0) where input @a input is above @a above, else (0, 1).
+WeightFunction selection(int input, double above)
+{
+    WeightFunction w;
+    w.kind = WeightFunction::Kind::Rules;
+    WeightRule rule;
+    WeightCondition cond;
+    cond.input = input;
+    cond.above = above;
+    rule.conditions = {cond};
+    rule.weights = {1.0f, 0.0f};
+    w.rules = {rule};
+    w.otherwise = {0.0f, 1.0f};
+    return w;
+}
+
+class EveryRenderer : public ::testing::TestWithParam<std::string>
+{
+protected:
+    /// Render @a scene of @a study with a new renderer of the suite's name.
+    Image render(const Study& study, Scene scene, bool threaded = true) const
+    {
+        scene.renderer = GetParam();
+        const std::unique_ptr<sparse::Renderer> r = makeRenderer(GetParam());
+        r->setThreaded(threaded);
+        return r->render(study, scene);
+    }
+    Image render(const Scene& scene) const { return render(phantomStudy(), scene); }
+
+    /// The monomodal render of the first input of @a f, with the same step as the fused
+    /// one (half the finest voxel of the inputs: MR's 1 mm).
+    Image monomodalFirst(const FusionSpec& f) const
+    {
+        Scene s = phantomScene();
+        s.modality = f.inputs[0].modality;
+        s.classification = f.inputs[0].classification;
+        return render(s);
+    }
+};
+
+} // namespace
+
+TEST_P(EveryRenderer, NameIsTheRegisteredOne)
+{
+    EXPECT_EQ(makeRenderer(GetParam())->name(), GetParam());
+}
+
+TEST_P(EveryRenderer, HomogeneousSlabFollowsBeerLambert)
+{
+    // A slab 20 voxels (20 mm) thick along y, wide in x and z: transmittance exp(-sigma L)
+    // with sigma = -ln(1 - a) per mm.
+    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-40, -10, -40), openvdb::Coord(39, 9, 39)), 1.0f);
+    const float a = 0.05f;
+    const Image img = render(study, slabScene(a, 0.25));
+    const double sigma = -std::log(1.0 - a);
+    const double expected = 1.0 - std::exp(-sigma * 20.0);
+    const openvdb::Vec4s& c = img.rgba(32, 32);
+    EXPECT_NEAR(c[3], expected, 0.01) << "alpha";
+    // Volume shading with white emission: premultiplied colour equals alpha.
+    EXPECT_NEAR(c[0], c[3], 1e-5);
+    // The depth is where the accumulated opacity passed 0.5: -ln(0.5)/sigma into the slab.
+    const double depth = 100.0 - 10.5 + std::log(2.0) / sigma;
+    EXPECT_NEAR(img.depth(32, 32), depth, 0.5);
+}
+
+TEST_P(EveryRenderer, MaximumIntensityProjectionOfAConstantIsTheConstant)
+{
+    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-10), openvdb::Coord(10)), 7.5f);
+    Scene s = slabScene(0.1f, 0.5);
+    s.settings.blend = BlendMode::Maximum;
+    const Image img = render(study, s);
+    int checked = 0;
+    for (int y = 20; y < 44; ++y) for (int x = 20; x < 44; ++x) {
+        EXPECT_EQ(img.value(x, y), 7.5f) << x << "," << y;
+        ++checked;
+    }
+    EXPECT_EQ(checked, 24 * 24);
+    EXPECT_TRUE(std::isnan(img.value(0, 0)));  // the ray missed
+    s.settings.blend = BlendMode::Minimum;
+    EXPECT_EQ(render(study, s).value(32, 32), 7.5f);
+}
+
+TEST_P(EveryRenderer, FusionWithBetaOneZeroEqualsTheFirstModality)
+{
+    for (FusionMode mode : {FusionMode::Property, FusionMode::PropertyGradient, FusionMode::Material,
+                            FusionMode::Shading, FusionMode::Colour}) {
+        Scene s = phantomScene();
+        s.fusion = mrPet(mode, {1.0f, 0.0f});
+        const Image fused = render(s);
+        const Image mono = monomodalFirst(*s.fusion);
+        ASSERT_GT(meanAlpha(mono), 0.05) << "the view must show the phantom";
+        // PF classifies through a table over [0, 1] rather than over the MR's range: the
+        // nearest-entry rounding differs, nothing else.
+        EXPECT_LT(meanAbsDiff(fused, mono), 2e-3) << fusionModeName(mode);
+    }
+}
+
+TEST_P(EveryRenderer, MaterialAndShadingFusionAgreeUnderVolumeShadingOnly)
+{
+    Scene s = phantomScene();
+    s.fusion = mrPet(FusionMode::Material, {0.5f, 0.5f});
+    s.shading = ShadingModel::Volume;
+    const Image mfVolume = render(s);
+    s.fusion->mode = FusionMode::Shading;
+    const Image sfVolume = render(s);
+    EXPECT_LT(meanAbsDiff(mfVolume, sfVolume), 1e-6);
+
+    s.shading = ShadingModel::SurfaceAndVolume;
+    const Image sfSurface = render(s);
+    s.fusion->mode = FusionMode::Material;
+    const Image mfSurface = render(s);
+    // Each modality's own normal (SF) against the mixed normal (MF): the surfaces differ.
+    EXPECT_GT(meanAbsDiff(mfSurface, sfSurface), 1e-3);
+}
+
+TEST_P(EveryRenderer, PropertyGradientWithGradientFreeRulesEqualsPropertyFusionSelection)
+{
+    // "MR where MR > 0.6, else PET" as a binary selection.
+    Scene s = phantomScene();
+    s.fusion = mrPet(FusionMode::Property, {});
+    s.fusion->weights = selection(0, 0.6);
+    const Image pf = render(s);
+    s.fusion->mode = FusionMode::PropertyGradient;
+    const Image pgf = render(s);
+    // Same selection, same relative transfer functions: only PF's table rounding differs.
+    EXPECT_LT(meanAbsDiff(pf, pgf), 2e-3);
+    // And the selection shows: PET values replace the MR's lower ones.
+    EXPECT_GT(meanAbsDiff(pgf, monomodalFirst(*s.fusion)), 1e-3);
+}
+
+TEST_P(EveryRenderer, AnEmptyInputWithWeightZeroChangesNothing)
+{
+    Study study = phantomStudy();
+    auto empty = openvdb::FloatGrid::create(0.0f);
+    empty->setName("EMPTY");
+    empty->setTransform(openvdb::math::Transform::createLinearTransform(0.7));
+    Modality m(empty);
+    m.setValueRange(0.0, 1.0);
+    study.add(m);
+    for (FusionMode mode : {FusionMode::Material, FusionMode::Colour}) {
+        Scene s = phantomScene();
+        s.fusion = mrPet(mode, {0.6f, 0.4f});
+        const Image two = render(study, s);
+        FusionInput e;
+        e.modality = "EMPTY";
+        e.classification.preset = "grey";
+        s.fusion->inputs.push_back(e);
+        s.fusion->weights.constant = {0.6f, 0.4f, 0.0f};
+        const Image three = render(study, s);
+        ASSERT_GT(meanAlpha(two), 0.05);
+        EXPECT_EQ(meanAbsDiff(two, three), 0.0) << fusionModeName(mode);
+    }
+}
+
+TEST_P(EveryRenderer, ThreadedEqualsSerialBitForBit)
+{
+    const Study study = makePhantom([] { PhantomOptions o; o.voxelScale = 2.0; return o; }());
+    for (const char* name : {"MR", "labels"}) {
+        Scene s = defaultScene();
+        s.modality = name;
+        s.width = 70;  // not a multiple of a tile size
+        s.height = 50;
+        const Image threaded = render(study, s, true);
+        const Image serial = render(study, s, false);
+        EXPECT_TRUE(threaded.identical(serial)) << name;
+        EXPECT_GT(meanAlpha(threaded), 0.03) << name << " rendered nothing";
+    }
+    Scene s = phantomScene();
+    s.fusion = mrPet(FusionMode::Shading, {0.5f, 0.5f});
+    EXPECT_TRUE(render(phantomStudy(), s, true).identical(render(phantomStudy(), s, false))) << "sf";
+}
+
+TEST_P(EveryRenderer, RotatingGridAndCameraTogetherChangesNothing)
+{
+    const Study base = makePhantom([] { PhantomOptions o; o.voxelScale = 2.0; return o; }());
+    Scene s = defaultScene();
+    s.modality = "CT";
+    s.width = s.height = 80;
+    const Camera cam = resolveCamera(s, base);
+    const Image before = render(base, s);
+
+    // Rotate the CT 35 degrees about an oblique axis, and the camera with it.
+    openvdb::Mat4d r = openvdb::Mat4d::identity();
+    r.setToRotation(openvdb::Vec3d(1, 2, 3).unit(), 35.0 * M_PI / 180.0);
+    r = r.transpose();  // OpenVDB builds row-vector matrices; ours are column vectors
+    Study rotated;
+    Modality ct(base.at("CT").grid()->deepCopyGrid());
+    ct.applyRegistration(r);
+    rotated.add(ct);
+    auto apply = [&](const openvdb::Vec3d& p, double w) {
+        const openvdb::Vec4d q = r * openvdb::Vec4d(p.x(), p.y(), p.z(), w);
+        return openvdb::Vec3d(q.x(), q.y(), q.z());
+    };
+    s.camera.eye = apply(cam.eye(), 1.0);
+    s.camera.target = apply(cam.eye() + cam.forward(), 1.0);
+    s.camera.up = apply(cam.up(), 0.0);
+    s.camera.fov = cam.fovDeg();
+    const Image after = render(rotated, s);
+    double worst = 0.0;
+    for (int y = 0; y < 80; ++y) for (int x = 0; x < 80; ++x) {
+        for (int c = 0; c < 4; ++c) worst = std::max(worst, double(std::abs(before.rgba(x, y)[c] - after.rgba(x, y)[c])));
+    }
+    ASSERT_GT(meanAlpha(before), 0.05);
+    EXPECT_LT(meanAbsDiff(before, after), 1e-3);
+    EXPECT_LT(worst, 0.05);
+}
+
+TEST_P(EveryRenderer, NonAlignedPairRendersLikeThePairResampledIntoOneGrid)
+{
+    // MR (1 mm, rotated) and PET (3x3x2.5 mm, rotated the other way), fused as they are and
+    // after resampling both into one axis-aligned 1 mm grid: the images agree within the
+    // resampling error, and well below the difference the MR misregistered by 4 mm makes.
+    const Study& native = phantomStudy();
+    auto resampled = [&](double shiftMm) {
+        Study s;
+        const auto target = openvdb::math::Transform::createLinearTransform(1.0);
+        for (const char* name : {"MR", "PET"}) {
+            const Modality& m = native.at(name);
+            auto src = m.gridAs<openvdb::FloatGrid>();
+            auto dst = openvdb::FloatGrid::create(src->background());
+            dst->setName(name);
+            if (std::string(name) == "MR" && shiftMm != 0.0) {
+                auto moved = src->deepCopy();
+                moved->transform().postTranslate(openvdb::Vec3d(shiftMm, 0.0, 0.0));
+                src = moved;
+            }
+            dst->setTransform(target->copy());
+            openvdb::tools::resampleToMatch<openvdb::tools::BoxSampler>(*src, *dst);
+            Modality r(dst);
+            const auto [lo, hi] = m.valueRange();
+            r.setValueRange(lo, hi);
+            s.add(r);
+        }
+        return s;
+    };
+    Scene s = phantomScene();
+    s.fusion = mrPet(FusionMode::Colour, {0.5f, 0.5f});
+    // The resampled grids have other boxes: fix the camera rather than fit it to the study.
+    s.camera.eye = openvdb::Vec3d(260.0, -420.0, 180.0);
+    s.camera.target = openvdb::Vec3d(0.0);
+    s.camera.up = openvdb::Vec3d(0.0, 0.0, 1.0);
+    const Image a = render(native, s);
+    const Image b = render(resampled(0.0), s);
+    const Image c = render(resampled(4.0), s);
+    const double aligned = meanAbsDiff(a, b), misregistered = meanAbsDiff(a, c);
+    ASSERT_GT(meanAlpha(a), 0.05);
+    EXPECT_LT(aligned, 0.01);
+    // Measured (raycast): 0.008 against 0.022.
+    EXPECT_LT(aligned * 2.0, misregistered) << aligned << " vs " << misregistered;
+}
+
+INSTANTIATE_TEST_SUITE_P(Conformance, EveryRenderer, ::testing::ValuesIn(registeredRenderers()),
+                         [](const ::testing::TestParamInfo<std::string>& info) { return info.param; });
