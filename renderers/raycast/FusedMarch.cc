@@ -32,172 +32,210 @@ struct FusedTask
     }
 };
 
-/// What the march knows of each input at the current sample besides the stage's record.
-struct InputSamples
+/// @brief Front-to-back composition of one ray through all inputs, fused in mode @a M.
+/// @a Preshaded: cf from pre-shaded models. @a Record: also write the ray's fusion inputs to
+/// the task's record tile (every input classified and shaded, whatever its weight), past
+/// termination. One per ray; run() marches it.
+template<FusionMode M, bool Preshaded, bool Record>
+class FusedRay
 {
-    float values[kMaxInputs], gm[kMaxInputs];
-    int ids[kMaxInputs];
-    Material store[kMaxInputs];  ///< 2D transfer functions classify into these
-};
-
-/// @brief Front-to-back composition of one ray through all inputs, fused in mode @a M, from
-/// lattice index @a kFrom with what the ray gathered before in @a acc and @a r. @a Preshaded:
-/// cf from pre-shaded models. @a Record: also write the ray's fusion inputs to the task's
-/// record tile (every input classified and shaded, whatever its weight), past termination.
-template<FusionMode M, bool Preshaded = false, bool Record = false>
-RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir,
-                         pipeline::FrontToBack acc = {}, RayResult r = {}, double kFrom = -HUGE_VAL)
-{
-    const std::vector<RayT>& rays = ts.rays;
-    const size_t n = ff.inputs.size();
-    const pipeline::StageFrame& stage = f.stage;
-    SpanWindows spans(ts.inter, ts.ray, ts.start, f.window);
-    const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
-    InputSamples in;
-    openvdb::Vec3s eyes[kMaxInputs], dirs[kMaxInputs];
-    Cell cells[kMaxInputs];
-    CellState states[kMaxInputs];
-    pipeline::SampleInputs s;
-    // What input i reads where it has no data; inputs without data keep it throughout.
-    auto setEmpty = [&](size_t i) {
-        const FusedInput& input = ff.inputs[i];
-        const pipeline::ResolvedInput& res = input.resolved;
-        in.ids[i] = res.labelBackground;
-        s.g[i] = openvdb::Vec3s(0.0f);
-        in.gm[i] = 0.0f;
-        in.values[i] = res.background;
-        s.u[i] = res.uEmpty;
-        s.shaded[i] = input.shadedEmpty;
-        s.alphas[i] = input.shadedEmptyAlpha;
-    };
-    size_t live[kMaxInputs], nLive = 0;
-    for (size_t i = 0; i < n; ++i) {
-        setEmpty(i);
-        states[i] = CellState::kNoLeaf;
-        if (!ff.inputs[i].readable) continue;
-        live[nLive++] = i;
-        eyes[i] = openvdb::Vec3s(rays[i].eye());
-        dirs[i] = openvdb::Vec3s(rays[i].dir());
+public:
+    FusedRay(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir)
+        : mTask(ts), mFused(ff), mFrame(f), mStage(f.stage), mDir(worldDir), mToEye(-openvdb::Vec3s(worldDir)),
+          mCount(ff.inputs.size())
+    {
+        for (size_t i = 0; i < mCount; ++i) {
+            setEmpty(i);
+            mStates[i] = CellState::kNoLeaf;
+            if (!ff.inputs[i].readable) continue;
+            mLive[mLiveCount++] = i;
+            mEyes[i] = openvdb::Vec3s(ts.rays[i].eye());
+            mDirs[i] = openvdb::Vec3s(ts.rays[i].dir());
+        }
     }
-    // A recording render keeps the image's result at termination and records on.
-    RayResult image;
-    bool imageDone = false;
-    const float recordStop = 1.0f - (1.0f - f.settings.earlyTermination) / RayRecord::kMargin;
-    double t0, t1, k = kFrom;
-    while (spans.next(t0, t1)) {
-        for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
-            const double t = k * f.step;
-            // First the cells alone: most lattice points inside the union of spans lie in no
-            // input's visible cells and need no interpolation.
-            bool anyOn = false;
-            for (size_t j = 0; j < nLive; ++j) {
-                const size_t i = live[j];
-                cells[i] = Cell(eyes[i] + dirs[i] * float(t));
-                states[i] = ts.cursors[i]->state(cells[i].c);
-                anyOn = anyOn || states[i] == CellState::kOn;
-            }
-            if (!anyOn) continue;
-            bool anyVisible = false;
-            for (size_t j = 0; j < nLive; ++j) {
-                const size_t i = live[j];
-                const FusedInput& input = ff.inputs[i];
-                const pipeline::ResolvedInput& res = input.resolved;
-                const Cell& cell = cells[i];
-                if (states[i] == CellState::kNoLeaf) {
-                    setEmpty(i);
-                    continue;
-                }
-                const BrickCursor& cursor = *ts.cursors[i];
-                const bool on = states[i] == CellState::kOn;
-                if constexpr (Preshaded) {
-                    // Colour and opacity interpolated from the pre-shaded voxels (the brick of
-                    // the same index); the value only where the weights read it.
-                    const Bricks& sb = *input.shaded;
-                    const openvdb::Vec4s c = sb.trilinear(sb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
-                                                          cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
-                    s.shaded[i] = openvdb::Vec3s(c[0], c[1], c[2]);
-                    s.alphas[i] = stage.stepOpacity(c[3]);
-                    anyVisible = anyVisible || on;
-                    if (!ff.weightsReadValues) continue;
-                }
-                const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                s.g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * res.invRange;
-                if (res.label) {
-                    const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
-                    in.ids[i] = id;
-                    s.u[i] = id != res.labelBackground ? 1.0f : 0.0f;
-                    if constexpr (!Preshaded) {
-                        anyVisible = anyVisible ||
-                            (on && (M == FusionMode::Property || res.cls.labels.classify(id).alpha > 0.0f));
+
+    /// March from lattice index @a kFrom with what the ray gathered before in @a acc and @a r.
+    RayResult run(pipeline::FrontToBack acc, RayResult r, double kFrom)
+    {
+        SpanWindows spans(mTask.inter, mTask.ray, mTask.start, mFrame.window);
+        // A recording render keeps the image's result at termination and records on.
+        RayResult image;
+        bool imageDone = false;
+        const float recordStop = 1.0f - (1.0f - mFrame.settings.earlyTermination) / RayRecord::kMargin;
+        double t0, t1, k = kFrom;
+        while (spans.next(t0, t1)) {
+            for (k = std::max(k, std::ceil(t0 / mFrame.step)); k * mFrame.step <= t1; k += 1.0) {
+                const double t = k * mFrame.step;
+                if (!gather(t)) continue;
+                ++r.samples;
+                const openvdb::Vec3s pw = mStage.position(mFrame.camera.eye(), t, mDir);
+                classifyAndWeigh(pw);
+                // A sample where no input has opacity is transparent under any weights: it
+                // is not recorded.
+                if constexpr (Record && M != FusionMode::Property) {
+                    if (std::any_of(mSample.alphas, mSample.alphas + mCount, [](float a) { return a > 0.0f; })) {
+                        mTask.record->recordSample<M>(*mTask.tile, mFused, t, mSample, mValues, mGm, mIds);
                     }
-                } else {
-                    in.values[i] = vg[3];
-                    s.u[i] = (vg[3] - res.lo) * res.invRange;
-                    if constexpr (!Preshaded) anyVisible = anyVisible || on;
                 }
-                if (res.needGradientMagnitude) in.gm[i] = s.g[i].length();
-            }
-            if (!anyVisible) continue;
-            ++r.samples;
-            const openvdb::Vec3s pw = stage.position(f.camera.eye(), t, worldDir);
-            // Materials (all modes but PF) from each input's own transfer function: only of the
-            // inputs with a weight, unless the weights are derived from the materials or the
-            // ray is recorded.
-            auto classify = [&](size_t i) {
-                s.mats[i] = ff.inputs[i].resolved.classify(in.values[i], in.gm[i], in.ids[i], in.store[i]);
-                // Colour fusion mixes the step opacities of whole pipelines.
-                s.alphas[i] = M == FusionMode::Colour ? stage.stepOpacity(s.mats[i]->alpha) : s.mats[i]->alpha;
-            };
-            if constexpr (M == FusionMode::Property || Preshaded) {
-                ff.weights.evaluate(s.u, in.gm, in.ids, s.alphas, s.beta, n);
-            } else if (Record || ff.weights.kind == WeightFunction::Kind::Opacity) {
-                for (size_t i = 0; i < n; ++i) classify(i);
-                ff.weights.evaluate(s.u, in.gm, in.ids, s.alphas, s.beta, n);
-            } else {
-                ff.weights.evaluate(s.u, in.gm, in.ids, s.alphas, s.beta, n);
-                for (size_t i = 0; i < n; ++i) if (s.beta[i] > 0.0f) classify(i);
-            }
-            if constexpr ((M == FusionMode::Shading || M == FusionMode::Colour) && !Preshaded) {
-                // Each input shaded with its own normal, equations (7) to (9).
-                for (size_t i = 0; i < n; ++i) {
-                    const bool used = (Record || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
-                    s.shaded[i] = used ? pipeline::shadeSample<float>(*s.mats[i], s.g[i], stage.shade, stage.ramp,
-                                                                      stage.lights, toEye, pw)
-                                       : openvdb::Vec3s(0.0f);
-                }
-            }
-            // A sample where no input has opacity is transparent under any weights: it is
-            // not recorded.
-            if constexpr (Record && M != FusionMode::Property) {
-                if (std::any_of(s.alphas, s.alphas + n, [](float a) { return a > 0.0f; })) {
-                    ts.record->recordSample<M>(*ts.tile, ff, t, s, in.values, in.gm, in.ids);
-                }
-            }
-            float a = 0.0f;
-            openvdb::Vec3s c(0.0f);
-            if (!pipeline::fuseSample<M>(s, n, stage, toEye, pw, c, a)) continue;
-            if (addSample(acc, c, a, t, f)) {
+                float a = 0.0f;
+                openvdb::Vec3s c(0.0f);
+                if (!pipeline::fuseSample<M>(mSample, mCount, mStage, mToEye, pw, c, a)) continue;
+                if (!addSample(acc, c, a, t, mFrame)) continue;
                 if constexpr (!Record) return finished(acc, r);
                 if (!imageDone) {
                     image = finished(acc, r);
                     imageDone = true;
                 }
                 if (acc.alpha >= recordStop) {
-                    ts.kNext = k + 1.0;
+                    mTask.kNext = k + 1.0;
                     image.samples = r.samples;
                     return image;
                 }
             }
         }
+        if constexpr (Record) {
+            mTask.kNext = -1.0;
+            if (imageDone) {
+                image.samples = r.samples;
+                return image;
+            }
+        }
+        return finished(acc, r);
     }
-    if constexpr (Record) {
-        ts.kNext = -1.0;
-        if (imageDone) {
-            image.samples = r.samples;
-            return image;
+
+private:
+    /// What input @a i reads where it has no data; inputs without data keep it throughout.
+    void setEmpty(size_t i)
+    {
+        const FusedInput& input = mFused.inputs[i];
+        const pipeline::ResolvedInput& res = input.resolved;
+        mIds[i] = res.labelBackground;
+        mSample.g[i] = openvdb::Vec3s(0.0f);
+        mGm[i] = 0.0f;
+        mValues[i] = res.background;
+        mSample.u[i] = res.uEmpty;
+        mSample.shaded[i] = input.shadedEmpty;
+        mSample.alphas[i] = input.shadedEmptyAlpha;
+    }
+
+    /// Read every input at ray parameter @a t; false where no input can be visible there.
+    bool gather(double t)
+    {
+        // First the cells alone: most lattice points inside the union of spans lie in no
+        // input's visible cells and need no interpolation.
+        bool anyOn = false;
+        for (size_t j = 0; j < mLiveCount; ++j) {
+            const size_t i = mLive[j];
+            mCells[i] = Cell(mEyes[i] + mDirs[i] * float(t));
+            mStates[i] = mTask.cursors[i]->state(mCells[i].c);
+            anyOn = anyOn || mStates[i] == CellState::kOn;
+        }
+        if (!anyOn) return false;
+        bool anyVisible = false;
+        for (size_t j = 0; j < mLiveCount; ++j) {
+            const size_t i = mLive[j];
+            if (mStates[i] == CellState::kNoLeaf) {
+                setEmpty(i);
+                continue;
+            }
+            anyVisible = read(i, mStates[i] == CellState::kOn) || anyVisible;
+        }
+        return anyVisible;
+    }
+
+    /// Read input @a i in its current cell (@a on: a visible one); whether it makes the
+    /// sample visible.
+    bool read(size_t i, bool on)
+    {
+        const FusedInput& input = mFused.inputs[i];
+        const pipeline::ResolvedInput& res = input.resolved;
+        const Cell& cell = mCells[i];
+        const BrickCursor& cursor = *mTask.cursors[i];
+        if constexpr (Preshaded) {
+            // Colour and opacity interpolated from the pre-shaded voxels (the brick of the
+            // same index); the value only where the weights read it.
+            const Bricks& sb = *input.shaded;
+            const openvdb::Vec4s c = sb.trilinear(sb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
+                                                  cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
+            mSample.shaded[i] = openvdb::Vec3s(c[0], c[1], c[2]);
+            mSample.alphas[i] = mStage.stepOpacity(c[3]);
+            if (!mFused.weightsReadValues) return on;
+        }
+        bool visible = on;
+        const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+        mSample.g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * res.invRange;
+        if (res.label) {
+            const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
+            mIds[i] = id;
+            mSample.u[i] = id != res.labelBackground ? 1.0f : 0.0f;
+            if constexpr (!Preshaded) {
+                visible = on && (M == FusionMode::Property || res.cls.labels.classify(id).alpha > 0.0f);
+            }
+        } else {
+            mValues[i] = vg[3];
+            mSample.u[i] = (vg[3] - res.lo) * res.invRange;
+        }
+        if (res.needGradientMagnitude) mGm[i] = mSample.g[i].length();
+        return visible;
+    }
+
+    /// Classify input @a i by its own transfer function.
+    void classify(size_t i)
+    {
+        mSample.mats[i] = mFused.inputs[i].resolved.classify(mValues[i], mGm[i], mIds[i], mStore[i]);
+        // Colour fusion mixes the step opacities of whole pipelines.
+        mSample.alphas[i] = M == FusionMode::Colour ? mStage.stepOpacity(mSample.mats[i]->alpha) : mSample.mats[i]->alpha;
+    }
+
+    /// The weights and, for the modes that fuse after it, each input's classification and
+    /// shading (at world position @a pw): only of the inputs with a weight, unless the
+    /// weights are derived from the materials or the ray is recorded.
+    void classifyAndWeigh(const openvdb::Vec3s& pw)
+    {
+        pipeline::SampleInputs& s = mSample;
+        if constexpr (M == FusionMode::Property || Preshaded) {
+            mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
+        } else if (Record || mFused.weights.kind == WeightFunction::Kind::Opacity) {
+            for (size_t i = 0; i < mCount; ++i) classify(i);
+            mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
+        } else {
+            mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
+            for (size_t i = 0; i < mCount; ++i) if (s.beta[i] > 0.0f) classify(i);
+        }
+        if constexpr ((M == FusionMode::Shading || M == FusionMode::Colour) && !Preshaded) {
+            // Each input shaded with its own normal, equations (7) to (9).
+            for (size_t i = 0; i < mCount; ++i) {
+                const bool used = (Record || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
+                s.shaded[i] = used ? pipeline::shadeSample<float>(*s.mats[i], s.g[i], mStage.shade, mStage.ramp,
+                                                                  mStage.lights, mToEye, pw)
+                                   : openvdb::Vec3s(0.0f);
+            }
         }
     }
-    return finished(acc, r);
+
+    FusedTask& mTask;
+    const FusedFrame& mFused;
+    const Frame& mFrame;
+    const pipeline::StageFrame& mStage;
+    const openvdb::Vec3d mDir;
+    const openvdb::Vec3s mToEye;
+    const size_t mCount;
+    size_t mLive[kMaxInputs], mLiveCount = 0;  ///< the inputs with bricks
+    openvdb::Vec3s mEyes[kMaxInputs], mDirs[kMaxInputs];  ///< the ray in each input's index space
+    Cell mCells[kMaxInputs];
+    CellState mStates[kMaxInputs];
+    pipeline::SampleInputs mSample;
+    float mValues[kMaxInputs], mGm[kMaxInputs];
+    int mIds[kMaxInputs];
+    Material mStore[kMaxInputs];  ///< 2D transfer functions classify into these
+};
+
+/// Front-to-back composition of the ray of @a ts (see FusedRay).
+template<FusionMode M, bool Preshaded = false, bool Record = false>
+RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir,
+                         pipeline::FrontToBack acc = {}, RayResult r = {}, double kFrom = -HUGE_VAL)
+{
+    return FusedRay<M, Preshaded, Record>(ts, ff, f, worldDir).run(acc, r, kFrom);
 }
 
 /// Record the ray of @a ts in mode @a mode (its fusion inputs into the task's record tile).

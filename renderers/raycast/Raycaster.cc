@@ -282,41 +282,17 @@ Image Raycaster::renderImageFusion(const Study& study, const Scene& scene, Rende
     return out;
 }
 
-Image Raycaster::renderFused(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
-                             const ProgressFn& progress)
+const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec, const IntermediateModels* models,
+                                      const Classifier* fused, FusedFrame& ff, double& finest)
 {
-    const FusionSpec& spec = *scene.fusion;
-    if (spec.mode == FusionMode::Image) return renderImageFusion(study, scene, statsOut, progress);
-    const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
-    const std::shared_ptr<const IntermediateModels>& models = context.models;
-    if (intermediate && (spec.mode == FusionMode::Property || spec.mode == FusionMode::Colour)) {
-        const bool fits = models && (spec.mode == FusionMode::Property ? models->fusedProperty != nullptr
-                                                                        : models->shaded.size() == spec.inputs.size());
-        if (!fits) {
-            throw ValueError(std::string("raycast: the intermediate pipeline of ") + fusionModeName(spec.mode) +
-                             " reads the models modelNeeds() names; expected them in the render context, got none");
-        }
-        if (spec.mode == FusionMode::Property) return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
-    }
-
-    RenderStats stats;
-    const auto setupStart = std::chrono::steady_clock::now();
-    FusedFrame ff;
-    ff.mode = spec.mode;
-    ff.weights = spec.weights;
-    Classifier fused;  ///< pf: the fused property's transfer function
-    if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
-    ff.preshaded = intermediate && spec.mode == FusionMode::Colour;
-    ff.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
     std::vector<openvdb::GridBase::ConstPtr> used;
     for (const FusionInput& input : spec.inputs) {
         const Modality& m = study.at(input.modality);
         checkRenderable(m);
         used.push_back(m.grid());
     }
-    std::vector<pipeline::ResolvedInput> resolved =
-        pipeline::resolveInputs(study, spec, spec.mode == FusionMode::Property ? &fused : nullptr);
-    double finest = HUGE_VAL;
+    std::vector<pipeline::ResolvedInput> resolved = pipeline::resolveInputs(study, spec, fused);
+    finest = HUGE_VAL;
     for (size_t i = 0; i < spec.inputs.size(); ++i) {
         Prepared::Entry& e = mPrepared->get(study.at(spec.inputs[i].modality));
         FusedInput in;
@@ -330,7 +306,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
             in.shaded = &mPrepared->shadedBricks(model, *in.volume->bricks);
             const openvdb::Vec4s bg = model->background();
             in.shadedEmpty = openvdb::Vec3s(bg[0], bg[1], bg[2]);
-            in.shadedEmptyAlpha = bg[3];  // corrected for the step below
+            in.shadedEmptyAlpha = bg[3];  // corrected for the step by the caller
         }
         // The step follows the finest grid with something to show.
         in.readable = in.volume->bricks->size() > 0;
@@ -347,18 +323,46 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
         visible.push_back(in.volume);
         if (!common || in.volume->finestVoxel < common->finestVoxel) common = in.volume;
     }
-    const bool anything = common != nullptr;
-    if (anything) {
-        std::vector<openvdb::BoolGrid::ConstPtr> key{common->spans.mask};
-        for (const VolumeBase* v : visible) key.push_back(v->spans.mask);
-        Prepared& p = *mPrepared;
-        if (key != p.unionKey) {
-            p.unionSpans.worldToIndex = common->spans.worldToIndex;
-            p.unionSpans.set(unionLeaves(visible, *common));
-            p.unionKey = key;
-        }
-        ff.spans = &p.unionSpans;
+    if (!common) return nullptr;
+    std::vector<openvdb::BoolGrid::ConstPtr> key{common->spans.mask};
+    for (const VolumeBase* v : visible) key.push_back(v->spans.mask);
+    Prepared& p = *mPrepared;
+    if (key != p.unionKey) {
+        p.unionSpans.worldToIndex = common->spans.worldToIndex;
+        p.unionSpans.set(unionLeaves(visible, *common));
+        p.unionKey = key;
     }
+    return &p.unionSpans;
+}
+
+Image Raycaster::renderFused(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
+                             const ProgressFn& progress)
+{
+    const FusionSpec& spec = *scene.fusion;
+    if (spec.mode == FusionMode::Image) return renderImageFusion(study, scene, statsOut, progress);
+    const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
+    const IntermediateModels* models = context.models.get();
+    if (intermediate && (spec.mode == FusionMode::Property || spec.mode == FusionMode::Colour)) {
+        const bool fits = models && (spec.mode == FusionMode::Property ? models->fusedProperty != nullptr
+                                                                        : models->shaded.size() == spec.inputs.size());
+        if (!fits) {
+            throw ValueError(std::string("raycast: the intermediate pipeline of ") + fusionModeName(spec.mode) +
+                             " reads the models modelNeeds() names; expected them in the render context, got none");
+        }
+        if (spec.mode == FusionMode::Property) return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
+    }
+
+    RenderStats stats;
+    const auto setupStart = std::chrono::steady_clock::now();
+    FusedFrame ff;
+    ff.mode = spec.mode;
+    ff.weights = spec.weights;
+    ff.preshaded = intermediate && spec.mode == FusionMode::Colour;
+    ff.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
+    Classifier fused;  // pf: the fused property's transfer function
+    if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
+    double finest = 1.0;
+    ff.spans = prepareInputs(study, spec, models, spec.mode == FusionMode::Property ? &fused : nullptr, ff, finest);
     Frame f = makeFrame(scene, study, finest);
     f.stage.fused = std::move(fused);
     for (FusedInput& in : ff.inputs) in.shadedEmptyAlpha = f.stage.stepOpacity(in.shadedEmptyAlpha);
@@ -373,39 +377,49 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     Image image(scene.width, scene.height);
     // The intermediate pipeline of pgf, mf, sf and cf keeps a ray record in the session's
     // cache; re-fusion (only the weights changed) replays it.
-    ModelCache* cache = context.cache;
-    const bool recordable = intermediate && cache && spec.mode != FusionMode::Property &&
+    const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
          std::none_of(ff.inputs.begin(), ff.inputs.end(),
                       [](const FusedInput& in) { return in.resolved.cls.kind == Classifier::Kind::Function2D; }));
     std::vector<std::shared_ptr<const void>> keyed;
-    const std::string rayKey = anything && recordable ? rayRecordKey(study, scene, ff, f, models.get(), keyed) : "";
-    // A record is made by the second render of the same rays, so that a camera orbit never
-    // pays for one, and replayed by every later render of them.
-    // The renderer keeps one record, its current rays': records of other views are seldom
-    // seen again, and each is the size of several grid models.
-    if (!rayKey.empty() && (rayKey == mPrepared->lastRayKey || cache->contains(rayKey))) {
-        bool rendered = false;
-        const std::shared_ptr<const RayRecord> record = cache->get<RayRecord>(rayKey,
-            [&]() -> std::shared_ptr<const RayRecord> {
-                if (!mPrepared->recordKey.empty()) cache->erase(mPrepared->recordKey);
-                mPrepared->recordKey = rayKey;
-                auto out = std::make_shared<RayRecord>(ff, scene.width, scene.height);
-                renderFusedImage(ff, f, threaded(), image, stats, progress, out.get());
-                out->shrink();
-                out->keyed = std::move(keyed);
-                rendered = true;
-                return out;
-            },
-            [](const RayRecord& r) { return r.memUsage(); });
-        if (!rendered) renderFusedImage(ff, f, threaded(), image, stats, progress, nullptr, record.get());
-    } else if (anything) {
+    const std::string rayKey = ff.spans && recordable ? rayRecordKey(study, scene, ff, f, models, keyed) : "";
+    if (!rayKey.empty()) {
+        renderRecorded(ff, f, rayKey, std::move(keyed), *context.cache, image, stats, progress);
+    } else if (ff.spans) {
         renderFusedImage(ff, f, threaded(), image, stats, progress);
     }
     mPrepared->lastRayKey = rayKey;
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
     return image;
+}
+
+void Raycaster::renderRecorded(const FusedFrame& ff, const Frame& f, const std::string& rayKey,
+                               std::vector<std::shared_ptr<const void>> keyed, ModelCache& cache, Image& image,
+                               RenderStats& stats, const ProgressFn& progress)
+{
+    // A record is made by the second render of the same rays, so that a camera orbit never
+    // pays for one, and replayed by every later render of them.
+    if (rayKey != mPrepared->lastRayKey && !cache.contains(rayKey)) {
+        renderFusedImage(ff, f, threaded(), image, stats, progress);
+        return;
+    }
+    // The renderer keeps one record, its current rays': records of other views are seldom
+    // seen again, and each is the size of several grid models.
+    bool rendered = false;
+    const std::shared_ptr<const RayRecord> record = cache.get<RayRecord>(rayKey,
+        [&]() -> std::shared_ptr<const RayRecord> {
+            if (!mPrepared->recordKey.empty()) cache.erase(mPrepared->recordKey);
+            mPrepared->recordKey = rayKey;
+            auto out = std::make_shared<RayRecord>(ff, image.width(), image.height());
+            renderFusedImage(ff, f, threaded(), image, stats, progress, out.get());
+            out->shrink();
+            out->keyed = std::move(keyed);
+            rendered = true;
+            return out;
+        },
+        [](const RayRecord& r) { return r.memUsage(); });
+    if (!rendered) renderFusedImage(ff, f, threaded(), image, stats, progress, nullptr, record.get());
 }
 
 } // namespace sparse::raycast

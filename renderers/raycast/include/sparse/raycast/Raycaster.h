@@ -5,8 +5,16 @@
 #include <sparse/Renderer.h>
 
 #include <memory>
+#include <string>
+#include <vector>
 
 namespace sparse::raycast {
+
+namespace detail {
+struct FusedFrame;
+struct Frame;
+struct Spans;
+}
 
 /// @brief Raycaster: per pixel a world-space ray, transformed into the modality's index space
 /// and clipped to the leaves worth sampling with openvdb::tools::VolumeRayIntersector
@@ -65,6 +73,15 @@ private:
     Image renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
                               RenderStats* stats, const ProgressFn& progress);
     Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
+    /// Resolve and prepare the inputs of @a spec into @a ff; the union of their spans (null:
+    /// nothing can be visible) and in @a finest the step's voxel.
+    const detail::Spans* prepareInputs(const Study& study, const FusionSpec& spec, const IntermediateModels* models,
+                                       const Classifier* fused, detail::FusedFrame& ff, double& finest);
+    /// Render the fused frame through the ray record of @a rayKey in @a cache (made by the
+    /// second render of the same rays, replayed by the later ones).
+    void renderRecorded(const detail::FusedFrame& ff, const detail::Frame& f, const std::string& rayKey,
+                        std::vector<std::shared_ptr<const void>> keyed, ModelCache& cache, Image& image,
+                        RenderStats& stats, const ProgressFn& progress);
     struct Prepared;
     std::unique_ptr<Prepared> mPrepared;
 };
