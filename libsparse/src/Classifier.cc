@@ -4,6 +4,15 @@
 
 namespace sparse {
 
+ColourChannel parseColourChannel(const std::string& name)
+{
+    if (name == "luminance") return ColourChannel::Luminance;
+    if (name == "red") return ColourChannel::Red;
+    if (name == "green") return ColourChannel::Green;
+    if (name == "blue") return ColourChannel::Blue;
+    throw ValueError("colour channel: expected one of luminance, red, green, blue, got '" + name + "'");
+}
+
 Classifier resolveClassifier(const ClassificationSpec& spec, const ClassifiedGrid& grid)
 {
     Classifier c;
@@ -53,11 +62,13 @@ Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& m)
 {
     ClassifiedGrid g;
     g.name = m.name();
-    // Colour grids are classified on their luminance, whose range is their value range.
+    // Colour grids are classified on a channel (or the luminance) within their value range.
     g.voxelClass = m.voxelClass() == VoxelClass::Colour ? VoxelClass::Scalar : m.voxelClass();
     g.kind = m.kind();
     std::tie(g.lo, g.hi) = m.valueRange();
-    return resolveClassifier(spec, g);
+    Classifier c = resolveClassifier(spec, g);
+    c.channel = spec.channel;
+    return c;
 }
 
 } // namespace sparse

@@ -16,7 +16,7 @@ void addTable(Fingerprint& f, const TransferFunction1D& tf)
 std::uint64_t fingerprint(const Classifier& c)
 {
     Fingerprint f;
-    f.add(c.kind);
+    f.add(c.kind).add(c.channel);
     switch (c.kind) {
     case Classifier::Kind::Function1D:
         addTable(f, c.tf1);

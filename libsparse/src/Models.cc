@@ -209,6 +209,10 @@ openvdb::FloatGrid::Ptr fuseProperties(const std::vector<FusionGrid>& grids, con
         Input in;
         in.resolved = pipeline::resolveInput(*g.grid, g.lo, g.hi, Classifier{}, FusionMode::Property, nullptr, needGradients);
         in.xform = &g.grid->transform();
+        if (in.resolved.colour) {
+            throw ValueError("fuseProperties: input " + std::to_string(i) + " ('" + g.grid->getName() +
+                             "') is a colour grid; expected scalars or labels (fuse its colourChannel())");
+        }
         openvdb::BoolTree active(false);
         if (in.resolved.label) {
             in.label = openvdb::gridConstPtrCast<openvdb::Int32Grid>(g.grid);
@@ -280,6 +284,29 @@ openvdb::FloatGrid::Ptr fuseProperties(const std::vector<FusionGrid>& grids, con
             }
             leaf.setValueOnly(v, fuse(u, gm, ids));
             leaf.setActiveState(v, active);
+        }
+    }, threaded);
+    return out;
+}
+
+openvdb::FloatGrid::Ptr colourChannel(const openvdb::Vec3SGrid& grid, ColourChannel channel, bool threaded,
+                                      openvdb::util::NullInterrupter* interrupter)
+{
+    auto out = openvdb::FloatGrid::create(colourScalar(grid.background(), channel));
+    out->setTransform(grid.transform().copy());
+    out->setName(grid.getName());
+    out->tree().topologyUnion(grid.tree());
+    // Active tiles keep their colour's scalar.
+    for (auto tile = out->tree().beginValueOn(); tile; ++tile) {
+        if (!tile.isTileValue()) continue;
+        tile.setValue(colourScalar(grid.tree().getValue(tile.getCoord()), channel));
+    }
+    openvdb::tree::LeafManager<openvdb::FloatTree> leaves(out->tree());
+    leaves.foreach([&](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
+        poll(interrupter, "colourChannel");
+        const auto* src = grid.tree().probeConstLeaf(leaf.origin());
+        for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE; ++i) {
+            leaf.setValueOnly(i, colourScalar(src->getValue(i), channel));
         }
     }, threaded);
     return out;

@@ -182,13 +182,14 @@ LabelTable::Entry readLabelEntry(const Reader& r)
 
 void readClassification(const json& j, const std::string& path, const std::string& source, ClassificationSpec& c)
 {
-    Reader r(j, path, source, {"preset", "points", "levels", "labels", "default", "palette", "value_space"});
+    Reader r(j, path, source, {"preset", "points", "levels", "labels", "default", "palette", "value_space", "channel"});
     const int given = int(r.has("preset")) + int(r.has("points")) + int(r.has("levels"))
         + int(r.has("labels") || r.has("palette"));
     if (given != 1) {
         throw FormatError(source + ": " + path + ": expected exactly one of preset, points, levels, labels/palette");
     }
     c.relative = r.choice("value_space", "absolute", "absolute", "relative") == "relative";
+    c.channel = parseColourChannel(r.choice("channel", "luminance", "luminance", "red", "green", "blue"));
     if (r.has("preset")) {
         c.kind = ClassificationSpec::Kind::Preset;
         c.preset = r.string("preset", "");

@@ -40,6 +40,10 @@ void forRange(size_t n, size_t grain, bool threaded, Fn fn)
     }
 }
 
+/// Four channels of a voxel of a Vec4 grid, or of a Vec3 grid (the fourth 0).
+inline openvdb::Vec4s fourChannels(const openvdb::Vec4s& v) { return v; }
+inline openvdb::Vec4s fourChannels(const openvdb::Vec3s& v) { return openvdb::Vec4s(v[0], v[1], v[2], 0.0f); }
+
 std::int16_t quantise(float v, float offset, float inverseScale)
 {
     const float q = (v - offset) * inverseScale;
@@ -48,7 +52,7 @@ std::int16_t quantise(float v, float offset, float inverseScale)
 
 } // namespace
 
-template<typename GridT>
+template<typename GridT, typename>
 Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded)
 {
     using ValueT = typename GridT::ValueType;
@@ -131,7 +135,12 @@ Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threa
         }
     });
 
-    // Lookup tables.
+    buildLookup(grid.getName());
+}
+
+void Bricks::buildLookup(const std::string& gridName)
+{
+    // Bricks by leaf: a dense table of 128^3-voxel blocks, each a table of its 16^3 leaves.
     openvdb::Coord leafMax(std::numeric_limits<int>::min());
     mLeafMin = openvdb::Coord(std::numeric_limits<int>::max());
     for (const Brick& b : mBricks) {
@@ -143,7 +152,7 @@ Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threa
     mTopDim = openvdb::Coord((mLeafDim.x() + 15) >> 4, (mLeafDim.y() + 15) >> 4, (mLeafDim.z() + 15) >> 4);
     const double topSize = double(mTopDim.x()) * double(mTopDim.y()) * double(mTopDim.z());
     if (topSize > double(1 << 24)) {
-        throw ValueError("grid '" + grid.getName() + "': active voxels spread over more than 2^24 blocks of 128^3 voxels; "
+        throw ValueError("grid '" + gridName + "': active voxels spread over more than 2^24 blocks of 128^3 voxels; "
                          "too sparse for the raycaster's brick table");
     }
     mTop.assign(size_t(topSize), -1);
@@ -182,7 +191,8 @@ Bricks::Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded)
     mBricks.resize(layout.mBricks.size());
     for (size_t i = 0; i < mBricks.size(); ++i) mBricks[i].origin = layout.mBricks[i].origin;
     openvdb::Vec4s lo(std::numeric_limits<float>::max()), hi(-std::numeric_limits<float>::max());
-    forEachStoredValue(grid.tree(), [&](const openvdb::Vec4s& v) {
+    forEachStoredValue(grid.tree(), [&](const auto& value) {
+        const openvdb::Vec4s v = fourChannels(value);
         lo = openvdb::math::minComponent(lo, v);
         hi = openvdb::math::maxComponent(hi, v);
     });
@@ -197,7 +207,7 @@ Bricks::Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded)
         inv[c] = 1.0f / mScale[c];
     }
     fill(grid, threaded, [&](const typename Vec4GridT::ConstAccessor& acc, const openvdb::Coord& c) {
-        const openvdb::Vec4s v = acc.getValue(c);
+        const openvdb::Vec4s v = fourChannels(acc.getValue(c));
         return Voxel{quantise(v[0], mOffset[0], inv[0]), quantise(v[1], mOffset[1], inv[1]),
                      quantise(v[2], mOffset[2], inv[2]), quantise(v[3], mOffset[3], inv[3])};
     });
@@ -245,5 +255,6 @@ std::vector<Bricks::CellMask> Bricks::cellsWithLabels(const std::function<bool(i
 template Bricks::Bricks(const openvdb::FloatGrid&, const openvdb::Vec3SGrid&, bool);
 template Bricks::Bricks(const openvdb::Int32Grid&, const openvdb::Vec3SGrid&, bool);
 template Bricks::Bricks(const Bricks&, const Vec4SGrid&, bool);
+template Bricks::Bricks(const Bricks&, const openvdb::Vec3SGrid&, bool);
 
 } // namespace sparse::raycast

@@ -23,6 +23,8 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <string>
+#include <type_traits>
 #include <vector>
 
 #if defined(__SSE2__)
@@ -49,12 +51,13 @@ public:
     /// leaves just below them on each axis), with the gradient from @a gradient (same index
     /// space). Leaf-parallel when @a threaded; the result does not depend on it. GridT is
     /// FloatGrid (scalars) or Int32Grid (labels; at most 65536 distinct ids).
-    template<typename GridT>
+    template<typename GridT, typename = std::enable_if_t<!std::is_same_v<GridT, Bricks>>>
     Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded = true);
 
     /// @brief Bricks with the leaves (and so the brick indices) of @a layout, holding the
     /// four channels of @a grid (a grid of Vec4s in the same index space, e.g. pre-shaded
-    /// RGBA), each quantised over its own range.
+    /// RGBA; or of Vec3s, e.g. a colour modality, the fourth channel 0), each quantised over
+    /// its own range.
     template<typename Vec4GridT>
     Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded = true);
 
@@ -146,6 +149,10 @@ public:
     }
 
 private:
+    /// Fill the lookup tables from the bricks' origins. @throw ValueError for leaves spread
+    /// too thinly (@a gridName names the grid).
+    void buildLookup(const std::string& gridName);
+
     std::vector<Brick> mBricks;
     /// Brick lookup by leaf: a dense table of 16^3-leaf blocks (128^3 voxels) over the leaves'
     /// bounding box, each present block a dense 16^3 table of brick indices (-1: none). Two

@@ -116,6 +116,7 @@ private:
         mSample.u[i] = res.uEmpty;
         mSample.shaded[i] = input.shadedEmpty;
         mSample.alphas[i] = input.shadedEmptyAlpha;
+        mRgb[i] = openvdb::Vec3s(0.0f);
     }
 
     /// Read every input at ray parameter @a t; false where no input can be visible there.
@@ -174,6 +175,12 @@ private:
         } else {
             mValues[i] = vg[3];
             mSample.u[i] = (vg[3] - res.lo) * res.invRange;
+            if (input.colour) {
+                const Bricks& cb = *input.colour;
+                const openvdb::Vec4s c = cb.trilinear(cb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
+                                                      cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
+                mRgb[i] = openvdb::Vec3s(c[0], c[1], c[2]);
+            }
         }
         if (res.needGradientMagnitude) mGm[i] = mSample.g[i].length();
         return visible;
@@ -182,7 +189,7 @@ private:
     /// Classify input @a i by its own transfer function.
     void classify(size_t i)
     {
-        mSample.mats[i] = mFused.inputs[i].resolved.classify(mValues[i], mGm[i], mIds[i], mStore[i]);
+        mSample.mats[i] = mFused.inputs[i].resolved.classify(mValues[i], mGm[i], mIds[i], mRgb[i], mStore[i]);
         // Colour fusion mixes the step opacities of whole pipelines.
         mSample.alphas[i] = M == FusionMode::Colour ? mStage.stepOpacity(mSample.mats[i]->alpha) : mSample.mats[i]->alpha;
     }
@@ -227,7 +234,8 @@ private:
     pipeline::SampleInputs mSample;
     float mValues[kMaxInputs], mGm[kMaxInputs];
     int mIds[kMaxInputs];
-    Material mStore[kMaxInputs];  ///< 2D transfer functions classify into these
+    openvdb::Vec3s mRgb[kMaxInputs];  ///< colour inputs: their colour
+    Material mStore[kMaxInputs];  ///< 2D transfer functions and colours classify into these
 };
 
 /// Front-to-back composition of the ray of @a ts (see FusedRay).

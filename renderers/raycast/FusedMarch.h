@@ -25,6 +25,7 @@ struct FusedInput
     const VolumeBase* volume = nullptr;
     bool readable = false;  ///< has bricks (an empty modality has none)
     bool visible = false;   ///< has cells where it can be visible, and so spans
+    const Bricks* colour = nullptr;      ///< colour modalities: the RGB, same brick indices as volume's
     const Bricks* shaded = nullptr;      ///< pre-shaded RGBA, same brick indices as volume's
     openvdb::Vec3s shadedEmpty{0.0f};    ///< its colour and step opacity where it has no data
     float shadedEmptyAlpha = 0.0f;

@@ -1,6 +1,7 @@
 #include "Monomodal.h"
 
 #include <sparse/Sampling.h>
+#include <sparse/pipeline/Inputs.h>
 #include <sparse/pipeline/Shading.h>
 
 #include <cmath>
@@ -17,8 +18,17 @@ struct TaskState
     Intersector inter;
     LeafCachedSampler<typename GridT::TreeType> sampler;  ///< exact values, for projections
     BrickCursor cursor;
-    explicit TaskState(const Volume<GridT>& v)
-        : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible) {}
+    const Bricks* colour;  ///< colour modalities: the RGB bricks
+    TaskState(const Volume<GridT>& v, const Bricks* rgb)
+        : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible), colour(rgb) {}
+
+    /// The colour in the cell of the last cursor state (colour modalities).
+    openvdb::Vec3s rgb(const Cell& cell) const
+    {
+        const openvdb::Vec4s c = colour->trilinear(colour->brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
+                                                   cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
+        return openvdb::Vec3s(c[0], c[1], c[2]);
+    }
 
     /// Whether to skip the sample in the cell @a c (leaping over an absent brick).
     SPARSE_INLINE bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
@@ -30,7 +40,8 @@ struct TaskState
     }
 };
 
-enum class ClassKind { Tf1, Tf2, Labels };
+/// Tf1 with the sample's colour as its emission (colour modalities): Colour.
+enum class ClassKind { Tf1, Tf2, Labels, Colour };
 
 /// Front-to-back composition of one ray, equation (2). Templated on the classification and
 /// shading so the sample loop has no per-sample dispatch.
@@ -66,13 +77,17 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
                     const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                     g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 }
-            } else if constexpr (K == ClassKind::Tf1) {
+            } else if constexpr (K == ClassKind::Tf1 || K == ClassKind::Colour) {
                 const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 const int index = cls.tf1.tableIndex(vg[3]);
                 if constexpr (Shade) g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 a = f.stepAlpha[size_t(index)];
                 if (a <= 0.0f) continue;  // empty: no shading
                 mat = &cls.tf1.tableEntry(index);
+                if constexpr (K == ClassKind::Colour) {
+                    mat2 = pipeline::colourMaterial(*mat, ts.rgb(cell));
+                    mat = &mat2;
+                }
             } else {
                 const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
@@ -149,11 +164,11 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
 /// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, double start, const Vec3d& dir)):
 /// the index ray from the eye and where its first leaf can be.
 template<typename GridT, typename RayFn>
-void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image& image, RenderStats& stats,
-                 const ProgressFn& progress, const RayFn& rayFn)
+void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& f, bool threaded, Image& image,
+                 RenderStats& stats, const ProgressFn& progress, const RayFn& rayFn)
 {
     renderTiles<TaskState<GridT>>(image, threaded, stats, progress,
-        [&] { return std::make_unique<TaskState<GridT>>(vol); },
+        [&] { return std::make_unique<TaskState<GridT>>(vol, colour); },
         [&](TaskState<GridT>& ts, int x, int y) {
             openvdb::Vec3d o, d;
             f.camera.ray(x + 0.5, y + 0.5, o, d);
@@ -168,9 +183,9 @@ void renderImage(const Volume<GridT>& vol, const Frame& f, bool threaded, Image&
 
 template<typename GridT>
 void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& f, bool threaded, Image& image,
-                  RenderStats& stats, const ProgressFn& progress)
+                  RenderStats& stats, const ProgressFn& progress, const Bricks* colour)
 {
-    auto run = [&](auto fn) { renderImage(vol, f, threaded, image, stats, progress, fn); };
+    auto run = [&](auto fn) { renderImage(vol, colour, f, threaded, image, stats, progress, fn); };
     auto projection = [&](auto blend) {
         constexpr BlendMode B = decltype(blend)::value;
         run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, B>(ts, vol, f, r, t); });
@@ -199,12 +214,18 @@ void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& 
             using Tf2 = std::integral_constant<ClassKind, ClassKind::Tf2>;
             return shade ? compose(Tf2{}, Shaded{}) : compose(Tf2{}, Unshaded{});
         }
+        if (colour) {
+            using Colour = std::integral_constant<ClassKind, ClassKind::Colour>;
+            return shade ? compose(Colour{}, Shaded{}) : compose(Colour{}, Unshaded{});
+        }
         using Tf1 = std::integral_constant<ClassKind, ClassKind::Tf1>;
         return shade ? compose(Tf1{}, Shaded{}) : compose(Tf1{}, Unshaded{});
     }
 }
 
-template void renderVolume(const ScalarVolume&, const Classifier&, const Frame&, bool, Image&, RenderStats&, const ProgressFn&);
-template void renderVolume(const LabelVolume&, const Classifier&, const Frame&, bool, Image&, RenderStats&, const ProgressFn&);
+template void renderVolume(const ScalarVolume&, const Classifier&, const Frame&, bool, Image&, RenderStats&, const ProgressFn&,
+                           const Bricks*);
+template void renderVolume(const LabelVolume&, const Classifier&, const Frame&, bool, Image&, RenderStats&, const ProgressFn&,
+                           const Bricks*);
 
 } // namespace sparse::raycast::detail

@@ -6,6 +6,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/ModelCache.h>
+#include <sparse/Models.h>
 #include <sparse/pipeline/Composite.h>
 #include <sparse/pipeline/Inputs.h>
 
@@ -24,8 +25,10 @@ struct Raycaster::Prepared
     struct Entry
     {
         openvdb::GridBase::ConstPtr source;
-        std::unique_ptr<ScalarVolume> scalar;
+        std::unique_ptr<ScalarVolume> scalar;  ///< scalars; colours: the channel its function reads
         std::unique_ptr<LabelVolume> label;
+        std::unique_ptr<Bricks> colour;        ///< colours: the RGB, in the scalar bricks' layout
+        ColourChannel channel = ColourChannel::Luminance;  ///< colours: which scalar is held
         const VolumeBase* volume() const
         {
             return scalar ? static_cast<const VolumeBase*>(scalar.get()) : label.get();
@@ -58,13 +61,22 @@ struct Raycaster::Prepared
         return *shaded.back().bricks;
     }
 
-    Entry& get(const Modality& m)
+    /// The preparation of modality @a m (colours: read on @a channel).
+    Entry& get(const Modality& m, ColourChannel channel)
     {
-        for (Entry& e : entries) if (e.source == m.grid()) return e;
+        for (Entry& e : entries) if (e.source == m.grid() && (!e.colour || e.channel == channel)) return e;
+        // A colour read on another channel is prepared anew.
+        entries.erase(std::remove_if(entries.begin(), entries.end(), [&](const Entry& e) { return e.source == m.grid(); }),
+                      entries.end());
         Entry e;
         e.source = m.grid();
         if (m.voxelClass() == VoxelClass::Label) {
             e.label = std::make_unique<LabelVolume>(m.gridAs<openvdb::Int32Grid>(), m.indexBBox());
+        } else if (m.voxelClass() == VoxelClass::Colour) {
+            const auto rgb = m.gridAs<openvdb::Vec3SGrid>();
+            e.channel = channel;
+            e.scalar = std::make_unique<ScalarVolume>(colourChannel(*rgb, channel), m.indexBBox());
+            e.colour = std::make_unique<Bricks>(*e.scalar->bricks, *rgb);
         } else {
             e.scalar = std::make_unique<ScalarVolume>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox());
         }
@@ -98,10 +110,12 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-void checkRenderable(const Modality& m)
+/// Colour modalities read their channel with a 1D transfer function.
+void checkColourClassifier(const Modality& m, const Classifier& cls)
 {
-    if (m.voxelClass() == VoxelClass::Colour) {
-        throw ValueError("modality '" + m.name() + "': colour (RGB) grids are not rendered by the raycaster yet");
+    if (m.voxelClass() == VoxelClass::Colour && cls.kind != Classifier::Kind::Function1D) {
+        throw ValueError("modality '" + m.name() + "' holds colours: expected a 1D transfer function on its channel, got a " +
+                         (cls.kind == Classifier::Kind::Function2D ? "2D function" : "label table"));
     }
 }
 
@@ -175,10 +189,10 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
     const Modality& m = sceneModality(scene, study);
-    checkRenderable(m);
     if (m.activeVoxelCount() == 0) throw ValueError("modality '" + m.name() + "' has no active voxels to render");
     const Classifier cls = resolveClassifier(scene, m);
-    Prepared::Entry& e = mPrepared->get(m);
+    checkColourClassifier(m, cls);
+    Prepared::Entry& e = mPrepared->get(m, cls.channel);
     const double finest = e.volume()->finestVoxel;
     Frame f = makeFrame(scene, study, finest);
     const auto [lo, hi] = m.valueRange();
@@ -186,7 +200,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
     const double gradScale = m.voxelClass() == VoxelClass::Label ? 1.0 / finest : range;
     f.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo * gradScale), float(scene.surfaceHi * gradScale));
-    if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() == VoxelClass::Scalar) {
+    if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() != VoxelClass::Label) {
         f.stepAlpha = f.stage.stepOpacity.exactTable(cls.tf1, TransferFunction1D::kTableSize);
     }
     f.valueLo = float(lo);
@@ -210,7 +224,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     if (!anything) {
         // Nothing can be visible: the image stays transparent.
     } else if (e.scalar) {
-        renderVolume(*e.scalar, cls, f, threaded(), image, stats, progress);
+        renderVolume(*e.scalar, cls, f, threaded(), image, stats, progress, e.colour.get());
     } else {
         renderVolume(*e.label, cls, f, threaded(), image, stats, progress);
     }
@@ -286,18 +300,17 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
                                       const Classifier* fused, FusedFrame& ff, double& finest)
 {
     std::vector<openvdb::GridBase::ConstPtr> used;
-    for (const FusionInput& input : spec.inputs) {
-        const Modality& m = study.at(input.modality);
-        checkRenderable(m);
-        used.push_back(m.grid());
-    }
+    for (const FusionInput& input : spec.inputs) used.push_back(study.at(input.modality).grid());
     std::vector<pipeline::ResolvedInput> resolved = pipeline::resolveInputs(study, spec, fused);
     finest = HUGE_VAL;
     for (size_t i = 0; i < spec.inputs.size(); ++i) {
-        Prepared::Entry& e = mPrepared->get(study.at(spec.inputs[i].modality));
+        const Modality& m = study.at(spec.inputs[i].modality);
+        if (spec.mode != FusionMode::Property) checkColourClassifier(m, resolved[i].cls);
+        Prepared::Entry& e = mPrepared->get(m, resolved[i].cls.channel);
         FusedInput in;
         in.resolved = std::move(resolved[i]);
         in.volume = e.volume();
+        in.colour = e.colour.get();
         const pipeline::ResolvedInput& res = in.resolved;
         in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom)
                               : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); });
@@ -379,8 +392,10 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     // cache; re-fusion (only the weights changed) replays it.
     const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
-         std::none_of(ff.inputs.begin(), ff.inputs.end(),
-                      [](const FusedInput& in) { return in.resolved.cls.kind == Classifier::Kind::Function2D; }));
+         std::none_of(ff.inputs.begin(), ff.inputs.end(), [](const FusedInput& in) {
+             // pgf and mf record table indices: a colour's material is not one of them.
+             return in.resolved.cls.kind == Classifier::Kind::Function2D || in.resolved.colour;
+         }));
     std::vector<std::shared_ptr<const void>> keyed;
     const std::string rayKey = ff.spans && recordable ? rayRecordKey(study, scene, ff, f, models, keyed) : "";
     if (!rayKey.empty()) {

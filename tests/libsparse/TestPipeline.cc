@@ -235,6 +235,23 @@ TEST(Pipeline, FourLanesShadeAsOneLaneBitForBit)
 }
 #endif
 
+TEST(Pipeline, AColourBecomesTheEmissionAtTheFunctionsStrength)
+{
+    Material emissive;
+    emissive.alpha = 0.3f;
+    emissive.emission = emissive.diffuse = openvdb::Vec3s(0.8f);
+    const Material a = colourMaterial(emissive, {1.0f, 0.5f, 0.0f});
+    EXPECT_EQ(a.alpha, 0.3f);
+    expectVec(a.emission, {1.0f, 0.5f, 0.0f});
+    expectVec(a.diffuse, {1.0f, 0.5f, 0.0f});
+    Material surface = emissive;
+    surface.emission = 0.2f * surface.diffuse;  // ke = 0.2
+    expectVec(colourMaterial(surface, {1.0f, 0.5f, 0.0f}).emission, {0.2f, 0.1f, 0.0f});
+    EXPECT_EQ(colourScalar({1.0f, 0.0f, 0.0f}, ColourChannel::Luminance), 0.2126f);
+    EXPECT_EQ(colourScalar({0.1f, 0.2f, 0.3f}, ColourChannel::Blue), 0.3f);
+    EXPECT_THROW(parseColourChannel("alpha"), ValueError);
+}
+
 TEST(Pipeline, StepOpacityCorrectsForTheStep)
 {
     const StepOpacity half(0.5f);
@@ -326,8 +343,19 @@ TEST(Pipeline, ResolvedInputsHoldWindowsEmptyValuesAndVisibility)
     EXPECT_FALSE(li.labelVisible(3));
     EXPECT_TRUE(li.labelVisible(4));
     Material store;
-    EXPECT_EQ(li.classify(0.0f, 0.0f, 3, store)->alpha, 0.0f);
+    EXPECT_EQ(li.classify(0.0f, 0.0f, 3, openvdb::Vec3s(0.0f), store)->alpha, 0.0f);
 
-    EXPECT_THROW(resolveInput(*openvdb::Vec3SGrid::create(), 0.0, 1.0, cls, FusionMode::Material, nullptr, false), ValueError);
+    // Colours: classified on their channel, coloured by their RGB.
+    auto rgb = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.5f, 0.5f, 0.5f));
+    Classifier red = cls;
+    red.channel = ColourChannel::Red;
+    const ResolvedInput ci = resolveInput(*rgb, 0.0, 1.0, red, FusionMode::Material, nullptr, false);
+    EXPECT_TRUE(ci.colour);
+    EXPECT_EQ(ci.background, 0.5f);
+    const Material* cm = ci.classify(400.0f, 0.0f, 0, openvdb::Vec3s(0.2f, 0.4f, 0.6f), store);
+    EXPECT_EQ(cm, &store);
+    EXPECT_NEAR(cm->alpha, 0.5f, 1e-3f);
+    EXPECT_EQ(cm->diffuse, openvdb::Vec3s(0.2f, 0.4f, 0.6f));
+    EXPECT_THROW(resolveInput(*openvdb::BoolGrid::create(), 0.0, 1.0, cls, FusionMode::Material, nullptr, false), ValueError);
     EXPECT_THROW(resolveInput(*scalars, 1.0, 1.0, cls, FusionMode::Material, nullptr, false), ValueError);
 }

@@ -25,6 +25,26 @@ Modality scalar(const std::string& name, float value, const openvdb::Vec3d& offs
     return m;
 }
 
+/// Metadata whose serialisation fails after it has begun: a write that breaks half-way.
+class FailingMetadata : public openvdb::Metadata
+{
+public:
+    openvdb::Name typeName() const override { return "sparse_test_failing"; }
+    openvdb::Metadata::Ptr copy() const override { return std::make_shared<FailingMetadata>(); }
+    void copy(const openvdb::Metadata&) override {}
+    std::string str() const override { return "fails"; }
+    bool asBool() const override { return true; }
+    openvdb::Index32 size() const override { return 4; }
+
+protected:
+    void readValue(std::istream&, openvdb::Index32) override {}
+    void writeValue(std::ostream& os) const override
+    {
+        os.write("half", 2);
+        throw std::runtime_error("the disk went away");
+    }
+};
+
 const PhantomOptions kSmall = [] { PhantomOptions o; o.voxelScale = 3.0; return o; }();
 
 } // namespace
@@ -136,9 +156,33 @@ TEST(Study, SaveRefusesToOverwriteWithoutPermission)
 
 TEST(Study, SaveFailureLeavesNothingBehind)
 {
-    Study s;
-    s.add(scalar("a", 1));
-    EXPECT_THROW(s.save("/nonexistent-dir/x/s.vdb"), IoError);
+    test::TempDir dir;
+    const std::string path = dir.file("s.vdb");
+    Study good;
+    good.add(scalar("a", 1));
+    good.save(path);
+    const auto before = fs::file_size(path);
+
+    // The second grid's metadata breaks the write after the first grid is out.
+    Study broken;
+    broken.add(scalar("a", 2));
+    Modality b = scalar("b", 3);
+    b.grid()->insertMeta("breaks", FailingMetadata());
+    broken.add(b);
+    EXPECT_THROW(broken.save(path, true), IoError);
+    // The old study is whole, and no temporary is left beside it.
+    EXPECT_EQ(fs::file_size(path), before);
+    const Study reread = Study::load(path);
+    ASSERT_EQ(reread.size(), 1u);
+    EXPECT_EQ(reread.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 1.0f);
+    size_t files = 0;
+    for (const auto& entry : fs::directory_iterator(dir.path())) {
+        ++files;
+        EXPECT_EQ(entry.path().filename(), "s.vdb") << "left behind: " << entry.path();
+    }
+    EXPECT_EQ(files, 1u);
+    // A directory that does not exist: nothing written anywhere.
+    EXPECT_THROW(good.save("/nonexistent-dir/x/s.vdb"), IoError);
 }
 
 TEST(Study, LoadReportsBadFiles)

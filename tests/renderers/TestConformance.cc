@@ -156,6 +156,51 @@ TEST_P(EveryRenderer, HomogeneousSlabFollowsBeerLambert)
     EXPECT_NEAR(img.depth(32, 32), depth, 0.5);
 }
 
+TEST_P(EveryRenderer, AColourModalityEmitsItsColourWithItsChannelsOpacity)
+{
+    // The slab of HomogeneousSlabFollowsBeerLambert in colour: orange (1, 0.5, 0), opacity
+    // from the transfer function on the red channel. Volume shading: premultiplied colour =
+    // alpha times the colour, less at the faces, where the colour fades into the background
+    // within the opaque half of the cell (measured 1.3 %); the hue holds everywhere.
+    openvdb::initialize();
+    auto grid = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
+    grid->setName("rgb");
+    grid->denseFill(openvdb::CoordBBox(openvdb::Coord(-40, -10, -40), openvdb::Coord(39, 9, 39)),
+                    openvdb::Vec3s(1.0f, 0.5f, 0.0f), true);
+    Modality m(grid);
+    m.setValueRange(0.0, 1.0);
+    Study study;
+    study.add(m);
+    Scene s = slabScene(0.05f, 0.25);
+    s.classification.channel = ColourChannel::Red;
+    const Image img = render(study, s);
+    const double expected = 1.0 - std::exp(std::log(1.0 - 0.05) * 20.0);
+    const openvdb::Vec4s& c = img.rgba(32, 32);
+    EXPECT_NEAR(c[3], expected, 0.01);
+    EXPECT_LE(c[0], c[3]) << c;
+    EXPECT_GT(c[0], 0.97f * c[3]) << c;
+    EXPECT_NEAR(c[1], 0.5f * c[0], 1e-4) << c;
+    EXPECT_NEAR(c[2], 0.0f, 1e-4) << c;
+    // On the blue channel (0 everywhere) the function sees nothing.
+    s.classification.channel = ColourChannel::Blue;
+    EXPECT_EQ(meanAlpha(render(study, s)), 0.0);
+
+    // Fused with weight 1 it renders as alone, in every mode that classifies per input.
+    s.classification.channel = ColourChannel::Red;
+    FusionSpec f;
+    FusionInput in;
+    in.modality = "rgb";
+    in.classification = s.classification;
+    f.inputs = {in, in};
+    f.weights.constant = {1.0f, 0.0f};
+    for (FusionMode mode : {FusionMode::PropertyGradient, FusionMode::Material, FusionMode::Shading, FusionMode::Colour}) {
+        f.mode = mode;
+        Scene fused = s;
+        fused.fusion = f;
+        EXPECT_LT(meanAbsDiff(render(study, fused), img), 1e-5) << fusionModeName(mode);
+    }
+}
+
 TEST_P(EveryRenderer, MaximumIntensityProjectionOfAConstantIsTheConstant)
 {
     const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-10), openvdb::Coord(10)), 7.5f);

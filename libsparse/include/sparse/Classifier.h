@@ -11,6 +11,26 @@
 
 namespace sparse {
 
+/// @brief What a transfer function reads of a colour (RGB) modality: its luminance (Rec. 709
+/// weights) or one channel. The colour itself becomes the sample's emission (see
+/// pipeline::colourMaterial()).
+enum class ColourChannel { Luminance, Red, Green, Blue };
+
+/// Scene name: luminance, red, green, blue. @throw ValueError naming the accepted names.
+ColourChannel parseColourChannel(const std::string& name);
+
+/// The scalar a transfer function reads of the colour @a rgb.
+inline float colourScalar(const openvdb::Vec3s& rgb, ColourChannel channel)
+{
+    switch (channel) {
+    case ColourChannel::Red: return rgb[0];
+    case ColourChannel::Green: return rgb[1];
+    case ColourChannel::Blue: return rgb[2];
+    case ColourChannel::Luminance: break;
+    }
+    return 0.2126f * rgb[0] + 0.7152f * rgb[1] + 0.0722f * rgb[2];
+}
+
 /// @brief A transfer function as the scene gives it: a preset, control points (in absolute
 /// values or relative to the modality's value range), a 2D function, or a label table.
 struct ClassificationSpec
@@ -24,6 +44,7 @@ struct ClassificationSpec
     std::vector<std::vector<ControlPoint>> levelPoints;
     LabelTable labels;
     bool labelsGiven = false;
+    ColourChannel channel = ColourChannel::Luminance;  ///< colour modalities: what the function reads
 };
 
 /// @brief A transfer function resolved for one grid: a 1D or 2D function over its values
@@ -36,6 +57,7 @@ struct Classifier
     TransferFunction1D tf1;
     TransferFunction2D tf2;
     LabelTable labels;
+    ColourChannel channel = ColourChannel::Luminance;  ///< colour modalities: what tf1 or tf2 reads
 };
 
 /// @brief What resolving a transfer function needs to know of the grid it classifies.
@@ -53,7 +75,8 @@ struct ClassifiedGrid
 /// colour grid (no transfer function classifies RGB directly).
 Classifier resolveClassifier(const ClassificationSpec& spec, const ClassifiedGrid& grid);
 
-/// The same for a modality (its name, voxel class, kind and value range).
+/// @brief The same for a modality (its name, voxel class, kind and value range). A colour
+/// modality's function reads the spec's channel, whose range is the modality's value range.
 Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& modality);
 
 } // namespace sparse

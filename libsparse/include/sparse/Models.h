@@ -105,6 +105,12 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
                                  const Lighting& lights, const PreshadeOptions& options = {},
                                  bool threaded = true, openvdb::util::NullInterrupter* interrupter = nullptr);
 
+/// @brief The scalar a transfer function reads of a colour grid (colourScalar(): its
+/// luminance or one channel), voxel by voxel. Topology and transform of @a grid (active tiles
+/// stay tiles); background: the background's scalar.
+openvdb::FloatGrid::Ptr colourChannel(const openvdb::Vec3SGrid& grid, ColourChannel channel, bool threaded = true,
+                                      openvdb::util::NullInterrupter* interrupter = nullptr);
+
 /// @brief One input of fuseProperties(): a scalar (FloatGrid) or label (Int32Grid) grid and
 /// its value window [lo, hi], mapped to [0, 1] (labels: 1 inside a label, 0 outside; the
 /// window is not read).

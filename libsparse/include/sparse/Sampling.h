@@ -128,9 +128,6 @@ public:
         }
     }
 
-    /// Value of the voxel at @a c.
-    ValueT value(const openvdb::Coord& c) { return mAcc.getValue(c); }
-
     /// Value of the voxel nearest to @a p.
     ValueT nearest(const openvdb::Vec3d& p)
     {

@@ -27,8 +27,9 @@ ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, 
         return in;
     }
     const auto* scalars = dynamic_cast<const openvdb::FloatGrid*>(&grid);
-    if (!scalars) {
-        throw ValueError("fusion input '" + grid.getName() + "': expected a scalar (float) or label (int32) grid, got " +
+    const auto* colours = dynamic_cast<const openvdb::Vec3SGrid*>(&grid);
+    if (!scalars && !colours) {
+        throw ValueError("fusion input '" + grid.getName() + "': expected a scalar (float), label (int32) or colour (vec3s) grid, got " +
                          grid.valueType());
     }
     if (!(hi > lo)) {
@@ -37,7 +38,8 @@ ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, 
     }
     in.lo = float(lo);
     in.invRange = float(1.0 / (hi - lo));
-    in.background = scalars->background();
+    in.colour = colours != nullptr;
+    in.background = colours ? colourScalar(colours->background(), in.cls.channel) : scalars->background();
     in.uEmpty = (in.background - in.lo) * in.invRange;
     if (mode == FusionMode::Property) {
         in.visibleFrom = std::isfinite(p0) ? lo + p0 * (hi - lo) : p0;

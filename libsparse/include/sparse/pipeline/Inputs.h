@@ -10,6 +10,8 @@
 
 #include <openvdb/openvdb.h>
 
+#include <algorithm>
+#include <cmath>
 #include <limits>
 #include <vector>
 
@@ -20,14 +22,30 @@ struct FusionSpec;
 
 namespace sparse::pipeline {
 
+/// @brief Classification of a colour sample: the transfer function's material @a m (on the
+/// colour's channel) with the colour @a rgb as its emission, ambient and diffuse colour. The
+/// emission keeps the function's strength: it is @a rgb scaled by |E| / |O_d| of @a m (1 for
+/// an emissive function, the ke of a surface one), so that volume shading shows the colour
+/// itself and surface shading lights it.
+inline Material colourMaterial(const Material& m, const openvdb::Vec3s& rgb)
+{
+    Material out = m;
+    const float d = m.diffuse.length();
+    const float gain = d > 0.0f ? std::min(1.0f, m.emission.length() / d) : 1.0f;
+    out.emission = gain * rgb;
+    out.ambient = out.diffuse = rgb;
+    return out;
+}
+
 /// @brief One input of a fusion, resolved: its classification, its value window on the common
 /// scale, what it reads where it has no data, and which of its cells can be visible.
 struct ResolvedInput
 {
     bool label = false;
+    bool colour = false;                ///< an RGB grid: classified on cls.channel, coloured by its RGB
     Classifier cls;                     ///< its own transfer function (unused by pf)
     float lo = 0.0f, invRange = 1.0f;   ///< window: u = (v - lo) * invRange (labels: 0, 1)
-    float background = 0.0f;            ///< the grid's background value (scalars)
+    float background = 0.0f;            ///< the grid's background value (scalars; colours: its channel)
     float uEmpty = 0.0f;                ///< u where the input has no data (0 for labels)
     int labelBackground = 0;            ///< the grid's background id (labels)
     /// Scalars: cells worth sampling reach this value (-inf: every cell near data; +inf: none).
@@ -43,27 +61,32 @@ struct ResolvedInput
         return cls.labels.classify(id).alpha > 0.0f;
     }
 
-    /// @brief Classification (stage iii) of one sample: value @a value (scalars), gradient
-    /// magnitude @a gm on the common scale, id @a id (labels). A 2D function classifies
-    /// into @a store, whose address is returned; the others return their table's entry.
-    const Material* classify(float value, float gm, int id, Material& store) const
+    /// @brief Classification (stage iii) of one sample: value @a value (scalars; colours: the
+    /// channel), gradient magnitude @a gm on the common scale, id @a id (labels), colour
+    /// @a rgb (colours). A 2D function or a colour classifies into @a store, whose address
+    /// is returned; the others return their table's entry.
+    const Material* classify(float value, float gm, int id, const openvdb::Vec3s& rgb, Material& store) const
     {
         if (label) return &cls.labels.classify(id);
         if (cls.kind == Classifier::Kind::Function2D) {
             // The function's gradient axis is in the modality's own units.
             store = cls.tf2.classify(value, gm / invRange);
-            return &store;
+        } else if (colour) {
+            store = cls.tf1.classify(value);
+        } else {
+            return &cls.tf1.classify(value);
         }
-        return &cls.tf1.classify(value);
+        if (colour) store = colourMaterial(store, rgb);
+        return &store;
     }
 };
 
-/// @brief Resolve one input: @a grid (FloatGrid or Int32Grid) seen through the window
+/// @brief Resolve one input: @a grid (FloatGrid, Int32Grid or Vec3SGrid) seen through the window
 /// [@a lo, @a hi] and classified by @a cls, for a fusion in @a mode. Property fusion
 /// (@a fused: its transfer function on [0, 1]) samples the cells whose u reaches the fused
 /// function's first opaque value, every other mode those its own function can see;
 /// @a gradientWeights: the weights read gradient magnitudes.
-/// @throw ValueError for a grid that holds neither scalars nor labels, or an empty window.
+/// @throw ValueError for a grid that holds neither scalars, labels nor colours, or an empty window.
 ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, Classifier cls, FusionMode mode,
                            const Classifier* fused, bool gradientWeights);
 
