@@ -52,9 +52,9 @@ struct RayResult
 
 /// Add a sample of colour @a c and step opacity @a a at ray parameter @a t to @a acc; true
 /// once the ray may stop.
-SPARSE_INLINE bool addSample(pipeline::FrontToBack& acc, const openvdb::Vec3s& c, float a, double t, const Frame& f)
+SPARSE_INLINE bool addSample(pipeline::FrontToBack& acc, const openvdb::Vec3s& c, float a, double t, const Frame& frame)
 {
-    return acc.add(c, a, float(t), f.settings.earlyTermination, f.settings.depthThreshold);
+    return acc.add(c, a, float(t), frame.settings.earlyTermination, frame.settings.depthThreshold);
 }
 
 /// @a r with the colour, opacity and depth that @a acc composited.

@@ -22,11 +22,11 @@ struct FusedTask
     RayRecord* record = nullptr;       ///< recording renders: the record,
     RayRecord::Tile* tile = nullptr;   ///< the pixel's tile
     double kNext = -1.0;               ///< and where its ray's record stops
-    explicit FusedTask(const FusedFrame& ff)
-        : inter(*ff.spans->intersector), cursors(ff.inputs.size()), rays(ff.inputs.size())
+    explicit FusedTask(const FusedFrame& fusedFrame)
+        : inter(*fusedFrame.spans->intersector), cursors(fusedFrame.inputs.size()), rays(fusedFrame.inputs.size())
     {
-        for (size_t i = 0; i < ff.inputs.size(); ++i) {
-            const FusedInput& in = ff.inputs[i];
+        for (size_t i = 0; i < fusedFrame.inputs.size(); ++i) {
+            const FusedInput& in = fusedFrame.inputs[i];
             if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible);
         }
     }
@@ -40,17 +40,17 @@ template<FusionMode M, bool Preshaded, bool Record>
 class FusedRay
 {
 public:
-    FusedRay(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir)
-        : mTask(ts), mFused(ff), mFrame(f), mStage(f.stage), mDir(worldDir), mToEye(-openvdb::Vec3s(worldDir)),
-          mCount(ff.inputs.size())
+    FusedRay(FusedTask& task, const FusedFrame& fusedFrame, const Frame& frame, const openvdb::Vec3d& worldDir)
+        : mTask(task), mFused(fusedFrame), mFrame(frame), mStage(frame.stage), mDir(worldDir), mToEye(-openvdb::Vec3s(worldDir)),
+          mCount(fusedFrame.inputs.size())
     {
         for (size_t i = 0; i < mCount; ++i) {
             setEmpty(i);
             mStates[i] = CellState::kNoLeaf;
-            if (!ff.inputs[i].readable) continue;
+            if (!fusedFrame.inputs[i].readable) continue;
             mLive[mLiveCount++] = i;
-            mEyes[i] = openvdb::Vec3s(ts.rays[i].eye());
-            mDirs[i] = openvdb::Vec3s(ts.rays[i].dir());
+            mEyes[i] = openvdb::Vec3s(task.rays[i].eye());
+            mDirs[i] = openvdb::Vec3s(task.rays[i].dir());
         }
     }
 
@@ -105,7 +105,7 @@ public:
 
 private:
     /// What input @a i reads where it has no data; inputs without data keep it throughout.
-    void setEmpty(size_t i)
+    SPARSE_INLINE void setEmpty(size_t i)
     {
         const FusedInput& input = mFused.inputs[i];
         const pipeline::ResolvedInput& res = input.resolved;
@@ -120,7 +120,7 @@ private:
     }
 
     /// Read every input at ray parameter @a t; false where no input can be visible there.
-    bool gather(double t)
+    SPARSE_INLINE bool gather(double t)
     {
         // First the cells alone: most lattice points inside the union of spans lie in no
         // input's visible cells and need no interpolation.
@@ -146,7 +146,7 @@ private:
 
     /// Read input @a i in its current cell (@a on: a visible one); whether it makes the
     /// sample visible.
-    bool read(size_t i, bool on)
+    SPARSE_INLINE bool read(size_t i, bool on)
     {
         const FusedInput& input = mFused.inputs[i];
         const pipeline::ResolvedInput& res = input.resolved;
@@ -187,7 +187,7 @@ private:
     }
 
     /// Classify input @a i by its own transfer function.
-    void classify(size_t i)
+    SPARSE_INLINE void classify(size_t i)
     {
         mSample.mats[i] = mFused.inputs[i].resolved.classify(mValues[i], mGm[i], mIds[i], mRgb[i], mStore[i]);
         // Colour fusion mixes the step opacities of whole pipelines.
@@ -197,7 +197,7 @@ private:
     /// The weights and, for the modes that fuse after it, each input's classification and
     /// shading (at world position @a pw): only of the inputs with a weight, unless the
     /// weights are derived from the materials or the ray is recorded.
-    void classifyAndWeigh(const openvdb::Vec3s& pw)
+    SPARSE_INLINE void classifyAndWeigh(const openvdb::Vec3s& pw)
     {
         pipeline::SampleInputs& s = mSample;
         if constexpr (M == FusionMode::Property || Preshaded) {
@@ -238,58 +238,58 @@ private:
     Material mStore[kMaxInputs];  ///< 2D transfer functions and colours classify into these
 };
 
-/// Front-to-back composition of the ray of @a ts (see FusedRay).
+/// Front-to-back composition of the ray of @a task (see FusedRay).
 template<FusionMode M, bool Preshaded = false, bool Record = false>
-RayResult fusedComposite(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& worldDir,
+RayResult fusedComposite(FusedTask& task, const FusedFrame& fusedFrame, const Frame& frame, const openvdb::Vec3d& worldDir,
                          pipeline::FrontToBack acc = {}, RayResult r = {}, double kFrom = -HUGE_VAL)
 {
-    return FusedRay<M, Preshaded, Record>(ts, ff, f, worldDir).run(acc, r, kFrom);
+    return FusedRay<M, Preshaded, Record>(task, fusedFrame, frame, worldDir).run(acc, r, kFrom);
 }
 
-/// Record the ray of @a ts in mode @a mode (its fusion inputs into the task's record tile).
-RayResult recordRay(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& d)
+/// Record the ray of @a task in mode @a mode (its fusion inputs into the task's record tile).
+RayResult recordRay(FusedTask& task, const FusedFrame& fusedFrame, const Frame& frame, const openvdb::Vec3d& d)
 {
-    switch (ff.mode) {
-    case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient, false, true>(ts, ff, f, d);
-    case FusionMode::Material: return fusedComposite<FusionMode::Material, false, true>(ts, ff, f, d);
-    case FusionMode::Shading: return fusedComposite<FusionMode::Shading, false, true>(ts, ff, f, d);
+    switch (fusedFrame.mode) {
+    case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient, false, true>(task, fusedFrame, frame, d);
+    case FusionMode::Material: return fusedComposite<FusionMode::Material, false, true>(task, fusedFrame, frame, d);
+    case FusionMode::Shading: return fusedComposite<FusionMode::Shading, false, true>(task, fusedFrame, frame, d);
     default:
-        return ff.preshaded ? fusedComposite<FusionMode::Colour, true, true>(ts, ff, f, d)
-                            : fusedComposite<FusionMode::Colour, false, true>(ts, ff, f, d);
+        return fusedFrame.preshaded ? fusedComposite<FusionMode::Colour, true, true>(task, fusedFrame, frame, d)
+                            : fusedComposite<FusionMode::Colour, false, true>(task, fusedFrame, frame, d);
     }
 }
 
-/// March the ray of @a ts fused in the frame's mode, from lattice index @a kFrom on with
+/// March the ray of @a task fused in the frame's mode, from lattice index @a kFrom on with
 /// what @a acc and @a r hold.
-RayResult marchRay(FusedTask& ts, const FusedFrame& ff, const Frame& f, const openvdb::Vec3d& d,
+RayResult marchRay(FusedTask& task, const FusedFrame& fusedFrame, const Frame& frame, const openvdb::Vec3d& d,
                    const pipeline::FrontToBack& acc, const RayResult& r, double kFrom)
 {
-    switch (ff.mode) {
-    case FusionMode::Property: return fusedComposite<FusionMode::Property>(ts, ff, f, d, acc, r, kFrom);
-    case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient>(ts, ff, f, d, acc, r, kFrom);
-    case FusionMode::Material: return fusedComposite<FusionMode::Material>(ts, ff, f, d, acc, r, kFrom);
-    case FusionMode::Shading: return fusedComposite<FusionMode::Shading>(ts, ff, f, d, acc, r, kFrom);
+    switch (fusedFrame.mode) {
+    case FusionMode::Property: return fusedComposite<FusionMode::Property>(task, fusedFrame, frame, d, acc, r, kFrom);
+    case FusionMode::PropertyGradient: return fusedComposite<FusionMode::PropertyGradient>(task, fusedFrame, frame, d, acc, r, kFrom);
+    case FusionMode::Material: return fusedComposite<FusionMode::Material>(task, fusedFrame, frame, d, acc, r, kFrom);
+    case FusionMode::Shading: return fusedComposite<FusionMode::Shading>(task, fusedFrame, frame, d, acc, r, kFrom);
     case FusionMode::Colour:
     case FusionMode::Image: break;
     }
-    if (ff.preshaded) return fusedComposite<FusionMode::Colour, true>(ts, ff, f, d, acc, r, kFrom);
-    return fusedComposite<FusionMode::Colour>(ts, ff, f, d, acc, r, kFrom);
+    if (fusedFrame.preshaded) return fusedComposite<FusionMode::Colour, true>(task, fusedFrame, frame, d, acc, r, kFrom);
+    return fusedComposite<FusionMode::Colour>(task, fusedFrame, frame, d, acc, r, kFrom);
 }
 
 } // namespace
 
-void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image& image, RenderStats& stats,
+void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool threaded, Image& image, RenderStats& stats,
                       const ProgressFn& progress, RayRecord* record, const RayRecord* replay)
 {
-    const size_t n = ff.inputs.size();
+    const size_t n = fusedFrame.inputs.size();
     std::optional<Replayer> replayer;
-    if (replay) replayer.emplace(*replay, ff, f);
-    renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(ff); },
-        [&](FusedTask& ts, int x, int y) {
+    if (replay) replayer.emplace(*replay, fusedFrame, frame);
+    renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(fusedFrame); },
+        [&](FusedTask& task, int x, int y) {
             // A recorded ray with no samples that is complete shows nothing.
             if (replay && replay->ray(x, y).count == 0 && replay->ray(x, y).kNext < 0.0) return RayResult{};
             openvdb::Vec3d o, d;
-            f.camera.ray(x + 0.5, y + 0.5, o, d);
+            frame.camera.ray(x + 0.5, y + 0.5, o, d);
             pipeline::FrontToBack acc;
             RayResult r;
             double kFrom = -HUGE_VAL;
@@ -300,20 +300,20 @@ void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image
                 if (done || ray.kNext < 0.0) return finished(acc, r);
                 kFrom = ray.kNext;  // the new weights see deeper than the record: march on
             }
-            ts.ray = ff.spans->indexRay(o, d);
-            ts.start = ff.spans->start(ts.ray);
-            if (ts.start < 0.0) return RayResult{};
+            task.ray = fusedFrame.spans->indexRay(o, d);
+            task.start = fusedFrame.spans->start(task.ray);
+            if (task.start < 0.0) return RayResult{};
             for (size_t i = 0; i < n; ++i) {
-                if (ff.inputs[i].readable) ts.rays[i] = ff.inputs[i].volume->spans.indexRay(o, d);
+                if (fusedFrame.inputs[i].readable) task.rays[i] = fusedFrame.inputs[i].volume->spans.indexRay(o, d);
             }
-            if (!record) return marchRay(ts, ff, f, d, acc, r, kFrom);
-            ts.record = record;
-            ts.tile = &record->tile(x, y);
+            if (!record) return marchRay(task, fusedFrame, frame, d, acc, r, kFrom);
+            task.record = record;
+            task.tile = &record->tile(x, y);
             RayRecord::Ray& ray = record->ray(x, y);
-            ray.begin = std::uint32_t(ts.tile->t.size());
-            const RayResult out = recordRay(ts, ff, f, d);
-            ray.count = std::uint32_t(ts.tile->t.size()) - ray.begin;
-            ray.kNext = ts.kNext;
+            ray.begin = std::uint32_t(task.tile->t.size());
+            const RayResult out = recordRay(task, fusedFrame, frame, d);
+            ray.count = std::uint32_t(task.tile->t.size()) - ray.begin;
+            ray.kNext = task.kNext;
             return out;
         });
 }

@@ -44,7 +44,7 @@ struct FusedFrame
 
 /// @brief Render all pixels of a fused frame; into @a record (which it fills) or from
 /// @a replay (a record of the same rays), when given.
-void renderFusedImage(const FusedFrame& ff, const Frame& f, bool threaded, Image& image, RenderStats& stats,
+void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool threaded, Image& image, RenderStats& stats,
                       const ProgressFn& progress, RayRecord* record = nullptr, const RayRecord* replay = nullptr);
 
 } // namespace sparse::raycast::detail

@@ -46,50 +46,50 @@ enum class ClassKind { Tf1, Tf2, Labels, Colour };
 /// Front-to-back composition of one ray, equation (2). Templated on the classification and
 /// shading so the sample loop has no per-sample dispatch.
 template<typename GridT, ClassKind K, bool Shade>
-RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f, const RayT& ray, double start,
+RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& frame, const RayT& ray, double start,
                     const openvdb::Vec3d& worldDir)
 {
     RayResult r;
     pipeline::FrontToBack acc;
-    const pipeline::StageFrame& stage = f.stage;
+    const pipeline::StageFrame& stage = frame.stage;
     const float stepOverUnit = stage.stepOpacity.stepOverReference();
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
-    SpanWindows spans(ts.inter, ray, start, f.window);
+    SpanWindows spans(task.inter, ray, start, frame.window);
     double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
         // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
         // carries over so that a lattice point on a window's end is not taken twice.
-        for (k = std::max(k, std::ceil(t0 / f.step)); k * f.step <= t1; k += 1.0) {
-            const double t = k * f.step;
+        for (k = std::max(k, std::ceil(t0 / frame.step)); k * frame.step <= t1; k += 1.0) {
+            const double t = k * frame.step;
             const Cell cell(eye + dir * float(t));
-            if (ts.skip(ray, cell.c, f.step, k)) continue;
+            if (task.skip(ray, cell.c, frame.step, k)) continue;
             ++r.samples;
             const Material* mat = nullptr;
             Material mat2;
             float a = 0.0f;
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
-                mat = &cls.labels.classify(ts.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz));
+                mat = &cls.labels.classify(task.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz));
                 if (mat->alpha <= 0.0f) continue;
                 a = pipeline::correctOpacity(mat->alpha, stepOverUnit);
                 if constexpr (Shade) {
-                    const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                    const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                     g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 }
             } else if constexpr (K == ClassKind::Tf1 || K == ClassKind::Colour) {
-                const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 const int index = cls.tf1.tableIndex(vg[3]);
                 if constexpr (Shade) g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
-                a = f.stepAlpha[size_t(index)];
+                a = frame.stepAlpha[size_t(index)];
                 if (a <= 0.0f) continue;  // empty: no shading
                 mat = &cls.tf1.tableEntry(index);
                 if constexpr (K == ClassKind::Colour) {
-                    mat2 = pipeline::colourMaterial(*mat, ts.rgb(cell));
+                    mat2 = pipeline::colourMaterial(*mat, task.rgb(cell));
                     mat = &mat2;
                 }
             } else {
-                const openvdb::Vec4s vg = ts.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
                 g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 mat2 = cls.tf2.classify(vg[3], g.length());
                 if (mat2.alpha <= 0.0f) continue;
@@ -97,8 +97,8 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
                 a = pipeline::correctOpacity(mat2.alpha, stepOverUnit);
             }
             const openvdb::Vec3s c = pipeline::shadeSample<float>(*mat, g, Shade, stage.ramp, stage.lights, toEye,
-                                                                  stage.position(f.camera.eye(), t, worldDir));
-            if (addSample(acc, c, a, t, f)) return finished(acc, r);
+                                                                  stage.position(frame.camera.eye(), t, worldDir));
+            if (addSample(acc, c, a, t, frame)) return finished(acc, r);
         }
     }
     return finished(acc, r);
@@ -107,12 +107,12 @@ RayResult composite(TaskState<GridT>& ts, const Classifier& cls, const Frame& f,
 /// Maximum, minimum or average intensity projection of one ray. The projected value goes to
 /// the image's value channel, and as grey (windowed on the value range) to RGB.
 template<typename GridT, BlendMode B>
-RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f, const RayT& ray, double start)
+RayResult project(TaskState<GridT>& task, const Volume<GridT>& vol, const Frame& frame, const RayT& ray, double start)
 {
     RayResult r;
     RayT spans = ray;
     spans.setMinTime(start);
-    if (!ts.inter.setIndexRay(spans)) return r;
+    if (!task.inter.setIndexRay(spans)) return r;
     // The average runs over the whole length inside the field of view: skipped empty space
     // counts as background, as in a radiograph.
     double fovT0 = -HUGE_VAL, fovT1 = HUGE_VAL;
@@ -126,17 +126,17 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
     }
     double best = B == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL, sum = 0.0, bestT = 0.0;
     double t0, t1;
-    while (ts.inter.march(t0, t1)) {
+    while (task.inter.march(t0, t1)) {
         t0 = std::max(t0, fovT0);
         t1 = std::min(t1, fovT1);
-        for (double k = std::ceil(t0 / f.step); k * f.step <= t1; k += 1.0) {
-            const double t = k * f.step;
+        for (double k = std::ceil(t0 / frame.step); k * frame.step <= t1; k += 1.0) {
+            const double t = k * frame.step;
             const openvdb::Vec3d p = ray(t);
             const Cell cell{openvdb::Vec3s(p)};
-            if (ts.skip(ray, cell.c, f.step, k)) continue;
+            if (task.skip(ray, cell.c, frame.step, k)) continue;
             // The minimum of empty space is the background: look inside the data only.
-            if (B == BlendMode::Minimum && !ts.sampler.cellActive(p)) continue;
-            const double v = double(ts.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
+            if (B == BlendMode::Minimum && !task.sampler.cellActive(p)) continue;
+            const double v = double(task.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
             ++r.samples;
             if constexpr (B == BlendMode::Average) {
                 sum += v;
@@ -150,12 +150,12 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
     double value = best;
     if constexpr (B == BlendMode::Average) {
         const double total = std::max(double(r.samples),
-                                      std::floor(fovT1 / f.step) - std::ceil(fovT0 / f.step) + 1.0);
+                                      std::floor(fovT1 / frame.step) - std::ceil(fovT0 / frame.step) + 1.0);
         value = (sum + (total - double(r.samples)) * double(vol.grid->background())) / total;
     } else {
         r.depth = float(bestT);
     }
-    const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
+    const float grey = std::min(1.0f, std::max(0.0f, (float(value) - frame.valueLo) / (frame.valueHi - frame.valueLo)));
     r.rgba = openvdb::Vec4s(grey, grey, grey, 1.0f);
     r.value = float(value);
     return r;
@@ -164,33 +164,33 @@ RayResult project(TaskState<GridT>& ts, const Volume<GridT>& vol, const Frame& f
 /// Render all pixels with @a rayFn (RayResult(TaskState&, const RayT&, double start, const Vec3d& dir)):
 /// the index ray from the eye and where its first leaf can be.
 template<typename GridT, typename RayFn>
-void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& f, bool threaded, Image& image,
+void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& frame, bool threaded, Image& image,
                  RenderStats& stats, const ProgressFn& progress, const RayFn& rayFn)
 {
     renderTiles<TaskState<GridT>>(image, threaded, stats, progress,
         [&] { return std::make_unique<TaskState<GridT>>(vol, colour); },
-        [&](TaskState<GridT>& ts, int x, int y) {
+        [&](TaskState<GridT>& task, int x, int y) {
             openvdb::Vec3d o, d;
-            f.camera.ray(x + 0.5, y + 0.5, o, d);
+            frame.camera.ray(x + 0.5, y + 0.5, o, d);
             const RayT ray = vol.spans.indexRay(o, d);
             const double start = vol.spans.start(ray);
             if (start < 0.0) return RayResult{};
-            return rayFn(ts, ray, start, d);
+            return rayFn(task, ray, start, d);
         });
 }
 
 } // namespace
 
 template<typename GridT>
-void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& f, bool threaded, Image& image,
+void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& frame, bool threaded, Image& image,
                   RenderStats& stats, const ProgressFn& progress, const Bricks* colour)
 {
-    auto run = [&](auto fn) { renderImage(vol, colour, f, threaded, image, stats, progress, fn); };
+    auto run = [&](auto fn) { renderImage(vol, colour, frame, threaded, image, stats, progress, fn); };
     auto projection = [&](auto blend) {
         constexpr BlendMode B = decltype(blend)::value;
-        run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, B>(ts, vol, f, r, t); });
+        run([&](TaskState<GridT>& task, const RayT& r, double t, const openvdb::Vec3d&) { return project<GridT, B>(task, vol, frame, r, t); });
     };
-    switch (f.settings.blend) {
+    switch (frame.settings.blend) {
     case BlendMode::Maximum: return projection(std::integral_constant<BlendMode, BlendMode::Maximum>{});
     case BlendMode::Minimum: return projection(std::integral_constant<BlendMode, BlendMode::Minimum>{});
     case BlendMode::Average: return projection(std::integral_constant<BlendMode, BlendMode::Average>{});
@@ -199,13 +199,13 @@ void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& 
     auto compose = [&](auto kind, auto shade) {
         constexpr ClassKind K = decltype(kind)::value;
         constexpr bool S = decltype(shade)::value;
-        run([&](TaskState<GridT>& ts, const RayT& r, double t, const openvdb::Vec3d& d) {
-            return composite<GridT, K, S>(ts, cls, f, r, t, d);
+        run([&](TaskState<GridT>& task, const RayT& r, double t, const openvdb::Vec3d& d) {
+            return composite<GridT, K, S>(task, cls, frame, r, t, d);
         });
     };
     using Shaded = std::true_type;
     using Unshaded = std::false_type;
-    const bool shade = f.stage.shade;
+    const bool shade = frame.stage.shade;
     if constexpr (std::is_same_v<GridT, openvdb::Int32Grid>) {
         using Labels = std::integral_constant<ClassKind, ClassKind::Labels>;
         return shade ? compose(Labels{}, Shaded{}) : compose(Labels{}, Unshaded{});

@@ -10,11 +10,11 @@
 
 namespace sparse::raycast::detail {
 
-/// @brief Render every pixel of @a image from @a volume under @a cls and the frame @a f
+/// @brief Render every pixel of @a image from @a volume under @a cls and the frame @a frame
 /// (its settings choose composition or a projection; its stage whether to shade). A colour
 /// modality's @a volume holds the channel @a cls reads, and @a colour its RGB.
 template<typename GridT>
-void renderVolume(const Volume<GridT>& volume, const Classifier& cls, const Frame& f, bool threaded, Image& image,
+void renderVolume(const Volume<GridT>& volume, const Classifier& cls, const Frame& frame, bool threaded, Image& image,
                   RenderStats& stats, const ProgressFn& progress, const Bricks* colour = nullptr);
 
 } // namespace sparse::raycast::detail

@@ -4,13 +4,13 @@
 
 namespace sparse::raycast::detail {
 
-RayRecord::RayRecord(const FusedFrame& ff, int w, int h)
-    : inputs(ff.inputs.size()), extra(ff.weightsReadValues), width(w), tilesX((w + kTile - 1) / kTile),
+RayRecord::RayRecord(const FusedFrame& fusedFrame, int w, int h)
+    : inputs(fusedFrame.inputs.size()), extra(fusedFrame.weightsReadValues), width(w), tilesX((w + kTile - 1) / kTile),
       rays(size_t(w) * size_t(h)), tiles(size_t(tilesX) * size_t((h + kTile - 1) / kTile)),
       gradientStep(inputs, 1.0f), labelIds(inputs)
 {
     for (size_t i = 0; i < inputs; ++i) {
-        const FusedInput& in = ff.inputs[i];
+        const FusedInput& in = fusedFrame.inputs[i];
         if (!in.readable) continue;
         gradientStep[i] = in.volume->bricks->gradientStep() * in.resolved.invRange;
         if (in.resolved.label) labelIds[i] = in.volume->bricks->labels();
@@ -42,8 +42,8 @@ namespace {
 /// frame's weights (@a constantBeta, or evaluated per sample where null) into @a acc and
 /// @a r; true once the ray terminates.
 template<FusionMode M>
-bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& ff,
-                  const Frame& f, const openvdb::Vec3d& worldDir, const float* constantBeta, pipeline::FrontToBack& acc,
+bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& fusedFrame,
+                  const Frame& frame, const openvdb::Vec3d& worldDir, const float* constantBeta, pipeline::FrontToBack& acc,
                   RayResult& r)
 {
     const size_t n = rec.inputs;
@@ -57,7 +57,7 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
         const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
         for (size_t i = 0; i < n; ++i) {
             if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
-                const pipeline::ResolvedInput& in = ff.inputs[i].resolved;
+                const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
                 if (in.label) {
                     const int id = ch[i][0] == RayRecord::kNoLabel ? in.labelBackground : rec.labelIds[i][ch[i][0]];
                     s.mats[i] = &in.cls.labels.classify(id);
@@ -84,31 +84,31 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
                     ids[i] = e[i].id;
                 }
             }
-            ff.weights.evaluate(s.u, gm, ids, s.alphas, s.beta, n);
+            fusedFrame.weights.evaluate(s.u, gm, ids, s.alphas, s.beta, n);
         }
         ++r.samples;
         const double t = tile.t[j];
         openvdb::Vec3s c;
         float a;
-        if (!pipeline::fuseSample<M>(s, n, f.stage, toEye, f.stage.position(f.camera.eye(), t, worldDir), c, a)) continue;
-        if (addSample(acc, c, a, t, f)) return true;
+        if (!pipeline::fuseSample<M>(s, n, frame.stage, toEye, frame.stage.position(frame.camera.eye(), t, worldDir), c, a)) continue;
+        if (addSample(acc, c, a, t, frame)) return true;
     }
     return false;
 }
 
 } // namespace
 
-Replayer::Replayer(const RayRecord& record, const FusedFrame& ff, const Frame& f)
-    : mRecord(record), mFused(ff), mFrame(f)
+Replayer::Replayer(const RayRecord& record, const FusedFrame& fusedFrame, const Frame& frame)
+    : mRecord(record), mFused(fusedFrame), mFrame(frame)
 {
-    const size_t n = ff.inputs.size();
-    if (ff.weights.kind == WeightFunction::Kind::Constant) {
+    const size_t n = fusedFrame.inputs.size();
+    if (fusedFrame.weights.kind == WeightFunction::Kind::Constant) {
         mConstantBeta.resize(n);
-        ff.weights.evaluate(nullptr, nullptr, nullptr, nullptr, mConstantBeta.data(), n);
+        fusedFrame.weights.evaluate(nullptr, nullptr, nullptr, nullptr, mConstantBeta.data(), n);
     }
 #if defined(__SSE2__)
-    if (!mConstantBeta.empty() && (ff.mode == FusionMode::PropertyGradient || ff.mode == FusionMode::Material)) {
-        mPacked = packTables(ff, record, mConstantBeta.data());
+    if (!mConstantBeta.empty() && (fusedFrame.mode == FusionMode::PropertyGradient || fusedFrame.mode == FusionMode::Material)) {
+        mPacked = packTables(fusedFrame, record, mConstantBeta.data());
     }
 #endif
 }

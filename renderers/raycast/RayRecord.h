@@ -58,7 +58,7 @@ struct RayRecord
     /// What the record's key names by address, held so that no other can take the address.
     std::vector<std::shared_ptr<const void>> keyed;
 
-    RayRecord(const FusedFrame& ff, int w, int h);
+    RayRecord(const FusedFrame& fusedFrame, int w, int h);
     Tile& tile(int x, int y) { return tiles[size_t(y / kTile) * size_t(tilesX) + size_t(x / kTile)]; }
     const Tile& tile(int x, int y) const { return tiles[size_t(y / kTile) * size_t(tilesX) + size_t(x / kTile)]; }
     Ray& ray(int x, int y) { return rays[size_t(y) * size_t(width) + size_t(x)]; }
@@ -83,13 +83,13 @@ struct RayRecord
     /// @brief Append sample @a t's fusion inputs to @a tile: @a s, and the inputs' values,
     /// windowed values, gradient magnitudes and ids.
     template<FusionMode M>
-    void recordSample(Tile& tile, const FusedFrame& ff, double t, const pipeline::SampleInputs& s, const float* values,
+    void recordSample(Tile& tile, const FusedFrame& fusedFrame, double t, const pipeline::SampleInputs& s, const float* values,
                       const float* gm, const int* ids) const
     {
-        const size_t n = ff.inputs.size();
+        const size_t n = fusedFrame.inputs.size();
         tile.t.push_back(float(t));
         for (size_t i = 0; i < n; ++i) {
-            const pipeline::ResolvedInput& in = ff.inputs[i].resolved;
+            const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
             Channels ch;
             if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
                 if (in.label) {
@@ -119,7 +119,7 @@ struct PackedTables;
 class Replayer
 {
 public:
-    Replayer(const RayRecord& record, const FusedFrame& ff, const Frame& f);
+    Replayer(const RayRecord& record, const FusedFrame& fusedFrame, const Frame& frame);
 
     /// @brief Fuse the recorded samples of pixel (@a x, @a y) (world direction @a worldDir)
     /// into @a acc and @a r; true once the ray terminates.
@@ -135,14 +135,14 @@ private:
 
 #if defined(__SSE2__)
 /// Per input with a weight, its materials by record index scaled by the weight (ReplaySimd.cc).
-std::shared_ptr<const PackedTables> packTables(const FusedFrame& ff, const RayRecord& rec, const float* beta);
+std::shared_ptr<const PackedTables> packTables(const FusedFrame& fusedFrame, const RayRecord& rec, const float* beta);
 /// @brief pgf or mf re-fusion of one ray under constant weights, four samples at a time.
-bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& f,
+bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& frame,
                   const openvdb::Vec3d& worldDir, const PackedTables& packed, pipeline::FrontToBack& acc, RayResult& r);
 /// @brief sf (@a colour false) or cf re-fusion of one ray under constant weights @a beta, each
 /// input's channels decoded and weighted as one vector.
 bool replayPackedShaded(bool colour, const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray,
-                        const Frame& f, const float* beta, pipeline::FrontToBack& acc, RayResult& r);
+                        const Frame& frame, const float* beta, pipeline::FrontToBack& acc, RayResult& r);
 #endif
 
 } // namespace sparse::raycast::detail

@@ -122,41 +122,41 @@ void checkColourClassifier(const Modality& m, const Classifier& cls)
 /// Per-frame camera, lights and step, for a frame whose finest voxel is @a finest.
 Frame makeFrame(const Scene& scene, const Study& study, double finest)
 {
-    Frame f;
-    f.camera = resolveCamera(scene, study);
-    f.stage.lights = ShadingLights(resolveLighting(scene, f.camera));
-    f.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
-    f.settings = scene.settings;
-    f.step = scene.settings.step * finest;
-    f.window = 32.0 * finest;
-    f.stage.stepOpacity = pipeline::StepOpacity(float(f.step / scene.settings.opacityUnitMm));
-    return f;
+    Frame frame;
+    frame.camera = resolveCamera(scene, study);
+    frame.stage.lights = ShadingLights(resolveLighting(scene, frame.camera));
+    frame.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
+    frame.settings = scene.settings;
+    frame.step = scene.settings.step * finest;
+    frame.window = 32.0 * finest;
+    frame.stage.stepOpacity = pipeline::StepOpacity(float(frame.step / scene.settings.opacityUnitMm));
+    return frame;
 }
 
 /// @brief The cache key of a fused frame's ray record: what the fusion stage's inputs along
 /// each ray depend on (the weights only by what they read). Grids and models are named by
 /// address; @a keyed receives them, for the record to hold.
-std::string rayRecordKey(const Study& study, const Scene& scene, const FusedFrame& ff, const Frame& f,
+std::string rayRecordKey(const Study& study, const Scene& scene, const FusedFrame& fusedFrame, const Frame& frame,
                          const IntermediateModels* models, std::vector<std::shared_ptr<const void>>& keyed)
 {
     const FusionSpec& spec = *scene.fusion;
     const bool shadedBefore = spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour;
     Fingerprint fp;
-    fp.add(scene.width).add(scene.height).add(f.step).add(f.stage.stepOpacity.stepOverReference())
-        .add(f.settings.earlyTermination).add(f.settings.depthThreshold).add(ff.weightsReadValues)
-        .add(spec.weights.usesGradients()).add(f.stage.shade).add(ff.preshaded);
+    fp.add(scene.width).add(scene.height).add(frame.step).add(frame.stage.stepOpacity.stepOverReference())
+        .add(frame.settings.earlyTermination).add(frame.settings.depthThreshold).add(fusedFrame.weightsReadValues)
+        .add(spec.weights.usesGradients()).add(frame.stage.shade).add(fusedFrame.preshaded);
     if (shadedBefore) {
-        fp.add(fingerprint(resolveLighting(scene, f.camera))).add(f.stage.ramp.lo).add(f.stage.ramp.hi);
+        fp.add(fingerprint(resolveLighting(scene, frame.camera))).add(frame.stage.ramp.lo).add(frame.stage.ramp.hi);
     }
     std::ostringstream key;
-    key << "rays/" << fusionModeName(spec.mode) << "/camera=" << std::hex << fingerprint(f.camera);
-    for (size_t i = 0; i < ff.inputs.size(); ++i) {
+    key << "rays/" << fusionModeName(spec.mode) << "/camera=" << std::hex << fingerprint(frame.camera);
+    for (size_t i = 0; i < fusedFrame.inputs.size(); ++i) {
         const Modality& m = study.at(spec.inputs[i].modality);
-        const pipeline::ResolvedInput& in = ff.inputs[i].resolved;
+        const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
         keyed.push_back(m.grid());
         key << "/" << m.name() << "@" << static_cast<const void*>(m.grid().get()) << ",tf=" << fingerprint(in.cls);
         fp.add(in.lo).add(in.invRange);
-        if (ff.preshaded && models) {
+        if (fusedFrame.preshaded && models) {
             keyed.push_back(models->shaded[i]);
             key << ",shaded@" << static_cast<const void*>(models->shaded[i].get());
         }
@@ -194,17 +194,17 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     checkColourClassifier(m, cls);
     Prepared::Entry& e = mPrepared->get(m, cls.channel);
     const double finest = e.volume()->finestVoxel;
-    Frame f = makeFrame(scene, study, finest);
+    Frame frame = makeFrame(scene, study, finest);
     const auto [lo, hi] = m.valueRange();
     const double range = hi > lo ? hi - lo : 1.0;
     // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
     const double gradScale = m.voxelClass() == VoxelClass::Label ? 1.0 / finest : range;
-    f.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo * gradScale), float(scene.surfaceHi * gradScale));
+    frame.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo * gradScale), float(scene.surfaceHi * gradScale));
     if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() != VoxelClass::Label) {
-        f.stepAlpha = f.stage.stepOpacity.exactTable(cls.tf1, TransferFunction1D::kTableSize);
+        frame.stepAlpha = frame.stage.stepOpacity.exactTable(cls.tf1, TransferFunction1D::kTableSize);
     }
-    f.valueLo = float(lo);
-    f.valueHi = float(hi > lo ? hi : lo + 1.0);
+    frame.valueLo = float(lo);
+    frame.valueHi = float(hi > lo ? hi : lo + 1.0);
 
     // Composition with a 1D function samples only leaves that reach its first opaque value.
     const bool leap = scene.settings.blend == BlendMode::Composite && cls.kind == Classifier::Kind::Function1D;
@@ -224,9 +224,9 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     if (!anything) {
         // Nothing can be visible: the image stays transparent.
     } else if (e.scalar) {
-        renderVolume(*e.scalar, cls, f, threaded(), image, stats, progress, e.colour.get());
+        renderVolume(*e.scalar, cls, frame, threaded(), image, stats, progress, e.colour.get());
     } else {
-        renderVolume(*e.label, cls, f, threaded(), image, stats, progress);
+        renderVolume(*e.label, cls, frame, threaded(), image, stats, progress);
     }
     stats.renderSeconds = seconds(renderStart);
     if (statsOut) *statsOut = stats;
@@ -297,7 +297,7 @@ Image Raycaster::renderImageFusion(const Study& study, const Scene& scene, Rende
 }
 
 const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec, const IntermediateModels* models,
-                                      const Classifier* fused, FusedFrame& ff, double& finest)
+                                      const Classifier* fused, FusedFrame& fusedFrame, double& finest)
 {
     std::vector<openvdb::GridBase::ConstPtr> used;
     for (const FusionInput& input : spec.inputs) used.push_back(study.at(input.modality).grid());
@@ -314,7 +314,7 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
         const pipeline::ResolvedInput& res = in.resolved;
         in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom)
                               : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); });
-        if (ff.preshaded) {
+        if (fusedFrame.preshaded) {
             const auto& model = models->shaded[i];
             in.shaded = &mPrepared->shadedBricks(model, *in.volume->bricks);
             const openvdb::Vec4s bg = model->background();
@@ -324,14 +324,14 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
         // The step follows the finest grid with something to show.
         in.readable = in.volume->bricks->size() > 0;
         if (in.visible) finest = std::min(finest, in.volume->finestVoxel);
-        ff.inputs.push_back(std::move(in));
+        fusedFrame.inputs.push_back(std::move(in));
     }
     mPrepared->keep(used);
     if (finest == HUGE_VAL) finest = 1.0;  // nothing to show: any step
     // One set of spans for all inputs, in the index space of the finest.
     const VolumeBase* common = nullptr;
     std::vector<const VolumeBase*> visible;
-    for (const FusedInput& in : ff.inputs) {
+    for (const FusedInput& in : fusedFrame.inputs) {
         if (!in.visible) continue;
         visible.push_back(in.volume);
         if (!common || in.volume->finestVoxel < common->finestVoxel) common = in.volume;
@@ -367,22 +367,22 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
 
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
-    FusedFrame ff;
-    ff.mode = spec.mode;
-    ff.weights = spec.weights;
-    ff.preshaded = intermediate && spec.mode == FusionMode::Colour;
-    ff.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
+    FusedFrame fusedFrame;
+    fusedFrame.mode = spec.mode;
+    fusedFrame.weights = spec.weights;
+    fusedFrame.preshaded = intermediate && spec.mode == FusionMode::Colour;
+    fusedFrame.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
     Classifier fused;  // pf: the fused property's transfer function
     if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
     double finest = 1.0;
-    ff.spans = prepareInputs(study, spec, models, spec.mode == FusionMode::Property ? &fused : nullptr, ff, finest);
-    Frame f = makeFrame(scene, study, finest);
-    f.stage.fused = std::move(fused);
-    for (FusedInput& in : ff.inputs) in.shadedEmptyAlpha = f.stage.stepOpacity(in.shadedEmptyAlpha);
+    fusedFrame.spans = prepareInputs(study, spec, models, spec.mode == FusionMode::Property ? &fused : nullptr, fusedFrame, finest);
+    Frame frame = makeFrame(scene, study, finest);
+    frame.stage.fused = std::move(fused);
+    for (FusedInput& in : fusedFrame.inputs) in.shadedEmptyAlpha = frame.stage.stepOpacity(in.shadedEmptyAlpha);
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
-    f.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
-    if (spec.mode == FusionMode::Property && f.stage.fused.kind == Classifier::Kind::Function1D) {
-        f.stage.fusedStepAlpha = f.stage.stepOpacity.exactTable(f.stage.fused.tf1, TransferFunction1D::kTableSize);
+    frame.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
+    if (spec.mode == FusionMode::Property && frame.stage.fused.kind == Classifier::Kind::Function1D) {
+        frame.stage.fusedStepAlpha = frame.stage.stepOpacity.exactTable(frame.stage.fused.tf1, TransferFunction1D::kTableSize);
     }
     stats.setupSeconds = seconds(setupStart);
 
@@ -392,16 +392,16 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     // cache; re-fusion (only the weights changed) replays it.
     const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
-         std::none_of(ff.inputs.begin(), ff.inputs.end(), [](const FusedInput& in) {
+         std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {
              // pgf and mf record table indices: a colour's material is not one of them.
              return in.resolved.cls.kind == Classifier::Kind::Function2D || in.resolved.colour;
          }));
     std::vector<std::shared_ptr<const void>> keyed;
-    const std::string rayKey = ff.spans && recordable ? rayRecordKey(study, scene, ff, f, models, keyed) : "";
+    const std::string rayKey = fusedFrame.spans && recordable ? rayRecordKey(study, scene, fusedFrame, frame, models, keyed) : "";
     if (!rayKey.empty()) {
-        renderRecorded(ff, f, rayKey, std::move(keyed), *context.cache, image, stats, progress);
-    } else if (ff.spans) {
-        renderFusedImage(ff, f, threaded(), image, stats, progress);
+        renderRecorded(fusedFrame, frame, rayKey, std::move(keyed), *context.cache, image, stats, progress);
+    } else if (fusedFrame.spans) {
+        renderFusedImage(fusedFrame, frame, threaded(), image, stats, progress);
     }
     mPrepared->lastRayKey = rayKey;
     stats.renderSeconds = seconds(renderStart);
@@ -409,14 +409,14 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     return image;
 }
 
-void Raycaster::renderRecorded(const FusedFrame& ff, const Frame& f, const std::string& rayKey,
+void Raycaster::renderRecorded(const FusedFrame& fusedFrame, const Frame& frame, const std::string& rayKey,
                                std::vector<std::shared_ptr<const void>> keyed, ModelCache& cache, Image& image,
                                RenderStats& stats, const ProgressFn& progress)
 {
     // A record is made by the second render of the same rays, so that a camera orbit never
     // pays for one, and replayed by every later render of them.
     if (rayKey != mPrepared->lastRayKey && !cache.contains(rayKey)) {
-        renderFusedImage(ff, f, threaded(), image, stats, progress);
+        renderFusedImage(fusedFrame, frame, threaded(), image, stats, progress);
         return;
     }
     // The renderer keeps one record, its current rays': records of other views are seldom
@@ -426,15 +426,15 @@ void Raycaster::renderRecorded(const FusedFrame& ff, const Frame& f, const std::
         [&]() -> std::shared_ptr<const RayRecord> {
             if (!mPrepared->recordKey.empty()) cache.erase(mPrepared->recordKey);
             mPrepared->recordKey = rayKey;
-            auto out = std::make_shared<RayRecord>(ff, image.width(), image.height());
-            renderFusedImage(ff, f, threaded(), image, stats, progress, out.get());
+            auto out = std::make_shared<RayRecord>(fusedFrame, image.width(), image.height());
+            renderFusedImage(fusedFrame, frame, threaded(), image, stats, progress, out.get());
             out->shrink();
             out->keyed = std::move(keyed);
             rendered = true;
             return out;
         },
         [](const RayRecord& r) { return r.memUsage(); });
-    if (!rendered) renderFusedImage(ff, f, threaded(), image, stats, progress, nullptr, record.get());
+    if (!rendered) renderFusedImage(fusedFrame, frame, threaded(), image, stats, progress, nullptr, record.get());
 }
 
 } // namespace sparse::raycast

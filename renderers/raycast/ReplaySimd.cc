@@ -50,12 +50,12 @@ struct PackedTables
     std::vector<std::vector<PackedMaterial>> tables;
 };
 
-std::shared_ptr<const PackedTables> packTables(const FusedFrame& ff, const RayRecord& rec, const float* beta)
+std::shared_ptr<const PackedTables> packTables(const FusedFrame& fusedFrame, const RayRecord& rec, const float* beta)
 {
     auto out = std::make_shared<PackedTables>();
-    for (size_t i = 0; i < ff.inputs.size(); ++i) {
+    for (size_t i = 0; i < fusedFrame.inputs.size(); ++i) {
         if (beta[i] <= 0.0f) continue;
-        const pipeline::ResolvedInput& in = ff.inputs[i].resolved;
+        const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
         const std::vector<int>& ids = rec.labelIds[i];
         const size_t count = in.label ? ids.size() + 1 : size_t(TransferFunction1D::kTableSize);
         std::vector<PackedMaterial> table(count);
@@ -71,11 +71,11 @@ std::shared_ptr<const PackedTables> packTables(const FusedFrame& ff, const RayRe
     return out;
 }
 
-bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& f,
+bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& frame,
                   const openvdb::Vec3d& worldDir, const PackedTables& packed, pipeline::FrontToBack& acc, RayResult& r)
 {
     const size_t n = rec.inputs, live = packed.inputs.size();
-    const pipeline::StageFrame& stage = f.stage;
+    const pipeline::StageFrame& stage = frame.stage;
     const openvdb::Vec3s eyeDir = -openvdb::Vec3s(worldDir);
     const pipeline::Vec3L<Float4> toEye{{Float4(eyeDir[0]), Float4(eyeDir[1]), Float4(eyeDir[2])}};
     const __m128 zero = _mm_setzero_ps();
@@ -129,7 +129,7 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
         if (stage.lights.anyPoint) {
             alignas(16) float p[3][4] = {};
             for (std::uint32_t q = 0; q < m; ++q) {
-                const openvdb::Vec3s x = stage.position(f.camera.eye(), double(tile.t[j0 + q]), worldDir);
+                const openvdb::Vec3s x = stage.position(frame.camera.eye(), double(tile.t[j0 + q]), worldDir);
                 for (int k = 0; k < 3; ++k) p[k][q] = x[k];
             }
             for (int k = 0; k < 3; ++k) position[k] = Float4::load(p[k]);
@@ -144,14 +144,14 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
             ++r.samples;
             const float a = stage.stepOpacity(alphas[q]);
             if (a <= 0.0f) continue;
-            if (addSample(acc, openvdb::Vec3s(colour[0][q], colour[1][q], colour[2][q]), a, tile.t[j0 + q], f)) return true;
+            if (addSample(acc, openvdb::Vec3s(colour[0][q], colour[1][q], colour[2][q]), a, tile.t[j0 + q], frame)) return true;
         }
     }
     return false;
 }
 
 bool replayPackedShaded(bool colour, const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray,
-                        const Frame& f, const float* beta, pipeline::FrontToBack& acc, RayResult& r)
+                        const Frame& frame, const float* beta, pipeline::FrontToBack& acc, RayResult& r)
 {
     const size_t n = rec.inputs;
     size_t live[kMaxInputs], count = 0;
@@ -185,14 +185,14 @@ bool replayPackedShaded(bool colour, const RayRecord& rec, const RayRecord::Tile
         float a;
         openvdb::Vec3s c(x[0], x[1], x[2]);
         if (!colour) {
-            a = f.stage.stepOpacity(x[3]);
+            a = frame.stage.stepOpacity(x[3]);
             if (a <= 0.0f) continue;
         } else {
             a = x[3];
             if (a <= 0.0f) continue;
             c = c / a;
         }
-        if (addSample(acc, c, a, tile.t[j], f)) return true;
+        if (addSample(acc, c, a, tile.t[j], frame)) return true;
     }
     return false;
 }

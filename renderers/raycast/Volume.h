@@ -8,6 +8,7 @@
 #include "Spans.h"
 
 #include <sparse/Sampling.h>
+#include <sparse/pipeline/Lanes.h>
 
 #include <openvdb/openvdb.h>
 
@@ -72,12 +73,6 @@ openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs,
 
 enum class CellState { kNoLeaf, kOff, kOn };
 
-#if defined(__GNUC__)
-#define SPARSE_RAYCAST_INLINE inline __attribute__((always_inline))
-#else
-#define SPARSE_RAYCAST_INLINE inline
-#endif
-
 /// Finds the brick and visibility of a cell, with the current brick cached.
 class BrickCursor
 {
@@ -85,7 +80,7 @@ public:
     BrickCursor(const Bricks& bricks, const std::vector<Bricks::CellMask>& visible)
         : mBricks(&bricks), mVisible(&visible) {}
 
-    SPARSE_RAYCAST_INLINE CellState state(const openvdb::Coord& c)
+    SPARSE_INLINE CellState state(const openvdb::Coord& c)
     {
         const openvdb::Coord origin = c & ~7;
         if (origin != mOrigin || !mValid) {
@@ -101,7 +96,7 @@ public:
     const openvdb::Coord& origin() const { return mOrigin; }
 
     /// (gradient, value) in the cell of the last state() call, which must have been kOn.
-    SPARSE_RAYCAST_INLINE openvdb::Vec4s trilinear(const openvdb::Coord& c, float fx, float fy, float fz) const
+    SPARSE_INLINE openvdb::Vec4s trilinear(const openvdb::Coord& c, float fx, float fy, float fz) const
     {
         return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
     }

@@ -2,7 +2,7 @@
 // every registered renderer must meet, run once per name in sparse::registeredRenderers().
 // A renderer joins by registering itself and being linked into sparse::renderers; its
 // CTest names are Conformance/EveryRenderer.<Test>/<name>.
-#include "TestUtil.h"
+#include "RenderScenes.h"
 
 #include <sparse/Phantom.h>
 #include <sparse/Renderer.h>
@@ -12,100 +12,9 @@
 #include <cmath>
 
 using namespace sparse;
-using sparse::test::meanAbsDiff;
-using sparse::test::meanAlpha;
-using sparse::test::phantomStudy;
+using namespace sparse::test;
 
 namespace {
-
-/// A study of one float grid: value @a v on the index box @a box, 1 mm voxels unless given.
-Study boxStudy(const openvdb::CoordBBox& box, float v)
-{
-    openvdb::initialize();
-    auto grid = openvdb::FloatGrid::create(0.0f);
-    grid->setName("box");
-    grid->setTransform(openvdb::math::Transform::createLinearTransform(1.0));
-    grid->denseFill(box, v, true);
-    Modality m(grid);
-    m.setValueRange(0.0, v);
-    Study s;
-    s.add(m);
-    return s;
-}
-
-/// Scene: volume shading, a step transfer function (alpha @a a per mm above value 0.5),
-/// orthographic view along +y, no early termination.
-Scene slabScene(float a, double step)
-{
-    Scene s = defaultScene();
-    s.shading = ShadingModel::Volume;
-    ControlPoint lo, hi;
-    lo.value = 0.49;
-    lo.alpha = 0.0f;
-    hi.value = 0.51;
-    hi.alpha = a;
-    s.classification.kind = ClassificationSpec::Kind::Points;
-    s.classification.points = {lo, hi};
-    s.camera.eye = openvdb::Vec3d(0, -100, 0);
-    s.camera.target = openvdb::Vec3d(0, 0, 0);
-    s.camera.up = openvdb::Vec3d(0, 0, 1);
-    s.camera.orthographic = true;
-    s.camera.orthoHeight = 40.0;
-    s.width = s.height = 64;
-    s.settings.step = step;
-    s.settings.earlyTermination = 1.0f;
-    return s;
-}
-
-/// The phantom's view of the fusion tests.
-Scene phantomScene()
-{
-    Scene s = defaultScene();
-    s.width = s.height = 96;
-    s.camera.azimuth = 35.0;
-    s.camera.elevation = 20.0;
-    return s;
-}
-
-/// A fusion of the phantom's MR and PET with transfer functions in relative values (so
-/// the same function on the common scale classifies PF's fused property alike).
-FusionSpec mrPet(FusionMode mode, std::vector<float> beta)
-{
-    FusionSpec f;
-    f.mode = mode;
-    for (const char* name : {"MR", "PET"}) {
-        FusionInput in;
-        in.modality = name;
-        in.classification.kind = ClassificationSpec::Kind::Points;
-        in.classification.relative = true;
-        ControlPoint a, b, c;
-        a.value = 0.2; a.alpha = 0.0f; a.colour = openvdb::Vec3s(0.9f, 0.7f, 0.6f);
-        b.value = 0.5; b.alpha = 0.3f; b.colour = openvdb::Vec3s(0.9f, 0.8f, 0.7f);
-        c.value = 1.0; c.alpha = 0.8f; c.colour = openvdb::Vec3s(1.0f, 0.3f, 0.2f);
-        in.classification.points = {a, b, c};
-        f.inputs.push_back(in);
-    }
-    f.weights.constant = std::move(beta);
-    f.fused = f.inputs[0].classification;
-    f.fusedGiven = true;
-    return f;
-}
-
-/// Binary selection of two inputs: (1, 0) where input @a input is above @a above, else (0, 1).
-WeightFunction selection(int input, double above)
-{
-    WeightFunction w;
-    w.kind = WeightFunction::Kind::Rules;
-    WeightRule rule;
-    WeightCondition cond;
-    cond.input = input;
-    cond.above = above;
-    rule.conditions = {cond};
-    rule.weights = {1.0f, 0.0f};
-    w.rules = {rule};
-    w.otherwise = {0.0f, 1.0f};
-    return w;
-}
 
 class EveryRenderer : public ::testing::TestWithParam<std::string>
 {
@@ -119,16 +28,6 @@ protected:
         return r->render(study, scene);
     }
     Image render(const Scene& scene) const { return render(phantomStudy(), scene); }
-
-    /// The monomodal render of the first input of @a f, with the same step as the fused
-    /// one (half the finest voxel of the inputs: MR's 1 mm).
-    Image monomodalFirst(const FusionSpec& f) const
-    {
-        Scene s = phantomScene();
-        s.modality = f.inputs[0].modality;
-        s.classification = f.inputs[0].classification;
-        return render(s);
-    }
 };
 
 } // namespace
@@ -225,7 +124,7 @@ TEST_P(EveryRenderer, FusionWithBetaOneZeroEqualsTheFirstModality)
         Scene s = phantomScene();
         s.fusion = mrPet(mode, {1.0f, 0.0f});
         const Image fused = render(s);
-        const Image mono = monomodalFirst(*s.fusion);
+        const Image mono = render(monomodalScene(*s.fusion));
         ASSERT_GT(meanAlpha(mono), 0.05) << "the view must show the phantom";
         // PF classifies through a table over [0, 1] rather than over the MR's range: the
         // nearest-entry rounding differs, nothing else.
@@ -263,7 +162,7 @@ TEST_P(EveryRenderer, PropertyGradientWithGradientFreeRulesEqualsPropertyFusionS
     // Same selection, same relative transfer functions: only PF's table rounding differs.
     EXPECT_LT(meanAbsDiff(pf, pgf), 2e-3);
     // And the selection shows: PET values replace the MR's lower ones.
-    EXPECT_GT(meanAbsDiff(pgf, monomodalFirst(*s.fusion)), 1e-3);
+    EXPECT_GT(meanAbsDiff(pgf, render(monomodalScene(*s.fusion))), 1e-3);
 }
 
 TEST_P(EveryRenderer, AnEmptyInputWithWeightZeroChangesNothing)

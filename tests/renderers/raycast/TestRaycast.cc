@@ -1,5 +1,5 @@
 // The raycaster against closed forms and invariants (DESIGN.md section 8).
-#include "TestUtil.h"
+#include "RenderScenes.h"
 
 #include <sparse/Phantom.h>
 #include <sparse/raycast/Raycaster.h>
@@ -7,47 +7,9 @@
 #include <cmath>
 
 using namespace sparse;
+using namespace sparse::test;
 
 namespace {
-
-/// A study of one float grid: value @a v on the index box @a box, 1 mm voxels unless given.
-Study boxStudy(const openvdb::CoordBBox& box, float v, openvdb::math::Transform::Ptr xform = nullptr)
-{
-    openvdb::initialize();
-    auto grid = openvdb::FloatGrid::create(0.0f);
-    grid->setName("box");
-    grid->setTransform(xform ? xform : openvdb::math::Transform::createLinearTransform(1.0));
-    grid->denseFill(box, v, true);
-    Modality m(grid);
-    m.setValueRange(0.0, v);
-    Study s;
-    s.add(m);
-    return s;
-}
-
-/// Scene: volume shading, a step transfer function (alpha @a a per mm above value 0.5),
-/// orthographic view along +y, no early termination.
-Scene slabScene(float a, double step)
-{
-    Scene s = defaultScene();
-    s.shading = ShadingModel::Volume;
-    ControlPoint lo, hi;
-    lo.value = 0.49;
-    lo.alpha = 0.0f;
-    hi.value = 0.51;
-    hi.alpha = a;
-    s.classification.kind = ClassificationSpec::Kind::Points;
-    s.classification.points = {lo, hi};
-    s.camera.eye = openvdb::Vec3d(0, -100, 0);
-    s.camera.target = openvdb::Vec3d(0, 0, 0);
-    s.camera.up = openvdb::Vec3d(0, 0, 1);
-    s.camera.orthographic = true;
-    s.camera.orthoHeight = 40.0;
-    s.width = s.height = 64;
-    s.settings.step = step;
-    s.settings.earlyTermination = 1.0f;
-    return s;
-}
 
 Image render(const Study& study, const Scene& scene, RenderStats* stats = nullptr, bool threaded = true)
 {

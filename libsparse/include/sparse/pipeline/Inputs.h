@@ -7,6 +7,7 @@
 #include <sparse/Classifier.h>
 #include <sparse/Fusion.h>
 #include <sparse/Material.h>
+#include <sparse/pipeline/Lanes.h>
 
 #include <openvdb/openvdb.h>
 
@@ -65,7 +66,7 @@ struct ResolvedInput
     /// channel), gradient magnitude @a gm on the common scale, id @a id (labels), colour
     /// @a rgb (colours). A 2D function or a colour classifies into @a store, whose address
     /// is returned; the others return their table's entry.
-    const Material* classify(float value, float gm, int id, const openvdb::Vec3s& rgb, Material& store) const
+    SPARSE_INLINE const Material* classify(float value, float gm, int id, const openvdb::Vec3s& rgb, Material& store) const
     {
         if (label) return &cls.labels.classify(id);
         if (cls.kind == Classifier::Kind::Function2D) {

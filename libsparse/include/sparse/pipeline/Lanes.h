@@ -16,6 +16,14 @@
 #include <emmintrin.h>
 #endif
 
+/// Inlined into the sample loops whatever the compiler's estimate (the per-sample stages are
+/// small and called per sample; a call costs more than they do).
+#if defined(__GNUC__)
+#define SPARSE_INLINE inline __attribute__((always_inline))
+#else
+#define SPARSE_INLINE inline
+#endif
+
 namespace sparse::pipeline {
 
 // --- one lane: float ----------------------------------------------------------------

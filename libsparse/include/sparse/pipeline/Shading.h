@@ -14,12 +14,6 @@
 
 #include <vector>
 
-#if defined(__GNUC__)
-#define SPARSE_INLINE inline __attribute__((always_inline))
-#else
-#define SPARSE_INLINE inline
-#endif
-
 namespace sparse::pipeline {
 
 /// Three lanes of F: a vector per sample (openvdb::Vec3s for one lane).
@@ -86,7 +80,8 @@ SPARSE_INLINE F specularPower(F x, F n)
         base = base * base;
     }
     const F f = n - kf;
-    result = select(f > F(0.0f), result * ((F(1.0f) - f) + f * x), result);
+    const auto fractional = f > F(0.0f);
+    if (any(fractional)) result = select(fractional, result * ((F(1.0f) - f) + f * x), result);
     if (any(powMask)) result = select(powMask, powLanes(x, n), result);
     return result;
 }
@@ -109,6 +104,7 @@ SPARSE_INLINE auto lightGeometry(const ShadingLights::Entry& l, const Vec3L<F>& 
     }
     ndl = dot3(n, toLight);
     reach = reach & (ndl > F(0.0f));
+    if (!any(reach)) return reach;  // one lane: the light is behind the surface
     const F twoNdl = ndl + ndl;
     Vec3L<F> reflected;
     for (int k = 0; k < 3; ++k) reflected[k] = twoNdl * n[k] - toLight[k];

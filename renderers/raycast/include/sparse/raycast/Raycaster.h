@@ -73,13 +73,13 @@ private:
     Image renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
                               RenderStats* stats, const ProgressFn& progress);
     Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
-    /// Resolve and prepare the inputs of @a spec into @a ff; the union of their spans (null:
+    /// Resolve and prepare the inputs of @a spec into @a fusedFrame; the union of their spans (null:
     /// nothing can be visible) and in @a finest the step's voxel.
     const detail::Spans* prepareInputs(const Study& study, const FusionSpec& spec, const IntermediateModels* models,
-                                       const Classifier* fused, detail::FusedFrame& ff, double& finest);
+                                       const Classifier* fused, detail::FusedFrame& fusedFrame, double& finest);
     /// Render the fused frame through the ray record of @a rayKey in @a cache (made by the
     /// second render of the same rays, replayed by the later ones).
-    void renderRecorded(const detail::FusedFrame& ff, const detail::Frame& f, const std::string& rayKey,
+    void renderRecorded(const detail::FusedFrame& fusedFrame, const detail::Frame& frame, const std::string& rayKey,
                         std::vector<std::shared_ptr<const void>> keyed, ModelCache& cache, Image& image,
                         RenderStats& stats, const ProgressFn& progress);
     struct Prepared;
