@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <set>
 #include <sstream>
 
 using nlohmann::json;
@@ -350,13 +351,6 @@ void RendererOptions::set(const std::string& key, const std::string& text)
     }
 }
 
-std::vector<std::string> RendererOptions::keys() const
-{
-    std::vector<std::string> out;
-    for (const auto& kv : mValues) out.push_back(kv.first);
-    return out;
-}
-
 namespace {
 
 /// A one-field object holding option @a key of @a values, for a Reader to check.
@@ -532,24 +526,22 @@ Scene parseScene(const std::string& text, const std::string& source)
         }
     }
     if (r.has("renderer")) {
+        // The common fields are read here; the renderer's own go to it unread
+        // (Renderer::configure() parses them).
         const json& block = r.at("renderer");
-        static const char* const kCommon[] = {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"};
-        auto common = [](const std::string& key) {
-            return std::any_of(std::begin(kCommon), std::end(kCommon), [&](const char* c) { return key == c; });
-        };
-        // The renderer's own fields go to it unread (Renderer::configure() parses them).
-        json own = json::object();
+        json common = json::object();
+        s.rendererOptions = RendererOptions(source + ": renderer");
         if (block.is_object()) {
+            static const std::set<std::string> kCommon{"name", "step", "blend", "early_termination", "opacity_unit_mm",
+                                                       "depth_threshold"};
             for (auto it = block.begin(); it != block.end(); ++it) {
-                if (!common(it.key())) own[it.key()] = it.value();
+                if (kCommon.count(it.key())) common[it.key()] = it.value();
+                else s.rendererOptions.set(it.key(), it.value().dump());
             }
         }
-        json rest = block;
-        if (block.is_object()) for (auto it = own.begin(); it != own.end(); ++it) rest.erase(it.key());
-        Reader rr(rest, "renderer", source, {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"});
+        Reader rr(block.is_object() ? common : block, "renderer", source,
+                  {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"});
         s.renderer = rr.string("name", s.renderer);
-        s.rendererOptions = RendererOptions(source + ": renderer");
-        for (auto it = own.begin(); it != own.end(); ++it) s.rendererOptions.set(it.key(), it.value().dump());
         RenderSettings& rc = s.settings;
         rc.step = rr.number("step", rc.step, 1e-3, 16.0);
         const std::string blend = rr.choice("blend", "composite", "composite", "mip", "minip", "average");

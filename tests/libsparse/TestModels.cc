@@ -198,11 +198,32 @@ TEST(Models, FusedPropertyIsTheWeightedSumOfWindowedValues)
     EXPECT_THROW(fuseProperties({{openvdb::Vec3SGrid::create(), 0.0, 1.0}}, WeightFunction{}, *target), ValueError);
 }
 
+TEST(Models, AColoursChannelKeepsItsTopologyAndTransform)
+{
+    openvdb::initialize();
+    auto rgb = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.1f, 0.2f, 0.3f));
+    rgb->setTransform(openvdb::math::Transform::createLinearTransform(0.5));
+    rgb->denseFill(openvdb::CoordBBox(openvdb::Coord(0), openvdb::Coord(15)), openvdb::Vec3s(1.0f, 0.5f, 0.25f), true);
+    rgb->tree().setValue(openvdb::Coord(20, 1, 1), openvdb::Vec3s(0.0f, 1.0f, 0.0f));
+    const auto green = colourChannel(*rgb, ColourChannel::Green);
+    EXPECT_EQ(green->activeVoxelCount(), rgb->activeVoxelCount());
+    EXPECT_TRUE(green->transform() == rgb->transform());
+    EXPECT_EQ(green->background(), 0.2f);
+    EXPECT_EQ(green->tree().getValue(openvdb::Coord(3)), 0.5f);  // inside an active tile
+    EXPECT_EQ(green->tree().getValue(openvdb::Coord(20, 1, 1)), 1.0f);
+    const auto lum = colourChannel(*rgb, ColourChannel::Luminance, false);
+    EXPECT_NEAR(lum->tree().getValue(openvdb::Coord(20, 1, 1)), 0.7152f, 1e-6f);
+    StopNow stop;
+    EXPECT_THROW(colourChannel(*rgb, ColourChannel::Red, true, &stop), InterruptedError);
+}
+
 TEST(Models, AnInterrupterStopsTheBuild)
 {
     const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
     StopNow stop;
     EXPECT_THROW(preclassify(*mr, presetClassifier("MR", "grey"), nullptr, true, &stop), InterruptedError);
+    EXPECT_THROW(worldGradient(*mr, true, &stop), InterruptedError);
+    EXPECT_THROW(worldGradient(*phantomStudy().at("labels").gridAs<openvdb::Int32Grid>(), false, &stop), InterruptedError);
 }
 
 TEST(ModelCache, HitsDoNotRebuildAndTheBudgetHolds)

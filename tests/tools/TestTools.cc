@@ -7,6 +7,7 @@
 
 #include <OpenImageIO/imageio.h>
 
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 
@@ -309,6 +310,16 @@ TEST(SparseRender, BadScenesAndInputsWriteNoImage)
     expectFailure(dir, d + "p.vdb -o " + d + "img.tiff", 2, {"img.tiff", ".png, .jpg or .exr"}, r);
     expectFailure(dir, d + "p.vdb -o " + d + "p.vdb", 2, {"is also an input"}, r);
     expectFailure(dir, d + "p.vdb" + out + " -m labels --tf ct-bone", 1, {"label volume"}, r);
+    // Renderers by name: an unknown one lists the registered ones; a field of the renderer
+    // block that the named renderer does not take is named.
+    expectFailure(dir, d + "p.vdb" + out + " --renderer warp", 2,
+                  {"--renderer", "renderer 'warp' is not registered", "raycast"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " -s " + scene("name.json", R"({"renderer": {"name": "warp"}})"), 2,
+                  {"renderer.name", "'warp' is not registered"}, r);
+    expectFailure(dir, d + "p.vdb" + out + " -s " + scene("own.json", R"({"renderer": {"name": "raycast", "kernel": 2}})"), 1,
+                  {"own.json: renderer.kernel: unknown field for renderer 'raycast'"}, r);
+    ASSERT_EQ(render(dir, d + "p.vdb -q" + out + " --size 32x32 --renderer raycast").rc, 0);
+    std::remove((d + "img.png").c_str());
     ASSERT_EQ(render(dir, d + "p.vdb -q" + out + " --size 32x32").rc, 0);
     expectFailure(dir, d + "p.vdb" + out + " --size 32x32", 1, {"img.png", "output exists", "--force"}, r);
     EXPECT_EQ(render(dir, d + "p.vdb -q --force" + out + " --size 32x32").rc, 0);

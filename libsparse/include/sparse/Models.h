@@ -9,6 +9,7 @@
 /// | pre-classified materials | preclassify() | data, transfer function |
 /// | pre-shaded RGBA | preshade() | data, transfer function, lights (camera if specular) |
 /// | fused property | fuseProperties() | data, windows, weights |
+/// | a colour modality's channel (what its transfer function reads) | colourChannel() | data |
 ///
 /// Every builder follows the openvdb::tools conventions: the source grids are read only,
 /// the result is a new grid (or grids) in the source's transform, the work runs through

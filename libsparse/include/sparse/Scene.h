@@ -74,7 +74,7 @@ struct RenderSettings
 /// @brief The renderer-specific part of the scene's @c renderer block: every field besides
 /// the name and the RenderSettings, kept for the renderer to parse (Renderer::configure()).
 /// Values are held as JSON text; the accessors check their type and range and name the
-/// field in errors ("renderer.splat.kernel: expected a number, got a string").
+/// field in errors ("scene.json: renderer.kernel: expected a number, got a string").
 class RendererOptions
 {
 public:
@@ -84,9 +84,7 @@ public:
 
     /// Set @a key to the JSON text @a json. @throw FormatError if it is not valid JSON.
     void set(const std::string& key, const std::string& json);
-    bool empty() const { return mValues.empty(); }
     bool has(const std::string& key) const { return mValues.count(key) != 0; }
-    std::vector<std::string> keys() const;
 
     /// The number at @a key (default @a fallback), in [@a lo, @a hi].
     /// @throw FormatError for a value that is not a number; ValueError out of range.

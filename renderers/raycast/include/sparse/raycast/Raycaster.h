@@ -32,7 +32,10 @@ struct Spans;
 ///
 /// A scene with a fusion block renders its inputs fused (sparse::FusionMode): each input's
 /// ray in its own index space with its own intersector, the union of their spans sampled on
-/// one world lattice, each input sampled there without resampling.
+/// one world lattice, each input sampled there without resampling. Every sample is resolved,
+/// classified, fused, shaded and composited by the shared pipeline (sparse/pipeline/); the
+/// raycaster only decides where the samples are. A colour modality is read from bricks of
+/// the channel its transfer function reads and bricks of its RGB in the same layout.
 ///
 /// The intermediate pipeline ("pipeline": "intermediate"): pf renders the fused property
 /// grid; cf reads the pre-shaded RGBA models. With a model cache (a RenderSession's), pgf,
