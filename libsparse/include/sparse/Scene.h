@@ -46,7 +46,7 @@ struct FusionInput
     ClassificationSpec classification;
 };
 
-/// @brief A fused render of 1 to 8 modalities (see FusionMode).
+/// @brief A fused render of 1 to kMaxInputs modalities (see FusionMode).
 struct FusionSpec
 {
     FusionMode mode = FusionMode::Material;
