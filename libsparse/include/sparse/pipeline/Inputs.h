@@ -72,12 +72,11 @@ struct ResolvedInput
         if (cls.kind == Classifier::Kind::Function2D) {
             // The function's gradient axis is in the modality's own units.
             store = cls.tf2.classify(value, gm / invRange);
-        } else if (colour) {
-            store = cls.tf1.classify(value);
-        } else {
-            return &cls.tf1.classify(value);
+            if (colour) store = colourMaterial(store, rgb);
+            return &store;
         }
-        if (colour) store = colourMaterial(store, rgb);
+        if (!colour) return &cls.tf1.classify(value);
+        store = colourMaterial(cls.tf1.classify(value), rgb);
         return &store;
     }
 };
