@@ -6,6 +6,7 @@ add_library(sparse SHARED
   src/DenseToGrid.cc
   src/RawReader.cc
   src/ItkReader.cc
+  src/ScanHeaders.cc
   src/Phantom.cc
   src/Camera.cc
   src/TransferFunction.cc
@@ -20,6 +21,9 @@ add_library(sparse SHARED
   src/ModelCache.cc
   src/RenderSession.cc
   src/Renderer.cc
+  src/Resources.cc
+  src/OutputFile.cc
+  src/VdbFile.cc
 )
 add_library(sparse::sparse ALIAS sparse)
 set_target_properties(sparse PROPERTIES

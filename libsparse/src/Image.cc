@@ -1,23 +1,42 @@
 #include <sparse/Exceptions.h>
 #include <sparse/Image.h>
+#include <sparse/Resources.h>
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
 #include <Imath/half.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
-#include <unistd.h>
 
 namespace fs = std::filesystem;
 
 namespace sparse {
 
+std::uint64_t Image::memoryBytes(int width, int height)
+{
+    // RGBA, depth and value here, and about as much again in a renderer's frame buffers.
+    const std::uint64_t perPixel = 2 * (sizeof(openvdb::Vec4s) + 2 * sizeof(float));
+    return saturatingMul(saturatingMul(std::uint64_t(std::max(width, 0)), std::uint64_t(std::max(height, 0))), perPixel);
+}
+
+namespace {
+int checkedWidth(int width, int height)
+{
+    if (width < 0 || height < 0) {
+        throw ValueError("image size: expected positive sizes, got " + std::to_string(width) + "x" + std::to_string(height));
+    }
+    checkMemory("an image of " + std::to_string(width) + "x" + std::to_string(height) + " pixels",
+                Image::memoryBytes(width, height));
+    return width;
+}
+} // namespace
+
 Image::Image(int width, int height)
-    : mWidth(width), mHeight(height),
+    : mWidth(checkedWidth(width, height)), mHeight(height),
       mRgba(size_t(width) * size_t(height), openvdb::Vec4s(0.0f)),
       mDepth(size_t(width) * size_t(height), std::numeric_limits<float>::infinity()),
       mValue(size_t(width) * size_t(height), std::numeric_limits<float>::quiet_NaN())
@@ -33,6 +52,22 @@ bool Image::identical(const Image& o) const
         && same(mValue.data(), o.mValue.data(), mValue.size() * sizeof(float));
 }
 
+namespace {
+
+/// The lower-case extension of @a path. @throw ValueError unless it is an image format.
+std::string imageFormat(const std::string& path)
+{
+    std::string ext = fs::path(path).extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    if (ext == ".jpeg") ext = ".jpg";
+    if (ext != ".exr" && ext != ".png" && ext != ".jpg") {
+        throw ValueError(path + ": unknown image format '" + ext + "': expected .exr, .png, .jpg or .jpeg");
+    }
+    return ext;
+}
+
+} // namespace
+
 float linearToSrgb(float v)
 {
     v = std::min(1.0f, std::max(0.0f, v));
@@ -41,25 +76,24 @@ float linearToSrgb(float v)
 
 void Image::write(const std::string& path, const openvdb::Vec4s& bg, bool overwrite, bool withValue) const
 {
-    std::string ext = fs::path(path).extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-    const bool exr = ext == ".exr", png = ext == ".png", jpg = ext == ".jpg" || ext == ".jpeg";
-    if (!exr && !png && !jpg) {
-        throw ValueError(path + ": unknown image format '" + ext + "': expected .exr, .png, .jpg or .jpeg");
-    }
-    std::error_code ec;
-    if (!overwrite && fs::exists(path, ec)) {
-        throw IoError(path + ": output image exists and overwriting was not asked for");
-    }
-    const fs::path target(path);
-    const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-    static std::atomic<unsigned> counter{0};
-    const fs::path tmp = dir / ("." + target.stem().string() + ".tmp" + std::to_string(::getpid()) + "_"
-        + std::to_string(counter++) + ext);
+    imageFormat(path);  // an unknown extension fails before the output is claimed
+    io::OutputFile out(path, overwrite);
+    write(out, bg, withValue);
+}
 
+void Image::write(io::OutputFile& out, const openvdb::Vec4s& bg, bool withValue) const
+{
+    const std::string& path = out.path();
+    const std::string ext = imageFormat(path);
+    const bool exr = ext == ".exr", png = ext == ".png", jpg = !exr && !png;
     const size_t n = size_t(mWidth) * size_t(mHeight);
-    auto out = OIIO::ImageOutput::create(tmp.string());
-    if (!out) throw IoError(path + ": cannot create an image writer: " + OIIO::geterror());
+    // Encoded in memory and written by the OutputFile, which checks every write.
+    auto writer = OIIO::ImageOutput::create(ext.substr(1));
+    if (!writer) throw IoError(path + ": cannot create an image writer: " + OIIO::geterror());
+    std::vector<unsigned char> encoded;
+    OIIO::Filesystem::IOVecOutput proxy(encoded);
+    const bool inMemory = writer->supports("ioproxy") != 0 && writer->set_ioproxy(&proxy);
+    const std::string target = inMemory ? path : out.writePath();
     bool ok = false;
     if (exr) {
         const int nc = withValue ? 6 : 5;
@@ -87,7 +121,8 @@ void Image::write(const std::string& path, const openvdb::Vec4s& bg, bool overwr
             std::memcpy(p + 4 * sizeof(Imath::half), &z, sizeof z);
             if (withValue) std::memcpy(p + 4 * sizeof(Imath::half) + sizeof(float), &mValue[i], sizeof(float));
         }
-        ok = out->open(tmp.string(), spec) && out->write_image(OIIO::TypeDesc::UNKNOWN, buf.data());
+        ok = writer->open(target, spec)
+            && writer->write_image(OIIO::TypeDesc::UNKNOWN, buf.data());
     } else {
         const int nc = png ? 4 : 3;
         OIIO::ImageSpec spec(mWidth, mHeight, nc, OIIO::TypeDesc::UINT8);
@@ -105,20 +140,14 @@ void Image::write(const std::string& path, const openvdb::Vec4s& bg, bool overwr
             }
             if (png) buf[i * nc + 3] = static_cast<unsigned char>(std::lround(255.0f * std::min(1.0f, a)));
         }
-        ok = out->open(tmp.string(), spec) && out->write_image(OIIO::TypeDesc::UINT8, buf.data());
+        ok = writer->open(target, spec)
+            && writer->write_image(OIIO::TypeDesc::UINT8, buf.data());
     }
-    const std::string err = out->geterror();
-    ok = out->close() && ok;
-    if (!ok) {
-        fs::remove(tmp, ec);
-        throw IoError(path + ": cannot write image: " + err);
-    }
-    fs::rename(tmp, target, ec);
-    if (ec) {
-        std::error_code ignored;
-        fs::remove(tmp, ignored);
-        throw IoError(path + ": cannot move the written image into place: " + ec.message());
-    }
+    const std::string err = writer->geterror();
+    ok = writer->close() && ok;
+    if (!ok) throw IoError(path + ": cannot write image: " + err);
+    if (inMemory) out.write(encoded.data(), encoded.size());
+    out.commit();
 }
 
 } // namespace sparse

@@ -1,5 +1,6 @@
 // Medical image readers through ITK. The only TU that includes ITK headers.
 #include "DenseScan.h"
+#include "ScanHeaders.h"
 
 #include <sparse/Exceptions.h>
 
@@ -14,6 +15,11 @@
 #include <itkVectorImage.h>
 
 #include <zlib.h>
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <iostream>
 
 #include <algorithm>
 #include <array>
@@ -57,11 +63,60 @@ void copyImage(const ImageT& image, int components, detail::DenseScan& scan)
     scan.indexToWorld = m;
 }
 
-[[noreturn]] void rethrow(const std::string& path, const itk::ExceptionObject& e)
+/// @brief Holds what ITK and the libraries under it (niftilib, MetaIO, teem) print on
+/// stderr while it lives, so that a failure is one message and a success prints nothing.
+/// Redirects the process's fd 2: readers run one at a time.
+class StderrCapture
+{
+public:
+    StderrCapture()
+    {
+        std::fflush(stderr);
+        std::cerr.flush();
+        mFile = std::tmpfile();
+        mSaved = mFile ? ::dup(2) : -1;
+        if (mSaved >= 0) ::dup2(::fileno(mFile), 2);
+    }
+    ~StderrCapture()
+    {
+        restore();
+        if (mFile) std::fclose(mFile);
+    }
+    StderrCapture(const StderrCapture&) = delete;
+    StderrCapture& operator=(const StderrCapture&) = delete;
+
+    /// What was printed, on one line.
+    std::string text()
+    {
+        restore();
+        std::string out;
+        if (!mFile) return out;
+        std::rewind(mFile);
+        for (int c; (c = std::fgetc(mFile)) != EOF && out.size() < 400;) out += (c == '\n' || c == '\r') ? ' ' : char(c);
+        while (!out.empty() && out.back() == ' ') out.pop_back();
+        return out;
+    }
+
+private:
+    void restore()
+    {
+        if (mSaved < 0) return;
+        std::fflush(stderr);
+        std::cerr.flush();
+        ::dup2(mSaved, 2);
+        ::close(mSaved);
+        mSaved = -1;
+    }
+    std::FILE* mFile = nullptr;
+    int mSaved = -1;
+};
+
+[[noreturn]] void rethrow(const std::string& path, const itk::ExceptionObject& e, StderrCapture& printed)
 {
     std::string what = e.GetDescription();
-    what.erase(std::remove(what.begin(), what.end(), '\n'), what.end());
-    throw FormatError(path + ": cannot read image: " + what);
+    std::replace(what.begin(), what.end(), '\n', ' ');
+    const std::string extra = printed.text();
+    throw FormatError(path + ": cannot read image: " + what + (extra.empty() ? "" : " (reader said: " + extra + ")"));
 }
 
 detail::DenseScan readDicomSeries(const std::string& dir, const std::string& seriesUid)
@@ -91,10 +146,11 @@ detail::DenseScan readDicomSeries(const std::string& dir, const std::string& ser
     auto reader = itk::ImageSeriesReader<ImageT>::New();
     reader->SetImageIO(itk::GDCMImageIO::New());
     reader->SetFileNames(files);
+    StderrCapture printed;
     try {
         reader->Update();
     } catch (const itk::ExceptionObject& e) {
-        rethrow(dir, e);
+        rethrow(dir, e, printed);
     }
     detail::DenseScan scan;
     scan.source = dir;
@@ -169,6 +225,9 @@ itk::ImageIOBase::Pointer pickImageIO(const std::string& path)
 
 detail::DenseScan readImageFile(const std::string& path)
 {
+    // sparse's own checks first: ITK zero-fills short data and aborts on some headers.
+    detail::checkScanFile(path);
+    StderrCapture printed;
     itk::ImageIOBase::Pointer io = pickImageIO(path);
     if (!io) {
         throw FormatError(path + ": not a readable image: expected NIfTI (.nii, .nii.gz), NRRD "
@@ -178,7 +237,7 @@ detail::DenseScan readImageFile(const std::string& path)
         io->SetFileName(path);
         io->ReadImageInformation();
     } catch (const itk::ExceptionObject& e) {
-        rethrow(path, e);
+        rethrow(path, e, printed);
     }
     const unsigned nd = io->GetNumberOfDimensions();
     std::string shape;
@@ -203,7 +262,7 @@ detail::DenseScan readImageFile(const std::string& path)
     try {
         reader->Update();
     } catch (const itk::ExceptionObject& e) {
-        rethrow(path, e);
+        rethrow(path, e, printed);
     }
     detail::DenseScan scan;
     scan.source = path;

@@ -2,7 +2,14 @@
 #include <sparse/Modality.h>
 #include <sparse/Registration.h>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <sstream>
+#include <vector>
 #include <cctype>
 
 namespace sparse {
@@ -73,6 +80,88 @@ Modality::Modality(openvdb::GridBase::Ptr grid)
         throw ValueError("modality '" + mGrid->getName()
             + "': the grid transform is not linear (" + mGrid->transform().mapType()
             + "): expected an affine index-to-world map");
+    }
+}
+
+namespace {
+
+bool finiteValue(float v) { return std::isfinite(v); }
+bool finiteValue(openvdb::Int32) { return true; }
+bool finiteValue(const openvdb::Vec3s& v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
+
+/// Count the non-finite values of @a grid (voxels in parallel, tiles and background after)
+/// and give the first one's position.
+template<typename GridT>
+openvdb::Index64 countNonFinite(const GridT& grid, openvdb::Coord& first)
+{
+    using LeafT = typename GridT::TreeType::LeafNodeType;
+    std::vector<const LeafT*> leaves;
+    grid.tree().getNodes(leaves);
+    std::atomic<openvdb::Index64> count{0};
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, leaves.size()), [&](const tbb::blocked_range<size_t>& r) {
+        openvdb::Index64 local = 0;
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            for (auto it = leaves[i]->cbeginValueAll(); it; ++it) local += finiteValue(*it) ? 0 : 1;
+        }
+        count += local;
+    });
+    openvdb::Index64 n = count.load();
+    if (n > 0) {
+        for (const LeafT* leaf : leaves) {
+            for (auto it = leaf->cbeginValueAll(); it; ++it) {
+                if (!finiteValue(*it)) {
+                    first = it.getCoord();
+                    return n;
+                }
+            }
+        }
+    }
+    auto tiles = grid.tree().cbeginValueAll();
+    tiles.setMaxDepth(GridT::TreeType::ValueAllCIter::LEAF_DEPTH - 1);
+    for (; tiles; ++tiles) {
+        if (!finiteValue(*tiles)) {
+            if (n == 0) first = tiles.getCoord();
+            ++n;
+        }
+    }
+    if (!finiteValue(grid.background())) ++n;
+    return n;
+}
+
+} // namespace
+
+void Modality::validateContents() const
+{
+    requireGrid();
+    const std::string where = "modality '" + name() + "'";
+    try {
+        kind();
+    } catch (const ValueError& e) {
+        throw ValueError(where + ": " + e.what());
+    }
+    const auto range = valueRange();
+    if (!std::isfinite(range.first) || !std::isfinite(range.second) || range.first > range.second) {
+        std::ostringstream got;
+        got << range.first << " " << range.second;
+        throw ValueError(where + ": value range metadata: expected finite LO <= HI, got " + got.str());
+    }
+    const openvdb::Vec3i d = metaOr<openvdb::Vec3IMetadata>(*mGrid, kDimsKey, openvdb::Vec3i(0, 0, 0));
+    if (d[0] < 0 || d[1] < 0 || d[2] < 0 || d[0] > (1 << 24) || d[1] > (1 << 24) || d[2] > (1 << 24)) {
+        throw ValueError(where + ": index dims metadata: expected 0 (unknown) or 1 to 16777216 per axis, got "
+            + std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]));
+    }
+    validateRegistration(indexToWorld(), where + ": index-to-world transform");
+    openvdb::Coord first;
+    openvdb::Index64 bad = 0;
+    switch (voxelClass()) {
+    case VoxelClass::Scalar: bad = countNonFinite(*gridAs<openvdb::FloatGrid>(), first); break;
+    case VoxelClass::Label: break;
+    case VoxelClass::Colour: bad = countNonFinite(*gridAs<openvdb::Vec3SGrid>(), first); break;
+    }
+    if (bad > 0) {
+        throw ValueError(where + ": " + std::to_string(bad) + " values are NaN or infinite (the first at voxel "
+            + std::to_string(first.x()) + "," + std::to_string(first.y()) + "," + std::to_string(first.z())
+            + "): expected finite values");
     }
 }
 

@@ -1,8 +1,10 @@
 #include "DenseScan.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <cctype>
 #include <cstring>
 #include <filesystem>
@@ -108,10 +110,13 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
     detail::DenseScan scan;
     scan.dims = layout.dims;
     scan.source = path;
-    const size_t n = scan.voxelCount();
-    const std::uint64_t expected = layout.headerOffset + std::uint64_t(n) * voxelTypeSize(layout.type);
     const std::string dimText = std::to_string(layout.dims.x()) + "x" + std::to_string(layout.dims.y())
         + "x" + std::to_string(layout.dims.z());
+    // Sizes in 64 bits that saturate: dims whose product overflows cannot match any file.
+    const std::uint64_t voxels = saturatingMul(saturatingMul(std::uint64_t(layout.dims.x()), std::uint64_t(layout.dims.y())),
+                                               std::uint64_t(layout.dims.z()));
+    const std::uint64_t dataBytes = saturatingMul(voxels, voxelTypeSize(layout.type));
+    const std::uint64_t expected = dataBytes > UINT64_MAX - layout.headerOffset ? UINT64_MAX : layout.headerOffset + dataBytes;
     if (fileSize < expected) {
         throw FormatError(path + ": truncated raw file: " + dimText + " voxels of "
             + std::to_string(voxelTypeSize(layout.type)) + " bytes after a "
@@ -125,6 +130,8 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
             + " bytes, the file has " + std::to_string(fileSize));
     }
 
+    checkMemory(path + ": " + dimText + " raw voxels", saturatingMul(voxels, 4 + voxelTypeSize(layout.type)));
+    const size_t n = scan.voxelCount();
     std::ifstream in(path, std::ios::binary);
     if (!in) throw IoError(path + ": cannot open for reading");
     in.seekg(std::streamoff(layout.headerOffset));

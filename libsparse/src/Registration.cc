@@ -80,6 +80,23 @@ void validateRegistration(const openvdb::Mat4d& m, const std::string& where)
         throw ValueError(where + ": singular matrix (determinant " + got.str()
             + "): expected an invertible rigid or affine transform");
     }
+    // OpenVDB's maps lose their precision (and report misleading errors) far outside the
+    // sizes of anything scanned: refuse those with the numbers.
+    for (int c = 0; c < 3; ++c) {
+        const double length = std::sqrt(m(0, c) * m(0, c) + m(1, c) * m(1, c) + m(2, c) * m(2, c));
+        if (!(length >= 1e-6 && length <= 1e6)) {
+            std::ostringstream got;
+            got << length;
+            throw ValueError(where + ": axis " + std::to_string(c) + " has a scale (voxel size) of " + got.str()
+                + ": expected 1e-6 to 1e6 (mm)");
+        }
+        if (!(std::abs(m(c, 3)) <= 1e7)) {
+            std::ostringstream got;
+            got << m(c, 3);
+            throw ValueError(where + ": the translation (origin) is " + got.str() + " mm on axis "
+                + std::to_string(c) + ": expected at most 1e7 mm (10 km) from the world origin");
+        }
+    }
 }
 
 openvdb::Mat4d toLps(const openvdb::Mat4d& m, WorldFrame frame)

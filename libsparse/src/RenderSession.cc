@@ -200,6 +200,7 @@ Image RenderSession::render(RenderStats* stats, const ProgressFn& progress)
 {
     mEvents.clear();
     mCache.takeEvents();
+    checkRenderMemory(mStudy, mScene);  // before any model is built
     RenderContext context;
     if (mScene.fusion && mScene.pipeline == Scene::Pipeline::Intermediate) {
         context.models = std::make_shared<const IntermediateModels>(models());

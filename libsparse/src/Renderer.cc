@@ -1,4 +1,5 @@
 #include <sparse/Renderer.h>
+#include <sparse/Resources.h>
 
 #include <sparse/Exceptions.h>
 #include <sparse/ModelCache.h>
@@ -28,8 +29,36 @@ Registry& registry()
 
 } // namespace
 
+void checkRenderMemory(const Study& study, const Scene& scene)
+{
+    // Unknown names are left to the renderer, which reports them.
+    std::vector<const Modality*> used;
+    if (scene.fusion) {
+        for (const FusionInput& in : scene.fusion->inputs) used.push_back(study.find(in.modality));
+    } else if (!study.empty()) {
+        used.push_back(scene.modality.empty() ? &study[0] : study.find(scene.modality));
+    }
+    used.erase(std::remove(used.begin(), used.end(), nullptr), used.end());
+    std::uint64_t bytes = Image::memoryBytes(scene.width, scene.height);
+    std::uint64_t voxels = 0;
+    std::string names;
+    for (const Modality* m : used) {
+        const std::uint64_t valueBytes = m->voxelClass() == VoxelClass::Colour ? 12 : 4;
+        // Each active voxel (active tiles count every voxel they cover) is read into a
+        // renderer's bricks and, for shading and the models, a gradient.
+        bytes = std::max(bytes, bytes + saturatingMul(m->activeVoxelCount(), 2 * valueBytes + 12));
+        voxels += m->activeVoxelCount();
+        names += (names.empty() ? "" : ", ") + m->name();
+    }
+    checkMemory("rendering " + names + " (" + std::to_string(voxels) + " active voxels) at " + std::to_string(scene.width)
+                    + "x" + std::to_string(scene.height),
+                bytes);
+}
+
 Image Renderer::render(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress)
 {
+    scene.validate();
+    checkRenderMemory(study, scene);
     RenderContext context;
     if (scene.fusion && scene.pipeline == Scene::Pipeline::Intermediate) {
         scene.validate();
@@ -52,6 +81,7 @@ Image Renderer::render(const Study& study, const Scene& scene, const RenderConte
         throw ValueError("scene: renderer.name is '" + scene.renderer + "', but this renderer is '" + name() + "'");
     }
     configure(scene.rendererOptions);
+    checkRenderMemory(study, scene);
     return renderScene(study, scene, context, stats, progress);
 }
 

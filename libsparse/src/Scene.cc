@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 
@@ -223,11 +224,19 @@ void readClassification(const json& j, const std::string& path, const std::strin
         if (r.has("labels")) {
             const json& arr = r.at("labels");
             if (!arr.is_array()) r.fail(path + ".labels", "expected an array", arr);
+            std::map<int, size_t> seen;  // id -> index of its entry
             for (size_t i = 0; i < arr.size(); ++i) {
                 Reader lr(arr[i], path + ".labels[" + std::to_string(i) + "]", source,
                           {"id", "colour", "alpha", "ka", "kd", "ks", "shininess", "visible"});
                 if (!lr.has("id")) throw FormatError(source + ": " + lr.where("id") + ": missing");
-                c.labels.set(lr.integer("id", 0, -(1 << 30), 1 << 30), readLabelEntry(lr));
+                const int id = lr.integer("id", 0, -(1 << 30), 1 << 30);
+                const auto first = seen.emplace(id, i);
+                if (!first.second) {
+                    throw FormatError(source + ": " + lr.where("id") + ": label id " + std::to_string(id)
+                        + " is given twice (first at " + path + ".labels[" + std::to_string(first.first->second)
+                        + "]): give each label once");
+                }
+                c.labels.set(id, readLabelEntry(lr));
             }
         }
     }
@@ -342,13 +351,39 @@ void readFusion(const json& j, const std::string& source, FusionSpec& f)
 
 } // namespace
 
+namespace {
+
+/// @brief Parse JSON text, refusing a key given twice in one object (nlohmann keeps the
+/// last one silently, so a typo'd copy would override the intended field).
+json parseJson(const std::string& text, const std::string& source)
+{
+    std::vector<std::set<std::string>> keys;
+    const json::parser_callback_t refuseDuplicates = [&](int depth, json::parse_event_t event, json& parsed) {
+        if (event == json::parse_event_t::object_start) {
+            keys.emplace_back();
+        } else if (event == json::parse_event_t::object_end) {
+            if (!keys.empty()) keys.pop_back();
+        } else if (event == json::parse_event_t::key && !keys.empty()) {
+            const std::string key = parsed.get<std::string>();
+            if (!keys.back().insert(key).second) {
+                throw FormatError(source + ": duplicate key \"" + key + "\" in one JSON object (at depth "
+                    + std::to_string(depth) + "): give each field once");
+            }
+        }
+        return true;
+    };
+    try {
+        return json::parse(text, refuseDuplicates);
+    } catch (const json::parse_error& e) {
+        throw FormatError(source + ": not valid JSON: " + e.what());
+    }
+}
+
+} // namespace
+
 void RendererOptions::set(const std::string& key, const std::string& text)
 {
-    try {
-        mValues[key] = json::parse(text).dump();
-    } catch (const json::parse_error& e) {
-        throw FormatError(mWhere + "." + key + ": not valid JSON: " + e.what());
-    }
+    mValues[key] = parseJson(text, mWhere + "." + key).dump();
 }
 
 namespace {
@@ -411,7 +446,7 @@ void RendererOptions::expectOnly(const std::vector<std::string>& known, const st
 
 void RenderSettings::validate() const
 {
-    if (!(step > 0.0 && step <= 16.0)) throw ValueError("renderer.step: expected (0, 16] voxels, got " + std::to_string(step));
+    if (!(step >= 1e-3 && step <= 16.0)) throw ValueError("renderer.step: expected 0.001 to 16 voxels, got " + std::to_string(step));
     if (!(earlyTermination > 0.0f && earlyTermination <= 1.0f)) throw ValueError("renderer.early_termination: expected (0, 1]");
     if (!(opacityUnitMm > 0.0f)) throw ValueError("renderer.opacity_unit_mm: expected > 0");
     if (!(depthThreshold > 0.0f && depthThreshold <= 1.0f)) throw ValueError("renderer.depth_threshold: expected (0, 1]");
@@ -447,12 +482,7 @@ Scene defaultScene()
 
 Scene parseScene(const std::string& text, const std::string& source)
 {
-    json j;
-    try {
-        j = json::parse(text);
-    } catch (const json::parse_error& e) {
-        throw FormatError(source + ": not valid JSON: " + e.what());
-    }
+    const json j = parseJson(text, source);
     Scene s = defaultScene();
     Reader r(j, "", source, {"comment", "modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer", "fusion",
                                   "pipeline"});

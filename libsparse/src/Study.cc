@@ -1,16 +1,15 @@
 #include <sparse/Exceptions.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
+#include <sparse/io/VdbFile.h>
 
 #include <openvdb/io/File.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-#include <unistd.h>
 
 namespace fs = std::filesystem;
 
@@ -29,6 +28,9 @@ Study Study::load(const std::string& path)
     {
         std::ifstream probe(path, std::ios::binary);
         if (!probe) throw IoError(path + ": cannot open study file for reading");
+        const std::uint64_t size = fs::file_size(path, ec);
+        if (ec) throw IoError(path + ": cannot read its size: " + ec.message());
+        io::checkVdbStructure(probe, size, path);
     }
     openvdb::GridPtrVecPtr grids;
     std::string order;
@@ -40,9 +42,12 @@ Study Study::load(const std::string& path)
             if (auto o = meta->getMetadata<openvdb::StringMetadata>(kOrderKey)) order = o->value();
         }
         file.close();
-    } catch (const openvdb::Exception& e) {
+    } catch (const std::bad_alloc&) {
+        throw;
+    } catch (const std::exception& e) {
         throw FormatError(path + ": not a readable VDB study file: " + e.what());
     }
+    if (!grids || grids->empty()) throw FormatError(path + ": the VDB file holds no grids: expected at least one modality");
     // OpenVDB files list grids by name; the study's own order is kept in the file metadata.
     std::vector<openvdb::GridBase::Ptr> ordered;
     std::istringstream names(order);
@@ -60,7 +65,9 @@ Study Study::load(const std::string& path)
     Study study;
     for (auto& grid : ordered) {
         try {
-            study.add(Modality(grid));
+            Modality m(grid);
+            m.validateContents();
+            study.add(std::move(m));
         } catch (const Exception& e) {
             throw FormatError(path + ": " + e.what());
         }
@@ -70,21 +77,15 @@ Study Study::load(const std::string& path)
 
 void Study::save(const std::string& path, bool overwrite) const
 {
-    openvdb::initialize();
     if (empty()) throw ValueError(path + ": refusing to write a study with no modalities");
-    std::error_code ec;
-    if (!overwrite && fs::exists(path, ec)) {
-        throw IoError(path + ": output exists and overwriting was not asked for");
-    }
-    if (fs::is_directory(path, ec)) throw IoError(path + ": is a directory, expected a file path");
+    io::OutputFile out(path, overwrite);
+    save(out);
+}
 
-    // Temporary file in the same directory, so the final rename is atomic.
-    const fs::path target(path);
-    const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-    static std::atomic<unsigned> counter{0};
-    const fs::path tmp = dir / ("." + target.filename().string() + ".tmp"
-        + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-
+void Study::save(io::OutputFile& out) const
+{
+    openvdb::initialize();
+    if (empty()) throw ValueError(out.path() + ": refusing to write a study with no modalities");
     openvdb::GridCPtrVec grids;
     for (const auto& m : mModalities) grids.push_back(m.grid());
     openvdb::MetaMap fileMeta;
@@ -93,20 +94,8 @@ void Study::save(const std::string& path, bool overwrite) const
     std::string order;
     for (const auto& m : mModalities) order += m.name() + "\n";
     fileMeta.insertMeta(kOrderKey, openvdb::StringMetadata(order));
-    try {
-        openvdb::io::File file(tmp.string());
-        file.write(grids, fileMeta);
-        file.close();
-    } catch (const std::exception& e) {
-        fs::remove(tmp, ec);
-        throw IoError(path + ": cannot write study: " + e.what());
-    }
-    fs::rename(tmp, target, ec);
-    if (ec) {
-        std::error_code ignored;
-        fs::remove(tmp, ignored);
-        throw IoError(path + ": cannot move the written study into place: " + ec.message());
-    }
+    io::writeVdb(out, grids, fileMeta);
+    out.commit();
 }
 
 const Modality* Study::find(const std::string& name) const

@@ -1,6 +1,8 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
+#include <sparse/io/OutputFile.h>
 
 #include <tbb/global_control.h>
 
@@ -8,6 +10,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -19,8 +22,14 @@ namespace sparse::tool {
 
 int runTool(const std::string& toolName, const std::function<int()>& body)
 {
+    io::removeOutputsOnSignals();
     try {
         return body();
+    } catch (const std::bad_alloc&) {
+        std::cerr << toolName << ": error: out of memory: an allocation failed within the memory budget of "
+                  << formatBytes(memoryBudget()) << " (raise it with --memory-limit, or use a smaller input)"
+                  << std::endl;
+        return kFailed;
     } catch (const UsageError& e) {
         std::cerr << toolName << ": " << e.what() << " (see " << toolName << " -h)" << std::endl;
         return kUsage;
@@ -45,40 +54,72 @@ bool samePath(const std::string& a, const std::string& b)
     return fs::weakly_canonical(fs::absolute(a), ec) == fs::weakly_canonical(fs::absolute(b), ec);
 }
 
-void writeTextAtomically(const std::string& path, const std::string& text)
+void writeText(const std::string& path, const std::string& text, bool overwrite)
 {
-    namespace fs = std::filesystem;
-    const fs::path target(path);
-    const fs::path tmp = target.string() + ".tmp" + std::to_string(::getpid());
-    {
-        std::ofstream out(tmp, std::ios::binary);
-        out << text;
-        if (!out.flush()) {
-            std::error_code ec;
-            fs::remove(tmp, ec);
-            throw IoError(path + ": cannot write");
-        }
+    io::OutputFile out(path, overwrite);
+    out.write(text.data(), text.size());
+    out.commit();
+}
+
+void parseImageSize(const std::string& text, int& w, int& h)
+{
+    const auto x = text.find('x');
+    size_t used1 = 0, used2 = 0;
+    try {
+        if (x == std::string::npos) throw std::invalid_argument("no x");
+        w = std::stoi(text.substr(0, x), &used1);
+        h = std::stoi(text.substr(x + 1), &used2);
+    } catch (const std::exception&) {
+        used1 = 0;
     }
-    std::error_code ec;
-    fs::rename(tmp, target, ec);
-    if (ec) {
-        fs::remove(tmp, ec);
-        throw IoError(path + ": cannot move the written file into place: " + ec.message());
+    if (used1 == 0 || used1 != x || used2 != text.size() - x - 1 || w < 1 || h < 1 || w > 32768 || h > 32768) {
+        throw UsageError("--size: expected WIDTHxHEIGHT, each 1 to 32768 (e.g. 512x512), got '" + text + "'");
     }
 }
 
-std::string formatBytes(std::uint64_t bytes)
+const CLI::Validator Finite(
+    [](std::string& text) -> std::string {
+        size_t used = 0;
+        double v = 0.0;
+        try {
+            v = std::stod(text, &used);
+        } catch (const std::exception&) {
+            used = 0;
+        }
+        if (used == 0 || used != text.size() || !std::isfinite(v)) return "expected a finite number, got '" + text + "'";
+        return std::string();
+    },
+    "FINITE");
+
+void addMemoryLimitOption(CLI::App& app, std::string& text)
 {
-    const char* units[] = {"B", "KiB", "MiB", "GiB", "TiB"};
-    double v = double(bytes);
-    int u = 0;
-    while (v >= 1024.0 && u < 4) {
-        v /= 1024.0;
-        ++u;
+    app.add_option("--memory-limit", text,
+                   "memory budget: SIZE (512M, 8G) or PERCENT of physical memory (default 75%); inputs, "
+                   "images and models that need more are refused before they are allocated");
+}
+
+void applyMemoryLimit(const std::string& text)
+{
+    if (!text.empty()) {
+        try {
+            setMemoryBudget(parseMemorySize(text));
+        } catch (const ValueError& e) {
+            throw UsageError(std::string("--memory-limit: ") + e.what());
+        }
     }
-    char buf[32];
-    std::snprintf(buf, sizeof buf, u == 0 ? "%.0f %s" : "%.1f %s", v, units[u]);
-    return buf;
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__) && !defined(SPARSE_NO_ADDRESS_LIMIT)
+    // The budget's checks come before each allocation sized by an input; the address-space
+    // limit catches what they cannot see (OpenVDB and ITK reading a corrupt file), as an
+    // allocation failure instead of the machine's memory. Headroom: code, stacks, arenas.
+    const std::uint64_t limit = memoryBudget() + (std::uint64_t(2) << 30);
+    struct rlimit rl {};
+    if (getrlimit(RLIMIT_AS, &rl) == 0 && (rl.rlim_max == RLIM_INFINITY || rl.rlim_max > limit)) {
+        if (rl.rlim_cur == RLIM_INFINITY || rl.rlim_cur > limit) {
+            rl.rlim_cur = rlim_t(limit);
+            setrlimit(RLIMIT_AS, &rl);
+        }
+    }
+#endif
 }
 
 std::uint64_t peakMemoryBytes()

@@ -24,7 +24,8 @@ public:
 };
 
 /// @brief Run a tool's body, turning exceptions into one line on stderr ("tool: message")
-/// and the exit code: 2 for usage errors (including CLI11's), 1 for sparse and other errors.
+/// and the exit code: 2 for usage errors (including CLI11's), 1 for sparse and other errors
+/// (an allocation failure included). Unfinished outputs are removed on SIGINT/SIGTERM/SIGHUP.
 int runTool(const std::string& toolName, const std::function<int()>& body);
 
 /// Limit TBB to @a threads worker threads for the lifetime of the returned handle
@@ -34,12 +35,22 @@ std::shared_ptr<void> limitThreads(int threads);
 /// True if both paths name the same file (existing or not, after normalisation).
 bool samePath(const std::string& a, const std::string& b);
 
-/// Write @a text to @a path atomically (a temporary file beside it, renamed over it).
+/// Write @a text to @a path through an io::OutputFile (atomic, checked, never over
+/// anything but a regular file, and over an existing one only with @a overwrite).
 /// @throw sparse::IoError when it cannot be written.
-void writeTextAtomically(const std::string& path, const std::string& text);
+void writeText(const std::string& path, const std::string& text, bool overwrite);
 
-/// "12.3 MiB" style sizes.
-std::string formatBytes(std::uint64_t bytes);
+/// @brief Parse "WIDTHxHEIGHT" (each 1 to 32768). @throw UsageError naming --size.
+void parseImageSize(const std::string& text, int& width, int& height);
+
+/// CLI11 check: a finite number (no nan, inf).
+extern const CLI::Validator Finite;
+
+/// The --memory-limit option of every tool, into @a text.
+void addMemoryLimitOption(CLI::App& app, std::string& text);
+/// Set the memory budget from --memory-limit (default when empty) and limit the address
+/// space a little above it. @throw UsageError for a bad size.
+void applyMemoryLimit(const std::string& text);
 
 /// Peak resident memory of this process in bytes.
 std::uint64_t peakMemoryBytes();

@@ -14,6 +14,8 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
+#include <sparse/io/OutputFile.h>
 #include <sparse/RenderSession.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
@@ -69,9 +71,18 @@ std::pair<double, double> compare(const Image& a, const Image& b)
 
 /// The paper's Table 1 on @a study (see the file comment).
 int table1(const std::string& studyPath, const std::string& rendererName, const std::string& inputList,
-           const std::string& modeList, int width, int height, int repeats, const std::string& jsonPath)
+           const std::string& modeList, int width, int height, int repeats, const std::string& jsonPath, bool force)
 {
     makeRenderer(rendererName);  // an unknown name fails before the study loads
+    // The JSON output is claimed before the work: never over the study, an existing file
+    // (without --force) or anything but a regular file.
+    std::unique_ptr<io::OutputFile> out;
+    if (!jsonPath.empty()) {
+        if (tool::samePath(jsonPath, studyPath)) {
+            throw tool::UsageError("--json " + jsonPath + " is the study: refusing to write over an input");
+        }
+        out = std::make_unique<io::OutputFile>(jsonPath, force);
+    }
     std::vector<FusionMode> modes;
     std::stringstream modeNames(modeList);
     for (std::string name; std::getline(modeNames, name, ',');) modes.push_back(parseFusionMode(name));
@@ -210,7 +221,8 @@ int table1(const std::string& studyPath, const std::string& rendererName, const 
                << r.tfPre.median << "]}";
         }
         js << "]}\n";
-        tool::writeTextAtomically(jsonPath, js.str());
+        out->write(js.str().data(), js.str().size());
+        out->commit();
     }
     return tool::kOk;
 }
@@ -232,7 +244,7 @@ int run(int argc, char** argv)
     rc->add_option("--size", size, "image size WIDTHxHEIGHT");
     rc->add_option("--step", step, "sample step in voxels of the finest grid");
     rc->add_option("--tf", tf, "transfer-function preset");
-    rc->add_option("--elevation", elevation, "orbit elevation in degrees");
+    rc->add_option("--elevation", elevation, "orbit elevation in degrees")->check(tool::Finite);
     rc->add_option("--frames", frames, "frames over a full orbit (>= 1)")->check(CLI::Range(1, 10000));
     rc->add_option("--threads", threads, "worker threads (0 = all cores)");
     rc->add_flag("--json", json, "print one JSON line");
@@ -247,21 +259,30 @@ int run(int argc, char** argv)
     t1->add_option("--repeats", repeats, "renders per measurement (>= 1)")->check(CLI::Range(1, 1000));
     t1->add_option("--threads", threads, "worker threads (0 = all cores)");
     t1->add_option("--json", jsonPath, "also write the tables as JSON to this file");
+    bool force = false;
+    t1->add_flag("--force", force, "overwrite an existing --json file");
+    std::string memoryLimit;
+    tool::addMemoryLimitOption(*rc, memoryLimit);
+    tool::addMemoryLimitOption(*t1, memoryLimit);
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
     auto threadLimit = tool::limitThreads(threads);
+    tool::applyMemoryLimit(memoryLimit);
 
-    const auto x = size.find('x');
-    if (x == std::string::npos) throw tool::UsageError("--size: expected WIDTHxHEIGHT, got '" + size + "'");
-    if (t1->parsed()) return table1(study, rendererName.empty() ? "raycast" : rendererName, inputs, modeList, std::stoi(size.substr(0, x)), std::stoi(size.substr(x + 1)), repeats, jsonPath);
+    int width = 0, height = 0;
+    tool::parseImageSize(size, width, height);
+    if (t1->parsed()) {
+        return table1(study, rendererName.empty() ? "raycast" : rendererName, inputs, modeList, width, height, repeats,
+                      jsonPath, force);
+    }
     Scene scene = scenePath.empty() ? defaultScene() : loadScene(scenePath);
     if (!modality.empty()) scene.modality = modality;
     if (!rendererName.empty()) {
         if (rendererName != scene.renderer) scene.rendererOptions = RendererOptions();
         scene.renderer = rendererName;
     }
-    scene.width = std::stoi(size.substr(0, x));
-    scene.height = std::stoi(size.substr(x + 1));
+    scene.width = width;
+    scene.height = height;
     scene.settings.step = step;
     if (!tf.empty()) {
         scene.classification = ClassificationSpec{};

@@ -6,10 +6,12 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
 #include <sparse/Phantom.h>
 #include <sparse/Registration.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
+#include <sparse/io/OutputFile.h>
 #include <sparse/io/ScanReader.h>
 
 #include <cstdio>
@@ -33,6 +35,7 @@ struct Settings
     bool verbose = false;
     bool quiet = false;
     int threads = 0;
+    std::string memoryLimit;
 };
 
 struct InputSpec
@@ -49,7 +52,7 @@ struct InputSpec
     std::vector<int> rawDims;
     std::string rawType = "u8", rawEndian = "little";
     std::vector<double> rawSpacing{1.0, 1.0, 1.0}, rawOrigin{0.0, 0.0, 0.0};
-    std::uint64_t rawOffset = 0;
+    std::int64_t rawOffset = 0;
 };
 
 const char* const kInputHelp = R"(
@@ -80,9 +83,9 @@ void addInputOptions(CLI::App& app, InputSpec& s)
     app.add_option("--name", s.name);
     app.add_option("--kind", s.kind);
     app.add_option("--units", s.units);
-    app.add_option("--background", s.background);
-    app.add_option("--tolerance", s.tolerance);
-    app.add_option("--window", s.window)->expected(2);
+    app.add_option("--background", s.background)->check(tool::Finite);
+    app.add_option("--tolerance", s.tolerance)->check(tool::Finite);
+    app.add_option("--window", s.window)->expected(2)->check(tool::Finite);
     app.add_flag("--half", s.half);
     app.add_option("--registration", s.registration);
     app.add_option("--registration-frame", s.frame);
@@ -91,8 +94,8 @@ void addInputOptions(CLI::App& app, InputSpec& s)
     app.add_option("--raw-dims", s.rawDims)->expected(3);
     app.add_option("--raw-type", s.rawType);
     app.add_option("--raw-endian", s.rawEndian);
-    app.add_option("--raw-spacing", s.rawSpacing)->expected(3);
-    app.add_option("--raw-origin", s.rawOrigin)->expected(3);
+    app.add_option("--raw-spacing", s.rawSpacing)->expected(3)->check(tool::Finite);
+    app.add_option("--raw-origin", s.rawOrigin)->expected(3)->check(tool::Finite);
     app.add_option("--raw-offset", s.rawOffset);
 }
 
@@ -127,7 +130,11 @@ Modality convertInput(const InputSpec& s)
         layout.endian = io::parseEndian(s.rawEndian);
         layout.spacing = openvdb::Vec3d(s.rawSpacing[0], s.rawSpacing[1], s.rawSpacing[2]);
         layout.origin = openvdb::Vec3d(s.rawOrigin[0], s.rawOrigin[1], s.rawOrigin[2]);
-        layout.headerOffset = s.rawOffset;
+        if (s.rawOffset < 0) {
+            throw tool::UsageError("input " + s.path + ": --raw-offset: expected a byte count >= 0, got "
+                + std::to_string(s.rawOffset));
+        }
+        layout.headerOffset = std::uint64_t(s.rawOffset);
         modality = io::readRaw(s.path, layout, conv);
     } else {
         modality = io::readScan(s.path, conv);
@@ -164,6 +171,7 @@ int run(int argc, char** argv)
     app.add_flag("-v,--verbose", st.verbose, "report timing per phase and peak memory on stderr");
     app.add_flag("-q,--quiet", st.quiet, "print nothing on success");
     app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
+    tool::addMemoryLimitOption(app, st.memoryLimit);
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
     app.footer(kInputHelp);
     if (!tool::parseArgs(app, groups[0])) return tool::kOk;
@@ -207,11 +215,11 @@ int run(int argc, char** argv)
                 + "): refusing to write over an input; choose another -o");
         }
     }
-    std::error_code ec;
-    if (fs::exists(st.output, ec) && !st.force) {
-        throw IoError(st.output + ": output exists; use --force to overwrite it");
-    }
     auto threadLimit = tool::limitThreads(st.threads);
+    tool::applyMemoryLimit(st.memoryLimit);
+    // Claimed (and locked) before the work: a second writer of the same output fails now,
+    // not after both have converted.
+    io::OutputFile output(st.output, st.force);
     openvdb::initialize();
 
     tool::PhaseTimer timer;
@@ -234,10 +242,10 @@ int run(int argc, char** argv)
         else study.add(m);
         if (st.verbose) std::cerr << "convert " << s.path << ": " << timer.lap() << " s\n";
     }
-    study.save(st.output, st.force);
+    study.save(output);
     if (st.verbose) {
         std::cerr << "write " << st.output << ": " << timer.lap() << " s\n"
-                  << "peak memory: " << tool::formatBytes(tool::peakMemoryBytes()) << "\n";
+                  << "peak memory: " << formatBytes(tool::peakMemoryBytes()) << "\n";
     }
 
     if (!st.quiet) {
@@ -251,11 +259,11 @@ int run(int argc, char** argv)
                           voxels ? 100.0 * double(m.activeVoxelCount()) / double(voxels) : 0.0);
             std::cout << m.name() << ": " << kindName(m.kind()) << ", " << d.x() << "x" << d.y() << "x"
                       << d.z() << ", " << m.activeVoxelCount() << " active voxels (" << percent
-                      << "), " << tool::formatBytes(m.memoryBytes()) << "\n";
+                      << "), " << formatBytes(m.memoryBytes()) << "\n";
         }
         std::cout << "wrote " << st.output << ": " << study.size() << " modalities, "
-                  << tool::formatBytes(study.memoryBytes()) << " in memory (dense float: "
-                  << tool::formatBytes(dense) << ")\n";
+                  << formatBytes(study.memoryBytes()) << " in memory (dense float: "
+                  << formatBytes(dense) << ")\n";
     }
     return tool::kOk;
 }

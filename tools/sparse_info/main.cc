@@ -3,6 +3,7 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
 
@@ -94,8 +95,8 @@ std::string fmtVec(const json& v, const char* f = "%.4g")
 void printText(const json& info)
 {
     std::cout << "study " << info["file"].get<std::string>() << ": " << info["modalities"].size()
-              << " modalities, " << tool::formatBytes(info["memory_bytes"]) << " in memory (dense float: "
-              << tool::formatBytes(info["dense_float_bytes"]) << ")\n";
+              << " modalities, " << formatBytes(info["memory_bytes"]) << " in memory (dense float: "
+              << formatBytes(info["dense_float_bytes"]) << ")\n";
     std::cout << "  world bbox (LPS mm): [" << fmtVec(info["world_bbox"]["min"], "%.1f") << "] .. ["
               << fmtVec(info["world_bbox"]["max"], "%.1f") << "]\n";
     for (const auto& m : info["modalities"]) {
@@ -112,8 +113,8 @@ void printText(const json& info)
                   << fmtVec(m["world_bbox"]["max"], "%.1f") << "] mm (voxel centres)\n";
         std::cout << "  active voxels  " << m["active_voxels"].get<std::uint64_t>() << " ("
                   << fmt("%.1f", 100.0 * m["active_fraction"].get<double>()) << "% of the grid)\n";
-        std::cout << "  memory         " << tool::formatBytes(m["memory_bytes"]) << " (dense float "
-                  << tool::formatBytes(m["dense_float_bytes"]) << "); " << m["leaf_nodes"].get<std::uint64_t>()
+        std::cout << "  memory         " << formatBytes(m["memory_bytes"]) << " (dense float "
+                  << formatBytes(m["dense_float_bytes"]) << "); " << m["leaf_nodes"].get<std::uint64_t>()
                   << " leaf nodes, " << m["active_tiles"].get<std::uint64_t>() << " active tiles\n";
         std::cout << "  value range    " << fmtVec(m["value_range"]) 
                   << (m["units"].get<std::string>().empty() ? "" : " " + m["units"].get<std::string>()) << "\n";

@@ -6,6 +6,8 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
+#include <sparse/io/OutputFile.h>
 #include <sparse/RenderSession.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
@@ -32,28 +34,12 @@ constexpr double kUnset = 1e9;
 struct Settings
 {
     std::string study, scene, output;
-    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline, renderer;
+    std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline, renderer, memoryLimit;
     std::vector<std::string> weights;
     double step = 0.0, azimuth = kUnset, elevation = kUnset, cacheMb = 0.0;
     bool force = false, verbose = false, quiet = false;
     int threads = 0;
 };
-
-void parseSize(const std::string& text, int& w, int& h)
-{
-    const auto x = text.find('x');
-    size_t used1 = 0, used2 = 0;
-    try {
-        if (x == std::string::npos) throw std::invalid_argument("no x");
-        w = std::stoi(text.substr(0, x), &used1);
-        h = std::stoi(text.substr(x + 1), &used2);
-    } catch (const std::exception&) {
-        used1 = 0;
-    }
-    if (used1 == 0 || used1 != x || used2 != text.size() - x - 1 || w < 1 || h < 1 || w > 32768 || h > 32768) {
-        throw tool::UsageError("--size: expected WIDTHxHEIGHT (e.g. 512x512), got '" + text + "'");
-    }
-}
 
 /// Constant fusion weights from "B1,B2,...".
 WeightFunction parseWeights(const std::string& text, size_t inputs)
@@ -113,10 +99,10 @@ int run(int argc, char** argv)
     app.add_option("--fusion", st.fusion, "fusion mode: pf, pgf, mf, sf, cf or image (the scene's inputs, or --fuse)");
     app.add_option("--fuse", st.fuse, "fuse these modalities (comma-separated), default transfer functions, equal weights");
     app.add_option("--view", st.view, "anterior, posterior, left, right, superior or inferior");
-    app.add_option("--azimuth", st.azimuth, "orbit azimuth in degrees (0 = anterior, 90 = left)");
-    app.add_option("--elevation", st.elevation, "orbit elevation in degrees");
+    app.add_option("--azimuth", st.azimuth, "orbit azimuth in degrees (0 = anterior, 90 = left)")->check(tool::Finite);
+    app.add_option("--elevation", st.elevation, "orbit elevation in degrees")->check(tool::Finite);
     app.add_option("--size", st.size, "image size WIDTHxHEIGHT");
-    app.add_option("--step", st.step, "sample step in voxels of the finest grid");
+    app.add_option("--step", st.step, "sample step in voxels of the finest grid (0.001 to 16)")->check(tool::Finite);
     app.add_option("--tf", st.tf, "transfer-function preset: ct-bone, ct-skin, mr-skin, mr-brain, hot-metal, grey");
     app.add_option("--blend", st.blend, "composite, mip, minip or average");
     app.add_option("--shading", st.shading, "volume or surface-and-volume");
@@ -132,6 +118,7 @@ int run(int argc, char** argv)
                  "print a timing breakdown, the samples taken, and the intermediate models found and built");
     app.add_flag("-q,--quiet", st.quiet, "print nothing on success");
     app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
+    tool::addMemoryLimitOption(app, st.memoryLimit);
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
     std::string names;
     for (const std::string& n : registeredRenderers()) names += (names.empty() ? "" : ", ") + n;
@@ -143,11 +130,17 @@ int run(int argc, char** argv)
     }
     const size_t renders = std::max<size_t>(1, st.weights.size());
     for (size_t k = 0; k < renders; ++k) {
-        std::error_code ec;
         const std::string out = numbered(st.output, k, renders);
-        if (fs::exists(out, ec) && !st.force) throw IoError(out + ": output exists; use --force to overwrite it");
+        if (tool::samePath(out, st.study) || (!st.scene.empty() && tool::samePath(out, st.scene))) {
+            throw tool::UsageError("output " + out + " is also an input: refusing to write over it");
+        }
+        io::checkOutputPath(out, st.force);
+    }
+    if (app.count("--step") > 0 && !(st.step >= 1e-3 && st.step <= 16.0)) {
+        throw tool::UsageError("--step: expected 0.001 to 16 voxels, got " + std::to_string(st.step));
     }
     auto threadLimit = tool::limitThreads(st.threads);
+    tool::applyMemoryLimit(st.memoryLimit);
     tool::PhaseTimer timer;
 
     // Scene first: a bad scene fails before the study is loaded.
@@ -189,7 +182,7 @@ int run(int argc, char** argv)
         if (st.azimuth != kUnset) scene.camera.azimuth = st.azimuth;
         if (st.elevation != kUnset) scene.camera.elevation = st.elevation;
     }
-    if (!st.size.empty()) parseSize(st.size, scene.width, scene.height);
+    if (!st.size.empty()) tool::parseImageSize(st.size, scene.width, scene.height);
     if (!st.renderer.empty()) {
         // A renderer named apart from the scene's takes none of the scene's options.
         if (st.renderer != scene.renderer) scene.rendererOptions = RendererOptions();
@@ -201,7 +194,7 @@ int run(int argc, char** argv)
     } catch (const KeyError& e) {
         throw tool::UsageError(std::string(st.renderer.empty() ? "scene: renderer.name: " : "--renderer: ") + e.what());
     }
-    if (st.step != 0.0) scene.settings.step = st.step;
+    if (app.count("--step") > 0) scene.settings.step = st.step;
     if (!st.tf.empty()) {
         makePreset(st.tf, 0.0, 1.0);  // validates the name
         scene.classification = ClassificationSpec{};
@@ -250,6 +243,12 @@ int run(int argc, char** argv)
         }
     }
 
+    checkMemory("an image of " + std::to_string(scene.width) + "x" + std::to_string(scene.height) + " pixels",
+                Image::memoryBytes(scene.width, scene.height));
+    // The outputs are claimed (and locked) before the work, so a second writer fails now.
+    std::vector<std::unique_ptr<io::OutputFile>> outputs;
+    for (size_t k = 0; k < renders; ++k) outputs.push_back(std::make_unique<io::OutputFile>(numbered(st.output, k, renders), st.force));
+
     const Study study = Study::load(st.study);
     sceneModality(scene, study);  // unknown modality: one clear error before rendering
     const double loadSeconds = timer.lap();
@@ -277,7 +276,7 @@ int run(int argc, char** argv)
         if (bar) std::fprintf(stderr, "\n");
         const double renderWall = timer.lap();
         const std::string output = numbered(st.output, k, renders);
-        image.write(output, scene.background, st.force, scene.settings.blend != BlendMode::Composite);
+        image.write(*outputs[k], scene.background, scene.settings.blend != BlendMode::Composite);
         const double writeSeconds = timer.lap();
 
         if (st.verbose) {

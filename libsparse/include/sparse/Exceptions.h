@@ -46,6 +46,13 @@ public:
     using Exception::Exception;
 };
 
+/// A computation would need more memory than the memory budget allows (Resources.h).
+class ResourceError : public Exception
+{
+public:
+    using Exception::Exception;
+};
+
 /// A long computation was stopped by its interrupter.
 class InterruptedError : public Exception
 {

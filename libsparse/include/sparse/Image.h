@@ -3,7 +3,11 @@
 /// projection blend modes the projected value; written with OpenImageIO.
 #pragma once
 
+#include <sparse/io/OutputFile.h>
+
 #include <openvdb/Types.h>
+
+#include <cstdint>
 
 #include <limits>
 #include <string>
@@ -18,6 +22,7 @@ class Image
 {
 public:
     Image() = default;
+    /// @throw ResourceError when the pixels do not fit the memory budget (Resources.h).
     Image(int width, int height);
 
     int width() const { return mWidth; }
@@ -36,15 +41,22 @@ public:
     /// True if every channel of every pixel is bit-identical.
     bool identical(const Image& other) const;
 
-    /// @brief Write the image, atomically (temporary file beside it, then rename). The format
+    /// @brief Write the image through an io::OutputFile (checked, synced, locked, moved into
+    /// place atomically; nothing left behind on failure). The format
     /// follows the extension: .exr (half RGBA, float Z and, if @a withValue, float "value";
     /// premultiplied), .png (8-bit sRGB RGBA, straight alpha, after compositing over
     /// @a background), .jpg/.jpeg (8-bit sRGB RGB over @a background).
     /// @param background straight RGBA; alpha 1 makes the PNG opaque.
-    /// @throw IoError if the file exists and @a overwrite is false, or it cannot be written;
-    /// ValueError for an unknown extension.
+    /// @throw IoError if the file exists and @a overwrite is false, is not a regular file,
+    /// is being written by another process, or cannot be written; ValueError for an
+    /// unknown extension.
     void write(const std::string& path, const openvdb::Vec4s& background, bool overwrite,
                bool withValue = false) const;
+    /// Write to (and commit) an output claimed earlier; the format follows its path.
+    void write(io::OutputFile& out, const openvdb::Vec4s& background, bool withValue = false) const;
+
+    /// Bytes an image of @a width x @a height takes in memory, with what a renderer keeps per pixel.
+    static std::uint64_t memoryBytes(int width, int height);
 
 private:
     size_t index(int x, int y) const { return size_t(y) * size_t(mWidth) + size_t(x); }

@@ -49,6 +49,12 @@ public:
 
     bool empty() const { return !mGrid; }
 
+    /// @brief Check what a grid read from a file may get wrong: its sparse metadata (kind,
+    /// value range, index dims), its transform (finite, invertible, in range) and its
+    /// values (finite, background included).
+    /// @throw ValueError naming the modality, what is wrong and where.
+    void validateContents() const;
+
     std::string name() const;
     void setName(const std::string& name);
 

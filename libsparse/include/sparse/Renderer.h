@@ -86,6 +86,11 @@ private:
     bool mThreaded = true;
 };
 
+/// @brief @throw ResourceError when rendering @a scene's modalities of @a study (their
+/// active voxels, active tiles counted voxel by voxel, with their gradients) and its image
+/// would not fit the memory budget (Resources.h). Renderer::render and RenderSession call it.
+void checkRenderMemory(const Study& study, const Scene& scene);
+
 /// Makes a new renderer.
 using RendererFactory = std::function<std::unique_ptr<Renderer>()>;
 

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <sparse/Modality.h>
+#include <sparse/io/OutputFile.h>
 
 #include <string>
 #include <vector>
@@ -17,15 +18,21 @@ class Study
 {
 public:
     /// @brief Load every grid of a .vdb file as a modality, in file order.
-    /// @throw IoError if the file is missing or unreadable; FormatError if it is not a VDB
-    /// file or holds a grid of an unsupported type.
+    /// The file's structure is checked before OpenVDB reads it (io::checkVdbStructure) and
+    /// every grid's contents after (Modality::validateContents).
+    /// @throw IoError if the file is missing or unreadable; FormatError if it is not a whole
+    /// VDB file, holds no grids, a grid of an unsupported type, non-finite values or an
+    /// unusable transform.
     static Study load(const std::string& path);
 
-    /// @brief Write the study as one .vdb file, atomically: to a temporary file in the same
-    /// directory, then renamed over @a path. Nothing is left behind on failure.
-    /// @throw IoError if @a path exists and @a overwrite is false, or on a write error;
-    /// ValueError if the study is empty.
+    /// @brief Write the study as one .vdb file through an io::OutputFile: checked, synced,
+    /// locked and moved into place atomically. Nothing is left behind on failure.
+    /// @throw IoError if @a path exists and @a overwrite is false, is not a regular file,
+    /// is being written by another process, or on a write error; ValueError if the study
+    /// is empty.
     void save(const std::string& path, bool overwrite = false) const;
+    /// Write to (and commit) an output claimed earlier, e.g. at the start of a tool's run.
+    void save(io::OutputFile& out) const;
 
     size_t size() const { return mModalities.size(); }
     bool empty() const { return mModalities.empty(); }
