@@ -74,18 +74,36 @@ Target splitTarget(const std::string& path)
 /// Names of this output's temporaries: ".NAME.tmpPID_N".
 std::string temporaryPrefix(const std::string& name) { return "." + name + ".tmp"; }
 
-/// Remove the named temporaries of this output left by processes that no longer run.
-void removeStaleTemporaries(const std::string& dir, const std::string& name)
+/// @brief Remove what killed writers left in @a dir: the named temporaries of this output
+/// whose process no longer runs, and any ".NAME.lock" that nobody holds (a SIGKILL leaves
+/// an empty one). A lock is removed only while we hold it and the path still names it, so
+/// a writer that opened it meanwhile sees the change and takes a fresh one.
+void removeStaleFiles(const std::string& dir, const std::string& ownLock)
 {
-    const std::string prefix = temporaryPrefix(name);
     DIR* d = ::opendir(dir.c_str());
     if (!d) return;
     while (const dirent* e = ::readdir(d)) {
-        const std::string entry = e->d_name;
-        if (entry.compare(0, prefix.size(), prefix) != 0) continue;
-        const long pid = std::strtol(entry.c_str() + prefix.size(), nullptr, 10);
-        if (pid <= 0 || pid == ::getpid()) continue;
-        if (::kill(pid_t(pid), 0) == -1 && errno == ESRCH) ::unlink((dir + "/" + entry).c_str());
+        const std::string entry = e->d_name, path = dir + "/" + entry;
+        const size_t tmp = entry.rfind(".tmp");
+        if (!entry.empty() && entry[0] == '.' && tmp != std::string::npos && tmp > 0) {
+            char* end = nullptr;
+            const long pid = std::strtol(entry.c_str() + tmp + 4, &end, 10);
+            if (end && *end == '_' && pid > 0 && pid != ::getpid() && ::kill(pid_t(pid), 0) == -1 && errno == ESRCH) {
+                ::unlink(path.c_str());
+            }
+            continue;
+        }
+        if (entry.size() < 7 || entry[0] != '.' || entry.compare(entry.size() - 5, 5, ".lock") != 0 || path == ownLock) {
+            continue;
+        }
+        const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
+        if (fd < 0) continue;
+        struct stat a {}, b {};
+        if (::flock(fd, LOCK_EX | LOCK_NB) == 0 && ::fstat(fd, &a) == 0 && S_ISREG(a.st_mode) && a.st_size == 0
+            && ::stat(path.c_str(), &b) == 0 && a.st_ino == b.st_ino && a.st_dev == b.st_dev) {
+            ::unlink(path.c_str());
+        }
+        ::close(fd);
     }
     ::closedir(d);
 }
@@ -125,7 +143,7 @@ OutputFile::OutputFile(const std::string& path, bool overwrite)
     claimLock();
     try {
         checkOutputPath(path, overwrite);  // again under the lock: another writer may have finished
-        removeStaleTemporaries(mDir, mName);
+        removeStaleFiles(mDir, mLockPath);
         openTemporary();
     } catch (...) {
         release();

@@ -120,7 +120,8 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
     if (fileSize < expected) {
         throw FormatError(path + ": truncated raw file: " + dimText + " voxels of "
             + std::to_string(voxelTypeSize(layout.type)) + " bytes after a "
-            + std::to_string(layout.headerOffset) + "-byte header need " + std::to_string(expected)
+            + std::to_string(layout.headerOffset) + "-byte header need "
+            + (expected == UINT64_MAX ? std::string("more than 2^64") : std::to_string(expected))
             + " bytes, the file has " + std::to_string(fileSize));
     }
     if (fileSize > expected) {

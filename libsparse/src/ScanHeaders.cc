@@ -134,8 +134,8 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
     const char* message = gzerror(f, &err);
     const std::string zmsg = message ? message : "";
     if (err != Z_OK && err != Z_STREAM_END) {
-        fail(where + ": corrupt compressed data (" + zmsg + ") after " + std::to_string(skipped + got)
-             + " bytes of voxel data and header");
+        fail(where + (err == Z_BUF_ERROR ? ": truncated" : ": corrupt") + " compressed data (" + zmsg + ") after "
+             + std::to_string(skipped + got) + " bytes of header and voxel data");
     }
     if (skipped < offset) {
         fail(where + ": the voxel data start at byte " + std::to_string(offset) + ", past the end of " + path
@@ -195,7 +195,12 @@ void checkNifti(const std::string& path)
     gzFile f = gzopen(path.c_str(), "rb");
     if (!f) throw FormatError(where + ": cannot open the NIfTI file");
     const int got = gzread(f, h.data(), unsigned(h.size()));
+    int zerr = Z_OK;
+    const std::string zmsg = gzerror(f, &zerr);
     gzclose(f);
+    if (got < 348 && zerr != Z_OK && zerr != Z_STREAM_END) {
+        throw FormatError(where + ": corrupt compressed NIfTI: the header cannot be read (" + zmsg + ")");
+    }
     if (got < 348) {
         throw FormatError(where + ": truncated NIfTI: the header needs 348 bytes, the file holds " + std::to_string(std::max(got, 0)));
     }

@@ -1,15 +1,16 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-add_executable(sparse_tool_tests TestTools.cc)
+add_executable(sparse_tool_tests TestTools.cc TestHardening.cc)
 target_include_directories(sparse_tool_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tool_tests PRIVATE
   SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}"
   SPARSE_CONVERT_EXE="$<TARGET_FILE:sparse_convert>"
   SPARSE_INFO_EXE="$<TARGET_FILE:sparse_info>"
-  SPARSE_RENDER_EXE="$<TARGET_FILE:sparse_render>")
-target_link_libraries(sparse_tool_tests PRIVATE sparse::sparse sparse_oiio GTest::gtest_main nlohmann_json::nlohmann_json sparse_warnings)
-add_dependencies(sparse_tool_tests sparse_convert sparse_info sparse_render)
+  SPARSE_RENDER_EXE="$<TARGET_FILE:sparse_render>"
+  SPARSE_BENCH_EXE="$<TARGET_FILE:sparse_bench>")
+target_link_libraries(sparse_tool_tests PRIVATE sparse::sparse sparse_oiio ZLIB::ZLIB GTest::gtest_main nlohmann_json::nlohmann_json sparse_warnings)
+add_dependencies(sparse_tool_tests sparse_convert sparse_info sparse_render sparse_bench)
 gtest_discover_tests(sparse_tool_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS tools)
 
 # An outside CMake project finds the installed library with find_package(sparse).

@@ -26,8 +26,13 @@ int runTool(const std::string& toolName, const std::function<int()>& body)
     try {
         return body();
     } catch (const std::bad_alloc&) {
-        std::cerr << toolName << ": error: out of memory: an allocation failed within the memory budget of "
-                  << formatBytes(memoryBudget()) << " (raise it with --memory-limit, or use a smaller input)"
+        struct rlimit rl {};
+        std::string limit;
+        if (getrlimit(RLIMIT_AS, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY) {
+            limit = ", address space " + formatBytes(std::uint64_t(rl.rlim_cur));
+        }
+        std::cerr << toolName << ": error: out of memory: an allocation failed (memory budget "
+                  << formatBytes(memoryBudget()) << limit << "; set it with --memory-limit, or use a smaller input)"
                   << std::endl;
         return kFailed;
     } catch (const UsageError& e) {

@@ -157,9 +157,12 @@ int run(int argc, char** argv)
     app.add_flag("--json", st.json, "print JSON on stdout instead of text");
     app.add_flag("--no-overlap", st.noOverlap, "skip the overlap analysis");
     app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
+    std::string memoryLimit;
+    tool::addMemoryLimitOption(app, memoryLimit);
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
     auto threadLimit = tool::limitThreads(st.threads);
+    tool::applyMemoryLimit(memoryLimit);
 
     const Study study = Study::load(st.study);
     std::vector<const Modality*> chosen;

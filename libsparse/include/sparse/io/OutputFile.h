@@ -11,8 +11,9 @@
 /// without overwrite: an output that appeared meanwhile is never replaced), and fsyncs the
 /// folder. Until commit() nothing is visible; a destroyed, uncommitted OutputFile leaves
 /// nothing behind, and so does SIGINT, SIGTERM or SIGHUP once removeOutputsOnSignals() has
-/// run. After SIGKILL an unnamed file vanishes with the process; named temporaries of
-/// dead processes are removed by the next write of the same output.
+/// run. After SIGKILL an unnamed file vanishes with the process; what else a killed writer
+/// leaves (its empty lock file; a named temporary where there are no unnamed files) is
+/// removed by the next write into the same folder.
 #pragma once
 
 #include <cstddef>
