@@ -42,7 +42,8 @@ if(SPARSE_FUZZ)
     message(FATAL_ERROR "SPARSE_FUZZ needs clang (CXX=clang++)")
   endif()
   # Coverage for libFuzzer in every target; only the fuzz targets link its main.
-  add_compile_options(-fsanitize=fuzzer-no-link)
+  add_compile_options(-fsanitize=fuzzer-no-link
+    -fsanitize-ignorelist=${CMAKE_CURRENT_SOURCE_DIR}/fuzz/ubsan.ignorelist)
 endif()
 
 include(GNUInstallDirs)
@@ -70,6 +71,12 @@ target_link_libraries(sparse_oiio INTERFACE ${SPARSE_OIIO_LIBRARY} ${SPARSE_OIIO
 # Warnings as an interface target, so our flags never leak into users' builds.
 add_library(sparse_warnings INTERFACE)
 target_compile_options(sparse_warnings INTERFACE -Wall -Wextra -Wno-deprecated-declarations)
+
+if(SPARSE_FUZZ)
+  # A fuzzing build holds the fuzz targets only (clang cannot compile the ITK reader here).
+  add_subdirectory(fuzz)
+  return()
+endif()
 
 add_subdirectory(libsparse)
 add_subdirectory(renderers)

@@ -374,7 +374,7 @@ json parseJson(const std::string& text, const std::string& source)
     };
     try {
         return json::parse(text, refuseDuplicates);
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {  // parse errors, and numbers out of range
         throw FormatError(source + ": not valid JSON: " + e.what());
     }
 }

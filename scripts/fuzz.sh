@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Build the libFuzzer targets (clang, ASan + UBSan) into build-fuzz/, make their seed
+# corpora from real files, and run each target for SECONDS (default 30). Any crash, leak,
+# sanitizer report or timeout fails the run; its input is kept in build-fuzz/artifacts/.
+#   bash scripts/fuzz.sh          # CI: 30 s per target
+#   bash scripts/fuzz.sh 3600     # a long run: an hour per target (the corpus grows in place)
+#   bash scripts/fuzz.sh 600 fuzz_nifti fuzz_study   # chosen targets
+set -euo pipefail
+cd "$(dirname "$0")/.."
+EACH=${1:-30}
+shift || true
+BUILD=${SPARSE_FUZZ_BUILD_DIR:-build-fuzz}
+RELEASE=${SPARSE_BUILD_DIR:-build}
+DATA=../shared/data
+TARGETS=("$@")
+[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(fuzz_scene fuzz_transfer_function fuzz_registration fuzz_raw fuzz_study fuzz_nifti fuzz_metaimage fuzz_nrrd)
+
+if [ ! -f "$BUILD/build.ninja" ]; then
+  CC=clang CXX=clang++ cmake -S . -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1 -g" \
+    -DSPARSE_FUZZ=ON -DSPARSE_SANITIZERS=address,undefined >/dev/null
+fi
+cmake --build "$BUILD" -j "$(nproc)"
+
+# --- seed corpora, from real files ---------------------------------------------------
+CORPUS=$BUILD/corpus
+mkdir -p "$BUILD/artifacts"
+for t in "${TARGETS[@]}"; do mkdir -p "$CORPUS/$t"; done
+scans=()
+for f in "$DATA"/*/*.nii.gz /usr/share/mricron/templates/*.nii.gz; do [ -f "$f" ] && scans+=("$f"); done
+[ -d "$DATA" ] || echo "fuzz: $DATA is absent: seeds come from the mricron templates and the project's files only" >&2
+cp examples/scenes/*.json "$CORPUS/fuzz_scene/" 2>/dev/null || true
+/usr/bin/python3 - "$CORPUS" examples/scenes/*.json <<'PY'
+import json, sys, os
+out = os.path.join(sys.argv[1], "fuzz_transfer_function")
+for path in sys.argv[2:]:
+    scene = json.load(open(path))
+    blocks = [scene.get("transfer_function")] + [i.get("transfer_function") for i in scene.get("fusion", {}).get("inputs", [])]
+    for k, b in enumerate(x for x in blocks if x is not None):
+        open(os.path.join(out, "%s_%d.json" % (os.path.basename(path), k)), "w").write(json.dumps(b))
+PY
+for f in "$DATA"/*/*.txt; do [ -f "$f" ] && cp "$f" "$CORPUS/fuzz_registration/"; done
+printf '1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n' > "$CORPUS/fuzz_registration/identity.txt"
+i=0
+for f in "${scans[@]}"; do
+  i=$((i + 1))
+  # NIfTI: each real file's header and first voxels, plain and compressed.
+  gzip -dc "$f" 2>/dev/null | head -c 4096 > "$CORPUS/fuzz_nifti/scan$i.nii" || true
+  gzip -c "$CORPUS/fuzz_nifti/scan$i.nii" > "$CORPUS/fuzz_nifti/scan$i.nii.gz"
+  # MetaImage, NRRD and raw: headers around 1024 voxels of the real scan's data.
+  voxels=$(mktemp)
+  gzip -dc "$f" 2>/dev/null | head -c 5120 | tail -c 1024 > "$voxels" || true
+  { printf 'ObjectType = Image\nNDims = 3\nDimSize = 16 16 4\nElementSpacing = 1 1 2\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n'; cat "$voxels"; } > "$CORPUS/fuzz_metaimage/scan$i.mha"
+  { printf 'NRRD0004\ntype: uchar\ndimension: 3\nsizes: 16 16 4\nencoding: raw\n\n'; cat "$voxels"; } > "$CORPUS/fuzz_nrrd/scan$i.nrrd"
+  { printf '\x10\x00\x10\x00\x04\x00\x00\x00\x00\x00\x00\x00\x00\x00\x05\x00'; cat "$voxels"; } > "$CORPUS/fuzz_raw/scan$i.raw"
+  rm -f "$voxels"
+  [ $i -ge 12 ] && break
+done
+# Studies: real scans converted by the release build, described as text.
+if [ -x "$RELEASE/tools/sparse_convert" ]; then
+  tmp=$(mktemp -d)
+  "$RELEASE/tools/sparse_convert" -q -o "$tmp/phantom.vdb" --phantom && "$BUILD/fuzz/fuzz_describe_study" "$tmp/phantom.vdb" > "$CORPUS/fuzz_study/phantom.txt" || true
+  for f in "${scans[@]:0:3}"; do
+    n=$(basename "$f" .nii.gz)
+    "$RELEASE/tools/sparse_convert" -q -o "$tmp/$n.vdb" -i "$f" --tolerance 1 >/dev/null 2>&1 \
+      && "$BUILD/fuzz/fuzz_describe_study" "$tmp/$n.vdb" > "$CORPUS/fuzz_study/$n.txt" \
+      && head -c 2048 "$tmp/$n.vdb" > "$CORPUS/fuzz_study/$n.head.vdb" || true
+  done
+  rm -rf "$tmp"
+fi
+
+# --- runs ------------------------------------------------------------------------------
+status=0
+printf '%-24s %12s %10s %s\n' target executions exec/s result
+for t in "${TARGETS[@]}"; do
+  log="$BUILD/artifacts/$t.log"
+  set +e
+  "$BUILD/fuzz/$t" -max_total_time="$EACH" -max_len=8192 -rss_limit_mb=2048 -timeout=20 -print_final_stats=1 \
+    -artifact_prefix="$BUILD/artifacts/$t-" "$CORPUS/$t" >"$log" 2>&1
+  rc=$?
+  set -e
+  runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  speed=$(grep -o 'stat::average_exec_per_sec: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  if [ $rc -eq 0 ]; then result="0 crashes"; else result="FAILED (rc $rc): see $log"; status=1; fi
+  printf '%-24s %12s %10s %s\n' "$t" "${runs:-0}" "${speed:-0}" "$result"
+done
+exit $status
