@@ -133,7 +133,7 @@ void describedStudy(const std::string& text, const std::string& path)
             addVoxels(*v, line, what);
         }
     }
-    openvdb::io::File(path).write(grids);
+    openvdb::io::File(path).write(grids);  // throws for metadata OpenVDB reserves (file_*) of another type
 }
 
 } // namespace
@@ -157,7 +157,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, size_t size)
         return 0;
     }
     static const std::string path = sparse::fuzz::scratchPath(".vdb");
-    describedStudy(bytes, path);
+    try {
+        describedStudy(bytes, path);
+    } catch (const openvdb::Exception&) {
+        return 0;  // not a file the loader is given: OpenVDB would not write it
+    }
     try {
         const sparse::Study study = sparse::Study::load(path);
         (void)study.worldBBox();

@@ -15,6 +15,7 @@ PACKAGES=(
   libinsighttoolkit5-dev
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang libclang-rt-14-dev
   mricron-data
 )
 if [ "$BENCH" = 1 ]; then

@@ -86,7 +86,6 @@ Modality::Modality(openvdb::GridBase::Ptr grid)
 namespace {
 
 bool finiteValue(float v) { return std::isfinite(v); }
-bool finiteValue(openvdb::Int32) { return true; }
 bool finiteValue(const openvdb::Vec3s& v) { return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]); }
 
 /// Count the non-finite values of @a grid (voxels in parallel, tiles and background after)

@@ -362,7 +362,7 @@ TEST(Hardening, InterruptsLeaveNothingBehind)
     TempDir dir;
     std::mt19937 rng(8);
     for (int sig : {SIGINT, SIGTERM, SIGKILL}) {
-        for (int trial = 0; trial < 3; ++trial) {
+        for (int trial = 0; trial < probeTrials(3); ++trial) {
             const std::string out = dir.file("k.vdb");
             const pid_t pid = ::fork();
             ASSERT_GE(pid, 0);
@@ -379,11 +379,20 @@ TEST(Hardening, InterruptsLeaveNothingBehind)
                 // What a SIGKILL leaves (an empty lock at most) goes with the next write here.
                 ASSERT_EQ(convert(dir, "-q --phantom -o " + dir.file("next.vdb") + " --force").rc, 0);
             }
-            EXPECT_EQ(leftovers(dir), std::vector<std::string>()) << "signal " << sig << " trial " << trial;
+            const std::vector<std::string> left = leftovers(dir);
+            EXPECT_EQ(left, std::vector<std::string>()) << "signal " << sig << " trial " << trial;
+            bool whole = true;
             if (fs::exists(out)) {
-                EXPECT_NO_THROW(Study::load(out)) << "a signal left a partial output";
+                try {
+                    Study::load(out);
+                } catch (const std::exception&) {
+                    whole = false;
+                }
+                EXPECT_TRUE(whole) << "a signal left a partial output";
                 fs::remove(out);
             }
+            probeNote("kill signal=" + std::to_string(sig) + " exited=" + std::to_string(WIFEXITED(status))
+                      + " leftovers=" + std::to_string(left.size()) + " truncated=" + std::to_string(!whole));
         }
     }
 }
@@ -393,12 +402,18 @@ TEST(Hardening, ConcurrentWritersDoNotLoseUpdates)
 {
     TempDir dir;
     const std::string base = smallStudy(dir);
-    for (const char* force : {"", "--force"}) {
+    std::vector<unsigned char> raw(16 * 16 * 16, 0);
+    for (size_t i = 0; i < raw.size(); i += 3) raw[i] = 90;
+    writeFile(dir.file("m.raw"), raw);
+    for (int round = 0; round < 2 * probeTrials(1); ++round) {
+        const char* force = round % 2 ? "--force" : "";
+        // Four writers at once, each adding its own modality Mk (and the phantom, to take a while).
         std::vector<pid_t> pids;
         for (int k = 0; k < 4; ++k) {
             const std::string name = "M" + std::to_string(k);
             const std::string cmd = std::string(SPARSE_CONVERT_EXE) + " -q " + force + " --add-to " + base + " -o "
-                + dir.file("shared.vdb") + " --phantom --phantom-scale 0.8 >/dev/null 2>" + dir.file(name + ".err");
+                + dir.file("shared.vdb") + " --phantom --phantom-scale 0.8 -i " + dir.file("m.raw")
+                + " --raw-dims 16 16 16 --name " + name + " >/dev/null 2>" + dir.file(name + ".err");
             const pid_t pid = ::fork();
             if (pid == 0) {
                 ::execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
@@ -406,26 +421,35 @@ TEST(Hardening, ConcurrentWritersDoNotLoseUpdates)
             }
             pids.push_back(pid);
         }
-        int ok = 0;
+        std::vector<std::string> succeeded;
         for (size_t k = 0; k < pids.size(); ++k) {
             int status = 0;
             ::waitpid(pids[k], &status, 0);
-            const std::string err = readAll(dir.file("M" + std::to_string(k) + ".err"));
-            fs::remove(dir.file("M" + std::to_string(k) + ".err"));
+            const std::string name = "M" + std::to_string(k);
+            const std::string err = readAll(dir.file(name + ".err"));
+            fs::remove(dir.file(name + ".err"));
             if (WIFEXITED(status) && WEXITSTATUS(status) == 0) {
-                ++ok;
+                succeeded.push_back(name);
                 continue;
             }
             EXPECT_TRUE(err.find("another process is writing") != std::string::npos
                         || err.find("output exists") != std::string::npos
                         || err.find("appeared while") != std::string::npos) << err;
         }
-        EXPECT_GE(ok, 1);
-        if (std::string(force).empty()) {
-            EXPECT_EQ(ok, 1) << "without --force exactly one writer may succeed";
+        ASSERT_GE(succeeded.size(), 1u);
+        if (!*force) {
+            EXPECT_EQ(succeeded.size(), 1u) << "without --force exactly one writer may succeed";
         }
+        // The output is whole and holds the update of a writer that said it succeeded. With
+        // --force, writers that succeeded did not overlap (the lock): the last one's is kept.
         const Study s = Study::load(dir.file("shared.vdb"));
-        EXPECT_EQ(s.size(), 5u);  // A and the phantom's four
+        EXPECT_EQ(s.size(), 6u);  // A, the phantom's four, one Mk
+        std::string kept;
+        for (const std::string& n : s.names()) if (n.size() == 2 && n[0] == 'M') kept = n;
+        const bool lost = std::find(succeeded.begin(), succeeded.end(), kept) == succeeded.end();
+        EXPECT_FALSE(lost) << "the output holds " << kept << ", no writer of which succeeded";
+        probeNote(std::string("concurrent force=") + (*force ? "1" : "0") + " writers=4 succeeded="
+                  + std::to_string(succeeded.size()) + " kept=" + kept + " lost=" + std::to_string(lost));
         EXPECT_EQ(leftovers(dir), std::vector<std::string>());
         fs::remove(dir.file("shared.vdb"));
     }
@@ -466,11 +490,13 @@ TEST(Hardening, MessagesAreOneClearLine)
               R"({"transfer_function": {"labels": [{"id": 3, "colour": [1, 0, 0]}, {"id": 3, "colour": [0, 1, 0]}]}})");
     expectFailure(dir, study + " -s " + dir.file("labels.json") + " -o " + dir.file("d.png"), 1,
                   {"label id 3 is given twice"}, SPARSE_RENDER_EXE);
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)  // their shadow memory needs the address space
     // A failed allocation is a sentence, not "std::bad_alloc".
-    const Result r = run(dir, "bash -c \"ulimit -v 1500000; exec " + std::string(SPARSE_CONVERT_EXE),
+    const Result r = run(dir, "bash -c \"ulimit -v 1200000; exec " + std::string(SPARSE_CONVERT_EXE),
                          "-q --phantom --phantom-scale 0.3 -o " + dir.file("big.vdb") + "\"");
-    if (r.rc != 0) {
-        EXPECT_EQ(r.errLines(), 1) << r.err;
-        EXPECT_EQ(r.err.find("std::bad_alloc"), std::string::npos) << r.err;
-    }
+    EXPECT_EQ(r.rc, 1) << r.err;
+    EXPECT_EQ(r.errLines(), 1) << r.err;
+    EXPECT_NE(r.err.find("out of memory: an allocation failed"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir.file("big.vdb")));
+#endif
 }

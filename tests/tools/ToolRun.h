@@ -40,18 +40,44 @@ inline std::string slurp(const std::string& path)
     return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
 }
 
+/// @brief Run @a exe with @a args in a shell. With SPARSE_PROBE_LOG=FILE set, each run's
+/// arguments, exit code, stderr line count and peak memory (GNU time) are appended to FILE:
+/// scripts/probe_hardening.sh reads them for its figures.
 inline Result run(const test::TempDir& dir, const std::string& exe, const std::string& args)
 {
-    const std::string out = dir.file(".stdout"), err = dir.file(".stderr");
-    const std::string cmd = exe + " " + args + " >" + out + " 2>" + err + " </dev/null";
+    const std::string out = dir.file(".stdout"), err = dir.file(".stderr"), peak = dir.file(".peak");
+    const char* probe = std::getenv("SPARSE_PROBE_LOG");
+    const bool timed = probe && exe.find(' ') == std::string::npos;  // not for "bash -c ..." wrappers
+    const std::string cmd = (timed ? "/usr/bin/time -f %M -o " + peak + " " : std::string()) + exe + " " + args + " >"
+        + out + " 2>" + err + " </dev/null";
     const int status = std::system(cmd.c_str());
     Result r;
     r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
     r.out = slurp(out);
     r.err = slurp(err);
+    if (probe) {
+        std::string kb = timed ? slurp(peak) : std::string("-\n");
+        std::ofstream(probe, std::ios::app) << "rc=" << r.rc << " lines=" << r.errLines() << " peak_kb="
+                                            << kb.substr(0, kb.find('\n')) << " | " << fs::path(exe).filename().string()
+                                            << " " << args << " | " << r.err.substr(0, r.err.find('\n')) << "\n";
+        fs::remove(peak);
+    }
     fs::remove(out);
     fs::remove(err);
     return r;
+}
+
+/// Append @a line to SPARSE_PROBE_LOG, when it is set.
+inline void probeNote(const std::string& line)
+{
+    if (const char* probe = std::getenv("SPARSE_PROBE_LOG")) std::ofstream(probe, std::ios::app) << line << "\n";
+}
+
+/// Repetitions of the interrupt and concurrency trials: SPARSE_PROBE_TRIALS, default @a fallback.
+inline int probeTrials(int fallback)
+{
+    const char* t = std::getenv("SPARSE_PROBE_TRIALS");
+    return t ? std::max(1, std::atoi(t)) : fallback;
 }
 
 inline Result convert(const test::TempDir& dir, const std::string& args) { return run(dir, SPARSE_CONVERT_EXE, args); }
