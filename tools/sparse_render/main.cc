@@ -111,7 +111,7 @@ int run(int argc, char** argv)
                    "constant fusion weights B1,B2,...; give it several times for several renders (NAME-1.png, ...)");
     app.add_option("--renderer", st.renderer, "renderer by name (default: the scene's, else raycast); -h lists them");
     app.add_option("--pipeline", st.pipeline, "full, or intermediate: fused renders read the session's intermediate models");
-    app.add_option("--cache-mb", st.cacheMb, "memory budget of the intermediate-model cache in MiB (0: no limit)")
+    app.add_option("--cache-mb", st.cacheMb, "memory budget of the intermediate-model cache in MiB (0: half the --memory-limit budget)")
         ->check(CLI::NonNegativeNumber);
     app.add_flag("--force", st.force, "overwrite an existing output image");
     app.add_flag("-v,--verbose", st.verbose,
@@ -253,7 +253,10 @@ int run(int argc, char** argv)
     sceneModality(scene, study);  // unknown modality: one clear error before rendering
     const double loadSeconds = timer.lap();
 
-    const size_t budget = st.cacheMb > 0.0 ? size_t(st.cacheMb * 1024.0 * 1024.0) : std::numeric_limits<size_t>::max();
+    // The model cache lives within the memory budget: half of it unless --cache-mb says.
+    const std::uint64_t cacheBytes = st.cacheMb > 0.0 ? std::uint64_t(st.cacheMb * 1024.0 * 1024.0) : memoryBudget() / 2;
+    checkMemory("--cache-mb " + std::to_string(st.cacheMb) + " (the model cache)", cacheBytes);
+    const size_t budget = size_t(cacheBytes);
     RenderSession session(study, scene, std::move(renderer), budget);
     const bool bar = !st.quiet && ::isatty(2);
     for (size_t k = 0; k < renders; ++k) {
