@@ -56,9 +56,12 @@ inline Result run(const test::TempDir& dir, const std::string& exe, const std::s
     r.out = slurp(out);
     r.err = slurp(err);
     if (probe) {
-        std::string kb = timed ? slurp(peak) : std::string("-\n");
+        // GNU time writes "Command exited with non-zero status N" before the number.
+        std::string kb = timed ? slurp(peak) : std::string("-");
+        while (!kb.empty() && (kb.back() == '\n' || kb.back() == ' ')) kb.pop_back();
+        kb = kb.substr(kb.find_last_of('\n') == std::string::npos ? 0 : kb.find_last_of('\n') + 1);
         std::ofstream(probe, std::ios::app) << "rc=" << r.rc << " lines=" << r.errLines() << " peak_kb="
-                                            << kb.substr(0, kb.find('\n')) << " | " << fs::path(exe).filename().string()
+                                            << kb << " | " << fs::path(exe).filename().string()
                                             << " " << args << " | " << r.err.substr(0, r.err.find('\n')) << "\n";
         fs::remove(peak);
     }
