@@ -108,6 +108,12 @@ void removeStaleFiles(const std::string& dir, const std::string& ownLock)
     ::closedir(d);
 }
 
+/// A no-clobber link found the output already there.
+[[noreturn]] void throwAppeared(const std::string& path)
+{
+    throw IoError(path + ": the output appeared while this process ran; nothing was written (use --force to overwrite it)");
+}
+
 } // namespace
 
 void checkOutputPath(const std::string& path, bool overwrite)
@@ -232,8 +238,7 @@ void OutputFile::commit()
             if (::linkat(AT_FDCWD, proc.c_str(), AT_FDCWD, path().c_str(), AT_SYMLINK_FOLLOW) != 0) {
                 const int err = errno;
                 if (err == EEXIST) {
-                    throw IoError(path() + ": the output appeared while this process ran; nothing was written"
-                        " (use --force to overwrite it)");
+                    throwAppeared(path());
                 }
                 throw IoError(path() + ": cannot move the written file into place: " + errorText(err));
             }
@@ -255,8 +260,7 @@ void OutputFile::commit()
         const int err = errno;
         if (!ok) {
             if (err == EEXIST) {
-                throw IoError(path() + ": the output appeared while this process ran; nothing was written"
-                    " (use --force to overwrite it)");
+                throwAppeared(path());
             }
             throw IoError(path() + ": cannot move the written file into place: " + errorText(err));
         }

@@ -116,7 +116,7 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
     const std::uint64_t voxels = saturatingMul(saturatingMul(std::uint64_t(layout.dims.x()), std::uint64_t(layout.dims.y())),
                                                std::uint64_t(layout.dims.z()));
     const std::uint64_t dataBytes = saturatingMul(voxels, voxelTypeSize(layout.type));
-    const std::uint64_t expected = dataBytes > UINT64_MAX - layout.headerOffset ? UINT64_MAX : layout.headerOffset + dataBytes;
+    const std::uint64_t expected = saturatingAdd(layout.headerOffset, dataBytes);
     if (fileSize < expected) {
         throw FormatError(path + ": truncated raw file: " + dimText + " voxels of "
             + std::to_string(voxelTypeSize(layout.type)) + " bytes after a "

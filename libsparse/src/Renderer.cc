@@ -46,7 +46,7 @@ void checkRenderMemory(const Study& study, const Scene& scene)
         const std::uint64_t valueBytes = m->voxelClass() == VoxelClass::Colour ? 12 : 4;
         // Each active voxel (active tiles count every voxel they cover) is read into a
         // renderer's bricks and, for shading and the models, a gradient.
-        bytes = std::max(bytes, bytes + saturatingMul(m->activeVoxelCount(), 2 * valueBytes + 12));
+        bytes = saturatingAdd(bytes, saturatingMul(m->activeVoxelCount(), 2 * valueBytes + 12));
         voxels += m->activeVoxelCount();
         names += (names.empty() ? "" : ", ") + m->name();
     }

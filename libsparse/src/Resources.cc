@@ -82,6 +82,12 @@ std::uint64_t saturatingMul(std::uint64_t a, std::uint64_t b)
     return __builtin_mul_overflow(a, b, &r) ? std::numeric_limits<std::uint64_t>::max() : r;
 }
 
+std::uint64_t saturatingAdd(std::uint64_t a, std::uint64_t b)
+{
+    std::uint64_t r = 0;
+    return __builtin_add_overflow(a, b, &r) ? std::numeric_limits<std::uint64_t>::max() : r;
+}
+
 std::string formatBytes(std::uint64_t bytes)
 {
     if (bytes == std::numeric_limits<std::uint64_t>::max()) return "more than 16 EiB";

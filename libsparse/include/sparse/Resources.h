@@ -31,6 +31,8 @@ void checkMemory(const std::string& what, std::uint64_t bytes);
 
 /// @a a * @a b, or UINT64_MAX when the product overflows (sizes that cannot fit anything).
 std::uint64_t saturatingMul(std::uint64_t a, std::uint64_t b);
+/// @a a + @a b, or UINT64_MAX when the sum overflows.
+std::uint64_t saturatingAdd(std::uint64_t a, std::uint64_t b);
 
 /// "12.3 MiB" style sizes.
 std::string formatBytes(std::uint64_t bytes);
