@@ -39,7 +39,9 @@ Classifier resolveClassifier(const ClassificationSpec& spec, const ClassifiedGri
     case ClassificationSpec::Kind::Preset: {
         std::string name = spec.preset;
         if (name.empty()) name = grid.kind == ModalityKind::CT ? "ct-bone" : grid.kind == ModalityKind::MR ? "mr-skin" : "grey";
-        c.tf1 = makePreset(name, lo, hi);
+        // CT presets are in HU; the others sit on the robust range, which outliers do not spoil.
+        const bool robust = grid.robustHi > grid.robustLo;
+        c.tf1 = makePreset(name, robust ? grid.robustLo : lo, robust ? grid.robustHi : hi);
         break;
     }
     case ClassificationSpec::Kind::Points:
@@ -66,6 +68,7 @@ Classifier resolveClassifier(const ClassificationSpec& spec, const Modality& m)
     g.voxelClass = m.voxelClass() == VoxelClass::Colour ? VoxelClass::Scalar : m.voxelClass();
     g.kind = m.kind();
     std::tie(g.lo, g.hi) = m.valueRange();
+    if (m.voxelClass() == VoxelClass::Scalar) std::tie(g.robustLo, g.robustHi) = m.robustRange();
     Classifier c = resolveClassifier(spec, g);
     c.channel = spec.channel;
     return c;

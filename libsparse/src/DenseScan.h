@@ -3,6 +3,7 @@
 
 #include <sparse/io/ScanReader.h>
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -15,6 +16,7 @@ struct DenseScan
     std::vector<float> values; ///< x fastest, then y, then z; size = voxels * components
     openvdb::Mat4d indexToWorld = openvdb::Mat4d::identity(); ///< column convention, LPS mm
     std::string source;        ///< file or directory read
+    std::optional<double> paddingValue;  ///< DICOM pixel padding value, rescaled, when the file has one
 
     size_t voxelCount() const { return size_t(dims.x()) * size_t(dims.y()) * size_t(dims.z()); }
 };

@@ -20,9 +20,9 @@ namespace sparse::io {
 
 void ConversionOptions::validate() const
 {
-    if (!std::isfinite(background)) throw ValueError("background must be a finite number");
-    if (!(tolerance >= 0.0) || !std::isfinite(tolerance)) {
-        throw ValueError("tolerance must be a finite number >= 0, got " + std::to_string(tolerance));
+    if (background && !std::isfinite(*background)) throw ValueError("background must be a finite number");
+    if (tolerance && (!(*tolerance >= 0.0) || !std::isfinite(*tolerance))) {
+        throw ValueError("tolerance must be a finite number >= 0, got " + std::to_string(*tolerance));
     }
     if (window) {
         if (!std::isfinite(window->first) || !std::isfinite(window->second)
@@ -47,6 +47,109 @@ std::string defaultModalityName(const std::string& path)
         }
     }
     return name.empty() ? std::string("scan") : name;
+}
+
+namespace {
+
+/// The @a q quantile (0..1) of @a v, which it reorders.
+double quantile(std::vector<float>& v, double q)
+{
+    const size_t i = std::min(v.size() - 1, size_t(q * double(v.size() - 1) + 0.5));
+    std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(i), v.end());
+    return double(v[i]);
+}
+
+std::string number(double v)
+{
+    std::ostringstream os;
+    os << v;
+    return os.str();
+}
+
+} // namespace
+
+BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const openvdb::Coord& dims, int components,
+                                  std::optional<double> padding, const ConversionOptions& options)
+{
+    BackgroundChoice out;
+    const size_t nx = size_t(dims.x()), ny = size_t(dims.y()), nz = size_t(dims.z());
+    const size_t n = nx * ny * nz;
+    auto given = [&](BackgroundChoice c) {
+        if (options.background) c.value = *options.background;
+        if (options.tolerance) c.tolerance = *options.tolerance;
+        if (options.background) {
+            // A background the user gives is tested both ways, as before any kind had a default.
+            c.atOrBelow = false;
+            if (!options.tolerance) c.tolerance = 0.0;
+            c.note = "given: " + number(c.value) + ", tolerance " + number(c.tolerance);
+        } else if (options.tolerance) {
+            c.note += " (tolerance given: " + number(c.tolerance) + ")";
+        }
+        return c;
+    };
+    if (options.background && options.tolerance) return given(out);
+    const bool scalar = components == 1 && kind != ModalityKind::Label;
+    if (n == 0 || !scalar || !values) {
+        out.note = "0 (the default for " + kindName(kind) + ")";
+        return given(out);
+    }
+    float lo = values[0], hi = values[0];
+    for (size_t i = 0; i < n; ++i) {
+        lo = std::min(lo, values[i]);
+        hi = std::max(hi, values[i]);
+    }
+    if (kind == ModalityKind::CT) {
+        const double tol = std::min(200.0, 0.05 * double(hi - lo));
+        double air = std::max(double(lo), -1024.0);
+        std::string why = double(lo) <= -1024.0 ? "air in HU" : "the scan's minimum";
+        if (padding && *padding >= -1024.0 && *padding >= lo && *padding <= hi) {
+            air = *padding;
+            why = "the DICOM pixel padding value";
+        }
+        out.value = air;
+        out.tolerance = tol;
+        out.atOrBelow = true;
+        out.note = "CT air: " + number(air) + " (" + why + "), inactive at or below " + number(air + tol);
+        return given(out);
+    }
+    if (kind == ModalityKind::MR || kind == ModalityKind::MRA || kind == ModalityKind::PET || kind == ModalityKind::SPECT) {
+        // The six faces, two voxels deep (one where the scan is thinner).
+        std::vector<float> border;
+        const size_t dx = std::min<size_t>(2, nx), dy = std::min<size_t>(2, ny), dz = std::min<size_t>(2, nz);
+        for (size_t z = 0; z < nz; ++z) {
+            const bool zEdge = z < dz || z + dz >= nz;
+            for (size_t y = 0; y < ny; ++y) {
+                const bool yEdge = zEdge || y < dy || y + dy >= ny;
+                const float* row = values + (z * ny + y) * nx;
+                if (yEdge) {
+                    border.insert(border.end(), row, row + nx);
+                } else {
+                    for (size_t x = 0; x < dx; ++x) border.push_back(row[x]);
+                    for (size_t x = nx - dx; x < nx; ++x) if (x >= dx) border.push_back(row[x]);
+                }
+            }
+        }
+        // The scan's median, from a strided sample of at most ~1M voxels.
+        std::vector<float> sample;
+        const size_t stride = std::max<size_t>(1, n >> 20);
+        for (size_t i = 0; i < n; i += stride) sample.push_back(values[i]);
+        const double median = quantile(sample, 0.5);
+        const double floorMedian = quantile(border, 0.5), floorTop = quantile(border, 0.99);
+        if (floorTop < median || (floorTop == median && floorTop == double(lo))) {
+            out.value = floorMedian;
+            out.tolerance = floorTop - floorMedian;
+            out.atOrBelow = true;
+            out.note = kindName(kind) + " noise floor: " + number(floorMedian) + " (median of " + std::to_string(border.size())
+                + " face voxels), inactive at or below " + number(floorTop) + " (their 99th percentile)";
+        } else {
+            out.value = lo;
+            out.note = kindName(kind) + ": the scan's faces are not darker than its median (cropped to its content?): "
+                "background at its minimum " + number(lo);
+        }
+        return given(out);
+    }
+    out.note = "0 (the default for " + kindName(kind) + ")";
+    return given(out);
 }
 
 namespace detail {
@@ -86,16 +189,17 @@ std::string voxelName(const openvdb::Coord& dims, size_t index)
     return os.str();
 }
 
-/// Voxels within @a tolerance of @a background (per channel for vectors) are set to exactly
-/// the background, so that copyFromDense can run with a zero tolerance.
+/// Voxels the background test @a bg takes (within its tolerance, or at or below it) are set
+/// to exactly the background, so that copyFromDense can run with a zero tolerance.
 ///
 /// copyFromDense's own tolerance is not a background test: it also collapses any leaf-sized
 /// block whose values lie within the tolerance of each other into one tile, which flattened
 /// 8^3 blocks of soft tissue in the porcine CT at 300 HU. A zero tolerance keeps data exact.
 template<typename ValueT>
-void snapToBackground(ValueT* data, size_t n, const ValueT& background, double tolerance)
+void snapToBackground(ValueT* data, size_t n, const ValueT& background, const BackgroundChoice& bg)
 {
-    if (tolerance <= 0.0) return;
+    const double tolerance = bg.tolerance;
+    if (tolerance <= 0.0 && !bg.atOrBelow) return;
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
         for (size_t i = r.begin(); i != r.end(); ++i) {
             bool near;
@@ -103,6 +207,8 @@ void snapToBackground(ValueT* data, size_t n, const ValueT& background, double t
                 near = std::abs(data[i][0] - background[0]) <= tolerance
                     && std::abs(data[i][1] - background[1]) <= tolerance
                     && std::abs(data[i][2] - background[2]) <= tolerance;
+            } else if (bg.atOrBelow) {
+                near = double(data[i]) <= double(background) + tolerance;
             } else {
                 near = std::abs(double(data[i]) - double(background)) <= tolerance;
             }
@@ -113,11 +219,11 @@ void snapToBackground(ValueT* data, size_t n, const ValueT& background, double t
 
 template<typename ValueT>
 typename openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>::Ptr
-denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background, double tolerance)
+denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background, const BackgroundChoice& bg)
 {
     using GridT = openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>;
     const openvdb::CoordBBox bbox(openvdb::Coord(0), dims - openvdb::Coord(1));
-    snapToBackground(data, size_t(bbox.volume()), background, tolerance);
+    snapToBackground(data, size_t(bbox.volume()), background, bg);
     auto grid = GridT::create(background);
     // Our buffers are x fastest, which OpenVDB calls LayoutXYZ. Exactly uniform leaf-sized
     // blocks still become tiles (lossless).
@@ -167,6 +273,7 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
 
     const openvdb::Mat4d& m = scan.indexToWorld;
     validateRegistration(m, src + ": index-to-world matrix");
+    const BackgroundChoice bg = chooseBackground(kind, scan.values.data(), scan.dims, scan.components, scan.paddingValue, options);
 
     openvdb::GridBase::Ptr grid;
     if (kind == ModalityKind::Label) {
@@ -182,17 +289,14 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
             labels[i] = openvdb::Int32(v);
         }
         scan.values = std::vector<float>();
-        const auto bg = openvdb::Int32(std::lround(options.background));
-        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), bg, options.tolerance);
+        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), openvdb::Int32(std::lround(bg.value)), bg);
     } else if (scan.components == 3) {
         static_assert(sizeof(openvdb::Vec3s) == 3 * sizeof(float), "Vec3s must be packed");
         auto* data = reinterpret_cast<openvdb::Vec3s*>(scan.values.data());
-        const auto bg = openvdb::Vec3s(float(options.background));
-        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, bg, options.tolerance);
+        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, openvdb::Vec3s(float(bg.value)), bg);
         scan.values = std::vector<float>();
     } else {
-        grid = denseToGrid<float>(scan.dims, scan.values.data(), float(options.background),
-                                  options.tolerance);
+        grid = denseToGrid<float>(scan.dims, scan.values.data(), float(bg.value), bg);
         scan.values = std::vector<float>();
         grid->setSaveFloatAsHalf(options.half);
     }
@@ -205,6 +309,8 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
     modality.setSourceFile(src);
     modality.setValueRange(range.lo, range.hi);
     modality.setIndexDims(scan.dims);
+    modality.setBackgroundNote(bg.note);
+    modality.computeRobustRange();
     return modality;
 }
 

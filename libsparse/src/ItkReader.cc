@@ -9,6 +9,7 @@
 #include <itkImage.h>
 #include <itkImageFileReader.h>
 #include <itkImageSeriesReader.h>
+#include <itkMetaDataObject.h>
 #include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
@@ -119,6 +120,26 @@ private:
     throw FormatError(path + ": cannot read image: " + what + (extra.empty() ? "" : " (reader said: " + extra + ")"));
 }
 
+/// The DICOM pixel padding value (0028,0120) of @a dict, rescaled to the image's units by
+/// the slope and intercept (0028,1053), (0028,1052), when the file has one.
+std::optional<double> dicomPaddingValue(const itk::MetaDataDictionary& dict)
+{
+    auto number = [&](const char* tag) -> std::optional<double> {
+        std::string text;
+        if (!itk::ExposeMetaData<std::string>(dict, tag, text)) return std::nullopt;
+        try {
+            size_t used = 0;
+            const double v = std::stod(text, &used);
+            return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
+        } catch (const std::exception&) {
+            return std::nullopt;
+        }
+    };
+    const std::optional<double> raw = number("0028|0120");
+    if (!raw) return std::nullopt;
+    return *raw * number("0028|1053").value_or(1.0) + number("0028|1052").value_or(0.0);
+}
+
 detail::DenseScan readDicomSeries(const std::string& dir, const std::string& seriesUid)
 {
     // ITK prints warnings (e.g. "No Series were found") on stderr; a library must not.
@@ -155,6 +176,9 @@ detail::DenseScan readDicomSeries(const std::string& dir, const std::string& ser
     detail::DenseScan scan;
     scan.source = dir;
     copyImage(*reader->GetOutput(), 1, scan);
+    if (const auto* dicts = reader->GetMetaDataDictionaryArray(); dicts && !dicts->empty() && dicts->front()) {
+        scan.paddingValue = dicomPaddingValue(*dicts->front());
+    }
     return scan;
 }
 

@@ -23,6 +23,9 @@ const char* const kMinKey = "sparse_value_min";
 const char* const kMaxKey = "sparse_value_max";
 const char* const kDimsKey = "sparse_index_dims";
 const char* const kRegistrationKey = "sparse_registration";
+const char* const kRobustLoKey = "sparse_robust_min";
+const char* const kRobustHiKey = "sparse_robust_max";
+const char* const kBackgroundNoteKey = "sparse_background_rule";
 
 struct KindEntry { ModalityKind kind; const char* name; };
 const KindEntry kKinds[] = {
@@ -239,6 +242,61 @@ void Modality::setValueRange(double lo, double hi)
     requireGrid();
     mGrid->insertMeta(kMinKey, openvdb::DoubleMetadata(lo));
     mGrid->insertMeta(kMaxKey, openvdb::DoubleMetadata(hi));
+}
+
+std::pair<double, double> Modality::robustRange() const
+{
+    requireGrid();
+    const auto full = valueRange();
+    const double lo = metaOr<openvdb::DoubleMetadata>(*mGrid, kRobustLoKey, full.first);
+    const double hi = metaOr<openvdb::DoubleMetadata>(*mGrid, kRobustHiKey, full.second);
+    return hi > lo ? std::pair<double, double>(lo, hi) : full;
+}
+void Modality::setRobustRange(double lo, double hi)
+{
+    requireGrid();
+    mGrid->insertMeta(kRobustLoKey, openvdb::DoubleMetadata(lo));
+    mGrid->insertMeta(kRobustHiKey, openvdb::DoubleMetadata(hi));
+}
+
+void Modality::computeRobustRange()
+{
+    requireGrid();
+    const auto grid = gridAs<openvdb::FloatGrid>();
+    if (!grid) return;
+    // A strided sample of at most ~2M active values (tiles by one value each per voxel
+    // they stand for, capped) keeps this to tens of milliseconds on a 60 M-voxel CT.
+    const openvdb::Index64 active = grid->activeVoxelCount();
+    if (active == 0) return;
+    const openvdb::Index64 stride = std::max<openvdb::Index64>(1, active / (openvdb::Index64(1) << 21));
+    std::vector<float> sample;
+    sample.reserve(size_t(std::min<openvdb::Index64>(active, openvdb::Index64(1) << 22)));
+    openvdb::Index64 k = 0;
+    for (auto it = grid->tree().cbeginValueOn(); it; ++it) {
+        const openvdb::Index64 count = it.isVoxelValue() ? 1 : it.getVoxelCount();
+        const openvdb::Index64 takes = (k % stride + count) / stride;
+        for (openvdb::Index64 i = 0; i < takes && sample.size() < sample.capacity(); ++i) sample.push_back(*it);
+        k += count;
+    }
+    if (sample.empty()) return;
+    auto percentile = [&](double q) {
+        const size_t i = std::min(sample.size() - 1, size_t(q * double(sample.size() - 1) + 0.5));
+        std::nth_element(sample.begin(), sample.begin() + std::ptrdiff_t(i), sample.end());
+        return double(sample[i]);
+    };
+    const double lo = percentile(0.005), hi = percentile(0.995);
+    if (hi > lo) setRobustRange(lo, hi);
+}
+
+std::string Modality::backgroundNote() const
+{
+    requireGrid();
+    return metaOr<openvdb::StringMetadata>(*mGrid, kBackgroundNoteKey, std::string());
+}
+void Modality::setBackgroundNote(const std::string& note)
+{
+    requireGrid();
+    mGrid->insertMeta(kBackgroundNoteKey, openvdb::StringMetadata(note));
 }
 
 openvdb::Coord Modality::indexDims() const

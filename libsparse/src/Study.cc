@@ -67,6 +67,8 @@ Study Study::load(const std::string& path)
         try {
             Modality m(grid);
             m.validateContents();
+            // Studies written before robust ranges were stored get one now (tens of ms).
+            if (m.voxelClass() == VoxelClass::Scalar && m.robustRange() == m.valueRange()) m.computeRobustRange();
             study.add(std::move(m));
         } catch (const Exception& e) {
             throw FormatError(path + ": " + e.what());

@@ -7,6 +7,7 @@
 #include <sparse/Image.h>
 #include <sparse/Renderer.h>
 #include <sparse/Scene.h>
+#include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Composite.h>
 #include <sparse/pipeline/Sample.h>
 
@@ -38,6 +39,7 @@ struct Frame
     float valueLo = 0, valueHi = 1;  ///< window for the grey of projections
     /// Monomodal 1D transfer functions: each table entry's opacity corrected for the step.
     std::vector<float> stepAlpha;
+    pipeline::Clipping clip;  ///< monomodal: the scene's cutaway (fused inputs carry their own)
 };
 
 /// What one ray produced.

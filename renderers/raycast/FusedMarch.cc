@@ -19,6 +19,8 @@ struct FusedTask
     RayT ray;                    ///< this pixel's ray in the union's index space
     double start = 0.0;          ///< where it may start marching
     std::vector<RayT> rays;      ///< and in each input's
+    pipeline::RayClip clips[kMaxInputs];  ///< the pixel's ray through each input's cutaway
+    double clipHi = HUGE_VAL;             ///< no input keeps a sample past this
     RayRecord* record = nullptr;       ///< recording renders: the record,
     RayRecord::Tile* tile = nullptr;   ///< the pixel's tile
     double kNext = -1.0;               ///< and where its ray's record stops
@@ -45,6 +47,7 @@ public:
           mCount(fusedFrame.inputs.size())
     {
         for (size_t i = 0; i < mCount; ++i) {
+            mAbsent[i] = !fusedFrame.inputs[i].readable;  // an empty modality has no data anywhere
             setEmpty(i);
             mStates[i] = CellState::kNoLeaf;
             if (!fusedFrame.inputs[i].readable) continue;
@@ -64,6 +67,7 @@ public:
         const float recordStop = 1.0f - (1.0f - mFrame.settings.earlyTermination) / RayRecord::kMargin;
         double t0, t1, k = kFrom;
         while (spans.next(t0, t1)) {
+            if (t0 > mTask.clipHi) break;  // past what every input's cutaway keeps
             for (k = std::max(k, std::ceil(t0 / mFrame.step)); k * mFrame.step <= t1; k += 1.0) {
                 const double t = k * mFrame.step;
                 if (!gather(t)) continue;
@@ -74,7 +78,7 @@ public:
                 // is not recorded.
                 if constexpr (Record && M != FusionMode::Property) {
                     if (std::any_of(mSample.alphas, mSample.alphas + mCount, [](float a) { return a > 0.0f; })) {
-                        mTask.record->recordSample<M>(*mTask.tile, mFused, t, mSample, mValues, mGm, mIds);
+                        mTask.record->recordSample<M>(*mTask.tile, mFused, t, mSample, mValues, mGm, mIds, mAbsent);
                     }
                 }
                 float a = 0.0f;
@@ -104,7 +108,9 @@ public:
     }
 
 private:
-    /// What input @a i reads where it has no data; inputs without data keep it throughout.
+    /// What input @a i reads in its inactive region (its background) or, where it has no
+    /// data at all (mAbsent: outside its field of view, cut away, or an empty modality), the
+    /// empty sample; inputs never readable keep it throughout.
     SPARSE_INLINE void setEmpty(size_t i)
     {
         const FusedInput& input = mFused.inputs[i];
@@ -114,8 +120,8 @@ private:
         mGm[i] = 0.0f;
         mValues[i] = res.background;
         mSample.u[i] = res.uEmpty;
-        mSample.shaded[i] = input.shadedEmpty;
-        mSample.alphas[i] = input.shadedEmptyAlpha;
+        mSample.shaded[i] = mAbsent[i] ? openvdb::Vec3s(0.0f) : input.shadedEmpty;
+        mSample.alphas[i] = mAbsent[i] ? 0.0f : input.shadedEmptyAlpha;
         mRgb[i] = openvdb::Vec3s(0.0f);
     }
 
@@ -128,14 +134,16 @@ private:
         for (size_t j = 0; j < mLiveCount; ++j) {
             const size_t i = mLive[j];
             mCells[i] = Cell(mEyes[i] + mDirs[i] * float(t));
-            mStates[i] = mTask.cursors[i]->state(mCells[i].c);
+            const pipeline::RayClip& clip = mTask.clips[i];
+            mAbsent[i] = !mFused.inputs[i].resolved.cellInField(mCells[i].c) || (!clip.empty() && !clip.keeps(t));
+            mStates[i] = mAbsent[i] ? CellState::kOff : mTask.cursors[i]->state(mCells[i].c);
             anyOn = anyOn || mStates[i] == CellState::kOn;
         }
         if (!anyOn) return false;
         bool anyVisible = false;
         for (size_t j = 0; j < mLiveCount; ++j) {
             const size_t i = mLive[j];
-            if (mStates[i] == CellState::kNoLeaf) {
+            if (mAbsent[i] || mStates[i] == CellState::kNoLeaf) {
                 setEmpty(i);
                 continue;
             }
@@ -186,9 +194,14 @@ private:
         return visible;
     }
 
-    /// Classify input @a i by its own transfer function.
+    /// Classify input @a i by its own transfer function (where it has no data: empty).
     SPARSE_INLINE void classify(size_t i)
     {
+        if (mAbsent[i]) {
+            mSample.mats[i] = &pipeline::noDataMaterial();
+            mSample.alphas[i] = 0.0f;
+            return;
+        }
         mSample.mats[i] = mFused.inputs[i].resolved.classify(mValues[i], mGm[i], mIds[i], mRgb[i], mStore[i]);
         // Colour fusion mixes the step opacities of whole pipelines.
         mSample.alphas[i] = M == FusionMode::Colour ? mStage.stepOpacity(mSample.mats[i]->alpha) : mSample.mats[i]->alpha;
@@ -231,6 +244,7 @@ private:
     openvdb::Vec3s mEyes[kMaxInputs], mDirs[kMaxInputs];  ///< the ray in each input's index space
     Cell mCells[kMaxInputs];
     CellState mStates[kMaxInputs];
+    bool mAbsent[kMaxInputs];  ///< the input has no data at the current sample
     pipeline::SampleInputs mSample;
     float mValues[kMaxInputs], mGm[kMaxInputs];
     int mIds[kMaxInputs];
@@ -300,9 +314,20 @@ void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool thr
                 if (done || ray.kNext < 0.0) return finished(acc, r);
                 kFrom = ray.kNext;  // the new weights see deeper than the record: march on
             }
+            // Where the inputs' cutaways keep anything along the ray.
+            double clipLo = HUGE_VAL;
+            task.clipHi = -HUGE_VAL;
+            for (size_t i = 0; i < n; ++i) {
+                task.clips[i] = pipeline::RayClip(fusedFrame.inputs[i].resolved.clips, o, d);
+                if (task.clips[i].lo > task.clips[i].hi) continue;
+                clipLo = std::min(clipLo, task.clips[i].lo);
+                task.clipHi = std::max(task.clipHi, task.clips[i].hi);
+            }
+            if (clipLo > task.clipHi) return finished(acc, r);
             task.ray = fusedFrame.spans->indexRay(o, d);
             task.start = fusedFrame.spans->start(task.ray);
             if (task.start < 0.0) return RayResult{};
+            task.start = std::max(task.start, clipLo);
             for (size_t i = 0; i < n; ++i) {
                 if (fusedFrame.inputs[i].readable) task.rays[i] = fusedFrame.inputs[i].volume->spans.indexRay(o, d);
             }

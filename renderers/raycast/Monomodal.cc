@@ -19,6 +19,7 @@ struct TaskState
     LeafCachedSampler<typename GridT::TreeType> sampler;  ///< exact values, for projections
     BrickCursor cursor;
     const Bricks* colour;  ///< colour modalities: the RGB bricks
+    pipeline::RayClip clip;  ///< the current ray's cutaway
     TaskState(const Volume<GridT>& v, const Bricks* rgb)
         : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible), colour(rgb) {}
 
@@ -30,9 +31,10 @@ struct TaskState
         return openvdb::Vec3s(c[0], c[1], c[2]);
     }
 
-    /// Whether to skip the sample in the cell @a c (leaping over an absent brick).
-    SPARSE_INLINE bool skip(const RayT& ray, const openvdb::Coord& c, double step, double& k)
+    /// Whether to skip the sample at @a t in the cell @a c (leaping over an absent brick).
+    SPARSE_INLINE bool skip(const RayT& ray, double t, const openvdb::Coord& c, double step, double& k)
     {
+        if (!clip.empty() && !clip.keeps(t)) return true;
         const CellState st = cursor.state(c);
         if (st == CellState::kOn) return false;
         if (st == CellState::kNoLeaf) leapBlock(ray, cursor.origin(), step, k);
@@ -58,12 +60,13 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
     SpanWindows spans(task.inter, ray, start, frame.window);
     double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
+        if (t0 > task.clip.hi) break;  // past what the cutaway keeps
         // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
         // carries over so that a lattice point on a window's end is not taken twice.
         for (k = std::max(k, std::ceil(t0 / frame.step)); k * frame.step <= t1; k += 1.0) {
             const double t = k * frame.step;
             const Cell cell(eye + dir * float(t));
-            if (task.skip(ray, cell.c, frame.step, k)) continue;
+            if (task.skip(ray, t, cell.c, frame.step, k)) continue;
             ++r.samples;
             const Material* mat = nullptr;
             Material mat2;
@@ -121,8 +124,8 @@ RayResult project(TaskState<GridT>& task, const Volume<GridT>& vol, const Frame&
         const openvdb::BBoxd box(vol.field.min().asVec3d() - openvdb::Vec3d(0.5),
                                  vol.field.max().asVec3d() + openvdb::Vec3d(0.5));
         if (!fov.clip(box)) return r;
-        fovT0 = fov.t0();
-        fovT1 = fov.t1();
+        fovT0 = std::max(fov.t0(), task.clip.lo);
+        fovT1 = std::min(fov.t1(), task.clip.hi);
     }
     double best = B == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL, sum = 0.0, bestT = 0.0;
     double t0, t1;
@@ -133,7 +136,7 @@ RayResult project(TaskState<GridT>& task, const Volume<GridT>& vol, const Frame&
             const double t = k * frame.step;
             const openvdb::Vec3d p = ray(t);
             const Cell cell{openvdb::Vec3s(p)};
-            if (task.skip(ray, cell.c, frame.step, k)) continue;
+            if (task.skip(ray, t, cell.c, frame.step, k)) continue;
             // The minimum of empty space is the background: look inside the data only.
             if (B == BlendMode::Minimum && !task.sampler.cellActive(p)) continue;
             const double v = double(task.sampler.trilinear(cell.c, cell.fx, cell.fy, cell.fz));
@@ -172,10 +175,12 @@ void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& fr
         [&](TaskState<GridT>& task, int x, int y) {
             openvdb::Vec3d o, d;
             frame.camera.ray(x + 0.5, y + 0.5, o, d);
+            task.clip = pipeline::RayClip(frame.clip, o, d);
+            if (task.clip.lo > task.clip.hi) return RayResult{};
             const RayT ray = vol.spans.indexRay(o, d);
             const double start = vol.spans.start(ray);
             if (start < 0.0) return RayResult{};
-            return rayFn(task, ray, start, d);
+            return rayFn(task, ray, std::max(start, task.clip.lo), d);
         });
 }
 

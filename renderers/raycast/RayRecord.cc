@@ -58,9 +58,10 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
         for (size_t i = 0; i < n; ++i) {
             if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
                 const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
-                if (in.label) {
-                    const int id = ch[i][0] == RayRecord::kNoLabel ? in.labelBackground : rec.labelIds[i][ch[i][0]];
-                    s.mats[i] = &in.cls.labels.classify(id);
+                if (ch[i][0] == RayRecord::kNoData) {
+                    s.mats[i] = &pipeline::noDataMaterial();
+                } else if (in.label) {
+                    s.mats[i] = &in.cls.labels.classify(rec.labelIds[i][ch[i][0]]);
                 } else {
                     s.mats[i] = &in.cls.tf1.tableEntry(ch[i][0]);
                 }

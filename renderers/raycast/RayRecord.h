@@ -46,7 +46,7 @@ struct RayRecord
     };
     static constexpr float kColourMax = 4.0f;  ///< shaded colours are clamped here
     static constexpr float kMargin = 20.0f;    ///< transmittance ratio recorded past termination
-    static constexpr std::uint16_t kNoLabel = 0xffff;  ///< the label input has no data here
+    static constexpr std::uint16_t kNoData = 0xffff;  ///< pgf, mf: the input has no data here
 
     size_t inputs = 0;
     bool extra = false;
@@ -81,10 +81,10 @@ struct RayRecord
     static float fromSnorm(std::uint16_t q, float step) { return float(std::int16_t(q)) * step; }
 
     /// @brief Append sample @a t's fusion inputs to @a tile: @a s, and the inputs' values,
-    /// windowed values, gradient magnitudes and ids.
+    /// windowed values, gradient magnitudes and ids, and whether each has no data there.
     template<FusionMode M>
     void recordSample(Tile& tile, const FusedFrame& fusedFrame, double t, const pipeline::SampleInputs& s, const float* values,
-                      const float* gm, const int* ids) const
+                      const float* gm, const int* ids, const bool* absent) const
     {
         const size_t n = fusedFrame.inputs.size();
         tile.t.push_back(float(t));
@@ -92,10 +92,13 @@ struct RayRecord
             const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
             Channels ch;
             if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
-                if (in.label) {
+                if (absent[i]) {
+                    ch[0] = kNoData;
+                } else if (in.label) {
+                    // Every id a brick holds is known; one that is not reads as no data.
                     const std::vector<int>& known = labelIds[i];
                     const auto it = std::lower_bound(known.begin(), known.end(), ids[i]);
-                    ch[0] = it != known.end() && *it == ids[i] ? std::uint16_t(it - known.begin()) : kNoLabel;
+                    ch[0] = it != known.end() && *it == ids[i] ? std::uint16_t(it - known.begin()) : kNoData;
                 } else {
                     ch[0] = std::uint16_t(in.cls.tf1.tableIndex(values[i]));
                 }

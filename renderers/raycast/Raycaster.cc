@@ -211,12 +211,13 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     const double threshold = leap ? cls.tf1.firstOpaqueValue() : -HUGE_VAL;
     bool anything;
     if (e.scalar) {
-        anything = e.scalar->setSpanThreshold(threshold);
+        anything = e.scalar->setSpanThreshold(threshold, scene.clip);
     } else if (scene.settings.blend == BlendMode::Composite) {
-        anything = e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; });
+        anything = e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; }, scene.clip);
     } else {
-        anything = e.label->setVisibleLabels([](int) { return true; });
+        anything = e.label->setVisibleLabels([](int) { return true; }, scene.clip);
     }
+    frame.clip = scene.clip;
     stats.setupSeconds = seconds(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
@@ -296,12 +297,13 @@ Image Raycaster::renderImageFusion(const Study& study, const Scene& scene, Rende
     return out;
 }
 
-const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec, const IntermediateModels* models,
-                                      const Classifier* fused, FusedFrame& fusedFrame, double& finest)
+const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec, const pipeline::Clipping& clip,
+                                      const IntermediateModels* models, const Classifier* fused, FusedFrame& fusedFrame,
+                                      double& finest)
 {
     std::vector<openvdb::GridBase::ConstPtr> used;
     for (const FusionInput& input : spec.inputs) used.push_back(study.at(input.modality).grid());
-    std::vector<pipeline::ResolvedInput> resolved = pipeline::resolveInputs(study, spec, fused);
+    std::vector<pipeline::ResolvedInput> resolved = pipeline::resolveInputs(study, spec, fused, clip);
     finest = HUGE_VAL;
     for (size_t i = 0; i < spec.inputs.size(); ++i) {
         const Modality& m = study.at(spec.inputs[i].modality);
@@ -312,8 +314,8 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
         in.volume = e.volume();
         in.colour = e.colour.get();
         const pipeline::ResolvedInput& res = in.resolved;
-        in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom)
-                              : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); });
+        in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom, res.clips)
+                              : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); }, res.clips);
         if (fusedFrame.preshaded) {
             const auto& model = models->shaded[i];
             in.shaded = &mPrepared->shadedBricks(model, *in.volume->bricks);
@@ -375,7 +377,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     Classifier fused;  // pf: the fused property's transfer function
     if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
     double finest = 1.0;
-    fusedFrame.spans = prepareInputs(study, spec, models, spec.mode == FusionMode::Property ? &fused : nullptr, fusedFrame, finest);
+    fusedFrame.spans = prepareInputs(study, spec, scene.clip, models, spec.mode == FusionMode::Property ? &fused : nullptr, fusedFrame, finest);
     Frame frame = makeFrame(scene, study, finest);
     frame.stage.fused = std::move(fused);
     for (FusedInput& in : fusedFrame.inputs) in.shadedEmptyAlpha = frame.stage.stepOpacity(in.shadedEmptyAlpha);

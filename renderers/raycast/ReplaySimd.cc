@@ -41,7 +41,7 @@ struct PackedTables
     {
         size_t index = 0;            ///< of the input
         const PackedMaterial* table = nullptr;
-        size_t last = 0;             ///< the table's last entry (labels: the background)
+        size_t last = 0;             ///< the table's last entry: no data
         /// (0, s, s, s) with s the weight times the record's gradient step: the record's
         /// channels (table index, gradient) to the weighted gradient in lanes 1 to 3.
         __m128 gradientScale = _mm_setzero_ps();
@@ -57,11 +57,13 @@ std::shared_ptr<const PackedTables> packTables(const FusedFrame& fusedFrame, con
         if (beta[i] <= 0.0f) continue;
         const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
         const std::vector<int>& ids = rec.labelIds[i];
-        const size_t count = in.label ? ids.size() + 1 : size_t(TransferFunction1D::kTableSize);
+        // The entries by record index, then the empty material of RayRecord::kNoData (the
+        // index clamps to it).
+        const size_t entries = in.label ? ids.size() : size_t(TransferFunction1D::kTableSize), count = entries + 1;
         std::vector<PackedMaterial> table(count);
         for (size_t e = 0; e < count; ++e) {
-            const Material& m = !in.label ? in.cls.tf1.tableEntry(int(e))
-                              : in.cls.labels.classify(e < ids.size() ? ids[e] : in.labelBackground);
+            const Material& m = e == entries ? pipeline::noDataMaterial()
+                              : !in.label ? in.cls.tf1.tableEntry(int(e)) : in.cls.labels.classify(ids[e]);
             table[e] = PackedMaterial(m, beta[i]);
         }
         out->tables.push_back(std::move(table));

@@ -6,12 +6,40 @@
 
 namespace sparse::raycast::detail {
 
-bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks)
+bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks, const pipeline::Clipping& clips)
 {
     visible = std::move(masks);
+    mClips = clips;
+    // Cells have data where all eight corners were scanned: origins in [min, max - 1].
+    const openvdb::CoordBBox cells(field.min(), field.max() - openvdb::Coord(1));
     auto leaves = openvdb::BoolGrid::create(false);
     for (size_t i = 0; i < bricks->size(); ++i) {
         if (visible[i].isOff()) continue;
+        const openvdb::Coord origin = bricks->brick(i).origin;
+        const openvdb::CoordBBox leafBox(origin, origin.offsetBy(7));
+        if (!cells.isInside(leafBox)) {
+            if (!cells.hasOverlap(leafBox)) {
+                visible[i].setOff();
+                continue;
+            }
+            for (auto on = visible[i].beginOn(); on; ++on) {
+                const openvdb::Index n = on.pos();
+                if (!cells.isInside(origin.offsetBy(int(n >> 6), int((n >> 3) & 7), int(n & 7)))) visible[i].setOff(n);
+            }
+            if (visible[i].isOff()) continue;
+        }
+        if (!clips.empty()) {
+            openvdb::Vec3d corners[8];
+            for (int c = 0; c < 8; ++c) {
+                const openvdb::Vec4d p = indexToWorld * openvdb::Vec4d(origin.x() + 8.0 * ((c >> 2) & 1), origin.y() + 8.0 * ((c >> 1) & 1),
+                                                                       origin.z() + 8.0 * (c & 1), 1.0);
+                corners[c] = openvdb::Vec3d(p.x(), p.y(), p.z());
+            }
+            if (pipeline::cutsAway(clips, corners)) {
+                visible[i].setOff();
+                continue;
+            }
+        }
         auto* leaf = new openvdb::BoolTree::LeafNodeType(bricks->brick(i).origin, false);
         leaf->getValueMask() = visible[i];
         leaves->tree().addLeaf(leaf);
@@ -21,8 +49,9 @@ bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks)
 
 template<typename GridT>
 Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
-    : grid(std::move(g)), field(fieldBox)
+    : grid(std::move(g))
 {
+    field = fieldBox;
     indexToWorld = grid->transform().baseMap()->getAffineMap()->getMat4().transpose();
     spans.worldToIndex = indexToWorld.inverse();
     const openvdb::Vec3d vs = grid->voxelSize();
@@ -31,30 +60,30 @@ Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fiel
 }
 
 template<typename GridT>
-bool Volume<GridT>::setSpanThreshold(double threshold)
+bool Volume<GridT>::setSpanThreshold(double threshold, const pipeline::Clipping& clips)
 {
     static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
-    if (spans.intersector && threshold == mThreshold) return true;
+    if (spans.intersector && threshold == mThreshold && clips == mClips) return true;
     mThreshold = threshold;
     return setVisible(threshold == HUGE_VAL ? std::vector<Bricks::CellMask>(bricks->size())
-                                            : bricks->cellsReaching(threshold));
+                                            : bricks->cellsReaching(threshold), clips);
 }
 
 template<typename GridT>
-bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible)
+bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible, const pipeline::Clipping& clips)
 {
     static_assert(std::is_same_v<GridT, openvdb::Int32Grid>);
     std::vector<char> key;
     for (int id : bricks->labels()) key.push_back(isVisible(id));
-    if (spans.intersector && key == mVisibleIds) return true;
+    if (spans.intersector && key == mVisibleIds && clips == mClips) return true;
     mVisibleIds = std::move(key);
-    return setVisible(bricks->cellsWithLabels(isVisible));
+    return setVisible(bricks->cellsWithLabels(isVisible), clips);
 }
 
 template Volume<openvdb::FloatGrid>::Volume(openvdb::FloatGrid::ConstPtr, const openvdb::CoordBBox&);
 template Volume<openvdb::Int32Grid>::Volume(openvdb::Int32Grid::ConstPtr, const openvdb::CoordBBox&);
-template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double);
-template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&);
+template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double, const pipeline::Clipping&);
+template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&, const pipeline::Clipping&);
 
 openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common)
 {

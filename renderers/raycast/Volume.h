@@ -8,6 +8,7 @@
 #include "Spans.h"
 
 #include <sparse/Sampling.h>
+#include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Lanes.h>
 
 #include <openvdb/openvdb.h>
@@ -29,11 +30,14 @@ struct VolumeBase
     std::vector<Bricks::CellMask> visible;
     openvdb::Mat4d indexToWorld;  ///< column convention
     double finestVoxel = 1.0;     ///< the smallest of the three voxel sides (mm)
+    openvdb::CoordBBox field;     ///< the field of view (index space): no cell outside it is visible
     Spans spans;  ///< of the leaves holding visible cells
 
 protected:
-    /// Sample only the cells of @a masks (per brick); false if there are none.
-    bool setVisible(std::vector<Bricks::CellMask> masks);
+    /// @brief Sample only the cells of @a masks (per brick) inside the field of view, in the
+    /// leaves that @a clips do not cut away; false if there are none.
+    bool setVisible(std::vector<Bricks::CellMask> masks, const pipeline::Clipping& clips);
+    pipeline::Clipping mClips;  ///< of the current spans
 };
 
 /// @brief Everything about one modality that does not change with the camera. GridT:
@@ -42,20 +46,21 @@ template<typename GridT>
 struct Volume : VolumeBase
 {
     typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
-    openvdb::CoordBBox field;
 
     Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox);
 
     /// @brief Scalar grids: restrict sampling to where a sample can reach @a threshold
     /// (empty-space leaping inside the active region: for a transfer function, whatever lies
     /// below its first opaque value is empty). A cell is sampled when the largest of its
-    /// eight corners reaches the threshold. -inf: every cell near an active voxel.
+    /// eight corners reaches the threshold. -inf: every cell near an active voxel. Leaves
+    /// that @a clips cut away are not sampled.
     /// @return false if nothing is left to sample.
-    bool setSpanThreshold(double threshold);
+    bool setSpanThreshold(double threshold, const pipeline::Clipping& clips = {});
 
-    /// Label grids: sample only the cells with a corner whose id is @a visible.
+    /// Label grids: sample only the cells with a corner whose id is @a visible, in the
+    /// leaves @a clips keep.
     /// @return false if nothing is left to sample.
-    bool setVisibleLabels(const std::function<bool(int)>& isVisible);
+    bool setVisibleLabels(const std::function<bool(int)>& isVisible, const pipeline::Clipping& clips = {});
 
 private:
     double mThreshold = std::numeric_limits<double>::quiet_NaN();  ///< of the current spans

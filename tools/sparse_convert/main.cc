@@ -42,7 +42,7 @@ struct InputSpec
 {
     std::string path;
     std::string name, kind, units;
-    double background = 0.0, tolerance = 0.0;
+    std::optional<double> background, tolerance;
     std::vector<double> window;
     bool half = false;
     std::string registration;
@@ -60,8 +60,10 @@ Inputs: each "-i FILE" is followed by the options for that input only:
   --name NAME              modality name (default: file name without extension)
   --kind KIND              MR, CT, PET, SPECT, MRA, fMRI, label, colour, other (label: Int32 grid)
   --units TEXT             units of the values (e.g. HU)
-  --background V           voxels within --tolerance of V become inactive (default 0)
-  --tolerance T            (default 0)
+  --background V           voxels within --tolerance of V become inactive (default: by kind:
+                           CT air, inactive at or below air + 200 HU; MR, MRA, PET, SPECT the
+                           noise floor of the scan's faces; others 0; -v says what was chosen)
+  --tolerance T            (default: by kind, as above; 0 with --background)
   --window LO HI           clamp values to [LO, HI] before the background test
   --half                   store the float grid as 16-bit half floats
   --registration FILE      4x4 world-to-world matrix (16 numbers, row by row) composed onto the
@@ -240,7 +242,10 @@ int run(int argc, char** argv)
         Modality m = convertInput(s);
         if (s.replace) study.replace(m);
         else study.add(m);
-        if (st.verbose) std::cerr << "convert " << s.path << ": " << timer.lap() << " s\n";
+        if (st.verbose) {
+            std::cerr << "convert " << s.path << ": " << timer.lap() << " s\n"
+                      << "  background of " << m.name() << ": " << m.backgroundNote() << "\n";
+        }
     }
     study.save(output);
     if (st.verbose) {

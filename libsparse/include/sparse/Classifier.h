@@ -6,6 +6,7 @@
 #include <sparse/Modality.h>
 #include <sparse/TransferFunction.h>
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -66,7 +67,9 @@ struct ClassifiedGrid
     std::string name;                   ///< for errors
     VoxelClass voxelClass = VoxelClass::Scalar;
     ModalityKind kind = ModalityKind::Other;  ///< picks the default preset
-    double lo = 0.0, hi = 1.0;          ///< value range (presets and relative points)
+    double lo = 0.0, hi = 1.0;          ///< value range (relative points)
+    /// Robust range (relative presets; see Modality::robustRange()); NaN: the value range.
+    double robustLo = std::numeric_limits<double>::quiet_NaN(), robustHi = std::numeric_limits<double>::quiet_NaN();
 };
 
 /// @brief Resolve @a spec for a grid described by @a grid (presets and relative points

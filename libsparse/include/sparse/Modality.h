@@ -74,6 +74,19 @@ public:
     std::pair<double, double> valueRange() const;
     void setValueRange(double lo, double hi);
 
+    /// @brief A robust value range: the 0.5th and 99.5th percentiles of the active voxels
+    /// (scalars), which relative presets are placed on so that outliers do not spoil them.
+    /// Falls back to valueRange() when none was stored (see computeRobustRange()).
+    std::pair<double, double> robustRange() const;
+    void setRobustRange(double lo, double hi);
+    /// Scalars: compute robustRange() from the active voxels and store it.
+    void computeRobustRange();
+
+    /// @brief How the background was chosen at conversion, in words ("CT air: -1024 HU,
+    /// inactive at or below -824 HU"); empty when unknown.
+    std::string backgroundNote() const;
+    void setBackgroundNote(const std::string& note);
+
     /// @brief Index dimensions of the scanned field of view (the dense source grid).
     /// Falls back to the active-voxel bounding box when unknown.
     openvdb::Coord indexDims() const;

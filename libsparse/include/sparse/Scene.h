@@ -8,6 +8,7 @@
 #include <sparse/Fusion.h>
 #include <sparse/Lighting.h>
 #include <sparse/TransferFunction.h>
+#include <sparse/pipeline/Clip.h>
 
 #include <cmath>
 #include <map>
@@ -33,6 +34,12 @@ struct CameraSpec
     bool orthographic = false;
     double fov = 30.0;
     double orthoHeight = 0.0;  ///< 0: fit the study
+    /// What a zero distance or height fits in view, with a margin of kFitMargin: the world
+    /// box of the cells visible under the scene's transfer functions, or the study's box.
+    enum class Fit { Visible, Study };
+    Fit fit = Fit::Visible;
+    /// The fitted box's margin, as a fraction of the image's width and height on each side.
+    static constexpr double kFitMargin = 0.05;
 };
 
 /// @brief One modality of a fusion: its value window (mapped to [0, 1], the common scale
@@ -44,6 +51,7 @@ struct FusionInput
     bool windowGiven = false;
     double windowLo = 0.0, windowHi = 1.0;
     ClassificationSpec classification;
+    pipeline::Clipping clip;  ///< its own cutaway (with the scene's)
 };
 
 /// @brief A fused render of 1 to kMaxInputs modalities (see FusionMode).
@@ -118,6 +126,11 @@ struct Scene
     CameraSpec camera;
     int width = 512, height = 512;
     openvdb::Vec4s background{0.0f, 0.0f, 0.0f, 1.0f};  ///< straight RGBA
+    /// Fused renders: also each input's own RGBA contribution, first-hit depth and mean
+    /// weight, as Image layers named by the input (see Image::layers()).
+    bool aov = false;
+    /// The cutaway of every modality rendered (a crop box and clip planes, world space).
+    pipeline::Clipping clip;
     std::string renderer = "raycast";  ///< a name registered with makeRenderer()
     RenderSettings settings;           ///< what every renderer reads
     RendererOptions rendererOptions;   ///< what only the named renderer reads
@@ -148,9 +161,15 @@ Scene loadScene(const std::string& path);
 /// @brief The modality the scene renders. @throw KeyError if the study has none of that name.
 const Modality& sceneModality(const Scene& scene, const Study& study);
 
-/// @brief The camera of @a scene for @a study: orbits and named views centre on the study's
-/// world box, and a zero distance or orthographic height fits the box in view.
+/// @brief The camera of @a scene for @a study: orbits and named views centre on the box the
+/// camera fits (CameraSpec::fit), and a zero distance or orthographic height fits that box
+/// in view with a margin of CameraSpec::kFitMargin of the image on every side.
 Camera resolveCamera(const Scene& scene, const Study& study);
+
+/// @brief The world box of the cells visible under the scene's transfer functions (of its
+/// modality, or of every fusion input): the active voxels whose value can be visible,
+/// inside each input's field of view; empty if none is. Cached per grid and function.
+openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study);
 
 /// @brief Lights in world space for @a camera (camera-relative directions rotated).
 Lighting resolveLighting(const Scene& scene, const Camera& camera);

@@ -130,8 +130,9 @@ private:
 /// "hot-metal", "grey".
 std::vector<std::string> presetNames();
 
-/// @brief A preset transfer function for a modality whose values span [lo, hi]. CT presets
-/// are in Hounsfield units; the others are placed relative to [lo, hi].
+/// @brief A preset transfer function for a modality whose values span [lo, hi] (for a scan,
+/// its robust range: Modality::robustRange()). CT presets are in Hounsfield units; the
+/// others are placed relative to [lo, hi].
 /// @throw ValueError for an unknown name, listing the valid ones.
 TransferFunction1D makePreset(const std::string& name, double lo, double hi);
 

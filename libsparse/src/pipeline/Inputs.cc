@@ -1,5 +1,7 @@
 #include <sparse/pipeline/Inputs.h>
 
+#include <sparse/pipeline/Fuse.h>
+
 #include <sparse/Exceptions.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
@@ -49,7 +51,14 @@ ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, 
     return in;
 }
 
-std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused)
+const Material& noDataMaterial()
+{
+    static const Material kEmpty = zeroMaterial();
+    return kEmpty;
+}
+
+std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused,
+                                         const Clipping& sceneClip)
 {
     std::vector<ResolvedInput> out;
     const bool gradientWeights = fusion.weights.usesGradients();
@@ -63,6 +72,9 @@ std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& f
         const auto [lo, hi] = m.voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0) : fusionWindow(input, m);
         Classifier cls = resolveClassifier(input.classification, m);
         out.push_back(resolveInput(*m.grid(), lo, hi, std::move(cls), fusion.mode, fused, gradientWeights));
+        out.back().field = m.indexBBox();
+        out.back().clips = sceneClip;
+        out.back().clips.insert(out.back().clips.end(), input.clip.begin(), input.clip.end());
     }
     return out;
 }

@@ -28,9 +28,11 @@ struct ConversionOptions
     std::optional<ModalityKind> kind;
     std::string units;
     /// Voxels with |value - background| <= tolerance (after windowing) become inactive and
-    /// read back as the background. For colour scans the test is per channel.
-    double background = 0.0;
-    double tolerance = 0.0;
+    /// read back as the background. For colour scans the test is per channel. Unset: chosen
+    /// for the kind (see chooseBackground()); a value given without the other takes 0 for
+    /// the tolerance and the kind's background.
+    std::optional<double> background;
+    std::optional<double> tolerance;
     /// If set, values are clamped to [lo, hi] before the background test.
     std::optional<std::pair<double, double>> window;
     /// Store float grids as 16-bit half floats in the .vdb file.
@@ -41,6 +43,31 @@ struct ConversionOptions
     /// @throw ValueError for a negative tolerance, an empty window or a NaN.
     void validate() const;
 };
+
+/// @brief The background a conversion uses: its value, the tolerance, the test, and why.
+struct BackgroundChoice
+{
+    double value = 0.0;
+    double tolerance = 0.0;
+    /// true: a voxel at or below value + tolerance is inactive (air and what lies below it,
+    /// such as the padding outside a CT's reconstruction circle, or an MR's noise floor);
+    /// false: a voxel within the tolerance of the value either side.
+    bool atOrBelow = false;
+    std::string note;  ///< in words, for sparse_convert -v and sparse_info
+};
+
+/// @brief The background of a scan of @a kind, unless @a options give one:
+/// - CT: air, inactive at or below air + min(200 HU, 5 % of the range). Air is the DICOM
+///   pixel padding value @a padding where that is at least -1024 HU and in the scan's range
+///   (padding far below air marks the outside of the reconstruction circle instead); else
+///   -1024 HU, or the scan's minimum where that is higher (a CT not stored in HU).
+/// - MR, MRA, PET, SPECT: the noise floor: the median of the voxels of the scan's six faces
+///   (two voxels deep), inactive up to their 99th percentile, unless the faces are not
+///   darker than the scan's median (the scan is cropped to its content): then its minimum.
+/// - Others (fMRI maps, labels, colours, other): 0, within a tolerance of 0.
+/// @a values: the scan's voxels (x fastest; @a components per voxel), @a dims its size.
+BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const openvdb::Coord& dims, int components,
+                                  std::optional<double> padding, const ConversionOptions& options);
 
 /// Voxel types of raw files.
 enum class VoxelType { UInt8, Int8, UInt16, Int16, UInt32, Int32, Float32, Float64 };

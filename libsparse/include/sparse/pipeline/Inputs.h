@@ -7,6 +7,7 @@
 #include <sparse/Classifier.h>
 #include <sparse/Fusion.h>
 #include <sparse/Material.h>
+#include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Lanes.h>
 
 #include <openvdb/openvdb.h>
@@ -54,6 +55,18 @@ struct ResolvedInput
     /// Labels: property fusion shows a label cell when its u (1 inside, 0 outside) reaches this.
     double labelVisibleFrom = std::numeric_limits<double>::quiet_NaN();
     bool needGradientMagnitude = false;  ///< for a 2D transfer function or the weights
+    /// @brief The field of view in index space: the voxels scanned. Samples have data in the
+    /// hull of their centres, the cells whose origin lies in [min, max - 1]; elsewhere the
+    /// input has no data (no walls where the scan's border meets the background).
+    openvdb::CoordBBox field{openvdb::Coord(std::numeric_limits<int>::min() / 2), openvdb::Coord(std::numeric_limits<int>::max() / 2)};
+    Clipping clips;  ///< world space: where it is cut away it has no data
+
+    /// Whether the trilinear cell with origin voxel @a c lies in the field of view.
+    SPARSE_INLINE bool cellInField(const openvdb::Coord& c) const
+    {
+        return c.x() >= field.min().x() && c.y() >= field.min().y() && c.z() >= field.min().z() && c.x() < field.max().x() &&
+               c.y() < field.max().y() && c.z() < field.max().z();
+    }
 
     /// Whether a cell holding label @a id can be visible (labels).
     bool labelVisible(int id) const
@@ -91,8 +104,13 @@ ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, 
                            const Classifier* fused, bool gradientWeights);
 
 /// @brief Resolve every input of @a fusion on @a study: each modality's grid, window
-/// (fusionWindow()) and transfer function. @a fused as for resolveInput().
+/// (fusionWindow()), transfer function, field of view and cutaways (@a sceneClip, the
+/// scene's, then the input's own). @a fused as for resolveInput().
 /// @throw KeyError for an unknown modality; ValueError for a window on a label input.
-std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused = nullptr);
+std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused = nullptr,
+                                         const Clipping& sceneClip = {});
+
+/// The empty material: what an input reads where it has no data.
+const Material& noDataMaterial();
 
 } // namespace sparse::pipeline

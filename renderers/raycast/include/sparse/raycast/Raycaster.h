@@ -3,6 +3,7 @@
 #pragma once
 
 #include <sparse/Renderer.h>
+#include <sparse/pipeline/Clip.h>
 
 #include <memory>
 #include <string>
@@ -78,8 +79,9 @@ private:
     Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     /// Resolve and prepare the inputs of @a spec into @a fusedFrame; the union of their spans (null:
     /// nothing can be visible) and in @a finest the step's voxel.
-    const detail::Spans* prepareInputs(const Study& study, const FusionSpec& spec, const IntermediateModels* models,
-                                       const Classifier* fused, detail::FusedFrame& fusedFrame, double& finest);
+    const detail::Spans* prepareInputs(const Study& study, const FusionSpec& spec, const pipeline::Clipping& clip,
+                                       const IntermediateModels* models, const Classifier* fused,
+                                       detail::FusedFrame& fusedFrame, double& finest);
     /// Render the fused frame through the ray record of @a rayKey in @a cache (made by the
     /// second render of the same rays, replayed by the later ones).
     void renderRecorded(const detail::FusedFrame& fusedFrame, const detail::Frame& frame, const std::string& rayKey,
