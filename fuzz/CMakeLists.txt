@@ -13,6 +13,7 @@ add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/Study.cc
   ${SPARSE_LIB}/src/Modality.cc
   ${SPARSE_LIB}/src/Registration.cc
+  ${SPARSE_LIB}/src/Progress.cc
   ${SPARSE_LIB}/src/Resources.cc
   ${SPARSE_LIB}/src/OutputFile.cc
   ${SPARSE_LIB}/src/VdbFile.cc

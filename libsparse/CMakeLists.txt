@@ -21,6 +21,7 @@ add_library(sparse SHARED
   src/ModelCache.cc
   src/RenderSession.cc
   src/Renderer.cc
+  src/Progress.cc
   src/Resources.cc
   src/OutputFile.cc
   src/VdbFile.cc

@@ -2,6 +2,7 @@
 #include "DenseScan.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Progress.h>
 #include <sparse/Registration.h>
 
 #include <openvdb/tools/Dense.h>
@@ -129,22 +130,23 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
                 }
             }
         }
-        // The scan's median, from a strided sample of at most ~1M voxels.
+        // The faces are background when their top is well below the scan's bright end
+        // (from a strided sample of at most ~1M voxels); else the scan is cropped to its
+        // content, and nothing is made inactive.
         std::vector<float> sample;
         const size_t stride = std::max<size_t>(1, n >> 20);
         for (size_t i = 0; i < n; i += stride) sample.push_back(values[i]);
-        const double median = quantile(sample, 0.5);
-        const double floorMedian = quantile(border, 0.5), floorTop = quantile(border, 0.99);
-        if (floorTop < median || (floorTop == median && floorTop == double(lo))) {
+        const double bright = quantile(sample, 0.995);
+        const double floorMedian = quantile(border, 0.5), floorTop = quantile(border, 0.999);
+        if (floorTop - double(lo) < 0.5 * (bright - double(lo))) {
             out.value = floorMedian;
             out.tolerance = floorTop - floorMedian;
             out.atOrBelow = true;
             out.note = kindName(kind) + " noise floor: " + number(floorMedian) + " (median of " + std::to_string(border.size())
-                + " face voxels), inactive at or below " + number(floorTop) + " (their 99th percentile)";
+                + " face voxels), inactive at or below " + number(floorTop) + " (their 99.9th percentile)";
         } else {
-            out.value = lo;
-            out.note = kindName(kind) + ": the scan's faces are not darker than its median (cropped to its content?): "
-                "background at its minimum " + number(lo);
+            out.note = kindName(kind) + ": the scan's faces are not darker than its content (cropped to it?): background 0, "
+                "tolerance 0";
         }
         return given(out);
     }
@@ -273,7 +275,9 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
 
     const openvdb::Mat4d& m = scan.indexToWorld;
     validateRegistration(m, src + ": index-to-world matrix");
+    ProgressTask progress("converting " + (options.name.empty() ? defaultModalityName(src) : options.name), 3);
     const BackgroundChoice bg = chooseBackground(kind, scan.values.data(), scan.dims, scan.components, scan.paddingValue, options);
+    progress.advance();
 
     openvdb::GridBase::Ptr grid;
     if (kind == ModalityKind::Label) {
@@ -301,6 +305,7 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
         grid->setSaveFloatAsHalf(options.half);
     }
 
+    progress.advance();
     grid->setTransform(openvdb::math::Transform::createLinearTransform(toVdbConvention(m)));
     grid->setName(options.name.empty() ? defaultModalityName(src) : options.name);
     Modality modality(grid);

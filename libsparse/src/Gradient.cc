@@ -1,6 +1,7 @@
 #include <sparse/Gradient.h>
 
 #include <sparse/Exceptions.h>
+#include <sparse/Progress.h>
 
 #include <openvdb/tree/LeafManager.h>
 
@@ -32,9 +33,11 @@ openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, openvdb:
         openvdb::Mat3s toWorld;
         ValueFn valueOf;
         openvdb::util::NullInterrupter* interrupter;
+        ProgressTask* progress;
         void operator()(openvdb::Vec3STree::LeafNodeType& leaf, size_t) const
         {
             if (interrupter && interrupter->wasInterrupted()) throw InterruptedError("worldGradient: interrupted");
+            progress->advance();
             openvdb::tree::ValueAccessor<const SrcTree> acc(*src);
             for (openvdb::Index i = 0; i < openvdb::Vec3STree::LeafNodeType::SIZE; ++i) {
                 const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
@@ -46,7 +49,8 @@ openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, openvdb:
             }
         }
     };
-    leaves.foreach(Op{&grid.tree(), toWorld, valueOf, interrupter}, threaded);
+    ProgressTask progress("gradients", leaves.leafCount());
+    leaves.foreach(Op{&grid.tree(), toWorld, valueOf, interrupter, &progress}, threaded);
     return out;
 }
 

@@ -43,6 +43,25 @@ Image::Image(int width, int height)
 {
 }
 
+Image::Layer& Image::addLayer(const std::string& name)
+{
+    if (name.empty() || name.find('.') != std::string::npos) {
+        throw ValueError("image layer: expected a name without '.', got '" + name + "'");
+    }
+    for (const Layer& l : mLayers) {
+        if (l.name == name) throw ValueError("image layer '" + name + "': the image has one of that name already");
+    }
+    const size_t n = size_t(mWidth) * size_t(mHeight);
+    checkMemory("image layer '" + name + "'", saturatingMul(std::uint64_t(n), sizeof(openvdb::Vec4s) + 2 * sizeof(float)));
+    Layer l;
+    l.name = name;
+    l.rgba.assign(n, openvdb::Vec4s(0.0f));
+    l.depth.assign(n, std::numeric_limits<float>::infinity());
+    l.weight.assign(n, 0.0f);
+    mLayers.push_back(std::move(l));
+    return mLayers.back();
+}
+
 bool Image::identical(const Image& o) const
 {
     auto same = [](const void* a, const void* b, size_t n) { return std::memcmp(a, b, n) == 0; };
@@ -96,30 +115,57 @@ void Image::write(io::OutputFile& out, const openvdb::Vec4s& bg, bool withValue)
     const std::string target = inMemory ? path : out.writePath();
     bool ok = false;
     if (exr) {
-        const int nc = withValue ? 6 : 5;
-        OIIO::ImageSpec spec(mWidth, mHeight, nc, OIIO::TypeDesc::FLOAT);
-        spec.channelnames = {"R", "G", "B", "A", "Z"};
-        spec.channelformats = {OIIO::TypeDesc::HALF, OIIO::TypeDesc::HALF, OIIO::TypeDesc::HALF,
-                               OIIO::TypeDesc::HALF, OIIO::TypeDesc::FLOAT};
-        if (withValue) {
-            spec.channelnames.push_back("value");
-            spec.channelformats.push_back(OIIO::TypeDesc::FLOAT);
+        // Channels: half RGBA, float Z (and value), then per layer half RGBA, float Z and
+        // the float weight, interleaved per pixel in native formats.
+        struct Channel
+        {
+            std::string name;
+            bool half;
+            const float* data;  ///< the pixel's first value
+            size_t stride;      ///< floats from one pixel to the next
+            bool depth;         ///< +inf is written as the largest float
+        };
+        std::vector<Channel> channels;
+        auto rgba = [&](const std::string& prefix, const std::vector<openvdb::Vec4s>& v) {
+            const char* names[4] = {"R", "G", "B", "A"};
+            const float* first = v.empty() ? nullptr : v.data()->asPointer();
+            for (int c = 0; c < 4; ++c) channels.push_back({prefix + names[c], true, first + c, 4, false});
+        };
+        rgba("", mRgba);
+        channels.push_back({"Z", false, mDepth.data(), 1, true});
+        if (withValue) channels.push_back({"value", false, mValue.data(), 1, false});
+        for (const Layer& l : mLayers) {
+            rgba(l.name + ".", l.rgba);
+            channels.push_back({l.name + ".Z", false, l.depth.data(), 1, true});
+            channels.push_back({"weights." + l.name, false, l.weight.data(), 1, false});
+        }
+        OIIO::ImageSpec spec(mWidth, mHeight, int(channels.size()), OIIO::TypeDesc::FLOAT);
+        spec.channelnames.clear();
+        spec.channelformats.clear();
+        size_t pixelBytes = 0;
+        for (const Channel& c : channels) {
+            spec.channelnames.push_back(c.name);
+            spec.channelformats.push_back(c.half ? OIIO::TypeDesc::HALF : OIIO::TypeDesc::FLOAT);
+            pixelBytes += c.half ? sizeof(Imath::half) : sizeof(float);
         }
         spec.alpha_channel = 3;
         spec.z_channel = 4;
         spec.attribute("compression", "zip");
-        // Native per-channel data: half RGBA then float Z (and value), interleaved per pixel.
-        const size_t pixelBytes = 4 * sizeof(Imath::half) + (nc - 4) * sizeof(float);
         std::vector<unsigned char> buf(n * pixelBytes);
         for (size_t i = 0; i < n; ++i) {
             unsigned char* p = buf.data() + i * pixelBytes;
-            for (int c = 0; c < 4; ++c) {
-                const Imath::half h(mRgba[i][c]);
-                std::memcpy(p + c * sizeof(Imath::half), &h, sizeof h);
+            for (const Channel& c : channels) {
+                float v = c.data[i * c.stride];
+                if (c.depth && !std::isfinite(v)) v = std::numeric_limits<float>::max();
+                if (c.half) {
+                    const Imath::half h(v);
+                    std::memcpy(p, &h, sizeof h);
+                    p += sizeof h;
+                } else {
+                    std::memcpy(p, &v, sizeof v);
+                    p += sizeof v;
+                }
             }
-            const float z = std::isfinite(mDepth[i]) ? mDepth[i] : std::numeric_limits<float>::max();
-            std::memcpy(p + 4 * sizeof(Imath::half), &z, sizeof z);
-            if (withValue) std::memcpy(p + 4 * sizeof(Imath::half) + sizeof(float), &mValue[i], sizeof(float));
         }
         ok = writer->open(target, spec)
             && writer->write_image(OIIO::TypeDesc::UNKNOWN, buf.data());

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <vector>
 #include <cctype>
@@ -297,6 +298,13 @@ void Modality::setBackgroundNote(const std::string& note)
 {
     requireGrid();
     mGrid->insertMeta(kBackgroundNoteKey, openvdb::StringMetadata(note));
+}
+
+openvdb::CoordBBox Modality::fieldOfView() const
+{
+    requireGrid();
+    if (mGrid->getMetadata<openvdb::Vec3IMetadata>(kDimsKey)) return indexBBox();
+    return openvdb::CoordBBox(openvdb::Coord(std::numeric_limits<int>::min() / 2), openvdb::Coord(std::numeric_limits<int>::max() / 2));
 }
 
 openvdb::Coord Modality::indexDims() const

@@ -1,6 +1,7 @@
 #include <sparse/Models.h>
 
 #include <sparse/Exceptions.h>
+#include <sparse/Progress.h>
 #include <sparse/Sampling.h>
 #include <sparse/pipeline/Fuse.h>
 #include <sparse/pipeline/Inputs.h>
@@ -70,8 +71,10 @@ MaterialGrids classifyLeaves(const SrcGridT& source, const Material& background,
     Vec4STree& emTree = out.emission->tree();
     openvdb::Vec3STree& phTree = out.phong->tree();
     openvdb::tree::LeafManager<Vec4STree> leaves(out.colourAlpha->tree());
+    ProgressTask progress("preclassify", leaves.leafCount());
     leaves.foreach([&](Vec4STree::LeafNodeType& leaf, size_t) {
         poll(interrupter, "preclassify");
+        progress.advance();
         typename SrcGridT::ConstAccessor acc = source.getConstAccessor();
         auto* emLeaf = emTree.probeLeaf(leaf.origin());
         auto* phLeaf = phTree.probeLeaf(leaf.origin());
@@ -163,8 +166,10 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
                                             openvdb::Vec4s(bg.emission[0], bg.emission[1], bg.emission[2], bg.alpha),
                                             materials.colourAlpha->getName() + "_shaded");
     openvdb::tree::LeafManager<Vec4STree> leaves(out->tree());
+    ProgressTask progress("preshade", leaves.leafCount());
     leaves.foreach([&](Vec4STree::LeafNodeType& leaf, size_t) {
         poll(interrupter, "preshade");
+        progress.advance();
         Vec4SGrid::ConstAccessor ca = materials.colourAlpha->getConstAccessor(), em = materials.emission->getConstAccessor();
         openvdb::Vec3SGrid::ConstAccessor ph = materials.phong->getConstAccessor(), gr = gradient.getConstAccessor();
         for (openvdb::Index i = 0; i < Vec4STree::LeafNodeType::SIZE; ++i) {
@@ -252,8 +257,10 @@ openvdb::FloatGrid::Ptr fuseProperties(const std::vector<FusionGrid>& grids, con
     out->tree().topologyUnion(topology);
     out->tree().voxelizeActiveTiles();
     openvdb::tree::LeafManager<openvdb::FloatTree> leaves(out->tree());
+    ProgressTask progress("fuseProperties", leaves.leafCount());
     leaves.foreach([&](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
         poll(interrupter, "fuseProperties");
+        progress.advance();
         std::vector<std::unique_ptr<LeafCachedSampler<openvdb::FloatTree>>> scalars(n);
         std::vector<std::unique_ptr<LeafCachedSampler<openvdb::Int32Tree>>> labels(n);
         std::vector<std::unique_ptr<LeafCachedSampler<openvdb::Vec3STree>>> grads(n);
@@ -302,8 +309,10 @@ openvdb::FloatGrid::Ptr colourChannel(const openvdb::Vec3SGrid& grid, ColourChan
         tile.setValue(colourScalar(grid.tree().getValue(tile.getCoord()), channel));
     }
     openvdb::tree::LeafManager<openvdb::FloatTree> leaves(out->tree());
+    ProgressTask progress("colourChannel", leaves.leafCount());
     leaves.foreach([&](openvdb::FloatTree::LeafNodeType& leaf, size_t) {
         poll(interrupter, "colourChannel");
+        progress.advance();
         const auto* src = grid.tree().probeConstLeaf(leaf.origin());
         for (openvdb::Index i = 0; i < openvdb::FloatTree::LeafNodeType::SIZE; ++i) {
             leaf.setValueOnly(i, colourScalar(src->getValue(i), channel));

@@ -764,7 +764,7 @@ openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study)
         const auto [lo, hi] = m.voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0) : m.valueRange();
         inputs.push_back(pipeline::resolveInput(*m.grid(), lo, hi > lo ? hi : lo + 1.0, resolveClassifier(scene, m),
                                                 FusionMode::Material, nullptr, false));
-        inputs.back().field = m.indexBBox();
+        inputs.back().field = m.fieldOfView();
         // Projections (mip, minip, average) show every active voxel.
         if (scene.settings.blend != BlendMode::Composite) {
             inputs.back().visibleFrom = -HUGE_VAL;

@@ -2,6 +2,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Models.h>
+#include <sparse/Progress.h>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -105,7 +106,9 @@ Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threa
     mOffset[3] = 0.5f * (lo + hi);
     const float invValue = 1.0f / mScale[3], invGrad = 1.0f / gScale, mid = mOffset[3];
 
+    ProgressTask progress("bricks", mBricks.size());
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
+        progress.advance(end - begin);
         typename GridT::ConstAccessor values = grid.getConstAccessor();
         openvdb::Vec3SGrid::ConstAccessor grads = gradient.getConstAccessor();
         ValueT lastId{};

@@ -24,6 +24,7 @@ struct FusedTask
     RayRecord* record = nullptr;       ///< recording renders: the record,
     RayRecord::Tile* tile = nullptr;   ///< the pixel's tile
     double kNext = -1.0;               ///< and where its ray's record stops
+    pipeline::InputAovs aovs;          ///< the pixel's per-input outputs (FusedFrame::aov)
     explicit FusedTask(const FusedFrame& fusedFrame)
         : inter(*fusedFrame.spans->intersector), cursors(fusedFrame.inputs.size()), rays(fusedFrame.inputs.size())
     {
@@ -84,6 +85,9 @@ public:
                 float a = 0.0f;
                 openvdb::Vec3s c(0.0f);
                 if (!pipeline::fuseSample<M>(mSample, mCount, mStage, mToEye, pw, c, a)) continue;
+                if (mFused.aov) {
+                    mTask.aovs.template add<M>(mSample, mCount, mStage, c, a, acc.alpha, float(t), mFrame.settings.depthThreshold);
+                }
                 if (!addSample(acc, c, a, t, mFrame)) continue;
                 if constexpr (!Record) return finished(acc, r);
                 if (!imageDone) {
@@ -215,7 +219,7 @@ private:
         pipeline::SampleInputs& s = mSample;
         if constexpr (M == FusionMode::Property || Preshaded) {
             mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
-        } else if (Record || mFused.weights.kind == WeightFunction::Kind::Opacity) {
+        } else if (Record || mFused.aov || mFused.weights.kind == WeightFunction::Kind::Opacity) {
             for (size_t i = 0; i < mCount; ++i) classify(i);
             mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
         } else {
@@ -225,7 +229,7 @@ private:
         if constexpr ((M == FusionMode::Shading || M == FusionMode::Colour) && !Preshaded) {
             // Each input shaded with its own normal, equations (7) to (9).
             for (size_t i = 0; i < mCount; ++i) {
-                const bool used = (Record || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
+                const bool used = (Record || mFused.aov || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
                 s.shaded[i] = used ? pipeline::shadeSample<float>(*s.mats[i], s.g[i], mStage.shade, mStage.ramp,
                                                                   mStage.lights, mToEye, pw)
                                    : openvdb::Vec3s(0.0f);
@@ -298,8 +302,7 @@ void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool thr
     const size_t n = fusedFrame.inputs.size();
     std::optional<Replayer> replayer;
     if (replay) replayer.emplace(*replay, fusedFrame, frame);
-    renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(fusedFrame); },
-        [&](FusedTask& task, int x, int y) {
+    auto pixel = [&](FusedTask& task, int x, int y) {
             // A recorded ray with no samples that is complete shows nothing.
             if (replay && replay->ray(x, y).count == 0 && replay->ray(x, y).kNext < 0.0) return RayResult{};
             openvdb::Vec3d o, d;
@@ -339,6 +342,22 @@ void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool thr
             const RayResult out = recordRay(task, fusedFrame, frame, d);
             ray.count = std::uint32_t(task.tile->t.size()) - ray.begin;
             ray.kNext = task.kNext;
+            return out;
+        };
+    const bool aov = fusedFrame.aov && image.layers().size() == n;
+    renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(fusedFrame); },
+        [&](FusedTask& task, int x, int y) {
+            if (!aov) return pixel(task, x, y);
+            task.aovs.reset(n);
+            const RayResult out = pixel(task, x, y);
+            const pipeline::InputAovs& a = task.aovs;
+            for (size_t i = 0; i < n; ++i) {
+                Image::Layer& layer = image.layers()[i];
+                const size_t p = layer.index(x, y, image.width());
+                layer.rgba[p] = a.rgba[i];
+                layer.depth[p] = a.depth[i];
+                layer.weight[p] = a.total > 0.0f ? a.weight[i] / a.total : 0.0f;
+            }
             return out;
         });
 }

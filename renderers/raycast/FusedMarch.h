@@ -40,6 +40,7 @@ struct FusedFrame
     WeightFunction weights;
     bool preshaded = false;         ///< cf from pre-shaded models (the intermediate pipeline)
     bool weightsReadValues = false;  ///< rules or tables: the inputs' values are needed
+    bool aov = false;  ///< fill the image's per-input layers (one per input, in order)
 };
 
 /// @brief Render all pixels of a fused frame; into @a record (which it fills) or from

@@ -80,6 +80,7 @@ struct Raycaster::Prepared
         } else {
             e.scalar = std::make_unique<ScalarVolume>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox());
         }
+        (e.scalar ? static_cast<VolumeBase&>(*e.scalar) : *e.label).dataField = m.fieldOfView();
         entries.push_back(std::move(e));
         return entries.back();
     }
@@ -230,6 +231,18 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
         renderVolume(*e.label, cls, frame, threaded(), image, stats, progress);
     }
     stats.renderSeconds = seconds(renderStart);
+    if (scene.aov) {
+        // One input: its layer is the image.
+        Image::Layer& layer = image.addLayer(m.name());
+        layer.rgba = image.pixels();
+        for (int y = 0; y < image.height(); ++y) {
+            for (int x = 0; x < image.width(); ++x) {
+                const size_t p = layer.index(x, y, image.width());
+                layer.depth[p] = image.depth(x, y);
+                layer.weight[p] = image.rgba(x, y)[3] > 0.0f ? 1.0f : 0.0f;
+            }
+        }
+    }
     if (statsOut) *statsOut = stats;
     return image;
 }
@@ -279,12 +292,25 @@ Image Raycaster::renderImageFusion(const Study& study, const Scene& scene, Rende
     for (size_t i = 0; i < n; ++i) {
         Scene one = scene;
         one.fusion.reset();
+        one.aov = false;
         one.modality = spec.inputs[i].modality;
         one.classification = spec.inputs[i].classification;
         const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
         RenderStats s1;
         used.push_back(study.at(one.modality).grid());
-        pipeline::blendImage(out, renderMonomodal(study, one, &s1, {}), b);
+        const Image alone = renderMonomodal(study, one, &s1, {});
+        pipeline::blendImage(out, alone, b);
+        if (scene.aov) {
+            Image::Layer& layer = out.addLayer(one.modality);
+            for (int y = 0; y < out.height(); ++y) {
+                for (int x = 0; x < out.width(); ++x) {
+                    const size_t p = layer.index(x, y, out.width());
+                    layer.rgba[p] = b * alone.rgba(x, y);
+                    layer.depth[p] = alone.depth(x, y);
+                    layer.weight[p] = alone.rgba(x, y)[3] > 0.0f ? b : 0.0f;
+                }
+            }
+        }
         stats.setupSeconds += s1.setupSeconds;
         stats.renderSeconds += s1.renderSeconds;
         stats.samples += s1.samples;
@@ -364,7 +390,13 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
             throw ValueError(std::string("raycast: the intermediate pipeline of ") + fusionModeName(spec.mode) +
                              " reads the models modelNeeds() names; expected them in the render context, got none");
         }
-        if (spec.mode == FusionMode::Property) return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
+        if (spec.mode == FusionMode::Property) {
+            if (scene.aov) {
+                throw ValueError("raycast: the intermediate pipeline of pf renders the fused property grid, which has no "
+                                 "per-input outputs (aov); render them with the full pipeline");
+            }
+            return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
+        }
     }
 
     RenderStats stats;
@@ -374,6 +406,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     fusedFrame.weights = spec.weights;
     fusedFrame.preshaded = intermediate && spec.mode == FusionMode::Colour;
     fusedFrame.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
+    fusedFrame.aov = scene.aov;
     Classifier fused;  // pf: the fused property's transfer function
     if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
     double finest = 1.0;
@@ -390,9 +423,11 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
+    if (scene.aov) for (const FusionInput& in : spec.inputs) image.addLayer(in.modality);
     // The intermediate pipeline of pgf, mf, sf and cf keeps a ray record in the session's
-    // cache; re-fusion (only the weights changed) replays it.
-    const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property &&
+    // cache; re-fusion (only the weights changed) replays it. Per-input outputs are made by
+    // marching (the record's replays have no per-input shares).
+    const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property && !scene.aov &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
          std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {
              // pgf and mf record table indices: a colour's material is not one of them.

@@ -11,7 +11,7 @@ bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks, const pipeline:
     visible = std::move(masks);
     mClips = clips;
     // Cells have data where all eight corners were scanned: origins in [min, max - 1].
-    const openvdb::CoordBBox cells(field.min(), field.max() - openvdb::Coord(1));
+    const openvdb::CoordBBox cells(dataField.min(), dataField.max() - openvdb::Coord(1));
     auto leaves = openvdb::BoolGrid::create(false);
     for (size_t i = 0; i < bricks->size(); ++i) {
         if (visible[i].isOff()) continue;

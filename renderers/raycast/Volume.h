@@ -30,7 +30,10 @@ struct VolumeBase
     std::vector<Bricks::CellMask> visible;
     openvdb::Mat4d indexToWorld;  ///< column convention
     double finestVoxel = 1.0;     ///< the smallest of the three voxel sides (mm)
-    openvdb::CoordBBox field;     ///< the field of view (index space): no cell outside it is visible
+    openvdb::CoordBBox field;     ///< the scanned box (index space; Modality::indexBBox())
+    /// Where the grid has data (Modality::fieldOfView()): no cell outside it is visible.
+    openvdb::CoordBBox dataField{openvdb::Coord(std::numeric_limits<int>::min() / 2),
+                                 openvdb::Coord(std::numeric_limits<int>::max() / 2)};
     Spans spans;  ///< of the leaves holding visible cells
 
 protected:

@@ -101,6 +101,7 @@ TEST_P(ItkFormats, ReadsBackWhatItkWrote)
     write(image, path);
     ConversionOptions o;
     o.kind = ModalityKind::CT;
+    o.background = 0.0;  // the reader's values exactly (a CT's default would make its air inactive)
     const Modality m = readScan(path, o);
     EXPECT_EQ(m.name(), "scan");
     EXPECT_EQ(m.kind(), ModalityKind::CT);

@@ -7,7 +7,8 @@ add_executable(sparse_render_tests
   TestRenderSession.cc
   raycast/TestRaycast.cc
   raycast/TestRaycastParts.cc
-  raycast/TestRaycastFusion.cc)
+  raycast/TestRaycastFusion.cc
+  TestModalityDefaults.cc)
 target_include_directories(sparse_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common
   ${PROJECT_SOURCE_DIR}/renderers/raycast)
 target_compile_definitions(sparse_render_tests PRIVATE SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}"

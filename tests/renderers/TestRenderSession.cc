@@ -230,10 +230,12 @@ TEST(RenderSession, SettersCheckTheirInput)
 TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
 {
     // Pre-shading classifies and shades before interpolating: the images differ by design,
-    // within the bound measured here (mean abs 0.0057, max 0.50 on the phantom at 96x96: a
-    // few silhouette pixels where the interpolated opacity crosses the surface differently).
+    // within the bound measured here (mean abs 0.0056, max 0.70 on the phantom at 96x96: a
+    // few silhouette pixels where the interpolated opacity crosses the surface differently;
+    // the max was 0.50 before samples outside a grid's field of view read no data).
     Scene scene = fusedScene(FusionMode::Colour);
     scene.width = scene.height = 96;
+    scene.camera.fit = CameraSpec::Fit::Study;  // the framing the bound was measured at
     RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
     const Image full = session.render();
     scene.pipeline = Scene::Pipeline::Intermediate;
@@ -242,7 +244,7 @@ TEST(RenderSession, ColourFusionFromPreShadedModelsMatchesTheFullPipeline)
     const Difference d = difference(full, pre);
     ASSERT_GT(meanAlpha(full), 0.05) << "the view must show the phantom";
     EXPECT_LT(d.mean, 0.01) << "max " << d.max;
-    EXPECT_LT(d.max, 0.6) << "mean " << d.mean;
+    EXPECT_LT(d.max, 0.75) << "mean " << d.mean;
     // Re-fusion: a new beta reuses every grid model (and records the rays: their second render).
     WeightFunction w;
     w.constant = {0.6f, 0.2f, 0.2f};

@@ -1,6 +1,7 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Progress.h>
 #include <sparse/Resources.h>
 #include <sparse/io/OutputFile.h>
 
@@ -10,11 +11,13 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 
 namespace fs = std::filesystem;
 
@@ -42,6 +45,42 @@ int runTool(const std::string& toolName, const std::function<int()>& body)
         std::cerr << toolName << ": error: " << e.what() << std::endl;
         return kFailed;
     }
+}
+
+void showProgressOnTerminal(bool enabled)
+{
+    if (!enabled || !::isatty(2)) {
+        setProgressObserver({});
+        return;
+    }
+    struct Shown
+    {
+        std::chrono::steady_clock::time_point start;
+        bool drawn = false;
+    };
+    auto tasks = std::make_shared<std::map<std::string, Shown>>();
+    setProgressObserver([tasks](const std::string& name, double fraction) {
+        const auto now = std::chrono::steady_clock::now();
+        if (fraction <= 0.0) {
+            (*tasks)[name] = Shown{now, false};
+            return;
+        }
+        const auto it = tasks->find(name);
+        if (it == tasks->end()) return;
+        Shown& t = it->second;
+        if (!t.drawn && std::chrono::duration<double>(now - t.start).count() < 0.25) {
+            if (fraction >= 1.0) tasks->erase(it);
+            return;
+        }
+        t.drawn = true;
+        const int percent = int(fraction * 100.0), filled = percent / 5;
+        std::fprintf(stderr, "\r%-24.24s [%.*s%*s] %3d%%", name.c_str(), filled, "####################", 20 - filled, "", percent);
+        if (fraction >= 1.0) {
+            std::fprintf(stderr, "\n");
+            tasks->erase(it);
+        }
+        std::fflush(stderr);
+    });
 }
 
 std::shared_ptr<void> limitThreads(int threads)

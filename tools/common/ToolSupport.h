@@ -28,6 +28,11 @@ public:
 /// (an allocation failure included). Unfinished outputs are removed on SIGINT/SIGTERM/SIGHUP.
 int runTool(const std::string& toolName, const std::function<int()>& body);
 
+/// Show the library's long setups (conversion, gradients, bricks, models) as progress bars on
+/// stderr when it is a terminal and @a enabled (not --quiet); a task shows once it has run
+/// for a quarter of a second.
+void showProgressOnTerminal(bool enabled);
+
 /// Limit TBB to @a threads worker threads for the lifetime of the returned handle
 /// (0 = all cores). @throw UsageError for a negative count.
 std::shared_ptr<void> limitThreads(int threads);

@@ -219,6 +219,7 @@ int run(int argc, char** argv)
     }
     auto threadLimit = tool::limitThreads(st.threads);
     tool::applyMemoryLimit(st.memoryLimit);
+    tool::showProgressOnTerminal(!st.quiet);
     // Claimed (and locked) before the work: a second writer of the same output fails now,
     // not after both have converted.
     io::OutputFile output(st.output, st.force);

@@ -36,7 +36,8 @@ struct Settings
     std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline, renderer, memoryLimit;
     std::vector<std::string> weights;
     double step = 0.0, azimuth = kUnset, elevation = kUnset, cacheMb = 0.0;
-    bool force = false, verbose = false, quiet = false;
+    bool force = false, verbose = false, quiet = false, aov = false;
+    std::string fit;
     int threads = 0;
 };
 
@@ -108,6 +109,10 @@ int run(int argc, char** argv)
     app.add_option("--projection", st.projection, "perspective or orthographic");
     app.add_option("--weights", st.weights,
                    "constant fusion weights B1,B2,...; give it several times for several renders (NAME-1.png, ...)");
+    app.add_flag("--aov", st.aov, "EXR only: add per-input layers: NAME.R/G/B/A (its share of the image), NAME.Z "
+                                  "(its first-hit depth) and weights.NAME (its mean fusion weight)");
+    app.add_option("--fit", st.fit, "what the default camera frames: visible (the cells the transfer functions show; "
+                                    "default) or study (the study's box)");
     app.add_option("--renderer", st.renderer, "renderer by name (default: the scene's, else raycast); -h lists them");
     app.add_option("--pipeline", st.pipeline, "full, or intermediate: fused renders read the session's intermediate models");
     app.add_option("--cache-mb", st.cacheMb, "memory budget of the intermediate-model cache in MiB (0: half the --memory-limit budget)")
@@ -140,6 +145,7 @@ int run(int argc, char** argv)
     }
     auto threadLimit = tool::limitThreads(st.threads);
     tool::applyMemoryLimit(st.memoryLimit);
+    tool::showProgressOnTerminal(!st.quiet);
     tool::PhaseTimer timer;
 
     // Scene first: a bad scene fails before the study is loaded.
@@ -232,6 +238,11 @@ int run(int argc, char** argv)
             throw tool::UsageError("--weights " + text + ": " + e.what());
         }
     }
+    if (!st.fit.empty()) {
+        if (st.fit != "visible" && st.fit != "study") throw tool::UsageError("--fit: expected visible or study, got '" + st.fit + "'");
+        scene.camera.fit = st.fit == "study" ? CameraSpec::Fit::Study : CameraSpec::Fit::Visible;
+    }
+    if (st.aov) scene.aov = true;
     scene.validate();
     {
         // Refuse an unknown output format before any work.
@@ -239,6 +250,9 @@ int run(int argc, char** argv)
         for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
         if (ext != ".png" && ext != ".exr" && ext != ".jpg" && ext != ".jpeg") {
             throw tool::UsageError("output " + st.output + ": expected a .png, .jpg or .exr file name");
+        }
+        if (scene.aov && ext != ".exr") {
+            throw tool::UsageError("--aov: per-input layers need an .exr output, got " + st.output);
         }
     }
 

@@ -38,13 +38,33 @@ public:
 
     const std::vector<openvdb::Vec4s>& pixels() const { return mRgba; }
 
+    /// @brief Per-input outputs (AOVs) of a fused render, one layer per input: its own share
+    /// of the premultiplied RGBA (the layers of an additive decomposition sum to the image),
+    /// the depth at which its own opacity along the ray first reached the depth threshold
+    /// (+inf where it never did), and its weight averaged over the composited opacity.
+    /// Written to EXR as channels NAME.R, NAME.G, NAME.B, NAME.A, NAME.Z and weights.NAME
+    /// (the OpenEXR layer convention).
+    struct Layer
+    {
+        std::string name;
+        std::vector<openvdb::Vec4s> rgba;
+        std::vector<float> depth, weight;
+        size_t index(int x, int y, int width) const { return size_t(y) * size_t(width) + size_t(x); }
+    };
+    /// @brief Add a layer named @a name, cleared (depth +inf, weight 0).
+    /// @throw ValueError for an empty name, one with '.' or a repeated one; ResourceError
+    /// beyond the memory budget.
+    Layer& addLayer(const std::string& name);
+    std::vector<Layer>& layers() { return mLayers; }
+    const std::vector<Layer>& layers() const { return mLayers; }
+
     /// True if every channel of every pixel is bit-identical.
     bool identical(const Image& other) const;
 
     /// @brief Write the image through an io::OutputFile (checked, synced, locked, moved into
     /// place atomically; nothing left behind on failure). The format
     /// follows the extension: .exr (half RGBA, float Z and, if @a withValue, float "value";
-    /// premultiplied), .png (8-bit sRGB RGBA, straight alpha, after compositing over
+    /// premultiplied; then the layers), .png (8-bit sRGB RGBA, straight alpha, after compositing over
     /// @a background), .jpg/.jpeg (8-bit sRGB RGB over @a background).
     /// @param background straight RGBA; alpha 1 makes the PNG opaque.
     /// @throw IoError if the file exists and @a overwrite is false, is not a regular file,
@@ -63,6 +83,7 @@ private:
     int mWidth = 0, mHeight = 0;
     std::vector<openvdb::Vec4s> mRgba;
     std::vector<float> mDepth, mValue;
+    std::vector<Layer> mLayers;
 };
 
 /// Linear to sRGB transfer function on [0, 1].

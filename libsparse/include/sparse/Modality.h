@@ -94,6 +94,9 @@ public:
     /// active-voxel bounding box when the dims are unknown.
     openvdb::CoordBBox indexBBox() const;
     void setIndexDims(const openvdb::Coord& dims);
+    /// @brief Where the grid has data: indexBBox() when the scanned dims are known, else
+    /// everywhere (a grid built in memory has no field of view beyond its values).
+    openvdb::CoordBBox fieldOfView() const;
 
     /// @brief Index-to-world matrix of the grid's transform (column-vector convention).
     openvdb::Mat4d indexToWorld() const;

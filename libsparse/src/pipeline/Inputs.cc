@@ -72,7 +72,7 @@ std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& f
         const auto [lo, hi] = m.voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0) : fusionWindow(input, m);
         Classifier cls = resolveClassifier(input.classification, m);
         out.push_back(resolveInput(*m.grid(), lo, hi, std::move(cls), fusion.mode, fused, gradientWeights));
-        out.back().field = m.indexBBox();
+        out.back().field = m.fieldOfView();
         out.back().clips = sceneClip;
         out.back().clips.insert(out.back().clips.end(), input.clip.begin(), input.clip.end());
     }

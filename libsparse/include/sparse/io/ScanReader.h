@@ -62,8 +62,9 @@ struct BackgroundChoice
 ///   (padding far below air marks the outside of the reconstruction circle instead); else
 ///   -1024 HU, or the scan's minimum where that is higher (a CT not stored in HU).
 /// - MR, MRA, PET, SPECT: the noise floor: the median of the voxels of the scan's six faces
-///   (two voxels deep), inactive up to their 99th percentile, unless the faces are not
-///   darker than the scan's median (the scan is cropped to its content): then its minimum.
+///   (two voxels deep), inactive at or below their 99.9th percentile, unless that lies above
+///   half way from the scan's minimum to its 99.5th percentile (the faces are not darker
+///   than its content: it is cropped to it): then 0, tolerance 0.
 /// - Others (fMRI maps, labels, colours, other): 0, within a tolerance of 0.
 /// @a values: the scan's voxels (x fastest; @a components per voxel), @a dims its size.
 BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const openvdb::Coord& dims, int components,

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <sparse/Image.h>
+#include <sparse/pipeline/Sample.h>
 #include <sparse/pipeline/Shading.h>
 
 #include <openvdb/Types.h>
@@ -50,6 +51,66 @@ struct BackToFront
         alpha = a + (1.0f - a) * alpha;
     }
     openvdb::Vec4s rgba() const { return openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha); }
+};
+
+/// @brief Per-input outputs of one ray of a fused render (Image::Layer): each input's share
+/// of every composited sample, its own first-hit depth and its opacity-weighted mean weight.
+/// The shares sum to the sample's contribution in every mode, so the layers sum to the
+/// image: in cf each input brings its own opacity-weighted colour, in sf its weighted
+/// shaded colour (the opacity split by the inputs' weighted opacities), and in pf, pgf and
+/// mf, which shade after fusion, the fused colour split by weighted opacity (pf: by weight).
+struct InputAovs
+{
+    openvdb::Vec4s rgba[kMaxInputs];
+    float depth[kMaxInputs];
+    float own[kMaxInputs];     ///< each input's own accumulated opacity along the ray
+    float weight[kMaxInputs];  ///< sum of composited opacity times weight
+    float total = 0.0f;        ///< composited opacity
+
+    void reset(size_t n)
+    {
+        for (size_t i = 0; i < n; ++i) {
+            rgba[i] = openvdb::Vec4s(0.0f);
+            depth[i] = std::numeric_limits<float>::infinity();
+            own[i] = weight[i] = 0.0f;
+        }
+        total = 0.0f;
+    }
+
+    /// @brief Add sample @a s (fused into colour @a c and step opacity @a a, at depth @a t)
+    /// composited behind opacity @a before (FrontToBack::alpha before the sample).
+    template<FusionMode M>
+    SPARSE_INLINE void add(const SampleInputs& s, size_t n, const StageFrame& stage, const openvdb::Vec3s& c, float a,
+                           float before, float t, float depthThreshold)
+    {
+        const float T = 1.0f - before, w = T * a;
+        float sum = 0.0f;
+        for (size_t i = 0; i < n; ++i) sum += s.beta[i] * s.alphas[i];
+        for (size_t i = 0; i < n; ++i) {
+            const float ba = s.beta[i] * s.alphas[i];
+            const float share = M == FusionMode::Property ? s.beta[i] : sum > 0.0f ? ba / sum : s.beta[i];
+            openvdb::Vec3s rgb;
+            float alpha = w * share;
+            if constexpr (M == FusionMode::Colour) {
+                alpha = T * ba;  // alphas are step opacities and a = sum
+                rgb = alpha * s.shaded[i];
+            } else if constexpr (M == FusionMode::Shading) {
+                rgb = w * s.beta[i] * s.shaded[i];
+            } else {
+                rgb = alpha * c;
+            }
+            rgba[i] += openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
+            weight[i] += w * s.beta[i];
+            // Its own opacity along the ray: pf's inputs have none of their own, so their
+            // weighted share of the fused one.
+            const float step = M == FusionMode::Property ? a * s.beta[i]
+                             : M == FusionMode::Colour ? s.alphas[i] : stage.stepOpacity(s.alphas[i]);
+            const float was = own[i];
+            own[i] += (1.0f - own[i]) * step;
+            if (was < depthThreshold && own[i] >= depthThreshold) depth[i] = t;
+        }
+        total += w;
+    }
 };
 
 /// @brief Image-level intermixing: @a out += @a weight times @a image (premultiplied RGBA),
