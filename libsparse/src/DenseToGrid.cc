@@ -137,13 +137,17 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
         const size_t stride = std::max<size_t>(1, n >> 20);
         for (size_t i = 0; i < n; i += stride) sample.push_back(values[i]);
         const double bright = quantile(sample, 0.995);
-        const double floorMedian = quantile(border, 0.5), floorTop = quantile(border, 0.999);
+        // The noise's median and spread from the faces' lower three quarters, which tissue
+        // touching a face (a neck) does not reach: the floor is 5 spreads above the median,
+        // 3.6 sigma of the Rayleigh noise of magnitude images, all of uniform noise.
+        const double floorMedian = quantile(border, 0.5), upperQuartile = quantile(border, 0.75);
+        const double floorTop = floorMedian + 5.0 * (upperQuartile - floorMedian);
         if (floorTop - double(lo) < 0.5 * (bright - double(lo))) {
             out.value = floorMedian;
             out.tolerance = floorTop - floorMedian;
             out.atOrBelow = true;
             out.note = kindName(kind) + " noise floor: " + number(floorMedian) + " (median of " + std::to_string(border.size())
-                + " face voxels), inactive at or below " + number(floorTop) + " (their 99.9th percentile)";
+                + " face voxels), inactive at or below " + number(floorTop) + " (median + 5 x (upper quartile - median))";
         } else {
             out.note = kindName(kind) + ": the scan's faces are not darker than its content (cropped to it?): background 0, "
                 "tolerance 0";

@@ -62,7 +62,7 @@ struct BackgroundChoice
 ///   (padding far below air marks the outside of the reconstruction circle instead); else
 ///   -1024 HU, or the scan's minimum where that is higher (a CT not stored in HU).
 /// - MR, MRA, PET, SPECT: the noise floor: the median of the voxels of the scan's six faces
-///   (two voxels deep), inactive at or below their 99.9th percentile, unless that lies above
+///   (two voxels deep), inactive at or below it + 5 x (their upper quartile - it), unless that lies above
 ///   half way from the scan's minimum to its 99.5th percentile (the faces are not darker
 ///   than its content: it is cropped to it): then 0, tolerance 0.
 /// - Others (fMRI maps, labels, colours, other): 0, within a tolerance of 0.
