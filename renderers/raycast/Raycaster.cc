@@ -395,6 +395,12 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
                 throw ValueError("raycast: the intermediate pipeline of pf renders the fused property grid, which has no "
                                  "per-input outputs (aov); render them with the full pipeline");
             }
+            for (const FusionInput& in : spec.inputs) {
+                if (!in.clip.empty()) {
+                    throw ValueError("raycast: the intermediate pipeline of pf renders the fused property grid, which cannot "
+                                     "cut one input away ('" + in.modality + "' has a clip); use the scene's clip or the full pipeline");
+                }
+            }
             return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
         }
     }
