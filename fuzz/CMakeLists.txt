@@ -8,6 +8,7 @@ add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/Scene.cc
   ${SPARSE_LIB}/src/TransferFunction.cc
   ${SPARSE_LIB}/src/Classifier.cc
+  ${SPARSE_LIB}/src/Framing.cc
   ${SPARSE_LIB}/src/Fusion.cc
   ${SPARSE_LIB}/src/Camera.cc
   ${SPARSE_LIB}/src/Study.cc

@@ -1,5 +1,6 @@
 // Dense scan -> sparse grid. This is the only TU that includes openvdb/tools/Dense.h.
 #include "DenseScan.h"
+#include "Quantile.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/Progress.h>
@@ -52,14 +53,6 @@ std::string defaultModalityName(const std::string& path)
 
 namespace {
 
-/// The @a q quantile (0..1) of @a v, which it reorders.
-double quantile(std::vector<float>& v, double q)
-{
-    const size_t i = std::min(v.size() - 1, size_t(q * double(v.size() - 1) + 0.5));
-    std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(i), v.end());
-    return double(v[i]);
-}
-
 std::string number(double v)
 {
     std::ostringstream os;
@@ -70,8 +63,10 @@ std::string number(double v)
 } // namespace
 
 BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const openvdb::Coord& dims, int components,
-                                  std::optional<double> padding, const ConversionOptions& options)
+                                  std::pair<double, double> range, std::optional<double> padding,
+                                  const ConversionOptions& options)
 {
+    using sparse::detail::quantile;
     BackgroundChoice out;
     const size_t nx = size_t(dims.x()), ny = size_t(dims.y()), nz = size_t(dims.z());
     const size_t n = nx * ny * nz;
@@ -94,15 +89,11 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
         out.note = "0 (the default for " + kindName(kind) + ")";
         return given(out);
     }
-    float lo = values[0], hi = values[0];
-    for (size_t i = 0; i < n; ++i) {
-        lo = std::min(lo, values[i]);
-        hi = std::max(hi, values[i]);
-    }
+    const double lo = range.first, hi = range.second;
     if (kind == ModalityKind::CT) {
-        const double tol = std::min(200.0, 0.05 * double(hi - lo));
-        double air = std::max(double(lo), -1024.0);
-        std::string why = double(lo) <= -1024.0 ? "air in HU" : "the scan's minimum";
+        const double tol = std::min(200.0, 0.05 * (hi - lo));
+        double air = std::max(lo, -1024.0);
+        std::string why = lo <= -1024.0 ? "air in HU" : "the scan's minimum";
         if (padding && *padding >= -1024.0 && *padding >= lo && *padding <= hi) {
             air = *padding;
             why = "the DICOM pixel padding value";
@@ -142,7 +133,7 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
         // 3.6 sigma of the Rayleigh noise of magnitude images, all of uniform noise.
         const double floorMedian = quantile(border, 0.5), upperQuartile = quantile(border, 0.75);
         const double floorTop = floorMedian + 5.0 * (upperQuartile - floorMedian);
-        if (floorTop - double(lo) < 0.5 * (bright - double(lo))) {
+        if (floorTop - lo < 0.5 * (bright - lo)) {
             out.value = floorMedian;
             out.tolerance = floorTop - floorMedian;
             out.atOrBelow = true;
@@ -280,7 +271,14 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
     const openvdb::Mat4d& m = scan.indexToWorld;
     validateRegistration(m, src + ": index-to-world matrix");
     ProgressTask progress("converting " + (options.name.empty() ? defaultModalityName(src) : options.name), 3);
-    const BackgroundChoice bg = chooseBackground(kind, scan.values.data(), scan.dims, scan.components, scan.paddingValue, options);
+    // The range the background sees: the scan's, windowed as its values now are.
+    std::pair<double, double> seen(range.lo, range.hi);
+    if (options.window) {
+        auto clamp = [&](double v) { return std::min(options.window->second, std::max(options.window->first, v)); };
+        seen = {clamp(seen.first), clamp(seen.second)};
+    }
+    const BackgroundChoice bg = chooseBackground(kind, scan.values.data(), scan.dims, scan.components, seen, scan.paddingValue,
+                                                 options);
     progress.advance();
 
     openvdb::GridBase::Ptr grid;

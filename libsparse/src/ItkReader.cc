@@ -3,6 +3,7 @@
 #include "ScanHeaders.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Numbers.h>
 
 #include <itkGDCMImageIO.h>
 #include <itkGDCMSeriesFileNames.h>
@@ -127,13 +128,9 @@ std::optional<double> dicomPaddingValue(const itk::MetaDataDictionary& dict)
     auto number = [&](const char* tag) -> std::optional<double> {
         std::string text;
         if (!itk::ExposeMetaData<std::string>(dict, tag, text)) return std::nullopt;
-        try {
-            size_t used = 0;
-            const double v = std::stod(text, &used);
-            return std::isfinite(v) ? std::optional<double>(v) : std::nullopt;
-        } catch (const std::exception&) {
-            return std::nullopt;
-        }
+        // DICOM pads its strings with spaces.
+        const size_t first = text.find_first_not_of(" \t\0"), last = text.find_last_not_of(" \t\0");
+        return first == std::string::npos ? std::nullopt : parseNumber(text.substr(first, last - first + 1));
     };
     const std::optional<double> raw = number("0028|0120");
     if (!raw) return std::nullopt;

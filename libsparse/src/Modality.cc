@@ -2,6 +2,8 @@
 #include <sparse/Modality.h>
 #include <sparse/Registration.h>
 
+#include "Quantile.h"
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -280,12 +282,7 @@ void Modality::computeRobustRange()
         k += count;
     }
     if (sample.empty()) return;
-    auto percentile = [&](double q) {
-        const size_t i = std::min(sample.size() - 1, size_t(q * double(sample.size() - 1) + 0.5));
-        std::nth_element(sample.begin(), sample.begin() + std::ptrdiff_t(i), sample.end());
-        return double(sample[i]);
-    };
-    const double lo = percentile(0.005), hi = percentile(0.995);
+    const double lo = detail::quantile(sample, 0.005), hi = detail::quantile(sample, 0.995);
     if (hi > lo) setRobustRange(lo, hi);
 }
 

@@ -1,4 +1,5 @@
 #include <sparse/Exceptions.h>
+#include <sparse/Numbers.h>
 #include <sparse/Registration.h>
 
 #include <cctype>
@@ -33,18 +34,12 @@ openvdb::Mat4d readMatrixFile(const std::string& path)
         std::istringstream tokens(line);
         std::string token;
         while (tokens >> token) {
-            size_t used = 0;
-            double v = 0.0;
-            try {
-                v = std::stod(token, &used);
-            } catch (const std::exception&) {
-                used = 0;
-            }
-            if (used != token.size() || !std::isfinite(v)) {
+            const std::optional<double> v = parseNumber(token);
+            if (!v) {
                 throw FormatError(path + ":" + std::to_string(lineNo)
                     + ": registration matrix: expected a number, got '" + token + "'");
             }
-            values.push_back(v);
+            values.push_back(*v);
         }
     }
     if (values.size() != 16) {

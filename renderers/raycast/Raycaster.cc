@@ -231,18 +231,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
         renderVolume(*e.label, cls, frame, threaded(), image, stats, progress);
     }
     stats.renderSeconds = seconds(renderStart);
-    if (scene.aov) {
-        // One input: its layer is the image.
-        Image::Layer& layer = image.addLayer(m.name());
-        layer.rgba = image.pixels();
-        for (int y = 0; y < image.height(); ++y) {
-            for (int x = 0; x < image.width(); ++x) {
-                const size_t p = layer.index(x, y, image.width());
-                layer.depth[p] = image.depth(x, y);
-                layer.weight[p] = image.rgba(x, y)[3] > 0.0f ? 1.0f : 0.0f;
-            }
-        }
-    }
+    if (scene.aov) pipeline::addImageLayer(image, m.name(), image, 1.0f);  // one input: its layer is the image
     if (statsOut) *statsOut = stats;
     return image;
 }
@@ -300,17 +289,7 @@ Image Raycaster::renderImageFusion(const Study& study, const Scene& scene, Rende
         used.push_back(study.at(one.modality).grid());
         const Image alone = renderMonomodal(study, one, &s1, {});
         pipeline::blendImage(out, alone, b);
-        if (scene.aov) {
-            Image::Layer& layer = out.addLayer(one.modality);
-            for (int y = 0; y < out.height(); ++y) {
-                for (int x = 0; x < out.width(); ++x) {
-                    const size_t p = layer.index(x, y, out.width());
-                    layer.rgba[p] = b * alone.rgba(x, y);
-                    layer.depth[p] = alone.depth(x, y);
-                    layer.weight[p] = alone.rgba(x, y)[3] > 0.0f ? b : 0.0f;
-                }
-            }
-        }
+        if (scene.aov) pipeline::addImageLayer(out, one.modality, alone, b);
         stats.setupSeconds += s1.setupSeconds;
         stats.renderSeconds += s1.renderSeconds;
         stats.samples += s1.samples;

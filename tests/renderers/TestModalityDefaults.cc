@@ -269,8 +269,11 @@ TEST_P(DefaultsEveryRenderer, ClipPlanesCutASphereToItsClosedForm)
                 const bool kept = invert ? wx < 3.0 : wx > 3.0;
                 // Inside the kept half of the disc the body shows; outside it nothing does.
                 if (rr < kRadius - 1.5 && std::abs(wx - 3.0) > 1.0) {
-                    if (kept) EXPECT_GT(img.rgba(x, y)[3], 0.1f) << x << "," << y << (invert ? " inverted" : "");
-                    else EXPECT_EQ(img.rgba(x, y)[3], 0.0f) << x << "," << y << (invert ? " inverted" : "");
+                    if (kept) {
+                        EXPECT_GT(img.rgba(x, y)[3], 0.1f) << x << "," << y << (invert ? " inverted" : "");
+                    } else {
+                        EXPECT_EQ(img.rgba(x, y)[3], 0.0f) << x << "," << y << (invert ? " inverted" : "");
+                    }
                 }
                 if (rr > kRadius + 1.5) EXPECT_EQ(img.rgba(x, y)[3], 0.0f);
             }

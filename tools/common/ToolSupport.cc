@@ -1,6 +1,7 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Numbers.h>
 #include <sparse/Progress.h>
 #include <sparse/Resources.h>
 #include <sparse/io/OutputFile.h>
@@ -123,15 +124,7 @@ void parseImageSize(const std::string& text, int& w, int& h)
 
 const CLI::Validator Finite(
     [](std::string& text) -> std::string {
-        size_t used = 0;
-        double v = 0.0;
-        try {
-            v = std::stod(text, &used);
-        } catch (const std::exception&) {
-            used = 0;
-        }
-        if (used == 0 || used != text.size() || !std::isfinite(v)) return "expected a finite number, got '" + text + "'";
-        return std::string();
+        return parseNumber(text) ? std::string() : "expected a finite number, got '" + text + "'";
     },
     "FINITE");
 

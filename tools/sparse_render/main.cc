@@ -6,6 +6,7 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Numbers.h>
 #include <sparse/Resources.h>
 #include <sparse/io/OutputFile.h>
 #include <sparse/RenderSession.h>
@@ -47,17 +48,11 @@ WeightFunction parseWeights(const std::string& text, size_t inputs)
     WeightFunction w;
     std::stringstream items(text);
     for (std::string item; std::getline(items, item, ',');) {
-        size_t used = 0;
-        float b = 0.0f;
-        try {
-            b = std::stof(item, &used);
-        } catch (const std::exception&) {
-            used = 0;
-        }
-        if (used == 0 || used != item.size()) {
+        const std::optional<double> b = parseNumber(item);
+        if (!b || !std::isfinite(float(*b))) {
             throw tool::UsageError("--weights: expected " + std::to_string(inputs) + " numbers B1,B2,..., got '" + text + "'");
         }
-        w.constant.push_back(b);
+        w.constant.push_back(float(*b));
     }
     return w;
 }

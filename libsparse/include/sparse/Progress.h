@@ -3,6 +3,7 @@
 /// for a process-wide observer, such as a tool's progress bar on a terminal.
 #pragma once
 
+#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <functional>

@@ -66,9 +66,11 @@ struct BackgroundChoice
 ///   half way from the scan's minimum to its 99.5th percentile (the faces are not darker
 ///   than its content: it is cropped to it): then 0, tolerance 0.
 /// - Others (fMRI maps, labels, colours, other): 0, within a tolerance of 0.
-/// @a values: the scan's voxels (x fastest; @a components per voxel), @a dims its size.
+/// @a values: the scan's voxels (x fastest; @a components per voxel), @a dims its size,
+/// @a range their smallest and largest value.
 BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const openvdb::Coord& dims, int components,
-                                  std::optional<double> padding, const ConversionOptions& options);
+                                  std::pair<double, double> range, std::optional<double> padding,
+                                  const ConversionOptions& options);
 
 /// Voxel types of raw files.
 enum class VoxelType { UInt8, Int8, UInt16, Int16, UInt32, Int32, Float32, Float64 };

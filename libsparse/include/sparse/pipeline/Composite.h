@@ -11,6 +11,7 @@
 #include <openvdb/Types.h>
 
 #include <limits>
+#include <string>
 #include <vector>
 
 namespace sparse::pipeline {
@@ -117,5 +118,11 @@ struct InputAovs
 /// the depth the nearer of the two. Same size required.
 /// @throw ValueError for images of different sizes.
 void blendImage(Image& out, const Image& image, float weight);
+
+/// @brief The per-input layer (Image::Layer) of an input rendered alone into @a image and
+/// weighted by @a weight: added to @a out as @a name, holding @a weight times its RGBA, its
+/// depth, and @a weight where it shows. Same size required; @a image may be @a out.
+/// @throw ValueError for images of different sizes or a name Image::addLayer() refuses.
+void addImageLayer(Image& out, const std::string& name, const Image& image, float weight);
 
 } // namespace sparse::pipeline
