@@ -301,7 +301,7 @@ openvdb::CoordBBox Modality::fieldOfView() const
 {
     requireGrid();
     if (mGrid->getMetadata<openvdb::Vec3IMetadata>(kDimsKey)) return indexBBox();
-    return openvdb::CoordBBox(openvdb::Coord(std::numeric_limits<int>::min() / 2), openvdb::Coord(std::numeric_limits<int>::max() / 2));
+    return kWholeIndexSpace;
 }
 
 openvdb::Coord Modality::indexDims() const

@@ -30,7 +30,7 @@ struct FusedTask
     {
         for (size_t i = 0; i < fusedFrame.inputs.size(); ++i) {
             const FusedInput& in = fusedFrame.inputs[i];
-            if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible);
+            if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible, in.volume->dataField);
         }
     }
 };
@@ -138,9 +138,14 @@ private:
         for (size_t j = 0; j < mLiveCount; ++j) {
             const size_t i = mLive[j];
             mCells[i] = Cell(mEyes[i] + mDirs[i] * float(t));
+            BrickCursor& cursor = *mTask.cursors[i];
+            const CellState state = cursor.state(mCells[i].c);
+            // No data: cut away, or outside the field of view, which only a cell of a brick
+            // on its border, or of none, can be.
             const pipeline::RayClip& clip = mTask.clips[i];
-            mAbsent[i] = !mFused.inputs[i].resolved.cellInField(mCells[i].c) || (!clip.empty() && !clip.keeps(t));
-            mStates[i] = mAbsent[i] ? CellState::kOff : mTask.cursors[i]->state(mCells[i].c);
+            mAbsent[i] = (!cursor.brickInField() && !mFused.inputs[i].resolved.cellInField(mCells[i].c)) ||
+                         (!clip.empty() && !clip.keeps(t));
+            mStates[i] = mAbsent[i] ? CellState::kOff : state;
             anyOn = anyOn || mStates[i] == CellState::kOn;
         }
         if (!anyOn) return false;

@@ -7,6 +7,7 @@
 #include "Bricks.h"
 #include "Spans.h"
 
+#include <sparse/Modality.h>
 #include <sparse/Sampling.h>
 #include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Lanes.h>
@@ -32,8 +33,7 @@ struct VolumeBase
     double finestVoxel = 1.0;     ///< the smallest of the three voxel sides (mm)
     openvdb::CoordBBox field;     ///< the scanned box (index space; Modality::indexBBox())
     /// Where the grid has data (Modality::fieldOfView()): no cell outside it is visible.
-    openvdb::CoordBBox dataField{openvdb::Coord(std::numeric_limits<int>::min() / 2),
-                                 openvdb::Coord(std::numeric_limits<int>::max() / 2)};
+    openvdb::CoordBBox dataField = kWholeIndexSpace;
     Spans spans;  ///< of the leaves holding visible cells
 
 protected:
@@ -81,12 +81,15 @@ openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs,
 
 enum class CellState { kNoLeaf, kOff, kOn };
 
-/// Finds the brick and visibility of a cell, with the current brick cached.
+/// Finds the brick and visibility of a cell, with the current brick cached, and whether
+/// that brick lies wholly inside a field of view (its cells need no test of their own).
 class BrickCursor
 {
 public:
-    BrickCursor(const Bricks& bricks, const std::vector<Bricks::CellMask>& visible)
-        : mBricks(&bricks), mVisible(&visible) {}
+    /// @a field: the voxels with data (VolumeBase::dataField); its cells have their origin
+    /// in [min, max - 1].
+    BrickCursor(const Bricks& bricks, const std::vector<Bricks::CellMask>& visible, const openvdb::CoordBBox& field = kWholeIndexSpace)
+        : mBricks(&bricks), mVisible(&visible), mFieldCells(field.min(), field.max() - openvdb::Coord(1)) {}
 
     SPARSE_INLINE CellState state(const openvdb::Coord& c)
     {
@@ -96,12 +99,16 @@ public:
             if (mBrick) mMask = &(*mVisible)[mBricks->indexOf(mBrick)];
             mOrigin = origin;
             mValid = true;
+            mInField = mBrick && mFieldCells.isInside(openvdb::CoordBBox(origin, origin.offsetBy(7)));
         }
         if (!mBrick) return CellState::kNoLeaf;
         return mMask->isOn(openvdb::Index(((c.x() & 7) << 6) | ((c.y() & 7) << 3) | (c.z() & 7))) ? CellState::kOn
                                                                                                  : CellState::kOff;
     }
     const openvdb::Coord& origin() const { return mOrigin; }
+    /// Whether every cell of the brick of the last state() call is in the field of view
+    /// (false where there is no brick).
+    bool brickInField() const { return mInField; }
 
     /// (gradient, value) in the cell of the last state() call, which must have been kOn.
     SPARSE_INLINE openvdb::Vec4s trilinear(const openvdb::Coord& c, float fx, float fy, float fz) const
@@ -125,6 +132,8 @@ private:
     const Bricks::CellMask* mMask = nullptr;
     openvdb::Coord mOrigin{0};
     bool mValid = false;
+    openvdb::CoordBBox mFieldCells;
+    bool mInField = false;
 };
 
 /// A sample position split into its cell and the fractions inside it. Single precision:

@@ -5,10 +5,16 @@
 
 #include <openvdb/openvdb.h>
 
+#include <limits>
 #include <string>
 #include <utility>
 
 namespace sparse {
+
+/// An index box that holds every voxel a grid can address: the field of view of a grid that
+/// has none of its own (Modality::fieldOfView()).
+inline const openvdb::CoordBBox kWholeIndexSpace{openvdb::Coord(std::numeric_limits<int>::min() / 2),
+                                                 openvdb::Coord(std::numeric_limits<int>::max() / 2)};
 
 /// What was scanned. Stored as a string in the grid metadata ("MR", "CT", ...).
 enum class ModalityKind { MR, CT, PET, SPECT, MRA, fMRI, Label, Colour, Other };

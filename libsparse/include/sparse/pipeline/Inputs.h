@@ -7,6 +7,7 @@
 #include <sparse/Classifier.h>
 #include <sparse/Fusion.h>
 #include <sparse/Material.h>
+#include <sparse/Modality.h>
 #include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Lanes.h>
 
@@ -58,14 +59,17 @@ struct ResolvedInput
     /// @brief The field of view in index space: the voxels scanned. Samples have data in the
     /// hull of their centres, the cells whose origin lies in [min, max - 1]; elsewhere the
     /// input has no data (no walls where the scan's border meets the background).
-    openvdb::CoordBBox field{openvdb::Coord(std::numeric_limits<int>::min() / 2), openvdb::Coord(std::numeric_limits<int>::max() / 2)};
+    openvdb::CoordBBox field = kWholeIndexSpace;
     Clipping clips;  ///< world space: where it is cut away it has no data
 
-    /// Whether the trilinear cell with origin voxel @a c lies in the field of view.
+    /// Whether the trilinear cell with origin voxel @a c lies in the field of view (one
+    /// unsigned compare per axis: the sample loops ask it per input and sample).
     SPARSE_INLINE bool cellInField(const openvdb::Coord& c) const
     {
-        return c.x() >= field.min().x() && c.y() >= field.min().y() && c.z() >= field.min().z() && c.x() < field.max().x() &&
-               c.y() < field.max().y() && c.z() < field.max().z();
+        const openvdb::Coord& lo = field.min();
+        const openvdb::Coord& hi = field.max();
+        return unsigned(c.x() - lo.x()) < unsigned(hi.x() - lo.x()) && unsigned(c.y() - lo.y()) < unsigned(hi.y() - lo.y()) &&
+               unsigned(c.z() - lo.z()) < unsigned(hi.z() - lo.z());
     }
 
     /// Whether a cell holding label @a id can be visible (labels).
