@@ -66,8 +66,10 @@ json describe(const Modality& m)
     j["dense_float_bytes"] = voxels * 4u;
     const auto range = m.valueRange();
     j["value_range"] = json::array({range.first, range.second});
-    const auto robust = m.robustRange();
-    j["robust_range"] = json::array({robust.first, robust.second});
+    if (m.voxelClass() == VoxelClass::Scalar) {
+        const auto robust = m.robustRange();
+        j["robust_range"] = json::array({robust.first, robust.second});
+    }
     j["background"] = m.backgroundNote();
     j["units"] = m.units();
     j["source"] = m.sourceFile();
@@ -121,7 +123,9 @@ void printText(const json& info)
                   << " leaf nodes, " << m["active_tiles"].get<std::uint64_t>() << " active tiles\n";
         std::cout << "  value range    " << fmtVec(m["value_range"]) 
                   << (m["units"].get<std::string>().empty() ? "" : " " + m["units"].get<std::string>()) << "\n";
-        std::cout << "  robust range   " << fmtVec(m["robust_range"]) << " (0.5th..99.5th percentile of the active voxels)\n";
+        if (m.contains("robust_range")) {
+            std::cout << "  robust range   " << fmtVec(m["robust_range"]) << " (0.5th..99.5th percentile of the active voxels)\n";
+        }
         if (!m["background"].get<std::string>().empty()) std::cout << "  background     " << m["background"].get<std::string>() << "\n";
         if (!m["source"].get<std::string>().empty()) std::cout << "  source         " << m["source"].get<std::string>() << "\n";
         if (m.contains("registration")) {
