@@ -41,20 +41,6 @@ void store(const Material& m, openvdb::Vec4s& colourAlpha, openvdb::Vec4s& emiss
     phong = openvdb::Vec3s(m.ka, m.kd, m.ks);
 }
 
-Material load(const openvdb::Vec4s& colourAlpha, const openvdb::Vec4s& emission, const openvdb::Vec3s& phong)
-{
-    Material m;
-    m.alpha = colourAlpha[3];
-    m.ambient = m.diffuse = openvdb::Vec3s(colourAlpha[0], colourAlpha[1], colourAlpha[2]);
-    m.specular = openvdb::Vec3s(1.0f);
-    m.emission = openvdb::Vec3s(emission[0], emission[1], emission[2]);
-    m.shininess = emission[3];
-    m.ka = phong[0];
-    m.kd = phong[1];
-    m.ks = phong[2];
-    return m;
-}
-
 /// Fill material grids over the leaves of @a source with @a materialAt(accessor, ijk).
 template<typename SrcGridT, typename MaterialFn>
 MaterialGrids classifyLeaves(const SrcGridT& source, const Material& background, bool threaded,
@@ -94,7 +80,7 @@ MaterialGrids classifyLeaves(const SrcGridT& source, const Material& background,
 
 Material MaterialGrids::material(const openvdb::Coord& ijk) const
 {
-    return load(colourAlpha->tree().getValue(ijk), emission->tree().getValue(ijk), phong->tree().getValue(ijk));
+    return materialFromChannels(colourAlpha->tree().getValue(ijk), emission->tree().getValue(ijk), phong->tree().getValue(ijk));
 }
 
 size_t MaterialGrids::memUsage() const
@@ -160,7 +146,7 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
         }
         return m.emission + w * sum;
     };
-    const Material bg = load(materials.colourAlpha->background(), materials.emission->background(),
+    const Material bg = materialFromChannels(materials.colourAlpha->background(), materials.emission->background(),
                              materials.phong->background());
     auto out = gridLike<Vec4SGrid>(materials.colourAlpha->tree(), xform,
                                             openvdb::Vec4s(bg.emission[0], bg.emission[1], bg.emission[2], bg.alpha),
@@ -174,7 +160,7 @@ Vec4SGrid::Ptr preshade(const MaterialGrids& materials, const openvdb::Vec3SGrid
         openvdb::Vec3SGrid::ConstAccessor ph = materials.phong->getConstAccessor(), gr = gradient.getConstAccessor();
         for (openvdb::Index i = 0; i < Vec4STree::LeafNodeType::SIZE; ++i) {
             const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
-            const Material m = load(ca.getValue(c), em.getValue(c), ph.getValue(c));
+            const Material m = materialFromChannels(ca.getValue(c), em.getValue(c), ph.getValue(c));
             const openvdb::Vec3s rgb = shade(m, gr.getValue(c), c);
             leaf.setValueOnly(i, openvdb::Vec4s(rgb[0], rgb[1], rgb[2], m.alpha));
         }

@@ -53,6 +53,23 @@ struct MaterialGrids
     size_t memUsage() const;
 };
 
+/// @brief The material whose stored parts (MaterialGrids' channels) are @a colourAlpha,
+/// @a emission and @a phong: a voxel of the grids, or their interpolation at a sample.
+inline Material materialFromChannels(const openvdb::Vec4s& colourAlpha, const openvdb::Vec4s& emission,
+                                     const openvdb::Vec3s& phong)
+{
+    Material m;
+    m.alpha = colourAlpha[3];
+    m.ambient = m.diffuse = openvdb::Vec3s(colourAlpha[0], colourAlpha[1], colourAlpha[2]);
+    m.specular = openvdb::Vec3s(1.0f);
+    m.emission = openvdb::Vec3s(emission[0], emission[1], emission[2]);
+    m.shininess = emission[3];
+    m.ka = phong[0];
+    m.kd = phong[1];
+    m.ks = phong[2];
+    return m;
+}
+
 /// @brief Pre-classify a scalar modality: per voxel the material @a classifier gives its
 /// value (and, for a 2D function, the magnitude of @a gradient, which must then be given;
 /// same index space as @a grid).

@@ -8,11 +8,13 @@
 /// | resolved inputs (windows, empty values, visibility, classifiers) | Inputs.h |
 /// | the sample record, per-frame stage constants | Sample.h |
 /// | classification | ResolvedInput::classify() (Inputs.h) |
+/// | classification and weights of a fused sample (post-classification) | Classify.h |
 /// | fusion, fuseSample<Mode> | Fuse.h |
 /// | shading, step opacity (scalar and SIMD lanes) | Shading.h, Lanes.h |
 /// | compositors, image blending | Composite.h |
 #pragma once
 
+#include <sparse/pipeline/Classify.h>
 #include <sparse/pipeline/Composite.h>
 #include <sparse/pipeline/Fuse.h>
 #include <sparse/pipeline/Inputs.h>

@@ -1,0 +1,89 @@
+/// @file pipeline/Classify.h
+/// @brief Classification and weighting of one fused sample (stages iii and the weights):
+/// from what a renderer's reconstruction gave each input (values, gradients, ids, colours,
+/// whether it has data there) to the record fuseSample() reads. Written once for every
+/// renderer that classifies after reconstruction (post-classification).
+#pragma once
+
+#include <sparse/Fusion.h>
+#include <sparse/pipeline/Inputs.h>
+#include <sparse/pipeline/Sample.h>
+#include <sparse/pipeline/Shading.h>
+
+namespace sparse::pipeline {
+
+/// @brief What reconstruction gave each input at one sample besides SampleInputs' u and g:
+/// the value in the modality's units (scalars; colours: the channel), the gradient magnitude
+/// on the common scale (where needGradientMagnitude), the label id, the colour (colour
+/// grids), and whether the input has no data there (outside its field of view, cut away).
+struct InputReadings
+{
+    float values[kMaxInputs];
+    float gm[kMaxInputs];
+    int ids[kMaxInputs];
+    openvdb::Vec3s rgb[kMaxInputs];
+    bool absent[kMaxInputs];
+    Material store[kMaxInputs];  ///< 2D transfer functions and colours classify into these
+
+    /// Input @a i read as its background (@a absent: as having no data).
+    void setEmpty(const ResolvedInput& in, size_t i, bool absentHere)
+    {
+        values[i] = in.background;
+        gm[i] = 0.0f;
+        ids[i] = in.labelBackground;
+        rgb[i] = openvdb::Vec3s(0.0f);
+        absent[i] = absentHere;
+    }
+};
+
+/// @brief Classify input @a i (its own transfer function; where it has no data, the empty
+/// material): SampleInputs' material and opacity (cf: the step opacity of its pipeline).
+template<FusionMode M>
+SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stage, size_t i, InputReadings& r,
+                                 SampleInputs& s)
+{
+    if (r.absent[i]) {
+        s.mats[i] = &noDataMaterial();
+        s.alphas[i] = 0.0f;
+        return;
+    }
+    s.mats[i] = in.classify(r.values[i], r.gm[i], r.ids[i], r.rgb[i], r.store[i]);
+    s.alphas[i] = M == FusionMode::Colour ? stage.stepOpacity(s.mats[i]->alpha) : s.mats[i]->alpha;
+}
+
+/// @brief The weights of one sample and, for the modes that fuse after classification, each
+/// input's classification and (sf, cf) its shading with its own normal, equations (7) to (9),
+/// at world position @a pw seen along @a toEye. Only the inputs with a weight are
+/// classified and shaded unless @a every (a record or per-input outputs want them all) or
+/// the weights are derived from the materials. @a inputs: @a n resolved inputs; u and g of
+/// @a s and @a r filled by the renderer. @a Classify false: the materials and opacities of
+/// @a s are given (pre-classified models), only weights and shading remain.
+template<FusionMode M, bool Classify = true>
+SPARSE_INLINE void classifyAndWeigh(const ResolvedInput* const* inputs, size_t n, const WeightFunction& weights,
+                                    const StageFrame& stage, bool every, const openvdb::Vec3s& toEye,
+                                    const openvdb::Vec3s& pw, InputReadings& r, SampleInputs& s)
+{
+    if constexpr (M == FusionMode::Property) {
+        weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
+        return;
+    } else {
+        if constexpr (!Classify) {
+            weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
+        } else if (every || weights.kind == WeightFunction::Kind::Opacity) {
+            for (size_t i = 0; i < n; ++i) classifyInput<M>(*inputs[i], stage, i, r, s);
+            weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
+        } else {
+            weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
+            for (size_t i = 0; i < n; ++i) if (s.beta[i] > 0.0f) classifyInput<M>(*inputs[i], stage, i, r, s);
+        }
+        if constexpr (M == FusionMode::Shading || M == FusionMode::Colour) {
+            for (size_t i = 0; i < n; ++i) {
+                const bool used = (every || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
+                s.shaded[i] = used ? shadeSample<float>(*s.mats[i], s.g[i], stage.shade, stage.ramp, stage.lights, toEye, pw)
+                                   : openvdb::Vec3s(0.0f);
+            }
+        }
+    }
+}
+
+} // namespace sparse::pipeline

@@ -1,0 +1,783 @@
+#include "Sheets.h"
+
+#include <sparse/Sampling.h>
+#include <sparse/pipeline/Classify.h>
+#include <sparse/pipeline/Composite.h>
+#include <sparse/pipeline/Fuse.h>
+
+#include <openvdb/math/Ray.h>
+#include <openvdb/tools/Interpolation.h>
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <deque>
+#include <limits>
+#include <optional>
+#include <mutex>
+#include <thread>
+
+namespace sparse::splat::detail {
+
+// --- footprints ---------------------------------------------------------------------
+
+LatticeKernel::LatticeKernel(const openvdb::Mat3d& a, const Camera& camera, double s) : sigma(s)
+{
+    // M = R A: the index axes in camera space (rows of R: right, up, forward).
+    const openvdb::Vec3d rows[3] = {camera.right(), camera.up(), camera.forward()};
+    double m[3][3];
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) m[r][c] = rows[r].dot(openvdb::Vec3d(a(0, c), a(1, c), a(2, c)));
+    double cov[3][3];
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) cov[r][c] = s * s * (m[r][0] * m[c][0] + m[r][1] * m[c][1] + m[r][2] * m[c][2]);
+    szz = cov[2][2];
+    mx = cov[0][2] / szz;
+    my = cov[1][2] / szz;
+    cxx = cov[0][0] - cov[0][2] * cov[0][2] / szz;
+    cxy = cov[0][1] - cov[0][2] * cov[1][2] / szz;
+    cyy = cov[1][1] - cov[1][2] * cov[1][2] / szz;
+    zReach = kCut * std::sqrt(szz);
+    peak = std::pow(2.0 * M_PI * s * s, -1.5);
+    voxel = std::cbrt(std::abs(a.det()));
+}
+
+SheetFootprint::SheetFootprint(const LatticeKernel& k, double depth, double s, double lowpass) : z(depth), scale(s)
+{
+    // Screen y points down: the cross term changes sign.
+    const double ax = s * s * k.cxx, bxy = -s * s * k.cxy, cy = s * s * k.cyy;
+    const double l2 = lowpass * lowpass;
+    const double fx = ax + l2, fxy = bxy, fy = cy + l2;
+    const double det = fx * fy - fxy * fxy, det0 = ax * cy - bxy * bxy;
+    qxx = float(fy / det);
+    qxy = float(-fxy / det);
+    qyy = float(fx / det);
+    ixx = float(fx);
+    iyy = float(fy);
+    const double d0 = std::max(det0, 1e-300);
+    rxx = float(cy / d0);
+    rxy = float(-bxy / d0);
+    ryy = float(ax / d0);
+    amp = float(k.peak * std::sqrt(d0 / det));
+    // The low-pass widens the kernel: its lattice sum ripples less.
+    const double extra = lowpass / (s * k.voxel);
+    ripple = float(std::exp(-2.0 * M_PI * M_PI * (k.sigma * k.sigma + extra * extra)));
+}
+
+double SplatFrame::pixelsPerMm(double z) const
+{
+    if (camera.projection() == Camera::Projection::Orthographic) return camera.height() / camera.orthoHeight();
+    return camera.height() / (2.0 * std::tan(0.5 * camera.fovDeg() * M_PI / 180.0) * z);
+}
+
+// --- voxel records --------------------------------------------------------------------
+
+namespace {
+
+inline openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
+{
+    const openvdb::Vec4d q = m * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
+    return openvdb::Vec3d(q.x(), q.y(), q.z());
+}
+
+/// One input's readers in one thread.
+struct InputReader
+{
+    const SplatInput* in = nullptr;
+    std::optional<openvdb::FloatGrid::ConstAccessor> scalar;
+    std::optional<openvdb::Int32Grid::ConstAccessor> ids;
+    std::optional<openvdb::Vec3SGrid::ConstAccessor> gradient, rgb, phong;
+    std::optional<Vec4SGrid::ConstAccessor> colourAlpha, emission, shaded;
+
+    explicit InputReader(const SplatInput& input) : in(&input)
+    {
+        if (input.scalar) scalar.emplace(input.scalar->getConstAccessor());
+        if (input.ids) ids.emplace(input.ids->getConstAccessor());
+        if (input.gradient) gradient.emplace(input.gradient->getConstAccessor());
+        if (input.rgb) rgb.emplace(input.rgb->getConstAccessor());
+        if (input.materials) {
+            colourAlpha.emplace(input.materials->colourAlpha->getConstAccessor());
+            emission.emplace(input.materials->emission->getConstAccessor());
+            phong.emplace(input.materials->phong->getConstAccessor());
+        }
+        if (input.shaded) shaded.emplace(input.shaded->getConstAccessor());
+    }
+
+    /// The value of accessor @a acc at index point @a q: exact on the lattice, else
+    /// trilinear (labels: nearest).
+    template<typename AccT>
+    static auto read(AccT& acc, bool exact, const openvdb::Coord& c, const openvdb::Vec3d& q)
+    {
+        if (exact) return acc.getValue(c);
+        return openvdb::tools::BoxSampler::sample(acc, q);
+    }
+
+    /// Fill this input's channels (relative to @a bg) and id at the reference voxel @a ref
+    /// (world position @a pw).
+    void gather(const openvdb::Coord& ref, const openvdb::Vec3d& pw, const float* bg, float* ch, float* idOut)
+    {
+        const bool exact = in->onLattice;
+        const openvdb::Coord c = ref + in->shift;
+        const openvdb::Vec3d q = exact ? openvdb::Vec3d(0.0) : apply(in->worldToIndex, pw);
+        int k = 0;
+        auto put = [&](float v) { ch[k] = v - bg[k]; ++k; };
+        auto put3 = [&](const openvdb::Vec3s& v) { put(v[0]); put(v[1]); put(v[2]); };
+        auto put4 = [&](const openvdb::Vec4s& v) { put(v[0]); put(v[1]); put(v[2]); put(v[3]); };
+        float value = 0.0f;
+        if (scalar) value = float(read(*scalar, exact, c, q));
+        if (ids) {
+            const int id = exact ? ids->getValue(c)
+                                 : ids->getValue(openvdb::Coord(floorToInt(q.x() + 0.5), floorToInt(q.y() + 0.5), floorToInt(q.z() + 0.5)));
+            *idOut = float(id);
+        }
+        switch (in->source) {
+        case Source::Scalar:
+            put(value);
+            put3(read(*gradient, exact, c, q));
+            break;
+        case Source::Colour:
+            put(value);
+            put3(read(*gradient, exact, c, q));
+            put3(read(*rgb, exact, c, q));
+            break;
+        case Source::Label:
+            put3(read(*gradient, exact, c, q));
+            break;
+        case Source::Materials:
+            put4(read(*colourAlpha, exact, c, q));
+            put4(read(*emission, exact, c, q));
+            put3(read(*phong, exact, c, q));
+            put3(read(*gradient, exact, c, q));
+            put(value);
+            break;
+        case Source::Preshaded:
+            put4(read(*shaded, exact, c, q));
+            put(value);
+            break;
+        }
+    }
+};
+
+} // namespace
+
+void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
+{
+    std::vector<InputReader> readers;
+    for (const SplatInput& in : f.inputs) readers.emplace_back(in);
+    const openvdb::Coord origin = f.leaves[leafIndex].origin;
+    const int stride = f.recordStride, k = f.channels - 1;
+    std::vector<float> rec(static_cast<size_t>(stride));
+    const Camera& cam = f.camera;
+    out.data.clear();
+    out.offsets.clear();
+    for (int n = 0; n < 512; ++n) {
+        const openvdb::Coord c = origin.offsetBy(n >> 6, (n >> 3) & 7, n & 7);
+        const openvdb::Vec3d pw = apply(f.refIndexToWorld, c.asVec3d());
+        float* ch = rec.data() + 3;
+        float* ids = ch + k;
+        for (size_t i = 0; i < f.inputs.size(); ++i) {
+            const SplatInput& in = f.inputs[i];
+            if (!in.readable) {
+                std::fill(ch + in.channel - 1, ch + in.channel - 1 + channelCount(in.source), 0.0f);
+                if (in.labelSlot >= 0) ids[in.labelSlot] = float(in.res->labelBackground);
+                continue;
+            }
+            readers[i].gather(c, pw, f.channelBackground.data() + in.channel, ch + in.channel - 1,
+                              in.labelSlot >= 0 ? ids + in.labelSlot : nullptr);
+        }
+        bool any = std::any_of(ch, ch + k, [](float v) { return v != 0.0f; });
+        for (size_t i = 0; i < f.inputs.size() && !any; ++i) {
+            const SplatInput& in = f.inputs[i];
+            if (in.labelSlot >= 0 && int(ids[in.labelSlot]) != in.res->labelBackground) any = true;
+        }
+        if (!any) continue;
+        const openvdb::Vec3d d = pw - cam.eye();
+        rec[0] = float(d.dot(cam.right()));
+        rec[1] = float(d.dot(cam.up()));
+        rec[2] = float(d.dot(cam.forward()));
+        out.data.insert(out.data.end(), rec.begin(), rec.end());
+        out.offsets.push_back(std::uint16_t(n));
+    }
+}
+
+// --- the sweep of one tile --------------------------------------------------------------
+
+namespace {
+
+/// cos(2 pi t) for t in [0, 1): the lattice sum's first harmonic.
+struct CosTable
+{
+    static constexpr int kSize = 1024;
+    float v[kSize + 1];
+    CosTable() { for (int i = 0; i <= kSize; ++i) v[i] = float(std::cos(2.0 * M_PI * i / kSize)); }
+    float operator()(double x) const { return v[int((x - std::floor(x)) * kSize)]; }
+};
+const CosTable kCos;
+
+/// A pending voxel of a tile: its depth and where its record is.
+struct Pending
+{
+    float z;
+    std::uint32_t leaf, voxel;  ///< the order among equal depths (never the schedule)
+    const float* record;
+    bool operator<(const Pending& o) const
+    {
+        if (z != o.z) return z < o.z;
+        if (leaf != o.leaf) return leaf < o.leaf;
+        return voxel < o.voxel;
+    }
+};
+
+class TileSweep
+{
+public:
+    TileSweep(const SplatFrame& f, int x0, int y0, int x1, int y1)
+        : mF(f), mX0(x0), mY0(y0), mW(x1 - x0), mH(y1 - y0), mK(f.channels), mL(f.labels), mN(f.inputs.size())
+    {
+        const size_t px = size_t(mW) * size_t(mH);
+        mSheet.assign(px * size_t(mK), 0.0f);
+        mMinR2.assign(px * size_t(std::max(1, mL)), kFar);
+        mIds.assign(px * size_t(std::max(1, mL)), 0);
+        mAcc.assign(px, pipeline::FrontToBack{});
+        mDone.assign(px, 0);
+        mStretch.assign(px, 1.0f);
+        mToEye.assign(px, -openvdb::Vec3s(f.camera.forward()));
+        mSamples.assign(px, 0);
+        const Camera& cam = f.camera;
+        bool anyClip = false;
+        for (const SplatInput& in : f.inputs) anyClip = anyClip || !in.res->clips.empty();
+        if (anyClip) mClips.resize(px * mN);
+        for (int y = 0; y < mH; ++y) {
+            for (int x = 0; x < mW; ++x) {
+                openvdb::Vec3d o, d;
+                cam.ray(x0 + x + 0.5, y0 + y + 0.5, o, d);
+                const size_t p = size_t(y) * size_t(mW) + size_t(x);
+                mStretch[p] = float(1.0 / d.dot(cam.forward()));
+                mToEye[p] = -openvdb::Vec3s(d);
+                if (anyClip) for (size_t i = 0; i < mN; ++i) mClips[p * mN + i] = pipeline::RayClip(f.inputs[i].res->clips, o, d);
+            }
+        }
+        if (f.blend != BlendMode::Composite) {
+            mBest.assign(px, f.blend == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL);
+            mBestT.assign(px, std::numeric_limits<float>::infinity());
+            mSum.assign(px, 0.0);
+        }
+        if (f.aov) mAovs.resize(px);
+        for (auto& a : mAovs) a.reset(mN);
+        for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
+        // Perspective: opacity for the step between sheets along each pixel's ray.
+        if (f.opacityStretchMax > 1.0) {
+            const int bins = int(std::ceil((f.opacityStretchMax - 1.0) / kStretchBin)) + 1;
+            for (int b = 0; b < bins; ++b) mStretchOpacity.emplace_back(float(1.0 + b * kStretchBin));
+        }
+    }
+
+    /// Sweep the sheets over @a leaves (indices into the frame's, sorted by depth).
+    template<FusionMode M, Path P>
+    void run(const std::vector<std::uint32_t>& leaves, LeafRecords* records)
+    {
+        const SplatFrame& f = mF;
+        const double zReach = f.kernel.zReach;
+        const bool persp = f.camera.projection() == Camera::Projection::Perspective;
+        const double near = persp ? 1e-3 : -HUGE_VAL;
+        size_t next = 0;
+        std::vector<Pending> pending, fresh;
+        double k = -HUGE_VAL;
+        while (true) {
+            if (pending.empty()) {
+                if (next == leaves.size()) break;
+                k = std::max(k, std::ceil((f.leaves[leaves[next]].z0 - zReach) / f.dz));
+            }
+            double zk = k * f.dz;
+            // Leaves whose kernels reach this sheet.
+            fresh.clear();
+            while (next < leaves.size() && f.leaves[leaves[next]].z0 - zReach <= zk) {
+                activate(leaves[next], records[leaves[next]], fresh);
+                ++next;
+            }
+            if (!fresh.empty()) {
+                std::sort(fresh.begin(), fresh.end());
+                const size_t mid = pending.size();
+                pending.insert(pending.end(), fresh.begin(), fresh.end());
+                std::inplace_merge(pending.begin(), pending.begin() + std::ptrdiff_t(mid), pending.end());
+            }
+            // Drop the voxels the sheets have passed.
+            size_t drop = 0;
+            while (drop < pending.size() && pending[drop].z + zReach < zk) ++drop;
+            if (drop) pending.erase(pending.begin(), pending.begin() + std::ptrdiff_t(drop));
+            if (pending.empty()) { k += 1.0; continue; }
+            if (pending.front().z - zReach > zk) {
+                // No kernel reaches this sheet: jump to the first that does.
+                k = std::ceil((pending.front().z - zReach) / f.dz);
+                if (next < leaves.size()) k = std::min(k, std::ceil((f.leaves[leaves[next]].z0 - zReach) / f.dz));
+                continue;
+            }
+            if (zk > near) {
+                const SheetFootprint fp(f.kernel, zk, f.pixelsPerMm(zk), f.lowpass);
+                mRx0 = mW; mRy0 = mH; mRx1 = -1; mRy1 = -1;
+                for (const Pending& v : pending) {
+                    if (v.z - zReach > zk) break;
+                    splat(fp, v.record);
+                }
+                if (mRx1 >= mRx0) compositeSheet<M, P>(fp, k);
+                if (mDoneCount == mW * mH) break;
+            }
+            k += 1.0;
+        }
+    }
+
+    /// Write the tile's pixels to @a image; the stats.
+    void finish(Image& image, std::uint64_t& samples, std::uint64_t& hits) const
+    {
+        const SplatFrame& f = mF;
+        for (int y = 0; y < mH; ++y) {
+            for (int x = 0; x < mW; ++x) {
+                const size_t p = size_t(y) * size_t(mW) + size_t(x);
+                const int ix = mX0 + x, iy = mY0 + y;
+                samples += mSamples[p];
+                hits += mSamples[p] > 0;
+                if (f.blend == BlendMode::Composite) {
+                    image.rgba(ix, iy) = mAcc[p].rgba();
+                    image.depth(ix, iy) = mAcc[p].depth;
+                } else {
+                    projectPixel(image, p, ix, iy);
+                }
+                if (f.aov) {
+                    const pipeline::InputAovs& a = mAovs[p];
+                    for (size_t i = 0; i < mN; ++i) {
+                        Image::Layer& layer = image.layers()[i];
+                        const size_t q = layer.index(ix, iy, image.width());
+                        layer.rgba[q] = a.rgba[i];
+                        layer.depth[q] = a.depth[i];
+                        layer.weight[q] = a.total > 0.0f ? a.weight[i] / a.total : 0.0f;
+                    }
+                }
+            }
+        }
+    }
+
+private:
+    static constexpr float kFar = std::numeric_limits<float>::max();
+    static constexpr double kStretchBin = 0.002;
+
+    /// The screen box of voxel record @a r over the sheets its kernel reaches (tile pixels).
+    bool voxelBox(const float* r, int& ix0, int& iy0, int& ix1, int& iy1) const
+    {
+        const SplatFrame& f = mF;
+        const LatticeKernel& k = f.kernel;
+        const double z = r[2];
+        const double zNear = std::max(z - k.zReach, 1e-3), zFar = z + k.zReach;
+        const double sNear = f.pixelsPerMm(zNear), sFar = f.pixelsPerMm(zFar);
+        const double s = std::max(sNear, sFar);
+        const double hx = kCut * std::sqrt(s * s * k.cxx + f.lowpass * f.lowpass) + s * std::abs(k.mx) * k.zReach;
+        const double hy = kCut * std::sqrt(s * s * k.cyy + f.lowpass * f.lowpass) + s * std::abs(k.my) * k.zReach;
+        const double w2 = 0.5 * f.camera.width(), h2 = 0.5 * f.camera.height();
+        const double xa = w2 + r[0] * sNear, xb = w2 + r[0] * sFar;
+        const double ya = h2 - r[1] * sNear, yb = h2 - r[1] * sFar;
+        ix0 = std::max(0, int(std::ceil(std::min(xa, xb) - hx - 0.5)) - mX0);
+        ix1 = std::min(mW - 1, int(std::floor(std::max(xa, xb) + hx - 0.5)) - mX0);
+        iy0 = std::max(0, int(std::ceil(std::min(ya, yb) - hy - 0.5)) - mY0);
+        iy1 = std::min(mH - 1, int(std::floor(std::max(ya, yb) + hy - 0.5)) - mY0);
+        return ix0 <= ix1 && iy0 <= iy1;
+    }
+
+    /// Whether every pixel of the box is opaque.
+    bool opaque(int ix0, int iy0, int ix1, int iy1) const
+    {
+        if (mDoneCount == 0) return false;
+        for (int y = iy0; y <= iy1; ++y)
+            for (int x = ix0; x <= ix1; ++x) if (!mDone[size_t(y) * size_t(mW) + size_t(x)]) return false;
+        return true;
+    }
+
+    /// Queue the voxels of leaf @a i that reach this tile and are not hidden.
+    void activate(std::uint32_t i, LeafRecords& rec, std::vector<Pending>& out)
+    {
+        const SplatFrame& f = mF;
+        const SplatLeaf& leaf = f.leaves[i];
+        const int bx0 = std::max(0, int(std::floor(leaf.x0)) - mX0), bx1 = std::min(mW - 1, int(std::ceil(leaf.x1)) - mX0);
+        const int by0 = std::max(0, int(std::floor(leaf.y0)) - mY0), by1 = std::min(mH - 1, int(std::ceil(leaf.y1)) - mY0);
+        if (bx0 > bx1 || by0 > by1 || opaque(bx0, by0, bx1, by1)) return;  // occluded: not even read
+        // The first tile to reach a leaf builds its records; another that finds them being
+        // built builds its own copy (the same records), so no tile waits.
+        const LeafRecords* use = &rec;
+        int expected = 0;
+        if (rec.state.load(std::memory_order_acquire) != 2) {
+            if (rec.state.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
+                buildLeafRecords(f, i, rec);
+                rec.state.store(2, std::memory_order_release);
+            } else if (expected == 1) {
+                buildLeafRecords(f, i, mLocal.emplace_back());
+                use = &mLocal.back();
+            }
+        }
+        const size_t count = use->offsets.size();
+        for (size_t v = 0; v < count; ++v) {
+            const float* r = use->data.data() + v * size_t(f.recordStride);
+            int x0, y0, x1, y1;
+            if (!voxelBox(r, x0, y0, x1, y1) || opaque(x0, y0, x1, y1)) continue;
+            out.push_back(Pending{r[2], i, std::uint32_t(v), r});
+        }
+    }
+
+    /// Splat one voxel record into the sheet.
+    void splat(const SheetFootprint& fp, const float* r)
+    {
+        const SplatFrame& f = mF;
+        const LatticeKernel& kn = f.kernel;
+        const float dz = float(fp.z - r[2]);
+        const float z2 = float(dz * dz / kn.szz);
+        const float cut2 = float(kCut * kCut);
+        if (z2 >= cut2) return;
+        const float r2max = cut2 - z2;
+        const float att = fp.amp * f.table(z2);
+        const float cx = float(0.5 * f.camera.width() + (r[0] + kn.mx * dz) * fp.scale - 0.5) - float(mX0);
+        const float cy = float(0.5 * f.camera.height() - (r[1] + kn.my * dz) * fp.scale - 0.5) - float(mY0);
+        const float hx = std::sqrt(r2max * fp.ixx), hy = std::sqrt(r2max * fp.iyy);
+        const int ix0 = std::max(0, int(std::ceil(cx - hx))), ix1 = std::min(mW - 1, int(std::floor(cx + hx)));
+        const int iy0 = std::max(0, int(std::ceil(cy - hy))), iy1 = std::min(mH - 1, int(std::floor(cy + hy)));
+        if (ix0 > ix1 || iy0 > iy1) return;
+        mRx0 = std::min(mRx0, ix0); mRx1 = std::max(mRx1, ix1);
+        mRy0 = std::min(mRy0, iy0); mRy1 = std::max(mRy1, iy1);
+        const float* ch = r + 3;
+        const float* ids = ch + (mK - 1);
+        const int K = mK;
+        for (int iy = iy0; iy <= iy1; ++iy) {
+            const float dy = float(iy) - cy;
+            const float base = fp.qyy * dy * dy, bx = 2.0f * fp.qxy * dy;
+            float* row = mSheet.data() + (size_t(iy) * size_t(mW)) * size_t(K);
+            for (int ix = ix0; ix <= ix1; ++ix) {
+                const float dx = float(ix) - cx;
+                const float r2 = (fp.qxx * dx + bx) * dx + base;
+                if (r2 > r2max) continue;
+                const float w = att * f.table(r2);
+                float* dst = row + size_t(ix) * size_t(K);
+                dst[0] += w;
+                for (int c = 1; c < K; ++c) dst[c] += w * ch[c - 1];
+                if (mL) {
+                    const float raw = z2 + (fp.rxx * dx + 2.0f * fp.rxy * dy) * dx + fp.ryy * dy * dy;
+                    const size_t p = (size_t(iy) * size_t(mW) + size_t(ix)) * size_t(mL);
+                    for (int l = 0; l < mL; ++l) {
+                        if (raw < mMinR2[p + l]) {
+                            mMinR2[p + l] = raw;
+                            mIds[p + l] = int(ids[l]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The world position of tile pixel (x, y) on the sheet at depth @a z (scale @a s).
+    openvdb::Vec3d sheetPoint(int x, int y, double z, double s) const
+    {
+        const Camera& cam = mF.camera;
+        const double X = (mX0 + x + 0.5 - 0.5 * cam.width()) / s, Y = (0.5 * cam.height() - (mY0 + y + 0.5)) / s;
+        return cam.eye() + X * cam.right() + Y * cam.up() + z * cam.forward();
+    }
+
+    /// Fill input @a i of the sample from the reconstructed channels @a a (relative to their
+    /// backgrounds, times @a inv, the inverse lattice sum) and the nearest id.
+    template<Path P>
+    SPARSE_INLINE void readInput(size_t i, const float* a, float inv, const int* ids, pipeline::InputReadings& r,
+                                 pipeline::SampleInputs& s) const
+    {
+        const SplatInput& in = mF.inputs[i];
+        const pipeline::ResolvedInput& res = *in.res;
+        const float* bg = mF.channelBackground.data() + in.channel;
+        const float* c = a + in.channel;
+        auto ch = [&](int j) { return bg[j] + c[j] * inv; };
+        r.absent[i] = false;
+        r.gm[i] = 0.0f;
+        r.ids[i] = in.labelSlot >= 0 ? ids[in.labelSlot] : res.labelBackground;
+        auto value = [&](float v) {
+            r.values[i] = v;
+            s.u[i] = in.label ? (r.ids[i] != res.labelBackground ? 1.0f : 0.0f) : (v - res.lo) * res.invRange;
+        };
+        auto gradient = [&](int j) {
+            s.g[i] = openvdb::Vec3s(ch(j), ch(j + 1), ch(j + 2)) * res.invRange;
+            if (res.needGradientMagnitude) r.gm[i] = s.g[i].length();
+        };
+        switch (in.source) {
+        case Source::Scalar:
+            value(ch(0));
+            gradient(1);
+            break;
+        case Source::Colour:
+            value(ch(0));
+            gradient(1);
+            r.rgb[i] = openvdb::Vec3s(ch(4), ch(5), ch(6));
+            break;
+        case Source::Label:
+            value(res.background);
+            gradient(0);
+            break;
+        case Source::Materials:
+            r.store[i] = materialFromChannels(openvdb::Vec4s(ch(0), ch(1), ch(2), ch(3)), openvdb::Vec4s(ch(4), ch(5), ch(6), ch(7)),
+                                              openvdb::Vec3s(ch(8), ch(9), ch(10)));
+            s.mats[i] = &r.store[i];
+            s.alphas[i] = r.store[i].alpha;
+            gradient(11);
+            value(ch(14));
+            break;
+        case Source::Preshaded:
+            s.shaded[i] = openvdb::Vec3s(ch(0), ch(1), ch(2));
+            s.alphas[i] = mF.stage.stepOpacity(ch(3));
+            value(ch(4));
+            break;
+        }
+    }
+
+    /// Input @a i has no data at this sample.
+    template<Path P>
+    SPARSE_INLINE void absentInput(size_t i, pipeline::InputReadings& r, pipeline::SampleInputs& s) const
+    {
+        const pipeline::ResolvedInput& res = *mF.inputs[i].res;
+        r.setEmpty(res, i, true);
+        s.u[i] = res.uEmpty;
+        s.g[i] = openvdb::Vec3s(0.0f);
+        s.mats[i] = &pipeline::noDataMaterial();
+        s.alphas[i] = 0.0f;
+        s.shaded[i] = openvdb::Vec3s(0.0f);
+    }
+
+    /// Whether input @a i has data at world point @a pw, ray parameter @a t of pixel @a p.
+    SPARSE_INLINE bool hasData(size_t i, const openvdb::Vec3d& pw, double t, size_t p) const
+    {
+        const SplatInput& in = mF.inputs[i];
+        if (!in.readable) return false;
+        const pipeline::ResolvedInput& res = *in.res;
+        if (res.field != kWholeIndexSpace) {
+            const openvdb::Vec3d q = apply(in.worldToIndex, pw);
+            if (!res.cellInField(openvdb::Coord(floorToInt(q.x()), floorToInt(q.y()), floorToInt(q.z())))) return false;
+        }
+        if (!mClips.empty()) {
+            const pipeline::RayClip& clip = mClips[p * mN + i];
+            if (!clip.empty() && !clip.keeps(t)) return false;
+        }
+        return true;
+    }
+
+    /// Classify, fuse, shade and composite every touched pixel of the sheet, and clear it.
+    template<FusionMode M, Path P>
+    void compositeSheet(const SheetFootprint& fp, double k)
+    {
+        const SplatFrame& f = mF;
+        const int K = mK;
+        const double z = fp.z;
+        const pipeline::StageFrame& stage = f.stage;
+        const bool project = f.blend != BlendMode::Composite;
+        pipeline::InputReadings r;
+        pipeline::SampleInputs s;
+        for (int y = mRy0; y <= mRy1; ++y) {
+            for (int x = mRx0; x <= mRx1; ++x) {
+                const size_t p = size_t(y) * size_t(mW) + size_t(x);
+                float* a = mSheet.data() + p * size_t(K);
+                if (a[0] == 0.0f) continue;
+                int* ids = mIds.data() + p * size_t(mL);
+                float* minR2 = mMinR2.data() + p * size_t(mL);
+                if (!mDone[p]) {
+                    const openvdb::Vec3d pw = sheetPoint(x, y, z, fp.scale);
+                    const openvdb::Vec3d q = apply(f.refWorldToIndex, pw);
+                    const float S = (1.0f + 2.0f * fp.ripple * kCos(q.x())) * (1.0f + 2.0f * fp.ripple * kCos(q.y())) *
+                                    (1.0f + 2.0f * fp.ripple * kCos(q.z()));
+                    const float inv = 1.0f / S;
+                    // Labels: the nearest voxel's id where that voxel was splatted, else the
+                    // background (a voxel without data is not splatted).
+                    if (mL) {
+                        const openvdb::Vec3d d(q.x() - std::floor(q.x() + 0.5), q.y() - std::floor(q.y() + 0.5), q.z() - std::floor(q.z() + 0.5));
+                        const float nearest = float(d.lengthSqr() / (f.kernel.sigma * f.kernel.sigma));
+                        for (size_t i = 0; i < mN; ++i) {
+                            const int slot = f.inputs[i].labelSlot;
+                            if (slot >= 0 && !(minR2[slot] <= nearest + 1e-3f)) ids[slot] = f.inputs[i].res->labelBackground;
+                        }
+                    }
+                    const double t = z * double(mStretch[p]);
+                    ++mSamples[p];
+                    if (project) {
+                        projectSample(p, a, inv, ids, t);
+                    } else {
+                        for (size_t i = 0; i < mN; ++i) {
+                            if (hasData(i, pw, t, p)) readInput<P>(i, a, inv, ids, r, s);
+                            else absentInput<P>(i, r, s);
+                        }
+                        const openvdb::Vec3s& toEye = mToEye[p];
+                        const openvdb::Vec3s pws = stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
+                        if constexpr (P == Path::Post) {
+                            pipeline::classifyAndWeigh<M>(mInputs, mN, f.weights, stage, f.aov, toEye, pws, r, s);
+                        } else if constexpr (P == Path::PreClassified) {
+                            pipeline::classifyAndWeigh<M, false>(mInputs, mN, f.weights, stage, f.aov, toEye, pws, r, s);
+                        } else {
+                            f.weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, mN);
+                        }
+                        openvdb::Vec3s c;
+                        float alpha = 0.0f;
+                        if (pipeline::fuseSample<M>(s, mN, stage, toEye, pws, c, alpha)) {
+                            if (!mStretchOpacity.empty()) {
+                                const size_t bin = size_t(std::lround((mStretch[p] - 1.0f) / kStretchBin));
+                                alpha = mStretchOpacity[std::min(bin, mStretchOpacity.size() - 1)](alpha);
+                            }
+                            pipeline::FrontToBack& acc = mAcc[p];
+                            if (f.aov) mAovs[p].template add<M>(s, mN, stage, c, alpha, acc.alpha, float(t), f.settings.depthThreshold);
+                            if (acc.add(c, alpha, float(t), f.settings.earlyTermination, f.settings.depthThreshold)) {
+                                mDone[p] = 1;
+                                ++mDoneCount;
+                            }
+                        }
+                    }
+                }
+                std::fill(a, a + K, 0.0f);
+                for (int l = 0; l < mL; ++l) minR2[l] = kFar;
+            }
+        }
+        (void)k;
+    }
+
+    /// Projections (monomodal): the sample's value.
+    void projectSample(size_t p, const float* a, float inv, const int* ids, double t)
+    {
+        const SplatFrame& f = mF;
+        const SplatInput& in = f.inputs[0];
+        double v;
+        if (in.labelSlot >= 0) {
+            v = double(ids[in.labelSlot]);
+        } else {
+            v = double(f.channelBackground[size_t(in.channel)]) + double(a[in.channel]) * double(inv);
+        }
+        // The minimum of empty space is the background: look inside the data only.
+        if (f.blend == BlendMode::Minimum && a[0] * inv < 0.5f) return;
+        if (f.blend == BlendMode::Average) {
+            mSum[p] += v - double(in.res->background);
+        } else if (f.blend == BlendMode::Maximum ? v > mBest[p] : v < mBest[p]) {
+            mBest[p] = v;
+            mBestT[p] = float(t);
+        }
+    }
+
+    void projectPixel(Image& image, size_t p, int ix, int iy) const
+    {
+        const SplatFrame& f = mF;
+        if (mSamples[p] == 0) return;
+        double value = mBest[p];
+        if (f.blend == BlendMode::Average) {
+            // Over every sheet inside the field of view along the ray; the sheets without
+            // data hold the background, as in a radiograph.
+            openvdb::Vec3d o, d;
+            f.camera.ray(ix + 0.5, iy + 0.5, o, d);
+            const pipeline::ResolvedInput& res = *f.inputs[0].res;
+            const openvdb::BBoxd box(res.field.min().asVec3d() - openvdb::Vec3d(0.5), res.field.max().asVec3d() + openvdb::Vec3d(0.5));
+            const openvdb::Vec3d oi = apply(f.refWorldToIndex, o);
+            const openvdb::Vec3d di = apply(f.refWorldToIndex, o + d) - oi;
+            openvdb::math::Ray<double> ray(oi, di);
+            double total = double(mSamples[p]);
+            if (ray.clip(box)) {
+                const double c = double(mStretch[p]) * f.dz;  // ray length between sheets
+                total = std::max(total, std::floor(ray.t1() / c) - std::ceil(ray.t0() / c) + 1.0);
+            }
+            value = double(res.background) + mSum[p] / total;
+        } else if (!std::isfinite(value)) {
+            return;
+        } else {
+            image.depth(ix, iy) = mBestT[p];
+        }
+        const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
+        image.rgba(ix, iy) = openvdb::Vec4s(grey, grey, grey, 1.0f);
+        image.value(ix, iy) = float(value);
+    }
+
+    const SplatFrame& mF;
+    const int mX0, mY0, mW, mH, mK, mL;
+    const size_t mN;
+    const pipeline::ResolvedInput* mInputs[kMaxInputs];
+    std::vector<float> mSheet, mMinR2;
+    std::vector<int> mIds;
+    std::vector<pipeline::FrontToBack> mAcc;
+    std::vector<char> mDone;
+    int mDoneCount = 0;
+    std::vector<float> mStretch;
+    std::vector<openvdb::Vec3s> mToEye;
+    std::vector<std::uint32_t> mSamples;
+    std::vector<pipeline::RayClip> mClips;
+    std::vector<double> mBest, mSum;
+    std::vector<float> mBestT;
+    std::vector<pipeline::InputAovs> mAovs;
+    std::vector<pipeline::StepOpacity> mStretchOpacity;
+    std::deque<LeafRecords> mLocal;  ///< records built while another tile built them too
+    int mRx0 = 0, mRy0 = 0, mRx1 = -1, mRy1 = -1;
+};
+
+} // namespace
+
+void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress)
+{
+    const int w = image.width(), h = image.height(), ts = f.tile;
+    const int tilesX = (w + ts - 1) / ts, tilesY = (h + ts - 1) / ts;
+    // Bin the leaves into the tiles their screen boxes reach, each tile's by depth.
+    std::vector<std::vector<std::uint32_t>> bins(size_t(tilesX) * size_t(tilesY));
+    for (size_t i = 0; i < f.leaves.size(); ++i) {
+        const SplatLeaf& l = f.leaves[i];
+        const int tx0 = std::max(0, int(std::floor(l.x0)) / ts), tx1 = std::min(tilesX - 1, int(std::ceil(l.x1)) / ts);
+        const int ty0 = std::max(0, int(std::floor(l.y0)) / ts), ty1 = std::min(tilesY - 1, int(std::ceil(l.y1)) / ts);
+        if (l.x1 < 0.0f || l.y1 < 0.0f) continue;
+        for (int ty = ty0; ty <= ty1; ++ty)
+            for (int tx = tx0; tx <= tx1; ++tx) bins[size_t(ty) * size_t(tilesX) + size_t(tx)].push_back(std::uint32_t(i));
+    }
+    for (auto& b : bins) {
+        std::stable_sort(b.begin(), b.end(), [&](std::uint32_t a, std::uint32_t c) { return f.leaves[a].z0 < f.leaves[c].z0; });
+    }
+    std::atomic<std::uint64_t> samples{0}, hits{0};
+    std::atomic<int> done{0};
+    std::mutex progressMutex;
+    auto tile = [&](int t) {
+        const int tx = t % tilesX, ty = t / tilesX;
+        TileSweep sweep(f, tx * ts, ty * ts, std::min(w, (tx + 1) * ts), std::min(h, (ty + 1) * ts));
+        const auto& leaves = bins[size_t(t)];
+        auto run = [&](auto mode, auto path) {
+            sweep.template run<decltype(mode)::value, decltype(path)::value>(leaves, f.records.get());
+        };
+        using PF = std::integral_constant<FusionMode, FusionMode::Property>;
+        using PGF = std::integral_constant<FusionMode, FusionMode::PropertyGradient>;
+        using MF = std::integral_constant<FusionMode, FusionMode::Material>;
+        using SF = std::integral_constant<FusionMode, FusionMode::Shading>;
+        using CF = std::integral_constant<FusionMode, FusionMode::Colour>;
+        using Post = std::integral_constant<Path, Path::Post>;
+        using Pre = std::integral_constant<Path, Path::PreClassified>;
+        using Shaded = std::integral_constant<Path, Path::Preshaded>;
+        switch (f.path) {
+        case Path::Post:
+            switch (f.mode) {
+            case FusionMode::Property: run(PF{}, Post{}); break;
+            case FusionMode::PropertyGradient: run(PGF{}, Post{}); break;
+            case FusionMode::Material: run(MF{}, Post{}); break;
+            case FusionMode::Shading: run(SF{}, Post{}); break;
+            default: run(CF{}, Post{}); break;
+            }
+            break;
+        case Path::PreClassified:
+            if (f.mode == FusionMode::Shading) run(SF{}, Pre{});
+            else run(MF{}, Pre{});
+            break;
+        case Path::Preshaded: run(CF{}, Shaded{}); break;
+        }
+        std::uint64_t s = 0, hit = 0;
+        sweep.finish(image, s, hit);
+        samples += s;
+        hits += hit;
+        if (progress) {
+            const int n = ++done;
+            std::lock_guard<std::mutex> lock(progressMutex);
+            progress(double(n) / double(tilesX * tilesY));
+        }
+    };
+    const int count = tilesX * tilesY;
+    if (threaded) {
+        tbb::parallel_for(0, count, [&](int t) { tile(t); }, tbb::simple_partitioner());
+    } else {
+        for (int t = 0; t < count; ++t) tile(t);
+    }
+    stats.samples += samples;
+    stats.raysHit += hits;
+    stats.rays += std::uint64_t(w) * std::uint64_t(h);
+}
+
+} // namespace sparse::splat::detail

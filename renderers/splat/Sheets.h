@@ -1,0 +1,190 @@
+/// @file splat/Sheets.h
+/// @brief The splatter's per-frame constants: the reference lattice, the inputs as channels
+/// of a voxel record, the EWA footprint of the lattice's kernel per sheet, and the leaves to
+/// splat; and renderSheets(), which sweeps the sheets of every image tile.
+#pragma once
+
+#include <sparse/Camera.h>
+#include <sparse/Image.h>
+#include <sparse/Models.h>
+#include <sparse/Renderer.h>
+#include <sparse/Scene.h>
+#include <sparse/pipeline/Clip.h>
+#include <sparse/pipeline/Inputs.h>
+#include <sparse/pipeline/Sample.h>
+
+#include <openvdb/openvdb.h>
+
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <memory>
+#include <vector>
+
+namespace sparse::splat::detail {
+
+/// Kernel cut-off: 3.5 standard deviations (the lattice points it drops hold 0.1 % of the
+/// weight at 0.5 voxels).
+constexpr double kCut = 3.5;
+
+/// @brief The normalised kernel table: exp(-r^2 / 2) for r^2 in [0, kCut^2] (one lookup per
+/// pixel; 4096 entries, within 1e-3 of the exponential).
+class KernelTable
+{
+public:
+    static constexpr int kSize = 4096;
+    KernelTable()
+    {
+        const double r2max = kCut * kCut;
+        mScale = float(kSize / r2max);
+        for (int i = 0; i <= kSize; ++i) mTable[size_t(i)] = float(std::exp(-0.5 * (i + 0.5) / mScale));
+    }
+    /// exp(-r2 / 2) for 0 <= r2 <= kCut^2.
+    float operator()(float r2) const { return mTable[size_t(r2 * mScale)]; }
+
+private:
+    float mScale = 1.0f;
+    std::array<float, kSize + 1> mTable{};
+};
+
+/// @brief The reference lattice's kernel seen by the camera: the voxel Gaussian of standard
+/// deviation sigma (index units) as a covariance in camera space (x right, y up, z forward,
+/// mm), and its slices by planes of constant z: per mm of depth offset the centre shifts by
+/// (mx, my), the slice's covariance is the Schur complement (cxx, cxy, cyy), and its weight
+/// falls as exp(-dz^2 / (2 szz)).
+struct LatticeKernel
+{
+    double sigma = 0.5;
+    double szz = 1.0, mx = 0.0, my = 0.0, cxx = 1.0, cxy = 0.0, cyy = 1.0;
+    double zReach = 1.0;   ///< kCut sqrt(szz): the depth a kernel reaches either side
+    double peak = 1.0;     ///< (2 pi sigma^2)^(-3/2): the Gaussian's peak in index units
+    double voxel = 1.0;    ///< the lattice's mean voxel size (mm)
+
+    /// @param indexToWorld the lattice's linear part (columns: the index axes in world mm).
+    LatticeKernel(const openvdb::Mat3d& indexToWorld, const Camera& camera, double sigma);
+    LatticeKernel() = default;
+};
+
+/// @brief One sheet's footprint (pixels): the slice of the kernel at the sheet's depth scaled
+/// by the projection, convolved with the low-pass. w(d) = amp exp(-z2 / 2) exp(-q(d) / 2), d the
+/// pixel offset from the shifted centre, z2 = dz^2 / szz; cut where z2 + q(d) > kCut^2.
+struct SheetFootprint
+{
+    double z = 0.0;           ///< camera depth (mm)
+    double scale = 1.0;       ///< pixels per mm on the sheet
+    float qxx = 1, qxy = 0, qyy = 1;   ///< conic of the low-passed footprint
+    float ixx = 1, iyy = 1;            ///< its inverse's diagonal (bounding box: r sqrt(ixx))
+    float rxx = 1, rxy = 0, ryy = 1;   ///< conic of the raw kernel: index distance^2 / sigma^2
+    float amp = 1.0f;
+    float ripple = 0.0f;      ///< lattice-sum normalisation: first harmonic of the lattice sum
+
+    SheetFootprint(const LatticeKernel& k, double depth, double pixelsPerMm, double lowpassPx);
+    SheetFootprint() = default;
+};
+
+/// How an input is read at the reference voxel centres, and which channels it fills.
+enum class Source {
+    Scalar,     ///< value, gradient (4)
+    Colour,     ///< channel value, gradient, RGB (7)
+    Label,      ///< indicator gradient (3), the id by nearest voxel
+    Materials,  ///< pre-classified: colour+alpha, emission+shininess, phong, gradient, value (15)
+    Preshaded,  ///< pre-shaded RGBA, value (5)
+};
+
+/// Channels per Source.
+inline int channelCount(Source s)
+{
+    switch (s) {
+    case Source::Scalar: return 4;
+    case Source::Colour: return 7;
+    case Source::Label: return 3;
+    case Source::Materials: return 15;
+    case Source::Preshaded: return 5;
+    }
+    return 0;
+}
+
+/// One input of a splatted frame.
+struct SplatInput
+{
+    const pipeline::ResolvedInput* res = nullptr;
+    Source source = Source::Scalar;
+    bool readable = false;    ///< it has data somewhere (an empty grid has none)
+    bool label = false;       ///< its id is carried (labels, and pre-classified labels)
+    bool onLattice = false;   ///< its voxels are the reference's (up to a whole-voxel shift)
+    openvdb::Coord shift;     ///< then: its index = reference index + shift
+    openvdb::Mat4d worldToIndex;                       ///< its own index space
+    openvdb::FloatGrid::ConstPtr scalar;               ///< Scalar, Colour (its channel)
+    openvdb::Int32Grid::ConstPtr ids;                  ///< labels
+    openvdb::Vec3SGrid::ConstPtr gradient;             ///< world gradient
+    openvdb::Vec3SGrid::ConstPtr rgb;                  ///< Colour
+    std::shared_ptr<const MaterialGrids> materials;    ///< Materials
+    std::shared_ptr<const Vec4SGrid> shaded;           ///< Preshaded
+    int channel = 0;          ///< its first channel in the voxel record
+    int labelSlot = -1;       ///< its slot among the record's ids
+};
+
+/// A leaf of the reference lattice to splat, with its conservative screen box and depths.
+struct SplatLeaf
+{
+    openvdb::Coord origin;
+    float x0, y0, x1, y1;     ///< screen box (pixels) of its kernels
+    float z0, z1;             ///< camera depth range of its voxel centres
+};
+
+/// A leaf's voxel records, built once per frame by the first tile that reads it.
+struct LeafRecords
+{
+    std::atomic<int> state{0};   ///< 0: not built, 1: being built, 2: built
+    std::vector<float> data;     ///< per voxel: camera x, y, z, then the channels, then ids (as floats)
+    std::vector<std::uint16_t> offsets;  ///< the voxel's offset in the leaf
+};
+
+/// What a frame renders.
+enum class Path { Post, PreClassified, Preshaded };
+
+/// Everything a frame's tiles read.
+struct SplatFrame
+{
+    Camera camera;
+    RenderSettings settings;
+    pipeline::StageFrame stage;
+    FusionMode mode = FusionMode::Material;
+    Path path = Path::Post;
+    WeightFunction weights;
+    bool aov = false;
+    bool mono = false;        ///< one input, the scene's modality (weights: 1)
+    BlendMode blend = BlendMode::Composite;
+    float valueLo = 0.0f, valueHi = 1.0f;  ///< projections: the grey window
+
+    std::vector<pipeline::ResolvedInput> resolved;
+    std::vector<SplatInput> inputs;
+    int channels = 1;         ///< record channels: 0 is the weight sum
+    int labels = 0;           ///< record ids
+    std::vector<float> channelBackground;  ///< per channel: what a voxel without data holds
+
+    openvdb::Mat4d refIndexToWorld, refWorldToIndex;
+    openvdb::CoordBBox refField = kWholeIndexSpace;
+    LatticeKernel kernel;
+    KernelTable table;
+    double lowpass = 0.5;     ///< pixels
+    double dz = 0.5;          ///< sheet spacing (mm)
+    double opacityStretchMax = 1.0;  ///< perspective: the longest step between sheets / dz
+    int tile = 64;
+
+    std::vector<SplatLeaf> leaves;
+    std::unique_ptr<LeafRecords[]> records;
+    int recordStride = 3;     ///< floats per voxel record
+
+    /// Pixels per mm at camera depth @a z.
+    double pixelsPerMm(double z) const;
+};
+
+/// Render every tile of @a image: sheets front to back in each (see Splatter).
+void renderSheets(const SplatFrame& frame, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress);
+
+/// @brief Build the records of leaf @a i of @a frame into @a out (camera position, channels
+/// relative to their background, ids), skipping voxels where no input holds data.
+void buildLeafRecords(const SplatFrame& frame, size_t i, LeafRecords& out);
+
+} // namespace sparse::splat::detail

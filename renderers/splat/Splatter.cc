@@ -1,0 +1,471 @@
+#include <sparse/splat/Splatter.h>
+
+#include "Sheets.h"
+
+#include <sparse/Exceptions.h>
+#include <sparse/Gradient.h>
+#include <sparse/ModelCache.h>
+#include <sparse/Models.h>
+#include <sparse/Sampling.h>
+#include <sparse/pipeline/Composite.h>
+#include <sparse/pipeline/Inputs.h>
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+namespace sparse::splat {
+
+using namespace detail;
+
+namespace {
+
+const bool kRegistered = registerRenderer("splat", [] { return std::make_unique<Splatter>(); });
+
+double seconds(std::chrono::steady_clock::time_point since)
+{
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+openvdb::Mat4d indexToWorldOf(const openvdb::GridBase& grid)
+{
+    return grid.transform().baseMap()->getAffineMap()->getMat4().transpose();
+}
+
+openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
+{
+    const openvdb::Vec4d q = m * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
+    return openvdb::Vec3d(q.x(), q.y(), q.z());
+}
+
+/// The leaves of @a tree (in its index space) holding a value @a visible accepts, and the
+/// leaves inside its active tiles of such a value, inside @a field.
+template<typename TreeT, typename VisibleFn>
+std::vector<openvdb::Coord> visibleLeaves(const TreeT& tree, const openvdb::CoordBBox& field, const VisibleFn& visible)
+{
+    std::vector<openvdb::Coord> out;
+    const openvdb::CoordBBox cells(field.min().offsetBy(-8), field.max().offsetBy(8));
+    for (auto leaf = tree.cbeginLeaf(); leaf; ++leaf) {
+        if (!cells.hasOverlap(leaf->getNodeBoundingBox())) continue;
+        bool any = false;
+        for (openvdb::Index i = 0; i < TreeT::LeafNodeType::SIZE && !any; ++i) any = visible(leaf->getValue(i));
+        if (any) out.push_back(leaf->origin());
+    }
+    auto tiles = tree.cbeginValueOn();
+    tiles.setMaxDepth(TreeT::ValueOnCIter::LEAF_DEPTH - 1);
+    for (; tiles; ++tiles) {
+        if (!visible(*tiles)) continue;
+        openvdb::CoordBBox box = tiles.getBoundingBox();
+        box.intersect(cells);
+        if (box.empty()) continue;
+        for (int x = box.min().x() & ~7; x <= box.max().x(); x += 8)
+            for (int y = box.min().y() & ~7; y <= box.max().y(); y += 8)
+                for (int z = box.min().z() & ~7; z <= box.max().z(); z += 8) out.emplace_back(x, y, z);
+    }
+    return out;
+}
+
+} // namespace
+
+/// What the splatter keeps between renders: gradients and colour channels by grid, and the
+/// last frame's leaves to splat with what they were made of.
+struct Splatter::Prepared
+{
+    struct Derived
+    {
+        openvdb::GridBase::ConstPtr source;
+        ColourChannel channel = ColourChannel::Luminance;
+        openvdb::FloatGrid::ConstPtr scalar;   ///< colours: the channel
+        openvdb::Vec3SGrid::ConstPtr gradient;
+    };
+    std::vector<Derived> derived;
+
+    struct LeafKey
+    {
+        std::vector<const void*> grids;
+        std::vector<double> numbers;
+        std::vector<pipeline::Clipping> clips;
+        bool operator==(const LeafKey& o) const { return grids == o.grids && numbers == o.numbers && clips == o.clips; }
+    };
+    LeafKey leafKey;
+    std::vector<openvdb::Coord> leafOrigins;
+
+    /// The scalar and (@a withGradient) the gradient of @a m (colours: read on @a channel).
+    const Derived& get(const Modality& m, ColourChannel channel, bool withGradient, bool threaded)
+    {
+        auto it = std::find_if(derived.begin(), derived.end(), [&](const Derived& d) {
+            return d.source == m.grid() && (m.voxelClass() != VoxelClass::Colour || d.channel == channel);
+        });
+        if (it == derived.end()) {
+            Derived d;
+            d.source = m.grid();
+            d.channel = channel;
+            if (m.voxelClass() == VoxelClass::Colour) d.scalar = colourChannel(*m.gridAs<openvdb::Vec3SGrid>(), channel, threaded);
+            else if (m.voxelClass() != VoxelClass::Label) d.scalar = m.gridAs<openvdb::FloatGrid>();
+            derived.push_back(d);
+            it = derived.end() - 1;
+        }
+        if (withGradient && !it->gradient) {
+            it->gradient = m.voxelClass() == VoxelClass::Label ? worldGradient(*m.gridAs<openvdb::Int32Grid>(), threaded)
+                                                               : worldGradient(*it->scalar, threaded);
+        }
+        return *it;
+    }
+
+    void keep(const std::vector<openvdb::GridBase::ConstPtr>& used)
+    {
+        derived.erase(std::remove_if(derived.begin(), derived.end(), [&](const Derived& d) {
+            return std::find(used.begin(), used.end(), d.source) == used.end();
+        }), derived.end());
+    }
+};
+
+Splatter::Splatter() : mPrepared(std::make_unique<Prepared>()) {}
+Splatter::~Splatter() = default;
+
+void Splatter::configure(const RendererOptions& options)
+{
+    options.expectOnly({"reference", "kernel", "lowpass", "classification", "tile"}, name());
+    mReference = options.string("reference", "");
+    mKernel = options.number("kernel", 0.5, 0.3, 1.5);
+    mLowpass = options.number("lowpass", 0.5, 0.0, 4.0);
+    mPostClassify = options.string("classification", "pre", {"pre", "post"}) == "post";
+    mTile = int(options.number("tile", 64, 8, 1024));
+}
+
+namespace {
+
+/// The monomodal render of @a scene as a fusion of one input with weight 1.
+FusionSpec monomodalFusion(const Scene& scene)
+{
+    FusionSpec f;
+    f.mode = FusionMode::Material;
+    FusionInput in;
+    in.modality = scene.modality;
+    in.classification = scene.classification;
+    f.inputs = {in};
+    f.weights.constant = {1.0f};
+    return f;
+}
+
+} // namespace
+
+Image Splatter::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
+                            const ProgressFn& progress)
+{
+    const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
+    if (scene.fusion && scene.fusion->mode == FusionMode::Image) {
+        // Image-level intermixing: each input rendered alone, premultiplied images blended.
+        const FusionSpec& spec = *scene.fusion;
+        if (spec.weights.kind != WeightFunction::Kind::Constant) {
+            throw ValueError("fusion.weights: image-level intermixing takes constant weights only");
+        }
+        RenderStats stats;
+        Image out(scene.width, scene.height);
+        const size_t n = spec.inputs.size();
+        for (size_t i = 0; i < n; ++i) {
+            Scene one = scene;
+            one.fusion.reset();
+            one.aov = false;
+            one.modality = spec.inputs[i].modality;
+            one.classification = spec.inputs[i].classification;
+            const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
+            RenderStats s1;
+            const Image alone = renderScene(study, one, context, &s1, {});
+            pipeline::blendImage(out, alone, b);
+            if (scene.aov) pipeline::addImageLayer(out, one.modality, alone, b);
+            stats.setupSeconds += s1.setupSeconds;
+            stats.renderSeconds += s1.renderSeconds;
+            stats.samples += s1.samples;
+            stats.rays += s1.rays;
+            stats.raysHit = std::max(stats.raysHit, s1.raysHit);
+            if (progress) progress(double(i + 1) / double(n));
+        }
+        if (statsOut) *statsOut = stats;
+        return out;
+    }
+    if (scene.fusion && intermediate && scene.fusion->mode == FusionMode::Property) {
+        // The fused property is one scalar grid on [0, 1]: splat it as a modality with the
+        // fused transfer function, under the camera the study itself gives.
+        const FusionSpec& spec = *scene.fusion;
+        if (!context.models || !context.models->fusedProperty) {
+            throw ValueError("splat: the intermediate pipeline of pf reads the fused property model; expected it in the "
+                             "render context, got none");
+        }
+        if (scene.aov) {
+            throw ValueError("splat: the intermediate pipeline of pf renders the fused property grid, which has no "
+                             "per-input outputs (aov); render them with the full pipeline");
+        }
+        Modality m(std::const_pointer_cast<openvdb::FloatGrid>(context.models->fusedProperty));
+        m.setValueRange(0.0, 1.0);
+        Study one;
+        one.add(m);
+        Scene s = scene;
+        s.fusion.reset();
+        s.pipeline = Scene::Pipeline::Full;
+        s.modality = m.name();
+        s.classification = spec.fused;
+        if (!spec.fusedGiven) {
+            s.classification = ClassificationSpec{};
+            s.classification.preset = "grey";
+        }
+        const Camera cam = resolveCamera(scene, study);
+        s.camera.eye = cam.eye();
+        s.camera.target = cam.eye() + cam.forward();
+        s.camera.up = cam.up();
+        s.camera.view.clear();
+        if (cam.projection() == Camera::Projection::Orthographic) s.camera.orthoHeight = cam.orthoHeight();
+        return renderScene(one, s, {}, statsOut, progress);
+    }
+
+    RenderStats stats;
+    const auto setupStart = std::chrono::steady_clock::now();
+    const bool mono = !scene.fusion;
+    const FusionSpec spec = mono ? monomodalFusion(scene) : *scene.fusion;
+    const size_t n = spec.inputs.size();
+    const IntermediateModels* models = intermediate ? context.models.get() : nullptr;
+
+    auto frame = std::make_unique<SplatFrame>();
+    SplatFrame& f = *frame;
+    f.mode = spec.mode;
+    f.weights = spec.weights;
+    f.mono = mono;
+    f.aov = scene.aov && !mono;
+    f.settings = scene.settings;
+    f.blend = mono ? scene.settings.blend : BlendMode::Composite;
+    f.lowpass = mLowpass;
+    f.tile = mTile;
+    Classifier fused;
+    if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
+    f.resolved = pipeline::resolveInputs(study, spec, spec.mode == FusionMode::Property ? &fused : nullptr, scene.clip);
+    // Which classification order: the models where the intermediate pipeline hands them.
+    const bool preclassified = models && !mPostClassify && (spec.mode == FusionMode::Material || spec.mode == FusionMode::Shading) &&
+                               models->materials.size() == n && models->gradients.size() == n;
+    const bool preshaded = models && !mPostClassify && spec.mode == FusionMode::Colour && models->shaded.size() == n;
+    f.path = preshaded ? Path::Preshaded : preclassified ? Path::PreClassified : Path::Post;
+
+    std::vector<openvdb::GridBase::ConstPtr> used;
+    double finest = HUGE_VAL;
+    int reference = -1;
+    f.inputs.resize(n);
+    f.channelBackground = {0.0f};
+    std::vector<std::vector<openvdb::Coord>> visible(n);
+    for (size_t i = 0; i < n; ++i) {
+        const Modality& m = study.at(spec.inputs[i].modality);
+        pipeline::ResolvedInput& res = f.resolved[i];
+        if (f.blend != BlendMode::Composite) {
+            res.visibleFrom = -HUGE_VAL;  // projections read every value
+            res.labelVisibleFrom = 0.0;
+        }
+        if (m.voxelClass() == VoxelClass::Colour && res.cls.kind != Classifier::Kind::Function1D && spec.mode != FusionMode::Property) {
+            throw ValueError("modality '" + m.name() + "' holds colours: expected a 1D transfer function on its channel");
+        }
+        used.push_back(m.grid());
+        SplatInput& in = f.inputs[i];
+        in.res = &res;
+        in.label = m.voxelClass() == VoxelClass::Label;
+        in.worldToIndex = indexToWorldOf(*m.grid()).inverse();
+        const bool modelGradient = models && i < models->gradients.size() && models->gradients[i];
+        const Prepared::Derived& d = mPrepared->get(m, res.cls.channel, f.path == Path::Post && !modelGradient, threaded());
+        in.scalar = d.scalar;
+        if (in.label) in.ids = m.gridAs<openvdb::Int32Grid>();
+        in.gradient = modelGradient ? models->gradients[i] : d.gradient;
+        std::vector<float> bg;
+        const float vbg = res.background;
+        if (f.path == Path::PreClassified) {
+            in.source = Source::Materials;
+            in.materials = models->materials[i];
+            const openvdb::Vec4s ca = in.materials->colourAlpha->background(), em = in.materials->emission->background();
+            const openvdb::Vec3s ph = in.materials->phong->background();
+            bg = {ca[0], ca[1], ca[2], ca[3], em[0], em[1], em[2], em[3], ph[0], ph[1], ph[2], 0, 0, 0, vbg};
+        } else if (f.path == Path::Preshaded) {
+            in.source = Source::Preshaded;
+            in.shaded = models->shaded[i];
+            const openvdb::Vec4s c = in.shaded->background();
+            bg = {c[0], c[1], c[2], c[3], vbg};
+        } else if (in.label) {
+            in.source = Source::Label;
+            bg = {0, 0, 0};
+        } else if (m.voxelClass() == VoxelClass::Colour) {
+            in.source = Source::Colour;
+            in.rgb = m.gridAs<openvdb::Vec3SGrid>();
+            const openvdb::Vec3s c = in.rgb->background();
+            bg = {vbg, 0, 0, 0, c[0], c[1], c[2]};
+        } else {
+            in.source = Source::Scalar;
+            bg = {vbg, 0, 0, 0};
+        }
+        in.channel = f.channels;
+        f.channels += channelCount(in.source);
+        f.channelBackground.insert(f.channelBackground.end(), bg.begin(), bg.end());
+        if (in.label) in.labelSlot = f.labels++;
+        in.readable = m.activeVoxelCount() > 0 || m.grid()->baseTree().leafCount() > 0;
+        if (!in.readable) continue;
+        // The leaves whose cells can be visible under this input's function.
+        if (in.label) {
+            visible[i] = visibleLeaves(in.ids->tree(), res.field, [&](int id) { return res.labelVisible(id); });
+        } else {
+            const double from = res.visibleFrom;
+            if (from != HUGE_VAL) visible[i] = visibleLeaves(in.scalar->tree(), res.field, [&](float v) { return v >= from; });
+        }
+        if (!res.clips.empty()) {
+            const openvdb::Mat4d toWorld = indexToWorldOf(*m.grid());
+            visible[i].erase(std::remove_if(visible[i].begin(), visible[i].end(), [&](const openvdb::Coord& o) {
+                openvdb::Vec3d corners[8];
+                for (int c = 0; c < 8; ++c) corners[c] = apply(toWorld, o.asVec3d() + openvdb::Vec3d(8.0 * ((c >> 2) & 1), 8.0 * ((c >> 1) & 1), 8.0 * (c & 1)));
+                return pipeline::cutsAway(res.clips, corners);
+            }), visible[i].end());
+        }
+        if (visible[i].empty()) continue;
+        const openvdb::Vec3d vs = m.voxelSize();
+        const double v = std::min(vs.x(), std::min(vs.y(), vs.z()));
+        if (mReference.empty() ? v < finest : m.name() == mReference) reference = int(i);
+        finest = std::min(finest, v);
+    }
+    mPrepared->keep(used);
+    if (!mReference.empty() && std::none_of(spec.inputs.begin(), spec.inputs.end(), [&](const FusionInput& in) { return in.modality == mReference; })) {
+        throw ValueError("renderer.reference: expected one of the rendered modalities, got '" + mReference + "'");
+    }
+    if (mono && study.at(scene.modality).activeVoxelCount() == 0) {
+        throw ValueError("modality '" + scene.modality + "' has no active voxels to render");
+    }
+    f.recordStride = 3 + (f.channels - 1) + f.labels;
+
+    // Frame constants: camera, lights, step.
+    f.camera = resolveCamera(scene, study);
+    f.stage.lights = ShadingLights(resolveLighting(scene, f.camera));
+    f.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
+    if (finest == HUGE_VAL) finest = 1.0;
+    f.dz = scene.settings.step * finest;
+    f.stage.stepOpacity = pipeline::StepOpacity(float(f.dz / scene.settings.opacityUnitMm));
+    f.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
+    if (mono && f.inputs[0].label) {
+        // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
+        f.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo / finest), float(scene.surfaceHi / finest));
+    }
+    f.stage.fused = std::move(fused);
+    if (spec.mode == FusionMode::Property && f.stage.fused.kind == Classifier::Kind::Function1D) {
+        f.stage.fusedStepAlpha = f.stage.stepOpacity.exactTable(f.stage.fused.tf1, TransferFunction1D::kTableSize);
+    }
+    if (mono) {
+        const auto [lo, hi] = study.at(scene.modality).valueRange();
+        f.valueLo = float(lo);
+        f.valueHi = float(hi > lo ? hi : lo + 1.0);
+    }
+    if (f.camera.projection() == Camera::Projection::Perspective) {
+        for (int c = 0; c < 4; ++c) {
+            openvdb::Vec3d o, d;
+            f.camera.ray((c & 1) * f.camera.width(), (c >> 1) * f.camera.height(), o, d);
+            f.opacityStretchMax = std::max(f.opacityStretchMax, 1.0 / d.dot(f.camera.forward()));
+        }
+    }
+
+    Image image(scene.width, scene.height);
+    if (f.aov) for (const FusionInput& in : spec.inputs) image.addLayer(in.modality);
+    if (reference >= 0) {
+        const Modality& ref = study.at(spec.inputs[size_t(reference)].modality);
+        f.refIndexToWorld = indexToWorldOf(*ref.grid());
+        f.refWorldToIndex = f.refIndexToWorld.inverse();
+        f.refField = ref.fieldOfView();
+        f.kernel = LatticeKernel(f.refIndexToWorld.getMat3(), f.camera, mKernel);
+        // Inputs on the reference lattice (up to whole voxels) are read, not sampled.
+        for (SplatInput& in : f.inputs) {
+            const openvdb::Mat4d m = in.worldToIndex * f.refIndexToWorld;
+            bool lattice = true;
+            for (int r = 0; r < 3; ++r) {
+                for (int c = 0; c < 3; ++c) lattice = lattice && std::abs(m(r, c) - (r == c ? 1.0 : 0.0)) < 1e-9;
+                lattice = lattice && std::abs(m(r, 3) - std::round(m(r, 3))) < 1e-6;
+            }
+            in.onLattice = lattice;
+            if (lattice) in.shift = openvdb::Coord(int(std::lround(m(0, 3))), int(std::lround(m(1, 3))), int(std::lround(m(2, 3))));
+        }
+        // The leaves to splat: every input's visible leaves in the reference index space,
+        // reached by their cells and the kernel (kept while nothing they depend on changes).
+        Prepared::LeafKey key;
+        key.numbers = {double(reference), mKernel};
+        for (size_t i = 0; i < n; ++i) {
+            const pipeline::ResolvedInput& res = f.resolved[i];
+            key.grids.push_back(used[i].get());
+            key.numbers.insert(key.numbers.end(), {res.visibleFrom, res.labelVisibleFrom, double(fingerprint(res.cls))});
+            key.clips.push_back(res.clips);
+        }
+        if (!(key == mPrepared->leafKey)) {
+            openvdb::BoolTree touched(false);
+            const double reach = kCut * mKernel + 1.0;
+            for (size_t i = 0; i < n; ++i) {
+                const openvdb::Mat4d toRef = f.refWorldToIndex * f.inputs[i].worldToIndex.inverse();
+                for (const openvdb::Coord& o : visible[i]) {
+                    openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
+                    for (int c = 0; c < 8; ++c) {
+                        // The leaf's cells reach one voxel past it.
+                        const openvdb::Vec3d p = apply(toRef, o.asVec3d() + openvdb::Vec3d(-1.0 + 10.0 * ((c >> 2) & 1), -1.0 + 10.0 * ((c >> 1) & 1), -1.0 + 10.0 * (c & 1)));
+                        lo = openvdb::math::minComponent(lo, p);
+                        hi = openvdb::math::maxComponent(hi, p);
+                    }
+                    const openvdb::Coord a(floorToInt(lo.x() - reach), floorToInt(lo.y() - reach), floorToInt(lo.z() - reach));
+                    const openvdb::Coord b(floorToInt(hi.x() + reach), floorToInt(hi.y() + reach), floorToInt(hi.z() + reach));
+                    for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
+                        for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
+                            for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) touched.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
+                }
+            }
+            mPrepared->leafOrigins.clear();
+            for (auto leaf = touched.cbeginLeaf(); leaf; ++leaf) mPrepared->leafOrigins.push_back(leaf->origin());
+            mPrepared->leafKey = key;
+        }
+        // Each leaf's screen box and depths under this camera.
+        const std::vector<openvdb::Coord>& origins = mPrepared->leafOrigins;
+        f.leaves.resize(origins.size());
+        const Camera& cam = f.camera;
+        const double r = kCut * mKernel;
+        const bool persp = cam.projection() == Camera::Projection::Perspective;
+        const double lp = kCut * mLowpass + 1.0;
+        auto box = [&](size_t i) {
+            SplatLeaf& l = f.leaves[i];
+            l.origin = origins[i];
+            double x0 = HUGE_VAL, y0 = HUGE_VAL, x1 = -HUGE_VAL, y1 = -HUGE_VAL, z0 = HUGE_VAL, z1 = -HUGE_VAL;
+            bool behind = false;
+            for (int c = 0; c < 8; ++c) {
+                const openvdb::Vec3d corner(l.origin.x() + ((c >> 2) & 1) * 7.0, l.origin.y() + ((c >> 1) & 1) * 7.0, l.origin.z() + (c & 1) * 7.0);
+                const openvdb::Vec3d d = apply(f.refIndexToWorld, corner) - cam.eye();
+                const double z = d.dot(cam.forward());
+                z0 = std::min(z0, z);
+                z1 = std::max(z1, z);
+                for (int e = 0; e < 8; ++e) {
+                    const openvdb::Vec3d off(((e >> 2) & 1) ? r : -r, ((e >> 1) & 1) ? r : -r, (e & 1) ? r : -r);
+                    const openvdb::Vec3d q = apply(f.refIndexToWorld, corner + off) - cam.eye();
+                    const double Z = q.dot(cam.forward());
+                    if (persp && Z <= 1e-3) { behind = true; continue; }
+                    const double s = f.pixelsPerMm(Z);
+                    const double x = 0.5 * cam.width() + q.dot(cam.right()) * s, y = 0.5 * cam.height() - q.dot(cam.up()) * s;
+                    x0 = std::min(x0, x); x1 = std::max(x1, x);
+                    y0 = std::min(y0, y); y1 = std::max(y1, y);
+                }
+            }
+            if (behind) {
+                x0 = y0 = -1.0;
+                x1 = cam.width() + 1.0;
+                y1 = cam.height() + 1.0;
+            }
+            l.x0 = float(x0 - lp); l.y0 = float(y0 - lp); l.x1 = float(x1 + lp); l.y1 = float(y1 + lp);
+            l.z0 = float(z0);
+            l.z1 = float(z1);
+            if (persp && z1 + f.kernel.zReach <= 1e-3) l.x1 = l.y1 = -1.0f;  // wholly behind the eye
+        };
+        if (threaded()) tbb::parallel_for(size_t(0), origins.size(), box);
+        else for (size_t i = 0; i < origins.size(); ++i) box(i);
+        f.records.reset(new LeafRecords[f.leaves.size()]);
+    }
+    stats.setupSeconds = seconds(setupStart);
+
+    const auto renderStart = std::chrono::steady_clock::now();
+    if (!f.leaves.empty()) renderSheets(f, threaded(), image, stats, progress);
+    stats.renderSeconds = seconds(renderStart);
+    if (mono && scene.aov) pipeline::addImageLayer(image, scene.modality, image, 1.0f);
+    if (statsOut) *statsOut = stats;
+    return image;
+}
+
+} // namespace sparse::splat

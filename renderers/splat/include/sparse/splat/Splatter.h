@@ -1,0 +1,66 @@
+/// @file splat/Splatter.h
+/// @brief The splatting renderer: object order over the active voxels, EWA footprints
+/// accumulated into image-aligned sheet buffers composited front to back.
+#pragma once
+
+#include <sparse/Renderer.h>
+
+#include <memory>
+#include <string>
+
+namespace sparse::splat {
+
+/// @brief Splatter (registered as "splat"; DESIGN.md section 6).
+///
+/// Traversal: the leaves of a reference grid (the finest visible input, or the one the
+/// renderer block names with "reference"), the union of every input's leaves whose cells can
+/// be visible (ResolvedInput::visibleFrom, labelVisible, field of view, cutaways: the
+/// criteria the raycaster's masks use) mapped into its index space; in each leaf the voxels
+/// where some input holds data. Every other input is sampled at the reference voxel centres
+/// through its own transform (trilinear; labels nearest): on-the-fly alignment, no
+/// resampled copy kept.
+///
+/// Footprints: each voxel is a 3D Gaussian of standard deviation "kernel" voxels (index
+/// space, so anisotropic and rotated grids get the right ellipsoid), cut at 3.5 standard
+/// deviations. Sheets are planes of constant camera depth, one per step; a sheet takes the
+/// exact slice of each kernel, projected (orthographic or perspective: within a plane of
+/// constant depth the projection is a uniform scale), convolved on screen with a Gaussian
+/// low-pass of "lowpass" pixels (EWA), and read through one normalised table of exp(-r^2/2).
+/// Each sheet pixel's sum is divided by the kernel's lattice sum at that point, so the
+/// reconstruction is a partition of unity: constants are reproduced exactly and nothing
+/// ripples at the voxel frequency.
+///
+/// Classification: post-classified (every mode, and the monomodal render): values,
+/// gradients, colours and labels (nearest voxel) are splatted into the sheet, then each sheet
+/// pixel is classified, fused and shaded by the shared pipeline (sparse/pipeline/). In the
+/// intermediate pipeline MF and SF splat the pre-classified materials and CF the pre-shaded
+/// RGBA of the session's models ("classification": "post" keeps post-classification for
+/// quality); PF renders the fused property grid.
+///
+/// Composition: sheets front to back with early termination; a voxel whose footprint falls
+/// only on opaque pixels is not splatted (and a leaf whose screen box is opaque is not
+/// read). The image is rendered in tiles of "tile" pixels in parallel; each tile sweeps its
+/// own sheets, so threaded and serial renders are identical bit for bit.
+class Splatter : public Renderer
+{
+public:
+    Splatter();
+    ~Splatter() override;
+    std::string name() const override { return "splat"; }
+
+protected:
+    void configure(const RendererOptions& options) override;
+    Image renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
+                      const ProgressFn& progress) override;
+
+private:
+    struct Prepared;
+    std::unique_ptr<Prepared> mPrepared;
+    std::string mReference;       ///< empty: the finest visible input
+    double mKernel = 0.5;         ///< standard deviation of the reconstruction kernel (voxels)
+    double mLowpass = 0.5;        ///< standard deviation of the screen low-pass (pixels)
+    bool mPostClassify = false;   ///< intermediate MF, SF, CF: splat values, not models
+    int mTile = 64;               ///< tile size (pixels)
+};
+
+} // namespace sparse::splat
