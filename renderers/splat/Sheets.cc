@@ -7,7 +7,9 @@
 
 #include <openvdb/math/Ray.h>
 #include <openvdb/tools/Interpolation.h>
+#include <openvdb/tools/Morphology.h>
 
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
@@ -59,15 +61,13 @@ SheetFootprint::SheetFootprint(const LatticeKernel& k, double depth, double s, d
     rxy = float(-bxy / d0);
     ryy = float(ax / d0);
     amp = float(k.peak * std::sqrt(d0 / det));
-    // The low-pass widens the kernel: its lattice sum ripples less.
-    const double extra = lowpass / (s * k.voxel);
-    ripple = float(std::exp(-2.0 * M_PI * M_PI * (k.sigma * k.sigma + extra * extra)));
 }
 
-double SplatFrame::pixelsPerMm(double z) const
+void SplatFrame::setCamera(const Camera& c)
 {
-    if (camera.projection() == Camera::Projection::Orthographic) return camera.height() / camera.orthoHeight();
-    return camera.height() / (2.0 * std::tan(0.5 * camera.fovDeg() * M_PI / 180.0) * z);
+    camera = c;
+    focal = c.projection() == Camera::Projection::Orthographic ? c.height() / c.orthoHeight()
+                                                                : c.height() / (2.0 * std::tan(0.5 * c.fovDeg() * M_PI / 180.0));
 }
 
 // --- voxel records --------------------------------------------------------------------
@@ -110,6 +110,24 @@ struct InputReader
     {
         if (exact) return acc.getValue(c);
         return openvdb::tools::BoxSampler::sample(acc, q);
+    }
+
+    /// Whether this input can be visible at the reference voxel @a ref (world @a pw): its
+    /// value there reaches visibleFrom (labels: its id is visible).
+    bool visibleAt(const openvdb::Coord& ref, const openvdb::Vec3d& pw)
+    {
+        const pipeline::ResolvedInput& res = *in->res;
+        const bool exact = in->onLattice;
+        const openvdb::Coord c = ref + in->shift;
+        const openvdb::Vec3d q = exact ? openvdb::Vec3d(0.0) : apply(in->worldToIndex, pw);
+        if (ids) {
+            const int id = exact ? ids->getValue(c)
+                                 : ids->getValue(openvdb::Coord(floorToInt(q.x() + 0.5), floorToInt(q.y() + 0.5), floorToInt(q.z() + 0.5)));
+            return res.labelVisible(id);
+        }
+        if (res.visibleFrom == -HUGE_VAL) return true;
+        if (res.visibleFrom == HUGE_VAL || !scalar) return false;
+        return double(read(*scalar, exact, c, q)) >= res.visibleFrom;
     }
 
     /// Fill this input's channels (relative to @a bg) and id at the reference voxel @a ref
@@ -160,37 +178,83 @@ struct InputReader
 
 } // namespace
 
+openvdb::BoolTree::Ptr splatMask(const SplatFrame& f, const std::vector<openvdb::Coord>& candidates, int reach, bool threaded)
+{
+    // A sample is visible only where some input's value reaches its first visible value, and
+    // the reconstruction is a convex combination of the voxels within the kernel's reach: so
+    // a sample can be visible only within that reach of a visible voxel, and a voxel matters
+    // only within twice the reach of one.
+    std::vector<openvdb::BoolTree::LeafNodeType*> leaves(candidates.size(), nullptr);
+    auto build = [&](size_t begin, size_t end) {
+        std::vector<InputReader> readers;
+        for (const SplatInput& in : f.inputs) readers.emplace_back(in);
+        for (size_t l = begin; l < end; ++l) {
+            auto* leaf = new openvdb::BoolTree::LeafNodeType(candidates[l], false);
+            for (int n = 0; n < 512; ++n) {
+                const openvdb::Coord c = candidates[l].offsetBy(n >> 6, (n >> 3) & 7, n & 7);
+                const openvdb::Vec3d pw = apply(f.refIndexToWorld, c.asVec3d());
+                for (size_t i = 0; i < f.inputs.size(); ++i) {
+                    if (f.inputs[i].readable && readers[i].visibleAt(c, pw)) {
+                        leaf->setValueOn(openvdb::Index(n));
+                        break;
+                    }
+                }
+            }
+            leaves[l] = leaf;
+        }
+    };
+    if (threaded) {
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, candidates.size(), 16),
+                          [&](const tbb::blocked_range<size_t>& r) { build(r.begin(), r.end()); });
+    } else {
+        build(0, candidates.size());
+    }
+    auto mask = std::make_shared<openvdb::BoolTree>(false);
+    for (auto* leaf : leaves) {
+        if (leaf->isEmpty()) delete leaf;
+        else mask->addLeaf(leaf);
+    }
+    if (reach > 0) openvdb::tools::dilateActiveValues(*mask, reach, openvdb::tools::NN_FACE_EDGE_VERTEX, openvdb::tools::IGNORE_TILES);
+    return mask;
+}
+
 void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
 {
     std::vector<InputReader> readers;
     for (const SplatInput& in : f.inputs) readers.emplace_back(in);
     const openvdb::Coord origin = f.leaves[leafIndex].origin;
-    const int stride = f.recordStride, k = f.channels - 1;
-    std::vector<float> rec(static_cast<size_t>(stride));
+    const openvdb::BoolTree::LeafNodeType* mask = f.mask ? f.mask->probeConstLeaf(origin) : nullptr;
+    std::vector<float> rec(static_cast<size_t>(f.recordStride), 0.0f);
+    float* ids = rec.data() + 3;
+    float* ch = ids + f.labels;
+    ch[0] = 1.0f;  // the weight
     const Camera& cam = f.camera;
     out.data.clear();
     out.offsets.clear();
     for (int n = 0; n < 512; ++n) {
+        if (mask && !mask->isValueOn(openvdb::Index(n))) continue;
         const openvdb::Coord c = origin.offsetBy(n >> 6, (n >> 3) & 7, n & 7);
         const openvdb::Vec3d pw = apply(f.refIndexToWorld, c.asVec3d());
-        float* ch = rec.data() + 3;
-        float* ids = ch + k;
         for (size_t i = 0; i < f.inputs.size(); ++i) {
             const SplatInput& in = f.inputs[i];
             if (!in.readable) {
-                std::fill(ch + in.channel - 1, ch + in.channel - 1 + channelCount(in.source), 0.0f);
+                std::fill(ch + in.channel, ch + in.channel + channelCount(in.source), 0.0f);
                 if (in.labelSlot >= 0) ids[in.labelSlot] = float(in.res->labelBackground);
                 continue;
             }
-            readers[i].gather(c, pw, f.channelBackground.data() + in.channel, ch + in.channel - 1,
+            readers[i].gather(c, pw, f.channelBackground.data() + in.channel, ch + in.channel,
                               in.labelSlot >= 0 ? ids + in.labelSlot : nullptr);
         }
-        bool any = std::any_of(ch, ch + k, [](float v) { return v != 0.0f; });
+        const int last = f.dataChannel > 0 ? f.dataChannel : f.channels;
+        bool any = std::any_of(ch + 1, ch + last, [](float v) { return v != 0.0f; });
         for (size_t i = 0; i < f.inputs.size() && !any; ++i) {
             const SplatInput& in = f.inputs[i];
             if (in.labelSlot >= 0 && int(ids[in.labelSlot]) != in.res->labelBackground) any = true;
         }
-        if (!any) continue;
+        if (f.dataChannel > 0) ch[f.dataChannel] = any ? 1.0f : 0.0f;
+        // Inside the mask every voxel is splatted, data or not, so that the weights sum to
+        // the kernel's whole lattice sum wherever a sample can be visible.
+        if (!any && !mask) continue;
         const openvdb::Vec3d d = pw - cam.eye();
         rec[0] = float(d.dot(cam.right()));
         rec[1] = float(d.dot(cam.up()));
@@ -204,22 +268,13 @@ void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
 
 namespace {
 
-/// cos(2 pi t) for t in [0, 1): the lattice sum's first harmonic.
-struct CosTable
-{
-    static constexpr int kSize = 1024;
-    float v[kSize + 1];
-    CosTable() { for (int i = 0; i <= kSize; ++i) v[i] = float(std::cos(2.0 * M_PI * i / kSize)); }
-    float operator()(double x) const { return v[int((x - std::floor(x)) * kSize)]; }
-};
-const CosTable kCos;
-
 /// A pending voxel of a tile: its depth and where its record is.
 struct Pending
 {
     float z;
     std::uint32_t leaf, voxel;  ///< the order among equal depths (never the schedule)
-    const float* record;
+    const float* record;        ///< null once culled
+    bool checked;               ///< tested for occlusion (when its kernel first reaches a sheet)
     bool operator<(const Pending& o) const
     {
         if (z != o.z) return z < o.z;
@@ -232,14 +287,14 @@ class TileSweep
 {
 public:
     TileSweep(const SplatFrame& f, int x0, int y0, int x1, int y1)
-        : mF(f), mX0(x0), mY0(y0), mW(x1 - x0), mH(y1 - y0), mK(f.channels), mL(f.labels), mN(f.inputs.size())
+        : mF(f), mX0(x0), mY0(y0), mW(x1 - x0), mH(y1 - y0), mK(f.padded), mL(f.labels), mN(f.inputs.size())
     {
         const size_t px = size_t(mW) * size_t(mH);
         mSheet.assign(px * size_t(mK), 0.0f);
         mMinR2.assign(px * size_t(std::max(1, mL)), kFar);
         mIds.assign(px * size_t(std::max(1, mL)), 0);
         mAcc.assign(px, pipeline::FrontToBack{});
-        mDone.assign(px, 0);
+        mDone.assign(size_t(mH), 0);
         mStretch.assign(px, 1.0f);
         mToEye.assign(px, -openvdb::Vec3s(f.camera.forward()));
         mSamples.assign(px, 0);
@@ -283,6 +338,17 @@ public:
         size_t next = 0;
         std::vector<Pending> pending, fresh;
         double k = -HUGE_VAL;
+        // The splat loop unrolled for the record's width.
+        void (TileSweep::*splatFn)(const SheetFootprint&, const float*) = &TileSweep::splat<0>;
+        switch (mK / 4) {
+        case 1: splatFn = &TileSweep::splat<1>; break;
+        case 2: splatFn = &TileSweep::splat<2>; break;
+        case 3: splatFn = &TileSweep::splat<3>; break;
+        case 4: splatFn = &TileSweep::splat<4>; break;
+        case 5: splatFn = &TileSweep::splat<5>; break;
+        case 6: splatFn = &TileSweep::splat<6>; break;
+        default: break;
+        }
         while (true) {
             if (pending.empty()) {
                 if (next == leaves.size()) break;
@@ -315,9 +381,15 @@ public:
             if (zk > near) {
                 const SheetFootprint fp(f.kernel, zk, f.pixelsPerMm(zk), f.lowpass);
                 mRx0 = mW; mRy0 = mH; mRx1 = -1; mRy1 = -1;
-                for (const Pending& v : pending) {
+                for (Pending& v : pending) {
                     if (v.z - zReach > zk) break;
-                    splat(fp, v.record);
+                    if (!v.checked) {
+                        // A voxel whose footprint falls only on opaque pixels is not splatted.
+                        v.checked = true;
+                        int x0, y0, x1, y1;
+                        if (mDoneCount && (!voxelBox(v.record, x0, y0, x1, y1) || opaque(x0, y0, x1, y1))) v.record = nullptr;
+                    }
+                    if (v.record) (this->*splatFn)(fp, v.record);
                 }
                 if (mRx1 >= mRx0) compositeSheet<M, P>(fp, k);
                 if (mDoneCount == mW * mH) break;
@@ -381,12 +453,20 @@ private:
         return ix0 <= ix1 && iy0 <= iy1;
     }
 
+    /// The bits of tile columns [x0, x1] in a row mask.
+    static std::uint64_t span(int x0, int x1)
+    {
+        const std::uint64_t hi = x1 >= 63 ? ~std::uint64_t(0) : (std::uint64_t(2) << x1) - 1;
+        return hi & ~((std::uint64_t(1) << x0) - 1);
+    }
+    bool done(size_t p) const { return (mDone[p / size_t(mW)] >> (p % size_t(mW))) & 1u; }
+
     /// Whether every pixel of the box is opaque.
     bool opaque(int ix0, int iy0, int ix1, int iy1) const
     {
         if (mDoneCount == 0) return false;
-        for (int y = iy0; y <= iy1; ++y)
-            for (int x = ix0; x <= ix1; ++x) if (!mDone[size_t(y) * size_t(mW) + size_t(x)]) return false;
+        const std::uint64_t bits = span(ix0, ix1);
+        for (int y = iy0; y <= iy1; ++y) if ((mDone[size_t(y)] & bits) != bits) return false;
         return true;
     }
 
@@ -415,12 +495,14 @@ private:
         for (size_t v = 0; v < count; ++v) {
             const float* r = use->data.data() + v * size_t(f.recordStride);
             int x0, y0, x1, y1;
-            if (!voxelBox(r, x0, y0, x1, y1) || opaque(x0, y0, x1, y1)) continue;
-            out.push_back(Pending{r[2], i, std::uint32_t(v), r});
+            if (!voxelBox(r, x0, y0, x1, y1)) continue;
+            out.push_back(Pending{r[2], i, std::uint32_t(v), r, false});
         }
     }
 
-    /// Splat one voxel record into the sheet.
+    /// Splat one voxel record into the sheet: per row the span inside the kernel's cut
+    /// (rows already opaque skipped), channels accumulated four at a time.
+    template<int Lanes>
     void splat(const SheetFootprint& fp, const float* r)
     {
         const SplatFrame& f = mF;
@@ -433,27 +515,40 @@ private:
         const float att = fp.amp * f.table(z2);
         const float cx = float(0.5 * f.camera.width() + (r[0] + kn.mx * dz) * fp.scale - 0.5) - float(mX0);
         const float cy = float(0.5 * f.camera.height() - (r[1] + kn.my * dz) * fp.scale - 0.5) - float(mY0);
-        const float hx = std::sqrt(r2max * fp.ixx), hy = std::sqrt(r2max * fp.iyy);
-        const int ix0 = std::max(0, int(std::ceil(cx - hx))), ix1 = std::min(mW - 1, int(std::floor(cx + hx)));
+        const float hy = std::sqrt(r2max * fp.iyy);
         const int iy0 = std::max(0, int(std::ceil(cy - hy))), iy1 = std::min(mH - 1, int(std::floor(cy + hy)));
-        if (ix0 > ix1 || iy0 > iy1) return;
-        mRx0 = std::min(mRx0, ix0); mRx1 = std::max(mRx1, ix1);
-        mRy0 = std::min(mRy0, iy0); mRy1 = std::max(mRy1, iy1);
-        const float* ch = r + 3;
-        const float* ids = ch + (mK - 1);
-        const int K = mK;
+        const float* ids = r + 3;
+        const float* ch = ids + mL;
+        const int K = Lanes > 0 ? 4 * Lanes : mK;
+        const float invQxx = 1.0f / fp.qxx;
         for (int iy = iy0; iy <= iy1; ++iy) {
+            // q(dx) = qxx dx^2 + bx dx + base <= r2max: dx between the roots.
             const float dy = float(iy) - cy;
             const float base = fp.qyy * dy * dy, bx = 2.0f * fp.qxy * dy;
+            const float disc = bx * bx - 4.0f * fp.qxx * (base - r2max);
+            if (disc < 0.0f) continue;
+            const float root = std::sqrt(disc);
+            const float mid = -0.5f * bx * invQxx, half = 0.5f * root * invQxx;
+            const int ix0 = std::max(0, int(std::ceil(cx + mid - half))), ix1 = std::min(mW - 1, int(std::floor(cx + mid + half)));
+            if (ix0 > ix1) continue;
+            if ((mDone[size_t(iy)] & span(ix0, ix1)) == span(ix0, ix1)) continue;
+            mRx0 = std::min(mRx0, ix0); mRx1 = std::max(mRx1, ix1);
+            mRy0 = std::min(mRy0, iy); mRy1 = std::max(mRy1, iy);
             float* row = mSheet.data() + (size_t(iy) * size_t(mW)) * size_t(K);
             for (int ix = ix0; ix <= ix1; ++ix) {
                 const float dx = float(ix) - cx;
-                const float r2 = (fp.qxx * dx + bx) * dx + base;
-                if (r2 > r2max) continue;
-                const float w = att * f.table(r2);
+                const float r2 = std::min(r2max, (fp.qxx * dx + bx) * dx + base);
+                const float w = att * f.table(std::max(0.0f, r2));
                 float* dst = row + size_t(ix) * size_t(K);
-                dst[0] += w;
-                for (int c = 1; c < K; ++c) dst[c] += w * ch[c - 1];
+#if defined(__SSE2__)
+                const __m128 wv = _mm_set1_ps(w);
+#pragma GCC unroll 8
+                for (int c = 0; c < K; c += 4) {
+                    _mm_storeu_ps(dst + c, _mm_add_ps(_mm_loadu_ps(dst + c), _mm_mul_ps(wv, _mm_loadu_ps(ch + c))));
+                }
+#else
+                for (int c = 0; c < K; ++c) dst[c] += w * ch[c];
+#endif
                 if (mL) {
                     const float raw = z2 + (fp.rxx * dx + 2.0f * fp.rxy * dy) * dx + fp.ryy * dy * dy;
                     const size_t p = (size_t(iy) * size_t(mW) + size_t(ix)) * size_t(mL);
@@ -541,6 +636,16 @@ private:
         s.shaded[i] = openvdb::Vec3s(0.0f);
     }
 
+    /// Whether input @a i, read into @a r, can be visible (its value reaches visibleFrom;
+    /// labels: a visible id; pre-shaded: an opacity).
+    SPARSE_INLINE bool visible(size_t i, const pipeline::InputReadings& r) const
+    {
+        const SplatInput& in = mF.inputs[i];
+        const pipeline::ResolvedInput& res = *in.res;
+        if (in.label) return res.labelVisible(r.ids[i]);
+        return double(r.values[i]) >= res.visibleFrom;
+    }
+
     /// Whether input @a i has data at world point @a pw, ray parameter @a t of pixel @a p.
     SPARSE_INLINE bool hasData(size_t i, const openvdb::Vec3d& pw, double t, size_t p) const
     {
@@ -576,12 +681,11 @@ private:
                 if (a[0] == 0.0f) continue;
                 int* ids = mIds.data() + p * size_t(mL);
                 float* minR2 = mMinR2.data() + p * size_t(mL);
-                if (!mDone[p]) {
+                if (!done(p)) {
                     const openvdb::Vec3d pw = sheetPoint(x, y, z, fp.scale);
                     const openvdb::Vec3d q = apply(f.refWorldToIndex, pw);
-                    const float S = (1.0f + 2.0f * fp.ripple * kCos(q.x())) * (1.0f + 2.0f * fp.ripple * kCos(q.y())) *
-                                    (1.0f + 2.0f * fp.ripple * kCos(q.z()));
-                    const float inv = 1.0f / S;
+                    // Normalised by the weights' sum: a partition of unity.
+                    const float inv = 1.0f / a[0];
                     // Labels: the nearest voxel's id where that voxel was splatted, else the
                     // background (a voxel without data is not splatted).
                     if (mL) {
@@ -593,14 +697,27 @@ private:
                         }
                     }
                     const double t = z * double(mStretch[p]);
-                    ++mSamples[p];
                     if (project) {
+                        ++mSamples[p];
                         projectSample(p, a, inv, ids, t);
                     } else {
+                        // Where no input can be visible the sample is transparent under any
+                        // weights: nothing to classify.
+                        bool anyVisible = false;
                         for (size_t i = 0; i < mN; ++i) {
-                            if (hasData(i, pw, t, p)) readInput<P>(i, a, inv, ids, r, s);
-                            else absentInput<P>(i, r, s);
+                            if (hasData(i, pw, t, p)) {
+                                readInput<P>(i, a, inv, ids, r, s);
+                                anyVisible = anyVisible || visible(i, r);
+                            } else {
+                                absentInput<P>(i, r, s);
+                            }
                         }
+                        if (!anyVisible) {
+                            std::fill(a, a + K, 0.0f);
+                            for (int l = 0; l < mL; ++l) minR2[l] = kFar;
+                            continue;
+                        }
+                        ++mSamples[p];
                         const openvdb::Vec3s& toEye = mToEye[p];
                         const openvdb::Vec3s pws = stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
                         if constexpr (P == Path::Post) {
@@ -620,7 +737,7 @@ private:
                             pipeline::FrontToBack& acc = mAcc[p];
                             if (f.aov) mAovs[p].template add<M>(s, mN, stage, c, alpha, acc.alpha, float(t), f.settings.depthThreshold);
                             if (acc.add(c, alpha, float(t), f.settings.earlyTermination, f.settings.depthThreshold)) {
-                                mDone[p] = 1;
+                                mDone[size_t(y)] |= std::uint64_t(1) << x;
                                 ++mDoneCount;
                             }
                         }
@@ -645,7 +762,7 @@ private:
             v = double(f.channelBackground[size_t(in.channel)]) + double(a[in.channel]) * double(inv);
         }
         // The minimum of empty space is the background: look inside the data only.
-        if (f.blend == BlendMode::Minimum && a[0] * inv < 0.5f) return;
+        if (f.blend == BlendMode::Minimum && a[f.dataChannel] * inv < 0.5f) return;
         if (f.blend == BlendMode::Average) {
             mSum[p] += v - double(in.res->background);
         } else if (f.blend == BlendMode::Maximum ? v > mBest[p] : v < mBest[p]) {
@@ -692,7 +809,7 @@ private:
     std::vector<float> mSheet, mMinR2;
     std::vector<int> mIds;
     std::vector<pipeline::FrontToBack> mAcc;
-    std::vector<char> mDone;
+    std::vector<std::uint64_t> mDone;  ///< per tile row: the opaque pixels
     int mDoneCount = 0;
     std::vector<float> mStretch;
     std::vector<openvdb::Vec3s> mToEye;

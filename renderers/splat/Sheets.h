@@ -25,7 +25,7 @@ namespace sparse::splat::detail {
 
 /// Kernel cut-off: 3.5 standard deviations (the lattice points it drops hold 0.1 % of the
 /// weight at 0.5 voxels).
-constexpr double kCut = 3.5;
+constexpr double kCut = 3.0;
 
 /// @brief The normalised kernel table: exp(-r^2 / 2) for r^2 in [0, kCut^2] (one lookup per
 /// pixel; 4096 entries, within 1e-3 of the exponential).
@@ -76,7 +76,6 @@ struct SheetFootprint
     float ixx = 1, iyy = 1;            ///< its inverse's diagonal (bounding box: r sqrt(ixx))
     float rxx = 1, rxy = 0, ryy = 1;   ///< conic of the raw kernel: index distance^2 / sigma^2
     float amp = 1.0f;
-    float ripple = 0.0f;      ///< lattice-sum normalisation: first harmonic of the lattice sum
 
     SheetFootprint(const LatticeKernel& k, double depth, double pixelsPerMm, double lowpassPx);
     SheetFootprint() = default;
@@ -136,7 +135,7 @@ struct SplatLeaf
 struct LeafRecords
 {
     std::atomic<int> state{0};   ///< 0: not built, 1: being built, 2: built
-    std::vector<float> data;     ///< per voxel: camera x, y, z, then the channels, then ids (as floats)
+    std::vector<float> data;     ///< per voxel: camera x, y, z, ids (as floats), channels (0: weight 1)
     std::vector<std::uint16_t> offsets;  ///< the voxel's offset in the leaf
 };
 
@@ -161,6 +160,7 @@ struct SplatFrame
     std::vector<SplatInput> inputs;
     int channels = 1;         ///< record channels: 0 is the weight sum
     int labels = 0;           ///< record ids
+    int dataChannel = -1;     ///< minimum projections: 1 where a voxel holds data
     std::vector<float> channelBackground;  ///< per channel: what a voxel without data holds
 
     openvdb::Mat4d refIndexToWorld, refWorldToIndex;
@@ -170,21 +170,36 @@ struct SplatFrame
     double lowpass = 0.5;     ///< pixels
     double dz = 0.5;          ///< sheet spacing (mm)
     double opacityStretchMax = 1.0;  ///< perspective: the longest step between sheets / dz
-    int tile = 64;
+    int tile = 64;            ///< tile size in pixels (at most 64: a tile row's opacity is one 64-bit mask)
 
+    std::shared_ptr<const openvdb::BoolTree> mask;  ///< the voxels worth splatting (splatMask())
     std::vector<SplatLeaf> leaves;
     std::unique_ptr<LeafRecords[]> records;
-    int recordStride = 3;     ///< floats per voxel record
+    int padded = 4;           ///< channels rounded up to whole SSE lanes (the sheet's stride)
+    int recordStride = 7;     ///< floats per voxel record: camera x, y, z, ids, padded channels
 
+    double focal = 1.0;       ///< pixels per mm at depth 1 mm (perspective) or anywhere (orthographic)
+    void setCamera(const Camera& c);
     /// Pixels per mm at camera depth @a z.
-    double pixelsPerMm(double z) const;
+    double pixelsPerMm(double z) const
+    {
+        return camera.projection() == Camera::Projection::Orthographic ? focal : focal / z;
+    }
 };
 
 /// Render every tile of @a image: sheets front to back in each (see Splatter).
 void renderSheets(const SplatFrame& frame, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress);
 
+/// @brief The voxels of the reference lattice worth splatting among the leaves at
+/// @a candidates: those within @a reach voxels (26-neighbour dilation) of a voxel where some
+/// input can be visible (its value at the voxel centre reaches its visibleFrom; labels: a
+/// visible id).
+openvdb::BoolTree::Ptr splatMask(const SplatFrame& frame, const std::vector<openvdb::Coord>& candidates, int reach,
+                                 bool threaded);
+
 /// @brief Build the records of leaf @a i of @a frame into @a out (camera position, channels
-/// relative to their background, ids), skipping voxels where no input holds data.
+/// relative to their background, ids), skipping voxels where no input holds data and those
+/// the frame's mask leaves out.
 void buildLeafRecords(const SplatFrame& frame, size_t i, LeafRecords& out);
 
 } // namespace sparse::splat::detail

@@ -90,7 +90,8 @@ struct Splatter::Prepared
         bool operator==(const LeafKey& o) const { return grids == o.grids && numbers == o.numbers && clips == o.clips; }
     };
     LeafKey leafKey;
-    std::vector<openvdb::Coord> leafOrigins;
+    std::shared_ptr<const openvdb::BoolTree> mask;  ///< the voxels worth splatting
+    std::vector<openvdb::Coord> leafOrigins;        ///< its leaves
 
     /// The scalar and (@a withGradient) the gradient of @a m (colours: read on @a channel).
     const Derived& get(const Modality& m, ColourChannel channel, bool withGradient, bool threaded)
@@ -132,7 +133,7 @@ void Splatter::configure(const RendererOptions& options)
     mKernel = options.number("kernel", 0.5, 0.3, 1.5);
     mLowpass = options.number("lowpass", 0.5, 0.0, 4.0);
     mPostClassify = options.string("classification", "pre", {"pre", "post"}) == "post";
-    mTile = int(options.number("tile", 64, 8, 1024));
+    mTile = int(options.number("tile", 64, 8, 64));
 }
 
 namespace {
@@ -331,10 +332,15 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     if (mono && study.at(scene.modality).activeVoxelCount() == 0) {
         throw ValueError("modality '" + scene.modality + "' has no active voxels to render");
     }
-    f.recordStride = 3 + (f.channels - 1) + f.labels;
+    if (f.blend == BlendMode::Minimum) {
+        f.dataChannel = f.channels++;
+        f.channelBackground.push_back(0.0f);
+    }
+    f.padded = (f.channels + 3) & ~3;
+    f.recordStride = 3 + f.labels + f.padded;
 
     // Frame constants: camera, lights, step.
-    f.camera = resolveCamera(scene, study);
+    f.setCamera(resolveCamera(scene, study));
     f.stage.lights = ShadingLights(resolveLighting(scene, f.camera));
     f.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
     if (finest == HUGE_VAL) finest = 1.0;
@@ -411,10 +417,14 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
                             for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) touched.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
                 }
             }
+            std::vector<openvdb::Coord> candidates;
+            for (auto leaf = touched.cbeginLeaf(); leaf; ++leaf) candidates.push_back(leaf->origin());
+            mPrepared->mask = splatMask(f, candidates, int(std::ceil(2.0 * kCut * mKernel)), threaded());
             mPrepared->leafOrigins.clear();
-            for (auto leaf = touched.cbeginLeaf(); leaf; ++leaf) mPrepared->leafOrigins.push_back(leaf->origin());
+            for (auto leaf = mPrepared->mask->cbeginLeaf(); leaf; ++leaf) mPrepared->leafOrigins.push_back(leaf->origin());
             mPrepared->leafKey = key;
         }
+        f.mask = mPrepared->mask;
         // Each leaf's screen box and depths under this camera.
         const std::vector<openvdb::Coord>& origins = mPrepared->leafOrigins;
         f.leaves.resize(origins.size());
