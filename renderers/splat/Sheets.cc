@@ -268,19 +268,11 @@ void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
 
 namespace {
 
-/// A pending voxel of a tile: its depth and where its record is.
+/// A voxel queued in a tile: its depth and its record.
 struct Pending
 {
     float z;
-    std::uint32_t leaf, voxel;  ///< the order among equal depths (never the schedule)
-    const float* record;        ///< null once culled
-    bool checked;               ///< tested for occlusion (when its kernel first reaches a sheet)
-    bool operator<(const Pending& o) const
-    {
-        if (z != o.z) return z < o.z;
-        if (leaf != o.leaf) return leaf < o.leaf;
-        return voxel < o.voxel;
-    }
+    const float* record;
 };
 
 class TileSweep
@@ -336,7 +328,11 @@ public:
         const bool persp = f.camera.projection() == Camera::Projection::Perspective;
         const double near = persp ? 1e-3 : -HUGE_VAL;
         size_t next = 0;
-        std::vector<Pending> pending, fresh;
+        // Voxels wait in the bucket of the first sheet their kernel reaches (in the order
+        // leaves and records give, never the schedule's), then join the active list.
+        std::deque<std::vector<Pending>> buckets;
+        double kBase = 0.0;
+        std::vector<Pending> active;
         double k = -HUGE_VAL;
         // The splat loop unrolled for the record's width.
         void (TileSweep::*splatFn)(const SheetFootprint&, const float*) = &TileSweep::splat<0>;
@@ -349,50 +345,58 @@ public:
         case 6: splatFn = &TileSweep::splat<6>; break;
         default: break;
         }
+        auto entry = [&](double z) { return std::ceil((z - zReach) / f.dz); };
         while (true) {
-            if (pending.empty()) {
-                if (next == leaves.size()) break;
-                k = std::max(k, std::ceil((f.leaves[leaves[next]].z0 - zReach) / f.dz));
+            if (active.empty()) {
+                // Jump to the first sheet anything reaches.
+                while (!buckets.empty() && buckets.front().empty()) {
+                    buckets.pop_front();
+                    kBase += 1.0;
+                }
+                double first = buckets.empty() ? HUGE_VAL : kBase;
+                if (next < leaves.size()) first = std::min(first, entry(f.leaves[leaves[next]].z0));
+                if (first == HUGE_VAL) break;
+                k = std::max(k, first);
             }
-            double zk = k * f.dz;
+            const double zk = k * f.dz;
+            if (buckets.empty()) kBase = k;
             // Leaves whose kernels reach this sheet.
-            fresh.clear();
             while (next < leaves.size() && f.leaves[leaves[next]].z0 - zReach <= zk) {
-                activate(leaves[next], records[leaves[next]], fresh);
+                activate(leaves[next], records[leaves[next]], [&](const float* r) {
+                    const double ke = std::max(k, entry(r[2]));
+                    for (; ke < kBase; kBase -= 1.0) buckets.emplace_front();
+                    const size_t slot = size_t(ke - kBase);
+                    if (slot >= buckets.size()) buckets.resize(slot + 1);
+                    buckets[slot].push_back(Pending{r[2], r});
+                });
                 ++next;
             }
-            if (!fresh.empty()) {
-                std::sort(fresh.begin(), fresh.end());
-                const size_t mid = pending.size();
-                pending.insert(pending.end(), fresh.begin(), fresh.end());
-                std::inplace_merge(pending.begin(), pending.begin() + std::ptrdiff_t(mid), pending.end());
+            // The voxels entering at this sheet: a voxel whose footprint falls only on
+            // opaque pixels is not splatted.
+            while (!buckets.empty() && kBase <= k) {
+                for (const Pending& v : buckets.front()) {
+                    int x0, y0, x1, y1;
+                    if (mDoneCount && (!voxelBox(v.record, x0, y0, x1, y1) || opaque(x0, y0, x1, y1))) continue;
+                    active.push_back(v);
+                }
+                buckets.pop_front();
+                kBase += 1.0;
             }
-            // Drop the voxels the sheets have passed.
-            size_t drop = 0;
-            while (drop < pending.size() && pending[drop].z + zReach < zk) ++drop;
-            if (drop) pending.erase(pending.begin(), pending.begin() + std::ptrdiff_t(drop));
-            if (pending.empty()) { k += 1.0; continue; }
-            if (pending.front().z - zReach > zk) {
-                // No kernel reaches this sheet: jump to the first that does.
-                k = std::ceil((pending.front().z - zReach) / f.dz);
-                if (next < leaves.size()) k = std::min(k, std::ceil((f.leaves[leaves[next]].z0 - zReach) / f.dz));
-                continue;
-            }
-            if (zk > near) {
+            if (zk > near && !active.empty()) {
                 const SheetFootprint fp(f.kernel, zk, f.pixelsPerMm(zk), f.lowpass);
                 mRx0 = mW; mRy0 = mH; mRx1 = -1; mRy1 = -1;
-                for (Pending& v : pending) {
-                    if (v.z - zReach > zk) break;
-                    if (!v.checked) {
-                        // A voxel whose footprint falls only on opaque pixels is not splatted.
-                        v.checked = true;
-                        int x0, y0, x1, y1;
-                        if (mDoneCount && (!voxelBox(v.record, x0, y0, x1, y1) || opaque(x0, y0, x1, y1))) v.record = nullptr;
-                    }
-                    if (v.record) (this->*splatFn)(fp, v.record);
+                size_t kept = 0;
+                for (const Pending& v : active) {
+                    if (v.z + zReach < zk) continue;  // passed
+                    (this->*splatFn)(fp, v.record);
+                    active[kept++] = v;
                 }
+                active.resize(kept);
                 if (mRx1 >= mRx0) compositeSheet<M, P>(fp, k);
                 if (mDoneCount == mW * mH) break;
+            } else {
+                active.erase(std::remove_if(active.begin(), active.end(), [&](const Pending& v) { return v.z + zReach < zk; }),
+                             active.end());
             }
             k += 1.0;
         }
@@ -470,8 +474,10 @@ private:
         return true;
     }
 
-    /// Queue the voxels of leaf @a i that reach this tile and are not hidden.
-    void activate(std::uint32_t i, LeafRecords& rec, std::vector<Pending>& out)
+    /// Queue (@a queue(record)) the voxels of leaf @a i that reach this tile, unless the
+    /// leaf is hidden.
+    template<typename QueueFn>
+    void activate(std::uint32_t i, LeafRecords& rec, const QueueFn& queue)
     {
         const SplatFrame& f = mF;
         const SplatLeaf& leaf = f.leaves[i];
@@ -495,8 +501,7 @@ private:
         for (size_t v = 0; v < count; ++v) {
             const float* r = use->data.data() + v * size_t(f.recordStride);
             int x0, y0, x1, y1;
-            if (!voxelBox(r, x0, y0, x1, y1)) continue;
-            out.push_back(Pending{r[2], i, std::uint32_t(v), r, false});
+            if (voxelBox(r, x0, y0, x1, y1)) queue(r);
         }
     }
 
