@@ -10,6 +10,7 @@
 #include <openvdb/tools/Morphology.h>
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
@@ -278,15 +279,38 @@ struct Pending
 class TileSweep
 {
 public:
-    TileSweep(const SplatFrame& f, int x0, int y0, int x1, int y1)
-        : mF(f), mX0(x0), mY0(y0), mW(x1 - x0), mH(y1 - y0), mK(f.padded), mL(f.labels), mN(f.inputs.size())
+    explicit TileSweep(const SplatFrame& f) : mF(f), mK(f.padded), mL(f.labels), mN(f.inputs.size())
     {
+        for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
+        // Perspective: opacity for the step between sheets along each pixel's ray.
+        if (f.opacityStretchMax > 1.0) {
+            const int bins = int(std::ceil((f.opacityStretchMax - 1.0) / kStretchBin)) + 1;
+            for (int b = 0; b < bins; ++b) mStretchOpacity.emplace_back(float(1.0 + b * kStretchBin));
+        }
+    }
+
+    /// Start the tile [x0, x1) x [y0, y1) (one sweep per thread, its buffers reused).
+    void reset(int x0, int y0, int x1, int y1)
+    {
+        const SplatFrame& f = mF;
+        mX0 = x0;
+        mY0 = y0;
+        mW = x1 - x0;
+        mH = y1 - y0;
+        mDoneCount = 0;
+        mLocal.clear();
         const size_t px = size_t(mW) * size_t(mH);
         mSheet.assign(px * size_t(mK), 0.0f);
         mMinR2.assign(px * size_t(std::max(1, mL)), kFar);
         mIds.assign(px * size_t(std::max(1, mL)), 0);
         mAcc.assign(px, pipeline::FrontToBack{});
         mDone.assign(size_t(mH), 0);
+        mInvSzz = float(1.0 / f.kernel.szz);
+        mCut2 = float(kCut * kCut);
+        mCx0 = float(0.5 * f.camera.width() - 0.5 - x0);
+        mCy0 = float(0.5 * f.camera.height() - 0.5 - y0);
+        mRowLo.assign(size_t(mH), mW);
+        mRowHi.assign(size_t(mH), -1);
         mStretch.assign(px, 1.0f);
         mToEye.assign(px, -openvdb::Vec3s(f.camera.forward()));
         mSamples.assign(px, 0);
@@ -311,12 +335,6 @@ public:
         }
         if (f.aov) mAovs.resize(px);
         for (auto& a : mAovs) a.reset(mN);
-        for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
-        // Perspective: opacity for the step between sheets along each pixel's ray.
-        if (f.opacityStretchMax > 1.0) {
-            const int bins = int(std::ceil((f.opacityStretchMax - 1.0) / kStretchBin)) + 1;
-            for (int b = 0; b < bins; ++b) mStretchOpacity.emplace_back(float(1.0 + b * kStretchBin));
-        }
     }
 
     /// Sweep the sheets over @a leaves (indices into the frame's, sorted by depth).
@@ -384,7 +402,7 @@ public:
             }
             if (zk > near && !active.empty()) {
                 const SheetFootprint fp(f.kernel, zk, f.pixelsPerMm(zk), f.lowpass);
-                mRx0 = mW; mRy0 = mH; mRx1 = -1; mRy1 = -1;
+                mRy0 = mH; mRy1 = -1;
                 size_t kept = 0;
                 for (const Pending& v : active) {
                     if (v.z + zReach < zk) continue;  // passed
@@ -392,7 +410,7 @@ public:
                     active[kept++] = v;
                 }
                 active.resize(kept);
-                if (mRx1 >= mRx0) compositeSheet<M, P>(fp, k);
+                if (mRy1 >= mRy0) compositeSheet<M, P>(fp);
                 if (mDoneCount == mW * mH) break;
             } else {
                 active.erase(std::remove_if(active.begin(), active.end(), [&](const Pending& v) { return v.z + zReach < zk; }),
@@ -512,38 +530,34 @@ private:
     {
         const SplatFrame& f = mF;
         const LatticeKernel& kn = f.kernel;
-        const float dz = float(fp.z - r[2]);
-        const float z2 = float(dz * dz / kn.szz);
-        const float cut2 = float(kCut * kCut);
-        if (z2 >= cut2) return;
-        const float r2max = cut2 - z2;
-        const float att = fp.amp * f.table(z2);
-        const float cx = float(0.5 * f.camera.width() + (r[0] + kn.mx * dz) * fp.scale - 0.5) - float(mX0);
-        const float cy = float(0.5 * f.camera.height() - (r[1] + kn.my * dz) * fp.scale - 0.5) - float(mY0);
-        const float hy = std::sqrt(r2max * fp.iyy);
-        const int iy0 = std::max(0, int(std::ceil(cy - hy))), iy1 = std::min(mH - 1, int(std::floor(cy + hy)));
+        const float dz = float(fp.z) - r[2];
+        const float z2 = dz * dz * mInvSzz;
+        if (z2 >= mCut2) return;
+        const float reach = std::sqrt(mCut2 - z2);
+        const float cx = mCx0 + (r[0] + float(kn.mx) * dz) * float(fp.scale);
+        const float cy = mCy0 - (r[1] + float(kn.my) * dz) * float(fp.scale);
+        const float hx = reach * std::sqrt(fp.ixx), hy = reach * std::sqrt(fp.iyy);
+        const int ix0 = std::max(0, floorToInt(cx - hx) + 1), ix1 = std::min(mW - 1, floorToInt(cx + hx));
+        const int iy0 = std::max(0, floorToInt(cy - hy) + 1), iy1 = std::min(mH - 1, floorToInt(cy + hy));
+        if (ix0 > ix1 || iy0 > iy1) return;
+        const std::uint64_t bits = span(ix0, ix1);
         const float* ids = r + 3;
         const float* ch = ids + mL;
         const int K = Lanes > 0 ? 4 * Lanes : mK;
-        const float invQxx = 1.0f / fp.qxx;
+        const float amp = fp.amp;
         for (int iy = iy0; iy <= iy1; ++iy) {
-            // q(dx) = qxx dx^2 + bx dx + base <= r2max: dx between the roots.
+            if ((mDone[size_t(iy)] & bits) == bits) continue;  // opaque already
+            mRowLo[size_t(iy)] = std::min(mRowLo[size_t(iy)], ix0);
+            mRowHi[size_t(iy)] = std::max(mRowHi[size_t(iy)], ix1);
+            mRy0 = std::min(mRy0, iy);
+            mRy1 = std::max(mRy1, iy);
+            // The weight is exp(-(z2 + q) / 2), zero past the cut (the table's last entry).
             const float dy = float(iy) - cy;
-            const float base = fp.qyy * dy * dy, bx = 2.0f * fp.qxy * dy;
-            const float disc = bx * bx - 4.0f * fp.qxx * (base - r2max);
-            if (disc < 0.0f) continue;
-            const float root = std::sqrt(disc);
-            const float mid = -0.5f * bx * invQxx, half = 0.5f * root * invQxx;
-            const int ix0 = std::max(0, int(std::ceil(cx + mid - half))), ix1 = std::min(mW - 1, int(std::floor(cx + mid + half)));
-            if (ix0 > ix1) continue;
-            if ((mDone[size_t(iy)] & span(ix0, ix1)) == span(ix0, ix1)) continue;
-            mRx0 = std::min(mRx0, ix0); mRx1 = std::max(mRx1, ix1);
-            mRy0 = std::min(mRy0, iy); mRy1 = std::max(mRy1, iy);
+            const float base = z2 + fp.qyy * dy * dy, bx = 2.0f * fp.qxy * dy;
             float* row = mSheet.data() + (size_t(iy) * size_t(mW)) * size_t(K);
             for (int ix = ix0; ix <= ix1; ++ix) {
                 const float dx = float(ix) - cx;
-                const float r2 = std::min(r2max, (fp.qxx * dx + bx) * dx + base);
-                const float w = att * f.table(std::max(0.0f, r2));
+                const float w = amp * f.table.cut((fp.qxx * dx + bx) * dx + base);
                 float* dst = row + size_t(ix) * size_t(K);
 #if defined(__SSE2__)
                 const __m128 wv = _mm_set1_ps(w);
@@ -554,7 +568,7 @@ private:
 #else
                 for (int c = 0; c < K; ++c) dst[c] += w * ch[c];
 #endif
-                if (mL) {
+                if (mL && w > 0.0f) {
                     const float raw = z2 + (fp.rxx * dx + 2.0f * fp.rxy * dy) * dx + fp.ryy * dy * dy;
                     const size_t p = (size_t(iy) * size_t(mW) + size_t(ix)) * size_t(mL);
                     for (int l = 0; l < mL; ++l) {
@@ -641,6 +655,23 @@ private:
         s.shaded[i] = openvdb::Vec3s(0.0f);
     }
 
+    /// Whether any input can be visible at a sheet pixel of channels @a a (times @a inv) and
+    /// ids @a ids: the value or id alone, before anything else is read.
+    SPARSE_INLINE bool mayBeVisible(const float* a, float inv, const int* ids) const
+    {
+        for (size_t i = 0; i < mN; ++i) {
+            const SplatInput& in = mF.inputs[i];
+            const pipeline::ResolvedInput& res = *in.res;
+            if (in.labelSlot >= 0) {
+                if (res.labelVisible(ids[in.labelSlot])) return true;
+                continue;
+            }
+            const int c = in.channel + (in.source == Source::Materials ? 14 : in.source == Source::Preshaded ? 4 : 0);
+            if (double(mF.channelBackground[size_t(c)] + a[c] * inv) >= res.visibleFrom) return true;
+        }
+        return false;
+    }
+
     /// Whether input @a i, read into @a r, can be visible (its value reaches visibleFrom;
     /// labels: a visible id; pre-shaded: an opacity).
     SPARSE_INLINE bool visible(size_t i, const pipeline::InputReadings& r) const
@@ -670,7 +701,7 @@ private:
 
     /// Classify, fuse, shade and composite every touched pixel of the sheet, and clear it.
     template<FusionMode M, Path P>
-    void compositeSheet(const SheetFootprint& fp, double k)
+    void compositeSheet(const SheetFootprint& fp)
     {
         const SplatFrame& f = mF;
         const int K = mK;
@@ -680,20 +711,23 @@ private:
         pipeline::InputReadings r;
         pipeline::SampleInputs s;
         for (int y = mRy0; y <= mRy1; ++y) {
-            for (int x = mRx0; x <= mRx1; ++x) {
+            const int x0 = mRowLo[size_t(y)], x1 = mRowHi[size_t(y)];
+            mRowLo[size_t(y)] = mW;
+            mRowHi[size_t(y)] = -1;
+            for (int x = x0; x <= x1; ++x) {
                 const size_t p = size_t(y) * size_t(mW) + size_t(x);
                 float* a = mSheet.data() + p * size_t(K);
                 if (a[0] == 0.0f) continue;
                 int* ids = mIds.data() + p * size_t(mL);
                 float* minR2 = mMinR2.data() + p * size_t(mL);
-                if (!done(p)) {
+                // Normalised by the weights' sum: a partition of unity.
+                const float inv = 1.0f / a[0];
+                if (!done(p) && (project || mayBeVisible(a, inv, ids))) {
                     const openvdb::Vec3d pw = sheetPoint(x, y, z, fp.scale);
-                    const openvdb::Vec3d q = apply(f.refWorldToIndex, pw);
-                    // Normalised by the weights' sum: a partition of unity.
-                    const float inv = 1.0f / a[0];
                     // Labels: the nearest voxel's id where that voxel was splatted, else the
                     // background (a voxel without data is not splatted).
                     if (mL) {
+                        const openvdb::Vec3d q = apply(f.refWorldToIndex, pw);
                         const openvdb::Vec3d d(q.x() - std::floor(q.x() + 0.5), q.y() - std::floor(q.y() + 0.5), q.z() - std::floor(q.z() + 0.5));
                         const float nearest = float(d.lengthSqr() / (f.kernel.sigma * f.kernel.sigma));
                         for (size_t i = 0; i < mN; ++i) {
@@ -752,7 +786,6 @@ private:
                 for (int l = 0; l < mL; ++l) minR2[l] = kFar;
             }
         }
-        (void)k;
     }
 
     /// Projections (monomodal): the sample's value.
@@ -808,7 +841,8 @@ private:
     }
 
     const SplatFrame& mF;
-    const int mX0, mY0, mW, mH, mK, mL;
+    int mX0 = 0, mY0 = 0, mW = 0, mH = 0;
+    const int mK, mL;
     const size_t mN;
     const pipeline::ResolvedInput* mInputs[kMaxInputs];
     std::vector<float> mSheet, mMinR2;
@@ -825,7 +859,10 @@ private:
     std::vector<pipeline::InputAovs> mAovs;
     std::vector<pipeline::StepOpacity> mStretchOpacity;
     std::deque<LeafRecords> mLocal;  ///< records built while another tile built them too
-    int mRx0 = 0, mRy0 = 0, mRx1 = -1, mRy1 = -1;
+    float mInvSzz = 1.0f, mCut2 = 9.0f;     ///< the kernel's depth variance, its cut squared
+    float mCx0 = 0.0f, mCy0 = 0.0f;         ///< the image centre in tile pixel coordinates
+    int mRy0 = 0, mRy1 = -1;                ///< the sheet's touched rows
+    std::vector<int> mRowLo, mRowHi;        ///< and their touched columns
 };
 
 } // namespace
@@ -850,9 +887,13 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
     std::atomic<std::uint64_t> samples{0}, hits{0};
     std::atomic<int> done{0};
     std::mutex progressMutex;
+    tbb::enumerable_thread_specific<std::unique_ptr<TileSweep>> sweeps;
     auto tile = [&](int t) {
         const int tx = t % tilesX, ty = t / tilesX;
-        TileSweep sweep(f, tx * ts, ty * ts, std::min(w, (tx + 1) * ts), std::min(h, (ty + 1) * ts));
+        std::unique_ptr<TileSweep>& local = sweeps.local();
+        if (!local) local = std::make_unique<TileSweep>(f);
+        TileSweep& sweep = *local;
+        sweep.reset(tx * ts, ty * ts, std::min(w, (tx + 1) * ts), std::min(h, (ty + 1) * ts));
         const auto& leaves = bins[size_t(t)];
         auto run = [&](auto mode, auto path) {
             sweep.template run<decltype(mode)::value, decltype(path)::value>(leaves, f.records.get());

@@ -37,10 +37,11 @@ public:
     {
         const double r2max = kCut * kCut;
         mScale = float(kSize / r2max);
-        for (int i = 0; i <= kSize; ++i) mTable[size_t(i)] = float(std::exp(-0.5 * (i + 0.5) / mScale));
+        for (int i = 0; i < kSize; ++i) mTable[size_t(i)] = float(std::exp(-0.5 * (i + 0.5) / mScale));
+        mTable[kSize] = 0.0f;
     }
-    /// exp(-r2 / 2) for 0 <= r2 <= kCut^2.
-    float operator()(float r2) const { return mTable[size_t(r2 * mScale)]; }
+    /// exp(-r2 / 2) for 0 <= r2 < kCut^2, 0 past the cut.
+    float cut(float r2) const { return mTable[size_t(std::min(float(kSize), std::max(0.0f, r2) * mScale))]; }
 
 private:
     float mScale = 1.0f;
