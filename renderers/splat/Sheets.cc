@@ -683,13 +683,13 @@ private:
     }
 
     /// Whether input @a i has data at world point @a pw, ray parameter @a t of pixel @a p.
-    SPARSE_INLINE bool hasData(size_t i, const openvdb::Vec3d& pw, double t, size_t p) const
+    SPARSE_INLINE bool hasData(size_t i, float x, float y, double t, size_t p) const
     {
         const SplatInput& in = mF.inputs[i];
         if (!in.readable) return false;
         const pipeline::ResolvedInput& res = *in.res;
         if (res.field != kWholeIndexSpace) {
-            const openvdb::Vec3d q = apply(in.worldToIndex, pw);
+            const openvdb::Vec3s q = mIndex0[i] + x * mIndexX[i] + y * mIndexY[i];
             if (!res.cellInField(openvdb::Coord(floorToInt(q.x()), floorToInt(q.y()), floorToInt(q.z())))) return false;
         }
         if (!mClips.empty()) {
@@ -710,6 +710,17 @@ private:
         const bool project = f.blend != BlendMode::Composite;
         pipeline::InputReadings r;
         pipeline::SampleInputs s;
+        // Index positions are linear in the tile pixel on a sheet.
+        const openvdb::Vec3d w0 = sheetPoint(0, 0, z, fp.scale), wx = sheetPoint(1, 0, z, fp.scale) - w0,
+                             wy = sheetPoint(0, 1, z, fp.scale) - w0;
+        auto linear = [&](const openvdb::Mat4d& m, openvdb::Vec3s& o, openvdb::Vec3s& dx, openvdb::Vec3s& dy) {
+            const openvdb::Vec3d a = apply(m, w0);
+            o = openvdb::Vec3s(a);
+            dx = openvdb::Vec3s(apply(m, w0 + wx) - a);
+            dy = openvdb::Vec3s(apply(m, w0 + wy) - a);
+        };
+        linear(f.refWorldToIndex, mRef0, mRefX, mRefY);
+        for (size_t i = 0; i < mN; ++i) linear(f.inputs[i].worldToIndex, mIndex0[i], mIndexX[i], mIndexY[i]);
         for (int y = mRy0; y <= mRy1; ++y) {
             const int x0 = mRowLo[size_t(y)], x1 = mRowHi[size_t(y)];
             mRowLo[size_t(y)] = mW;
@@ -723,12 +734,13 @@ private:
                 // Normalised by the weights' sum: a partition of unity.
                 const float inv = 1.0f / a[0];
                 if (!done(p) && (project || mayBeVisible(a, inv, ids))) {
-                    const openvdb::Vec3d pw = sheetPoint(x, y, z, fp.scale);
+                    const float fx = float(x), fy = float(y);
                     // Labels: the nearest voxel's id where that voxel was splatted, else the
                     // background (a voxel without data is not splatted).
                     if (mL) {
-                        const openvdb::Vec3d q = apply(f.refWorldToIndex, pw);
-                        const openvdb::Vec3d d(q.x() - std::floor(q.x() + 0.5), q.y() - std::floor(q.y() + 0.5), q.z() - std::floor(q.z() + 0.5));
+                        const openvdb::Vec3s q = mRef0 + fx * mRefX + fy * mRefY;
+                        const openvdb::Vec3s d(q.x() - float(floorToInt(q.x() + 0.5f)), q.y() - float(floorToInt(q.y() + 0.5f)),
+                                               q.z() - float(floorToInt(q.z() + 0.5f)));
                         const float nearest = float(d.lengthSqr() / (f.kernel.sigma * f.kernel.sigma));
                         for (size_t i = 0; i < mN; ++i) {
                             const int slot = f.inputs[i].labelSlot;
@@ -744,7 +756,7 @@ private:
                         // weights: nothing to classify.
                         bool anyVisible = false;
                         for (size_t i = 0; i < mN; ++i) {
-                            if (hasData(i, pw, t, p)) {
+                            if (hasData(i, fx, fy, t, p)) {
                                 readInput<P>(i, a, inv, ids, r, s);
                                 anyVisible = anyVisible || visible(i, r);
                             } else {
@@ -758,7 +770,8 @@ private:
                         }
                         ++mSamples[p];
                         const openvdb::Vec3s& toEye = mToEye[p];
-                        const openvdb::Vec3s pws = stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
+                        const openvdb::Vec3s pws = stage.lights.anyPoint ? openvdb::Vec3s(sheetPoint(x, y, z, fp.scale))
+                                                                         : openvdb::Vec3s(0.0f);
                         if constexpr (P == Path::Post) {
                             pipeline::classifyAndWeigh<M>(mInputs, mN, f.weights, stage, f.aov, toEye, pws, r, s);
                         } else if constexpr (P == Path::PreClassified) {
@@ -859,6 +872,8 @@ private:
     std::vector<pipeline::InputAovs> mAovs;
     std::vector<pipeline::StepOpacity> mStretchOpacity;
     std::deque<LeafRecords> mLocal;  ///< records built while another tile built them too
+    openvdb::Vec3s mRef0, mRefX, mRefY;  ///< the sheet's reference index position: base, per pixel in x and y
+    openvdb::Vec3s mIndex0[kMaxInputs], mIndexX[kMaxInputs], mIndexY[kMaxInputs];  ///< each input's
     float mInvSzz = 1.0f, mCut2 = 9.0f;     ///< the kernel's depth variance, its cut squared
     float mCx0 = 0.0f, mCy0 = 0.0f;         ///< the image centre in tile pixel coordinates
     int mRy0 = 0, mRy1 = -1;                ///< the sheet's touched rows
