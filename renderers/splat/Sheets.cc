@@ -113,6 +113,13 @@ struct InputReader
         return openvdb::tools::BoxSampler::sample(acc, q);
     }
 
+    /// Whether the voxel @a ref + shift is active (inputs on the reference lattice).
+    bool active(const openvdb::Coord& ref) const
+    {
+        const openvdb::Coord c = ref + in->shift;
+        return scalar ? scalar->isValueOn(c) : ids ? ids->isValueOn(c) : false;
+    }
+
     /// Whether this input can be visible at the reference voxel @a ref (world @a pw): its
     /// value there reaches visibleFrom (labels: its id is visible).
     bool visibleAt(const openvdb::Coord& ref, const openvdb::Vec3d& pw)
@@ -252,7 +259,8 @@ void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
             const SplatInput& in = f.inputs[i];
             if (in.labelSlot >= 0 && int(ids[in.labelSlot]) != in.res->labelBackground) any = true;
         }
-        if (f.dataChannel > 0) ch[f.dataChannel] = any ? 1.0f : 0.0f;
+        // Projections (one input, the reference): where its voxels are active.
+        if (f.dataChannel > 0) ch[f.dataChannel] = readers[0].active(c) ? 1.0f : 0.0f;
         // Inside the mask every voxel is splatted, data or not, so that the weights sum to
         // the kernel's whole lattice sum wherever a sample can be visible.
         if (!any && !mask) continue;
@@ -749,7 +757,6 @@ private:
                     }
                     const double t = z * double(mStretch[p]);
                     if (project) {
-                        ++mSamples[p];
                         projectSample(p, a, inv, ids, t);
                     } else {
                         // Where no input can be visible the sample is transparent under any
@@ -812,8 +819,11 @@ private:
         } else {
             v = double(f.channelBackground[size_t(in.channel)]) + double(a[in.channel]) * double(inv);
         }
-        // The minimum of empty space is the background: look inside the data only.
-        if (f.blend == BlendMode::Minimum && a[f.dataChannel] * inv < 0.5f) return;
+        // Samples near data only (the rest is empty space); the minimum of empty space is the
+        // background, so the minimum looks inside the data only (every weight on active voxels).
+        const float data = a[f.dataChannel] * inv;
+        if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
+        ++mSamples[p];
         if (f.blend == BlendMode::Average) {
             mSum[p] += v - double(in.res->background);
         } else if (f.blend == BlendMode::Maximum ? v > mBest[p] : v < mBest[p]) {

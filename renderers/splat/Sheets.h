@@ -161,7 +161,7 @@ struct SplatFrame
     std::vector<SplatInput> inputs;
     int channels = 1;         ///< record channels: 0 is the weight sum
     int labels = 0;           ///< record ids
-    int dataChannel = -1;     ///< minimum projections: 1 where a voxel holds data
+    int dataChannel = -1;     ///< projections: 1 where a voxel holds data
     std::vector<float> channelBackground;  ///< per channel: what a voxel without data holds
 
     openvdb::Mat4d refIndexToWorld, refWorldToIndex;

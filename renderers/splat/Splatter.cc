@@ -139,12 +139,12 @@ void Splatter::configure(const RendererOptions& options)
 namespace {
 
 /// The monomodal render of @a scene as a fusion of one input with weight 1.
-FusionSpec monomodalFusion(const Scene& scene)
+FusionSpec monomodalFusion(const Scene& scene, const Study& study)
 {
     FusionSpec f;
     f.mode = FusionMode::Material;
     FusionInput in;
-    in.modality = scene.modality;
+    in.modality = sceneModality(scene, study).name();
     in.classification = scene.classification;
     f.inputs = {in};
     f.weights.constant = {1.0f};
@@ -224,7 +224,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
     const bool mono = !scene.fusion;
-    const FusionSpec spec = mono ? monomodalFusion(scene) : *scene.fusion;
+    const FusionSpec spec = mono ? monomodalFusion(scene, study) : *scene.fusion;
     const size_t n = spec.inputs.size();
     const IntermediateModels* models = intermediate ? context.models.get() : nullptr;
 
@@ -329,10 +329,10 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     if (!mReference.empty() && std::none_of(spec.inputs.begin(), spec.inputs.end(), [&](const FusionInput& in) { return in.modality == mReference; })) {
         throw ValueError("renderer.reference: expected one of the rendered modalities, got '" + mReference + "'");
     }
-    if (mono && study.at(scene.modality).activeVoxelCount() == 0) {
-        throw ValueError("modality '" + scene.modality + "' has no active voxels to render");
+    if (mono && study.at(spec.inputs[0].modality).activeVoxelCount() == 0) {
+        throw ValueError("modality '" + spec.inputs[0].modality + "' has no active voxels to render");
     }
-    if (f.blend == BlendMode::Minimum) {
+    if (f.blend != BlendMode::Composite) {
         f.dataChannel = f.channels++;
         f.channelBackground.push_back(0.0f);
     }
@@ -356,7 +356,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
         f.stage.fusedStepAlpha = f.stage.stepOpacity.exactTable(f.stage.fused.tf1, TransferFunction1D::kTableSize);
     }
     if (mono) {
-        const auto [lo, hi] = study.at(scene.modality).valueRange();
+        const auto [lo, hi] = study.at(spec.inputs[0].modality).valueRange();
         f.valueLo = float(lo);
         f.valueHi = float(hi > lo ? hi : lo + 1.0);
     }
@@ -473,7 +473,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     const auto renderStart = std::chrono::steady_clock::now();
     if (!f.leaves.empty()) renderSheets(f, threaded(), image, stats, progress);
     stats.renderSeconds = seconds(renderStart);
-    if (mono && scene.aov) pipeline::addImageLayer(image, scene.modality, image, 1.0f);
+    if (mono && scene.aov) pipeline::addImageLayer(image, spec.inputs[0].modality, image, 1.0f);
     if (statsOut) *statsOut = stats;
     return image;
 }

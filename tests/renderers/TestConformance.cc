@@ -107,14 +107,16 @@ TEST_P(EveryRenderer, MaximumIntensityProjectionOfAConstantIsTheConstant)
     s.settings.blend = BlendMode::Maximum;
     const Image img = render(study, s);
     int checked = 0;
+    // To the float rounding of their sums: a trilinear cell and a normalised splat (a few
+    // dozen weights) reproduce a constant.
     for (int y = 20; y < 44; ++y) for (int x = 20; x < 44; ++x) {
-        EXPECT_EQ(img.value(x, y), 7.5f) << x << "," << y;
+        EXPECT_NEAR(img.value(x, y), 7.5f, 1e-5f) << x << "," << y;
         ++checked;
     }
     EXPECT_EQ(checked, 24 * 24);
     EXPECT_TRUE(std::isnan(img.value(0, 0)));  // the ray missed
     s.settings.blend = BlendMode::Minimum;
-    EXPECT_EQ(render(study, s).value(32, 32), 7.5f);
+    EXPECT_NEAR(render(study, s).value(32, 32), 7.5f, 1e-5f);
 }
 
 TEST_P(EveryRenderer, FusionWithBetaOneZeroEqualsTheFirstModality)
