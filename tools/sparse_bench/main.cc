@@ -2,6 +2,7 @@
 //
 //   sparse_bench render STUDY.vdb [-s SCENE] [--renderer NAME] [-m T1] [--size 512x512] [--step 0.5]
 //                                 [--frames 12] [--threads N] [--json]
+//   sparse_bench alignment STUDY.vdb --reference NAME [-s SCENE] [--size 256x256] [--step 0.5]
 //   sparse_bench table1 STUDY.vdb [--renderer NAME] [--inputs T1,AAL,SPECT] [--modes pf,pgf,mf,sf,cf]
 //                                 [--size 512x512] [--repeats 5] [--json F]
 //
@@ -21,6 +22,7 @@
 #include <sparse/Study.h>
 #include <sparse/Version.h>
 #include <sparse/Renderer.h>
+#include <sparse/splat/Splatter.h>
 
 #include <algorithm>
 #include <chrono>
@@ -261,9 +263,18 @@ int run(int argc, char** argv)
     t1->add_option("--json", jsonPath, "also write the tables as JSON to this file");
     bool force = false;
     t1->add_flag("--force", force, "overwrite an existing --json file");
+    std::string reference;
+    CLI::App* al = app.add_subcommand("alignment", "the error splatting's on-the-fly alignment adds, per modality");
+    al->add_option("study", study, "study file (.vdb)")->required();
+    al->add_option("--reference", reference, "the grid the others are aligned to")->required();
+    al->add_option("-s,--scene", scenePath, "JSON scene whose camera casts the rays (default: the default view)");
+    al->add_option("--size", size, "rays WIDTHxHEIGHT");
+    al->add_option("--step", step, "sample step in mm")->check(CLI::PositiveNumber);
+    al->add_option("--threads", threads, "worker threads (0 = all cores)");
     std::string memoryLimit;
     tool::addMemoryLimitOption(*rc, memoryLimit);
     tool::addMemoryLimitOption(*t1, memoryLimit);
+    tool::addMemoryLimitOption(*al, memoryLimit);
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
     auto threadLimit = tool::limitThreads(threads);
@@ -271,6 +282,19 @@ int run(int argc, char** argv)
 
     int width = 0, height = 0;
     tool::parseImageSize(size, width, height);
+    if (al->parsed()) {
+        const Study s = Study::load(study);
+        Scene scene = scenePath.empty() ? defaultScene() : loadScene(scenePath);
+        scene.width = width;
+        scene.height = height;
+        const Camera camera = resolveCamera(scene, s);
+        std::printf("| modality | aligned to | mean relative difference | max | samples |\n|---|---|---|---|---|\n");
+        for (const splat::AlignmentError& e : splat::alignmentError(s, reference, camera, step)) {
+            std::printf("| %s | %s | %.4f | %.4f | %llu |\n", e.modality.c_str(), reference.c_str(), e.meanRelative,
+                        e.maxRelative, static_cast<unsigned long long>(e.samples));
+        }
+        return tool::kOk;
+    }
     if (t1->parsed()) {
         return table1(study, rendererName.empty() ? "raycast" : rendererName, inputs, modeList, width, height, repeats,
                       jsonPath, force);
