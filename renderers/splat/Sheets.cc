@@ -315,8 +315,8 @@ public:
         mDone.assign(size_t(mH), 0);
         mInvSzz = float(1.0 / f.kernel.szz);
         mCut2 = float(kCut * kCut);
-        mCx0 = float(0.5 * f.camera.width() - 0.5 - x0);
-        mCy0 = float(0.5 * f.camera.height() - 0.5 - y0);
+        mCx0 = float(0.5 * f.camera.width() - 0.5);
+        mCy0 = float(0.5 * f.camera.height() - 0.5);
         mRowLo.assign(size_t(mH), mW);
         mRowHi.assign(size_t(mH), -1);
         mStretch.assign(px, 1.0f);
@@ -545,8 +545,9 @@ private:
         const float cx = mCx0 + (r[0] + float(kn.mx) * dz) * float(fp.scale);
         const float cy = mCy0 - (r[1] + float(kn.my) * dz) * float(fp.scale);
         const float hx = reach * std::sqrt(fp.ixx), hy = reach * std::sqrt(fp.iyy);
-        const int ix0 = std::max(0, floorToInt(cx - hx) + 1), ix1 = std::min(mW - 1, floorToInt(cx + hx));
-        const int iy0 = std::max(0, floorToInt(cy - hy) + 1), iy1 = std::min(mH - 1, floorToInt(cy + hy));
+        // Image pixel coordinates throughout, so that no tile rounds differently.
+        const int ix0 = std::max(0, floorToInt(cx - hx) + 1 - mX0), ix1 = std::min(mW - 1, floorToInt(cx + hx) - mX0);
+        const int iy0 = std::max(0, floorToInt(cy - hy) + 1 - mY0), iy1 = std::min(mH - 1, floorToInt(cy + hy) - mY0);
         if (ix0 > ix1 || iy0 > iy1) return;
         const std::uint64_t bits = span(ix0, ix1);
         const float* ids = r + 3;
@@ -560,11 +561,11 @@ private:
             mRy0 = std::min(mRy0, iy);
             mRy1 = std::max(mRy1, iy);
             // The weight is exp(-(z2 + q) / 2), zero past the cut (the table's last entry).
-            const float dy = float(iy) - cy;
+            const float dy = float(iy + mY0) - cy;
             const float base = z2 + fp.qyy * dy * dy, bx = 2.0f * fp.qxy * dy;
             float* row = mSheet.data() + (size_t(iy) * size_t(mW)) * size_t(K);
             for (int ix = ix0; ix <= ix1; ++ix) {
-                const float dx = float(ix) - cx;
+                const float dx = float(ix + mX0) - cx;
                 const float w = amp * f.table.cut((fp.qxx * dx + bx) * dx + base);
                 float* dst = row + size_t(ix) * size_t(K);
 #if defined(__SSE2__)
@@ -718,9 +719,9 @@ private:
         const bool project = f.blend != BlendMode::Composite;
         pipeline::InputReadings r;
         pipeline::SampleInputs s;
-        // Index positions are linear in the tile pixel on a sheet.
-        const openvdb::Vec3d w0 = sheetPoint(0, 0, z, fp.scale), wx = sheetPoint(1, 0, z, fp.scale) - w0,
-                             wy = sheetPoint(0, 1, z, fp.scale) - w0;
+        // Index positions are linear in the image pixel on a sheet.
+        const openvdb::Vec3d w0 = sheetPoint(-mX0, -mY0, z, fp.scale), wx = sheetPoint(1 - mX0, -mY0, z, fp.scale) - w0,
+                             wy = sheetPoint(-mX0, 1 - mY0, z, fp.scale) - w0;
         auto linear = [&](const openvdb::Mat4d& m, openvdb::Vec3s& o, openvdb::Vec3s& dx, openvdb::Vec3s& dy) {
             const openvdb::Vec3d a = apply(m, w0);
             o = openvdb::Vec3s(a);
@@ -742,7 +743,7 @@ private:
                 // Normalised by the weights' sum: a partition of unity.
                 const float inv = 1.0f / a[0];
                 if (!done(p) && (project || mayBeVisible(a, inv, ids))) {
-                    const float fx = float(x), fy = float(y);
+                    const float fx = float(x + mX0), fy = float(y + mY0);
                     // Labels: the nearest voxel's id where that voxel was splatted, else the
                     // background (a voxel without data is not splatted).
                     if (mL) {
@@ -786,13 +787,18 @@ private:
                         } else {
                             f.weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, mN);
                         }
+                        // Perspective: the step between sheets along this pixel's ray (cf: each
+                        // input's step opacity, which its per-input output reads).
+                        const pipeline::StepOpacity* stretch = nullptr;
+                        if (!mStretchOpacity.empty()) {
+                            const size_t bin = size_t(std::lround((mStretch[p] - 1.0f) / kStretchBin));
+                            stretch = &mStretchOpacity[std::min(bin, mStretchOpacity.size() - 1)];
+                            if constexpr (M == FusionMode::Colour) for (size_t i = 0; i < mN; ++i) s.alphas[i] = (*stretch)(s.alphas[i]);
+                        }
                         openvdb::Vec3s c;
                         float alpha = 0.0f;
                         if (pipeline::fuseSample<M>(s, mN, stage, toEye, pws, c, alpha)) {
-                            if (!mStretchOpacity.empty()) {
-                                const size_t bin = size_t(std::lround((mStretch[p] - 1.0f) / kStretchBin));
-                                alpha = mStretchOpacity[std::min(bin, mStretchOpacity.size() - 1)](alpha);
-                            }
+                            if (M != FusionMode::Colour && stretch) alpha = (*stretch)(alpha);
                             pipeline::FrontToBack& acc = mAcc[p];
                             if (f.aov) mAovs[p].template add<M>(s, mN, stage, c, alpha, acc.alpha, float(t), f.settings.depthThreshold);
                             if (acc.add(c, alpha, float(t), f.settings.earlyTermination, f.settings.depthThreshold)) {
@@ -885,7 +891,7 @@ private:
     openvdb::Vec3s mRef0, mRefX, mRefY;  ///< the sheet's reference index position: base, per pixel in x and y
     openvdb::Vec3s mIndex0[kMaxInputs], mIndexX[kMaxInputs], mIndexY[kMaxInputs];  ///< each input's
     float mInvSzz = 1.0f, mCut2 = 9.0f;     ///< the kernel's depth variance, its cut squared
-    float mCx0 = 0.0f, mCy0 = 0.0f;         ///< the image centre in tile pixel coordinates
+    float mCx0 = 0.0f, mCy0 = 0.0f;         ///< the image centre in pixel coordinates
     int mRy0 = 0, mRy1 = -1;                ///< the sheet's touched rows
     std::vector<int> mRowLo, mRowHi;        ///< and their touched columns
 };

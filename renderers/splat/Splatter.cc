@@ -130,8 +130,8 @@ void Splatter::configure(const RendererOptions& options)
 {
     options.expectOnly({"reference", "kernel", "lowpass", "classification", "tile"}, name());
     mReference = options.string("reference", "");
-    mKernel = options.number("kernel", 0.5, 0.3, 1.5);
-    mLowpass = options.number("lowpass", 0.5, 0.0, 4.0);
+    mKernel = options.number("kernel", 0.4, 0.3, 1.5);
+    mLowpass = options.number("lowpass", 0.3, 0.0, 4.0);
     mPostClassify = options.string("classification", "pre", {"pre", "post"}) == "post";
     mTile = int(options.number("tile", 64, 8, 64));
 }

@@ -8,9 +8,10 @@ add_executable(sparse_render_tests
   raycast/TestRaycast.cc
   raycast/TestRaycastParts.cc
   raycast/TestRaycastFusion.cc
-  TestModalityDefaults.cc)
+  TestModalityDefaults.cc
+  splat/TestSplat.cc)
 target_include_directories(sparse_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common
-  ${PROJECT_SOURCE_DIR}/renderers/raycast)
+  ${PROJECT_SOURCE_DIR}/renderers/raycast ${PROJECT_SOURCE_DIR}/renderers/splat)
 target_compile_definitions(sparse_render_tests PRIVATE SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}"
   SPARSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(sparse_render_tests PRIVATE sparse::renderers GTest::gtest_main sparse_warnings)

@@ -105,6 +105,13 @@ class DefaultsEveryRenderer : public ::testing::TestWithParam<std::string>
 {
 };
 
+/// @a scene of @a study rendered by a new renderer named @a name.
+Image renderAs(const std::string& name, const Study& study, Scene scene)
+{
+    scene.renderer = name;
+    return makeRenderer(name)->render(study, scene);
+}
+
 } // namespace
 
 TEST(ModalityDefaults, CtAirIsInactiveByDefault)
@@ -185,7 +192,7 @@ TEST_P(DefaultsEveryRenderer, NoWallAtTheFieldOfViewUnderAnyBackground)
             scenes.push_back(s);
         }
         for (const Scene& scene : scenes) {
-            const Image img = makeRenderer(GetParam())->render(study, scene);
+            const Image img = renderAs(GetParam(), study, scene);
             const Camera cam = resolveCamera(scene, study);
             int hits = 0;
             for (int y = 0; y < img.height(); ++y) {
@@ -259,7 +266,7 @@ TEST_P(DefaultsEveryRenderer, ClipPlanesCutASphereToItsClosedForm)
         Scene s = axialScene("ct-skin");
         s.modality = "CT";
         s.clip = {r};
-        const Image img = makeRenderer(GetParam())->render(study, s);
+        const Image img = renderAs(GetParam(), study, s);
         const Camera cam = resolveCamera(s, study);
         for (int y = 0; y < img.height(); ++y) {
             for (int x = 0; x < img.width(); ++x) {
@@ -300,7 +307,7 @@ TEST_P(DefaultsEveryRenderer, ClipPlanesCutASphereToItsClosedForm)
     b.classification.points = {m0, m1};
     s.fusion->inputs = {a, b};
     s.aov = true;
-    const Image img = makeRenderer(GetParam())->render(study, s);
+    const Image img = renderAs(GetParam(), study, s);
     ASSERT_EQ(img.layers().size(), 2u);
     const Camera cam = resolveCamera(s, study);
     int ctLeft = 0, ctRight = 0, mrLeft = 0;
@@ -331,7 +338,7 @@ TEST_P(DefaultsEveryRenderer, AovLayersSumToTheImageInAdditiveModes)
     s.aov = true;
     for (FusionMode mode : {FusionMode::Colour, FusionMode::Shading, FusionMode::Material, FusionMode::Image}) {
         s.fusion = test::mrPet(mode, {0.6f, 0.4f});
-        const Image img = makeRenderer(GetParam())->render(test::phantomStudy(), s);
+        const Image img = renderAs(GetParam(), test::phantomStudy(), s);
         ASSERT_EQ(img.layers().size(), s.fusion->inputs.size());
         double err = 0.0, total = 0.0;
         int depths = 0;

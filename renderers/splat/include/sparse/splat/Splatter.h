@@ -23,14 +23,14 @@ namespace sparse::splat {
 /// resampled copy kept.
 ///
 /// Footprints: each voxel is a 3D Gaussian of standard deviation "kernel" voxels (index
-/// space, so anisotropic and rotated grids get the right ellipsoid), cut at 3.5 standard
-/// deviations. Sheets are planes of constant camera depth, one per step; a sheet takes the
+/// space, so anisotropic and rotated grids get the right ellipsoid), cut at 3 standard
+/// deviations (the kernel's weights are normalised by their sum at each sample, and every
+/// voxel near a visible one is splatted, data or not, so the reconstruction is a partition of
+/// unity: constants are reproduced exactly, nothing ripples at the voxel frequency, and
+/// the cut costs nothing). Sheets are planes of constant camera depth, one per step; a sheet takes the
 /// exact slice of each kernel, projected (orthographic or perspective: within a plane of
 /// constant depth the projection is a uniform scale), convolved on screen with a Gaussian
 /// low-pass of "lowpass" pixels (EWA), and read through one normalised table of exp(-r^2/2).
-/// Each sheet pixel's sum is divided by the kernel's lattice sum at that point, so the
-/// reconstruction is a partition of unity: constants are reproduced exactly and nothing
-/// ripples at the voxel frequency.
 ///
 /// Classification: post-classified (every mode, and the monomodal render): values,
 /// gradients, colours and labels (nearest voxel) are splatted into the sheet, then each sheet
@@ -59,8 +59,8 @@ private:
     struct Prepared;
     std::unique_ptr<Prepared> mPrepared;
     std::string mReference;       ///< empty: the finest visible input
-    double mKernel = 0.5;         ///< standard deviation of the reconstruction kernel (voxels)
-    double mLowpass = 0.5;        ///< standard deviation of the screen low-pass (pixels)
+    double mKernel = 0.4;         ///< standard deviation of the reconstruction kernel (voxels)
+    double mLowpass = 0.3;        ///< standard deviation of the screen low-pass (pixels)
     bool mPostClassify = false;   ///< intermediate MF, SF, CF: splat values, not models
     int mTile = 64;               ///< tile size (pixels)
 };
