@@ -182,7 +182,7 @@ TEST(Splat, RefusesOptionsItDoesNotTake)
 
 TEST(Splat, ModelsAgreeWithPostClassification)
 {
-    The intermediate pipeline splats pre-classified materials (mf, sf) and pre-shaded
+    // The intermediate pipeline splats pre-classified materials (mf, sf) and pre-shaded
     // colours (cf); post-classification splats values. Classifying before interpolating
     // differs at the transfer function's edges and on the phantom's noise (96x96; measured:
     // mf 32.8 dB, sf 33.5 dB, cf 23.2 dB, where the raycaster's own pre-shaded cf is 28.0 dB
@@ -206,7 +206,9 @@ TEST(Splat, ModelsAgreeWithPostClassification)
         EXPECT_GT(psnr(pre, full), mode == FusionMode::Colour ? 20.0 : 30.0) << fusionModeName(mode);
         EXPECT_GT(meanAbsDiff(pre, full), 0.0) << fusionModeName(mode) << ": the models were read";
         EXPECT_TRUE(session("splat", mode, true).identical(full)) << fusionModeName(mode) << ": classification post";
-        if (mode == FusionMode::Colour) EXPECT_GT(psnr(pre, session("raycast", mode, false)), 34.0);
+        if (mode == FusionMode::Colour) {
+            EXPECT_GT(psnr(pre, session("raycast", mode, false)), 34.0);
+        }
     }
 }
 
