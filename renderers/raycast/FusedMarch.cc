@@ -2,6 +2,7 @@
 
 #include "RayRecord.h"
 
+#include <sparse/pipeline/Classify.h>
 #include <sparse/pipeline/Fuse.h>
 
 #include <cmath>
@@ -48,7 +49,8 @@ public:
           mCount(fusedFrame.inputs.size())
     {
         for (size_t i = 0; i < mCount; ++i) {
-            mAbsent[i] = !fusedFrame.inputs[i].readable;  // an empty modality has no data anywhere
+            mInputs[i] = &fusedFrame.inputs[i].resolved;
+            mRead.absent[i] = !fusedFrame.inputs[i].readable;  // an empty modality has no data anywhere
             setEmpty(i);
             mStates[i] = CellState::kNoLeaf;
             if (!fusedFrame.inputs[i].readable) continue;
@@ -79,7 +81,7 @@ public:
                 // is not recorded.
                 if constexpr (Record && M != FusionMode::Property) {
                     if (std::any_of(mSample.alphas, mSample.alphas + mCount, [](float a) { return a > 0.0f; })) {
-                        mTask.record->recordSample<M>(*mTask.tile, mFused, t, mSample, mValues, mGm, mIds, mAbsent);
+                        mTask.record->recordSample<M>(*mTask.tile, mFused, t, mSample, mRead.values, mRead.gm, mRead.ids, mRead.absent);
                     }
                 }
                 float a = 0.0f;
@@ -113,20 +115,20 @@ public:
 
 private:
     /// What input @a i reads in its inactive region (its background) or, where it has no
-    /// data at all (mAbsent: outside its field of view, cut away, or an empty modality), the
+    /// data at all (mRead.absent: outside its field of view, cut away, or an empty modality), the
     /// empty sample; inputs never readable keep it throughout.
     SPARSE_INLINE void setEmpty(size_t i)
     {
         const FusedInput& input = mFused.inputs[i];
         const pipeline::ResolvedInput& res = input.resolved;
-        mIds[i] = res.labelBackground;
+        mRead.ids[i] = res.labelBackground;
         mSample.g[i] = openvdb::Vec3s(0.0f);
-        mGm[i] = 0.0f;
-        mValues[i] = res.background;
+        mRead.gm[i] = 0.0f;
+        mRead.values[i] = res.background;
         mSample.u[i] = res.uEmpty;
-        mSample.shaded[i] = mAbsent[i] ? openvdb::Vec3s(0.0f) : input.shadedEmpty;
-        mSample.alphas[i] = mAbsent[i] ? 0.0f : input.shadedEmptyAlpha;
-        mRgb[i] = openvdb::Vec3s(0.0f);
+        mSample.shaded[i] = mRead.absent[i] ? openvdb::Vec3s(0.0f) : input.shadedEmpty;
+        mSample.alphas[i] = mRead.absent[i] ? 0.0f : input.shadedEmptyAlpha;
+        mRead.rgb[i] = openvdb::Vec3s(0.0f);
     }
 
     /// Read every input at ray parameter @a t; false where no input can be visible there.
@@ -143,16 +145,16 @@ private:
             // No data: cut away, or outside the field of view, which only a cell of a brick
             // on its border, or of none, can be.
             const pipeline::RayClip& clip = mTask.clips[i];
-            mAbsent[i] = (!cursor.brickInField() && !mFused.inputs[i].resolved.cellInField(mCells[i].c)) ||
+            mRead.absent[i] = (!cursor.brickInField() && !mFused.inputs[i].resolved.cellInField(mCells[i].c)) ||
                          (!clip.empty() && !clip.keeps(t));
-            mStates[i] = mAbsent[i] ? CellState::kOff : state;
+            mStates[i] = mRead.absent[i] ? CellState::kOff : state;
             anyOn = anyOn || mStates[i] == CellState::kOn;
         }
         if (!anyOn) return false;
         bool anyVisible = false;
         for (size_t j = 0; j < mLiveCount; ++j) {
             const size_t i = mLive[j];
-            if (mAbsent[i] || mStates[i] == CellState::kNoLeaf) {
+            if (mRead.absent[i] || mStates[i] == CellState::kNoLeaf) {
                 setEmpty(i);
                 continue;
             }
@@ -184,61 +186,35 @@ private:
         mSample.g[i] = openvdb::Vec3s(vg[0], vg[1], vg[2]) * res.invRange;
         if (res.label) {
             const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
-            mIds[i] = id;
+            mRead.ids[i] = id;
             mSample.u[i] = id != res.labelBackground ? 1.0f : 0.0f;
             if constexpr (!Preshaded) {
                 visible = on && (M == FusionMode::Property || res.cls.labels.classify(id).alpha > 0.0f);
             }
         } else {
-            mValues[i] = vg[3];
+            mRead.values[i] = vg[3];
             mSample.u[i] = (vg[3] - res.lo) * res.invRange;
             if (input.colour) {
                 const Bricks& cb = *input.colour;
                 const openvdb::Vec4s c = cb.trilinear(cb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
                                                       cell.c.z() & 7, cell.fx, cell.fy, cell.fz);
-                mRgb[i] = openvdb::Vec3s(c[0], c[1], c[2]);
+                mRead.rgb[i] = openvdb::Vec3s(c[0], c[1], c[2]);
             }
         }
-        if (res.needGradientMagnitude) mGm[i] = mSample.g[i].length();
+        if (res.needGradientMagnitude) mRead.gm[i] = mSample.g[i].length();
         return visible;
     }
 
-    /// Classify input @a i by its own transfer function (where it has no data: empty).
-    SPARSE_INLINE void classify(size_t i)
-    {
-        if (mAbsent[i]) {
-            mSample.mats[i] = &pipeline::noDataMaterial();
-            mSample.alphas[i] = 0.0f;
-            return;
-        }
-        mSample.mats[i] = mFused.inputs[i].resolved.classify(mValues[i], mGm[i], mIds[i], mRgb[i], mStore[i]);
-        // Colour fusion mixes the step opacities of whole pipelines.
-        mSample.alphas[i] = M == FusionMode::Colour ? mStage.stepOpacity(mSample.mats[i]->alpha) : mSample.mats[i]->alpha;
-    }
-
     /// The weights and, for the modes that fuse after it, each input's classification and
-    /// shading (at world position @a pw): only of the inputs with a weight, unless the
-    /// weights are derived from the materials or the ray is recorded.
+    /// shading (at world position @a pw): the shared stage (pipeline/Classify.h), with every
+    /// input classified where the ray is recorded or per-input outputs are made.
     SPARSE_INLINE void classifyAndWeigh(const openvdb::Vec3s& pw)
     {
-        pipeline::SampleInputs& s = mSample;
-        if constexpr (M == FusionMode::Property || Preshaded) {
-            mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
-        } else if (Record || mFused.aov || mFused.weights.kind == WeightFunction::Kind::Opacity) {
-            for (size_t i = 0; i < mCount; ++i) classify(i);
-            mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
+        if constexpr (Preshaded) {
+            mFused.weights.evaluate(mSample.u, mRead.gm, mRead.ids, mSample.alphas, mSample.beta, mCount);
         } else {
-            mFused.weights.evaluate(s.u, mGm, mIds, s.alphas, s.beta, mCount);
-            for (size_t i = 0; i < mCount; ++i) if (s.beta[i] > 0.0f) classify(i);
-        }
-        if constexpr ((M == FusionMode::Shading || M == FusionMode::Colour) && !Preshaded) {
-            // Each input shaded with its own normal, equations (7) to (9).
-            for (size_t i = 0; i < mCount; ++i) {
-                const bool used = (Record || mFused.aov || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
-                s.shaded[i] = used ? pipeline::shadeSample<float>(*s.mats[i], s.g[i], mStage.shade, mStage.ramp,
-                                                                  mStage.lights, mToEye, pw)
-                                   : openvdb::Vec3s(0.0f);
-            }
+            pipeline::classifyAndWeigh<M>(mInputs, mCount, mFused.weights, mStage, Record || mFused.aov, mToEye, pw, mRead,
+                                          mSample);
         }
     }
 
@@ -253,12 +229,9 @@ private:
     openvdb::Vec3s mEyes[kMaxInputs], mDirs[kMaxInputs];  ///< the ray in each input's index space
     Cell mCells[kMaxInputs];
     CellState mStates[kMaxInputs];
-    bool mAbsent[kMaxInputs];  ///< the input has no data at the current sample
+    const pipeline::ResolvedInput* mInputs[kMaxInputs];
     pipeline::SampleInputs mSample;
-    float mValues[kMaxInputs], mGm[kMaxInputs];
-    int mIds[kMaxInputs];
-    openvdb::Vec3s mRgb[kMaxInputs];  ///< colour inputs: their colour
-    Material mStore[kMaxInputs];  ///< 2D transfer functions and colours classify into these
+    pipeline::InputReadings mRead;  ///< values, ids, colours, absence (mRead.absent: no data at the current sample)
 };
 
 /// Front-to-back composition of the ray of @a task (see FusedRay).

@@ -6,7 +6,6 @@
 #include <sparse/pipeline/Fuse.h>
 
 #include <openvdb/math/Ray.h>
-#include <openvdb/tools/Interpolation.h>
 #include <openvdb/tools/Morphology.h>
 
 #include <tbb/blocked_range.h>
@@ -42,7 +41,6 @@ LatticeKernel::LatticeKernel(const openvdb::Mat3d& a, const Camera& camera, doub
     cyy = cov[1][1] - cov[1][2] * cov[1][2] / szz;
     zReach = kCut * std::sqrt(szz);
     peak = std::pow(2.0 * M_PI * s * s, -1.5);
-    voxel = std::cbrt(std::abs(a.det()));
 }
 
 SheetFootprint::SheetFootprint(const LatticeKernel& k, double depth, double s, double lowpass) : z(depth), scale(s)
@@ -57,6 +55,8 @@ SheetFootprint::SheetFootprint(const LatticeKernel& k, double depth, double s, d
     qyy = float(fx / det);
     ixx = float(fx);
     iyy = float(fy);
+    sx = float(std::sqrt(fx));
+    sy = float(std::sqrt(fy));
     const double d0 = std::max(det0, 1e-300);
     rxx = float(cy / d0);
     rxy = float(-bxy / d0);
@@ -82,42 +82,53 @@ inline openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
 }
 
 /// One input's readers in one thread.
+/// One grid's reader in one thread: exact on the reference lattice (voxel @a c), else
+/// trilinear at index point @a q through a leaf-cached sampler.
+template<typename GridT>
+struct GridReader
+{
+    typename GridT::ConstAccessor acc;
+    LeafCachedSampler<typename GridT::TreeType> sampler;
+    explicit GridReader(const GridT& grid) : acc(grid.getConstAccessor()), sampler(grid.tree()) {}
+    typename GridT::ValueType read(bool exact, const openvdb::Coord& c, const openvdb::Vec3d& q)
+    {
+        return exact ? acc.getValue(c) : sampler.trilinear(q);
+    }
+};
+
 struct InputReader
 {
     const SplatInput* in = nullptr;
-    std::optional<openvdb::FloatGrid::ConstAccessor> scalar;
+    std::optional<GridReader<openvdb::FloatGrid>> scalar;
     std::optional<openvdb::Int32Grid::ConstAccessor> ids;
-    std::optional<openvdb::Vec3SGrid::ConstAccessor> gradient, rgb, phong;
-    std::optional<Vec4SGrid::ConstAccessor> colourAlpha, emission, shaded;
+    std::optional<GridReader<openvdb::Vec3SGrid>> gradient, rgb, phong;
+    std::optional<GridReader<Vec4SGrid>> colourAlpha, emission, shaded;
 
     explicit InputReader(const SplatInput& input) : in(&input)
     {
-        if (input.scalar) scalar.emplace(input.scalar->getConstAccessor());
+        if (input.scalar) scalar.emplace(*input.scalar);
         if (input.ids) ids.emplace(input.ids->getConstAccessor());
-        if (input.gradient) gradient.emplace(input.gradient->getConstAccessor());
-        if (input.rgb) rgb.emplace(input.rgb->getConstAccessor());
+        if (input.gradient) gradient.emplace(*input.gradient);
+        if (input.rgb) rgb.emplace(*input.rgb);
         if (input.materials) {
-            colourAlpha.emplace(input.materials->colourAlpha->getConstAccessor());
-            emission.emplace(input.materials->emission->getConstAccessor());
-            phong.emplace(input.materials->phong->getConstAccessor());
+            colourAlpha.emplace(*input.materials->colourAlpha);
+            emission.emplace(*input.materials->emission);
+            phong.emplace(*input.materials->phong);
         }
-        if (input.shaded) shaded.emplace(input.shaded->getConstAccessor());
+        if (input.shaded) shaded.emplace(*input.shaded);
     }
 
-    /// The value of accessor @a acc at index point @a q: exact on the lattice, else
-    /// trilinear (labels: nearest).
-    template<typename AccT>
-    static auto read(AccT& acc, bool exact, const openvdb::Coord& c, const openvdb::Vec3d& q)
+    template<typename ReaderT>
+    static auto read(ReaderT& r, bool exact, const openvdb::Coord& c, const openvdb::Vec3d& q)
     {
-        if (exact) return acc.getValue(c);
-        return openvdb::tools::BoxSampler::sample(acc, q);
+        return r.read(exact, c, q);
     }
 
     /// Whether the voxel @a ref + shift is active (inputs on the reference lattice).
     bool active(const openvdb::Coord& ref) const
     {
         const openvdb::Coord c = ref + in->shift;
-        return scalar ? scalar->isValueOn(c) : ids ? ids->isValueOn(c) : false;
+        return scalar ? scalar->acc.isValueOn(c) : ids ? ids->isValueOn(c) : false;
     }
 
     /// Whether this input can be visible at the reference voxel @a ref (world @a pw): its
@@ -238,7 +249,6 @@ void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
     ch[0] = 1.0f;  // the weight
     const Camera& cam = f.camera;
     out.data.clear();
-    out.offsets.clear();
     for (int n = 0; n < 512; ++n) {
         if (mask && !mask->isValueOn(openvdb::Index(n))) continue;
         const openvdb::Coord c = origin.offsetBy(n >> 6, (n >> 3) & 7, n & 7);
@@ -269,7 +279,6 @@ void buildLeafRecords(const SplatFrame& f, size_t leafIndex, LeafRecords& out)
         rec[1] = float(d.dot(cam.up()));
         rec[2] = float(d.dot(cam.forward()));
         out.data.insert(out.data.end(), rec.begin(), rec.end());
-        out.offsets.push_back(std::uint16_t(n));
     }
 }
 
@@ -523,7 +532,7 @@ private:
                 use = &mLocal.back();
             }
         }
-        const size_t count = use->offsets.size();
+        const size_t count = use->data.size() / size_t(f.recordStride);
         for (size_t v = 0; v < count; ++v) {
             const float* r = use->data.data() + v * size_t(f.recordStride);
             int x0, y0, x1, y1;
@@ -544,7 +553,7 @@ private:
         const float reach = std::sqrt(mCut2 - z2);
         const float cx = mCx0 + (r[0] + float(kn.mx) * dz) * float(fp.scale);
         const float cy = mCy0 - (r[1] + float(kn.my) * dz) * float(fp.scale);
-        const float hx = reach * std::sqrt(fp.ixx), hy = reach * std::sqrt(fp.iyy);
+        const float hx = reach * fp.sx, hy = reach * fp.sy;
         // Image pixel coordinates throughout, so that no tile rounds differently.
         const int ix0 = std::max(0, floorToInt(cx - hx) + 1 - mX0), ix1 = std::min(mW - 1, floorToInt(cx + hx) - mX0);
         const int iy0 = std::max(0, floorToInt(cy - hy) + 1 - mY0), iy1 = std::min(mH - 1, floorToInt(cy + hy) - mY0);
@@ -912,8 +921,12 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
         for (int ty = ty0; ty <= ty1; ++ty)
             for (int tx = tx0; tx <= tx1; ++tx) bins[size_t(ty) * size_t(tilesX) + size_t(tx)].push_back(std::uint32_t(i));
     }
+    // A leaf's records are freed once every tile that reads them is done.
+    std::unique_ptr<std::atomic<int>[]> readers(new std::atomic<int>[f.leaves.size()]);
+    for (size_t i = 0; i < f.leaves.size(); ++i) readers[i] = 0;
     for (auto& b : bins) {
         std::stable_sort(b.begin(), b.end(), [&](std::uint32_t a, std::uint32_t c) { return f.leaves[a].z0 < f.leaves[c].z0; });
+        for (std::uint32_t i : b) ++readers[i];
     }
     std::atomic<std::uint64_t> samples{0}, hits{0};
     std::atomic<int> done{0};
@@ -955,6 +968,9 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
         }
         std::uint64_t s = 0, hit = 0;
         sweep.finish(image, s, hit);
+        for (std::uint32_t i : leaves) {
+            if (--readers[i] == 0) std::vector<float>().swap(f.records[i].data);
+        }
         samples += s;
         hits += hit;
         if (progress) {

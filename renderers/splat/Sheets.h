@@ -23,12 +23,13 @@
 
 namespace sparse::splat::detail {
 
-/// Kernel cut-off: 3.5 standard deviations (the lattice points it drops hold 0.1 % of the
-/// weight at 0.5 voxels).
+/// Kernel cut-off: 3 standard deviations (97 % of the Gaussian's weight; the weights are
+/// normalised by their sum, so what the cut drops costs no brightness).
 constexpr double kCut = 3.0;
 
-/// @brief The normalised kernel table: exp(-r^2 / 2) for r^2 in [0, kCut^2] (one lookup per
-/// pixel; 4096 entries, within 1e-3 of the exponential).
+/// @brief The kernel table: exp(-r^2 / 2) for r^2 in [0, kCut^2], zero past it (one lookup
+/// per pixel; 4096 entries, within 1e-3 of the exponential). The footprints' amplitudes
+/// normalise it (SheetFootprint::amp: a kernel integrates to one voxel).
 class KernelTable
 {
 public:
@@ -59,7 +60,6 @@ struct LatticeKernel
     double szz = 1.0, mx = 0.0, my = 0.0, cxx = 1.0, cxy = 0.0, cyy = 1.0;
     double zReach = 1.0;   ///< kCut sqrt(szz): the depth a kernel reaches either side
     double peak = 1.0;     ///< (2 pi sigma^2)^(-3/2): the Gaussian's peak in index units
-    double voxel = 1.0;    ///< the lattice's mean voxel size (mm)
 
     /// @param indexToWorld the lattice's linear part (columns: the index axes in world mm).
     LatticeKernel(const openvdb::Mat3d& indexToWorld, const Camera& camera, double sigma);
@@ -74,7 +74,8 @@ struct SheetFootprint
     double z = 0.0;           ///< camera depth (mm)
     double scale = 1.0;       ///< pixels per mm on the sheet
     float qxx = 1, qxy = 0, qyy = 1;   ///< conic of the low-passed footprint
-    float ixx = 1, iyy = 1;            ///< its inverse's diagonal (bounding box: r sqrt(ixx))
+    float ixx = 1, iyy = 1;            ///< its inverse's diagonal
+    float sx = 1, sy = 1;              ///< their square roots (bounding box at radius r: r sx, r sy)
     float rxx = 1, rxy = 0, ryy = 1;   ///< conic of the raw kernel: index distance^2 / sigma^2
     float amp = 1.0f;
 
@@ -137,7 +138,6 @@ struct LeafRecords
 {
     std::atomic<int> state{0};   ///< 0: not built, 1: being built, 2: built
     std::vector<float> data;     ///< per voxel: camera x, y, z, ids (as floats), channels (0: weight 1)
-    std::vector<std::uint16_t> offsets;  ///< the voxel's offset in the leaf
 };
 
 /// What a frame renders.
@@ -153,7 +153,6 @@ struct SplatFrame
     Path path = Path::Post;
     WeightFunction weights;
     bool aov = false;
-    bool mono = false;        ///< one input, the scene's modality (weights: 1)
     BlendMode blend = BlendMode::Composite;
     float valueLo = 0.0f, valueHi = 1.0f;  ///< projections: the grey window
 
@@ -165,7 +164,6 @@ struct SplatFrame
     std::vector<float> channelBackground;  ///< per channel: what a voxel without data holds
 
     openvdb::Mat4d refIndexToWorld, refWorldToIndex;
-    openvdb::CoordBBox refField = kWholeIndexSpace;
     LatticeKernel kernel;
     KernelTable table;
     double lowpass = 0.5;     ///< pixels

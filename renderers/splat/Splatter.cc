@@ -232,7 +232,6 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     SplatFrame& f = *frame;
     f.mode = spec.mode;
     f.weights = spec.weights;
-    f.mono = mono;
     f.aov = scene.aov && !mono;
     f.settings = scene.settings;
     f.blend = mono ? scene.settings.blend : BlendMode::Composite;
@@ -374,7 +373,6 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
         const Modality& ref = study.at(spec.inputs[size_t(reference)].modality);
         f.refIndexToWorld = indexToWorldOf(*ref.grid());
         f.refWorldToIndex = f.refIndexToWorld.inverse();
-        f.refField = ref.fieldOfView();
         f.kernel = LatticeKernel(f.refIndexToWorld.getMat3(), f.camera, mKernel);
         // Inputs on the reference lattice (up to whole voxels) are read, not sampled.
         for (SplatInput& in : f.inputs) {

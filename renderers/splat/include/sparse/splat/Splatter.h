@@ -15,22 +15,24 @@ namespace sparse::splat {
 /// @brief Splatter (registered as "splat"; DESIGN.md section 6).
 ///
 /// Traversal: the leaves of a reference grid (the finest visible input, or the one the
-/// renderer block names with "reference"), the union of every input's leaves whose cells can
-/// be visible (ResolvedInput::visibleFrom, labelVisible, field of view, cutaways: the
-/// criteria the raycaster's masks use) mapped into its index space; in each leaf the voxels
-/// where some input holds data. Every other input is sampled at the reference voxel centres
-/// through its own transform (trilinear; labels nearest): on-the-fly alignment, no
-/// resampled copy kept.
+/// renderer block names with "reference"). Every input's leaves whose cells can be visible
+/// (ResolvedInput::visibleFrom, labelVisible, field of view, cutaways: the raycaster's
+/// criteria) are mapped into its index space; there, a voxel is splatted when some input can
+/// be visible within twice the kernel's reach of it (the reconstruction is a convex
+/// combination of the voxels within its reach, so nothing else can make a sample visible).
+/// Every other input is sampled at the reference voxel centres through its own transform
+/// (trilinear; labels nearest): on-the-fly alignment, no resampled copy kept
+/// (alignmentError() measures what it costs).
 ///
 /// Footprints: each voxel is a 3D Gaussian of standard deviation "kernel" voxels (index
 /// space, so anisotropic and rotated grids get the right ellipsoid), cut at 3 standard
-/// deviations (the kernel's weights are normalised by their sum at each sample, and every
-/// voxel near a visible one is splatted, data or not, so the reconstruction is a partition of
-/// unity: constants are reproduced exactly, nothing ripples at the voxel frequency, and
-/// the cut costs nothing). Sheets are planes of constant camera depth, one per step; a sheet takes the
+/// deviations. Sheets are planes of constant camera depth, one per step; a sheet takes the
 /// exact slice of each kernel, projected (orthographic or perspective: within a plane of
 /// constant depth the projection is a uniform scale), convolved on screen with a Gaussian
-/// low-pass of "lowpass" pixels (EWA), and read through one normalised table of exp(-r^2/2).
+/// low-pass of "lowpass" pixels (EWA), read through one table of exp(-r^2/2). Each sheet
+/// pixel is divided by its weights' sum, and every voxel near a visible one is splatted,
+/// data or not, so the reconstruction is a partition of unity: constants come out exact and
+/// nothing ripples at the voxel frequency.
 ///
 /// Classification: post-classified (every mode, and the monomodal render): values,
 /// gradients, colours and labels (nearest voxel) are splatted into the sheet, then each sheet
@@ -39,10 +41,12 @@ namespace sparse::splat {
 /// RGBA of the session's models ("classification": "post" keeps post-classification for
 /// quality); PF renders the fused property grid.
 ///
-/// Composition: sheets front to back with early termination; a voxel whose footprint falls
-/// only on opaque pixels is not splatted (and a leaf whose screen box is opaque is not
-/// read). The image is rendered in tiles of "tile" pixels in parallel; each tile sweeps its
-/// own sheets, so threaded and serial renders are identical bit for bit.
+/// Composition: sheets front to back with early termination and, in perspective, each
+/// pixel's opacity corrected for the length of its ray between sheets; a voxel whose
+/// footprint falls only on opaque pixels is not splatted, and a leaf whose screen box is
+/// opaque is not read. The image is rendered in tiles of "tile" pixels (8 to 64) in parallel;
+/// each tile sweeps its own sheets in image pixel coordinates, so threaded and serial renders,
+/// and renders in any tile size, are identical bit for bit.
 class Splatter : public Renderer
 {
 public:
