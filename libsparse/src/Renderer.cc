@@ -4,6 +4,7 @@
 #include <sparse/Exceptions.h>
 #include <sparse/ModelCache.h>
 #include <sparse/RenderSession.h>
+#include <sparse/pipeline/Composite.h>
 
 #include <algorithm>
 #include <map>
@@ -28,6 +29,74 @@ Registry& registry()
 }
 
 } // namespace
+
+Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress,
+                        const std::function<Image(const Scene&, RenderStats*)>& renderAlone)
+{
+    const FusionSpec& spec = *scene.fusion;
+    if (spec.weights.kind != WeightFunction::Kind::Constant) {
+        throw ValueError("fusion.weights: image-level intermixing takes constant weights only");
+    }
+    RenderStats stats;
+    const size_t n = spec.inputs.size();
+    Image out(scene.width, scene.height);
+    for (size_t i = 0; i < n; ++i) {
+        Scene one = scene;
+        one.fusion.reset();
+        one.aov = false;
+        one.modality = spec.inputs[i].modality;
+        one.classification = spec.inputs[i].classification;
+        const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
+        RenderStats s1;
+        study.at(one.modality);  // KeyError names what is missing
+        const Image alone = renderAlone(one, &s1);
+        pipeline::blendImage(out, alone, b);
+        if (scene.aov) pipeline::addImageLayer(out, one.modality, alone, b);
+        stats.setupSeconds += s1.setupSeconds;
+        stats.renderSeconds += s1.renderSeconds;
+        stats.samples += s1.samples;
+        stats.rays += s1.rays;
+        stats.raysHit = std::max(stats.raysHit, s1.raysHit);
+        if (progress) progress(double(i + 1) / double(n));
+    }
+    if (statsOut) *statsOut = stats;
+    return out;
+}
+
+void fusedPropertyScene(const Study& original, const Scene& originalScene, std::shared_ptr<const openvdb::FloatGrid> fused,
+                        const std::string& renderer, Study& study, Scene& scene)
+{
+    const FusionSpec& spec = *originalScene.fusion;
+    if (originalScene.aov) {
+        throw ValueError(renderer + ": the intermediate pipeline of pf renders the fused property grid, which has no "
+                         "per-input outputs (aov); render them with the full pipeline");
+    }
+    for (const FusionInput& in : spec.inputs) {
+        if (!in.clip.empty()) {
+            throw ValueError(renderer + ": the intermediate pipeline of pf renders the fused property grid, which cannot "
+                             "cut one input away ('" + in.modality + "' has a clip); use the scene's clip or the full pipeline");
+        }
+    }
+    Modality m(std::const_pointer_cast<openvdb::FloatGrid>(fused));
+    m.setValueRange(0.0, 1.0);
+    study = Study();
+    study.add(m);
+    scene = originalScene;
+    scene.fusion.reset();
+    scene.pipeline = Scene::Pipeline::Full;
+    scene.modality = m.name();
+    scene.classification = spec.fused;
+    if (!spec.fusedGiven) {
+        scene.classification = ClassificationSpec{};
+        scene.classification.preset = "grey";
+    }
+    const Camera cam = resolveCamera(originalScene, original);
+    scene.camera.eye = cam.eye();
+    scene.camera.target = cam.eye() + cam.forward();
+    scene.camera.up = cam.up();
+    scene.camera.view.clear();
+    if (cam.projection() == Camera::Projection::Orthographic) scene.camera.orthoHeight = cam.orthoHeight();
+}
 
 void checkRenderMemory(const Study& study, const Scene& scene)
 {

@@ -328,14 +328,7 @@ void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool thr
             if (!aov) return pixel(task, x, y);
             task.aovs.reset(n);
             const RayResult out = pixel(task, x, y);
-            const pipeline::InputAovs& a = task.aovs;
-            for (size_t i = 0; i < n; ++i) {
-                Image::Layer& layer = image.layers()[i];
-                const size_t p = layer.index(x, y, image.width());
-                layer.rgba[p] = a.rgba[i];
-                layer.depth[p] = a.depth[i];
-                layer.weight[p] = a.total > 0.0f ? a.weight[i] / a.total : 0.0f;
-            }
+            task.aovs.store(image, x, y, n);
             return out;
         });
 }

@@ -236,72 +236,6 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     return image;
 }
 
-Image Raycaster::renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
-                                     RenderStats* statsOut, const ProgressFn& progress)
-{
-    // The fused property is one scalar grid on [0, 1]: render it as a modality with the
-    // fused transfer function, under the camera the study itself gives.
-    const FusionSpec& spec = *scene.fusion;
-    Modality m(std::const_pointer_cast<openvdb::FloatGrid>(fused));
-    m.setValueRange(0.0, 1.0);
-    Study one;
-    one.add(m);
-    Scene s = scene;
-    s.fusion.reset();
-    s.modality = m.name();
-    s.classification = spec.fused;
-    if (!spec.fusedGiven) {
-        s.classification = ClassificationSpec{};
-        s.classification.preset = "grey";
-    }
-    const Camera cam = resolveCamera(scene, study);
-    s.camera.eye = cam.eye();
-    s.camera.target = cam.eye() + cam.forward();
-    s.camera.up = cam.up();
-    s.camera.view.clear();
-    if (cam.projection() == Camera::Projection::Orthographic) s.camera.orthoHeight = cam.orthoHeight();
-    Image image = renderMonomodal(one, s, statsOut, progress);
-    std::vector<openvdb::GridBase::ConstPtr> used{fused};
-    for (const FusionInput& in : spec.inputs) used.push_back(study.at(in.modality).grid());
-    mPrepared->keep(used);
-    return image;
-}
-
-Image Raycaster::renderImageFusion(const Study& study, const Scene& scene, RenderStats* statsOut, const ProgressFn& progress)
-{
-    // Image-level intermixing: each input rendered alone, premultiplied images blended.
-    const FusionSpec& spec = *scene.fusion;
-    if (spec.weights.kind != WeightFunction::Kind::Constant) {
-        throw ValueError("fusion.weights: image-level intermixing takes constant weights only");
-    }
-    RenderStats stats;
-    const size_t n = spec.inputs.size();
-    Image out(scene.width, scene.height);
-    std::vector<openvdb::GridBase::ConstPtr> used;
-    for (size_t i = 0; i < n; ++i) {
-        Scene one = scene;
-        one.fusion.reset();
-        one.aov = false;
-        one.modality = spec.inputs[i].modality;
-        one.classification = spec.inputs[i].classification;
-        const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
-        RenderStats s1;
-        used.push_back(study.at(one.modality).grid());
-        const Image alone = renderMonomodal(study, one, &s1, {});
-        pipeline::blendImage(out, alone, b);
-        if (scene.aov) pipeline::addImageLayer(out, one.modality, alone, b);
-        stats.setupSeconds += s1.setupSeconds;
-        stats.renderSeconds += s1.renderSeconds;
-        stats.samples += s1.samples;
-        stats.rays += s1.rays;
-        stats.raysHit = std::max(stats.raysHit, s1.raysHit);
-        if (progress) progress(double(i + 1) / double(n));
-    }
-    mPrepared->keep(used);
-    if (statsOut) *statsOut = stats;
-    return out;
-}
-
 const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec, const pipeline::Clipping& clip,
                                       const IntermediateModels* models, const Classifier* fused, FusedFrame& fusedFrame,
                                       double& finest)
@@ -359,7 +293,15 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
                              const ProgressFn& progress)
 {
     const FusionSpec& spec = *scene.fusion;
-    if (spec.mode == FusionMode::Image) return renderImageFusion(study, scene, statsOut, progress);
+    if (spec.mode == FusionMode::Image) {
+        std::vector<openvdb::GridBase::ConstPtr> used;
+        Image out = sparse::renderImageFusion(study, scene, statsOut, progress, [&](const Scene& one, RenderStats* s) {
+            used.push_back(study.at(one.modality).grid());
+            return renderMonomodal(study, one, s, {});
+        });
+        mPrepared->keep(used);
+        return out;
+    }
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
     const IntermediateModels* models = context.models.get();
     if (intermediate && (spec.mode == FusionMode::Property || spec.mode == FusionMode::Colour)) {
@@ -370,17 +312,14 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
                              " reads the models modelNeeds() names; expected them in the render context, got none");
         }
         if (spec.mode == FusionMode::Property) {
-            if (scene.aov) {
-                throw ValueError("raycast: the intermediate pipeline of pf renders the fused property grid, which has no "
-                                 "per-input outputs (aov); render them with the full pipeline");
-            }
-            for (const FusionInput& in : spec.inputs) {
-                if (!in.clip.empty()) {
-                    throw ValueError("raycast: the intermediate pipeline of pf renders the fused property grid, which cannot "
-                                     "cut one input away ('" + in.modality + "' has a clip); use the scene's clip or the full pipeline");
-                }
-            }
-            return renderFusedProperty(study, scene, models->fusedProperty, statsOut, progress);
+            Study one;
+            Scene s;
+            fusedPropertyScene(study, scene, models->fusedProperty, name(), one, s);
+            Image image = renderMonomodal(one, s, statsOut, progress);
+            std::vector<openvdb::GridBase::ConstPtr> used{models->fusedProperty};
+            for (const FusionInput& in : spec.inputs) used.push_back(study.at(in.modality).grid());
+            mPrepared->keep(used);
+            return image;
         }
     }
 

@@ -453,16 +453,7 @@ public:
                 } else {
                     projectPixel(image, p, ix, iy);
                 }
-                if (f.aov) {
-                    const pipeline::InputAovs& a = mAovs[p];
-                    for (size_t i = 0; i < mN; ++i) {
-                        Image::Layer& layer = image.layers()[i];
-                        const size_t q = layer.index(ix, iy, image.width());
-                        layer.rgba[q] = a.rgba[i];
-                        layer.depth[q] = a.depth[i];
-                        layer.weight[q] = a.total > 0.0f ? a.weight[i] / a.total : 0.0f;
-                    }
-                }
+                if (f.aov) mAovs[p].store(image, ix, iy, mN);
             }
         }
     }

@@ -158,66 +158,17 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
 {
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
     if (scene.fusion && scene.fusion->mode == FusionMode::Image) {
-        // Image-level intermixing: each input rendered alone, premultiplied images blended.
-        const FusionSpec& spec = *scene.fusion;
-        if (spec.weights.kind != WeightFunction::Kind::Constant) {
-            throw ValueError("fusion.weights: image-level intermixing takes constant weights only");
-        }
-        RenderStats stats;
-        Image out(scene.width, scene.height);
-        const size_t n = spec.inputs.size();
-        for (size_t i = 0; i < n; ++i) {
-            Scene one = scene;
-            one.fusion.reset();
-            one.aov = false;
-            one.modality = spec.inputs[i].modality;
-            one.classification = spec.inputs[i].classification;
-            const float b = spec.weights.constant.empty() ? 1.0f / float(n) : spec.weights.constant[i];
-            RenderStats s1;
-            const Image alone = renderScene(study, one, context, &s1, {});
-            pipeline::blendImage(out, alone, b);
-            if (scene.aov) pipeline::addImageLayer(out, one.modality, alone, b);
-            stats.setupSeconds += s1.setupSeconds;
-            stats.renderSeconds += s1.renderSeconds;
-            stats.samples += s1.samples;
-            stats.rays += s1.rays;
-            stats.raysHit = std::max(stats.raysHit, s1.raysHit);
-            if (progress) progress(double(i + 1) / double(n));
-        }
-        if (statsOut) *statsOut = stats;
-        return out;
+        return renderImageFusion(study, scene, statsOut, progress,
+                                 [&](const Scene& one, RenderStats* s) { return renderScene(study, one, context, s, {}); });
     }
     if (scene.fusion && intermediate && scene.fusion->mode == FusionMode::Property) {
-        // The fused property is one scalar grid on [0, 1]: splat it as a modality with the
-        // fused transfer function, under the camera the study itself gives.
-        const FusionSpec& spec = *scene.fusion;
         if (!context.models || !context.models->fusedProperty) {
             throw ValueError("splat: the intermediate pipeline of pf reads the fused property model; expected it in the "
                              "render context, got none");
         }
-        if (scene.aov) {
-            throw ValueError("splat: the intermediate pipeline of pf renders the fused property grid, which has no "
-                             "per-input outputs (aov); render them with the full pipeline");
-        }
-        Modality m(std::const_pointer_cast<openvdb::FloatGrid>(context.models->fusedProperty));
-        m.setValueRange(0.0, 1.0);
         Study one;
-        one.add(m);
-        Scene s = scene;
-        s.fusion.reset();
-        s.pipeline = Scene::Pipeline::Full;
-        s.modality = m.name();
-        s.classification = spec.fused;
-        if (!spec.fusedGiven) {
-            s.classification = ClassificationSpec{};
-            s.classification.preset = "grey";
-        }
-        const Camera cam = resolveCamera(scene, study);
-        s.camera.eye = cam.eye();
-        s.camera.target = cam.eye() + cam.forward();
-        s.camera.up = cam.up();
-        s.camera.view.clear();
-        if (cam.projection() == Camera::Projection::Orthographic) s.camera.orthoHeight = cam.orthoHeight();
+        Scene s;
+        fusedPropertyScene(study, scene, context.models->fusedProperty, name(), one, s);
         return renderScene(one, s, {}, statsOut, progress);
     }
 

@@ -91,6 +91,21 @@ private:
 /// would not fit the memory budget (Resources.h). Renderer::render and RenderSession call it.
 void checkRenderMemory(const Study& study, const Scene& scene);
 
+/// @brief Image-level intermixing (FusionMode::Image), the same for every renderer: each input
+/// of @a scene's fusion rendered alone by @a renderAlone (a monomodal scene; its stats),
+/// the premultiplied images blended by the constant weights, per-input layers added when the
+/// scene asks for them. @throw ValueError for weights that are not constant.
+Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress,
+                        const std::function<Image(const Scene&, RenderStats*)>& renderAlone);
+
+/// @brief The intermediate pipeline of property fusion as a monomodal render: the fused
+/// property grid @a fused as the one modality of @a study (out), rendered by @a scene (out)
+/// with the fused transfer function under the camera @a original gives the original study.
+/// @throw ValueError for per-input outputs or per-input cutaways, which the fused grid
+/// cannot have (@a renderer names who refuses).
+void fusedPropertyScene(const Study& original, const Scene& originalScene, std::shared_ptr<const openvdb::FloatGrid> fused,
+                        const std::string& renderer, Study& study, Scene& scene);
+
 /// Makes a new renderer.
 using RendererFactory = std::function<std::unique_ptr<Renderer>()>;
 

@@ -112,6 +112,18 @@ struct InputAovs
         }
         total += w;
     }
+
+    /// Write the @a n inputs' outputs at pixel (@a x, @a y) of @a image's layers (one per input).
+    void store(Image& image, int x, int y, size_t n) const
+    {
+        for (size_t i = 0; i < n; ++i) {
+            Image::Layer& layer = image.layers()[i];
+            const size_t p = layer.index(x, y, image.width());
+            layer.rgba[p] = rgba[i];
+            layer.depth[p] = depth[i];
+            layer.weight[p] = total > 0.0f ? weight[i] / total : 0.0f;
+        }
+    }
 };
 
 /// @brief Image-level intermixing: @a out += @a weight times @a image (premultiplied RGBA),

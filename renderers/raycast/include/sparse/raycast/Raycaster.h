@@ -74,9 +74,6 @@ private:
     Image renderMonomodal(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     Image renderFused(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
                       const ProgressFn& progress);
-    Image renderFusedProperty(const Study& study, const Scene& scene, std::shared_ptr<const openvdb::FloatGrid> fused,
-                              RenderStats* stats, const ProgressFn& progress);
-    Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* stats, const ProgressFn& progress);
     /// Resolve and prepare the inputs of @a spec into @a fusedFrame; the union of their spans (null:
     /// nothing can be visible) and in @a finest the step's voxel.
     const detail::Spans* prepareInputs(const Study& study, const FusionSpec& spec, const pipeline::Clipping& clip,
