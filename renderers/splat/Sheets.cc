@@ -316,6 +316,7 @@ public:
         mH = y1 - y0;
         mDoneCount = 0;
         mLocal.clear();
+        mStop = f.settings.earlyTermination;
         const size_t px = size_t(mW) * size_t(mH);
         mSheet.assign(px * size_t(mK), 0.0f);
         mMinR2.assign(px * size_t(std::max(1, mL)), kFar);
@@ -783,28 +784,18 @@ private:
                         if constexpr (P == Path::Post) {
                             pipeline::classifyAndWeigh<M>(mInputs, mN, f.weights, stage, f.aov, toEye, pws, r, s);
                         } else if constexpr (P == Path::PreClassified) {
-                            pipeline::classifyAndWeigh<M, false>(mInputs, mN, f.weights, stage, f.aov, toEye, pws, r, s);
+                            // A record keeps every input shaded, whatever its weight.
+                            pipeline::classifyAndWeigh<M, false>(mInputs, mN, f.weights, stage, f.aov || mRecord, toEye, pws, r, s);
                         } else {
                             f.weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, mN);
                         }
-                        // Perspective: the step between sheets along this pixel's ray (cf: each
-                        // input's step opacity, which its per-input output reads).
-                        const pipeline::StepOpacity* stretch = nullptr;
-                        if (!mStretchOpacity.empty()) {
-                            const size_t bin = size_t(std::lround((mStretch[p] - 1.0f) / kStretchBin));
-                            stretch = &mStretchOpacity[std::min(bin, mStretchOpacity.size() - 1)];
-                            if constexpr (M == FusionMode::Colour) for (size_t i = 0; i < mN; ++i) s.alphas[i] = (*stretch)(s.alphas[i]);
+                        if constexpr (P != Path::Post && (M == FusionMode::Shading || M == FusionMode::Colour)) {
+                            if (mRecord) recordSample(p, t, r, s);
                         }
-                        openvdb::Vec3s c;
-                        float alpha = 0.0f;
-                        if (pipeline::fuseSample<M>(s, mN, stage, toEye, pws, c, alpha)) {
-                            if (M != FusionMode::Colour && stretch) alpha = (*stretch)(alpha);
-                            pipeline::FrontToBack& acc = mAcc[p];
-                            if (f.aov) mAovs[p].template add<M>(s, mN, stage, c, alpha, acc.alpha, float(t), f.settings.depthThreshold);
-                            if (acc.add(c, alpha, float(t), f.settings.earlyTermination, f.settings.depthThreshold)) {
-                                mDone[size_t(y)] |= std::uint64_t(1) << x;
-                                ++mDoneCount;
-                            }
+                        if (fuseAndComposite<M>(p, s, toEye, pws, t)) {
+                            mDone[size_t(y)] |= std::uint64_t(1) << x;
+                            ++mDoneCount;
+                            if (mRecord) mOpen[p] = 1;
                         }
                     }
                 }
@@ -814,6 +805,111 @@ private:
         }
     }
 
+    /// @brief Fuse sample @a s of pixel @a p (at ray parameter @a t) and composite it, its
+    /// opacity corrected in perspective for the ray's length between sheets (cf: each
+    /// input's, which its per-input output reads); whether the pixel is now opaque.
+    template<FusionMode M>
+    SPARSE_INLINE bool fuseAndComposite(size_t p, pipeline::SampleInputs& s, const openvdb::Vec3s& toEye,
+                                        const openvdb::Vec3s& pw, double t)
+    {
+        const SplatFrame& f = mF;
+        const pipeline::StepOpacity* stretch = nullptr;
+        if (!mStretchOpacity.empty()) {
+            const size_t bin = size_t(std::lround((mStretch[p] - 1.0f) / kStretchBin));
+            stretch = &mStretchOpacity[std::min(bin, mStretchOpacity.size() - 1)];
+            if constexpr (M == FusionMode::Colour) for (size_t i = 0; i < mN; ++i) s.alphas[i] = (*stretch)(s.alphas[i]);
+        }
+        openvdb::Vec3s c;
+        float alpha = 0.0f;
+        if (!pipeline::fuseSample<M>(s, mN, f.stage, toEye, pw, c, alpha)) return false;
+        if (M != FusionMode::Colour && stretch) alpha = (*stretch)(alpha);
+        pipeline::FrontToBack& acc = mAcc[p];
+        if (f.aov) mAovs[p].template add<M>(s, mN, f.stage, c, alpha, acc.alpha, float(t), f.settings.depthThreshold);
+        return acc.add(c, alpha, float(t), mStop, f.settings.depthThreshold);
+    }
+
+    /// Keep what the fusion of sample @a s of pixel @a p reads (sf, cf from the models).
+    void recordSample(size_t p, double t, const pipeline::InputReadings& r, const pipeline::SampleInputs& s)
+    {
+        if (std::none_of(s.alphas, s.alphas + mN, [](float a) { return a > 0.0f; })) return;  // transparent under any weights
+        std::vector<float>& out = mPixelRecords[p];
+        out.push_back(float(t));
+        for (size_t i = 0; i < mN; ++i) {
+            out.insert(out.end(), {s.shaded[i][0], s.shaded[i][1], s.shaded[i][2], s.alphas[i]});
+            if (mRecord->values) out.insert(out.end(), {s.u[i], r.gm[i], float(r.ids[i])});
+        }
+    }
+
+public:
+    /// Start recording the tile into @a tile (null: stop).
+    void recordInto(SheetRecord::Tile* tile, const SheetRecord* record)
+    {
+        mRecord = tile ? record : nullptr;
+        mRecordTile = tile;
+        const float et = mF.settings.earlyTermination;
+        mStop = tile ? 1.0f - (1.0f - et) / SheetRecord::kMargin : et;
+        if (tile) {
+            mPixelRecords.assign(size_t(mW) * size_t(mH), {});
+            mOpen.assign(size_t(mW) * size_t(mH), 0);
+        }
+    }
+
+    /// Flatten the recording into its tile.
+    void finishRecord()
+    {
+        SheetRecord::Tile& tile = *mRecordTile;
+        tile.begin.assign(1, 0);
+        for (const std::vector<float>& v : mPixelRecords) {
+            tile.data.insert(tile.data.end(), v.begin(), v.end());
+            tile.begin.push_back(std::uint32_t(tile.data.size() / size_t(mRecord->stride)));
+        }
+        tile.open = mOpen;
+        std::vector<std::vector<float>>().swap(mPixelRecords);
+        recordInto(nullptr, nullptr);
+    }
+
+    /// @brief Re-fuse the tile from @a tile of @a record in mode @a M (sf or cf): false where a
+    /// pixel stays transparent enough to need samples past its record.
+    template<FusionMode M>
+    bool replay(const SheetRecord& record, const SheetRecord::Tile& tile)
+    {
+        const SplatFrame& f = mF;
+        pipeline::InputReadings r;
+        pipeline::SampleInputs s;
+        for (size_t i = 0; i < mN; ++i) {
+            r.gm[i] = 0.0f;
+            r.ids[i] = mInputs[i]->labelBackground;
+            s.u[i] = mInputs[i]->uEmpty;
+        }
+        const openvdb::Vec3s pw(0.0f);  // sf and cf fuse shaded colours: no position read
+        mAcc.assign(mAcc.size(), pipeline::FrontToBack{});
+        mSamples.assign(mSamples.size(), 0);
+        for (size_t p = 0; p + 1 < tile.begin.size(); ++p) {
+            bool done = false;
+            for (std::uint32_t j = tile.begin[p]; j < tile.begin[p + 1] && !done; ++j) {
+                const float* d = tile.data.data() + size_t(j) * size_t(record.stride);
+                const float t = *d++;
+                for (size_t i = 0; i < mN; ++i) {
+                    s.shaded[i] = openvdb::Vec3s(d[0], d[1], d[2]);
+                    s.alphas[i] = d[3];
+                    d += 4;
+                    if (record.values) {
+                        s.u[i] = d[0];
+                        r.gm[i] = d[1];
+                        r.ids[i] = int(d[2]);
+                        d += 3;
+                    }
+                }
+                f.weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, mN);
+                ++mSamples[p];
+                done = fuseAndComposite<M>(p, s, mToEye[p], pw, t);
+            }
+            if (!done && tile.open[p]) return false;
+        }
+        return true;
+    }
+
+private:
     /// Projections (monomodal): the sample's value.
     void projectSample(size_t p, const float* a, float inv, const int* ids, double t)
     {
@@ -888,6 +984,11 @@ private:
     std::vector<pipeline::InputAovs> mAovs;
     std::vector<pipeline::StepOpacity> mStretchOpacity;
     std::deque<LeafRecords> mLocal;  ///< records built while another tile built them too
+    float mStop = 1.0f;              ///< the opacity at which a pixel is done
+    const SheetRecord* mRecord = nullptr;       ///< recording: the record
+    SheetRecord::Tile* mRecordTile = nullptr;   ///< and this tile's part
+    std::vector<std::vector<float>> mPixelRecords;  ///< per pixel, while recording
+    std::vector<std::uint8_t> mOpen;                ///< per pixel: the recording reached its termination
     openvdb::Vec3s mRef0, mRefX, mRefY;  ///< the sheet's reference index position: base, per pixel in x and y
     openvdb::Vec3s mIndex0[kMaxInputs], mIndexX[kMaxInputs], mIndexY[kMaxInputs];  ///< each input's
     float mInvSzz = 1.0f, mCut2 = 9.0f;     ///< the kernel's depth variance, its cut squared
@@ -898,7 +999,8 @@ private:
 
 } // namespace
 
-void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress)
+bool renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress,
+                  SheetRecord* record, const SheetRecord* replay)
 {
     const int w = image.width(), h = image.height(), ts = f.tile;
     const int tilesX = (w + ts - 1) / ts, tilesY = (h + ts - 1) / ts;
@@ -919,7 +1021,9 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
         std::stable_sort(b.begin(), b.end(), [&](std::uint32_t a, std::uint32_t c) { return f.leaves[a].z0 < f.leaves[c].z0; });
         for (std::uint32_t i : b) ++readers[i];
     }
-    std::atomic<std::uint64_t> samples{0}, hits{0};
+    std::atomic<std::uint64_t> samples{0}, hits{0}, replayedSamples{0};
+    std::atomic<bool> incomplete{false};
+    if (record) record->tiles.assign(size_t(tilesX) * size_t(tilesY), {});
     std::atomic<int> done{0};
     std::mutex progressMutex;
     tbb::enumerable_thread_specific<std::unique_ptr<TileSweep>> sweeps;
@@ -930,7 +1034,18 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
         TileSweep& sweep = *local;
         sweep.reset(tx * ts, ty * ts, std::min(w, (tx + 1) * ts), std::min(h, (ty + 1) * ts));
         const auto& leaves = bins[size_t(t)];
+        auto refuse = [&](auto mode) {
+            // sf and cf re-fused from the record (and the record's own image made so).
+            const SheetRecord& from = replay ? *replay : *record;
+            if (!sweep.template replay<decltype(mode)::value>(from, from.tiles[size_t(t)])) incomplete = true;
+        };
+        if (replay) {
+            if (f.mode == FusionMode::Shading) refuse(std::integral_constant<FusionMode, FusionMode::Shading>{});
+            else refuse(std::integral_constant<FusionMode, FusionMode::Colour>{});
+        }
+        if (record) sweep.recordInto(&record->tiles[size_t(t)], record);
         auto run = [&](auto mode, auto path) {
+            if (replay) return;
             sweep.template run<decltype(mode)::value, decltype(path)::value>(leaves, f.records.get());
         };
         using PF = std::integral_constant<FusionMode, FusionMode::Property>;
@@ -957,8 +1072,14 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
             break;
         case Path::Preshaded: run(CF{}, Shaded{}); break;
         }
+        if (record) {
+            sweep.finishRecord();
+            if (f.mode == FusionMode::Shading) refuse(SF{});
+            else refuse(CF{});
+        }
         std::uint64_t s = 0, hit = 0;
         sweep.finish(image, s, hit);
+        if (replay) replayedSamples += s;
         for (std::uint32_t i : leaves) {
             if (--readers[i] == 0) std::vector<float>().swap(f.records[i].data);
         }
@@ -976,9 +1097,12 @@ void renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
     } else {
         for (int t = 0; t < count; ++t) tile(t);
     }
+    if (incomplete) return false;
     stats.samples += samples;
+    stats.replayed += replayedSamples;
     stats.raysHit += hits;
     stats.rays += std::uint64_t(w) * std::uint64_t(h);
+    return true;
 }
 
 } // namespace sparse::splat::detail

@@ -186,8 +186,39 @@ struct SplatFrame
     }
 };
 
-/// Render every tile of @a image: sheets front to back in each (see Splatter).
-void renderSheets(const SplatFrame& frame, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress);
+/// @brief A record of every composited sample of a frame's sheets (sf and cf from the models:
+/// each input's shaded colour and opacity, and its value, gradient magnitude and id where
+/// the weights read them), per pixel, to the recording's termination (RecordStop). A change
+/// of the weights alone re-fuses from it: no traversal, no splatting.
+struct SheetRecord
+{
+    /// The opacity a recording composites to: past early termination, so that other weights
+    /// that see a little deeper still find their samples.
+    static constexpr float kMargin = 20.0f;
+    struct Tile
+    {
+        std::vector<std::uint32_t> begin;  ///< per pixel, and one past the last
+        std::vector<float> data;           ///< per sample: t, then per input (shaded RGB, alpha[, u, gm, id])
+        std::vector<std::uint8_t> open;    ///< per pixel: the recording stopped at its termination
+    };
+    int stride = 1;
+    bool values = false;  ///< u, gm and id are kept (the weights read them)
+    std::vector<Tile> tiles;
+    std::vector<std::shared_ptr<const void>> keyed;  ///< what its key names by address
+    size_t memUsage() const
+    {
+        size_t n = sizeof(*this);
+        for (const Tile& t : tiles) n += t.begin.capacity() * 4 + t.data.capacity() * 4 + t.open.capacity();
+        return n;
+    }
+};
+
+/// @brief Render every tile of @a image: sheets front to back in each (see Splatter). With
+/// @a record, also fill it (the image is then re-fused from it); with @a replay, re-fuse from
+/// it instead of sweeping, and return false, leaving the image unfinished, where a pixel
+/// would need samples past its record (the caller then sweeps).
+bool renderSheets(const SplatFrame& frame, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress,
+                  SheetRecord* record = nullptr, const SheetRecord* replay = nullptr);
 
 /// @brief The voxels of the reference lattice worth splatting among the leaves at
 /// @a candidates: those within @a reach voxels (26-neighbour dilation) of a voxel where some

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <sstream>
 
 namespace sparse::splat {
 
@@ -90,6 +91,7 @@ struct Splatter::Prepared
         bool operator==(const LeafKey& o) const { return grids == o.grids && numbers == o.numbers && clips == o.clips; }
     };
     LeafKey leafKey;
+    std::string lastSheetKey, recordKey;  ///< the last frame's sheet-record key, and the record kept
     std::shared_ptr<const openvdb::BoolTree> mask;  ///< the voxels worth splatting
     std::vector<openvdb::Coord> leafOrigins;        ///< its leaves
 
@@ -137,6 +139,38 @@ void Splatter::configure(const RendererOptions& options)
 }
 
 namespace {
+
+/// @brief The cache key of a frame's sheet record (empty: the frame keeps none): what the
+/// fusion stage's inputs at each sheet pixel depend on, the weights only by what they read.
+/// Grids and models are named by address (the record holds them).
+std::string sheetRecordKey(const Study& study, const Scene& scene, const FusionSpec& spec, const SplatFrame& f,
+                           const IntermediateModels* models, bool cache)
+{
+    const bool recordable = cache && models && !f.aov && f.blend == BlendMode::Composite && !f.leaves.empty() &&
+                            (f.path == Path::Preshaded || (f.path == Path::PreClassified && spec.mode == FusionMode::Shading)) &&
+                            std::all_of(f.resolved.begin(), f.resolved.end(), [](const pipeline::ResolvedInput& r) { return r.clips.empty(); });
+    if (!recordable) return "";
+    Fingerprint fp;
+    fp.add(scene.width).add(scene.height).add(f.dz).add(f.stage.stepOpacity.stepOverReference())
+        .add(f.settings.earlyTermination).add(f.settings.depthThreshold).add(f.stage.shade).add(f.stage.ramp.lo)
+        .add(f.stage.ramp.hi).add(f.kernel.sigma).add(f.lowpass).add(f.tile).add(int(f.path))
+        .add(spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table)
+        .add(spec.weights.usesGradients());
+    std::ostringstream key;
+    key << "sheets/" << fusionModeName(spec.mode) << "/camera=" << std::hex << fingerprint(f.camera)
+        << "/lights=" << fingerprint(resolveLighting(scene, f.camera));
+    for (size_t i = 0; i < f.inputs.size(); ++i) {
+        const pipeline::ResolvedInput& res = f.resolved[i];
+        key << "/" << spec.inputs[i].modality << "@" << static_cast<const void*>(study.at(spec.inputs[i].modality).grid().get())
+            << ",tf=" << fingerprint(res.cls);
+        if (f.path == Path::Preshaded) key << ",shaded@" << static_cast<const void*>(models->shaded[i].get());
+        else key << ",materials@" << static_cast<const void*>(models->materials[i].get()) << ",gradient@"
+                 << static_cast<const void*>(models->gradients[i].get());
+        fp.add(res.lo).add(res.invRange);
+    }
+    key << "/" << fp.value();
+    return key.str();
+}
 
 /// The monomodal render of @a scene as a fusion of one input with weight 1.
 FusionSpec monomodalFusion(const Scene& scene, const Study& study)
@@ -420,7 +454,44 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     stats.setupSeconds = seconds(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
-    if (!f.leaves.empty()) renderSheets(f, threaded(), image, stats, progress);
+    // SF and CF from the models keep a sheet record in the session's cache: a change of the
+    // weights alone re-fuses from it. It is made by the second render of the same sheets, so
+    // that a camera orbit never pays for one, and replayed by every later render of them.
+    const std::string sheetKey = sheetRecordKey(study, scene, spec, f, models, context.cache != nullptr);
+    bool rendered = f.leaves.empty();
+    if (!rendered && !sheetKey.empty() && context.cache->contains(sheetKey)) {
+        const auto record = context.cache->get<SheetRecord>(sheetKey, [] { return std::shared_ptr<const SheetRecord>(); },
+                                                            [](const SheetRecord& r) { return r.memUsage(); });
+        RenderStats replayStats;
+        rendered = renderSheets(f, threaded(), image, replayStats, progress, nullptr, record.get());
+        if (rendered) {
+            stats.samples += replayStats.samples;
+            stats.replayed += replayStats.replayed;
+            stats.rays += replayStats.rays;
+            stats.raysHit += replayStats.raysHit;
+        } else {
+            image = Image(scene.width, scene.height);  // other weights see past the record: sweep
+        }
+    } else if (!rendered && !sheetKey.empty() && sheetKey == mPrepared->lastSheetKey) {
+        if (!mPrepared->recordKey.empty()) context.cache->erase(mPrepared->recordKey);  // one record at a time
+        mPrepared->recordKey = sheetKey;
+        context.cache->get<SheetRecord>(sheetKey, [&] {
+            auto record = std::make_shared<SheetRecord>();
+            record->values = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table ||
+                             spec.weights.usesGradients();
+            record->stride = 1 + int(n) * (record->values ? 7 : 4);
+            for (size_t i = 0; i < n; ++i) {
+                record->keyed.push_back(used[i]);
+                if (f.path == Path::Preshaded) record->keyed.push_back(models->shaded[i]);
+                else record->keyed.insert(record->keyed.end(), {models->materials[i], models->gradients[i]});
+            }
+            renderSheets(f, threaded(), image, stats, progress, record.get());
+            return std::shared_ptr<const SheetRecord>(std::move(record));
+        }, [](const SheetRecord& r) { return r.memUsage(); });
+        rendered = true;
+    }
+    if (!rendered) renderSheets(f, threaded(), image, stats, progress);
+    mPrepared->lastSheetKey = sheetKey;
     stats.renderSeconds = seconds(renderStart);
     if (mono && scene.aov) pipeline::addImageLayer(image, spec.inputs[0].modality, image, 1.0f);
     if (statsOut) *statsOut = stats;

@@ -269,3 +269,41 @@ TEST(Splat, OnTheFlyAlignmentErrorIsWithinThePapers)
     EXPECT_LT(errors[0].meanRelative, 0.0140);
 }
 
+
+TEST(Splat, WeightsAloneReFuseFromTheSheetRecord)
+{
+    // sf and cf from the models: the second render of the same sheets records them, and a
+    // change of the weights alone re-fuses from the record (no traversal, no splatting) with
+    // the image of a fresh sweep, bit for bit. Where the new weights see past a pixel's
+    // record the frame is swept again, with the same image.
+    for (FusionMode mode : {FusionMode::Shading, FusionMode::Colour}) {
+        Scene s = phantomScene();
+        s.renderer = "splat";
+        s.fusion = mrPet(mode, {0.5f, 0.5f});
+        s.pipeline = Scene::Pipeline::Intermediate;
+        RenderSession session(phantomStudy(), s, makeRenderer("splat"));
+        RenderStats stats;
+        const Image first = session.render(&stats);
+        EXPECT_EQ(stats.replayed, 0u);
+        const Image recorded = session.render(&stats);
+        EXPECT_TRUE(recorded.identical(first)) << fusionModeName(mode) << ": the recording's image";
+        for (const std::vector<float>& beta : {std::vector<float>{0.6f, 0.4f}, std::vector<float>{0.2f, 0.8f}}) {
+            WeightFunction w;
+            w.constant = beta;
+            session.setWeights(w);
+            const Image refused = session.render(&stats);
+            const std::uint64_t replayed = stats.replayed;
+            Scene fresh = s;
+            fresh.fusion->weights = w;
+            RenderSession other(phantomStudy(), fresh, makeRenderer("splat"));
+            const Image swept = other.render(&stats);
+            EXPECT_EQ(stats.replayed, 0u);
+            ASSERT_GT(meanAlpha(swept), 0.02);
+            EXPECT_TRUE(refused.identical(swept)) << fusionModeName(mode) << " beta " << beta[0] << ": " << meanAbsDiff(refused, swept);
+            // (0.6, 0.4) re-fuses from the record (measured 46 203 samples in sf, 42 461 in cf);
+            // the PET-heavy (0.2, 0.8) sees past it and is swept.
+            if (beta[0] == 0.6f) EXPECT_GT(replayed, 10000u) << fusionModeName(mode) << ": re-fused from the record";
+            else EXPECT_EQ(replayed, 0u) << fusionModeName(mode) << ": swept";
+        }
+    }
+}
