@@ -303,12 +303,14 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
                 return pipeline::cutsAway(res.clips, corners);
             }), visible[i].end());
         }
+        if (m.name() == mReference) reference = int(i);  // the named lattice, visible or not
         if (visible[i].empty()) continue;
         const openvdb::Vec3d vs = m.voxelSize();
         const double v = std::min(vs.x(), std::min(vs.y(), vs.z()));
-        if (mReference.empty() ? v < finest : m.name() == mReference) reference = int(i);
+        if (mReference.empty() && v < finest) reference = int(i);
         finest = std::min(finest, v);
     }
+    if (finest == HUGE_VAL) reference = -1;  // nothing can be visible
     mPrepared->keep(used);
     if (!mReference.empty() && std::none_of(spec.inputs.begin(), spec.inputs.end(), [&](const FusionInput& in) { return in.modality == mReference; })) {
         throw ValueError("renderer.reference: expected one of the rendered modalities, got '" + mReference + "'");
@@ -327,7 +329,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     f.setCamera(resolveCamera(scene, study));
     f.stage.lights = ShadingLights(resolveLighting(scene, f.camera));
     f.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
-    if (finest == HUGE_VAL) finest = 1.0;
+    if (finest == HUGE_VAL) finest = 1.0;  // nothing to show: any step
     f.dz = scene.settings.step * finest;
     f.stage.stepOpacity = pipeline::StepOpacity(float(f.dz / scene.settings.opacityUnitMm));
     f.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);

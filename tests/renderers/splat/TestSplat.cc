@@ -307,3 +307,19 @@ TEST(Splat, WeightsAloneReFuseFromTheSheetRecord)
         }
     }
 }
+
+TEST(Splat, AnyInputCanBeTheReference)
+{
+    // The PET's coarser lattice as the reference: the MR is sampled at the PET's voxel
+    // centres (on-the-fly alignment onto a coarser grid), so the image softens but keeps its
+    // shape (measured on the phantom: mean |difference| 0.013).
+    Scene s = phantomScene();
+    s.renderer = "splat";
+    s.fusion = mrPet(FusionMode::Colour, {0.5f, 0.5f});
+    const Image fine = makeRenderer("splat")->render(phantomStudy(), s);
+    s.rendererOptions.set("reference", "\"PET\"");
+    const Image coarse = makeRenderer("splat")->render(phantomStudy(), s);
+    ASSERT_GT(meanAlpha(coarse), 0.05);
+    EXPECT_GT(meanAbsDiff(fine, coarse), 0.0);
+    EXPECT_LT(meanAbsDiff(fine, coarse), 0.03);
+}
