@@ -115,8 +115,8 @@ public:
 
 private:
     /// What input @a i reads in its inactive region (its background) or, where it has no
-    /// data at all (mRead.absent: outside its field of view, cut away, or an empty modality), the
-    /// empty sample; inputs never readable keep it throughout.
+    /// data at all (mRead.absent: outside its field of view, cut away, or an empty modality),
+    /// the empty sample; inputs never readable keep it throughout.
     SPARSE_INLINE void setEmpty(size_t i)
     {
         const FusedInput& input = mFused.inputs[i];
@@ -146,7 +146,7 @@ private:
             // on its border, or of none, can be.
             const pipeline::RayClip& clip = mTask.clips[i];
             mRead.absent[i] = (!cursor.brickInField() && !mFused.inputs[i].resolved.cellInField(mCells[i].c)) ||
-                         (!clip.empty() && !clip.keeps(t));
+                              (!clip.empty() && !clip.keeps(t));
             mStates[i] = mRead.absent[i] ? CellState::kOff : state;
             anyOn = anyOn || mStates[i] == CellState::kOn;
         }
