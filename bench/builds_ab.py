@@ -61,15 +61,15 @@ def main():
     args = ap.parse_args()
     if not os.path.exists(SPECT):
         sys.exit(f"skipped: {SPECT} not found (../shared/data is needed)")
-    todo = cases(args.modes.split(","))
+    chosen = cases(args.modes.split(","))
     builds = {"old": args.old, "new": args.new}
     with tempfile.TemporaryDirectory() as tmp:
         study = f"{tmp}/mni.vdb"
         run([f"{args.old}/tools/sparse_convert", "-q", "-o", study, "-i", f"{T}/ch2.nii.gz", "--name", "T1", "--kind", "MR",
              "-i", f"{T}/aal.nii.gz", "--name", "AAL", "--kind", "label", "-i", SPECT, "--name", "SPECT", "--kind", "SPECT"])
-        res = {(name, b): [] for name, _ in todo for b in builds}
+        res = {(name, b): [] for name, _ in chosen for b in builds}
         for r in range(args.rounds):
-            for i, (name, scene) in enumerate(todo):
+            for i, (name, scene) in enumerate(chosen):
                 path = f"{tmp}/c{i}.json"
                 with open(path, "w") as f:
                     json.dump(scene, f)
@@ -80,7 +80,7 @@ def main():
             print(f"round {r + 1} done", file=sys.stderr)
     print("| case | old median ms | new median ms | new/old (median of per-round ratios) | samples new/old |")
     print("|---|---|---|---|---|")
-    for name, _ in todo:
+    for name, _ in chosen:
         o, n = res[(name, "old")], res[(name, "new")]
         ratio = statistics.median(n[i]["median_ms"] / o[i]["median_ms"] for i in range(args.rounds))
         print(f"| {name} | {statistics.median(x['median_ms'] for x in o):.1f} | "

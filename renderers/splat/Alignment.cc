@@ -1,5 +1,7 @@
 #include <sparse/splat/Splatter.h>
 
+#include "Sheets.h"
+
 #include <sparse/Sampling.h>
 
 #include <openvdb/math/Ray.h>
@@ -15,16 +17,8 @@ namespace sparse::splat {
 
 namespace {
 
-openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
-{
-    const openvdb::Vec4d q = m * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
-    return openvdb::Vec3d(q.x(), q.y(), q.z());
-}
-
-openvdb::Mat4d indexToWorldOf(const openvdb::GridBase& grid)
-{
-    return grid.transform().baseMap()->getAffineMap()->getMat4().transpose();
-}
+using detail::apply;
+using detail::indexToWorldOf;
 
 struct Sum
 {

@@ -1,7 +1,8 @@
 /// @file splat/Sheets.h
 /// @brief The splatter's per-frame constants: the reference lattice, the inputs as channels
 /// of a voxel record, the EWA footprint of the lattice's kernel per sheet, and the leaves to
-/// splat; and renderSheets(), which sweeps the sheets of every image tile.
+/// splat. Records.cc builds the footprints, the mask of voxels to splat and the voxel
+/// records; Sheets.cc sweeps the sheets of every image tile (renderSheets()).
 #pragma once
 
 #include <sparse/Camera.h>
@@ -22,6 +23,19 @@
 #include <vector>
 
 namespace sparse::splat::detail {
+
+/// A grid's index-to-world matrix (column vectors, as apply() takes it).
+inline openvdb::Mat4d indexToWorldOf(const openvdb::GridBase& grid)
+{
+    return grid.transform().baseMap()->getAffineMap()->getMat4().transpose();
+}
+
+/// The point @a p mapped by the affine matrix @a m (column vectors).
+inline openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
+{
+    const openvdb::Vec4d q = m * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
+    return openvdb::Vec3d(q.x(), q.y(), q.z());
+}
 
 /// Kernel cut-off: 3 standard deviations (97 % of the Gaussian's weight; the weights are
 /// normalised by their sum, so what the cut drops costs no brightness).

@@ -30,17 +30,6 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-openvdb::Mat4d indexToWorldOf(const openvdb::GridBase& grid)
-{
-    return grid.transform().baseMap()->getAffineMap()->getMat4().transpose();
-}
-
-openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
-{
-    const openvdb::Vec4d q = m * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
-    return openvdb::Vec3d(q.x(), q.y(), q.z());
-}
-
 /// The leaves of @a tree (in its index space) holding a value @a visible accepts, and the
 /// leaves inside its active tiles of such a value, inside @a field.
 template<typename TreeT, typename VisibleFn>
@@ -90,6 +79,33 @@ struct Splatter::Prepared
         std::vector<pipeline::Clipping> clips;
         bool operator==(const LeafKey& o) const { return grids == o.grids && numbers == o.numbers && clips == o.clips; }
     };
+    /// An input's leaves whose cells can be visible, and what they depend on.
+    struct VisibleKey
+    {
+        const void* grid;
+        double from, labelFrom;
+        std::uint64_t classifier;
+        openvdb::CoordBBox field;
+        pipeline::Clipping clips;
+        bool operator==(const VisibleKey& o) const
+        {
+            return grid == o.grid && from == o.from && (labelFrom == o.labelFrom || (std::isnan(labelFrom) && std::isnan(o.labelFrom))) &&
+                   classifier == o.classifier && field == o.field && clips == o.clips;
+        }
+    };
+    std::vector<std::pair<VisibleKey, std::vector<openvdb::Coord>>> visible;
+
+    /// The visible leaves under @a key, scanned by @a scan if not kept (one entry per grid).
+    template<typename ScanFn>
+    std::vector<openvdb::Coord> visibleLeaves(const VisibleKey& key, const ScanFn& scan)
+    {
+        for (auto& e : visible) if (e.first == key) return e.second;
+        visible.erase(std::remove_if(visible.begin(), visible.end(), [&](const auto& e) { return e.first.grid == key.grid; }),
+                      visible.end());
+        visible.emplace_back(key, scan());
+        return visible.back().second;
+    }
+
     LeafKey leafKey;
     std::string lastSheetKey, recordKey;  ///< the last frame's sheet-record key, and the record kept
     std::shared_ptr<const openvdb::BoolTree> mask;  ///< the voxels worth splatting
@@ -122,6 +138,9 @@ struct Splatter::Prepared
         derived.erase(std::remove_if(derived.begin(), derived.end(), [&](const Derived& d) {
             return std::find(used.begin(), used.end(), d.source) == used.end();
         }), derived.end());
+        visible.erase(std::remove_if(visible.begin(), visible.end(), [&](const auto& e) {
+            return std::none_of(used.begin(), used.end(), [&](const auto& g) { return g.get() == e.first.grid; });
+        }), visible.end());
     }
 };
 
@@ -288,21 +307,27 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
         if (in.label) in.labelSlot = f.labels++;
         in.readable = m.activeVoxelCount() > 0 || m.grid()->baseTree().leafCount() > 0;
         if (!in.readable) continue;
-        // The leaves whose cells can be visible under this input's function.
-        if (in.label) {
-            visible[i] = visibleLeaves(in.ids->tree(), res.field, [&](int id) { return res.labelVisible(id); });
-        } else {
-            const double from = res.visibleFrom;
-            if (from != HUGE_VAL) visible[i] = visibleLeaves(in.scalar->tree(), res.field, [&](float v) { return v >= from; });
-        }
-        if (!res.clips.empty()) {
-            const openvdb::Mat4d toWorld = indexToWorldOf(*m.grid());
-            visible[i].erase(std::remove_if(visible[i].begin(), visible[i].end(), [&](const openvdb::Coord& o) {
-                openvdb::Vec3d corners[8];
-                for (int c = 0; c < 8; ++c) corners[c] = apply(toWorld, o.asVec3d() + openvdb::Vec3d(8.0 * ((c >> 2) & 1), 8.0 * ((c >> 1) & 1), 8.0 * (c & 1)));
-                return pipeline::cutsAway(res.clips, corners);
-            }), visible[i].end());
-        }
+        // The leaves whose cells can be visible under this input's function (scanned again
+        // only when what they depend on changes).
+        Prepared::VisibleKey vkey{m.grid().get(), res.visibleFrom, res.labelVisibleFrom, fingerprint(res.cls), res.field, res.clips};
+        visible[i] = mPrepared->visibleLeaves(vkey, [&] {
+            std::vector<openvdb::Coord> leaves;
+            if (in.label) {
+                leaves = visibleLeaves(in.ids->tree(), res.field, [&](int id) { return res.labelVisible(id); });
+            } else if (res.visibleFrom != HUGE_VAL) {
+                const double from = res.visibleFrom;
+                leaves = visibleLeaves(in.scalar->tree(), res.field, [&](float v) { return v >= from; });
+            }
+            if (!res.clips.empty()) {
+                const openvdb::Mat4d toWorld = indexToWorldOf(*m.grid());
+                leaves.erase(std::remove_if(leaves.begin(), leaves.end(), [&](const openvdb::Coord& o) {
+                    openvdb::Vec3d corners[8];
+                    for (int c = 0; c < 8; ++c) corners[c] = apply(toWorld, o.asVec3d() + openvdb::Vec3d(8.0 * ((c >> 2) & 1), 8.0 * ((c >> 1) & 1), 8.0 * (c & 1)));
+                    return pipeline::cutsAway(res.clips, corners);
+                }), leaves.end());
+            }
+            return leaves;
+        });
         if (m.name() == mReference) reference = int(i);  // the named lattice, visible or not
         if (visible[i].empty()) continue;
         const openvdb::Vec3d vs = m.voxelSize();
