@@ -13,6 +13,7 @@ add_library(sparse SHARED
   src/Classifier.cc
   src/pipeline/Inputs.cc
   src/pipeline/Composite.cc
+  src/pipeline/Channels.cc
   src/Scene.cc
   src/Framing.cc
   src/Fusion.cc

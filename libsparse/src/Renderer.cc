@@ -188,4 +188,16 @@ std::unique_ptr<Renderer> makeRenderer(const std::string& name)
     return factory();
 }
 
+FusionSpec monomodalFusion(const Scene& scene, const Study& study)
+{
+    FusionSpec f;
+    f.mode = FusionMode::Material;
+    FusionInput in;
+    in.modality = sceneModality(scene, study).name();
+    in.classification = scene.classification;
+    f.inputs = {in};
+    f.weights.constant = {1.0f};
+    return f;
+}
+
 } // namespace sparse

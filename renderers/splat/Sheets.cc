@@ -335,98 +335,6 @@ private:
         return cam.eye() + X * cam.right() + Y * cam.up() + z * cam.forward();
     }
 
-    /// Fill input @a i of the sample from the reconstructed channels @a a (relative to their
-    /// backgrounds, times @a inv, the inverse lattice sum) and the nearest id.
-    template<Path P>
-    SPARSE_INLINE void readInput(size_t i, const float* a, float inv, const int* ids, pipeline::InputReadings& r,
-                                 pipeline::SampleInputs& s) const
-    {
-        const SplatInput& in = mF.inputs[i];
-        const pipeline::ResolvedInput& res = *in.res;
-        const float* bg = mF.channelBackground.data() + in.channel;
-        const float* c = a + in.channel;
-        auto ch = [&](int j) { return bg[j] + c[j] * inv; };
-        r.absent[i] = false;
-        r.gm[i] = 0.0f;
-        r.ids[i] = in.labelSlot >= 0 ? ids[in.labelSlot] : res.labelBackground;
-        auto value = [&](float v) {
-            r.values[i] = v;
-            s.u[i] = in.label ? (r.ids[i] != res.labelBackground ? 1.0f : 0.0f) : (v - res.lo) * res.invRange;
-        };
-        auto gradient = [&](int j) {
-            s.g[i] = openvdb::Vec3s(ch(j), ch(j + 1), ch(j + 2)) * res.invRange;
-            if (res.needGradientMagnitude) r.gm[i] = s.g[i].length();
-        };
-        switch (in.source) {
-        case Source::Scalar:
-            value(ch(0));
-            gradient(1);
-            break;
-        case Source::Colour:
-            value(ch(0));
-            gradient(1);
-            r.rgb[i] = openvdb::Vec3s(ch(4), ch(5), ch(6));
-            break;
-        case Source::Label:
-            value(res.background);
-            gradient(0);
-            break;
-        case Source::Materials:
-            r.store[i] = materialFromChannels(openvdb::Vec4s(ch(0), ch(1), ch(2), ch(3)), openvdb::Vec4s(ch(4), ch(5), ch(6), ch(7)),
-                                              openvdb::Vec3s(ch(8), ch(9), ch(10)));
-            s.mats[i] = &r.store[i];
-            s.alphas[i] = r.store[i].alpha;
-            gradient(11);
-            value(ch(14));
-            break;
-        case Source::Preshaded:
-            s.shaded[i] = openvdb::Vec3s(ch(0), ch(1), ch(2));
-            s.alphas[i] = mF.stage.stepOpacity(ch(3));
-            value(ch(4));
-            break;
-        }
-    }
-
-    /// Input @a i has no data at this sample.
-    template<Path P>
-    SPARSE_INLINE void absentInput(size_t i, pipeline::InputReadings& r, pipeline::SampleInputs& s) const
-    {
-        const pipeline::ResolvedInput& res = *mF.inputs[i].res;
-        r.setEmpty(res, i, true);
-        s.u[i] = res.uEmpty;
-        s.g[i] = openvdb::Vec3s(0.0f);
-        s.mats[i] = &pipeline::noDataMaterial();
-        s.alphas[i] = 0.0f;
-        s.shaded[i] = openvdb::Vec3s(0.0f);
-    }
-
-    /// Whether any input can be visible at a sheet pixel of channels @a a (times @a inv) and
-    /// ids @a ids: the value or id alone, before anything else is read.
-    SPARSE_INLINE bool mayBeVisible(const float* a, float inv, const int* ids) const
-    {
-        for (size_t i = 0; i < mN; ++i) {
-            const SplatInput& in = mF.inputs[i];
-            const pipeline::ResolvedInput& res = *in.res;
-            if (in.labelSlot >= 0) {
-                if (res.labelVisible(ids[in.labelSlot])) return true;
-                continue;
-            }
-            const int c = in.channel + (in.source == Source::Materials ? 14 : in.source == Source::Preshaded ? 4 : 0);
-            if (double(mF.channelBackground[size_t(c)] + a[c] * inv) >= res.visibleFrom) return true;
-        }
-        return false;
-    }
-
-    /// Whether input @a i, read into @a r, can be visible (its value reaches visibleFrom;
-    /// labels: a visible id; pre-shaded: an opacity).
-    SPARSE_INLINE bool visible(size_t i, const pipeline::InputReadings& r) const
-    {
-        const SplatInput& in = mF.inputs[i];
-        const pipeline::ResolvedInput& res = *in.res;
-        if (in.label) return res.labelVisible(r.ids[i]);
-        return double(r.values[i]) >= res.visibleFrom;
-    }
-
     /// Whether input @a i has data at world point @a pw, ray parameter @a t of pixel @a p.
     SPARSE_INLINE bool hasData(size_t i, float x, float y, double t, size_t p) const
     {
@@ -478,7 +386,7 @@ private:
                 float* minR2 = mMinR2.data() + p * size_t(mL);
                 // Normalised by the weights' sum: a partition of unity.
                 const float inv = 1.0f / a[0];
-                if (!done(p) && (project || mayBeVisible(a, inv, ids))) {
+                if (!done(p) && (project || f.mayBeVisible(a, inv, ids))) {
                     const float fx = float(x + mX0), fy = float(y + mY0);
                     // Labels: the nearest voxel's id where that voxel was splatted, else the
                     // background (a voxel without data is not splatted).
@@ -501,10 +409,10 @@ private:
                         bool anyVisible = false;
                         for (size_t i = 0; i < mN; ++i) {
                             if (hasData(i, fx, fy, t, p)) {
-                                readInput<P>(i, a, inv, ids, r, s);
-                                anyVisible = anyVisible || visible(i, r);
+                                f.read(i, a, inv, ids, stage, r, s);
+                                anyVisible = anyVisible || f.visible(i, r);
                             } else {
-                                absentInput<P>(i, r, s);
+                                f.readAbsent(i, r, s);
                             }
                         }
                         if (!anyVisible) {
@@ -650,12 +558,7 @@ private:
     {
         const SplatFrame& f = mF;
         const SplatInput& in = f.inputs[0];
-        double v;
-        if (in.labelSlot >= 0) {
-            v = double(ids[in.labelSlot]);
-        } else {
-            v = double(f.channelBackground[size_t(in.channel)]) + double(a[in.channel]) * double(inv);
-        }
+        const double v = f.projectedValue(a, inv, ids);
         // Samples near data only (the rest is empty space); the minimum of empty space is the
         // background, so the minimum looks inside the data only (every weight on active voxels).
         const float data = a[f.dataChannel] * inv;

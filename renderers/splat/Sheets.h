@@ -10,6 +10,7 @@
 #include <sparse/Models.h>
 #include <sparse/Renderer.h>
 #include <sparse/Scene.h>
+#include <sparse/pipeline/Channels.h>
 #include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Inputs.h>
 #include <sparse/pipeline/Sample.h>
@@ -24,18 +25,12 @@
 
 namespace sparse::splat::detail {
 
-/// A grid's index-to-world matrix (column vectors, as apply() takes it).
-inline openvdb::Mat4d indexToWorldOf(const openvdb::GridBase& grid)
-{
-    return grid.transform().baseMap()->getAffineMap()->getMat4().transpose();
-}
-
-/// The point @a p mapped by the affine matrix @a m (column vectors).
-inline openvdb::Vec3d apply(const openvdb::Mat4d& m, const openvdb::Vec3d& p)
-{
-    const openvdb::Vec4d q = m * openvdb::Vec4d(p.x(), p.y(), p.z(), 1.0);
-    return openvdb::Vec3d(q.x(), q.y(), q.z());
-}
+using pipeline::apply;
+using pipeline::channelCount;
+using pipeline::indexToWorldOf;
+using Source = pipeline::ChannelSource;
+using SplatInput = pipeline::ChannelInput;
+using Path = pipeline::ChannelPath;
 
 /// Kernel cut-off: 3 standard deviations (97 % of the Gaussian's weight; the weights are
 /// normalised by their sum, so what the cut drops costs no brightness).
@@ -97,48 +92,6 @@ struct SheetFootprint
     SheetFootprint() = default;
 };
 
-/// How an input is read at the reference voxel centres, and which channels it fills.
-enum class Source {
-    Scalar,     ///< value, gradient (4)
-    Colour,     ///< channel value, gradient, RGB (7)
-    Label,      ///< indicator gradient (3), the id by nearest voxel
-    Materials,  ///< pre-classified: colour+alpha, emission+shininess, phong, gradient, value (15)
-    Preshaded,  ///< pre-shaded RGBA, value (5)
-};
-
-/// Channels per Source.
-inline int channelCount(Source s)
-{
-    switch (s) {
-    case Source::Scalar: return 4;
-    case Source::Colour: return 7;
-    case Source::Label: return 3;
-    case Source::Materials: return 15;
-    case Source::Preshaded: return 5;
-    }
-    return 0;
-}
-
-/// One input of a splatted frame.
-struct SplatInput
-{
-    const pipeline::ResolvedInput* res = nullptr;
-    Source source = Source::Scalar;
-    bool readable = false;    ///< it has data somewhere (an empty grid has none)
-    bool label = false;       ///< its id is carried (labels, and pre-classified labels)
-    bool onLattice = false;   ///< its voxels are the reference's (up to a whole-voxel shift)
-    openvdb::Coord shift;     ///< then: its index = reference index + shift
-    openvdb::Mat4d worldToIndex;                       ///< its own index space
-    openvdb::FloatGrid::ConstPtr scalar;               ///< Scalar, Colour (its channel)
-    openvdb::Int32Grid::ConstPtr ids;                  ///< labels
-    openvdb::Vec3SGrid::ConstPtr gradient;             ///< world gradient
-    openvdb::Vec3SGrid::ConstPtr rgb;                  ///< Colour
-    std::shared_ptr<const MaterialGrids> materials;    ///< Materials
-    std::shared_ptr<const Vec4SGrid> shaded;           ///< Preshaded
-    int channel = 0;          ///< its first channel in the voxel record
-    int labelSlot = -1;       ///< its slot among the record's ids
-};
-
 /// A leaf of the reference lattice to splat, with its conservative screen box and depths.
 struct SplatLeaf
 {
@@ -154,28 +107,18 @@ struct LeafRecords
     std::vector<float> data;     ///< per voxel: camera x, y, z, ids (as floats), channels (0: weight 1)
 };
 
-/// What a frame renders.
-enum class Path { Post, PreClassified, Preshaded };
-
-/// Everything a frame's tiles read.
-struct SplatFrame
+/// Everything a frame's tiles read: the inputs as channels (channel 0 is the weight sum),
+/// and the sweep's constants.
+struct SplatFrame : pipeline::ChannelLayout
 {
     Camera camera;
     RenderSettings settings;
     pipeline::StageFrame stage;
     FusionMode mode = FusionMode::Material;
-    Path path = Path::Post;
     WeightFunction weights;
     bool aov = false;
     BlendMode blend = BlendMode::Composite;
     float valueLo = 0.0f, valueHi = 1.0f;  ///< projections: the grey window
-
-    std::vector<pipeline::ResolvedInput> resolved;
-    std::vector<SplatInput> inputs;
-    int channels = 1;         ///< record channels: 0 is the weight sum
-    int labels = 0;           ///< record ids
-    int dataChannel = -1;     ///< projections: 1 where a voxel holds data
-    std::vector<float> channelBackground;  ///< per channel: what a voxel without data holds
 
     openvdb::Mat4d refIndexToWorld, refWorldToIndex;
     LatticeKernel kernel;
@@ -188,7 +131,6 @@ struct SplatFrame
     std::shared_ptr<const openvdb::BoolTree> mask;  ///< the voxels worth splatting (splatMask())
     std::vector<SplatLeaf> leaves;
     std::unique_ptr<LeafRecords[]> records;
-    int padded = 4;           ///< channels rounded up to whole SSE lanes (the sheet's stride)
     int recordStride = 7;     ///< floats per voxel record: camera x, y, z, ids, padded channels
 
     double focal = 1.0;       ///< pixels per mm at depth 1 mm (perspective) or anywhere (orthographic)
@@ -233,13 +175,6 @@ struct SheetRecord
 /// would need samples past its record (the caller then sweeps).
 bool renderSheets(const SplatFrame& frame, bool threaded, Image& image, RenderStats& stats, const ProgressFn& progress,
                   SheetRecord* record = nullptr, const SheetRecord* replay = nullptr);
-
-/// @brief The voxels of the reference lattice worth splatting among the leaves at
-/// @a candidates: those within @a reach voxels (26-neighbour dilation) of a voxel where some
-/// input can be visible (its value at the voxel centre reaches its visibleFrom; labels: a
-/// visible id).
-openvdb::BoolTree::Ptr splatMask(const SplatFrame& frame, const std::vector<openvdb::Coord>& candidates, int reach,
-                                 bool threaded);
 
 /// @brief Build the records of leaf @a i of @a frame into @a out (camera position, channels
 /// relative to their background, ids), skipping voxels where no input holds data and those

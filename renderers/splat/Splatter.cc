@@ -30,118 +30,14 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-/// The leaves of @a tree (in its index space) holding a value @a visible accepts, and the
-/// leaves inside its active tiles of such a value, inside @a field.
-template<typename TreeT, typename VisibleFn>
-std::vector<openvdb::Coord> visibleLeaves(const TreeT& tree, const openvdb::CoordBBox& field, const VisibleFn& visible)
-{
-    std::vector<openvdb::Coord> out;
-    const openvdb::CoordBBox cells(field.min().offsetBy(-8), field.max().offsetBy(8));
-    for (auto leaf = tree.cbeginLeaf(); leaf; ++leaf) {
-        if (!cells.hasOverlap(leaf->getNodeBoundingBox())) continue;
-        bool any = false;
-        for (openvdb::Index i = 0; i < TreeT::LeafNodeType::SIZE && !any; ++i) any = visible(leaf->getValue(i));
-        if (any) out.push_back(leaf->origin());
-    }
-    auto tiles = tree.cbeginValueOn();
-    tiles.setMaxDepth(TreeT::ValueOnCIter::LEAF_DEPTH - 1);
-    for (; tiles; ++tiles) {
-        if (!visible(*tiles)) continue;
-        openvdb::CoordBBox box = tiles.getBoundingBox();
-        box.intersect(cells);
-        if (box.empty()) continue;
-        for (int x = box.min().x() & ~7; x <= box.max().x(); x += 8)
-            for (int y = box.min().y() & ~7; y <= box.max().y(); y += 8)
-                for (int z = box.min().z() & ~7; z <= box.max().z(); z += 8) out.emplace_back(x, y, z);
-    }
-    return out;
-}
-
 } // namespace
 
-/// What the splatter keeps between renders: gradients and colour channels by grid, and the
-/// last frame's leaves to splat with what they were made of.
+/// What the splatter keeps between renders: the lattice's preparation, and the last frame's
+/// sheet-record key with the record kept.
 struct Splatter::Prepared
 {
-    struct Derived
-    {
-        openvdb::GridBase::ConstPtr source;
-        ColourChannel channel = ColourChannel::Luminance;
-        openvdb::FloatGrid::ConstPtr scalar;   ///< colours: the channel
-        openvdb::Vec3SGrid::ConstPtr gradient;
-    };
-    std::vector<Derived> derived;
-
-    struct LeafKey
-    {
-        std::vector<const void*> grids;
-        std::vector<double> numbers;
-        std::vector<pipeline::Clipping> clips;
-        bool operator==(const LeafKey& o) const { return grids == o.grids && numbers == o.numbers && clips == o.clips; }
-    };
-    /// An input's leaves whose cells can be visible, and what they depend on.
-    struct VisibleKey
-    {
-        const void* grid;
-        double from, labelFrom;
-        std::uint64_t classifier;
-        openvdb::CoordBBox field;
-        pipeline::Clipping clips;
-        bool operator==(const VisibleKey& o) const
-        {
-            return grid == o.grid && from == o.from && (labelFrom == o.labelFrom || (std::isnan(labelFrom) && std::isnan(o.labelFrom))) &&
-                   classifier == o.classifier && field == o.field && clips == o.clips;
-        }
-    };
-    std::vector<std::pair<VisibleKey, std::vector<openvdb::Coord>>> visible;
-
-    /// The visible leaves under @a key, scanned by @a scan if not kept (one entry per grid).
-    template<typename ScanFn>
-    std::vector<openvdb::Coord> visibleLeaves(const VisibleKey& key, const ScanFn& scan)
-    {
-        for (auto& e : visible) if (e.first == key) return e.second;
-        visible.erase(std::remove_if(visible.begin(), visible.end(), [&](const auto& e) { return e.first.grid == key.grid; }),
-                      visible.end());
-        visible.emplace_back(key, scan());
-        return visible.back().second;
-    }
-
-    LeafKey leafKey;
-    std::string lastSheetKey, recordKey;  ///< the last frame's sheet-record key, and the record kept
-    std::shared_ptr<const openvdb::BoolTree> mask;  ///< the voxels worth splatting
-    std::vector<openvdb::Coord> leafOrigins;        ///< its leaves
-
-    /// The scalar and (@a withGradient) the gradient of @a m (colours: read on @a channel).
-    const Derived& get(const Modality& m, ColourChannel channel, bool withGradient, bool threaded)
-    {
-        auto it = std::find_if(derived.begin(), derived.end(), [&](const Derived& d) {
-            return d.source == m.grid() && (m.voxelClass() != VoxelClass::Colour || d.channel == channel);
-        });
-        if (it == derived.end()) {
-            Derived d;
-            d.source = m.grid();
-            d.channel = channel;
-            if (m.voxelClass() == VoxelClass::Colour) d.scalar = colourChannel(*m.gridAs<openvdb::Vec3SGrid>(), channel, threaded);
-            else if (m.voxelClass() != VoxelClass::Label) d.scalar = m.gridAs<openvdb::FloatGrid>();
-            derived.push_back(d);
-            it = derived.end() - 1;
-        }
-        if (withGradient && !it->gradient) {
-            it->gradient = m.voxelClass() == VoxelClass::Label ? worldGradient(*m.gridAs<openvdb::Int32Grid>(), threaded)
-                                                               : worldGradient(*it->scalar, threaded);
-        }
-        return *it;
-    }
-
-    void keep(const std::vector<openvdb::GridBase::ConstPtr>& used)
-    {
-        derived.erase(std::remove_if(derived.begin(), derived.end(), [&](const Derived& d) {
-            return std::find(used.begin(), used.end(), d.source) == used.end();
-        }), derived.end());
-        visible.erase(std::remove_if(visible.begin(), visible.end(), [&](const auto& e) {
-            return std::none_of(used.begin(), used.end(), [&](const auto& g) { return g.get() == e.first.grid; });
-        }), visible.end());
-    }
+    pipeline::LatticePreparation lattice;
+    std::string lastSheetKey, recordKey;
 };
 
 Splatter::Splatter() : mPrepared(std::make_unique<Prepared>()) {}
@@ -191,19 +87,6 @@ std::string sheetRecordKey(const Study& study, const Scene& scene, const FusionS
     return key.str();
 }
 
-/// The monomodal render of @a scene as a fusion of one input with weight 1.
-FusionSpec monomodalFusion(const Scene& scene, const Study& study)
-{
-    FusionSpec f;
-    f.mode = FusionMode::Material;
-    FusionInput in;
-    in.modality = sceneModality(scene, study).name();
-    in.classification = scene.classification;
-    f.inputs = {in};
-    f.weights.constant = {1.0f};
-    return f;
-}
-
 } // namespace
 
 Image Splatter::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
@@ -250,104 +133,18 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     const bool preshaded = models && !mPostClassify && spec.mode == FusionMode::Colour && models->shaded.size() == n;
     f.path = preshaded ? Path::Preshaded : preclassified ? Path::PreClassified : Path::Post;
 
-    std::vector<openvdb::GridBase::ConstPtr> used;
-    double finest = HUGE_VAL;
-    int reference = -1;
-    f.inputs.resize(n);
+    f.channels = 1;  // channel 0: the weight sum
     f.channelBackground = {0.0f};
-    std::vector<std::vector<openvdb::Coord>> visible(n);
-    for (size_t i = 0; i < n; ++i) {
-        const Modality& m = study.at(spec.inputs[i].modality);
-        pipeline::ResolvedInput& res = f.resolved[i];
-        if (f.blend != BlendMode::Composite) {
-            res.visibleFrom = -HUGE_VAL;  // projections read every value
-            res.labelVisibleFrom = 0.0;
-        }
-        if (m.voxelClass() == VoxelClass::Colour && res.cls.kind != Classifier::Kind::Function1D && spec.mode != FusionMode::Property) {
-            throw ValueError("modality '" + m.name() + "' holds colours: expected a 1D transfer function on its channel");
-        }
-        used.push_back(m.grid());
-        SplatInput& in = f.inputs[i];
-        in.res = &res;
-        in.label = m.voxelClass() == VoxelClass::Label;
-        in.worldToIndex = indexToWorldOf(*m.grid()).inverse();
-        const bool modelGradient = models && i < models->gradients.size() && models->gradients[i];
-        const Prepared::Derived& d = mPrepared->get(m, res.cls.channel, f.path == Path::Post && !modelGradient, threaded());
-        in.scalar = d.scalar;
-        if (in.label) in.ids = m.gridAs<openvdb::Int32Grid>();
-        in.gradient = modelGradient ? models->gradients[i] : d.gradient;
-        std::vector<float> bg;
-        const float vbg = res.background;
-        if (f.path == Path::PreClassified) {
-            in.source = Source::Materials;
-            in.materials = models->materials[i];
-            const openvdb::Vec4s ca = in.materials->colourAlpha->background(), em = in.materials->emission->background();
-            const openvdb::Vec3s ph = in.materials->phong->background();
-            bg = {ca[0], ca[1], ca[2], ca[3], em[0], em[1], em[2], em[3], ph[0], ph[1], ph[2], 0, 0, 0, vbg};
-        } else if (f.path == Path::Preshaded) {
-            in.source = Source::Preshaded;
-            in.shaded = models->shaded[i];
-            const openvdb::Vec4s c = in.shaded->background();
-            bg = {c[0], c[1], c[2], c[3], vbg};
-        } else if (in.label) {
-            in.source = Source::Label;
-            bg = {0, 0, 0};
-        } else if (m.voxelClass() == VoxelClass::Colour) {
-            in.source = Source::Colour;
-            in.rgb = m.gridAs<openvdb::Vec3SGrid>();
-            const openvdb::Vec3s c = in.rgb->background();
-            bg = {vbg, 0, 0, 0, c[0], c[1], c[2]};
-        } else {
-            in.source = Source::Scalar;
-            bg = {vbg, 0, 0, 0};
-        }
-        in.channel = f.channels;
-        f.channels += channelCount(in.source);
-        f.channelBackground.insert(f.channelBackground.end(), bg.begin(), bg.end());
-        if (in.label) in.labelSlot = f.labels++;
-        in.readable = m.activeVoxelCount() > 0 || m.grid()->baseTree().leafCount() > 0;
-        if (!in.readable) continue;
-        // The leaves whose cells can be visible under this input's function (scanned again
-        // only when what they depend on changes).
-        Prepared::VisibleKey vkey{m.grid().get(), res.visibleFrom, res.labelVisibleFrom, fingerprint(res.cls), res.field, res.clips};
-        visible[i] = mPrepared->visibleLeaves(vkey, [&] {
-            std::vector<openvdb::Coord> leaves;
-            if (in.label) {
-                leaves = visibleLeaves(in.ids->tree(), res.field, [&](int id) { return res.labelVisible(id); });
-            } else if (res.visibleFrom != HUGE_VAL) {
-                const double from = res.visibleFrom;
-                leaves = visibleLeaves(in.scalar->tree(), res.field, [&](float v) { return v >= from; });
-            }
-            if (!res.clips.empty()) {
-                const openvdb::Mat4d toWorld = indexToWorldOf(*m.grid());
-                leaves.erase(std::remove_if(leaves.begin(), leaves.end(), [&](const openvdb::Coord& o) {
-                    openvdb::Vec3d corners[8];
-                    for (int c = 0; c < 8; ++c) corners[c] = apply(toWorld, o.asVec3d() + openvdb::Vec3d(8.0 * ((c >> 2) & 1), 8.0 * ((c >> 1) & 1), 8.0 * (c & 1)));
-                    return pipeline::cutsAway(res.clips, corners);
-                }), leaves.end());
-            }
-            return leaves;
-        });
-        if (m.name() == mReference) reference = int(i);  // the named lattice, visible or not
-        if (visible[i].empty()) continue;
-        const openvdb::Vec3d vs = m.voxelSize();
-        const double v = std::min(vs.x(), std::min(vs.y(), vs.z()));
-        if (mReference.empty() && v < finest) reference = int(i);
-        finest = std::min(finest, v);
-    }
-    if (finest == HUGE_VAL) reference = -1;  // nothing can be visible
-    mPrepared->keep(used);
-    if (!mReference.empty() && std::none_of(spec.inputs.begin(), spec.inputs.end(), [&](const FusionInput& in) { return in.modality == mReference; })) {
-        throw ValueError("renderer.reference: expected one of the rendered modalities, got '" + mReference + "'");
-    }
+    const double reach = kCut * mKernel;
+    const pipeline::LatticePreparation::Lattice& lattice =
+        mPrepared->lattice.prepare(study, spec, f, models, mReference, f.blend != BlendMode::Composite, reach,
+                                   int(std::ceil(2.0 * reach)), threaded());
+    const int reference = lattice.reference;
+    double finest = lattice.finest;
     if (mono && study.at(spec.inputs[0].modality).activeVoxelCount() == 0) {
         throw ValueError("modality '" + spec.inputs[0].modality + "' has no active voxels to render");
     }
-    if (f.blend != BlendMode::Composite) {
-        f.dataChannel = f.channels++;
-        f.channelBackground.push_back(0.0f);
-    }
-    f.padded = (f.channels + 3) & ~3;
+    f.finish(f.blend != BlendMode::Composite);
     f.recordStride = 3 + f.labels + f.padded;
 
     // Frame constants: camera, lights, step.
@@ -382,61 +179,12 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     Image image(scene.width, scene.height);
     if (f.aov) for (const FusionInput& in : spec.inputs) image.addLayer(in.modality);
     if (reference >= 0) {
-        const Modality& ref = study.at(spec.inputs[size_t(reference)].modality);
-        f.refIndexToWorld = indexToWorldOf(*ref.grid());
-        f.refWorldToIndex = f.refIndexToWorld.inverse();
+        f.refIndexToWorld = lattice.indexToWorld;
+        f.refWorldToIndex = lattice.worldToIndex;
         f.kernel = LatticeKernel(f.refIndexToWorld.getMat3(), f.camera, mKernel);
-        // Inputs on the reference lattice (up to whole voxels) are read, not sampled.
-        for (SplatInput& in : f.inputs) {
-            const openvdb::Mat4d m = in.worldToIndex * f.refIndexToWorld;
-            bool lattice = true;
-            for (int r = 0; r < 3; ++r) {
-                for (int c = 0; c < 3; ++c) lattice = lattice && std::abs(m(r, c) - (r == c ? 1.0 : 0.0)) < 1e-9;
-                lattice = lattice && std::abs(m(r, 3) - std::round(m(r, 3))) < 1e-6;
-            }
-            in.onLattice = lattice;
-            if (lattice) in.shift = openvdb::Coord(int(std::lround(m(0, 3))), int(std::lround(m(1, 3))), int(std::lround(m(2, 3))));
-        }
-        // The leaves to splat: every input's visible leaves in the reference index space,
-        // reached by their cells and the kernel (kept while nothing they depend on changes).
-        Prepared::LeafKey key;
-        key.numbers = {double(reference), mKernel};
-        for (size_t i = 0; i < n; ++i) {
-            const pipeline::ResolvedInput& res = f.resolved[i];
-            key.grids.push_back(used[i].get());
-            key.numbers.insert(key.numbers.end(), {res.visibleFrom, res.labelVisibleFrom, double(fingerprint(res.cls))});
-            key.clips.push_back(res.clips);
-        }
-        if (!(key == mPrepared->leafKey)) {
-            openvdb::BoolTree touched(false);
-            const double reach = kCut * mKernel + 1.0;
-            for (size_t i = 0; i < n; ++i) {
-                const openvdb::Mat4d toRef = f.refWorldToIndex * f.inputs[i].worldToIndex.inverse();
-                for (const openvdb::Coord& o : visible[i]) {
-                    openvdb::Vec3d lo(HUGE_VAL), hi(-HUGE_VAL);
-                    for (int c = 0; c < 8; ++c) {
-                        // The leaf's cells reach one voxel past it.
-                        const openvdb::Vec3d p = apply(toRef, o.asVec3d() + openvdb::Vec3d(-1.0 + 10.0 * ((c >> 2) & 1), -1.0 + 10.0 * ((c >> 1) & 1), -1.0 + 10.0 * (c & 1)));
-                        lo = openvdb::math::minComponent(lo, p);
-                        hi = openvdb::math::maxComponent(hi, p);
-                    }
-                    const openvdb::Coord a(floorToInt(lo.x() - reach), floorToInt(lo.y() - reach), floorToInt(lo.z() - reach));
-                    const openvdb::Coord b(floorToInt(hi.x() + reach), floorToInt(hi.y() + reach), floorToInt(hi.z() + reach));
-                    for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
-                        for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
-                            for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) touched.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
-                }
-            }
-            std::vector<openvdb::Coord> candidates;
-            for (auto leaf = touched.cbeginLeaf(); leaf; ++leaf) candidates.push_back(leaf->origin());
-            mPrepared->mask = splatMask(f, candidates, int(std::ceil(2.0 * kCut * mKernel)), threaded());
-            mPrepared->leafOrigins.clear();
-            for (auto leaf = mPrepared->mask->cbeginLeaf(); leaf; ++leaf) mPrepared->leafOrigins.push_back(leaf->origin());
-            mPrepared->leafKey = key;
-        }
-        f.mask = mPrepared->mask;
+        f.mask = lattice.mask;
         // Each leaf's screen box and depths under this camera.
-        const std::vector<openvdb::Coord>& origins = mPrepared->leafOrigins;
+        const std::vector<openvdb::Coord>& origins = lattice.leaves;
         f.leaves.resize(origins.size());
         const Camera& cam = f.camera;
         const double r = kCut * mKernel;
@@ -508,7 +256,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
                              spec.weights.usesGradients();
             record->stride = 1 + int(n) * (record->values ? 7 : 4);
             for (size_t i = 0; i < n; ++i) {
-                record->keyed.push_back(used[i]);
+                record->keyed.push_back(study.at(spec.inputs[i].modality).grid());
                 if (f.path == Path::Preshaded) record->keyed.push_back(models->shaded[i]);
                 else record->keyed.insert(record->keyed.end(), {models->materials[i], models->gradients[i]});
             }

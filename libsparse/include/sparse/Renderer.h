@@ -106,6 +106,11 @@ Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* sta
 void fusedPropertyScene(const Study& original, const Scene& originalScene, std::shared_ptr<const openvdb::FloatGrid> fused,
                         const std::string& renderer, Study& study, Scene& scene);
 
+/// @brief The monomodal render of @a scene (its modality of @a study, its classification) as
+/// a material fusion of one input with weight 1: how the object-order renderers run it
+/// through the fused per-sample pipeline.
+FusionSpec monomodalFusion(const Scene& scene, const Study& study);
+
 /// Makes a new renderer.
 using RendererFactory = std::function<std::unique_ptr<Renderer>()>;
 
