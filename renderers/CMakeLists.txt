@@ -2,12 +2,13 @@
 # sparse::makeRenderer(name) when its library loads.
 add_subdirectory(raycast)
 add_subdirectory(splat)
+add_subdirectory(shearwarp)
 
 # Every renderer, for tools and tests that pick renderers by name: linked even though no
 # symbol of theirs is referenced, so that their registrations run.
 add_library(sparse_renderers INTERFACE)
 add_library(sparse::renderers ALIAS sparse_renderers)
 target_link_options(sparse_renderers INTERFACE "LINKER:--no-as-needed")
-target_link_libraries(sparse_renderers INTERFACE sparse::raycast sparse::splat)
+target_link_libraries(sparse_renderers INTERFACE sparse::raycast sparse::splat sparse::shearwarp)
 set_target_properties(sparse_renderers PROPERTIES EXPORT_NAME renderers)
 install(TARGETS sparse_renderers EXPORT sparseTargets)

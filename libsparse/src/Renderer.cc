@@ -150,6 +150,10 @@ Image Renderer::render(const Study& study, const Scene& scene, const RenderConte
         throw ValueError("scene: renderer.name is '" + scene.renderer + "', but this renderer is '" + name() + "'");
     }
     configure(scene.rendererOptions);
+    if (!perspective() && !scene.camera.orthographic) {
+        throw ValueError("scene: camera.orthographic is false, but renderer '" + name() +
+                         "' renders parallel projections only: expected \"orthographic\": true");
+    }
     checkRenderMemory(study, scene);
     return renderScene(study, scene, context, stats, progress);
 }

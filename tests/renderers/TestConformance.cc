@@ -19,10 +19,18 @@ namespace {
 class EveryRenderer : public ::testing::TestWithParam<std::string>
 {
 protected:
+    /// @a scene as the suite's renderer takes it: a renderer of parallel projections only
+    /// (shearwarp) is held to every test under an orthographic camera.
+    Scene forRenderer(Scene scene) const
+    {
+        scene.renderer = GetParam();
+        if (!makeRenderer(GetParam())->perspective()) scene.camera.orthographic = true;
+        return scene;
+    }
     /// Render @a scene of @a study with a new renderer of the suite's name.
     Image render(const Study& study, Scene scene, bool threaded = true) const
     {
-        scene.renderer = GetParam();
+        scene = forRenderer(scene);
         const std::unique_ptr<sparse::Renderer> r = makeRenderer(GetParam());
         r->setThreaded(threaded);
         return r->render(study, scene);
@@ -212,10 +220,11 @@ TEST_P(EveryRenderer, ThreadedEqualsSerialBitForBit)
 TEST_P(EveryRenderer, RotatingGridAndCameraTogetherChangesNothing)
 {
     const Study base = makePhantom([] { PhantomOptions o; o.voxelScale = 2.0; return o; }());
-    Scene s = defaultScene();
+    Scene s = forRenderer(defaultScene());
     s.modality = "CT";
     s.width = s.height = 80;
     const Camera cam = resolveCamera(s, base);
+    s.camera.orthoHeight = cam.orthoHeight();  // orthographic: the same view height, not a new fit
     const Image before = render(base, s);
 
     // Rotate the CT 35 degrees about an oblique axis, and the camera with it.
@@ -278,6 +287,7 @@ TEST_P(EveryRenderer, NonAlignedPairRendersLikeThePairResampledIntoOneGrid)
     s.camera.eye = openvdb::Vec3d(260.0, -420.0, 180.0);
     s.camera.target = openvdb::Vec3d(0.0);
     s.camera.up = openvdb::Vec3d(0.0, 0.0, 1.0);
+    s.camera.orthoHeight = resolveCamera(forRenderer(s), native).orthoHeight();  // orthographic: one height
     const Image a = render(native, s);
     const Image b = render(resampled(0.0), s);
     const Image c = render(resampled(4.0), s);

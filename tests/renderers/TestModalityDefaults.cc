@@ -105,11 +105,14 @@ class DefaultsEveryRenderer : public ::testing::TestWithParam<std::string>
 {
 };
 
-/// @a scene of @a study rendered by a new renderer named @a name.
+/// @a scene of @a study rendered by a new renderer named @a name (orthographic for a renderer
+/// of parallel projections only).
 Image renderAs(const std::string& name, const Study& study, Scene scene)
 {
     scene.renderer = name;
-    return makeRenderer(name)->render(study, scene);
+    const std::unique_ptr<Renderer> r = makeRenderer(name);
+    if (!r->perspective()) scene.camera.orthographic = true;
+    return r->render(study, scene);
 }
 
 } // namespace

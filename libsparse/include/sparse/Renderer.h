@@ -70,6 +70,9 @@ public:
     /// (default: DESIGN.md section 5's table).
     virtual ModelNeeds modelNeeds(FusionMode mode) const { return ModelNeeds::forMode(mode); }
 
+    /// Whether it renders perspective cameras (else render() refuses them: parallel only).
+    virtual bool perspective() const { return true; }
+
     /// Render serially (no TBB), for tests of determinism; the image does not change.
     void setThreaded(bool threaded) { mThreaded = threaded; }
     bool threaded() const { return mThreaded; }

@@ -1,0 +1,451 @@
+#include "Frame.h"
+
+#include <sparse/pipeline/Classify.h>
+#include <sparse/Sampling.h>
+#include <sparse/pipeline/Fuse.h>
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <mutex>
+
+namespace sparse::shearwarp::detail {
+
+namespace {
+
+/// Intermediate scanlines per task: small enough to balance, large enough to keep a slice's
+/// leaves warm.
+constexpr int kBlock = 8;
+
+/// Where each of the axes a, b, c sits in a leaf's voxel offset (x * 64 + y * 8 + z).
+constexpr int kShift[3] = {6, 3, 0};
+
+/// @brief One block of intermediate scanlines swept through every slice front to back: the
+/// sheared slices resampled bilinearly (the weights are one pair per slice), transparent
+/// voxels skipped by the records' visibility masks, opaque pixels by a run/offset image
+/// (each opaque pixel holds the distance to a pixel that may not be, path-compressed as in
+/// Lacroute's algorithm).
+class SliceSweep
+{
+public:
+    SliceSweep(const ShearFrame& f, Intermediate& out) : mF(f), mOut(out), mN(f.inputs.size())
+    {
+        for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
+        const int K = f.padded;
+        mColA.assign(size_t(K), 0.0f);
+        mColB.assign(size_t(K), 0.0f);
+        mSample.assign(size_t(K), 0.0f);
+        mWords = size_t((f.aHi - f.aLo + 1 + 63) / 64 + 1);
+        mVisible.assign(mWords, 0);
+        mToEye = openvdb::Vec3s(-f.camera.forward());
+        // Each input's index position of sample (u, v, k) is linear in u, v, k.
+        for (size_t i = 0; i < mN; ++i) {
+            const openvdb::Mat4d& m = f.inputs[i].worldToIndex;
+            const openvdb::Vec3d o = pipeline::apply(m, f.w0);
+            mQ0[i] = o;
+            mQu[i] = pipeline::apply(m, f.w0 + f.wu) - o;
+            mQv[i] = pipeline::apply(m, f.w0 + f.wv) - o;
+            mQk[i] = pipeline::apply(m, f.w0 + f.wk) - o;
+        }
+        mAnyClip = std::any_of(f.resolved.begin(), f.resolved.end(), [](const pipeline::ResolvedInput& r) { return !r.clips.empty(); });
+    }
+
+    template<FusionMode M, pipeline::ChannelPath P, bool Project>
+    void run(int vBegin, int vEnd)
+    {
+        const ShearFrame& f = mF;
+        const int W = f.width;
+        mSkip.assign(size_t(W) * size_t(vEnd - vBegin), 0);
+        mOpaque.assign(size_t(vEnd - vBegin), 0);
+        int rowsDone = 0;
+        const int slices = (f.k1 - f.k0) / f.kStep + 1;
+        for (int s = 0; s < slices && rowsDone < vEnd - vBegin; ++s) {
+            const int k = f.k0 + s * f.kStep;
+            const double fa = f.u0 + k * f.sa, fb = f.v0 + k * f.sb;
+            const int ia = int(std::floor(fa)), ib = int(std::floor(fb));
+            const float wa = float(fa - ia), wb = float(fb - ib);
+            for (int v = vBegin; v < vEnd; ++v) {
+                const int row = v - vBegin;
+                if (mOpaque[size_t(row)] == W) continue;
+                const int j = v + ib;
+                if (j + 1 < f.bLo || j > f.bHi) continue;
+                if (!rowVisibility(j, k)) continue;
+                // Pixel u reads voxels u + ia and u + ia + 1: a run of visible voxels [r0, r1]
+                // reaches the pixels [r0 - ia - 1, r1 - ia].
+                forEachRun([&](int r0, int r1) {
+                    const int p0 = std::max(0, r0 - ia - 1), p1 = std::min(W - 1, r1 - ia);
+                    if (p0 <= p1) sweepRun<M, P, Project>(v, row, k, j, ia, wa, wb, p0, p1);
+                });
+                if (mOpaque[size_t(row)] == W) ++rowsDone;
+            }
+        }
+    }
+
+    std::uint64_t samples() const { return mSampleCount; }
+
+private:
+    /// The records of voxel (a, b, k) (index space along the axes a, b, c).
+    SPARSE_INLINE const float* voxel(int a, int b, int k) const
+    {
+        openvdb::Coord c;
+        c[mF.axis[0]] = a;
+        c[mF.axis[1]] = b;
+        c[mF.axis[2]] = k;
+        const Records::Leaf* leaf = mF.records->leaf(c);
+        if (!leaf) return mF.records->empty.data();
+        const int n = ((a & 7) << kShift[mF.axis[0]]) | ((b & 7) << kShift[mF.axis[1]]) | ((k & 7) << kShift[mF.axis[2]]);
+        return leaf->data.data() + size_t(n) * size_t(mF.records->stride);
+    }
+
+    /// The visible voxels of rows j and j + 1 of slice k, along a (bit r: voxel aLo + r);
+    /// false where there are none.
+    bool rowVisibility(int j, int k)
+    {
+        const ShearFrame& f = mF;
+        std::fill(mVisible.begin(), mVisible.end(), 0);
+        bool any = false;
+        for (int la = f.aLo >> 3; la <= f.aHi >> 3; ++la) {
+            std::uint32_t bits = 0;
+            for (int b = j; b <= j + 1; ++b) {
+                openvdb::Coord c;
+                c[f.axis[0]] = la * 8;
+                c[f.axis[1]] = b;
+                c[f.axis[2]] = k;
+                const Records::Leaf* leaf = f.records->leaf(c);
+                if (!leaf || leaf->visible.isOff()) continue;
+                const int base = ((b & 7) << kShift[f.axis[1]]) | ((k & 7) << kShift[f.axis[2]]);
+                for (int t = 0; t < 8; ++t) bits |= std::uint32_t(leaf->visible.isOn(openvdb::Index(base | (t << kShift[f.axis[0]])))) << t;
+            }
+            if (!bits) continue;
+            any = true;
+            const int r = la * 8 - f.aLo;
+            mVisible[size_t(r >> 6)] |= std::uint64_t(bits) << (r & 63);
+            if ((r & 63) > 56) mVisible[size_t(r >> 6) + 1] |= std::uint64_t(bits) >> (64 - (r & 63));
+        }
+        return any;
+    }
+
+    /// Call @a fn(r0, r1) for each run of visible voxels (absolute indices along a).
+    template<typename Fn>
+    void forEachRun(const Fn& fn) const
+    {
+        const int n = int(mWords) * 64;
+        int r = 0;
+        while (r < n) {
+            // The next set bit from r, then the next clear one.
+            std::uint64_t w = mVisible[size_t(r >> 6)] >> (r & 63);
+            if (!w) { r = (r | 63) + 1; continue; }
+            r += __builtin_ctzll(w);
+            int e = r;
+            for (;;) {
+                const std::uint64_t x = ~mVisible[size_t(e >> 6)] >> (e & 63);
+                if (x) { e += __builtin_ctzll(x); break; }
+                e = (e | 63) + 1;
+                if (e >= n) break;
+            }
+            fn(r + mF.aLo, e - 1 + mF.aLo);
+            r = e;
+        }
+    }
+
+    /// The first pixel at or after @a u of the row that is not opaque (path-compressed).
+    SPARSE_INLINE int nextOpen(int* skip, int u, int width) const
+    {
+        int x = u;
+        while (x < width && skip[x] > 0) x += skip[x];
+        for (int y = u; y < x;) {
+            const int next = y + skip[y];
+            skip[y] = x - y;
+            y = next;
+        }
+        return x;
+    }
+
+    /// Column i of the bilinear pair: rows j and j + 1 mixed by @a wb.
+    SPARSE_INLINE void column(int i, int j, int k, float wb, float* out) const
+    {
+        const float* p = voxel(i, j, k);
+        const float* q = voxel(i, j + 1, k);
+        for (int c = 0; c < mF.padded; ++c) out[c] = p[c] + wb * (q[c] - p[c]);
+    }
+
+    /// Whether input @a i has data at sample (u, v, k).
+    SPARSE_INLINE bool hasData(size_t i, int u, int v, int k) const
+    {
+        const pipeline::ChannelInput& in = mF.inputs[i];
+        if (!in.readable) return false;
+        const pipeline::ResolvedInput& res = *in.res;
+        if (res.field != kWholeIndexSpace) {
+            const openvdb::Vec3d q = mQ0[i] + double(u) * mQu[i] + double(v) * mQv[i] + double(k) * mQk[i];
+            if (!res.cellInField(openvdb::Coord(floorToInt(q.x()), floorToInt(q.y()), floorToInt(q.z())))) return false;
+        }
+        if (mAnyClip && !res.clips.empty() && !pipeline::keeps(res.clips, mF.position(u, v, k))) return false;
+        return true;
+    }
+
+    template<FusionMode M, pipeline::ChannelPath P, bool Project>
+    void sweepRun(int v, int row, int k, int j, int ia, float wa, float wb, int p0, int p1)
+    {
+        const ShearFrame& f = mF;
+        const int W = f.width, K = f.padded, L = f.labels;
+        int* skip = mSkip.data() + size_t(row) * size_t(W);
+        float* colA = mColA.data();
+        float* colB = mColB.data();
+        float* a = mSample.data();
+        int ids[kMaxInputs] = {};
+        int cached = std::numeric_limits<int>::min();  // the voxel whose column colB holds
+        for (int u = Project ? p0 : nextOpen(skip, p0, W); u <= p1; u = Project ? u + 1 : nextOpen(skip, u + 1, W)) {
+            const int i = u + ia;
+            if (cached == i) std::swap(colA, colB);
+            else column(i, j, k, wb, colA);
+            column(i + 1, j, k, wb, colB);
+            cached = i + 1;
+            for (int c = 0; c < K; ++c) a[c] = colA[c] + wa * (colB[c] - colA[c]);
+            if (L) {
+                const float* near = voxel(wa < 0.5f ? i : i + 1, wb < 0.5f ? j : j + 1, k) + K;
+                for (int l = 0; l < L; ++l) ids[l] = int(near[l]);
+            }
+            const size_t p = size_t(v) * size_t(W) + size_t(u);
+            if constexpr (Project) {
+                project(p, a, ids, u, v, k);
+            } else {
+                if (!f.mayBeVisible(a, 1.0f, ids)) continue;
+                bool anyVisible = false;
+                for (size_t n = 0; n < mN; ++n) {
+                    if (hasData(n, u, v, k)) {
+                        f.read(n, a, 1.0f, ids, f.stage, mR, mS);
+                        anyVisible = anyVisible || f.visible(n, mR);
+                    } else {
+                        f.readAbsent(n, mR, mS);
+                    }
+                }
+                if (!anyVisible) continue;
+                ++mSampleCount;
+                ++mOut.samples[p];
+                const openvdb::Vec3d pw = f.position(u, v, k);
+                const float t = float(f.depthOf(pw));
+                const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
+                if constexpr (P == pipeline::ChannelPath::Post) {
+                    pipeline::classifyAndWeigh<M>(mInputs, mN, f.weights, f.stage, f.aov, mToEye, pws, mR, mS);
+                } else if constexpr (P == pipeline::ChannelPath::PreClassified) {
+                    pipeline::classifyAndWeigh<M, false>(mInputs, mN, f.weights, f.stage, f.aov, mToEye, pws, mR, mS);
+                } else {
+                    f.weights.evaluate(mS.u, mR.gm, mR.ids, mS.alphas, mS.beta, mN);
+                }
+                openvdb::Vec3s c;
+                float alpha = 0.0f;
+                if (!pipeline::fuseSample<M>(mS, mN, f.stage, mToEye, pws, c, alpha)) continue;
+                pipeline::FrontToBack& acc = mOut.acc[p];
+                if (f.aov) mOut.aovs[p].template add<M>(mS, mN, f.stage, c, alpha, acc.alpha, t, f.settings.depthThreshold);
+                if (acc.add(c, alpha, t, f.settings.earlyTermination, f.settings.depthThreshold)) {
+                    skip[u] = 1;
+                    ++mOpaque[size_t(row)];
+                }
+            }
+        }
+    }
+
+    /// Projections (monomodal): the sample's value, where it holds data.
+    void project(size_t p, const float* a, const int* ids, int u, int v, int k)
+    {
+        const ShearFrame& f = mF;
+        const float data = a[f.dataChannel];
+        if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
+        if (!hasData(0, u, v, k)) return;
+        const double value = f.projectedValue(a, 1.0f, ids);
+        ++mSampleCount;
+        ++mOut.samples[p];
+        if (f.blend == BlendMode::Average) {
+            mOut.sum[p] += value - double(f.inputs[0].res->background);
+        } else if (f.blend == BlendMode::Maximum ? value > mOut.best[p] : value < mOut.best[p]) {
+            mOut.best[p] = value;
+            mOut.bestT[p] = float(f.depthOf(f.position(u, v, k)));
+        }
+    }
+
+    const ShearFrame& mF;
+    Intermediate& mOut;
+    const size_t mN;
+    const pipeline::ResolvedInput* mInputs[kMaxInputs];
+    std::vector<float> mColA, mColB, mSample;
+    std::vector<std::uint64_t> mVisible;
+    size_t mWords = 1;
+    std::vector<int> mSkip, mOpaque;
+    openvdb::Vec3s mToEye;
+    openvdb::Vec3d mQ0[kMaxInputs], mQu[kMaxInputs], mQv[kMaxInputs], mQk[kMaxInputs];
+    bool mAnyClip = false;
+    pipeline::InputReadings mR;
+    pipeline::SampleInputs mS;
+    std::uint64_t mSampleCount = 0;
+};
+
+/// Call @a fn with each (mode, path) pair as compile-time constants.
+template<typename Fn>
+void dispatch(FusionMode mode, pipeline::ChannelPath path, const Fn& fn)
+{
+    auto withPath = [&](auto m) {
+        switch (path) {
+        case pipeline::ChannelPath::Post: fn(m, std::integral_constant<pipeline::ChannelPath, pipeline::ChannelPath::Post>()); break;
+        case pipeline::ChannelPath::PreClassified:
+            fn(m, std::integral_constant<pipeline::ChannelPath, pipeline::ChannelPath::PreClassified>());
+            break;
+        case pipeline::ChannelPath::Preshaded:
+            fn(m, std::integral_constant<pipeline::ChannelPath, pipeline::ChannelPath::Preshaded>());
+            break;
+        }
+    };
+    switch (mode) {
+    case FusionMode::Property: withPath(std::integral_constant<FusionMode, FusionMode::Property>()); break;
+    case FusionMode::PropertyGradient: withPath(std::integral_constant<FusionMode, FusionMode::PropertyGradient>()); break;
+    case FusionMode::Material: withPath(std::integral_constant<FusionMode, FusionMode::Material>()); break;
+    case FusionMode::Shading: withPath(std::integral_constant<FusionMode, FusionMode::Shading>()); break;
+    case FusionMode::Colour: withPath(std::integral_constant<FusionMode, FusionMode::Colour>()); break;
+    case FusionMode::Image: break;  // rendered as separate monomodal renders
+    }
+}
+
+} // namespace
+
+std::uint64_t compositeSlices(const ShearFrame& f, bool threaded, Intermediate& out, const ProgressFn& progress)
+{
+    const size_t pixels = size_t(f.width) * size_t(f.height);
+    const bool project = f.blend != BlendMode::Composite;
+    out.acc.assign(pixels, pipeline::FrontToBack());
+    out.samples.assign(pixels, 0);
+    if (f.aov) {
+        out.aovs.resize(pixels);
+        for (pipeline::InputAovs& a : out.aovs) a.reset(f.inputs.size());
+    }
+    if (project) {
+        out.best.assign(pixels, f.blend == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL);
+        out.sum.assign(pixels, 0.0);
+        out.bestT.assign(pixels, std::numeric_limits<float>::infinity());
+    }
+    const int blocks = (f.height + kBlock - 1) / kBlock;
+    std::atomic<std::uint64_t> samples{0};
+    std::atomic<int> finished{0};
+    std::mutex progressMutex;
+    auto block = [&](int b) {
+        SliceSweep sweep(f, out);
+        const int v0 = b * kBlock, v1 = std::min(f.height, v0 + kBlock);
+        dispatch(f.mode, f.path, [&](auto mode, auto path) {
+            if (project) sweep.template run<decltype(mode)::value, decltype(path)::value, true>(v0, v1);
+            else sweep.template run<decltype(mode)::value, decltype(path)::value, false>(v0, v1);
+        });
+        samples += sweep.samples();
+        const int n = ++finished;
+        if (progress) {
+            std::lock_guard<std::mutex> lock(progressMutex);
+            progress(0.95 * double(n) / double(blocks));
+        }
+    };
+    if (threaded) tbb::parallel_for(0, blocks, block);
+    else for (int b = 0; b < blocks; ++b) block(b);
+    return samples;
+}
+
+void warpImage(const ShearFrame& f, const Intermediate& in, bool threaded, Image& image)
+{
+    const int W = f.width, H = f.height;
+    const bool project = f.blend != BlendMode::Composite;
+    const size_t n = f.inputs.size();
+    const pipeline::ResolvedInput& res0 = *f.inputs[0].res;
+    // The projected value of intermediate pixel p (NaN where no sample had data).
+    auto projected = [&](size_t p, int u, int v) -> double {
+        if (in.samples[p] == 0) return std::numeric_limits<double>::quiet_NaN();
+        if (f.blend != BlendMode::Average) return in.best[p];
+        // Over every slice inside the field of view along the ray; the slices without data
+        // hold the background, as in a radiograph.
+        double total = double(in.samples[p]);
+        if (res0.field != kWholeIndexSpace) {
+            double lo = -HUGE_VAL, hi = HUGE_VAL;
+            const double s[3] = {f.sa, f.sb, 0.0}, base[3] = {u + double(f.u0), v + double(f.v0), 0.0};
+            for (int e = 0; e < 3; ++e) {
+                const int ax = f.axis[e];
+                const double fl = res0.field.min()[ax], fh = res0.field.max()[ax];
+                if (e == 2) { lo = std::max(lo, fl); hi = std::min(hi, fh); continue; }
+                if (std::abs(s[e]) < 1e-12) {
+                    if (base[e] < fl || base[e] > fh) hi = -HUGE_VAL;
+                    continue;
+                }
+                const double k0 = (fl - base[e]) / s[e], k1 = (fh - base[e]) / s[e];
+                lo = std::max(lo, std::min(k0, k1));
+                hi = std::min(hi, std::max(k0, k1));
+            }
+            if (hi >= lo) total = std::max(total, std::floor(hi) - std::ceil(lo) + 1.0);
+        }
+        return double(res0.background) + in.sum[p] / total;
+    };
+    auto rowFn = [&](int y) {
+        for (int x = 0; x < image.width(); ++x) {
+            const double px = x + 0.5, py = y + 0.5;
+            const double u = f.unwarp[0] + px * f.unwarp[1] + py * f.unwarp[2];
+            const double v = f.unwarp[3] + px * f.unwarp[4] + py * f.unwarp[5];
+            const int iu = int(std::floor(u)), iv = int(std::floor(v));
+            if (iu < -1 || iv < -1 || iu >= W || iv >= H) continue;
+            const float fu = float(u - iu), fv = float(v - iv);
+            const int nu = std::lround(u) , nv = std::lround(v);
+            const bool nearIn = nu >= 0 && nv >= 0 && nu < W && nv < H;
+            const size_t nearest = nearIn ? size_t(nv) * size_t(W) + size_t(nu) : 0;
+            // The four neighbours and their weights (outside the image: transparent).
+            size_t at[4];
+            float w[4];
+            int count = 0;
+            for (int c = 0; c < 4; ++c) {
+                const int cu = iu + (c & 1), cv = iv + (c >> 1);
+                if (cu < 0 || cv < 0 || cu >= W || cv >= H) continue;
+                at[count] = size_t(cv) * size_t(W) + size_t(cu);
+                w[count] = ((c & 1) ? fu : 1.0f - fu) * ((c >> 1) ? fv : 1.0f - fv);
+                ++count;
+            }
+            if (project) {
+                // Values are not additive: the mean of the neighbours holding one.
+                double sum = 0.0, weight = 0.0;
+                float t = std::numeric_limits<float>::infinity();
+                for (int c = 0; c < count; ++c) {
+                    const int cu = int(at[c] % size_t(W)), cv = int(at[c] / size_t(W));
+                    const double value = projected(at[c], cu, cv);
+                    if (std::isnan(value) || w[c] <= 0.0f) continue;
+                    sum += double(w[c]) * value;
+                    weight += double(w[c]);
+                }
+                if (weight <= 0.0) continue;
+                const double value = sum / weight;
+                if (nearIn && f.blend != BlendMode::Average) t = in.bestT[nearest];
+                image.depth(x, y) = t;
+                const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
+                image.rgba(x, y) = openvdb::Vec4s(grey, grey, grey, 1.0f);
+                image.value(x, y) = float(value);
+                continue;
+            }
+            openvdb::Vec4s rgba(0.0f);
+            for (int c = 0; c < count; ++c) rgba += w[c] * in.acc[at[c]].rgba();
+            if (rgba[3] <= 0.0f) continue;
+            image.rgba(x, y) = rgba;
+            if (nearIn) image.depth(x, y) = in.acc[nearest].depth;
+            if (f.aov) {
+                for (size_t i = 0; i < n; ++i) {
+                    Image::Layer& layer = image.layers()[i];
+                    const size_t q = layer.index(x, y, image.width());
+                    openvdb::Vec4s lr(0.0f);
+                    float lw = 0.0f;
+                    for (int c = 0; c < count; ++c) {
+                        const pipeline::InputAovs& a = in.aovs[at[c]];
+                        lr += w[c] * a.rgba[i];
+                        lw += w[c] * (a.total > 0.0f ? a.weight[i] / a.total : 0.0f);
+                    }
+                    layer.rgba[q] = lr;
+                    layer.weight[q] = lw;
+                    if (nearIn) layer.depth[q] = in.aovs[nearest].depth[i];
+                }
+            }
+        }
+    };
+    if (threaded) tbb::parallel_for(0, image.height(), rowFn);
+    else for (int y = 0; y < image.height(); ++y) rowFn(y);
+}
+
+} // namespace sparse::shearwarp::detail
