@@ -82,6 +82,7 @@ add_subdirectory(libsparse)
 add_subdirectory(renderers)
 if(SPARSE_BUILD_TOOLS)
   add_subdirectory(tools)
+  add_subdirectory(bench/volpack)
 endif()
 
 if(SPARSE_BUILD_TESTS)

@@ -4,7 +4,8 @@
 set -euo pipefail
 
 # --bench also installs the peers of the benchmarks in bench/: VTK 9 (python3-vtk9, which
-# needs an X server: xvfb), vdb_render (libopenvdb-tools) and perf.
+# needs an X server: xvfb), vdb_render (libopenvdb-tools), VolPack (libvolpack1-dev), perf, and
+# numpy and OpenImageIO for Python (the image comparisons).
 BENCH=0
 [ "${1:-}" = "--bench" ] && BENCH=1
 
@@ -19,7 +20,7 @@ PACKAGES=(
   mricron-data
 )
 if [ "$BENCH" = 1 ]; then
-  PACKAGES+=(python3-vtk9 xvfb xauth libopenvdb-tools linux-perf)
+  PACKAGES+=(python3-vtk9 xvfb xauth libopenvdb-tools linux-perf libvolpack1-dev python3-numpy python3-openimageio)
 fi
 
 missing=()

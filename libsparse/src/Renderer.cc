@@ -151,8 +151,8 @@ Image Renderer::render(const Study& study, const Scene& scene, const RenderConte
     }
     configure(scene.rendererOptions);
     if (!perspective() && !scene.camera.orthographic) {
-        throw ValueError("scene: camera.orthographic is false, but renderer '" + name() +
-                         "' renders parallel projections only: expected \"orthographic\": true");
+        throw ValueError("scene: camera.projection: renderer '" + name() +
+                         "' renders parallel projections only: expected \"orthographic\", got \"perspective\"");
     }
     checkRenderMemory(study, scene);
     return renderScene(study, scene, context, stats, progress);

@@ -31,6 +31,7 @@
 #include <fstream>
 #include <iostream>
 #include <numeric>
+#include <optional>
 #include <sstream>
 
 using namespace sparse;
@@ -317,14 +318,29 @@ int run(int argc, char** argv)
     scene.validate();
 
     const Study s = Study::load(study);
-    const std::unique_ptr<Renderer> renderer = makeRenderer(scene.renderer);
+    // The intermediate pipeline renders through a session, whose models are built by the
+    // first frame (their time is not the frame's) and kept; CF's pre-shaded colours without
+    // the view-dependent terms, so that the orbit keeps them.
+    std::optional<RenderSession> session;
+    std::unique_ptr<Renderer> renderer;
+    if (scene.pipeline == Scene::Pipeline::Intermediate && scene.fusion) {
+        session.emplace(s, scene, makeRenderer(scene.renderer));
+        session->setPreshadeSpecular(false);
+    } else {
+        renderer = makeRenderer(scene.renderer);
+    }
     std::vector<double> ms;
     double setup = 0.0;
     std::uint64_t samples = 0;
     for (int i = 0; i < frames; ++i) {
         scene.camera.azimuth = 360.0 * i / frames;
         RenderStats stats;
-        renderer->render(s, scene, &stats);
+        if (session) {
+            session->setCamera(scene.camera);
+            session->render(&stats);
+        } else {
+            renderer->render(s, scene, &stats);
+        }
         if (i == 0) setup = stats.setupSeconds;
         ms.push_back(1000.0 * stats.renderSeconds);
         samples += stats.samples;

@@ -366,7 +366,9 @@ const LatticePreparation::Lattice& LatticePreparation::prepare(const Study& stud
     for (size_t i = 0; i < n; ++i) {
         const ResolvedInput& res = layout.resolved[i];
         key.grids.push_back(used[i].get());
-        key.numbers.insert(key.numbers.end(), {res.visibleFrom, res.labelVisibleFrom, double(fingerprint(res.cls))});
+        // NaN (no label threshold) as a number that compares equal to itself.
+        const double labelFrom = std::isnan(res.labelVisibleFrom) ? -1e300 : res.labelVisibleFrom;
+        key.numbers.insert(key.numbers.end(), {res.visibleFrom, labelFrom, double(fingerprint(res.cls))});
         key.clips.push_back(res.clips);
     }
     if (key == mMaskKey && lat.mask) return lat;
