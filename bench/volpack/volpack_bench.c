@@ -10,8 +10,8 @@
  * volume classified once (vpClassifyVolume, its three run-length-encoded copies; timed as
  * setup) with vpRenderClassifiedVolume; "raw" classifies on the fly with vpRenderRawVolume
  * through a min-max octree (VolPack's own acceleration of that path). Frames orbit about the
- * volume's z axis (superior, for an MNI scan) at ELEVATION degrees; each frame's time includes
- * vpShadeTable (the view moves). Prints one JSON line; writes the first frame to OUT.ppm. */
+ * volume's z axis (superior, for an MNI scan) as sparse_bench's orbit does, at ELEVATION
+ * degrees (checked at 0); each frame's time includes vpShadeTable (the view moves). Prints one JSON line; writes the first frame to OUT.ppm. */
 #include <volpack.h>
 
 #include <stdio.h>
@@ -126,16 +126,17 @@ int main(int argc, char** argv)
     check(vpc, vpSetd(vpc, VP_MAX_RAY_OPACITY, 0.98), "max opacity");
     check(vpc, vpCurrentMatrix(vpc, VP_PROJECT), "matrix");
     check(vpc, vpIdentityMatrix(vpc), "matrix");
-    check(vpc, vpWindow(vpc, VP_PARALLEL, -0.7, 0.7, -0.7, 0.7, -0.7, 0.7), "vpWindow");
+    check(vpc, vpWindow(vpc, VP_PARALLEL, -0.55, 0.55, -0.55, 0.55, -0.55, 0.55), "vpWindow");
     check(vpc, vpCurrentMatrix(vpc, VP_MODEL), "matrix");
     check(vpc, vpSeti(vpc, VP_CONCAT_MODE, VP_CONCAT_LEFT), "concat");
 
     double* ms = malloc((size_t)frames * sizeof(double));
     for (int f = 0; f < frames; ++f) {
-        /* Superior (+z) up, looking from anterior at azimuth 0, turning about z. */
+        /* sparse's orbit: superior (+z) up, from anterior at azimuth 0, turning towards the
+           patient's left. */
         check(vpc, vpIdentityMatrix(vpc), "matrix");
-        check(vpc, vpRotate(vpc, VP_Z_AXIS, 360.0 * f / frames), "rotate");
-        check(vpc, vpRotate(vpc, VP_X_AXIS, -90.0 + elevation), "rotate");
+        check(vpc, vpRotate(vpc, VP_Z_AXIS, -360.0 * f / frames), "rotate");
+        check(vpc, vpRotate(vpc, VP_X_AXIS, 90.0 - elevation), "rotate");
         const double t0 = now_ms();
         check(vpc, vpShadeTable(vpc), "vpShadeTable");
         check(vpc, classified ? vpRenderClassifiedVolume(vpc) : vpRenderRawVolume(vpc), "render");
@@ -146,8 +147,9 @@ int main(int argc, char** argv)
                 fprintf(stderr, "volpack_bench: cannot write %s\n", out);
                 return 1;
             }
+            /* VolPack's first scanline is the bottom one. */
             fprintf(o, "P6\n%d %d\n255\n", size, size);
-            fwrite(image, 1, (size_t)size * (size_t)size * 3, o);
+            for (int y = size - 1; y >= 0; --y) fwrite(image + (size_t)y * (size_t)size * 3, 1, (size_t)size * 3, o);
             fclose(o);
         }
     }

@@ -21,7 +21,7 @@
 namespace sparse::shearwarp::detail {
 
 /// @brief The voxels of the reference lattice's mask leaves as channel records: per leaf, 512
-/// voxels in leaf order (x * 64 + y * 8 + z), each @c stride floats (the padded channels,
+/// voxels in leaf order (x * 64 + y * 8 + z), each @c stride floats (the channels, unpadded,
 /// relative to their backgrounds, then the ids), and which voxels can be visible. A dense
 /// table over the leaves' bounding box finds a leaf in one index; a voxel outside every
 /// leaf reads the empty record. Built once for a study, its functions and models; every view

@@ -42,7 +42,7 @@ std::vector<const void*> recordKey(const ShearFrame& f, const pipeline::LatticeP
 /// Build the records of @a f's inputs over the leaves of @a lattice's mask (see Records).
 void buildRecords(const ShearFrame& f, const pipeline::LatticePreparation::Lattice& lattice, bool threaded, Records& out)
 {
-    const int K = f.padded, L = f.labels;
+    const int K = f.channels, L = f.labels;
     out.stride = K + L;
     out.empty.assign(size_t(out.stride), 0.0f);
     for (const pipeline::ChannelInput& in : f.inputs) {

@@ -31,15 +31,25 @@ constexpr int kShift[3] = {6, 3, 0};
 class SliceSweep
 {
 public:
-    SliceSweep(const ShearFrame& f, Intermediate& out) : mF(f), mOut(out), mN(f.inputs.size())
+    SliceSweep(const ShearFrame& f, const std::vector<const Records::Leaf*>& rowLeaves, Intermediate& out)
+        : mF(f), mRowLeaves(rowLeaves), mOut(out), mN(f.inputs.size())
     {
+        const Records& rec = *f.records;
+        mLeavesA = rec.dims[f.axis[0]];
+        mLoB = rec.lo[f.axis[1]];
+        mLoC = rec.lo[f.axis[2]];
+        mDimsB = rec.dims[f.axis[1]];
+        mDimsC = rec.dims[f.axis[2]];
+        mNoLeaves.assign(size_t(mLeavesA), nullptr);
         for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
-        const int K = f.padded;
+        const int K = f.channels;
         mColA.assign(size_t(K), 0.0f);
         mColB.assign(size_t(K), 0.0f);
         mSample.assign(size_t(K), 0.0f);
         mWords = size_t((f.aHi - f.aLo + 1 + 63) / 64 + 1);
         mVisible.assign(mWords, 0);
+        mRows.resize(size_t(kBlock + 1));
+        for (Row& r : mRows) r.bits.assign(mWords, 0);
         mToEye = openvdb::Vec3s(-f.camera.forward());
         // Each input's index position of sample (u, v, k) is linear in u, v, k.
         for (size_t i = 0; i < mN; ++i) {
@@ -67,17 +77,23 @@ public:
             const double fa = f.u0 + k * f.sa, fb = f.v0 + k * f.sb;
             const int ia = int(std::floor(fa)), ib = int(std::floor(fb));
             const float wa = float(fa - ia), wb = float(fb - ib);
+            // The voxel rows this block's scanlines read on slice k: vBegin + ib to vEnd + ib.
+            for (int v = vBegin; v <= vEnd; ++v) setRow(mRows[size_t(v - vBegin)], v + ib, k);
             for (int v = vBegin; v < vEnd; ++v) {
                 const int row = v - vBegin;
                 if (mOpaque[size_t(row)] == W) continue;
-                const int j = v + ib;
-                if (j + 1 < f.bLo || j > f.bHi) continue;
-                if (!rowVisibility(j, k)) continue;
+                const Row& r0 = mRows[size_t(row)];
+                const Row& r1 = mRows[size_t(row) + 1];
+                if (!r0.any && !r1.any) continue;
+                for (size_t w = 0; w < mWords; ++w) mVisible[w] = r0.bits[w] | r1.bits[w];
+                mRow0 = &r0;
+                mRow1 = &r1;
+                setRowBase(v, k);
                 // Pixel u reads voxels u + ia and u + ia + 1: a run of visible voxels [r0, r1]
                 // reaches the pixels [r0 - ia - 1, r1 - ia].
                 forEachRun([&](int r0, int r1) {
                     const int p0 = std::max(0, r0 - ia - 1), p1 = std::min(W - 1, r1 - ia);
-                    if (p0 <= p1) sweepRun<M, P, Project>(v, row, k, j, ia, wa, wb, p0, p1);
+                    if (p0 <= p1) sweepRun<M, P, Project>(v, row, ia, wa, wb, p0, p1);
                 });
                 if (mOpaque[size_t(row)] == W) ++rowsDone;
             }
@@ -87,45 +103,61 @@ public:
     std::uint64_t samples() const { return mSampleCount; }
 
 private:
-    /// The records of voxel (a, b, k) (index space along the axes a, b, c).
-    SPARSE_INLINE const float* voxel(int a, int b, int k) const
+    /// One voxel row (b, k) along a: its leaves, its voxels' offset within them, and its
+    /// visible voxels (bit r: voxel aLo + r).
+    struct Row
     {
-        openvdb::Coord c;
-        c[mF.axis[0]] = a;
-        c[mF.axis[1]] = b;
-        c[mF.axis[2]] = k;
-        const Records::Leaf* leaf = mF.records->leaf(c);
-        if (!leaf) return mF.records->empty.data();
-        const int n = ((a & 7) << kShift[mF.axis[0]]) | ((b & 7) << kShift[mF.axis[1]]) | ((k & 7) << kShift[mF.axis[2]]);
-        return leaf->data.data() + size_t(n) * size_t(mF.records->stride);
-    }
+        const Records::Leaf* const* leaves = nullptr;  ///< per leaf along a (from the records' box)
+        int base = 0;
+        bool any = false;
+        std::vector<std::uint64_t> bits;
+    };
 
-    /// The visible voxels of rows j and j + 1 of slice k, along a (bit r: voxel aLo + r);
-    /// false where there are none.
-    bool rowVisibility(int j, int k)
+    /// Row (b, k): its leaves, and the visible voxels from the leaves' masks read a word at a
+    /// time (a along z: one byte of a word; along y: one bit of each byte; along x: one bit
+    /// of each word).
+    void setRow(Row& r, int b, int k) const
     {
         const ShearFrame& f = mF;
-        std::fill(mVisible.begin(), mVisible.end(), 0);
-        bool any = false;
-        for (int la = f.aLo >> 3; la <= f.aHi >> 3; ++la) {
-            std::uint32_t bits = 0;
-            for (int b = j; b <= j + 1; ++b) {
-                openvdb::Coord c;
-                c[f.axis[0]] = la * 8;
-                c[f.axis[1]] = b;
-                c[f.axis[2]] = k;
-                const Records::Leaf* leaf = f.records->leaf(c);
-                if (!leaf || leaf->visible.isOff()) continue;
-                const int base = ((b & 7) << kShift[f.axis[1]]) | ((k & 7) << kShift[f.axis[2]]);
-                for (int t = 0; t < 8; ++t) bits |= std::uint32_t(leaf->visible.isOn(openvdb::Index(base | (t << kShift[f.axis[0]])))) << t;
+        std::fill(r.bits.begin(), r.bits.end(), 0);
+        r.any = false;
+        const int lb = (b >> 3) - mLoB, lc = (k >> 3) - mLoC;
+        if (unsigned(lb) >= unsigned(mDimsB) || unsigned(lc) >= unsigned(mDimsC)) {
+            r.leaves = mNoLeaves.data();
+            return;
+        }
+        r.leaves = mRowLeaves.data() + (size_t(lb) * size_t(mDimsC) + size_t(lc)) * size_t(mLeavesA);
+        const int sa = kShift[f.axis[0]], sb = kShift[f.axis[1]], sc = kShift[f.axis[2]];
+        r.base = ((b & 7) << sb) | ((k & 7) << sc);
+        for (int la = 0; la < mLeavesA; ++la) {
+            const Records::Leaf* leaf = r.leaves[la];
+            if (!leaf) continue;
+            const openvdb::util::NodeMask<3>& m = leaf->visible;
+            std::uint64_t bits;
+            if (sa == 0) {  // a is z: word x, byte y
+                bits = (m.template getWord<std::uint64_t>(openvdb::Index(r.base >> 6)) >> (r.base & 63)) & 0xff;
+            } else if (sa == 3) {  // a is y: word x, bit z of each byte
+                const std::uint64_t w = m.template getWord<std::uint64_t>(openvdb::Index(r.base >> 6)) >> (r.base & 63);
+                bits = ((w & 0x0101010101010101ull) * 0x0102040810204080ull) >> 56;
+            } else {  // a is x: bit (y, z) of each word
+                bits = 0;
+                for (int t = 0; t < 8; ++t) bits |= ((m.template getWord<std::uint64_t>(openvdb::Index(t)) >> r.base) & 1) << t;
             }
             if (!bits) continue;
-            any = true;
-            const int r = la * 8 - f.aLo;
-            mVisible[size_t(r >> 6)] |= std::uint64_t(bits) << (r & 63);
-            if ((r & 63) > 56) mVisible[size_t(r >> 6) + 1] |= std::uint64_t(bits) >> (64 - (r & 63));
+            r.any = true;
+            const int at = la * 8;  // aLo is the box's first voxel
+            r.bits[size_t(at >> 6)] |= bits << (at & 63);
+            if ((at & 63) > 56) r.bits[size_t(at >> 6) + 1] |= bits >> (64 - (at & 63));
         }
-        return any;
+    }
+
+    /// The records of voxel @a a of row @a r.
+    SPARSE_INLINE const float* voxel(const Row& r, int a) const
+    {
+        const Records::Leaf* leaf = r.leaves[(a - mF.aLo) >> 3];
+        if (!leaf) return mF.records->empty.data();
+        const int n = r.base | ((a & 7) << kShift[mF.axis[0]]);
+        return leaf->data.data() + size_t(n) * size_t(mF.records->stride);
     }
 
     /// Call @a fn(r0, r1) for each run of visible voxels (absolute indices along a).
@@ -164,33 +196,42 @@ private:
         return x;
     }
 
-    /// Column i of the bilinear pair: rows j and j + 1 mixed by @a wb.
-    SPARSE_INLINE void column(int i, int j, int k, float wb, float* out) const
+    /// Column i of the bilinear pair: the rows mixed by @a wb.
+    SPARSE_INLINE void column(int i, float wb, float* out) const
     {
-        const float* p = voxel(i, j, k);
-        const float* q = voxel(i, j + 1, k);
-        for (int c = 0; c < mF.padded; ++c) out[c] = p[c] + wb * (q[c] - p[c]);
+        const float* p = voxel(*mRow0, i);
+        const float* q = voxel(*mRow1, i);
+        for (int c = 0; c < mF.channels; ++c) out[c] = p[c] + wb * (q[c] - p[c]);
     }
 
-    /// Whether input @a i has data at sample (u, v, k).
-    SPARSE_INLINE bool hasData(size_t i, int u, int v, int k) const
+    /// Set the current row's linear bases (scanline @a v, slice @a k): sample u then lies at
+    /// world mRowW + u wu and at each input's index mRowQ[i] + u mQu[i].
+    void setRowBase(int v, int k)
+    {
+        mRowW = mF.w0 + double(v) * mF.wv + double(k) * mF.wk;
+        for (size_t i = 0; i < mN; ++i) mRowQ[i] = mQ0[i] + double(v) * mQv[i] + double(k) * mQk[i];
+    }
+    openvdb::Vec3d position(int u) const { return mRowW + double(u) * mF.wu; }
+
+    /// Whether input @a i has data at sample u of the current row.
+    SPARSE_INLINE bool hasData(size_t i, int u) const
     {
         const pipeline::ChannelInput& in = mF.inputs[i];
         if (!in.readable) return false;
         const pipeline::ResolvedInput& res = *in.res;
         if (res.field != kWholeIndexSpace) {
-            const openvdb::Vec3d q = mQ0[i] + double(u) * mQu[i] + double(v) * mQv[i] + double(k) * mQk[i];
+            const openvdb::Vec3d q = mRowQ[i] + double(u) * mQu[i];
             if (!res.cellInField(openvdb::Coord(floorToInt(q.x()), floorToInt(q.y()), floorToInt(q.z())))) return false;
         }
-        if (mAnyClip && !res.clips.empty() && !pipeline::keeps(res.clips, mF.position(u, v, k))) return false;
+        if (mAnyClip && !res.clips.empty() && !pipeline::keeps(res.clips, position(u))) return false;
         return true;
     }
 
     template<FusionMode M, pipeline::ChannelPath P, bool Project>
-    void sweepRun(int v, int row, int k, int j, int ia, float wa, float wb, int p0, int p1)
+    void sweepRun(int v, int row, int ia, float wa, float wb, int p0, int p1)
     {
         const ShearFrame& f = mF;
-        const int W = f.width, K = f.padded, L = f.labels;
+        const int W = f.width, K = f.channels, L = f.labels;
         int* skip = mSkip.data() + size_t(row) * size_t(W);
         float* colA = mColA.data();
         float* colB = mColB.data();
@@ -200,22 +241,22 @@ private:
         for (int u = Project ? p0 : nextOpen(skip, p0, W); u <= p1; u = Project ? u + 1 : nextOpen(skip, u + 1, W)) {
             const int i = u + ia;
             if (cached == i) std::swap(colA, colB);
-            else column(i, j, k, wb, colA);
-            column(i + 1, j, k, wb, colB);
+            else column(i, wb, colA);
+            column(i + 1, wb, colB);
             cached = i + 1;
             for (int c = 0; c < K; ++c) a[c] = colA[c] + wa * (colB[c] - colA[c]);
             if (L) {
-                const float* near = voxel(wa < 0.5f ? i : i + 1, wb < 0.5f ? j : j + 1, k) + K;
+                const float* near = voxel(wb < 0.5f ? *mRow0 : *mRow1, wa < 0.5f ? i : i + 1) + K;
                 for (int l = 0; l < L; ++l) ids[l] = int(near[l]);
             }
             const size_t p = size_t(v) * size_t(W) + size_t(u);
             if constexpr (Project) {
-                project(p, a, ids, u, v, k);
+                project(p, a, ids, u);
             } else {
                 if (!f.mayBeVisible(a, 1.0f, ids)) continue;
                 bool anyVisible = false;
                 for (size_t n = 0; n < mN; ++n) {
-                    if (hasData(n, u, v, k)) {
+                    if (hasData(n, u)) {
                         f.read(n, a, 1.0f, ids, f.stage, mR, mS);
                         anyVisible = anyVisible || f.visible(n, mR);
                     } else {
@@ -225,7 +266,7 @@ private:
                 if (!anyVisible) continue;
                 ++mSampleCount;
                 ++mOut.samples[p];
-                const openvdb::Vec3d pw = f.position(u, v, k);
+                const openvdb::Vec3d pw = position(u);
                 const float t = float(f.depthOf(pw));
                 const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
                 if constexpr (P == pipeline::ChannelPath::Post) {
@@ -249,12 +290,12 @@ private:
     }
 
     /// Projections (monomodal): the sample's value, where it holds data.
-    void project(size_t p, const float* a, const int* ids, int u, int v, int k)
+    void project(size_t p, const float* a, const int* ids, int u)
     {
         const ShearFrame& f = mF;
         const float data = a[f.dataChannel];
         if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
-        if (!hasData(0, u, v, k)) return;
+        if (!hasData(0, u)) return;
         const double value = f.projectedValue(a, 1.0f, ids);
         ++mSampleCount;
         ++mOut.samples[p];
@@ -262,12 +303,18 @@ private:
             mOut.sum[p] += value - double(f.inputs[0].res->background);
         } else if (f.blend == BlendMode::Maximum ? value > mOut.best[p] : value < mOut.best[p]) {
             mOut.best[p] = value;
-            mOut.bestT[p] = float(f.depthOf(f.position(u, v, k)));
+            mOut.bestT[p] = float(f.depthOf(position(u)));
         }
     }
 
     const ShearFrame& mF;
+    const std::vector<const Records::Leaf*>& mRowLeaves;  ///< the records' leaves by (b, c, a), see compositeSlices()
     Intermediate& mOut;
+    int mLeavesA = 0, mLoB = 0, mLoC = 0, mDimsB = 0, mDimsC = 0;
+    std::vector<const Records::Leaf*> mNoLeaves;  ///< a row outside the records' box
+    std::vector<Row> mRows;                       ///< the block's rows on the current slice
+    const Row* mRow0 = nullptr;                   ///< the pair the current scanline reads
+    const Row* mRow1 = nullptr;
     const size_t mN;
     const pipeline::ResolvedInput* mInputs[kMaxInputs];
     std::vector<float> mColA, mColB, mSample;
@@ -276,6 +323,7 @@ private:
     std::vector<int> mSkip, mOpaque;
     openvdb::Vec3s mToEye;
     openvdb::Vec3d mQ0[kMaxInputs], mQu[kMaxInputs], mQv[kMaxInputs], mQk[kMaxInputs];
+    openvdb::Vec3d mRowW, mRowQ[kMaxInputs];  ///< the current row's bases (setRowBase())
     bool mAnyClip = false;
     pipeline::InputReadings mR;
     pipeline::SampleInputs mS;
@@ -324,12 +372,27 @@ std::uint64_t compositeSlices(const ShearFrame& f, bool threaded, Intermediate& 
         out.sum.assign(pixels, 0.0);
         out.bestT.assign(pixels, std::numeric_limits<float>::infinity());
     }
+    // The records' leaves ordered by (b, c, a): a row's leaves side by side.
+    const Records& rec = *f.records;
+    const int da = rec.dims[f.axis[0]], db = rec.dims[f.axis[1]], dc = rec.dims[f.axis[2]];
+    std::vector<const Records::Leaf*> rowLeaves(size_t(da) * size_t(db) * size_t(dc), nullptr);
+    for (int lb = 0; lb < db; ++lb) {
+        for (int lc = 0; lc < dc; ++lc) {
+            for (int la = 0; la < da; ++la) {
+                openvdb::Coord c;
+                c[f.axis[0]] = (rec.lo[f.axis[0]] + la) * 8;
+                c[f.axis[1]] = (rec.lo[f.axis[1]] + lb) * 8;
+                c[f.axis[2]] = (rec.lo[f.axis[2]] + lc) * 8;
+                rowLeaves[(size_t(lb) * size_t(dc) + size_t(lc)) * size_t(da) + size_t(la)] = rec.leaf(c);
+            }
+        }
+    }
     const int blocks = (f.height + kBlock - 1) / kBlock;
     std::atomic<std::uint64_t> samples{0};
     std::atomic<int> finished{0};
     std::mutex progressMutex;
     auto block = [&](int b) {
-        SliceSweep sweep(f, out);
+        SliceSweep sweep(f, rowLeaves, out);
         const int v0 = b * kBlock, v1 = std::min(f.height, v0 + kBlock);
         dispatch(f.mode, f.path, [&](auto mode, auto path) {
             if (project) sweep.template run<decltype(mode)::value, decltype(path)::value, true>(v0, v1);
