@@ -14,6 +14,7 @@ add_library(sparse SHARED
   src/pipeline/Inputs.cc
   src/pipeline/Composite.cc
   src/pipeline/Channels.cc
+  src/pipeline/Alignment.cc
   src/Scene.cc
   src/Framing.cc
   src/Fusion.cc

@@ -1,13 +1,11 @@
 # Splatting: EWA footprints of the active voxels into image-aligned sheet buffers.
 # Splatter.cc prepares frames (inputs, gradients, the leaves to splat) and registers the
-# renderer; Records.cc builds the footprints, the voxel mask and the voxel records; Sheets.cc
-# sweeps the sheets of each image tile, templated per mode; Alignment.cc measures the error
-# on-the-fly alignment adds.
+# renderer; Records.cc builds the footprints and the voxel records; Sheets.cc
+# sweeps the sheets of each image tile, templated per mode.
 add_library(sparse_splat SHARED
   Splatter.cc
   Records.cc
-  Sheets.cc
-  Alignment.cc)
+  Sheets.cc)
 add_library(sparse::splat ALIAS sparse_splat)
 set_target_properties(sparse_splat PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME splat)
 target_include_directories(sparse_splat PUBLIC

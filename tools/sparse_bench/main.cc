@@ -22,7 +22,7 @@
 #include <sparse/Study.h>
 #include <sparse/Version.h>
 #include <sparse/Renderer.h>
-#include <sparse/splat/Splatter.h>
+#include <sparse/pipeline/Channels.h>
 
 #include <algorithm>
 #include <chrono>
@@ -265,7 +265,7 @@ int run(int argc, char** argv)
     bool force = false;
     t1->add_flag("--force", force, "overwrite an existing --json file");
     std::string reference;
-    CLI::App* al = app.add_subcommand("alignment", "the error splatting's on-the-fly alignment adds, per modality");
+    CLI::App* al = app.add_subcommand("alignment", "the error the object-order renderers' on-the-fly alignment (splat, shearwarp) adds, per modality");
     al->add_option("study", study, "study file (.vdb)")->required();
     al->add_option("--reference", reference, "the grid the others are aligned to")->required();
     al->add_option("-s,--scene", scenePath, "JSON scene whose camera casts the rays (default: the default view)");
@@ -290,7 +290,7 @@ int run(int argc, char** argv)
         scene.height = height;
         const Camera camera = resolveCamera(scene, s);
         std::printf("| modality | aligned to | mean relative difference | max | samples |\n|---|---|---|---|---|\n");
-        for (const splat::AlignmentError& e : splat::alignmentError(s, reference, camera, step)) {
+        for (const pipeline::AlignmentError& e : pipeline::alignmentError(s, reference, camera, step)) {
             std::printf("| %s | %s | %.4f | %.4f | %llu |\n", e.modality.c_str(), reference.c_str(), e.meanRelative,
                         e.maxRelative, static_cast<unsigned long long>(e.samples));
         }

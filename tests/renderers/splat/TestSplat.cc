@@ -170,7 +170,7 @@ TEST(Splat, OnTheFlyAlignmentErrorIsWithinThePapers)
     if (!mni.modalities().empty()) {
         Scene s = defaultScene();
         s.width = s.height = 64;
-        for (const splat::AlignmentError& e : splat::alignmentError(mni, "T1", resolveCamera(s, mni), 1.0)) {
+        for (const pipeline::AlignmentError& e : pipeline::alignmentError(mni, "T1", resolveCamera(s, mni), 1.0)) {
             EXPECT_GT(e.samples, 10000u) << e.modality;
             EXPECT_LT(e.meanRelative, 1e-6) << e.modality;
         }
@@ -190,7 +190,7 @@ TEST(Splat, OnTheFlyAlignmentErrorIsWithinThePapers)
     pig.add(t2);
     Scene s = defaultScene();
     s.width = s.height = 64;
-    const auto errors = splat::alignmentError(pig, "CT", resolveCamera(s, pig), 1.0);
+    const auto errors = pipeline::alignmentError(pig, "CT", resolveCamera(s, pig), 1.0);
     ASSERT_EQ(errors.size(), 1u);
     EXPECT_GT(errors[0].samples, 10000u);
     EXPECT_GT(errors[0].meanRelative, 0.0) << "the lattices do not nest";

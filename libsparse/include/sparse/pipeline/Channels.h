@@ -9,6 +9,7 @@
 /// criteria (ResolvedInput::visibleFrom, labelVisible, field of view, cutaways).
 #pragma once
 
+#include <sparse/Camera.h>
 #include <sparse/Models.h>
 #include <sparse/Study.h>
 #include <sparse/pipeline/Classify.h>
@@ -18,7 +19,9 @@
 #include <openvdb/openvdb.h>
 
 #include <cmath>
+#include <cstdint>
 #include <memory>
+#include <string>
 #include <vector>
 
 namespace sparse::pipeline {
@@ -334,5 +337,24 @@ private:
     MaskKey mMaskKey;
     Lattice mLattice;
 };
+
+/// @brief The error on-the-fly alignment adds (the paper's measure, section 5): per input,
+/// the mean relative difference between ray samples interpolated in its own grid and in the
+/// aligned model, its values at the voxel centres of @a reference interpolated trilinearly
+/// on that lattice (labels: nearest, a sample counting 1 where the ids differ).
+struct AlignmentError
+{
+    std::string modality;
+    double meanRelative = 0.0;  ///< mean |original - aligned| / (value range), over the samples
+    double maxRelative = 0.0;
+    std::uint64_t samples = 0;  ///< samples where either reading holds data
+};
+
+/// @brief Measure AlignmentError for every modality of @a study but @a reference, along the
+/// rays of @a camera (its image size) at steps of @a step mm through each modality's field
+/// of view. Samples count where either reading differs from the modality's background.
+/// @throw KeyError for an unknown reference.
+std::vector<AlignmentError> alignmentError(const Study& study, const std::string& reference, const Camera& camera,
+                                           double step);
 
 } // namespace sparse::pipeline

@@ -22,7 +22,7 @@ namespace sparse::splat {
 /// combination of the voxels within its reach, so nothing else can make a sample visible).
 /// Every other input is sampled at the reference voxel centres through its own transform
 /// (trilinear; labels nearest): on-the-fly alignment, no resampled copy kept
-/// (alignmentError() measures what it costs).
+/// (pipeline::alignmentError() measures what it costs).
 ///
 /// Footprints: each voxel is a 3D Gaussian of standard deviation "kernel" voxels (index
 /// space, so anisotropic and rotated grids get the right ellipsoid), cut at 3 standard
@@ -68,24 +68,5 @@ private:
     bool mPostClassify = false;   ///< intermediate MF, SF, CF: splat values, not models
     int mTile = 64;               ///< tile size (pixels)
 };
-
-/// @brief The error on-the-fly alignment adds (the paper's measure, section 5): per input,
-/// the mean relative difference between ray samples interpolated in its own grid and in the
-/// aligned model, its values at the voxel centres of @a reference interpolated trilinearly
-/// on that lattice (labels: nearest, a sample counting 1 where the ids differ).
-struct AlignmentError
-{
-    std::string modality;
-    double meanRelative = 0.0;  ///< mean |original - aligned| / (value range), over the samples
-    double maxRelative = 0.0;
-    std::uint64_t samples = 0;  ///< samples where either reading holds data
-};
-
-/// @brief Measure AlignmentError for every modality of @a study but @a reference, along the
-/// rays of @a camera (its image size) at steps of @a step mm through each modality's field
-/// of view. Samples count where either reading differs from the modality's background.
-/// @throw KeyError for an unknown reference.
-std::vector<AlignmentError> alignmentError(const Study& study, const std::string& reference, const Camera& camera,
-                                           double step);
 
 } // namespace sparse::splat

@@ -1,7 +1,7 @@
-#include <sparse/splat/Splatter.h>
+#include <sparse/pipeline/Channels.h>
 
-#include "Sheets.h"
-
+#include <sparse/Camera.h>
+#include <sparse/Exceptions.h>
 #include <sparse/Sampling.h>
 
 #include <openvdb/math/Ray.h>
@@ -13,12 +13,9 @@
 #include <algorithm>
 #include <cmath>
 
-namespace sparse::splat {
+namespace sparse::pipeline {
 
 namespace {
-
-using detail::apply;
-using detail::indexToWorldOf;
 
 struct Sum
 {
@@ -120,4 +117,4 @@ std::vector<AlignmentError> alignmentError(const Study& study, const std::string
     return out;
 }
 
-} // namespace sparse::splat
+} // namespace sparse::pipeline
