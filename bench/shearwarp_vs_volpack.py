@@ -176,6 +176,18 @@ def main():
               f"| {statistics.median(r['setup_ms'] for r in runs):.0f} "
               f"| {min(ratio['classified']):.2f}x / {statistics.median(ratio['classified']):.2f}x "
               f"| {min(ratio['raw']):.2f}x / {statistics.median(ratio['raw']):.2f}x |")
+    print("\nshearwarp's memory after the orbit (1 thread): the traversal structures (voxel masks, leaf lists and "
+          "table) and the voxel records (one copy of the n inputs' channels for all three axes); the classic algorithm "
+          "keeps three run-length-encoded copies per modality\n")
+    print("| scene | modalities | traversal KiB | records MiB | traversal / (3 copies of the records) |")
+    print("|---|---|---|---|---|")
+    for name, _ in sparse_rows:
+        last = times[f"{name}, 1 thread"][-1]
+        if "traversal_bytes" not in last:
+            continue
+        n = 3 if "SPECT" in name else 1
+        print(f"| {name} | {n} | {last['traversal_bytes'] / 1024:.0f} | {last['records_bytes'] / 2**20:.1f} "
+              f"| {last['traversal_bytes'] / (3 * last['records_bytes']):.4f} |")
     print("\nT1+AAL+SPECT, equal weights, azimuth 30, elevation 15: PSNR (8-bit sRGB) against a raycast at step 0.25, "
           "and between views at azimuth 44.5 and 45.5 (either side of the principal axis's switch) against 43.5 and "
           "44.5 (the same turn, one axis)\n")

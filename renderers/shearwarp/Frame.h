@@ -48,11 +48,18 @@ struct Records
         const std::int32_t i = table[(size_t(x) * size_t(dims.y()) + size_t(y)) * size_t(dims.z()) + size_t(z)];
         return i < 0 ? nullptr : &leaves[size_t(i)];
     }
-    size_t memUsage() const
+    /// Bytes of the voxels' channels (one copy of every input).
+    size_t recordBytes() const
     {
-        size_t n = sizeof(*this) + table.capacity() * 4 + empty.capacity() * 4;
-        for (const Leaf& l : leaves) n += sizeof(Leaf) + l.data.capacity() * 4;
+        size_t n = 0;
+        for (const Leaf& l : leaves) n += l.data.capacity() * sizeof(float);
         return n;
+    }
+    /// Bytes of what finds them: the table, the visibility masks, the empty record.
+    size_t indexBytes() const
+    {
+        return sizeof(*this) + table.capacity() * sizeof(std::int32_t) + leaves.size() * (sizeof(Leaf)) +
+               empty.capacity() * sizeof(float);
     }
 };
 

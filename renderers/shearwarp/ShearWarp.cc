@@ -170,10 +170,8 @@ ShearWarp::~ShearWarp() = default;
 ShearWarp::Memory ShearWarp::memory() const
 {
     Memory m;
-    const Records& r = mPrepared->records;
-    m.traversal = mPrepared->lattice.memUsage() + r.table.capacity() * sizeof(std::int32_t) +
-                  r.leaves.size() * sizeof(openvdb::util::NodeMask<3>);
-    m.records = r.memUsage() - r.table.capacity() * sizeof(std::int32_t) - r.leaves.size() * sizeof(openvdb::util::NodeMask<3>);
+    m.traversal = mPrepared->lattice.memUsage() + mPrepared->records.indexBytes();
+    m.records = mPrepared->records.recordBytes();
     return m;
 }
 

@@ -442,11 +442,27 @@ void warpImage(const ShearFrame& f, const Intermediate& in, bool threaded, Image
         }
         return double(res0.background) + in.sum[p] / total;
     };
+    const double* m = f.unwarp;
     auto rowFn = [&](int y) {
-        for (int x = 0; x < image.width(); ++x) {
-            const double px = x + 0.5, py = y + 0.5;
-            const double u = f.unwarp[0] + px * f.unwarp[1] + py * f.unwarp[2];
-            const double v = f.unwarp[3] + px * f.unwarp[4] + py * f.unwarp[5];
+        // The pixels of this row whose centre falls within a pixel of the intermediate image:
+        // -1 < u < W and -1 < v < H, linear in x.
+        const double py = y + 0.5;
+        double lo = 0.0, hi = image.width() - 1.0;
+        auto clip = [&](double at0, double slope, double below, double above) {
+            if (std::abs(slope) < 1e-12) {
+                if (at0 <= below || at0 >= above) hi = -1.0;
+                return;
+            }
+            const double x0 = (below - at0) / slope - 0.5, x1 = (above - at0) / slope - 0.5;
+            lo = std::max(lo, std::floor(std::min(x0, x1)));
+            hi = std::min(hi, std::ceil(std::max(x0, x1)));
+        };
+        clip(m[0] + py * m[2], m[1], -1.0, double(W));
+        clip(m[3] + py * m[5], m[4], -1.0, double(H));
+        for (int x = int(lo); x <= int(hi); ++x) {
+            const double px = x + 0.5;
+            const double u = m[0] + px * m[1] + py * m[2];
+            const double v = m[3] + px * m[4] + py * m[5];
             const int iu = int(std::floor(u)), iv = int(std::floor(v));
             if (iu < -1 || iv < -1 || iu >= W || iv >= H) continue;
             const float fu = float(u - iu), fv = float(v - iv);

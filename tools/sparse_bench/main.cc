@@ -23,6 +23,7 @@
 #include <sparse/Version.h>
 #include <sparse/Renderer.h>
 #include <sparse/pipeline/Channels.h>
+#include <sparse/shearwarp/ShearWarp.h>
 
 #include <algorithm>
 #include <chrono>
@@ -349,10 +350,17 @@ int run(int argc, char** argv)
     std::sort(sorted.begin(), sorted.end());
     const double median = sorted.size() % 2 ? sorted[sorted.size() / 2]
                                             : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
+    // The shear-warp renderer's traversal structures and voxel records, as kept after the orbit.
+    std::string memory;
+    if (const auto* sw = dynamic_cast<const shearwarp::ShearWarp*>(session ? &session->renderer() : renderer.get())) {
+        const shearwarp::ShearWarp::Memory m = sw->memory();
+        memory = ", \"traversal_bytes\": " + std::to_string(m.traversal) + ", \"records_bytes\": " + std::to_string(m.records);
+    }
     if (json) {
         std::printf("{\"renderer\": \"sparse %s\", \"frames\": %d, \"min_ms\": %.2f, \"median_ms\": %.2f, "
-                    "\"setup_ms\": %.2f, \"samples_per_frame\": %.0f}\n",
-                    scene.renderer.c_str(), frames, sorted.front(), median, 1000.0 * setup, double(samples) / frames);
+                    "\"setup_ms\": %.2f, \"samples_per_frame\": %.0f%s}\n",
+                    scene.renderer.c_str(), frames, sorted.front(), median, 1000.0 * setup, double(samples) / frames,
+                    memory.c_str());
     } else {
         std::printf("sparse %s: %d frames %dx%d step %.2f: min %.1f ms, median %.1f ms per frame "
                     "(setup %.1f ms once, %.2f M samples per frame)\n",

@@ -39,6 +39,7 @@ public:
     const Study& study() const { return mStudy; }
     const Scene& scene() const { return mScene; }
     ModelCache& cache() { return mCache; }
+    Renderer& renderer() { return *mRenderer; }
 
     void setScene(const Scene& scene) { mScene = scene; }
     void setCamera(const CameraSpec& camera) { mScene.camera = camera; }
