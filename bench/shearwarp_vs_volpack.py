@@ -23,43 +23,13 @@ scripts/setup.sh --bench).
 import argparse
 import gzip
 import json
-import math
 import os
 import statistics
 import struct
-import subprocess
 import sys
 import tempfile
 
-import numpy as np
-import OpenImageIO as oiio
-
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-T = "/usr/share/mricron/templates"
-SPECT = os.path.join(ROOT, "..", "shared", "data", "mni_pet_spect_fmri", "spm12_OldNorm_SPECT.nii.gz")
-INPUTS = [
-    {"modality": "T1", "transfer_function": {"preset": "mr-skin"}},
-    {"modality": "AAL", "transfer_function": {"palette": 0.5}},
-    {"modality": "SPECT", "transfer_function": {"preset": "hot-metal"}},
-]
-MODES = ["pf", "pgf", "mf", "sf", "cf"]
-
-
-def run(cmd):
-    return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-
-
-def read(path):
-    image = oiio.ImageInput.open(path)
-    pixels = image.read_image("float")
-    image.close()
-    return pixels[..., :3]
-
-
-def psnr(a, b):
-    mse = ((a - b) ** 2).mean()
-    return math.inf if mse == 0 else 10.0 * math.log10(1.0 / mse)
+from mni_common import INPUTS, MODES, ROOT, T, mni_study, psnr, read, run
 
 
 def t1_raw(path):
@@ -104,15 +74,7 @@ def main():
     if not os.path.exists(volpack):
         sys.exit(f"skipped: {volpack} not built (install libvolpack1-dev: scripts/setup.sh --bench)")
     with tempfile.TemporaryDirectory() as tmp:
-        study = args.study
-        if not study:
-            if not os.path.exists(SPECT):
-                sys.exit(f"skipped: {SPECT} not found (../shared/data is needed)")
-            study = f"{tmp}/mni3.vdb"
-            run([f"{args.build}/tools/sparse_convert", "-q", "-o", study,
-                 "-i", f"{T}/ch2.nii.gz", "--name", "T1", "--kind", "MR",
-                 "-i", f"{T}/aal.nii.gz", "--name", "AAL", "--kind", "label",
-                 "-i", SPECT, "--name", "SPECT", "--kind", "SPECT"])
+        study = mni_study(args.build, tmp, args.study)
         raw = f"{tmp}/t1.raw"
         dims = t1_raw(raw)
 

@@ -14,43 +14,12 @@ Needs Colin27 and AAL (Debian mricron-data) and the SPM SPECT template from
 """
 import argparse
 import json
-import math
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 
-import numpy as np
-import OpenImageIO as oiio
-
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-T = "/usr/share/mricron/templates"
-SPECT = os.path.join(ROOT, "..", "shared", "data", "mni_pet_spect_fmri", "spm12_OldNorm_SPECT.nii.gz")
-INPUTS = [
-    {"modality": "T1", "transfer_function": {"preset": "mr-skin"}},
-    {"modality": "AAL", "transfer_function": {"palette": 0.5}},
-    {"modality": "SPECT", "transfer_function": {"preset": "hot-metal"}},
-]
-MODES = ["pf", "pgf", "mf", "sf", "cf"]
-
-
-def run(cmd):
-    return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-
-
-def read(path):
-    image = oiio.ImageInput.open(path)
-    pixels = image.read_image("float")
-    image.close()
-    return pixels[..., :3]
-
-
-def psnr(a, b, mask=None):
-    d = (a - b) ** 2
-    mse = d.mean() if mask is None else d[mask].mean()
-    return math.inf if mse == 0 else 10.0 * math.log10(1.0 / mse)
+from mni_common import INPUTS, MODES, ROOT, mni_study, psnr, read, run
 
 
 def scene_for(mode, renderer, step, options=None):
@@ -76,15 +45,7 @@ def main():
     options = json.loads(args.splat)
     modes = args.modes.split(",")
     with tempfile.TemporaryDirectory() as tmp:
-        study = args.study
-        if not study:
-            if not os.path.exists(SPECT):
-                sys.exit(f"skipped: {SPECT} not found (../shared/data is needed)")
-            study = f"{tmp}/mni3.vdb"
-            run([f"{args.build}/tools/sparse_convert", "-q", "-o", study,
-                 "-i", f"{T}/ch2.nii.gz", "--name", "T1", "--kind", "MR",
-                 "-i", f"{T}/aal.nii.gz", "--name", "AAL", "--kind", "label",
-                 "-i", SPECT, "--name", "SPECT", "--kind", "SPECT"])
+        study = mni_study(args.build, tmp, args.study)
         rows = []
         for mode in modes:
             paths = {}

@@ -192,6 +192,28 @@ std::unique_ptr<Renderer> makeRenderer(const std::string& name)
     return factory();
 }
 
+std::optional<Image> renderDerivedScene(const Study& study, const Scene& scene, const RenderContext& context,
+                                        RenderStats* stats, const ProgressFn& progress, const std::string& renderer,
+                                        const SceneRenderFn& render)
+{
+    if (!scene.fusion) return std::nullopt;
+    if (scene.fusion->mode == FusionMode::Image) {
+        return renderImageFusion(study, scene, stats, progress,
+                                 [&](const Scene& one, RenderStats* s) { return render(study, one, context, s, {}); });
+    }
+    if (scene.pipeline == Scene::Pipeline::Intermediate && scene.fusion->mode == FusionMode::Property) {
+        if (!context.models || !context.models->fusedProperty) {
+            throw ValueError(renderer + ": the intermediate pipeline of pf reads the fused property model; expected it in "
+                             "the render context, got none");
+        }
+        Study one;
+        Scene s;
+        fusedPropertyScene(study, scene, context.models->fusedProperty, renderer, one, s);
+        return render(one, s, {}, stats, progress);
+    }
+    return std::nullopt;
+}
+
 FusionSpec monomodalFusion(const Scene& scene, const Study& study)
 {
     FusionSpec f;

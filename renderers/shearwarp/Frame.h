@@ -64,16 +64,8 @@ struct Records
 };
 
 /// Everything a frame reads: the inputs as channels, the shear, the warp.
-struct ShearFrame : pipeline::ChannelLayout
+struct ShearFrame : pipeline::LatticeFrame
 {
-    Camera camera;
-    RenderSettings settings;
-    pipeline::StageFrame stage;
-    FusionMode mode = FusionMode::Material;
-    WeightFunction weights;
-    bool aov = false;
-    BlendMode blend = BlendMode::Composite;
-    float valueLo = 0.0f, valueHi = 1.0f;  ///< projections: the grey window
     const Records* records = nullptr;
 
     /// @brief The factorisation. The principal axis c is the reference index axis most

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
 
 namespace sparse::shearwarp {
 
@@ -185,42 +186,22 @@ void ShearWarp::configure(const RendererOptions& options)
 Image ShearWarp::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                              const ProgressFn& progress)
 {
+    const auto self = [this](const Study& st, const Scene& sc, const RenderContext& c, RenderStats* s, const ProgressFn& p) {
+        return renderScene(st, sc, c, s, p);
+    };
+    if (std::optional<Image> derived = renderDerivedScene(study, scene, context, statsOut, progress, name(), self)) {
+        return std::move(*derived);
+    }
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
-    if (scene.fusion && scene.fusion->mode == FusionMode::Image) {
-        return renderImageFusion(study, scene, statsOut, progress,
-                                 [&](const Scene& one, RenderStats* s) { return renderScene(study, one, context, s, {}); });
-    }
-    if (scene.fusion && intermediate && scene.fusion->mode == FusionMode::Property) {
-        if (!context.models || !context.models->fusedProperty) {
-            throw ValueError("shearwarp: the intermediate pipeline of pf reads the fused property model; expected it in the "
-                             "render context, got none");
-        }
-        Study one;
-        Scene s;
-        fusedPropertyScene(study, scene, context.models->fusedProperty, name(), one, s);
-        return renderScene(one, s, {}, statsOut, progress);
-    }
 
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
     const bool mono = !scene.fusion;
     const FusionSpec spec = mono ? monomodalFusion(scene, study) : *scene.fusion;
-    const size_t n = spec.inputs.size();
     const IntermediateModels* models = intermediate ? context.models.get() : nullptr;
 
     ShearFrame f;
-    f.mode = spec.mode;
-    f.weights = spec.weights;
-    f.aov = scene.aov && !mono;
-    f.settings = scene.settings;
-    f.blend = mono ? scene.settings.blend : BlendMode::Composite;
-    Classifier fused;
-    if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
-    f.resolved = pipeline::resolveInputs(study, spec, spec.mode == FusionMode::Property ? &fused : nullptr, scene.clip);
-    const bool preclassified = models && !mPostClassify && (spec.mode == FusionMode::Material || spec.mode == FusionMode::Shading) &&
-                               models->materials.size() == n && models->gradients.size() == n;
-    const bool preshaded = models && !mPostClassify && spec.mode == FusionMode::Colour && models->shaded.size() == n;
-    f.path = preshaded ? pipeline::ChannelPath::Preshaded : preclassified ? pipeline::ChannelPath::PreClassified : pipeline::ChannelPath::Post;
+    f.begin(study, scene, spec, mono, models, mPostClassify);
     // Bilinear reconstruction reaches one voxel: the records hold the voxels within one of a
     // visible one.
     const pipeline::LatticePreparation::Lattice& lattice =
@@ -230,20 +211,7 @@ Image ShearWarp::renderScene(const Study& study, const Scene& scene, const Rende
     }
     f.finish(f.blend != BlendMode::Composite);
 
-    f.camera = resolveCamera(scene, study);
-    f.stage.lights = ShadingLights(resolveLighting(scene, f.camera));
-    f.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
-    f.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
-    const double finest = lattice.reference >= 0 ? lattice.finest : 1.0;
-    if (mono && f.inputs[0].label) {
-        // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
-        f.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo / finest), float(scene.surfaceHi / finest));
-    }
-    if (mono) {
-        const auto [lo, hi] = study.at(spec.inputs[0].modality).valueRange();
-        f.valueLo = float(lo);
-        f.valueHi = float(hi > lo ? hi : lo + 1.0);
-    }
+    f.setView(study, scene, spec, mono, lattice.reference >= 0 ? lattice.finest : 1.0);
 
     Image image(scene.width, scene.height);
     if (f.aov) for (const FusionInput& in : spec.inputs) image.addLayer(in.modality);
@@ -256,11 +224,7 @@ Image ShearWarp::renderScene(const Study& study, const Scene& scene, const Rende
         }
         f.records = &prep.records;
         factorView(f, lattice);
-        f.stage.stepOpacity = pipeline::StepOpacity(float(f.dz / scene.settings.opacityUnitMm));
-        f.stage.fused = std::move(fused);
-        if (spec.mode == FusionMode::Property && f.stage.fused.kind == Classifier::Kind::Function1D) {
-            f.stage.fusedStepAlpha = f.stage.stepOpacity.exactTable(f.stage.fused.tf1, TransferFunction1D::kTableSize);
-        }
+        f.setStep(f.dz);
         stats.setupSeconds = seconds(setupStart);
         const auto renderStart = std::chrono::steady_clock::now();
         Intermediate buffer;

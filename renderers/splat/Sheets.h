@@ -109,17 +109,8 @@ struct LeafRecords
 
 /// Everything a frame's tiles read: the inputs as channels (channel 0 is the weight sum),
 /// and the sweep's constants.
-struct SplatFrame : pipeline::ChannelLayout
+struct SplatFrame : pipeline::LatticeFrame
 {
-    Camera camera;
-    RenderSettings settings;
-    pipeline::StageFrame stage;
-    FusionMode mode = FusionMode::Material;
-    WeightFunction weights;
-    bool aov = false;
-    BlendMode blend = BlendMode::Composite;
-    float valueLo = 0.0f, valueHi = 1.0f;  ///< projections: the grey window
-
     openvdb::Mat4d refIndexToWorld, refWorldToIndex;
     LatticeKernel kernel;
     KernelTable table;

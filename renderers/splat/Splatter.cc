@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
 #include <sstream>
 
 namespace sparse::splat {
@@ -92,21 +93,13 @@ std::string sheetRecordKey(const Study& study, const Scene& scene, const FusionS
 Image Splatter::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                             const ProgressFn& progress)
 {
+    const auto self = [this](const Study& st, const Scene& sc, const RenderContext& c, RenderStats* s, const ProgressFn& p) {
+        return renderScene(st, sc, c, s, p);
+    };
+    if (std::optional<Image> derived = renderDerivedScene(study, scene, context, statsOut, progress, name(), self)) {
+        return std::move(*derived);
+    }
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
-    if (scene.fusion && scene.fusion->mode == FusionMode::Image) {
-        return renderImageFusion(study, scene, statsOut, progress,
-                                 [&](const Scene& one, RenderStats* s) { return renderScene(study, one, context, s, {}); });
-    }
-    if (scene.fusion && intermediate && scene.fusion->mode == FusionMode::Property) {
-        if (!context.models || !context.models->fusedProperty) {
-            throw ValueError("splat: the intermediate pipeline of pf reads the fused property model; expected it in the "
-                             "render context, got none");
-        }
-        Study one;
-        Scene s;
-        fusedPropertyScene(study, scene, context.models->fusedProperty, name(), one, s);
-        return renderScene(one, s, {}, statsOut, progress);
-    }
 
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
@@ -117,21 +110,9 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
 
     auto frame = std::make_unique<SplatFrame>();
     SplatFrame& f = *frame;
-    f.mode = spec.mode;
-    f.weights = spec.weights;
-    f.aov = scene.aov && !mono;
-    f.settings = scene.settings;
-    f.blend = mono ? scene.settings.blend : BlendMode::Composite;
+    f.begin(study, scene, spec, mono, models, mPostClassify);
     f.lowpass = mLowpass;
     f.tile = mTile;
-    Classifier fused;
-    if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
-    f.resolved = pipeline::resolveInputs(study, spec, spec.mode == FusionMode::Property ? &fused : nullptr, scene.clip);
-    // Which classification order: the models where the intermediate pipeline hands them.
-    const bool preclassified = models && !mPostClassify && (spec.mode == FusionMode::Material || spec.mode == FusionMode::Shading) &&
-                               models->materials.size() == n && models->gradients.size() == n;
-    const bool preshaded = models && !mPostClassify && spec.mode == FusionMode::Colour && models->shaded.size() == n;
-    f.path = preshaded ? Path::Preshaded : preclassified ? Path::PreClassified : Path::Post;
 
     f.channels = 1;  // channel 0: the weight sum
     f.channelBackground = {0.0f};
@@ -148,26 +129,11 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     f.recordStride = 3 + f.labels + f.padded;
 
     // Frame constants: camera, lights, step.
-    f.setCamera(resolveCamera(scene, study));
-    f.stage.lights = ShadingLights(resolveLighting(scene, f.camera));
-    f.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
     if (finest == HUGE_VAL) finest = 1.0;  // nothing to show: any step
+    f.setView(study, scene, spec, mono, finest);
+    f.setCamera(f.camera);
     f.dz = scene.settings.step * finest;
-    f.stage.stepOpacity = pipeline::StepOpacity(float(f.dz / scene.settings.opacityUnitMm));
-    f.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
-    if (mono && f.inputs[0].label) {
-        // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
-        f.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo / finest), float(scene.surfaceHi / finest));
-    }
-    f.stage.fused = std::move(fused);
-    if (spec.mode == FusionMode::Property && f.stage.fused.kind == Classifier::Kind::Function1D) {
-        f.stage.fusedStepAlpha = f.stage.stepOpacity.exactTable(f.stage.fused.tf1, TransferFunction1D::kTableSize);
-    }
-    if (mono) {
-        const auto [lo, hi] = study.at(spec.inputs[0].modality).valueRange();
-        f.valueLo = float(lo);
-        f.valueHi = float(hi > lo ? hi : lo + 1.0);
-    }
+    f.setStep(f.dz);
     if (f.camera.projection() == Camera::Projection::Perspective) {
         for (int c = 0; c < 4; ++c) {
             openvdb::Vec3d o, d;

@@ -285,7 +285,9 @@ TEST_P(DefaultsEveryRenderer, ClipPlanesCutASphereToItsClosedForm)
                         EXPECT_EQ(img.rgba(x, y)[3], 0.0f) << x << "," << y << (invert ? " inverted" : "");
                     }
                 }
-                if (rr > kRadius + 1.5) EXPECT_EQ(img.rgba(x, y)[3], 0.0f);
+                if (rr > kRadius + 1.5) {
+                    EXPECT_EQ(img.rgba(x, y)[3], 0.0f);
+                }
             }
         }
     }

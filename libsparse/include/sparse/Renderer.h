@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -108,6 +109,18 @@ Image renderImageFusion(const Study& study, const Scene& scene, RenderStats* sta
 /// cannot have (@a renderer names who refuses).
 void fusedPropertyScene(const Study& original, const Scene& originalScene, std::shared_ptr<const openvdb::FloatGrid> fused,
                         const std::string& renderer, Study& study, Scene& scene);
+
+/// The way a renderer renders a scene, for renderDerivedScene().
+using SceneRenderFn = std::function<Image(const Study&, const Scene&, const RenderContext&, RenderStats*, const ProgressFn&)>;
+
+/// @brief The scenes an object-order renderer renders as other scenes: image-level fusion
+/// (each input alone through @a render, blended) and the intermediate pipeline of pf (the
+/// fused property grid as one modality). The image where @a scene is one of them, else none.
+/// @throw ValueError for pf's intermediate pipeline without the fused grid in @a context
+/// (@a renderer names who asks).
+std::optional<Image> renderDerivedScene(const Study& study, const Scene& scene, const RenderContext& context,
+                                        RenderStats* stats, const ProgressFn& progress, const std::string& renderer,
+                                        const SceneRenderFn& render);
 
 /// @brief The monomodal render of @a scene (its modality of @a study, its classification) as
 /// a material fusion of one input with weight 1: how the object-order renderers run it

@@ -1,6 +1,8 @@
 #include <sparse/pipeline/Channels.h>
 
 #include <sparse/Exceptions.h>
+#include <sparse/Fusion.h>
+#include <sparse/Lighting.h>
 #include <sparse/Gradient.h>
 #include <sparse/ModelCache.h>
 #include <sparse/Sampling.h>
@@ -100,6 +102,50 @@ void ChannelLayout::finish(bool withDataChannel)
         channelBackground.push_back(0.0f);
     }
     padded = (channels + 3) & ~3;
+}
+
+// --- frames ---------------------------------------------------------------------------------
+
+void LatticeFrame::begin(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono,
+                         const IntermediateModels* models, bool postClassify)
+{
+    mode = spec.mode;
+    weights = spec.weights;
+    aov = scene.aov && !mono;
+    settings = scene.settings;
+    blend = mono ? scene.settings.blend : BlendMode::Composite;
+    if (spec.mode == FusionMode::Property) stage.fused = resolveFusedClassifier(spec);
+    resolved = resolveInputs(study, spec, spec.mode == FusionMode::Property ? &stage.fused : nullptr, scene.clip);
+    const size_t n = spec.inputs.size();
+    const bool preclassified = models && !postClassify && (spec.mode == FusionMode::Material || spec.mode == FusionMode::Shading) &&
+                               models->materials.size() == n && models->gradients.size() == n;
+    const bool preshaded = models && !postClassify && spec.mode == FusionMode::Colour && models->shaded.size() == n;
+    path = preshaded ? ChannelPath::Preshaded : preclassified ? ChannelPath::PreClassified : ChannelPath::Post;
+}
+
+void LatticeFrame::setView(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono, double finest)
+{
+    camera = resolveCamera(scene, study);
+    stage.lights = ShadingLights(resolveLighting(scene, camera));
+    stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
+    stage.ramp = SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
+    if (mono && inputs[0].label) {
+        // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
+        stage.ramp = SurfaceRamp(float(scene.surfaceLo / finest), float(scene.surfaceHi / finest));
+    }
+    if (mono) {
+        const auto [lo, hi] = study.at(spec.inputs[0].modality).valueRange();
+        valueLo = float(lo);
+        valueHi = float(hi > lo ? hi : lo + 1.0);
+    }
+}
+
+void LatticeFrame::setStep(double stepMm)
+{
+    stage.stepOpacity = StepOpacity(float(stepMm / settings.opacityUnitMm));
+    if (mode == FusionMode::Property && stage.fused.kind == Classifier::Kind::Function1D) {
+        stage.fusedStepAlpha = stage.stepOpacity.exactTable(stage.fused.tf1, TransferFunction1D::kTableSize);
+    }
 }
 
 // --- readers --------------------------------------------------------------------------------

@@ -11,6 +11,7 @@
 
 #include <sparse/Camera.h>
 #include <sparse/Models.h>
+#include <sparse/Scene.h>
 #include <sparse/Study.h>
 #include <sparse/pipeline/Classify.h>
 #include <sparse/pipeline/Inputs.h>
@@ -209,6 +210,32 @@ struct ChannelLayout
         if (in.labelSlot >= 0) return double(ids[in.labelSlot]);
         return double(channelBackground[size_t(in.channel)]) + double(a[in.channel]) * double(inv);
     }
+};
+
+/// @brief What an object-order renderer's frame reads besides its own traversal: the inputs
+/// as channels and the per-frame constants of the shared stages.
+struct LatticeFrame : ChannelLayout
+{
+    Camera camera;
+    RenderSettings settings;
+    StageFrame stage;               ///< stage.fused: pf's fused classifier
+    FusionMode mode = FusionMode::Material;
+    WeightFunction weights;
+    bool aov = false;               ///< per-input outputs (fused renders)
+    BlendMode blend = BlendMode::Composite;
+    float valueLo = 0.0f, valueHi = 1.0f;  ///< projections: the grey window
+
+    /// @brief Start the frame of @a spec (@a mono: the monomodal render of @a scene): mode,
+    /// weights, outputs, settings, the resolved inputs (cutaways included) and the path: the
+    /// session's models where the intermediate pipeline hands them (@a models) for mf, sf
+    /// (materials) and cf (pre-shaded), unless @a postClassify.
+    void begin(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono, const IntermediateModels* models,
+               bool postClassify);
+    /// @brief The view of @a scene: camera, lights, shading, the surface ramp (a monomodal
+    /// label render: per voxel of @a finest mm) and the projections' window.
+    void setView(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono, double finest);
+    /// Opacities corrected for samples @a stepMm apart (pf's fused table too).
+    void setStep(double stepMm);
 };
 
 /// @brief The grids the post-classified path reads besides the modalities' own: colour
