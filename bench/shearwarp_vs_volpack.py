@@ -130,12 +130,13 @@ def main():
     print(f"Colin27 T1 {dims[0]}x{dims[1]}x{dims[2]}, 512x512, parallel projection, {args.frames}-view orbit, "
           f"{args.rounds} rounds; ms per frame (min / median); ratio: the row's median over VolPack's in the same round "
           "(min, median over rounds)\n")
-    print("| renderer | ms min / median | setup ms | / VolPack classified | / VolPack raw |")
-    print("|---|---|---|---|---|")
+    print("| renderer | ms min / median | setup ms | M samples per frame | / VolPack classified | / VolPack raw |")
+    print("|---|---|---|---|---|---|")
     for name, runs in times.items():
         ratio = {m: [r["median_ms"] / b["median_ms"] for r, b in zip(runs, base[m])] for m in base}
+        samples = f"{runs[-1]['samples_per_frame'] / 1e6:.2f}" if "samples_per_frame" in runs[-1] else "-"
         print(f"| {name} | {min(r['min_ms'] for r in runs):.1f} / {statistics.median(r['median_ms'] for r in runs):.1f} "
-              f"| {statistics.median(r['setup_ms'] for r in runs):.0f} "
+              f"| {statistics.median(r['setup_ms'] for r in runs):.0f} | {samples} "
               f"| {min(ratio['classified']):.2f}x / {statistics.median(ratio['classified']):.2f}x "
               f"| {min(ratio['raw']):.2f}x / {statistics.median(ratio['raw']):.2f}x |")
     print("\nshearwarp's memory after the orbit (1 thread): the traversal structures (voxel masks, leaf lists and "

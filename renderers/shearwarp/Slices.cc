@@ -151,7 +151,8 @@ private:
         }
     }
 
-    /// The records of voxel @a a of row @a r.
+    /// The records of voxel @a a of row @a r. A pixel reads the voxels next to a visible one,
+    /// and the records' box holds the mask dilated by a voxel, so aLo <= a <= aHi.
     SPARSE_INLINE const float* voxel(const Row& r, int a) const
     {
         const Records::Leaf* leaf = r.leaves[(a - mF.aLo) >> 3];
