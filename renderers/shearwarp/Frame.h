@@ -85,7 +85,6 @@ struct ShearFrame : pipeline::LatticeFrame
     /// (x0 + u xu + v xv, y0 + u yu + v yv); inverse likewise.
     double warp[6] = {0, 1, 0, 0, 0, 1}, unwarp[6] = {0, 1, 0, 0, 0, 1};
 
-    openvdb::Vec3d position(double u, double v, double k) const { return w0 + u * wu + v * wv + k * wk; }
     /// Camera depth of a world point.
     double depthOf(const openvdb::Vec3d& w) const { return (w - camera.eye()).dot(camera.forward()); }
 };
@@ -98,7 +97,6 @@ struct Intermediate
     std::vector<double> best, sum;            ///< projections
     std::vector<float> bestT;
     std::vector<std::uint32_t> samples;       ///< samples composited (projections: taken)
-    std::vector<std::uint32_t> slicesInField; ///< average: the slices inside the field of view
 };
 
 /// @brief Composite every slice front to back into @a out (sized by the frame), in blocks of
