@@ -15,6 +15,7 @@
 
 #include <openvdb/openvdb.h>
 
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
@@ -40,12 +41,18 @@ struct Records
     std::vector<Leaf> leaves;
     std::vector<float> empty;         ///< one voxel of empty space (zero channels, background ids)
 
-    /// The leaf holding voxel @a c (reference index space), or null.
-    const Leaf* leaf(const openvdb::Coord& c) const
+    /// The table slot of the leaf holding voxel @a c (reference index space), or -1 outside the box.
+    std::ptrdiff_t slot(const openvdb::Coord& c) const
     {
         const int x = (c.x() >> 3) - lo.x(), y = (c.y() >> 3) - lo.y(), z = (c.z() >> 3) - lo.z();
-        if (unsigned(x) >= unsigned(dims.x()) || unsigned(y) >= unsigned(dims.y()) || unsigned(z) >= unsigned(dims.z())) return nullptr;
-        const std::int32_t i = table[(size_t(x) * size_t(dims.y()) + size_t(y)) * size_t(dims.z()) + size_t(z)];
+        if (unsigned(x) >= unsigned(dims.x()) || unsigned(y) >= unsigned(dims.y()) || unsigned(z) >= unsigned(dims.z())) return -1;
+        return std::ptrdiff_t((size_t(x) * size_t(dims.y()) + size_t(y)) * size_t(dims.z()) + size_t(z));
+    }
+    /// The leaf holding voxel @a c, or null.
+    const Leaf* leaf(const openvdb::Coord& c) const
+    {
+        const std::ptrdiff_t s = slot(c);
+        const std::int32_t i = s < 0 ? -1 : table[size_t(s)];
         return i < 0 ? nullptr : &leaves[size_t(i)];
     }
     /// Bytes of the voxels' channels (one copy of every input).

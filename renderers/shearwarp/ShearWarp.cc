@@ -56,10 +56,7 @@ void buildRecords(const ShearFrame& f, const pipeline::LatticePreparation::Latti
     out.lo = origins.empty() ? openvdb::Coord(0) : box.min();
     out.dims = origins.empty() ? openvdb::Coord(0) : box.dim();
     out.table.assign(size_t(out.dims.x()) * size_t(out.dims.y()) * size_t(out.dims.z()), -1);
-    for (size_t l = 0; l < origins.size(); ++l) {
-        const openvdb::Coord t = openvdb::Coord(origins[l].x() >> 3, origins[l].y() >> 3, origins[l].z() >> 3) - out.lo;
-        out.table[(size_t(t.x()) * size_t(out.dims.y()) + size_t(t.y())) * size_t(out.dims.z()) + size_t(t.z())] = std::int32_t(l);
-    }
+    for (size_t l = 0; l < origins.size(); ++l) out.table[size_t(out.slot(origins[l]))] = std::int32_t(l);
     const bool project = f.dataChannel >= 0;
     auto build = [&](size_t l) {
         std::vector<pipeline::ChannelReader> readers;
@@ -206,9 +203,6 @@ Image ShearWarp::renderScene(const Study& study, const Scene& scene, const Rende
     // visible one.
     const pipeline::LatticePreparation::Lattice& lattice =
         mPrepared->lattice.prepare(study, spec, f, models, mReference, f.blend != BlendMode::Composite, 1.0, 1, threaded());
-    if (mono && study.at(spec.inputs[0].modality).activeVoxelCount() == 0) {
-        throw ValueError("modality '" + spec.inputs[0].modality + "' has no active voxels to render");
-    }
     f.finish(f.blend != BlendMode::Composite);
 
     f.setView(study, scene, spec, mono, lattice.reference >= 0 ? lattice.finest : 1.0);

@@ -41,6 +41,9 @@ public:
         mDimsB = rec.dims[f.axis[1]];
         mDimsC = rec.dims[f.axis[2]];
         mNoLeaves.assign(size_t(mLeavesA), nullptr);
+        mShiftA = kShift[f.axis[0]];
+        mStride = size_t(rec.stride);
+        mEmpty = rec.empty.data();
         for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
         const int K = f.channels;
         mColA.assign(size_t(K), 0.0f);
@@ -156,9 +159,8 @@ private:
     SPARSE_INLINE const float* voxel(const Row& r, int a) const
     {
         const Records::Leaf* leaf = r.leaves[(a - mF.aLo) >> 3];
-        if (!leaf) return mF.records->empty.data();
-        const int n = r.base | ((a & 7) << kShift[mF.axis[0]]);
-        return leaf->data.data() + size_t(n) * size_t(mF.records->stride);
+        if (!leaf) return mEmpty;
+        return leaf->data.data() + size_t(r.base | ((a & 7) << mShiftA)) * mStride;
     }
 
     /// Call @a fn(r0, r1) for each run of visible voxels (absolute indices along a).
@@ -313,6 +315,9 @@ private:
     Intermediate& mOut;
     int mLeavesA = 0, mLoB = 0, mLoC = 0, mDimsB = 0, mDimsC = 0;
     std::vector<const Records::Leaf*> mNoLeaves;  ///< a row outside the records' box
+    int mShiftA = 0;                              ///< axis a's shift in a leaf's voxel offset
+    size_t mStride = 1;                           ///< floats per voxel record
+    const float* mEmpty = nullptr;                ///< the record of empty space
     std::vector<Row> mRows;                       ///< the block's rows on the current slice
     const Row* mRow0 = nullptr;                   ///< the pair the current scanline reads
     const Row* mRow1 = nullptr;

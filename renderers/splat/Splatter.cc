@@ -122,9 +122,6 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
                                    int(std::ceil(2.0 * reach)), threaded());
     const int reference = lattice.reference;
     double finest = lattice.finest;
-    if (mono && study.at(spec.inputs[0].modality).activeVoxelCount() == 0) {
-        throw ValueError("modality '" + spec.inputs[0].modality + "' has no active voxels to render");
-    }
     f.finish(f.blend != BlendMode::Composite);
     f.recordStride = 3 + f.labels + f.padded;
 

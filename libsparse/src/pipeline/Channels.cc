@@ -109,6 +109,9 @@ void ChannelLayout::finish(bool withDataChannel)
 void LatticeFrame::begin(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono,
                          const IntermediateModels* models, bool postClassify)
 {
+    if (mono && study.at(spec.inputs[0].modality).activeVoxelCount() == 0) {
+        throw ValueError("modality '" + spec.inputs[0].modality + "' has no active voxels to render");
+    }
     mode = spec.mode;
     weights = spec.weights;
     aov = scene.aov && !mono;

@@ -229,6 +229,7 @@ struct LatticeFrame : ChannelLayout
     /// weights, outputs, settings, the resolved inputs (cutaways included) and the path: the
     /// session's models where the intermediate pipeline hands them (@a models) for mf, sf
     /// (materials) and cf (pre-shaded), unless @a postClassify.
+    /// @throw ValueError for a monomodal render of a grid without active voxels.
     void begin(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono, const IntermediateModels* models,
                bool postClassify);
     /// @brief The view of @a scene: camera, lights, shading, the surface ramp (a monomodal
