@@ -27,24 +27,11 @@ double seconds(std::chrono::steady_clock::time_point since)
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-/// What the records of a frame are made of: every grid they read, by address, and how.
-std::vector<const void*> recordKey(const ShearFrame& f, const pipeline::LatticePreparation::Lattice& lattice)
-{
-    std::vector<const void*> key = {lattice.mask.get(), reinterpret_cast<const void*>(std::intptr_t(f.path)),
-                                    reinterpret_cast<const void*>(std::intptr_t(f.dataChannel))};
-    for (const pipeline::ChannelInput& in : f.inputs) {
-        key.insert(key.end(), {in.scalar.get(), in.ids.get(), in.gradient.get(), in.rgb.get(), in.shaded.get(),
-                               reinterpret_cast<const void*>(std::intptr_t(in.onLattice))});
-        if (in.materials) key.insert(key.end(), {in.materials->colourAlpha.get(), in.materials->emission.get(), in.materials->phong.get()});
-    }
-    return key;
-}
-
 /// Build the records of @a f's inputs over the leaves of @a lattice's mask (see Records).
 void buildRecords(const ShearFrame& f, const pipeline::LatticePreparation::Lattice& lattice, bool threaded, Records& out)
 {
-    const int K = f.channels, L = f.labels;
-    out.stride = K + L;
+    const int K = f.channels;
+    out.stride = K + f.labels;
     out.empty.assign(size_t(out.stride), 0.0f);
     for (const pipeline::ChannelInput& in : f.inputs) {
         if (in.labelSlot >= 0) out.empty[size_t(K + in.labelSlot)] = float(in.res->labelBackground);
@@ -57,36 +44,15 @@ void buildRecords(const ShearFrame& f, const pipeline::LatticePreparation::Latti
     out.dims = origins.empty() ? openvdb::Coord(0) : box.dim();
     out.table.assign(size_t(out.dims.x()) * size_t(out.dims.y()) * size_t(out.dims.z()), -1);
     for (size_t l = 0; l < origins.size(); ++l) out.table[size_t(out.slot(origins[l]))] = std::int32_t(l);
-    const bool project = f.dataChannel >= 0;
     auto build = [&](size_t l) {
         std::vector<pipeline::ChannelReader> readers;
         for (const pipeline::ChannelInput& in : f.inputs) readers.emplace_back(in);
         Records::Leaf& leaf = out.leaves[l];
         leaf.data.assign(size_t(512) * size_t(out.stride), 0.0f);
-        int ids[kMaxInputs] = {};
         for (int n = 0; n < 512; ++n) {
             const openvdb::Coord c = origins[l].offsetBy(n >> 6, (n >> 3) & 7, n & 7);
-            const openvdb::Vec3d pw = apply(lattice.indexToWorld, c.asVec3d());
-            float* ch = leaf.data.data() + size_t(n) * size_t(out.stride);
-            float* idf = ch + K;
-            for (size_t i = 0; i < f.inputs.size(); ++i) {
-                const pipeline::ChannelInput& in = f.inputs[i];
-                if (!in.readable) {
-                    if (in.labelSlot >= 0) idf[in.labelSlot] = float(in.res->labelBackground);
-                    continue;
-                }
-                readers[i].gather(c, pw, f.channelBackground.data() + in.channel, ch + in.channel,
-                                  in.labelSlot >= 0 ? idf + in.labelSlot : nullptr);
-            }
-            for (int s = 0; s < L; ++s) ids[s] = int(idf[s]);
-            bool visible;
-            if (project) {
-                ch[f.dataChannel] = readers[0].active(c) ? 1.0f : 0.0f;
-                visible = ch[f.dataChannel] > 0.0f;
-            } else {
-                visible = f.mayBeVisible(ch, 1.0f, ids);
-            }
-            if (visible) leaf.visible.setOn(openvdb::Index(n));
+            float* record = leaf.data.data() + size_t(n) * size_t(out.stride);
+            if (f.gatherRecord(readers, c, apply(lattice.indexToWorld, c.asVec3d()), record)) leaf.visible.setOn(openvdb::Index(n));
         }
     };
     if (threaded) tbb::parallel_for(size_t(0), origins.size(), build);
@@ -211,7 +177,7 @@ Image ShearWarp::renderScene(const Study& study, const Scene& scene, const Rende
     if (f.aov) for (const FusionInput& in : spec.inputs) image.addLayer(in.modality);
     if (lattice.reference >= 0 && !lattice.leaves.empty()) {
         Prepared& prep = *mPrepared;
-        const std::vector<const void*> key = recordKey(f, lattice);
+        const std::vector<const void*> key = f.recordKey(lattice.mask.get());
         if (key != prep.recordKey) {
             buildRecords(f, lattice, threaded(), prep.records);
             prep.recordKey = key;

@@ -257,28 +257,15 @@ private:
                 project(p, a, ids, u);
             } else {
                 if (!f.mayBeVisible(a, 1.0f, ids)) continue;
-                bool anyVisible = false;
-                for (size_t n = 0; n < mN; ++n) {
-                    if (hasData(n, u)) {
-                        f.read(n, a, 1.0f, ids, f.stage, mR, mS);
-                        anyVisible = anyVisible || f.visible(n, mR);
-                    } else {
-                        f.readAbsent(n, mR, mS);
-                    }
+                const openvdb::Vec3d pw = position(u);
+                const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
+                if (!f.template classifyChannels<M, P>(mInputs, a, 1.0f, ids, [&](size_t n) { return hasData(n, u); }, f.stage,
+                                                       f.aov, mToEye, pws, mR, mS)) {
+                    continue;
                 }
-                if (!anyVisible) continue;
                 ++mSampleCount;
                 ++mOut.samples[p];
-                const openvdb::Vec3d pw = position(u);
                 const float t = float(f.depthOf(pw));
-                const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(pw) : openvdb::Vec3s(0.0f);
-                if constexpr (P == pipeline::ChannelPath::Post) {
-                    pipeline::classifyAndWeigh<M>(mInputs, mN, f.weights, f.stage, f.aov, mToEye, pws, mR, mS);
-                } else if constexpr (P == pipeline::ChannelPath::PreClassified) {
-                    pipeline::classifyAndWeigh<M, false>(mInputs, mN, f.weights, f.stage, f.aov, mToEye, pws, mR, mS);
-                } else {
-                    f.weights.evaluate(mS.u, mR.gm, mR.ids, mS.alphas, mS.beta, mN);
-                }
                 openvdb::Vec3s c;
                 float alpha = 0.0f;
                 if (!pipeline::fuseSample<M>(mS, mN, f.stage, mToEye, pws, c, alpha)) continue;
@@ -336,31 +323,6 @@ private:
     std::uint64_t mSampleCount = 0;
 };
 
-/// Call @a fn with each (mode, path) pair as compile-time constants.
-template<typename Fn>
-void dispatch(FusionMode mode, pipeline::ChannelPath path, const Fn& fn)
-{
-    auto withPath = [&](auto m) {
-        switch (path) {
-        case pipeline::ChannelPath::Post: fn(m, std::integral_constant<pipeline::ChannelPath, pipeline::ChannelPath::Post>()); break;
-        case pipeline::ChannelPath::PreClassified:
-            fn(m, std::integral_constant<pipeline::ChannelPath, pipeline::ChannelPath::PreClassified>());
-            break;
-        case pipeline::ChannelPath::Preshaded:
-            fn(m, std::integral_constant<pipeline::ChannelPath, pipeline::ChannelPath::Preshaded>());
-            break;
-        }
-    };
-    switch (mode) {
-    case FusionMode::Property: withPath(std::integral_constant<FusionMode, FusionMode::Property>()); break;
-    case FusionMode::PropertyGradient: withPath(std::integral_constant<FusionMode, FusionMode::PropertyGradient>()); break;
-    case FusionMode::Material: withPath(std::integral_constant<FusionMode, FusionMode::Material>()); break;
-    case FusionMode::Shading: withPath(std::integral_constant<FusionMode, FusionMode::Shading>()); break;
-    case FusionMode::Colour: withPath(std::integral_constant<FusionMode, FusionMode::Colour>()); break;
-    case FusionMode::Image: break;  // rendered as separate monomodal renders
-    }
-}
-
 } // namespace
 
 std::uint64_t compositeSlices(const ShearFrame& f, bool threaded, Intermediate& out, const ProgressFn& progress)
@@ -400,7 +362,7 @@ std::uint64_t compositeSlices(const ShearFrame& f, bool threaded, Intermediate& 
     auto block = [&](int b) {
         SliceSweep sweep(f, rowLeaves, out);
         const int v0 = b * kBlock, v1 = std::min(f.height, v0 + kBlock);
-        dispatch(f.mode, f.path, [&](auto mode, auto path) {
+        pipeline::dispatchModePath(f.mode, f.path, [&](auto mode, auto path) {
             if (project) sweep.template run<decltype(mode)::value, decltype(path)::value, true>(v0, v1);
             else sweep.template run<decltype(mode)::value, decltype(path)::value, false>(v0, v1);
         });

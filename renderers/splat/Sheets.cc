@@ -35,10 +35,7 @@ public:
     {
         for (size_t i = 0; i < mN; ++i) mInputs[i] = f.inputs[i].res;
         // Perspective: opacity for the step between sheets along each pixel's ray.
-        if (f.opacityStretchMax > 1.0) {
-            const int bins = int(std::ceil((f.opacityStretchMax - 1.0) / kStretchBin)) + 1;
-            for (int b = 0; b < bins; ++b) mStretchOpacity.emplace_back(float(1.0 + b * kStretchBin));
-        }
+        mStretchOpacity.reset(1.0, f.opacityStretchMax);
     }
 
     /// Start the tile [x0, x1) x [y0, y1) (one sweep per thread, its buffers reused).
@@ -196,7 +193,6 @@ public:
 
 private:
     static constexpr float kFar = std::numeric_limits<float>::max();
-    static constexpr double kStretchBin = 0.002;
 
     /// The screen box of voxel record @a r over the sheets its kernel reaches (tile pixels).
     bool voxelBox(const float* r, int& ix0, int& iy0, int& ix1, int& iy1) const
@@ -406,32 +402,17 @@ private:
                     } else {
                         // Where no input can be visible the sample is transparent under any
                         // weights: nothing to classify.
-                        bool anyVisible = false;
-                        for (size_t i = 0; i < mN; ++i) {
-                            if (hasData(i, fx, fy, t, p)) {
-                                f.read(i, a, inv, ids, stage, r, s);
-                                anyVisible = anyVisible || f.visible(i, r);
-                            } else {
-                                f.readAbsent(i, r, s);
-                            }
-                        }
-                        if (!anyVisible) {
+                        const openvdb::Vec3s& toEye = mToEye[p];
+                        const openvdb::Vec3s pws = stage.lights.anyPoint ? openvdb::Vec3s(sheetPoint(x, y, z, fp.scale))
+                                                                         : openvdb::Vec3s(0.0f);
+                        // A record keeps every input shaded, whatever its weight.
+                        if (!f.template classifyChannels<M, P>(mInputs, a, inv, ids, [&](size_t i) { return hasData(i, fx, fy, t, p); },
+                                                               stage, f.aov || (P != Path::Post && mRecord), toEye, pws, r, s)) {
                             std::fill(a, a + K, 0.0f);
                             for (int l = 0; l < mL; ++l) minR2[l] = kFar;
                             continue;
                         }
                         ++mSamples[p];
-                        const openvdb::Vec3s& toEye = mToEye[p];
-                        const openvdb::Vec3s pws = stage.lights.anyPoint ? openvdb::Vec3s(sheetPoint(x, y, z, fp.scale))
-                                                                         : openvdb::Vec3s(0.0f);
-                        if constexpr (P == Path::Post) {
-                            pipeline::classifyAndWeigh<M>(mInputs, mN, f.weights, stage, f.aov, toEye, pws, r, s);
-                        } else if constexpr (P == Path::PreClassified) {
-                            // A record keeps every input shaded, whatever its weight.
-                            pipeline::classifyAndWeigh<M, false>(mInputs, mN, f.weights, stage, f.aov || mRecord, toEye, pws, r, s);
-                        } else {
-                            f.weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, mN);
-                        }
                         if constexpr (P != Path::Post && (M == FusionMode::Shading || M == FusionMode::Colour)) {
                             if (mRecord) recordSample(p, t, r, s);
                         }
@@ -456,16 +437,9 @@ private:
                                         const openvdb::Vec3s& pw, double t)
     {
         const SplatFrame& f = mF;
-        const pipeline::StepOpacity* stretch = nullptr;
-        if (!mStretchOpacity.empty()) {
-            const size_t bin = size_t(std::lround((mStretch[p] - 1.0f) / kStretchBin));
-            stretch = &mStretchOpacity[std::min(bin, mStretchOpacity.size() - 1)];
-            if constexpr (M == FusionMode::Colour) for (size_t i = 0; i < mN; ++i) s.alphas[i] = (*stretch)(s.alphas[i]);
-        }
         openvdb::Vec3s c;
         float alpha = 0.0f;
-        if (!pipeline::fuseSample<M>(s, mN, f.stage, toEye, pw, c, alpha)) return false;
-        if (M != FusionMode::Colour && stretch) alpha = (*stretch)(alpha);
+        if (!pipeline::fuseStretched<M>(s, mN, f.stage, mStretchOpacity.at(mStretch[p]), toEye, pw, c, alpha)) return false;
         pipeline::FrontToBack& acc = mAcc[p];
         if (f.aov) mAovs[p].template add<M>(s, mN, f.stage, c, alpha, acc.alpha, float(t), f.settings.depthThreshold);
         return acc.add(c, alpha, float(t), mStop, f.settings.depthThreshold);
@@ -620,7 +594,7 @@ private:
     std::vector<double> mBest, mSum;
     std::vector<float> mBestT;
     std::vector<pipeline::InputAovs> mAovs;
-    std::vector<pipeline::StepOpacity> mStretchOpacity;
+    pipeline::StretchOpacity mStretchOpacity;
     std::deque<LeafRecords> mLocal;  ///< records built while another tile built them too
     float mStop = 1.0f;              ///< the opacity at which a pixel is done
     const SheetRecord* mRecord = nullptr;       ///< recording: the record
@@ -686,34 +660,11 @@ bool renderSheets(const SplatFrame& f, bool threaded, Image& image, RenderStats&
             if (replay) return;
             sweep.template run<decltype(mode)::value, decltype(path)::value>(leaves, f.records.get());
         };
-        using PF = std::integral_constant<FusionMode, FusionMode::Property>;
-        using PGF = std::integral_constant<FusionMode, FusionMode::PropertyGradient>;
-        using MF = std::integral_constant<FusionMode, FusionMode::Material>;
-        using SF = std::integral_constant<FusionMode, FusionMode::Shading>;
-        using CF = std::integral_constant<FusionMode, FusionMode::Colour>;
-        using Post = std::integral_constant<Path, Path::Post>;
-        using Pre = std::integral_constant<Path, Path::PreClassified>;
-        using Shaded = std::integral_constant<Path, Path::Preshaded>;
-        switch (f.path) {
-        case Path::Post:
-            switch (f.mode) {
-            case FusionMode::Property: run(PF{}, Post{}); break;
-            case FusionMode::PropertyGradient: run(PGF{}, Post{}); break;
-            case FusionMode::Material: run(MF{}, Post{}); break;
-            case FusionMode::Shading: run(SF{}, Post{}); break;
-            default: run(CF{}, Post{}); break;
-            }
-            break;
-        case Path::PreClassified:
-            if (f.mode == FusionMode::Shading) run(SF{}, Pre{});
-            else run(MF{}, Pre{});
-            break;
-        case Path::Preshaded: run(CF{}, Shaded{}); break;
-        }
+        pipeline::dispatchModePath(f.mode, f.path, run);
         if (record) {
             sweep.finishRecord();
-            if (f.mode == FusionMode::Shading) refuse(SF{});
-            else refuse(CF{});
+            if (f.mode == FusionMode::Shading) refuse(std::integral_constant<FusionMode, FusionMode::Shading>{});
+            else refuse(std::integral_constant<FusionMode, FusionMode::Colour>{});
         }
         std::uint64_t s = 0, hit = 0;
         sweep.finish(image, s, hit);

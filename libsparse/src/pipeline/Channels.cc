@@ -104,6 +104,39 @@ void ChannelLayout::finish(bool withDataChannel)
     padded = (channels + 3) & ~3;
 }
 
+bool ChannelLayout::gatherRecord(std::vector<ChannelReader>& readers, const openvdb::Coord& c, const openvdb::Vec3d& pw,
+                                 float* record) const
+{
+    float* idf = record + channels;
+    for (size_t i = 0; i < inputs.size(); ++i) {
+        const ChannelInput& in = inputs[i];
+        if (!in.readable) {
+            if (in.labelSlot >= 0) idf[in.labelSlot] = float(in.res->labelBackground);
+            continue;
+        }
+        readers[i].gather(c, pw, channelBackground.data() + in.channel, record + in.channel,
+                          in.labelSlot >= 0 ? idf + in.labelSlot : nullptr);
+    }
+    if (dataChannel >= 0) {
+        record[dataChannel] = readers[0].active(c) ? 1.0f : 0.0f;
+        return record[dataChannel] > 0.0f;
+    }
+    int ids[kMaxInputs] = {};
+    for (int s = 0; s < labels; ++s) ids[s] = int(idf[s]);
+    return mayBeVisible(record, 1.0f, ids);
+}
+
+std::vector<const void*> ChannelLayout::recordKey(const void* mask) const
+{
+    auto number = [](std::intptr_t n) { return reinterpret_cast<const void*>(n); };
+    std::vector<const void*> key = {mask, number(std::intptr_t(path)), number(dataChannel)};
+    for (const ChannelInput& in : inputs) {
+        key.insert(key.end(), {in.scalar.get(), in.ids.get(), in.gradient.get(), in.rgb.get(), in.shaded.get(), number(in.onLattice)});
+        if (in.materials) key.insert(key.end(), {in.materials->colourAlpha.get(), in.materials->emission.get(), in.materials->phong.get()});
+    }
+    return key;
+}
+
 // --- frames ---------------------------------------------------------------------------------
 
 void LatticeFrame::begin(const Study& study, const Scene& scene, const FusionSpec& spec, bool mono,

@@ -23,6 +23,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 namespace sparse::pipeline {
@@ -106,6 +107,18 @@ struct ChannelLayout
                   bool threaded);
     /// Projections: the data channel, then the padding (call after every addInput()).
     void finish(bool withDataChannel);
+
+    /// @brief One voxel record at reference voxel @a c (world @a pw): every input's channels
+    /// (relative to their backgrounds) and then its ids, through @a readers (one per input,
+    /// this thread's), into @a record (channels + labels floats, zeroed). Returns whether
+    /// some input can be visible there (projections: whether input 0 has data, which the
+    /// data channel then holds).
+    bool gatherRecord(std::vector<class ChannelReader>& readers, const openvdb::Coord& c, const openvdb::Vec3d& pw,
+                      float* record) const;
+    /// @brief What records gathered over @a mask are made of: every grid they read, by
+    /// address, and how (the path, the data channel, which inputs share the lattice). Records
+    /// kept between renders are rebuilt when it changes.
+    std::vector<const void*> recordKey(const void* mask) const;
 
     /// @brief Fill input @a i of a sample from channels @a a (relative to their backgrounds,
     /// times @a inv: the reconstruction's inverse weight sum) and ids @a ids.
@@ -212,10 +225,73 @@ struct ChannelLayout
     }
 };
 
+/// @brief Call @a fn(mode, path) with @a mode and @a path as compile-time constants
+/// (std::integral_constant), so that a renderer's sample loop is compiled per pair: the
+/// post-classified path in every mode, the pre-classified one in mf and sf (materials), the
+/// pre-shaded one in cf (the pairs LatticeFrame::begin() makes). Image fusion calls
+/// nothing: it is rendered as separate monomodal renders.
+template<typename Fn>
+void dispatchModePath(FusionMode mode, ChannelPath path, const Fn& fn)
+{
+    using PF = std::integral_constant<FusionMode, FusionMode::Property>;
+    using PGF = std::integral_constant<FusionMode, FusionMode::PropertyGradient>;
+    using MF = std::integral_constant<FusionMode, FusionMode::Material>;
+    using SF = std::integral_constant<FusionMode, FusionMode::Shading>;
+    using CF = std::integral_constant<FusionMode, FusionMode::Colour>;
+    using Post = std::integral_constant<ChannelPath, ChannelPath::Post>;
+    switch (path) {
+    case ChannelPath::Post:
+        switch (mode) {
+        case FusionMode::Property: fn(PF{}, Post{}); break;
+        case FusionMode::PropertyGradient: fn(PGF{}, Post{}); break;
+        case FusionMode::Material: fn(MF{}, Post{}); break;
+        case FusionMode::Shading: fn(SF{}, Post{}); break;
+        case FusionMode::Colour: fn(CF{}, Post{}); break;
+        case FusionMode::Image: break;
+        }
+        break;
+    case ChannelPath::PreClassified:
+        if (mode == FusionMode::Shading) fn(SF{}, std::integral_constant<ChannelPath, ChannelPath::PreClassified>{});
+        else fn(MF{}, std::integral_constant<ChannelPath, ChannelPath::PreClassified>{});
+        break;
+    case ChannelPath::Preshaded: fn(CF{}, std::integral_constant<ChannelPath, ChannelPath::Preshaded>{}); break;
+    }
+}
+
 /// @brief What an object-order renderer's frame reads besides its own traversal: the inputs
 /// as channels and the per-frame constants of the shared stages.
 struct LatticeFrame : ChannelLayout
 {
+    /// @brief One sample from channels @a a (times @a inv) and ids @a ids: every input read
+    /// (input i has no data where @a hasData(i) is false), then, unless no input can be
+    /// visible there (false: nothing to fuse), classified, weighed and (sf, cf, when @a Shade)
+    /// shaded for mode @a M on path @a P under @a stage (@a every: see classifyAndWeigh()).
+    template<FusionMode M, ChannelPath P, bool Shade = true, typename HasDataFn>
+    SPARSE_INLINE bool classifyChannels(const ResolvedInput* const* res, const float* a, float inv, const int* ids,
+                                        const HasDataFn& hasData, const StageFrame& stage, bool every,
+                                        const openvdb::Vec3s& toEye, const openvdb::Vec3s& pw, InputReadings& r,
+                                        SampleInputs& s) const
+    {
+        bool anyVisible = false;
+        for (size_t i = 0; i < inputs.size(); ++i) {
+            if (hasData(i)) {
+                read(i, a, inv, ids, stage, r, s);
+                anyVisible = anyVisible || visible(i, r);
+            } else {
+                readAbsent(i, r, s);
+            }
+        }
+        if (!anyVisible) return false;
+        if constexpr (P == ChannelPath::Post) {
+            classifyAndWeigh<M, true, Shade>(res, inputs.size(), weights, stage, every, toEye, pw, r, s);
+        } else if constexpr (P == ChannelPath::PreClassified) {
+            classifyAndWeigh<M, false, Shade>(res, inputs.size(), weights, stage, every, toEye, pw, r, s);
+        } else {
+            weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, inputs.size());
+        }
+        return true;
+    }
+
     Camera camera;
     RenderSettings settings;
     StageFrame stage;               ///< stage.fused: pf's fused classifier

@@ -57,8 +57,9 @@ SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stag
 /// classified and shaded unless @a every (a record or per-input outputs want them all) or
 /// the weights are derived from the materials. @a inputs: @a n resolved inputs; u and g of
 /// @a s and @a r filled by the renderer. @a Classify false: the materials and opacities of
-/// @a s are given (pre-classified models), only weights and shading remain.
-template<FusionMode M, bool Classify = true>
+/// @a s are given (pre-classified models), only weights and shading remain. @a Shade false:
+/// sf and cf leave the inputs unshaded (what fuseOpacity() reads).
+template<FusionMode M, bool Classify = true, bool Shade = true>
 SPARSE_INLINE void classifyAndWeigh(const ResolvedInput* const* inputs, size_t n, const WeightFunction& weights,
                                     const StageFrame& stage, bool every, const openvdb::Vec3s& toEye,
                                     const openvdb::Vec3s& pw, InputReadings& r, SampleInputs& s)
@@ -76,7 +77,7 @@ SPARSE_INLINE void classifyAndWeigh(const ResolvedInput* const* inputs, size_t n
             weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
             for (size_t i = 0; i < n; ++i) if (s.beta[i] > 0.0f) classifyInput<M>(*inputs[i], stage, i, r, s);
         }
-        if constexpr (M == FusionMode::Shading || M == FusionMode::Colour) {
+        if constexpr (Shade && (M == FusionMode::Shading || M == FusionMode::Colour)) {
             for (size_t i = 0; i < n; ++i) {
                 const bool used = (every || s.beta[i] > 0.0f) && (M == FusionMode::Shading || s.alphas[i] > 0.0f);
                 s.shaded[i] = used ? shadeSample<float>(*s.mats[i], s.g[i], stage.shade, stage.ramp, stage.lights, toEye, pw)

@@ -84,33 +84,45 @@ struct InputAovs
     SPARSE_INLINE void add(const SampleInputs& s, size_t n, const StageFrame& stage, const openvdb::Vec3s& c, float a,
                            float before, float t, float depthThreshold)
     {
-        const float T = 1.0f - before, w = T * a;
+        const float T = 1.0f - before;
         float sum = 0.0f;
         for (size_t i = 0; i < n; ++i) sum += s.beta[i] * s.alphas[i];
         for (size_t i = 0; i < n; ++i) {
-            const float ba = s.beta[i] * s.alphas[i];
-            const float share = M == FusionMode::Property ? s.beta[i] : sum > 0.0f ? ba / sum : s.beta[i];
-            openvdb::Vec3s rgb;
-            float alpha = w * share;
-            if constexpr (M == FusionMode::Colour) {
-                alpha = T * ba;  // alphas are step opacities and a = sum
-                rgb = alpha * s.shaded[i];
-            } else if constexpr (M == FusionMode::Shading) {
-                rgb = w * s.beta[i] * s.shaded[i];
-            } else {
-                rgb = alpha * c;
-            }
-            rgba[i] += openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
-            weight[i] += w * s.beta[i];
-            // Its own opacity along the ray: pf's inputs have none of their own, so their
-            // weighted share of the fused one.
-            const float step = M == FusionMode::Property ? a * s.beta[i]
-                             : M == FusionMode::Colour ? s.alphas[i] : stage.stepOpacity(s.alphas[i]);
+            rgba[i] += T * share<M>(s, i, sum, c, a);
+            weight[i] += T * a * s.beta[i];
             const float was = own[i];
-            own[i] += (1.0f - own[i]) * step;
+            own[i] += (1.0f - own[i]) * ownStep<M>(s, i, stage, a);
             if (was < depthThreshold && own[i] >= depthThreshold) depth[i] = t;
         }
-        total += w;
+        total += T * a;
+    }
+
+    /// @brief Back-to-front: add sample @a s in front of everything added so far (the "over"
+    /// operator on every output; BackToFront's colour and alpha, split like add()'s). The
+    /// per-input depths need the samples in front, which are not known yet: the renderer
+    /// finds them from ownStep() front to back.
+    template<FusionMode M>
+    SPARSE_INLINE void addInFront(const SampleInputs& s, size_t n, const StageFrame& stage, const openvdb::Vec3s& c,
+                                  float a)
+    {
+        float sum = 0.0f;
+        for (size_t i = 0; i < n; ++i) sum += s.beta[i] * s.alphas[i];
+        const float behind = 1.0f - a;
+        for (size_t i = 0; i < n; ++i) {
+            rgba[i] = share<M>(s, i, sum, c, a) + behind * rgba[i];
+            weight[i] = a * s.beta[i] + behind * weight[i];
+            const float step = ownStep<M>(s, i, stage, a);
+            own[i] = step + (1.0f - step) * own[i];
+        }
+        total = a + behind * total;
+    }
+
+    /// @brief Input @a i's own step opacity at sample @a s (fused step opacity @a a): pf's
+    /// inputs have none of their own, so their weighted share of the fused one.
+    template<FusionMode M>
+    static SPARSE_INLINE float ownStep(const SampleInputs& s, size_t i, const StageFrame& stage, float a)
+    {
+        return M == FusionMode::Property ? a * s.beta[i] : M == FusionMode::Colour ? s.alphas[i] : stage.stepOpacity(s.alphas[i]);
     }
 
     /// Write the @a n inputs' outputs at pixel (@a x, @a y) of @a image's layers (one per input).
@@ -122,6 +134,22 @@ struct InputAovs
             layer.rgba[p] = rgba[i];
             layer.depth[p] = depth[i];
             layer.weight[p] = total > 0.0f ? weight[i] / total : 0.0f;
+        }
+    }
+
+private:
+    /// Input @a i's premultiplied share of sample @a s (fused colour @a c, step opacity @a a;
+    /// @a sum: the weighted opacities) in front of nothing.
+    template<FusionMode M>
+    static SPARSE_INLINE openvdb::Vec4s share(const SampleInputs& s, size_t i, float sum, const openvdb::Vec3s& c, float a)
+    {
+        const float ba = s.beta[i] * s.alphas[i];
+        if constexpr (M == FusionMode::Colour) {
+            return openvdb::Vec4s(ba * s.shaded[i][0], ba * s.shaded[i][1], ba * s.shaded[i][2], ba);  // a = sum
+        } else {
+            const float alpha = a * (M == FusionMode::Property ? s.beta[i] : sum > 0.0f ? ba / sum : s.beta[i]);
+            const openvdb::Vec3s rgb = M == FusionMode::Shading ? a * s.beta[i] * s.shaded[i] : alpha * c;
+            return openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha);
         }
     }
 };

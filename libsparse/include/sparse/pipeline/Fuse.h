@@ -110,4 +110,41 @@ SPARSE_INLINE bool fuseSample(const SampleInputs& s, size_t n, const StageFrame&
     return true;
 }
 
+/// @brief The step opacity fuseSample() gives sample @a s in mode @a M, without its colour
+/// (what a light passing through the sample loses: shadows). sf and cf need no shading.
+template<FusionMode M>
+SPARSE_INLINE float fuseOpacity(const SampleInputs& s, size_t n, const StageFrame& frame)
+{
+    if constexpr (M == FusionMode::Property) {
+        const float pv = fuseProperty(s.beta, s.u, n);
+        if (frame.fused.kind == Classifier::Kind::Function2D) {
+            return frame.stepOpacity(frame.fused.tf2.classify(pv, fuseGradient(s.beta, s.g, n).length()).alpha);
+        }
+        return frame.fusedStepAlpha[size_t(frame.fused.tf1.tableIndex(pv))];
+    } else {
+        float a = 0.0f;
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f) continue;
+            a += s.beta[i] * (M == FusionMode::PropertyGradient || M == FusionMode::Material ? s.mats[i]->alpha : s.alphas[i]);
+        }
+        return M == FusionMode::Colour ? a : frame.stepOpacity(a);
+    }
+}
+
+/// @brief fuseSample() for a sample whose spacing along its ray is not the frame's step (a
+/// perspective ray through planes or sheets): @a stretch (null: the frame's step) corrects
+/// the step opacity, in cf each input's before they are mixed (the per-input outputs read
+/// them), else the fused one.
+template<FusionMode M>
+SPARSE_INLINE bool fuseStretched(SampleInputs& s, size_t n, const StageFrame& frame, const StepOpacity* stretch,
+                                 const openvdb::Vec3s& toEye, const openvdb::Vec3s& position, openvdb::Vec3s& c, float& a)
+{
+    if constexpr (M == FusionMode::Colour) {
+        if (stretch) for (size_t i = 0; i < n; ++i) s.alphas[i] = (*stretch)(s.alphas[i]);
+    }
+    if (!fuseSample<M>(s, n, frame, toEye, position, c, a)) return false;
+    if (M != FusionMode::Colour && stretch) a = (*stretch)(a);
+    return true;
+}
+
 } // namespace sparse::pipeline

@@ -12,6 +12,8 @@
 
 #include <openvdb/Types.h>
 
+#include <algorithm>
+#include <cmath>
 #include <vector>
 
 namespace sparse::pipeline {
@@ -209,6 +211,37 @@ public:
 private:
     float mStepOverReference = 1.0f;
     std::vector<float> mTable;
+};
+
+/// @brief Step opacities for samples spaced @a stretch times the frame's step along their
+/// rays (a perspective ray through view-aligned planes, an oblique ray through slices),
+/// binned in stretch (bins of kBin: within 1e-3 relative of the exact correction): a frame
+/// step opacity a becomes 1 - (1 - a)^stretch.
+class StretchOpacity
+{
+public:
+    static constexpr double kBin = 0.002;
+
+    /// Bins for stretches from @a lo to @a hi; none (at() gives null) where both are 1.
+    void reset(double lo, double hi)
+    {
+        mTables.clear();
+        mLo = lo;
+        if (std::abs(lo - 1.0) < 1e-9 && std::abs(hi - 1.0) < 1e-9) return;
+        const int bins = int(std::ceil((hi - lo) / kBin)) + 1;
+        for (int b = 0; b < bins; ++b) mTables.emplace_back(float(lo + b * kBin));
+    }
+    /// The correction for @a stretch, or null where every sample has the frame's step.
+    SPARSE_INLINE const StepOpacity* at(float stretch) const
+    {
+        if (mTables.empty()) return nullptr;
+        const long bin = std::lround((double(stretch) - mLo) / kBin);
+        return &mTables[size_t(std::min<long>(std::max<long>(bin, 0), long(mTables.size()) - 1))];
+    }
+
+private:
+    double mLo = 1.0;
+    std::vector<StepOpacity> mTables;
 };
 
 } // namespace sparse::pipeline
