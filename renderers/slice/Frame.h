@@ -93,7 +93,7 @@ struct Item
 /// Everything a frame reads.
 struct SliceFrame : pipeline::LatticeFrame
 {
-    openvdb::Mat4d worldToIndex;   ///< the reference lattice's
+    openvdb::Mat4d worldToIndex, indexToWorld;  ///< the reference lattice's
     const std::vector<openvdb::Coord>* origins = nullptr;  ///< the bricks' leaf origins
     const std::vector<Brick>* bricks = nullptr;
     int stride = 0;                ///< floats per voxel record
@@ -103,6 +103,7 @@ struct SliceFrame : pipeline::LatticeFrame
     openvdb::Vec3d normal;
     double planeOffset = 0.0, spacing = 1.0;
     std::vector<PixelBox> eyeBoxes, lightBoxes;  ///< per brick: its pixels in each view
+    std::vector<std::uint32_t> wholeInField;     ///< per brick: bit i where input i has data in all of it
     bool frontToBack = false;      ///< the eye composites front to back (else back to front)
     bool project = false;          ///< MIP, MinIP, average
     double step = 1.0;             ///< the step along the central ray (mm)

@@ -39,11 +39,10 @@ inline void keepWhere(double a, double b, double& lo, double& hi)
     else hi = std::min(hi, -a / b);
 }
 
-/// @brief Call @a fn(x, y, p, q, cell) for each pixel of [x0, x1] x [y0, y1] whose ray meets
-/// plane @a m inside the cells of the brick at @a origin: p the world point, q the reference
-/// index point, cell its cell (0 to 7 per axis). The rows' spans are solved from the three
-/// slabs, then every pixel checked on floor(q), so that each sample of a plane falls in
-/// exactly one brick.
+/// @brief Call @a fn(x, y, q, cell) for each pixel of [x0, x1] x [y0, y1] whose ray meets
+/// plane @a m inside the cells of the brick at @a origin: q the reference index point, cell
+/// its cell (0 to 7 per axis). The rows' spans are solved from the three slabs, then every
+/// pixel checked on floor(q), so that each sample of a plane falls in exactly one brick.
 template<typename Fn>
 SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, const openvdb::Coord& origin, int x0, int y0,
                              int x1, int y1, const Fn& fn)
@@ -55,10 +54,10 @@ SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, c
                               toIndex(2, 0) * v[0] + toIndex(2, 1) * v[1] + toIndex(2, 2) * v[2]);
     };
     const openvdb::Vec3d qx = linear(m.px) + t * m.wx;  // q's numerator per pixel along x
+    const bool affine = m.wx == 0.0 && m.wy == 0.0;
     for (int y = y0; y <= y1; ++y) {
-        const openvdb::Vec3d P = m.p0 + double(y) * m.py;
         const double w = m.w0 + double(y) * m.wy;
-        const openvdb::Vec3d q0 = linear(P) + t * w;
+        const openvdb::Vec3d q0 = linear(m.p0 + double(y) * m.py) + t * w;
         double lo = x0, hi = x1;
         keepWhere(w, m.wx, lo, hi);  // in front of the eye
         for (int e = 0; e < 3 && lo <= hi; ++e) {
@@ -68,14 +67,21 @@ SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, c
         }
         if (lo > hi) continue;
         const int xa = std::max(x0, int(std::floor(lo)) - 1), xb = std::min(x1, int(std::ceil(hi)) + 1);
+        auto visit = [&](int x, const openvdb::Vec3d& q) {
+            const openvdb::Coord c(floorToInt(q.x()) - origin.x(), floorToInt(q.y()) - origin.y(), floorToInt(q.z()) - origin.z());
+            if (unsigned(c.x()) > 7u || unsigned(c.y()) > 7u || unsigned(c.z()) > 7u) return;
+            fn(x, y, q, c);
+        };
+        if (affine) {
+            // q steps by a constant along the row.
+            const openvdb::Vec3d dq = qx / w;
+            openvdb::Vec3d q = (q0 + double(xa) * qx) / w;
+            for (int x = xa; x <= xb; ++x, q += dq) visit(x, q);
+            continue;
+        }
         for (int x = xa; x <= xb; ++x) {
             const double den = w + double(x) * m.wx;
-            if (!(den > 0.0)) continue;
-            const openvdb::Vec3d p = (P + double(x) * m.px) / den;
-            const openvdb::Vec3d q = linear(p) + t;
-            const openvdb::Coord c(floorToInt(q.x()) - origin.x(), floorToInt(q.y()) - origin.y(), floorToInt(q.z()) - origin.z());
-            if (unsigned(c.x()) > 7u || unsigned(c.y()) > 7u || unsigned(c.z()) > 7u) continue;
-            fn(x, y, p, q, c);
+            if (den > 0.0) visit(x, (q0 + double(x) * qx) / den);
         }
     }
 }
@@ -102,11 +108,13 @@ SPARSE_INLINE void trilinear(const SliceFrame& f, const Brick& b, const openvdb:
     }
 }
 
-/// Whether input @a i has data at world point @a p (its field of view, its cutaways).
-SPARSE_INLINE bool hasData(const SliceFrame& f, size_t i, const openvdb::Vec3d& p)
+/// @brief Whether input @a i has data at world point @a p (its field of view, its cutaways)
+/// in brick @a brick.
+SPARSE_INLINE bool hasData(const SliceFrame& f, size_t i, std::uint32_t brick, const openvdb::Vec3d& p)
 {
     const pipeline::ChannelInput& in = f.inputs[i];
     if (!in.readable) return false;
+    if ((f.wholeInField[brick] >> i) & 1u) return true;
     const pipeline::ResolvedInput& res = *in.res;
     if (res.field != kWholeIndexSpace) {
         const openvdb::Vec3d q = pipeline::apply(in.worldToIndex, p);
@@ -177,10 +185,9 @@ public:
             if (x0 > x1 || y0 > y1) continue;
             forEachPlane(it, [&](int k) {
                 const PlaneMap m = f.eye.plane(f.normal, f.planeOffset + double(k) * f.spacing);
-                rasterize(m, f.worldToIndex, o, x0, y0, x1, y1,
-                          [&](int x, int y, const openvdb::Vec3d& p, const openvdb::Vec3d& q, const openvdb::Coord& c) {
-                              sample(x, y, brick, p, q, c);
-                          });
+                rasterize(m, f.worldToIndex, o, x0, y0, x1, y1, [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) {
+                    sample(x, y, it.brick, brick, q, c);
+                });
             });
             if (stop && mOpen == 0) break;
         }
@@ -188,20 +195,21 @@ public:
     }
 
 private:
-    SPARSE_INLINE void sample(int x, int y, const Brick& brick, const openvdb::Vec3d& p, const openvdb::Vec3d& q,
+    SPARSE_INLINE void sample(int x, int y, std::uint32_t index, const Brick& brick, const openvdb::Vec3d& q,
                               const openvdb::Coord& c)
     {
         const SliceFrame& f = mF;
         const size_t pix = size_t(y) * size_t(f.eye.width) + size_t(x);
-        if (!brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
         if (!Project && f.frontToBack && mAcc.done[pix]) return;
+        if (!brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
         float* a = mSc.channels.data();
         int ids[kMaxInputs] = {};
         trilinear(f, brick, q, c, a, ids);
         if constexpr (Project) {
             const float data = a[f.dataChannel];
             if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
-            if (!hasData(f, 0, p)) return;
+            const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
+            if (!hasData(f, 0, index, p)) return;
             const double value = f.projectedValue(a, 1.0f, ids);
             ++mSamples;
             ++mAcc.samples[pix];
@@ -213,6 +221,7 @@ private:
             }
         } else {
             if (!f.mayBeVisible(a, 1.0f, ids)) return;
+            const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
             const openvdb::Vec3s& toEye = f.toEyeAt(pix);
             const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(p) : openvdb::Vec3s(0.0f);
             const pipeline::StageFrame* stage = &f.stage;
@@ -222,7 +231,7 @@ private:
                 stage = &mSc.stage;
             }
             pipeline::SampleInputs& s = mSc.s;
-            if (!f.template classifyChannels<M, P>(mInputs, a, 1.0f, ids, [&](size_t i) { return hasData(f, i, p); }, *stage,
+            if (!f.template classifyChannels<M, P>(mInputs, a, 1.0f, ids, [&](size_t i) { return hasData(f, i, index, p); }, *stage,
                                                    f.aov, toEye, pws, mSc.r, s)) {
                 return;
             }
@@ -283,15 +292,16 @@ void lightTile(const SliceFrame& f, const std::vector<Item>& items, Scratch& sc,
         if (x0 > x1 || y0 > y1) continue;
         const PlaneMap m = l.plane(f.normal, f.planeOffset + double(it.k0) * f.spacing);
         rasterize(m, f.worldToIndex, (*f.origins)[it.brick], x0, y0, x1, y1,
-                  [&](int x, int y, const openvdb::Vec3d& p, const openvdb::Vec3d& q, const openvdb::Coord& c) {
+                  [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) {
                       float& T = buffer[size_t(y) * size_t(l.width) + size_t(x)];
                       if (T <= 0.0f || !brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
                       float* a = sc.channels.data();
                       int ids[kMaxInputs] = {};
                       trilinear(f, brick, q, c, a, ids);
                       if (!f.mayBeVisible(a, 1.0f, ids)) return;
+                      const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
                       const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(p) : openvdb::Vec3s(0.0f);
-                      if (!f.template classifyChannels<M, P, false>(inputs, a, 1.0f, ids, [&](size_t i) { return hasData(f, i, p); },
+                      if (!f.template classifyChannels<M, P, false>(inputs, a, 1.0f, ids, [&](size_t i) { return hasData(f, i, it.brick, p); },
                                                                     f.stage, false, toLight, pws, sc.r, sc.s)) {
                           return;
                       }
@@ -323,7 +333,8 @@ void resetAccumulation(const SliceFrame& f, Accumulation& acc)
     acc.samples.assign(pixels, 0);
     acc.front.clear();
     acc.back.clear();
-    acc.traces.assign(size_t(acc.tilesX) * size_t(acc.tilesY), {});
+    acc.traces.resize(size_t(acc.tilesX) * size_t(acc.tilesY));
+    for (std::vector<float>& t : acc.traces) t.clear();  // their memory kept for the next frame
     if (f.project) {
         acc.best.assign(pixels, f.blend == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL);
         acc.sum.assign(pixels, 0.0);
@@ -407,7 +418,6 @@ void resolveImage(const SliceFrame& f, Accumulation& acc, bool threaded, Image& 
                     if (was < f.settings.depthThreshold && o >= f.settings.depthThreshold) acc.aovs[pix].depth[i] = r[1];
                 }
             }
-            std::vector<float>().swap(acc.traces[t]);
         };
         if (threaded) tbb::parallel_for(size_t(0), acc.traces.size(), tile);
         else for (size_t t = 0; t < acc.traces.size(); ++t) tile(t);

@@ -107,6 +107,7 @@ struct Slicer::Prepared
     std::uint64_t clock = 0;    ///< batches made resident so far
     size_t resident = 0;        ///< bricks resident
     BrickStats stats;
+    Accumulation accumulation;  ///< the last frame's pixels (their memory reused)
 
     /// @brief Make the bricks @a batch resident: evict the least recently used others while
     /// the budget would be exceeded, then build the missing ones (in parallel).
@@ -213,6 +214,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
             prep.key = key;
         }
         f.worldToIndex = lattice.worldToIndex;
+        f.indexToWorld = lattice.indexToWorld;
         f.origins = &lattice.leaves;
         f.bricks = &prep.bricks;
         prep.stats.brickBytes = size_t(kBrickVoxels) * size_t(f.stride) * sizeof(float);
@@ -261,6 +263,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         // Each brick's pixels and planes.
         const size_t nb = lattice.leaves.size();
         f.eyeBoxes.assign(nb, PixelBox());
+        f.wholeInField.assign(nb, 0);
         std::vector<Item> items(nb);
         std::vector<openvdb::Vec3d> corners(nb * 8);
         auto geometry = [&](size_t b) {
@@ -279,6 +282,17 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
                 s0 = std::min(s0, s);
                 s1 = std::max(s1, s);
             }
+            // The inputs with data in every cell of the brick (no per-sample check).
+            for (size_t i = 0; i < f.inputs.size(); ++i) {
+                const pipeline::ResolvedInput& res = *f.inputs[i].res;
+                if (!res.clips.empty()) continue;
+                bool inside = true;
+                for (int k = 0; k < 8 && inside && res.field != kWholeIndexSpace; ++k) {
+                    const openvdb::Vec3d q = apply(f.inputs[i].worldToIndex, c[k]);
+                    for (int e = 0; e < 3; ++e) inside = inside && q[e] >= res.field.min()[e] && q[e] < res.field.max()[e];
+                }
+                if (inside) f.wholeInField[b] |= 1u << i;
+            }
             f.eyeBoxes[b] = behind ? PixelBox{0, 0, f.eye.width - 1, f.eye.height - 1} : pixelBox(x0, y0, x1, y1, f.eye.width, f.eye.height);
             Item& it = items[b];
             it.brick = std::uint32_t(b);
@@ -295,7 +309,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         stats.setupSeconds = seconds(setupStart);
         const auto renderStart = std::chrono::steady_clock::now();
 
-        Accumulation acc;
+        Accumulation& acc = prep.accumulation;
         resetAccumulation(f, acc);
         const size_t perBatch = mBudgetBytes == 0 ? items.size() : std::max<size_t>(1, mBudgetBytes / prep.stats.brickBytes);
         // Items binned into the tiles of a view (their order kept).
