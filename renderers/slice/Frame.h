@@ -55,7 +55,8 @@ struct View
     openvdb::Vec3d origin(int x, int y) const { return o0 + double(x) * ox + double(y) * oy; }
     openvdb::Vec3d direction(int x, int y) const { return r0 + double(x) * rx + double(y) * ry; }
 
-    /// The plane n.p = s seen from this view.
+    /// The plane n.p = s seen from this view (perspective: the points behind the eye have a
+    /// denominator <= 0).
     PlaneMap plane(const openvdb::Vec3d& n, double s) const
     {
         PlaneMap m;
@@ -73,6 +74,14 @@ struct View
         m.w0 = n.dot(r0);
         m.wx = n.dot(rx);
         m.wy = n.dot(ry);
+        if (c < 0.0) {  // the denominator positive exactly where the point is in front of the eye
+            m.p0 = -m.p0;
+            m.px = -m.px;
+            m.py = -m.py;
+            m.w0 = -m.w0;
+            m.wx = -m.wx;
+            m.wy = -m.wy;
+        }
         return m;
     }
 };

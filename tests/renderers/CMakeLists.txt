@@ -10,7 +10,8 @@ add_executable(sparse_render_tests
   raycast/TestRaycastFusion.cc
   TestModalityDefaults.cc
   splat/TestSplat.cc
-  shearwarp/TestShearWarp.cc)
+  shearwarp/TestShearWarp.cc
+  slice/TestSlice.cc)
 target_include_directories(sparse_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common
   ${PROJECT_SOURCE_DIR}/renderers/raycast ${PROJECT_SOURCE_DIR}/renderers/splat)
 target_compile_definitions(sparse_render_tests PRIVATE SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}"
