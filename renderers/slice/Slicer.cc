@@ -108,6 +108,8 @@ struct Slicer::Prepared
     size_t resident = 0;        ///< bricks resident
     BrickStats stats;
     Accumulation accumulation;  ///< the last frame's pixels (their memory reused)
+    std::vector<openvdb::Vec3s> toEye;  ///< the last frame's per-pixel arrays (their memory reused)
+    std::vector<float> stretch;
 
     /// @brief Make the bricks @a batch resident: evict the least recently used others while
     /// the budget would be exceeded, then build the missing ones (in parallel).
@@ -240,6 +242,8 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         f.spacing = f.step * hf;
         f.planeOffset = f.normal.dot(cam.eye());
         const size_t pixels = size_t(f.eye.width) * size_t(f.eye.height);
+        f.toEye.swap(prep.toEye);
+        f.stretch.swap(prep.stretch);
         if (f.eye.perspective) {
             f.toEye.resize(pixels);
             f.stretch.resize(pixels);
@@ -258,6 +262,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
             f.stretchOpacity.reset(lo, hi);
         } else {
             f.toEye.assign(1, openvdb::Vec3s(-forward));
+            f.stretch.clear();
         }
 
         // Each brick's pixels and planes.
@@ -445,6 +450,8 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         stats.renderSeconds = seconds(renderStart);
         stats.rays = std::uint64_t(pixels);
         for (std::uint32_t s : acc.samples) stats.raysHit += s > 0;
+        f.toEye.swap(prep.toEye);
+        f.stretch.swap(prep.stretch);
         prep.stats.resident = prep.resident;
         prep.stats.residentBytes = prep.resident * prep.stats.brickBytes;
     } else {

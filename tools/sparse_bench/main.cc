@@ -24,6 +24,7 @@
 #include <sparse/Renderer.h>
 #include <sparse/pipeline/Channels.h>
 #include <sparse/shearwarp/ShearWarp.h>
+#include <sparse/slice/Slicer.h>
 
 #include <algorithm>
 #include <chrono>
@@ -333,6 +334,9 @@ int run(int argc, char** argv)
     std::vector<double> ms;
     double setup = 0.0;
     std::uint64_t samples = 0;
+    const Renderer& used = session ? session->renderer() : *renderer;
+    const auto* slicer = dynamic_cast<const slice::Slicer*>(&used);
+    size_t uploaded = 0, evicted = 0;  // the slicer's bricks, after the first frame
     for (int i = 0; i < frames; ++i) {
         scene.camera.azimuth = 360.0 * i / frames;
         RenderStats stats;
@@ -343,6 +347,10 @@ int run(int argc, char** argv)
             renderer->render(s, scene, &stats);
         }
         if (i == 0) setup = stats.setupSeconds;
+        if (slicer && i > 0) {
+            uploaded += slicer->brickStats().uploaded;
+            evicted += slicer->brickStats().evicted;
+        }
         ms.push_back(1000.0 * stats.renderSeconds);
         samples += stats.samples;
     }
@@ -352,9 +360,19 @@ int run(int argc, char** argv)
                                             : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
     // The shear-warp renderer's traversal structures and voxel records, as kept after the orbit.
     std::string memory;
-    if (const auto* sw = dynamic_cast<const shearwarp::ShearWarp*>(session ? &session->renderer() : renderer.get())) {
+    if (const auto* sw = dynamic_cast<const shearwarp::ShearWarp*>(&used)) {
         const shearwarp::ShearWarp::Memory m = sw->memory();
         memory = ", \"traversal_bytes\": " + std::to_string(m.traversal) + ", \"records_bytes\": " + std::to_string(m.records);
+    }
+    // The slicer's bricks: per frame after the first (which builds them all).
+    if (slicer) {
+        const slice::Slicer::BrickStats& b = slicer->brickStats();
+        const double later = frames > 1 ? double(frames - 1) : 1.0;
+        char text[256];
+        std::snprintf(text, sizeof text, ", \"bricks\": %zu, \"uploaded_per_frame\": %.1f, \"evicted_per_frame\": %.1f, "
+                      "\"resident_bytes\": %zu, \"budget_bytes\": %zu, \"planes\": %d",
+                      b.bricks, double(uploaded) / later, double(evicted) / later, b.residentBytes, b.budgetBytes, b.planes);
+        memory += text;
     }
     if (json) {
         std::printf("{\"renderer\": \"sparse %s\", \"frames\": %d, \"min_ms\": %.2f, \"median_ms\": %.2f, "

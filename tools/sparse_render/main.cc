@@ -14,6 +14,7 @@
 #include <sparse/Study.h>
 #include <sparse/Version.h>
 #include <sparse/Renderer.h>
+#include <sparse/slice/Slicer.h>
 
 #include <cctype>
 #include <cstdio>
@@ -300,6 +301,12 @@ int run(int argc, char** argv)
                          (unsigned long long)stats.samples,
                          stats.raysHit ? double(stats.samples) / double(stats.raysHit) : 0.0,
                          (unsigned long long)stats.replayed);
+            if (const auto* sl = dynamic_cast<const slice::Slicer*>(&session.renderer())) {
+                const slice::Slicer::BrickStats& b = sl->brickStats();
+                std::fprintf(stderr, "  bricks %zu cut by %d planes in %zu batches: %zu uploaded, %zu evicted, %zu resident (%.1f MiB of %s)\n",
+                             b.bricks, b.planes, b.batches, b.uploaded, b.evicted, b.resident, double(b.residentBytes) / 1048576.0,
+                             b.budgetBytes ? (std::to_string(b.budgetBytes / 1048576) + " MiB").c_str() : "no budget");
+            }
             for (const ModelCache::Event& e : session.lastEvents()) {
                 if (e.hit) {
                     std::fprintf(stderr, "  model hit   %s (%.1f MiB)\n", readableKey(e.key).c_str(), double(e.bytes) / 1048576.0);

@@ -235,8 +235,9 @@ public:
     SPARSE_INLINE const StepOpacity* at(float stretch) const
     {
         if (mTables.empty()) return nullptr;
-        const long bin = std::lround((double(stretch) - mLo) / kBin);
-        return &mTables[size_t(std::min<long>(std::max<long>(bin, 0), long(mTables.size()) - 1))];
+        const double at = (double(stretch) - mLo) / kBin + 0.5;  // the nearest bin
+        const long bin = at > 0.0 ? long(at) : 0;
+        return &mTables[size_t(std::min<long>(bin, long(mTables.size()) - 1))];
     }
 
 private:
