@@ -26,7 +26,9 @@ import tempfile
 
 from mni_common import INPUTS, MODES, ROOT, mni_study, psnr, read, run
 
-LIGHT = [{"direction": [0.9, -0.8, 0.5]}]  # from the upper left, into the scene (camera frame)
+# From the upper left, into the scene, fixed in the world: the pre-shaded models (cf) and the
+# bricks made from them are kept through the orbit, as in the paper.
+LIGHT = [{"direction": [0.9, -0.8, 0.5], "frame": "world"}]
 
 
 def scene_for(mode, renderer, step, options=None, pipeline="full"):

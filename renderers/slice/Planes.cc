@@ -39,13 +39,14 @@ inline void keepWhere(double a, double b, double& lo, double& hi)
     else hi = std::min(hi, -a / b);
 }
 
-/// @brief Call @a fn(x, y, q, cell) for each pixel of [x0, x1] x [y0, y1] whose ray meets
+/// @brief Call @a fn(x, y, q, cell) for each pixel of [x0, x1] x [y0, y1] (of the rows where
+/// @a rowOpen(y)) whose ray meets
 /// plane @a m inside the cells of the brick at @a origin: q the reference index point, cell
 /// its cell (0 to 7 per axis). The rows' spans are solved from the three slabs, then every
 /// pixel checked on floor(q), so that each sample of a plane falls in exactly one brick.
-template<typename Fn>
+template<typename Fn, typename RowFn>
 SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, const openvdb::Coord& origin, int x0, int y0,
-                             int x1, int y1, const Fn& fn)
+                             int x1, int y1, const RowFn& rowOpen, const Fn& fn)
 {
     const openvdb::Vec3d t(toIndex(0, 3), toIndex(1, 3), toIndex(2, 3));
     auto linear = [&](const openvdb::Vec3d& v) {
@@ -56,6 +57,7 @@ SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, c
     const openvdb::Vec3d qx = linear(m.px) + t * m.wx;  // q's numerator per pixel along x
     const bool affine = m.wx == 0.0 && m.wy == 0.0;
     for (int y = y0; y <= y1; ++y) {
+        if (!rowOpen(y)) continue;
         const double w = m.w0 + double(y) * m.wy;
         const openvdb::Vec3d q0 = linear(m.p0 + double(y) * m.py) + t * w;
         double lo = x0, hi = x1;
@@ -167,8 +169,10 @@ public:
         mX1 = std::min(f.eye.width, mX0 + kTile) - 1;
         mY1 = std::min(f.eye.height, mY0 + kTile) - 1;
         if (!f.project && f.frontToBack) {
-            for (int y = mY0; y <= mY1; ++y)
-                for (int x = mX0; x <= mX1; ++x) mOpen += acc.done[size_t(y) * size_t(f.eye.width) + size_t(x)] == 0;
+            for (int y = mY0; y <= mY1; ++y) {
+                for (int x = mX0; x <= mX1; ++x) mRowOpen[y - mY0] += acc.done[size_t(y) * size_t(f.eye.width) + size_t(x)] == 0;
+                mOpen += mRowOpen[y - mY0];
+            }
         }
     }
 
@@ -185,9 +189,8 @@ public:
             if (x0 > x1 || y0 > y1) continue;
             forEachPlane(it, [&](int k) {
                 const PlaneMap m = f.eye.plane(f.normal, f.planeOffset + double(k) * f.spacing);
-                rasterize(m, f.worldToIndex, o, x0, y0, x1, y1, [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) {
-                    sample(x, y, it.brick, brick, q, c);
-                });
+                rasterize(m, f.worldToIndex, o, x0, y0, x1, y1, [&](int y) { return !stop || mRowOpen[y - mY0] > 0; },
+                          [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) { sample(x, y, it.brick, brick, q, c); });
             });
             if (stop && mOpen == 0) break;
         }
@@ -248,6 +251,7 @@ private:
                 if (acc.add(colour, alpha, t, f.settings.earlyTermination, f.settings.depthThreshold)) {
                     mAcc.done[pix] = 1;
                     --mOpen;
+                    --mRowOpen[y - mY0];
                 }
             } else {
                 mAcc.back[pix].add(colour, alpha);
@@ -270,6 +274,7 @@ private:
     const pipeline::ResolvedInput* mInputs[kMaxInputs];
     int mX0 = 0, mY0 = 0, mX1 = -1, mY1 = -1;
     int mOpen = 0;  ///< front to back: the tile's pixels not yet opaque
+    int mRowOpen[kTile] = {};  ///< and per row
     std::uint64_t mSamples = 0;
 };
 
@@ -291,7 +296,7 @@ void lightTile(const SliceFrame& f, const std::vector<Item>& items, Scratch& sc,
         const int x0 = std::max(box.x0, x0t), y0 = std::max(box.y0, y0t), x1 = std::min(box.x1, x1t), y1 = std::min(box.y1, y1t);
         if (x0 > x1 || y0 > y1) continue;
         const PlaneMap m = l.plane(f.normal, f.planeOffset + double(it.k0) * f.spacing);
-        rasterize(m, f.worldToIndex, (*f.origins)[it.brick], x0, y0, x1, y1,
+        rasterize(m, f.worldToIndex, (*f.origins)[it.brick], x0, y0, x1, y1, [](int) { return true; },
                   [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) {
                       float& T = buffer[size_t(y) * size_t(l.width) + size_t(x)];
                       if (T <= 0.0f || !brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
