@@ -7,7 +7,7 @@ reference raycast at step 0.25 of the finest voxel (8-bit sRGB over black).
 Rows:
   - cf from pre-shaded bricks (the paper's path) against the raycaster's intermediate cf;
   - every mode, full pipeline: slice back to front (its default) and front to back;
-  - brick budgets (unlimited, 64 MB, 4 MB: the paper's texture memory), cf from the models,
+  - brick budgets (none, 64 MB, 4 MB: the paper's texture memory), cf from the models,
     mf, and the T1 alone: ms per frame and bricks uploaded and evicted per frame;
   - half-angle shadows against the same render without them.
 
@@ -99,11 +99,13 @@ def main():
               "ratios: min / median of the rounds; PSNR against the raycaster at step 0.25")
         if "cf" in parts:
             ref = b.image(scene_for("cf", "raycast", 0.25))
-            ray, sl = scene_for("cf", "raycast", 0.5, pipeline="intermediate"), scene_for("cf", "slice", 0.5, pipeline="intermediate")
-            t = b.times([ray, sl])
+            scenes = [scene_for("cf", "raycast", 0.5, pipeline="intermediate"), scene_for("cf", "slice", 0.5, pipeline="intermediate"),
+                      scene_for("cf", "slice", 0.5, {"order": "front-to-back"}, pipeline="intermediate")]
+            t = b.times(scenes)
             print("\n| cf from the models | ms per frame | slice / raycast | PSNR |\n|---|---|---|---|")
-            print(f"| raycast, intermediate cf | {ms(t[0])} | | {psnr(ref, b.image(ray)):.1f} dB |")
-            print(f"| slice, pre-shaded bricks | {ms(t[1])} | {ratio(t[1], t[0])} | {psnr(ref, b.image(sl)):.1f} dB |")
+            for name, r, s in zip(("raycast, intermediate cf", "slice, pre-shaded bricks, back to front",
+                                   "slice, pre-shaded bricks, front to back"), t, scenes):
+                print(f"| {name} | {ms(r)} | {ratio(r, t[0]) if r is not t[0] else ''} | {psnr(ref, b.image(s)):.1f} dB |")
             sys.stdout.flush()
         if "modes" in parts:
             print("\n| mode (full pipeline) | raycast ms | slice back to front ms | ratio | slice front to back ms | ratio "
@@ -118,12 +120,12 @@ def main():
                       f"| {q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f} dB |")
                 sys.stdout.flush()
         if "budget" in parts:
-            print("\n| scene | budget | ms per frame | against unlimited | bricks | uploaded / evicted per frame |\n|---|---|---|---|---|---|")
+            print("\n| scene | budget | ms per frame | against no budget | bricks | uploaded / evicted per frame |\n|---|---|---|---|---|---|")
             for name, mode, pipeline in (("cf, pre-shaded bricks", "cf", "intermediate"), ("mf, full pipeline", "mf", "full"),
                                          ("T1 alone (mr-skin)", "t1", "full")):
                 scenes = [scene_for(mode, "slice", 0.5, {"brickBudgetMB": mb}, pipeline) for mb in (0, 64, 4)]
                 t = b.times(scenes)
-                for mb, r in zip(("unlimited", "64 MB", "4 MB"), t):
+                for mb, r in zip(("none (half the memory budget)", "64 MB", "4 MB"), t):
                     last = r[-1]
                     print(f"| {name} | {mb} | {ms(r)} | {ratio(r, t[0])} | {last['bricks']} "
                           f"| {last['uploaded_per_frame']:.0f} / {last['evicted_per_frame']:.0f} |")

@@ -283,18 +283,11 @@ private:
     void project(size_t p, const float* a, const int* ids, int u)
     {
         const ShearFrame& f = mF;
-        const float data = a[f.dataChannel];
-        if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
-        if (!hasData(0, u)) return;
-        const double value = f.projectedValue(a, 1.0f, ids);
+        if (!pipeline::projectionCounts(f.blend, a[f.dataChannel]) || !hasData(0, u)) return;
         ++mSampleCount;
         ++mOut.samples[p];
-        if (f.blend == BlendMode::Average) {
-            mOut.sum[p] += value - double(f.inputs[0].res->background);
-        } else if (f.blend == BlendMode::Maximum ? value > mOut.best[p] : value < mOut.best[p]) {
-            mOut.best[p] = value;
-            mOut.bestT[p] = float(f.depthOf(position(u)));
-        }
+        pipeline::addToProjection(f.blend, f.projectedValue(a, 1.0f, ids), double(f.inputs[0].res->background),
+                                  float(f.depthOf(position(u))), mOut.best[p], mOut.bestT[p], mOut.sum[p]);
     }
 
     const ShearFrame& mF;
@@ -463,9 +456,7 @@ void warpImage(const ShearFrame& f, const Intermediate& in, bool threaded, Image
                 const double value = sum / weight;
                 if (nearIn && f.blend != BlendMode::Average) t = in.bestT[nearest];
                 image.depth(x, y) = t;
-                const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
-                image.rgba(x, y) = openvdb::Vec4s(grey, grey, grey, 1.0f);
-                image.value(x, y) = float(value);
+                pipeline::writeProjection(image, x, y, value, f.valueLo, f.valueHi);
                 continue;
             }
             openvdb::Vec4s rgba(0.0f);

@@ -209,19 +209,13 @@ private:
         int ids[kMaxInputs] = {};
         trilinear(f, brick, q, c, a, ids);
         if constexpr (Project) {
-            const float data = a[f.dataChannel];
-            if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
+            if (!pipeline::projectionCounts(f.blend, a[f.dataChannel])) return;
             const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
             if (!hasData(f, 0, index, p)) return;
-            const double value = f.projectedValue(a, 1.0f, ids);
             ++mSamples;
             ++mAcc.samples[pix];
-            if (f.blend == BlendMode::Average) {
-                mAcc.sum[pix] += value - double(f.inputs[0].res->background);
-            } else if (f.blend == BlendMode::Maximum ? value > mAcc.best[pix] : value < mAcc.best[pix]) {
-                mAcc.best[pix] = value;
-                mAcc.bestT[pix] = float(f.depthOf(p));
-            }
+            pipeline::addToProjection(f.blend, f.projectedValue(a, 1.0f, ids), double(f.inputs[0].res->background),
+                                      float(f.depthOf(p)), mAcc.best[pix], mAcc.bestT[pix], mAcc.sum[pix]);
         } else {
             if (!f.mayBeVisible(a, 1.0f, ids)) return;
             const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
@@ -451,9 +445,7 @@ void resolveImage(const SliceFrame& f, Accumulation& acc, bool threaded, Image& 
                 } else {
                     image.depth(x, y) = acc.bestT[p];
                 }
-                const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
-                image.rgba(x, y) = openvdb::Vec4s(grey, grey, grey, 1.0f);
-                image.value(x, y) = float(value);
+                pipeline::writeProjection(image, x, y, value, f.valueLo, f.valueHi);
                 continue;
             }
             const openvdb::Vec4s rgba = f.frontToBack ? acc.front[p].rgba() : acc.back[p].rgba();

@@ -4,6 +4,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Models.h>
+#include <sparse/Resources.h>
 
 #include <tbb/parallel_for.h>
 
@@ -177,7 +178,9 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
     Prepared& prep = *mPrepared;
     prep.stats = BrickStats();
-    prep.stats.budgetBytes = mBudgetBytes;
+    // No budget of its own: at most half of the process's memory budget (--memory-limit).
+    const size_t budget = mBudgetBytes > 0 ? mBudgetBytes : size_t(memoryBudget() / 2);
+    prep.stats.budgetBytes = budget;
 
     RenderStats stats;
     const auto setupStart = std::chrono::steady_clock::now();
@@ -316,7 +319,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
 
         Accumulation& acc = prep.accumulation;
         resetAccumulation(f, acc);
-        const size_t perBatch = mBudgetBytes == 0 ? items.size() : std::max<size_t>(1, mBudgetBytes / prep.stats.brickBytes);
+        const size_t perBatch = std::max<size_t>(1, budget / prep.stats.brickBytes);
         // Items binned into the tiles of a view (their order kept).
         auto bin = [&](const std::vector<Item>& batch, const std::vector<PixelBox>& boxes, int tilesX, int tilesY) {
             std::vector<std::vector<Item>> bins(size_t(tilesX) * size_t(tilesY));
@@ -358,7 +361,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
             for (size_t at = 0; at < items.size(); at += perBatch) {
                 const std::vector<Item> batch(items.begin() + std::ptrdiff_t(at),
                                               items.begin() + std::ptrdiff_t(std::min(items.size(), at + perBatch)));
-                prep.makeResident(f, lattice.indexToWorld, bricksOf(batch), mBudgetBytes, threaded());
+                prep.makeResident(f, lattice.indexToWorld, bricksOf(batch), budget, threaded());
                 stats.samples += compositeItems(f, bin(batch, f.eyeBoxes, acc.tilesX, acc.tilesY), nullptr, threaded(), acc);
                 ++prep.stats.batches;
                 if (progress) progress(0.95 * double(std::min(items.size(), at + perBatch)) / double(items.size()));
@@ -435,12 +438,12 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
                     for (Item& it : chunks.back()) it.k0 = it.k1 = k;
                 }
                 for (const std::vector<Item>& chunk : chunks) {
-                    prep.makeResident(f, lattice.indexToWorld, bricksOf(chunk), mBudgetBytes, threaded());
+                    prep.makeResident(f, lattice.indexToWorld, bricksOf(chunk), budget, threaded());
                     stats.samples += compositeItems(f, bin(chunk, f.eyeBoxes, acc.tilesX, acc.tilesY), &light, threaded(), acc);
                     ++prep.stats.batches;
                 }
                 for (auto c = chunks.rbegin(); c != chunks.rend(); ++c) {
-                    if (chunks.size() > 1) prep.makeResident(f, lattice.indexToWorld, bricksOf(*c), mBudgetBytes, threaded());
+                    if (chunks.size() > 1) prep.makeResident(f, lattice.indexToWorld, bricksOf(*c), budget, threaded());
                     attenuateLight(f, bin(*c, f.lightBoxes, ltx, lty), threaded(), light);
                 }
                 if (progress) progress(0.95 * double(k - k0 + 1) / double(k1 - k0 + 1));

@@ -532,18 +532,10 @@ private:
     {
         const SplatFrame& f = mF;
         const SplatInput& in = f.inputs[0];
-        const double v = f.projectedValue(a, inv, ids);
-        // Samples near data only (the rest is empty space); the minimum of empty space is the
-        // background, so the minimum looks inside the data only (every weight on active voxels).
-        const float data = a[f.dataChannel] * inv;
-        if (data <= 0.0f || (f.blend == BlendMode::Minimum && data < 0.9999f)) return;
+        if (!pipeline::projectionCounts(f.blend, a[f.dataChannel] * inv)) return;
         ++mSamples[p];
-        if (f.blend == BlendMode::Average) {
-            mSum[p] += v - double(in.res->background);
-        } else if (f.blend == BlendMode::Maximum ? v > mBest[p] : v < mBest[p]) {
-            mBest[p] = v;
-            mBestT[p] = float(t);
-        }
+        pipeline::addToProjection(f.blend, f.projectedValue(a, inv, ids), double(in.res->background), float(t), mBest[p], mBestT[p],
+                                  mSum[p]);
     }
 
     void projectPixel(Image& image, size_t p, int ix, int iy) const
@@ -572,9 +564,7 @@ private:
         } else {
             image.depth(ix, iy) = mBestT[p];
         }
-        const float grey = std::min(1.0f, std::max(0.0f, (float(value) - f.valueLo) / (f.valueHi - f.valueLo)));
-        image.rgba(ix, iy) = openvdb::Vec4s(grey, grey, grey, 1.0f);
-        image.value(ix, iy) = float(value);
+        pipeline::writeProjection(image, ix, iy, value, f.valueLo, f.valueHi);
     }
 
     const SplatFrame& mF;

@@ -303,9 +303,9 @@ int run(int argc, char** argv)
                          (unsigned long long)stats.replayed);
             if (const auto* sl = dynamic_cast<const slice::Slicer*>(&session.renderer())) {
                 const slice::Slicer::BrickStats& b = sl->brickStats();
-                std::fprintf(stderr, "  bricks %zu cut by %d planes in %zu batches: %zu uploaded, %zu evicted, %zu resident (%.1f MiB of %s)\n",
+                std::fprintf(stderr, "  bricks %zu cut by %d planes in %zu batches: %zu uploaded, %zu evicted, %zu resident (%.1f of %.1f MiB)\n",
                              b.bricks, b.planes, b.batches, b.uploaded, b.evicted, b.resident, double(b.residentBytes) / 1048576.0,
-                             b.budgetBytes ? (std::to_string(b.budgetBytes / 1048576) + " MiB").c_str() : "no budget");
+                             double(b.budgetBytes) / 1048576.0);
             }
             for (const ModelCache::Event& e : session.lastEvents()) {
                 if (e.hit) {

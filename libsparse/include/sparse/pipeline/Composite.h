@@ -5,11 +5,13 @@
 #pragma once
 
 #include <sparse/Image.h>
+#include <sparse/Scene.h>
 #include <sparse/pipeline/Sample.h>
 #include <sparse/pipeline/Shading.h>
 
 #include <openvdb/Types.h>
 
+#include <algorithm>
 #include <limits>
 #include <string>
 #include <vector>
@@ -153,6 +155,36 @@ private:
         }
     }
 };
+
+/// @brief Whether a reconstructed sample whose share of voxels with data is @a data counts in a
+/// projection: samples near data only (the rest is empty space); the minimum looks inside
+/// the data only (every corner or weight on data), as the minimum of empty space is the
+/// background.
+SPARSE_INLINE bool projectionCounts(BlendMode blend, float data)
+{
+    return data > 0.0f && (blend != BlendMode::Minimum || data >= 0.9999f);
+}
+
+/// @brief A sample of @a value at depth @a t into a pixel's projection: the sum of the values
+/// over @a background (average), else the best value and its depth.
+SPARSE_INLINE void addToProjection(BlendMode blend, double value, double background, float t, double& best, float& bestT,
+                                   double& sum)
+{
+    if (blend == BlendMode::Average) {
+        sum += value - background;
+    } else if (blend == BlendMode::Maximum ? value > best : value < best) {
+        best = value;
+        bestT = t;
+    }
+}
+
+/// The projected @a value at pixel (@a x, @a y) of @a image: the value, and its grey on the window [@a lo, @a hi].
+inline void writeProjection(Image& image, int x, int y, double value, float lo, float hi)
+{
+    const float grey = std::min(1.0f, std::max(0.0f, (float(value) - lo) / (hi - lo)));
+    image.rgba(x, y) = openvdb::Vec4s(grey, grey, grey, 1.0f);
+    image.value(x, y) = float(value);
+}
 
 /// @brief Image-level intermixing: @a out += @a weight times @a image (premultiplied RGBA),
 /// the depth the nearer of the two. Same size required.

@@ -33,8 +33,9 @@ namespace sparse::slice {
 /// eye's brick, which grows along every ray), each brick's planes in depth order, so every
 /// pixel composites its samples in depth order whatever the brick order between pixels.
 ///
-/// Budget ("brickBudgetMB", 0: unlimited): bricks are built ("uploaded") when a plane first
-/// needs them and kept between frames up to the budget, the least recently used evicted.
+/// Budget ("brickBudgetMB"; 0, the default: half the process's memory budget): bricks are
+/// built ("uploaded") when a batch first needs them and kept between frames up to the
+/// budget, the least recently used evicted.
 /// Bricks go in batches of consecutive bricks in visibility order that fit the budget, so a
 /// budget below the study renders the same image, rebuilding bricks each frame.
 ///
@@ -63,7 +64,7 @@ public:
         size_t evicted = 0;       ///< dropped during the frame to fit the budget
         size_t brickBytes = 0;    ///< bytes of one brick
         size_t residentBytes = 0; ///< bytes kept after the frame
-        size_t budgetBytes = 0;   ///< 0: unlimited
+        size_t budgetBytes = 0;   ///< the budget the frame ran under
         size_t batches = 0;       ///< batches the bricks went in (1 where the budget holds them)
         int planes = 0;           ///< planes the frame took
     };
@@ -81,7 +82,7 @@ private:
     bool mPostClassify = false;  ///< intermediate MF, SF, CF: read values, not models
     bool mFrontToBack = false;
     bool mShadows = false;
-    size_t mBudgetBytes = 0;
+    size_t mBudgetBytes = 0;     ///< 0: half the memory budget
 };
 
 } // namespace sparse::slice
