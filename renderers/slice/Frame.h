@@ -126,12 +126,12 @@ struct SliceFrame : pipeline::LatticeFrame
     size_t shadowLight = 0;        ///< its entry in stage.lights
     View light;
 
-    /// The depth of world point @a p along its pixel's ray (the ray parameter of a unit
+    /// The depth of world point @a p on pixel @a pix's ray (the ray parameter of a unit
     /// direction: the distance from the eye, orthographic: from the image plane).
-    double depthOf(const openvdb::Vec3d& p) const
+    double depthOf(const openvdb::Vec3d& p, size_t pix) const
     {
-        const openvdb::Vec3d d = p - eye.o0;
-        return eye.perspective ? d.length() : d.dot(eye.r0);
+        const openvdb::Vec3s& e = toEyeAt(pix);
+        return -(p - eye.o0).dot(openvdb::Vec3d(e.x(), e.y(), e.z()));
     }
     const openvdb::Vec3s& toEyeAt(size_t pix) const { return toEye.size() == 1 ? toEye[0] : toEye[pix]; }
 };

@@ -39,14 +39,14 @@ inline void keepWhere(double a, double b, double& lo, double& hi)
     else hi = std::min(hi, -a / b);
 }
 
-/// @brief Call @a fn(x, y, q, cell) for each pixel of [x0, x1] x [y0, y1] (of the rows where
-/// @a rowOpen(y)) whose ray meets
-/// plane @a m inside the cells of the brick at @a origin: q the reference index point, cell
-/// its cell (0 to 7 per axis). The rows' spans are solved from the three slabs, then every
-/// pixel checked on floor(q), so that each sample of a plane falls in exactly one brick.
+/// @brief Call @a fn(x, y, q, cell) for each pixel of [x0, x1] x [y0, y1] among the
+/// candidates @a rowPixels(y) (bit x - @a baseX; x1 - baseX < 32) whose ray meets plane @a m
+/// inside the cells of the brick at @a origin: q the reference index point, cell its cell (0
+/// to 7 per axis). The rows' spans are solved from the three slabs, then every pixel checked on
+/// floor(q), so that each sample of a plane falls in exactly one brick.
 template<typename Fn, typename RowFn>
-SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, const openvdb::Coord& origin, int x0, int y0,
-                             int x1, int y1, const RowFn& rowOpen, const Fn& fn)
+SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, const openvdb::Coord& origin, int baseX, int x0,
+                             int y0, int x1, int y1, const RowFn& rowPixels, const Fn& fn)
 {
     const openvdb::Vec3d t(toIndex(0, 3), toIndex(1, 3), toIndex(2, 3));
     auto linear = [&](const openvdb::Vec3d& v) {
@@ -57,7 +57,8 @@ SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, c
     const openvdb::Vec3d qx = linear(m.px) + t * m.wx;  // q's numerator per pixel along x
     const bool affine = m.wx == 0.0 && m.wy == 0.0;
     for (int y = y0; y <= y1; ++y) {
-        if (!rowOpen(y)) continue;
+        std::uint32_t bits = rowPixels(y);
+        if (!bits) continue;
         const double w = m.w0 + double(y) * m.wy;
         const openvdb::Vec3d q0 = linear(m.p0 + double(y) * m.py) + t * w;
         double lo = x0, hi = x1;
@@ -68,22 +69,22 @@ SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, c
             keepWhere(b * w - q0[e], b * m.wx - qx[e], lo, hi);
         }
         if (lo > hi) continue;
-        const int xa = std::max(x0, int(std::floor(lo)) - 1), xb = std::min(x1, int(std::ceil(hi)) + 1);
-        auto visit = [&](int x, const openvdb::Vec3d& q) {
+        const int xa = std::max(x0, int(std::floor(lo)) - 1) - baseX, xb = std::min(x1, int(std::ceil(hi)) + 1) - baseX;
+        bits &= (xb >= 31 ? ~0u : (1u << (xb + 1)) - 1u) & ~((1u << xa) - 1u);
+        const double inv = affine ? 1.0 / w : 0.0;
+        for (; bits; bits &= bits - 1u) {
+            const int x = baseX + __builtin_ctz(bits);
+            openvdb::Vec3d q = q0 + double(x) * qx;
+            if (affine) {
+                q *= inv;
+            } else {
+                const double den = w + double(x) * m.wx;
+                if (!(den > 0.0)) continue;
+                q /= den;
+            }
             const openvdb::Coord c(floorToInt(q.x()) - origin.x(), floorToInt(q.y()) - origin.y(), floorToInt(q.z()) - origin.z());
-            if (unsigned(c.x()) > 7u || unsigned(c.y()) > 7u || unsigned(c.z()) > 7u) return;
+            if (unsigned(c.x()) > 7u || unsigned(c.y()) > 7u || unsigned(c.z()) > 7u) continue;
             fn(x, y, q, c);
-        };
-        if (affine) {
-            // q steps by a constant along the row.
-            const openvdb::Vec3d dq = qx / w;
-            openvdb::Vec3d q = (q0 + double(xa) * qx) / w;
-            for (int x = xa; x <= xb; ++x, q += dq) visit(x, q);
-            continue;
-        }
-        for (int x = xa; x <= xb; ++x) {
-            const double den = w + double(x) * m.wx;
-            if (den > 0.0) visit(x, (q0 + double(x) * qx) / den);
         }
     }
 }
@@ -168,11 +169,12 @@ public:
         mY0 = ty * kTile;
         mX1 = std::min(f.eye.width, mX0 + kTile) - 1;
         mY1 = std::min(f.eye.height, mY0 + kTile) - 1;
-        if (!f.project && f.frontToBack) {
-            for (int y = mY0; y <= mY1; ++y) {
-                for (int x = mX0; x <= mX1; ++x) mRowOpen[y - mY0] += acc.done[size_t(y) * size_t(f.eye.width) + size_t(x)] == 0;
-                mOpen += mRowOpen[y - mY0];
+        for (int y = mY0; y <= mY1; ++y) {
+            std::uint32_t& bits = mOpenBits[y - mY0];
+            for (int x = mX0; x <= mX1; ++x) {
+                if (f.project || !f.frontToBack || !acc.done[size_t(y) * size_t(f.eye.width) + size_t(x)]) bits |= 1u << (x - mX0);
             }
+            mOpen += __builtin_popcount(bits);
         }
     }
 
@@ -189,7 +191,7 @@ public:
             if (x0 > x1 || y0 > y1) continue;
             forEachPlane(it, [&](int k) {
                 const PlaneMap m = f.eye.plane(f.normal, f.planeOffset + double(k) * f.spacing);
-                rasterize(m, f.worldToIndex, o, x0, y0, x1, y1, [&](int y) { return !stop || mRowOpen[y - mY0] > 0; },
+                rasterize(m, f.worldToIndex, o, mX0, x0, y0, x1, y1, [&](int y) { return mOpenBits[y - mY0]; },
                           [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) { sample(x, y, it.brick, brick, q, c); });
             });
             if (stop && mOpen == 0) break;
@@ -203,7 +205,6 @@ private:
     {
         const SliceFrame& f = mF;
         const size_t pix = size_t(y) * size_t(f.eye.width) + size_t(x);
-        if (!Project && f.frontToBack && mAcc.done[pix]) return;
         if (!brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
         float* a = mSc.channels.data();
         int ids[kMaxInputs] = {};
@@ -215,7 +216,7 @@ private:
             ++mSamples;
             ++mAcc.samples[pix];
             pipeline::addToProjection(f.blend, f.projectedValue(a, 1.0f, ids), double(f.inputs[0].res->background),
-                                      float(f.depthOf(p)), mAcc.best[pix], mAcc.bestT[pix], mAcc.sum[pix]);
+                                      float(f.depthOf(p, pix)), mAcc.best[pix], mAcc.bestT[pix], mAcc.sum[pix]);
         } else {
             if (!f.mayBeVisible(a, 1.0f, ids)) return;
             const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
@@ -236,7 +237,7 @@ private:
             float alpha = 0.0f;
             const pipeline::StepOpacity* stretch = f.stretch.empty() ? nullptr : f.stretchOpacity.at(f.stretch[pix]);
             if (!pipeline::fuseStretched<M>(s, mN, *stage, stretch, toEye, pws, colour, alpha)) return;
-            const float t = float(f.depthOf(p));
+            const float t = float(f.depthOf(p, pix));
             ++mSamples;
             ++mAcc.samples[pix];
             if (f.frontToBack) {
@@ -245,7 +246,7 @@ private:
                 if (acc.add(colour, alpha, t, f.settings.earlyTermination, f.settings.depthThreshold)) {
                     mAcc.done[pix] = 1;
                     --mOpen;
-                    --mRowOpen[y - mY0];
+                    mOpenBits[y - mY0] &= ~(1u << (x - mX0));
                 }
             } else {
                 mAcc.back[pix].add(colour, alpha);
@@ -267,8 +268,8 @@ private:
     std::vector<float>& mTrace;
     const pipeline::ResolvedInput* mInputs[kMaxInputs];
     int mX0 = 0, mY0 = 0, mX1 = -1, mY1 = -1;
-    int mOpen = 0;  ///< front to back: the tile's pixels not yet opaque
-    int mRowOpen[kTile] = {};  ///< and per row
+    int mOpen = 0;                      ///< the tile's pixels not yet opaque (front to back)
+    std::uint32_t mOpenBits[kTile] = {};  ///< and per row, bit x - mX0
     std::uint64_t mSamples = 0;
 };
 
@@ -290,7 +291,7 @@ void lightTile(const SliceFrame& f, const std::vector<Item>& items, Scratch& sc,
         const int x0 = std::max(box.x0, x0t), y0 = std::max(box.y0, y0t), x1 = std::min(box.x1, x1t), y1 = std::min(box.y1, y1t);
         if (x0 > x1 || y0 > y1) continue;
         const PlaneMap m = l.plane(f.normal, f.planeOffset + double(it.k0) * f.spacing);
-        rasterize(m, f.worldToIndex, (*f.origins)[it.brick], x0, y0, x1, y1, [](int) { return true; },
+        rasterize(m, f.worldToIndex, (*f.origins)[it.brick], x0t, x0, y0, x1, y1, [](int) { return ~0u; },
                   [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) {
                       float& T = buffer[size_t(y) * size_t(l.width) + size_t(x)];
                       if (T <= 0.0f || !brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
