@@ -334,6 +334,8 @@ void resetAccumulation(const SliceFrame& f, Accumulation& acc)
     acc.front.clear();
     acc.back.clear();
     acc.traces.resize(size_t(acc.tilesX) * size_t(acc.tilesY));
+    // Their memory is kept for the next frame (12 bytes a sample back to front): growing them
+    // anew every frame cost a quarter of the frame.
     for (std::vector<float>& t : acc.traces) t.clear();
     if (f.project) {
         acc.best.assign(pixels, f.blend == BlendMode::Maximum ? -HUGE_VAL : HUGE_VAL);
@@ -418,7 +420,6 @@ void resolveImage(const SliceFrame& f, Accumulation& acc, bool threaded, Image& 
                     if (was < f.settings.depthThreshold && o >= f.settings.depthThreshold) acc.aovs[pix].depth[i] = r[1];
                 }
             }
-            std::vector<float>().swap(acc.traces[t]);  // 12 bytes a sample: not kept between frames
         };
         if (threaded) tbb::parallel_for(size_t(0), acc.traces.size(), tile);
         else for (size_t t = 0; t < acc.traces.size(); ++t) tile(t);
