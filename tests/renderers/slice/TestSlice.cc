@@ -165,20 +165,29 @@ TEST(Slice, BackToFrontEqualsFrontToBackWithItsDepthsAndLayers)
 
 TEST(Slice, ABudgetBelowTheStudyRendersTheSameImage)
 {
-    // Unlimited, every brick is built once and kept: a second frame builds none. A budget of
-    // a few bricks goes in batches, evicts and rebuilds every frame, and the image is the same
-    // bit for bit (each pixel composites the same samples in the same order).
-    const Study& study = phantomStudy();
+    // Without a budget every brick is built once and kept: a second frame builds none. A
+    // budget of a few bricks goes in batches, evicts and rebuilds every frame, and the image
+    // is the same bit for bit (each pixel composites the same samples in the same order).
+    // With shadows (the floor and the cube, lit obliquely) a plane's bricks go in chunks,
+    // each built for the eye and again for the light.
+    const Study cube = floorAndCube();
     for (bool shadows : {false, true}) {
-        Scene s = phantomFusion(FusionMode::Material);
+        const Study& study = shadows ? cube : phantomStudy();
+        Scene s = shadows ? floorScene() : phantomFusion(FusionMode::Material);
+        if (shadows) s.lighting.lights[0].direction = openvdb::Vec3d(0.3, 0.2, -1).unit();
+        auto turn = [&](double degrees) {
+            if (shadows) s.camera.eye = openvdb::Vec3d(degrees, -60, 100);
+            else s.camera.azimuth += degrees;
+        };
         const std::vector<std::pair<std::string, std::string>> opt = {{"shadows", shadows ? "true" : "false"}};
         Slicer unlimited;
         const Image a = sliced(study, s, opt, true, &unlimited);
         const Slicer::BrickStats first = unlimited.brickStats();
+        ASSERT_GT(meanAlpha(a), 0.05);
         ASSERT_GT(first.bricks, 20u);
         EXPECT_EQ(first.uploaded, first.bricks);
         EXPECT_EQ(first.evicted, 0u);
-        s.camera.azimuth += 10.0;
+        turn(10.0);
         const Image a2 = sliced(study, s, opt, true, &unlimited);
         EXPECT_EQ(unlimited.brickStats().uploaded, 0u);
         EXPECT_EQ(unlimited.brickStats().resident, unlimited.brickStats().bricks);
@@ -187,14 +196,17 @@ TEST(Slice, ABudgetBelowTheStudyRendersTheSameImage)
         auto tight = opt;
         const double mb = 6.0 * double(first.brickBytes) / (1024.0 * 1024.0);
         tight.push_back({"brickBudgetMB", std::to_string(mb)});
-        s.camera.azimuth -= 10.0;
+        turn(shadows ? 0.0 : -10.0);
         EXPECT_TRUE(sliced(study, s, tight, true, &small).identical(a)) << "shadows " << shadows;
         const Slicer::BrickStats st = small.brickStats();
         EXPECT_GT(st.batches, 2u);
+        if (shadows) {
+            EXPECT_GT(st.batches, size_t(st.planes)) << "some plane went in chunks";
+        }
         EXPECT_GT(st.evicted, 0u);
         EXPECT_LE(st.residentBytes, st.budgetBytes);
         EXPECT_GE(st.uploaded, st.bricks);
-        s.camera.azimuth += 10.0;
+        turn(10.0);
         EXPECT_TRUE(sliced(study, s, tight, true, &small).identical(a2)) << "shadows " << shadows;
         EXPECT_GE(small.brickStats().uploaded, small.brickStats().bricks - 6);
     }
