@@ -226,4 +226,13 @@ FusionSpec monomodalFusion(const Scene& scene, const Study& study)
     return f;
 }
 
+std::optional<Image> Renderer::renderDerived(const Study& study, const Scene& scene, const RenderContext& context,
+                                             RenderStats* stats, const ProgressFn& progress)
+{
+    return renderDerivedScene(study, scene, context, stats, progress, name(),
+                              [this](const Study& st, const Scene& sc, const RenderContext& c, RenderStats* s, const ProgressFn& p) {
+                                  return renderScene(st, sc, c, s, p);
+                              });
+}
+
 } // namespace sparse

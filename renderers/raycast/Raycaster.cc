@@ -106,11 +106,6 @@ namespace {
 
 const bool kRegistered = registerRenderer("raycast", [] { return std::make_unique<Raycaster>(); });
 
-double seconds(std::chrono::steady_clock::time_point since)
-{
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
-
 /// Colour modalities read their channel with a 1D transfer function.
 void checkColourClassifier(const Modality& m, const Classifier& cls)
 {
@@ -219,7 +214,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
         anything = e.label->setVisibleLabels([](int) { return true; }, scene.clip);
     }
     frame.clip = scene.clip;
-    stats.setupSeconds = seconds(setupStart);
+    stats.setupSeconds = secondsSince(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
@@ -230,7 +225,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     } else {
         renderVolume(*e.label, cls, frame, threaded(), image, stats, progress);
     }
-    stats.renderSeconds = seconds(renderStart);
+    stats.renderSeconds = secondsSince(renderStart);
     if (scene.aov) pipeline::addImageLayer(image, m.name(), image, 1.0f);  // one input: its layer is the image
     if (statsOut) *statsOut = stats;
     return image;
@@ -343,7 +338,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     if (spec.mode == FusionMode::Property && frame.stage.fused.kind == Classifier::Kind::Function1D) {
         frame.stage.fusedStepAlpha = frame.stage.stepOpacity.exactTable(frame.stage.fused.tf1, TransferFunction1D::kTableSize);
     }
-    stats.setupSeconds = seconds(setupStart);
+    stats.setupSeconds = secondsSince(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
     Image image(scene.width, scene.height);
@@ -365,7 +360,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
         renderFusedImage(fusedFrame, frame, threaded(), image, stats, progress);
     }
     mPrepared->lastRayKey = rayKey;
-    stats.renderSeconds = seconds(renderStart);
+    stats.renderSeconds = secondsSince(renderStart);
     if (statsOut) *statsOut = stats;
     return image;
 }

@@ -22,11 +22,6 @@ namespace {
 
 const bool kRegistered = registerRenderer("shearwarp", [] { return std::make_unique<ShearWarp>(); });
 
-double seconds(std::chrono::steady_clock::time_point since)
-{
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
-
 /// Build the records of @a f's inputs over the leaves of @a lattice's mask (see Records).
 void buildRecords(const ShearFrame& f, const pipeline::LatticePreparation::Lattice& lattice, bool threaded, Records& out)
 {
@@ -149,10 +144,7 @@ void ShearWarp::configure(const RendererOptions& options)
 Image ShearWarp::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                              const ProgressFn& progress)
 {
-    const auto self = [this](const Study& st, const Scene& sc, const RenderContext& c, RenderStats* s, const ProgressFn& p) {
-        return renderScene(st, sc, c, s, p);
-    };
-    if (std::optional<Image> derived = renderDerivedScene(study, scene, context, statsOut, progress, name(), self)) {
+    if (std::optional<Image> derived = renderDerived(study, scene, context, statsOut, progress)) {
         return std::move(*derived);
     }
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
@@ -185,16 +177,16 @@ Image ShearWarp::renderScene(const Study& study, const Scene& scene, const Rende
         f.records = &prep.records;
         factorView(f, lattice);
         f.setStep(f.dz);
-        stats.setupSeconds = seconds(setupStart);
+        stats.setupSeconds = secondsSince(setupStart);
         const auto renderStart = std::chrono::steady_clock::now();
         Intermediate buffer;
         stats.samples = compositeSlices(f, threaded(), buffer, progress);
         warpImage(f, buffer, threaded(), image);
-        stats.renderSeconds = seconds(renderStart);
+        stats.renderSeconds = secondsSince(renderStart);
         stats.rays = std::uint64_t(f.width) * std::uint64_t(f.height);
         for (std::uint32_t s : buffer.samples) stats.raysHit += s > 0;
     } else {
-        stats.setupSeconds = seconds(setupStart);
+        stats.setupSeconds = secondsSince(setupStart);
     }
     if (progress) progress(1.0);
     if (mono && scene.aov) pipeline::addImageLayer(image, spec.inputs[0].modality, image, 1.0f);

@@ -89,11 +89,13 @@ SPARSE_INLINE void rasterize(const PlaneMap& m, const openvdb::Mat4d& toIndex, c
     }
 }
 
-/// @brief The channels at reference index point @a q in cell @a c of brick @a b: the
-/// trilinear mix of its 8 corners (@a K channels), and the nearest corner's ids.
-SPARSE_INLINE void trilinear(const SliceFrame& f, const Brick& b, const openvdb::Vec3d& q, const openvdb::Coord& c, float* out,
+/// @brief The channels at reference index point @a q in cell @a c of brick @a b, the texture
+/// fetch: the trilinear mix of its 8 corners, and the nearest corner's ids; false (nothing
+/// read) where the cell cannot be visible.
+SPARSE_INLINE bool trilinear(const SliceFrame& f, const Brick& b, const openvdb::Vec3d& q, const openvdb::Coord& c, float* out,
                              int* ids)
 {
+    if (!b.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return false;
     const size_t S = size_t(f.stride), dz = S, dy = S * kSide, dx = S * kSide * kSide;
     const float* p = b.data.data() + ((size_t(c.x()) * kSide + size_t(c.y())) * kSide + size_t(c.z())) * S;
     const float fx = float(q.x() - std::floor(q.x())), fy = float(q.y() - std::floor(q.y())), fz = float(q.z() - std::floor(q.z()));
@@ -109,6 +111,7 @@ SPARSE_INLINE void trilinear(const SliceFrame& f, const Brick& b, const openvdb:
         const float* n = p + (fx >= 0.5f ? dx : 0) + (fy >= 0.5f ? dy : 0) + (fz >= 0.5f ? dz : 0) + size_t(f.channels);
         for (int l = 0; l < f.labels; ++l) ids[l] = int(n[l]);
     }
+    return true;
 }
 
 /// @brief Whether input @a i has data at world point @a p (its field of view, its cutaways)
@@ -205,10 +208,9 @@ private:
     {
         const SliceFrame& f = mF;
         const size_t pix = size_t(y) * size_t(f.eye.width) + size_t(x);
-        if (!brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
         float* a = mSc.channels.data();
         int ids[kMaxInputs] = {};
-        trilinear(f, brick, q, c, a, ids);
+        if (!trilinear(f, brick, q, c, a, ids)) return;
         if constexpr (Project) {
             if (!pipeline::projectionCounts(f.blend, a[f.dataChannel])) return;
             const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
@@ -294,11 +296,10 @@ void lightTile(const SliceFrame& f, const std::vector<Item>& items, Scratch& sc,
         rasterize(m, f.worldToIndex, (*f.origins)[it.brick], x0t, x0, y0, x1, y1, [](int) { return ~0u; },
                   [&](int x, int y, const openvdb::Vec3d& q, const openvdb::Coord& c) {
                       float& T = buffer[size_t(y) * size_t(l.width) + size_t(x)];
-                      if (T <= 0.0f || !brick.cells.isOn(openvdb::Index(c.x() * 64 + c.y() * 8 + c.z()))) return;
+                      if (T <= 0.0f) return;
                       float* a = sc.channels.data();
                       int ids[kMaxInputs] = {};
-                      trilinear(f, brick, q, c, a, ids);
-                      if (!f.mayBeVisible(a, 1.0f, ids)) return;
+                      if (!trilinear(f, brick, q, c, a, ids) || !f.mayBeVisible(a, 1.0f, ids)) return;
                       const openvdb::Vec3d p = pipeline::apply(f.indexToWorld, q);
                       const openvdb::Vec3s pws = f.stage.lights.anyPoint ? openvdb::Vec3s(p) : openvdb::Vec3s(0.0f);
                       if (!f.template classifyChannels<M, P, false>(inputs, a, 1.0f, ids, [&](size_t i) { return hasData(f, i, it.brick, p); },

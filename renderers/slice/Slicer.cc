@@ -23,11 +23,6 @@ namespace {
 
 const bool kRegistered = registerRenderer("slice", [] { return std::make_unique<Slicer>(); });
 
-double seconds(std::chrono::steady_clock::time_point since)
-{
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
-
 /// The camera's pixels as a View.
 View eyeView(const Camera& cam)
 {
@@ -424,10 +419,7 @@ void Slicer::configure(const RendererOptions& options)
 Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                           const ProgressFn& progress)
 {
-    const auto self = [this](const Study& st, const Scene& sc, const RenderContext& c, RenderStats* s, const ProgressFn& p) {
-        return renderScene(st, sc, c, s, p);
-    };
-    if (std::optional<Image> derived = renderDerivedScene(study, scene, context, statsOut, progress, name(), self)) {
+    if (std::optional<Image> derived = renderDerived(study, scene, context, statsOut, progress)) {
         return std::move(*derived);
     }
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
@@ -489,7 +481,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         std::vector<openvdb::Vec3d> corners;
         std::vector<Item> items = brickItems(f, lattice, corners, threaded());
         prep.stats.bricks = items.size();
-        stats.setupSeconds = seconds(setupStart);
+        stats.setupSeconds = secondsSince(setupStart);
         const auto renderStart = std::chrono::steady_clock::now();
 
         Accumulation& acc = prep.accumulation;
@@ -497,7 +489,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         stats.samples = f.shadows ? prep.renderHalfAngle(f, lattice, items, corners, finest, budget, threaded(), progress)
                                   : prep.renderInOrder(f, lattice, items, budget, threaded(), progress);
         resolveImage(f, acc, threaded(), image);
-        stats.renderSeconds = seconds(renderStart);
+        stats.renderSeconds = secondsSince(renderStart);
         stats.rays = std::uint64_t(pixels);
         for (std::uint32_t s : acc.samples) stats.raysHit += s > 0;
         f.toEye.swap(prep.toEye);
@@ -505,7 +497,7 @@ Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderCo
         prep.stats.resident = prep.resident;
         prep.stats.residentBytes = prep.resident * prep.stats.brickBytes;
     } else {
-        stats.setupSeconds = seconds(setupStart);
+        stats.setupSeconds = secondsSince(setupStart);
     }
     if (progress) progress(1.0);
     if (mono && scene.aov) pipeline::addImageLayer(image, spec.inputs[0].modality, image, 1.0f);

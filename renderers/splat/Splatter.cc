@@ -26,11 +26,6 @@ namespace {
 
 const bool kRegistered = registerRenderer("splat", [] { return std::make_unique<Splatter>(); });
 
-double seconds(std::chrono::steady_clock::time_point since)
-{
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
-
 } // namespace
 
 /// What the splatter keeps between renders: the lattice's preparation, and the last frame's
@@ -93,10 +88,7 @@ std::string sheetRecordKey(const Study& study, const Scene& scene, const FusionS
 Image Splatter::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                             const ProgressFn& progress)
 {
-    const auto self = [this](const Study& st, const Scene& sc, const RenderContext& c, RenderStats* s, const ProgressFn& p) {
-        return renderScene(st, sc, c, s, p);
-    };
-    if (std::optional<Image> derived = renderDerivedScene(study, scene, context, statsOut, progress, name(), self)) {
+    if (std::optional<Image> derived = renderDerived(study, scene, context, statsOut, progress)) {
         return std::move(*derived);
     }
     const bool intermediate = scene.pipeline == Scene::Pipeline::Intermediate;
@@ -189,7 +181,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
         else for (size_t i = 0; i < origins.size(); ++i) box(i);
         f.records.reset(new LeafRecords[f.leaves.size()]);
     }
-    stats.setupSeconds = seconds(setupStart);
+    stats.setupSeconds = secondsSince(setupStart);
 
     const auto renderStart = std::chrono::steady_clock::now();
     // SF and CF from the models keep a sheet record in the session's cache: a change of the
@@ -230,7 +222,7 @@ Image Splatter::renderScene(const Study& study, const Scene& scene, const Render
     }
     if (!rendered) renderSheets(f, threaded(), image, stats, progress);
     mPrepared->lastSheetKey = sheetKey;
-    stats.renderSeconds = seconds(renderStart);
+    stats.renderSeconds = secondsSince(renderStart);
     if (mono && scene.aov) pipeline::addImageLayer(image, spec.inputs[0].modality, image, 1.0f);
     if (statsOut) *statsOut = stats;
     return image;

@@ -8,6 +8,7 @@
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -29,6 +30,12 @@ struct RenderStats
     std::uint64_t samples = 0;  ///< samples taken inside active spans
     std::uint64_t replayed = 0; ///< of them, re-fused from a ray record (not marched)
 };
+
+/// Seconds from @a since to now (a renderer's RenderStats times).
+inline double secondsSince(std::chrono::steady_clock::time_point since)
+{
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
 
 /// Called with the finished fraction in [0, 1]; may be called from worker threads, one call
 /// at a time.
@@ -85,6 +92,10 @@ protected:
     /// @brief The render itself: the scene is valid and configure() has accepted its options.
     virtual Image renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
                               const ProgressFn& progress) = 0;
+    /// @brief renderDerivedScene() through this renderer's own renderScene(): the image where
+    /// @a scene is image-level fusion or pf's intermediate pipeline, else none.
+    std::optional<Image> renderDerived(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* stats,
+                                       const ProgressFn& progress);
 
 private:
     bool mThreaded = true;
