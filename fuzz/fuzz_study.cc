@@ -13,7 +13,9 @@
 #include <openvdb/io/File.h>
 #include <openvdb/tools/ChangeBackground.h>
 
+#include <algorithm>
 #include <cstdlib>
+#include <limits>
 #include <sstream>
 
 namespace {
@@ -23,6 +25,15 @@ double number(std::istream& in)
     std::string t;
     in >> t;
     return std::strtod(t.c_str(), nullptr);
+}
+
+/// An int32 from the text: out-of-range numbers clamp (NaN is 0), as a converter must not
+/// invoke undefined behaviour on the harness's side.
+int integer(std::istream& in)
+{
+    const double v = number(in);
+    if (!(v == v)) return 0;
+    return int(std::clamp(v, double(std::numeric_limits<int>::min()), double(std::numeric_limits<int>::max())));
 }
 
 int coord(std::istream& in)
@@ -39,6 +50,8 @@ void addVoxels(GridT& grid, std::istream& line, const std::string& what)
         if constexpr (std::is_same_v<ValueT, openvdb::Vec3s>) {
             const float x = float(number(in)), y = float(number(in)), z = float(number(in));
             return ValueT(x, y, z);
+        } else if constexpr (std::is_integral_v<ValueT>) {
+            return ValueT(integer(in));
         } else {
             return ValueT(number(in));
         }
@@ -71,9 +84,9 @@ void addMeta(openvdb::GridBase& grid, std::istream& line)
     } else if (type == "float") {
         grid.insertMeta(key, openvdb::FloatMetadata(float(number(line))));
     } else if (type == "int") {
-        grid.insertMeta(key, openvdb::Int32Metadata(openvdb::Int32(number(line))));
+        grid.insertMeta(key, openvdb::Int32Metadata(openvdb::Int32(integer(line))));
     } else if (type == "vec3i") {
-        const int a = int(number(line)), b = int(number(line)), c = int(number(line));
+        const int a = integer(line), b = integer(line), c = integer(line);
         grid.insertMeta(key, openvdb::Vec3IMetadata(openvdb::Vec3i(a, b, c)));
     } else if (type == "vec3d") {
         const double a = number(line), b = number(line), c = number(line);

@@ -12,8 +12,9 @@ shift || true
 BUILD=${SPARSE_FUZZ_BUILD_DIR:-build-fuzz}
 RELEASE=${SPARSE_BUILD_DIR:-build}
 DATA=../shared/data
+ALL=(fuzz_scene fuzz_transfer_function fuzz_registration fuzz_raw fuzz_study fuzz_nifti fuzz_metaimage fuzz_nrrd)
 TARGETS=("$@")
-[ ${#TARGETS[@]} -eq 0 ] && TARGETS=(fuzz_scene fuzz_transfer_function fuzz_registration fuzz_raw fuzz_study fuzz_nifti fuzz_metaimage fuzz_nrrd)
+[ ${#TARGETS[@]} -eq 0 ] && TARGETS=("${ALL[@]}")
 
 if [ ! -f "$BUILD/build.ninja" ]; then
   CC=clang CXX=clang++ cmake -S . -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1 -g" \
@@ -24,7 +25,7 @@ cmake --build "$BUILD" -j "$(nproc)"
 # --- seed corpora, from real files ---------------------------------------------------
 CORPUS=$BUILD/corpus
 mkdir -p "$BUILD/artifacts"
-for t in "${TARGETS[@]}"; do mkdir -p "$CORPUS/$t"; done
+for t in "${ALL[@]}"; do mkdir -p "$CORPUS/$t"; done  # the seeds are made for every target
 scans=()
 for f in "$DATA"/*/*.nii.gz /usr/share/mricron/templates/*.nii.gz; do [ -f "$f" ] && scans+=("$f"); done
 [ -d "$DATA" ] || echo "fuzz: $DATA is absent: seeds come from the mricron templates and the project's files only" >&2
