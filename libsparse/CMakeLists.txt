@@ -22,6 +22,7 @@ add_library(sparse SHARED
   src/Gradient.cc
   src/Models.cc
   src/ModelCache.cc
+  src/ModelStore.cc
   src/RenderSession.cc
   src/Renderer.cc
   src/Progress.cc

@@ -2,55 +2,100 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Progress.h>
+#include <sparse/Sampling.h>
 
 #include <openvdb/tree/LeafManager.h>
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
 
 namespace sparse {
 
 namespace {
 
-template<typename GridT, typename ValueFn>
-openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, openvdb::util::NullInterrupter* interrupter,
-                                      ValueFn valueOf)
+/// The scalar whose gradient is taken: the value, or a label grid's indicator.
+inline float indicatorOrValue(float v, float) { return v; }
+inline float indicatorOrValue(openvdb::Int32 v, openvdb::Int32 background) { return v != background ? 1.0f : 0.0f; }
+
+} // namespace
+
+template<typename GridT>
+GradientBox<GridT>::GradientBox(const GridT& grid)
+    : mAccessor(grid.getConstAccessor()), mBackground(grid.background())
 {
-    using SrcTree = typename GridT::TreeType;
+    // Index-space gradient -> world: g_w = J^{-T} g_i, J the index-to-world Jacobian.
+    // OpenVDB stores row-vector matrices: world = ijk * J_vdb, so J = J_vdb^T and
+    // J^{-T} = J_vdb^{-1}; in row-vector form g_w = g_i * (J_vdb^{-1})^T.
+    const openvdb::Mat3d jacobian = grid.transform().baseMap()->getAffineMap()->getMat4().getMat3();
+    mToWorld = openvdb::Mat3s(jacobian.inverse().transpose());
+}
+
+template<typename GridT>
+void GradientBox<GridT>::operator()(const openvdb::Coord& min, const openvdb::Coord& dim, openvdb::Vec3s* out)
+{
+    // The box and a voxel around it; then central differences.
+    const openvdb::Coord big = dim + openvdb::Coord(2);
+    const size_t n = size_t(big.x()) * size_t(big.y()) * size_t(big.z());
+    mRaw.resize(n);
+    mValues.resize(n);
+    copyBox(mAccessor, min.offsetBy(-1), big, mRaw.data());
+    for (size_t i = 0; i < n; ++i) mValues[i] = indicatorOrValue(mRaw[i], mBackground);
+    const int Y = big.z(), X = big.y() * big.z();
+    const openvdb::Coord max = min + dim - openvdb::Coord(1);
+    // Leaf by leaf of the box: the gradient grid has voxels where the grid has a leaf or an
+    // active tile (topology union, tiles voxelised), its zero background elsewhere.
+    for (int lx = min.x() & ~7; lx <= max.x(); lx += 8)
+    for (int ly = min.y() & ~7; ly <= max.y(); ly += 8)
+    for (int lz = min.z() & ~7; lz <= max.z(); lz += 8) {
+        const openvdb::Coord origin(lx, ly, lz);
+        const bool held = mAccessor.probeConstLeaf(origin) != nullptr || mAccessor.isValueOn(origin);
+        for (int x = std::max(lx, min.x()); x <= std::min(lx + 7, max.x()); ++x)
+        for (int y = std::max(ly, min.y()); y <= std::min(ly + 7, max.y()); ++y)
+        for (int z = std::max(lz, min.z()); z <= std::min(lz + 7, max.z()); ++z) {
+            openvdb::Vec3s& g = out[(size_t(x - min.x()) * size_t(dim.y()) + size_t(y - min.y())) * size_t(dim.z()) + size_t(z - min.z())];
+            if (!held) {
+                g = openvdb::Vec3s(0.0f);
+                continue;
+            }
+            const float* v = mValues.data() + (size_t(x - min.x() + 1) * size_t(big.y()) + size_t(y - min.y() + 1)) * size_t(big.z()) + size_t(z - min.z() + 1);
+            const openvdb::Vec3s gi(0.5f * (v[X] - v[-X]), 0.5f * (v[Y] - v[-Y]), 0.5f * (v[1] - v[-1]));
+            g = gi * mToWorld;
+        }
+    }
+}
+
+template class GradientBox<openvdb::FloatGrid>;
+template class GradientBox<openvdb::Int32Grid>;
+
+namespace {
+
+template<typename GridT>
+openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, openvdb::util::NullInterrupter* interrupter)
+{
     auto out = openvdb::Vec3SGrid::create(openvdb::Vec3s(0.0f));
     out->setTransform(grid.transform().copy());
     out->setName(grid.getName() + "_gradient");
     // Same leaves as the source; every voxel of each leaf is filled below.
     out->tree().topologyUnion(grid.tree());
     out->tree().voxelizeActiveTiles();
-    // Index-space gradient -> world: g_w = J^{-T} g_i, J the index-to-world Jacobian.
-    const openvdb::Mat3d jacobian = grid.transform().baseMap()->getAffineMap()->getMat4().getMat3();
-    // OpenVDB stores row-vector matrices: world = ijk * J_vdb, so J = J_vdb^T and
-    // J^{-T} = J_vdb^{-1}; in row-vector form g_w = g_i * (J_vdb^{-1})^T.
-    const openvdb::Mat3s toWorld = openvdb::Mat3s(jacobian.inverse().transpose());
     openvdb::tree::LeafManager<openvdb::Vec3STree> leaves(out->tree());
-    // The functor is copied per task, so each task owns its accessor.
-    struct Op
-    {
-        const SrcTree* src;
-        openvdb::Mat3s toWorld;
-        ValueFn valueOf;
-        openvdb::util::NullInterrupter* interrupter;
-        ProgressTask* progress;
-        void operator()(openvdb::Vec3STree::LeafNodeType& leaf, size_t) const
-        {
+    ProgressTask progress("gradients", leaves.leafCount());
+    const auto op = [&](const openvdb::tree::LeafManager<openvdb::Vec3STree>::LeafRange& range) {
+        GradientBox<GridT> gradient(grid);
+        openvdb::Vec3s values[openvdb::Vec3STree::LeafNodeType::SIZE];
+        for (auto leaf = range.begin(); leaf; ++leaf) {
             if (interrupter && interrupter->wasInterrupted()) throw InterruptedError("worldGradient: interrupted");
-            progress->advance();
-            openvdb::tree::ValueAccessor<const SrcTree> acc(*src);
-            for (openvdb::Index i = 0; i < openvdb::Vec3STree::LeafNodeType::SIZE; ++i) {
-                const openvdb::Coord c = leaf.offsetToGlobalCoord(i);
-                const openvdb::Vec3s gi(
-                    0.5f * (valueOf(acc.getValue(c.offsetBy(1, 0, 0))) - valueOf(acc.getValue(c.offsetBy(-1, 0, 0)))),
-                    0.5f * (valueOf(acc.getValue(c.offsetBy(0, 1, 0))) - valueOf(acc.getValue(c.offsetBy(0, -1, 0)))),
-                    0.5f * (valueOf(acc.getValue(c.offsetBy(0, 0, 1))) - valueOf(acc.getValue(c.offsetBy(0, 0, -1)))));
-                leaf.setValueOnly(i, gi * toWorld);
-            }
+            progress.advance();
+            gradient(leaf->origin(), openvdb::Coord(8), values);
+            for (openvdb::Index i = 0; i < openvdb::Vec3STree::LeafNodeType::SIZE; ++i) leaf->setValueOnly(i, values[i]);
         }
     };
-    ProgressTask progress("gradients", leaves.leafCount());
-    leaves.foreach(Op{&grid.tree(), toWorld, valueOf, interrupter, &progress}, threaded);
+    if (threaded) {
+        tbb::parallel_for(leaves.leafRange(), op);
+    } else {
+        op(leaves.leafRange());
+    }
     return out;
 }
 
@@ -58,13 +103,12 @@ openvdb::Vec3SGrid::Ptr buildGradient(const GridT& grid, bool threaded, openvdb:
 
 openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::FloatGrid& grid, bool threaded, openvdb::util::NullInterrupter* interrupter)
 {
-    return buildGradient(grid, threaded, interrupter, [](float v) { return v; });
+    return buildGradient(grid, threaded, interrupter);
 }
 
 openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::Int32Grid& grid, bool threaded, openvdb::util::NullInterrupter* interrupter)
 {
-    const openvdb::Int32 bg = grid.background();
-    return buildGradient(grid, threaded, interrupter, [bg](openvdb::Int32 v) { return v != bg ? 1.0f : 0.0f; });
+    return buildGradient(grid, threaded, interrupter);
 }
 
 } // namespace sparse

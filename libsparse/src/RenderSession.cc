@@ -207,6 +207,7 @@ Image RenderSession::render(RenderStats* stats, const ProgressFn& progress)
     }
     // The renderer's own models (the raycaster's ray records) live in the same cache.
     context.cache = &mCache;
+    context.store = mStore;
     Image image = mRenderer->render(mStudy, mScene, context, stats, progress);
     for (ModelCache::Event& e : mCache.takeEvents()) mEvents.push_back(std::move(e));
     return image;

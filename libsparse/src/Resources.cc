@@ -1,6 +1,7 @@
 #include <sparse/Exceptions.h>
 #include <sparse/Resources.h>
 
+#include <sys/mman.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -9,6 +10,7 @@
 #include <cstdio>
 #include <fstream>
 #include <limits>
+#include <new>
 
 namespace sparse {
 
@@ -86,6 +88,21 @@ std::uint64_t saturatingAdd(std::uint64_t a, std::uint64_t b)
 {
     std::uint64_t r = 0;
     return __builtin_add_overflow(a, b, &r) ? std::numeric_limits<std::uint64_t>::max() : r;
+}
+
+std::shared_ptr<void> allocatePages(size_t bytes)
+{
+    if (bytes == 0) return nullptr;
+    // Huge pages must be aligned to their size: map one more and start on a boundary.
+    constexpr size_t kHuge = size_t(2) << 20;
+    const size_t mapped = bytes + kHuge;
+    void* p = ::mmap(nullptr, mapped, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw std::bad_alloc();
+    char* start = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(p) + kHuge - 1) & ~std::uintptr_t(kHuge - 1));
+#ifdef MADV_HUGEPAGE
+    ::madvise(start, bytes, MADV_HUGEPAGE);  // advice only: without it the pages are 4 KiB
+#endif
+    return std::shared_ptr<void>(start, [p, mapped](void*) { ::munmap(p, mapped); });
 }
 
 std::string formatBytes(std::uint64_t bytes)

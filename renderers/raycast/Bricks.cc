@@ -1,15 +1,23 @@
 #include "Bricks.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Gradient.h>
 #include <sparse/Models.h>
 #include <sparse/Progress.h>
+#include <sparse/Sampling.h>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include <algorithm>
+#include <cstring>
 #include <cmath>
 #include <limits>
+#include <mutex>
+#include <new>
+#include <tuple>
+#include <utility>
 #include <type_traits>
 #include <unordered_set>
 
@@ -29,6 +37,36 @@ void forEachStoredValue(const TreeT& tree, Fn fn)
     auto tiles = tree.cbeginValueAll();
     tiles.setMaxDepth(TreeT::ValueAllCIter::LEAF_DEPTH - 1);
     for (; tiles; ++tiles) fn(*tiles);
+}
+
+/// The smallest and largest value a brick voxel can take from a scalar @a tree (its leaves'
+/// voxels, active or not, its tiles and its background), leaf-parallel.
+template<typename TreeT>
+std::pair<float, float> storedRange(const TreeT& tree, bool threaded)
+{
+    std::vector<const typename TreeT::LeafNodeType*> leaves;
+    leaves.reserve(tree.leafCount());
+    for (auto leaf = tree.cbeginLeaf(); leaf; ++leaf) leaves.push_back(leaf.getLeaf());
+    using Range = std::pair<float, float>;
+    auto over = [&](const tbb::blocked_range<size_t>& r, Range m) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const float* v = leaves[i]->buffer().data();
+            for (openvdb::Index k = 0; k < TreeT::LeafNodeType::SIZE; ++k) {
+                m.first = std::min(m.first, v[k]);
+                m.second = std::max(m.second, v[k]);
+            }
+        }
+        return m;
+    };
+    auto both = [](Range a, Range b) { return Range(std::min(a.first, b.first), std::max(a.second, b.second)); };
+    const Range none(std::numeric_limits<float>::max(), -std::numeric_limits<float>::max());
+    const tbb::blocked_range<size_t> all(0, leaves.size(), 64);
+    Range m = threaded ? tbb::parallel_reduce(all, none, over, both) : over(all, none);
+    m = both(m, Range(tree.background(), tree.background()));
+    auto tiles = tree.cbeginValueAll();
+    tiles.setMaxDepth(TreeT::ValueAllCIter::LEAF_DEPTH - 1);
+    for (; tiles; ++tiles) m = both(m, Range(*tiles, *tiles));
+    return m;
 }
 
 template<typename Fn>
@@ -54,33 +92,51 @@ std::int16_t quantise(float v, float offset, float inverseScale)
 } // namespace
 
 template<typename GridT, typename>
-Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded)
+Bricks::Bricks(const GridT& grid, bool threaded)
 {
     using ValueT = typename GridT::ValueType;
-    // Leaves whose cells reach an active voxel: the gradient's leaves (the grid's, with active
-    // tiles voxelised) and, for cells whose +1 corners cross into them, the leaves below.
+    // Leaves whose cells reach an active voxel: the leaves of the gradient (the grid's, with
+    // active tiles voxelised) and, for cells whose +1 corners cross into them, the leaves below.
     openvdb::BoolTree topology(false);
-    for (auto leaf = gradient.tree().cbeginLeaf(); leaf; ++leaf) {
-        for (int i = 0; i < 8; ++i) {
-            topology.touchLeaf(leaf->origin().offsetBy(-8 * ((i >> 2) & 1), -8 * ((i >> 1) & 1), -8 * (i & 1)));
+    auto touch = [&](const openvdb::Coord& o) {
+        for (int i = 0; i < 8; ++i) topology.touchLeaf(o.offsetBy(-8 * ((i >> 2) & 1), -8 * ((i >> 1) & 1), -8 * (i & 1)));
+    };
+    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) touch(leaf->origin());
+    {
+        auto tiles = grid.tree().cbeginValueOn();
+        tiles.setMaxDepth(GridT::TreeType::ValueOnCIter::LEAF_DEPTH - 1);
+        for (; tiles; ++tiles) {
+            const openvdb::CoordBBox box = tiles.getBoundingBox();
+            for (int x = box.min().x(); x <= box.max().x(); x += 8)
+                for (int y = box.min().y(); y <= box.max().y(); y += 8)
+                    for (int z = box.min().z(); z <= box.max().z(); z += 8) touch(openvdb::Coord(x, y, z));
         }
     }
-    mBricks.resize(topology.leafCount());
-    {
-        size_t i = 0;
-        for (auto leaf = topology.cbeginLeaf(); leaf; ++leaf) mBricks[i++].origin = leaf->origin();
-    }
-    if (mBricks.empty()) return;
+    std::vector<openvdb::Coord> origins;
+    origins.reserve(topology.leafCount());
+    for (auto leaf = topology.cbeginLeaf(); leaf; ++leaf) origins.push_back(leaf->origin());
+    if (origins.empty()) return;
+    mBricks = PageArray<Brick>(origins.size());
 
     // Quantisation: each gradient component over [-g, g]; scalar values over [lo, hi], label
-    // ids as their index among the distinct ids.
+    // ids as their index among the distinct ids. g is the largest gradient component in a
+    // brick: every voxel of the gradient lies in one (its own leaf's), the rest are zero.
     float g = 0.0f;
-    forEachStoredValue(gradient.tree(), [&](const openvdb::Vec3s& v) {
-        g = std::max(g, std::max(std::abs(v[0]), std::max(std::abs(v[1]), std::abs(v[2]))));
+    std::mutex merge;
+    forRange(origins.size(), 16, threaded, [&](size_t begin, size_t end) {
+        GradientBox<GridT> gradient(grid);
+        openvdb::Vec3s grads[kVoxels];
+        float local = 0.0f;
+        for (size_t b = begin; b != end; ++b) {
+            gradient(origins[b], openvdb::Coord(kSide), grads);
+            for (const openvdb::Vec3s& v : grads) local = std::max(local, std::max(std::abs(v[0]), std::max(std::abs(v[1]), std::abs(v[2]))));
+        }
+        std::lock_guard<std::mutex> lock(merge);
+        g = std::max(g, local);
     });
     float lo = std::numeric_limits<float>::max(), hi = -lo;
     if constexpr (std::is_same_v<ValueT, float>) {
-        forEachStoredValue(grid.tree(), [&](float v) { lo = std::min(lo, v); hi = std::max(hi, v); });
+        std::tie(lo, hi) = storedRange(grid.tree(), threaded);
     } else {
         std::unordered_set<ValueT> ids;
         ValueT last = grid.background();
@@ -109,8 +165,8 @@ Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threa
     ProgressTask progress("bricks", mBricks.size());
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
         progress.advance(end - begin);
-        typename GridT::ConstAccessor values = grid.getConstAccessor();
-        openvdb::Vec3SGrid::ConstAccessor grads = gradient.getConstAccessor();
+        typename GridT::ConstAccessor valueAcc = grid.getConstAccessor();
+        GradientBox<GridT> gradient(grid);
         ValueT lastId{};
         std::int16_t lastCode = 0;
         bool haveLast = false;
@@ -126,14 +182,17 @@ Bricks::Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threa
                 return lastCode;
             }
         };
+        ValueT values[kVoxels];
+        openvdb::Vec3s grads[kVoxels];
         for (size_t b = begin; b != end; ++b) {
-            Brick& brick = mBricks[b];
-            Voxel* out = brick.voxels;
-            for (int x = 0; x < kSide; ++x) for (int y = 0; y < kSide; ++y) for (int z = 0; z < kSide; ++z) {
-                const openvdb::Coord c = brick.origin.offsetBy(x, y, z);
-                const openvdb::Vec3s gv = grads.getValue(c);
-                *out++ = Voxel{quantise(gv[0], 0.0f, invGrad), quantise(gv[1], 0.0f, invGrad),
-                               quantise(gv[2], 0.0f, invGrad), encode(values.getValue(c))};
+            Brick& brick = *new (&mBricks[b]) Brick;  // first written here, by this thread
+            brick.origin = origins[b];
+            copyBox(valueAcc, brick.origin, openvdb::Coord(kSide), values);
+            gradient(brick.origin, openvdb::Coord(kSide), grads);
+            for (int i = 0; i < kVoxels; ++i) {
+                const openvdb::Vec3s& gv = grads[i];
+                brick.voxels[i] = Voxel{quantise(gv[0], 0.0f, invGrad), quantise(gv[1], 0.0f, invGrad),
+                                        quantise(gv[2], 0.0f, invGrad), encode(values[i])};
             }
         }
     });
@@ -146,7 +205,8 @@ void Bricks::buildLookup(const std::string& gridName)
     // Bricks by leaf: a dense table of 128^3-voxel blocks, each a table of its 16^3 leaves.
     openvdb::Coord leafMax(std::numeric_limits<int>::min());
     mLeafMin = openvdb::Coord(std::numeric_limits<int>::max());
-    for (const Brick& b : mBricks) {
+    for (size_t i = 0; i < mBricks.size(); ++i) {
+        const Brick& b = mBricks[i];
         const openvdb::Coord l(b.origin.x() >> 3, b.origin.y() >> 3, b.origin.z() >> 3);
         mLeafMin.minComponent(l);
         leafMax.maxComponent(l);
@@ -171,17 +231,56 @@ void Bricks::buildLookup(const std::string& gridName)
     }
 }
 
+void Bricks::save(ModelWriter& out) const
+{
+    out.value(mLeafMin);
+    out.value(mLeafDim);
+    out.value(mTopDim);
+    out.write(mScale, 4);
+    out.write(mOffset, 4);
+    out.vector(mTop);
+    out.vector(mBlocks);
+    out.vector(mLabels);
+    out.value(std::uint64_t(mBricks.size()));
+    out.write(mBricks.data(), mBricks.size());
+}
+
+Bricks::Bricks(StoredModel& in)
+{
+    mLeafMin = *in.read<openvdb::Coord>();
+    mLeafDim = *in.read<openvdb::Coord>();
+    mTopDim = *in.read<openvdb::Coord>();
+    std::memcpy(mScale, in.read<float>(4), sizeof mScale);
+    std::memcpy(mOffset, in.read<float>(4), sizeof mOffset);
+    mTop = in.vector<std::int32_t>();
+    mBlocks = in.vector<std::int32_t>();
+    mLabels = in.vector<int>();
+    const std::uint64_t n = *in.read<std::uint64_t>();
+    const Brick* bricks = in.read<Brick>(size_t(n));
+    if (!in.atEnd()) throw FormatError("stored bricks: bytes after the bricks");
+    // The lookup must only ever name bricks that are there.
+    const double topSize = double(mTopDim.x()) * double(mTopDim.y()) * double(mTopDim.z());
+    if (mTopDim.x() < 0 || mTopDim.y() < 0 || mTopDim.z() < 0 || topSize != double(mTop.size()) || mBlocks.size() % 4096 != 0 ||
+        mTopDim.x() != (mLeafDim.x() + 15) >> 4 || mTopDim.y() != (mLeafDim.y() + 15) >> 4 || mTopDim.z() != (mLeafDim.z() + 15) >> 4 ||
+        mLabels.size() > 65536) {
+        throw FormatError("stored bricks: inconsistent lookup tables");
+    }
+    for (std::int32_t t : mTop) if (t < -1 || std::int64_t(t) * 4096 >= std::int64_t(mBlocks.size())) throw FormatError("stored bricks: bad block index");
+    for (std::int32_t b : mBlocks) if (b < -1 || std::uint64_t(std::int64_t(b) + 1) > n) throw FormatError("stored bricks: bad brick index");
+    mBricks = PageArray<Brick>(in.mapping(), bricks, size_t(n));
+}
+
 template<typename GridT, typename Fn>
-void Bricks::fill(const GridT& grid, bool threaded, const Fn& fn)
+void Bricks::fill(const Bricks& layout, const GridT& grid, bool threaded, const Fn& fn)
 {
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
         typename GridT::ConstAccessor acc = grid.getConstAccessor();
+        typename GridT::ValueType values[kVoxels];
         for (size_t b = begin; b != end; ++b) {
-            Brick& brick = mBricks[b];
-            Voxel* out = brick.voxels;
-            for (int x = 0; x < kSide; ++x) for (int y = 0; y < kSide; ++y) for (int z = 0; z < kSide; ++z) {
-                *out++ = fn(acc, brick.origin.offsetBy(x, y, z));
-            }
+            Brick& brick = *new (&mBricks[b]) Brick;  // first written here, by this thread
+            brick.origin = layout.mBricks[b].origin;
+            copyBox(acc, brick.origin, openvdb::Coord(kSide), values);
+            for (int i = 0; i < kVoxels; ++i) brick.voxels[i] = fn(values[i]);
         }
     });
 }
@@ -191,8 +290,7 @@ Bricks::Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded)
     : mLeafMin(layout.mLeafMin), mLeafDim(layout.mLeafDim), mTopDim(layout.mTopDim), mTop(layout.mTop),
       mBlocks(layout.mBlocks)
 {
-    mBricks.resize(layout.mBricks.size());
-    for (size_t i = 0; i < mBricks.size(); ++i) mBricks[i].origin = layout.mBricks[i].origin;
+    mBricks = PageArray<Brick>(layout.mBricks.size());
     openvdb::Vec4s lo(std::numeric_limits<float>::max()), hi(-std::numeric_limits<float>::max());
     forEachStoredValue(grid.tree(), [&](const auto& value) {
         const openvdb::Vec4s v = fourChannels(value);
@@ -209,8 +307,8 @@ Bricks::Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded)
         mOffset[c] = 0.5f * (lo[c] + hi[c]);
         inv[c] = 1.0f / mScale[c];
     }
-    fill(grid, threaded, [&](const typename Vec4GridT::ConstAccessor& acc, const openvdb::Coord& c) {
-        const openvdb::Vec4s v = fourChannels(acc.getValue(c));
+    fill(layout, grid, threaded, [&](const typename Vec4GridT::ValueType& value) {
+        const openvdb::Vec4s v = fourChannels(value);
         return Voxel{quantise(v[0], mOffset[0], inv[0]), quantise(v[1], mOffset[1], inv[1]),
                      quantise(v[2], mOffset[2], inv[2]), quantise(v[3], mOffset[3], inv[3])};
     });
@@ -255,8 +353,8 @@ std::vector<Bricks::CellMask> Bricks::cellsWithLabels(const std::function<bool(i
     return cellsWith([&](const Voxel& v) { return byCode[size_t(int(v[3]) + 32768)] != 0; }, threaded);
 }
 
-template Bricks::Bricks(const openvdb::FloatGrid&, const openvdb::Vec3SGrid&, bool);
-template Bricks::Bricks(const openvdb::Int32Grid&, const openvdb::Vec3SGrid&, bool);
+template Bricks::Bricks(const openvdb::FloatGrid&, bool);
+template Bricks::Bricks(const openvdb::Int32Grid&, bool);
 template Bricks::Bricks(const Bricks&, const Vec4SGrid&, bool);
 template Bricks::Bricks(const Bricks&, const openvdb::Vec3SGrid&, bool);
 

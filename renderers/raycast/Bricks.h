@@ -18,6 +18,9 @@
 /// indicator; the sample loop takes the nearest id and interpolates the gradient.
 #pragma once
 
+#include <sparse/ModelStore.h>
+#include <sparse/Resources.h>
+
 #include <openvdb/openvdb.h>
 
 #include <array>
@@ -48,11 +51,12 @@ public:
     };
 
     /// Bricks for every leaf whose cells reach an active voxel of @a grid (its leaves and the
-    /// leaves just below them on each axis), with the gradient from @a gradient (same index
-    /// space). Leaf-parallel when @a threaded; the result does not depend on it. GridT is
-    /// FloatGrid (scalars) or Int32Grid (labels; at most 65536 distinct ids).
+    /// leaves just below them on each axis), with worldGradient()'s gradient (taken here,
+    /// brick by brick: no gradient grid is built). Leaf-parallel when @a threaded; the result
+    /// does not depend on it. GridT is FloatGrid (scalars) or Int32Grid (labels; at most
+    /// 65536 distinct ids).
     template<typename GridT, typename = std::enable_if_t<!std::is_same_v<GridT, Bricks>>>
-    Bricks(const GridT& grid, const openvdb::Vec3SGrid& gradient, bool threaded = true);
+    explicit Bricks(const GridT& grid, bool threaded = true);
 
     /// @brief Bricks with the leaves (and so the brick indices) of @a layout, holding the
     /// four channels of @a grid (a grid of Vec4s in the same index space, e.g. pre-shaded
@@ -60,6 +64,13 @@ public:
     /// its own range.
     template<typename Vec4GridT>
     Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded = true);
+
+    /// @brief Bricks read back from a payload that save() wrote (the bricks stay in its
+    /// read-only mapping). @throw FormatError for a payload that is not consistent.
+    explicit Bricks(StoredModel& stored);
+    /// Write everything into @a out (the bricks themselves by reference: keep this alive
+    /// until @a out is stored).
+    void save(ModelWriter& out) const;
 
     size_t size() const { return mBricks.size(); }
     const Brick& brick(size_t i) const { return mBricks[i]; }
@@ -153,7 +164,7 @@ private:
     /// too thinly (@a gridName names the grid).
     void buildLookup(const std::string& gridName);
 
-    std::vector<Brick> mBricks;
+    PageArray<Brick> mBricks;  ///< made in parallel: the first write to a page is slow
     /// Brick lookup by leaf: a dense table of 16^3-leaf blocks (128^3 voxels) over the leaves'
     /// bounding box, each present block a dense 16^3 table of brick indices (-1: none). Two
     /// loads per leaf change, and memory bounded by the occupied blocks however sparse the
@@ -167,9 +178,9 @@ private:
 
     template<typename Fn>
     std::vector<CellMask> cellsWith(Fn reaches, bool threaded) const;
-    /// Fill every brick's voxels with fn(accessor, coordinate) -> Voxel.
+    /// Make every brick, at the origin of @a layout's, its voxels fn(value of the grid there).
     template<typename GridT, typename Fn>
-    void fill(const GridT& grid, bool threaded, const Fn& fn);
+    void fill(const Bricks& layout, const GridT& grid, bool threaded, const Fn& fn);
 };
 
 } // namespace sparse::raycast

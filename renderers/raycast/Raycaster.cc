@@ -35,6 +35,8 @@ struct Raycaster::Prepared
         }
     };
     std::vector<Entry> entries;
+    /// Where bricks are found and kept between processes (the render context's; null: none).
+    ModelStore* store = nullptr;
     /// The union of the last fused render's spans, and what it was built from: the common
     /// space's span mask, then each visible input's.
     std::vector<openvdb::BoolGrid::ConstPtr> unionKey;
@@ -71,14 +73,14 @@ struct Raycaster::Prepared
         Entry e;
         e.source = m.grid();
         if (m.voxelClass() == VoxelClass::Label) {
-            e.label = std::make_unique<LabelVolume>(m.gridAs<openvdb::Int32Grid>(), m.indexBBox());
+            e.label = std::make_unique<LabelVolume>(m.gridAs<openvdb::Int32Grid>(), m.indexBBox(), store);
         } else if (m.voxelClass() == VoxelClass::Colour) {
             const auto rgb = m.gridAs<openvdb::Vec3SGrid>();
             e.channel = channel;
-            e.scalar = std::make_unique<ScalarVolume>(colourChannel(*rgb, channel), m.indexBBox());
+            e.scalar = std::make_unique<ScalarVolume>(colourChannel(*rgb, channel), m.indexBBox(), store);
             e.colour = std::make_unique<Bricks>(*e.scalar->bricks, *rgb);
         } else {
-            e.scalar = std::make_unique<ScalarVolume>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox());
+            e.scalar = std::make_unique<ScalarVolume>(m.gridAs<openvdb::FloatGrid>(), m.indexBBox(), store);
         }
         (e.scalar ? static_cast<VolumeBase&>(*e.scalar) : *e.label).dataField = m.fieldOfView();
         entries.push_back(std::move(e));
@@ -174,6 +176,7 @@ ModelNeeds Raycaster::modelNeeds(FusionMode mode) const
 Image Raycaster::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                              const ProgressFn& progress)
 {
+    mPrepared->store = context.store;
     if (scene.fusion) return renderFused(study, scene, context, statsOut, progress);
     Image image = renderMonomodal(study, scene, statsOut, progress);
     mPrepared->keep({sceneModality(scene, study).grid()});

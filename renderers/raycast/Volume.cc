@@ -1,6 +1,9 @@
 #include "Volume.h"
 
+#include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
+#include <sparse/ModelCache.h>
+#include <sparse/ModelStore.h>
 
 #include <type_traits>
 
@@ -47,8 +50,36 @@ bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks, const pipeline:
     return spans.set(leaves);
 }
 
+namespace {
+
+/// The bricks of @a grid, from @a store when it holds them (keyed by the grid's content and
+/// the bricks' layout), else built and stored.
 template<typename GridT>
-Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox)
+std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store)
+{
+    if (!store) return std::make_unique<Bricks>(grid);
+    static const std::string kKind = "raycast-bricks";
+    constexpr std::uint32_t kFormat = 1;  // bump when what Bricks stores changes
+    const std::uint64_t key = Fingerprint().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
+                                  .add(std::uint32_t(Bricks::kSide)).value();
+    if (std::unique_ptr<StoredModel> stored = store->find(kKind, key)) {
+        try {
+            return std::make_unique<Bricks>(*stored);
+        } catch (const FormatError& e) {
+            store->discard(kKind, key, e.what());
+        }
+    }
+    auto bricks = std::make_unique<Bricks>(grid);
+    ModelWriter out;
+    bricks->save(out);
+    store->put(kKind, key, out);
+    return bricks;
+}
+
+} // namespace
+
+template<typename GridT>
+Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox, ModelStore* store)
     : grid(std::move(g))
 {
     field = fieldBox;
@@ -56,7 +87,7 @@ Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fiel
     spans.worldToIndex = indexToWorld.inverse();
     const openvdb::Vec3d vs = grid->voxelSize();
     finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
-    bricks = std::make_unique<Bricks>(*grid, *worldGradient(*grid));
+    bricks = storedBricks(*grid, store);
 }
 
 template<typename GridT>
@@ -80,8 +111,8 @@ bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible, 
     return setVisible(bricks->cellsWithLabels(isVisible), clips);
 }
 
-template Volume<openvdb::FloatGrid>::Volume(openvdb::FloatGrid::ConstPtr, const openvdb::CoordBBox&);
-template Volume<openvdb::Int32Grid>::Volume(openvdb::Int32Grid::ConstPtr, const openvdb::CoordBBox&);
+template Volume<openvdb::FloatGrid>::Volume(openvdb::FloatGrid::ConstPtr, const openvdb::CoordBBox&, ModelStore*);
+template Volume<openvdb::Int32Grid>::Volume(openvdb::Int32Grid::ConstPtr, const openvdb::CoordBBox&, ModelStore*);
 template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double, const pipeline::Clipping&);
 template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&, const pipeline::Clipping&);
 

@@ -50,7 +50,8 @@ struct Volume : VolumeBase
 {
     typename GridT::ConstPtr grid;      ///< the modality's grid, in its own transform
 
-    Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox);
+    /// The grid's bricks are read from @a store when it holds them, else built (and stored).
+    Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fieldBox, ModelStore* store = nullptr);
 
     /// @brief Scalar grids: restrict sampling to where a sample can reach @a threshold
     /// (empty-space leaping inside the active region: for a transfer function, whatever lies

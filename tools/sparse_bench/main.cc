@@ -3,6 +3,8 @@
 //   sparse_bench render STUDY.vdb [-s SCENE] [--renderer NAME] [-m T1] [--size 512x512] [--step 0.5]
 //                                 [--frames 12] [--threads N] [--json]
 //   sparse_bench alignment STUDY.vdb --reference NAME [-s SCENE] [--size 256x256] [--step 0.5]
+//   sparse_bench sampler STUDY.vdb [-m T1] [--inputs T1,AAL,SPECT] [--modes pf,pgf,mf,sf,cf]
+//                                 [--size 512x512] [--frames 12] [--step 0.5]
 //   sparse_bench table1 STUDY.vdb [--renderer NAME] [--inputs T1,AAL,SPECT] [--modes pf,pgf,mf,sf,cf]
 //                                 [--size 512x512] [--repeats 5] [--json F]
 //
@@ -11,7 +13,9 @@
 // RenderSession: per fusion mode the full-pipeline render after a change of beta, the
 // re-fusion from intermediate models (beta changed, models built), the models' one-off
 // build time and the image difference between the two paths; then the cost of a camera and
-// of a transfer-function change.
+// of a transfer-function change. sampler prints samples per second on one thread of the
+// raycaster (monomodal and per fusion mode) beside plain dense trilinear sampling of the
+// same grid along the same kind of rays: the distance to the machine's limit as a number.
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
@@ -232,6 +236,132 @@ int table1(const std::string& studyPath, const std::string& rendererName, const 
     return tool::kOk;
 }
 
+/// @brief Plain dense trilinear sampling of @a grid's index box, one thread: the baseline of
+/// `sparse_bench sampler`. Rays of an orbit of @a frames orthographic views, @a width x
+/// @a height of them across the box's bounding sphere, @a step voxels apart; each sample
+/// is eight loads and seven lerps from a dense float copy, summed so that none is dropped.
+/// Returns samples per second.
+double denseTrilinearRate(const openvdb::FloatGrid& grid, const openvdb::CoordBBox& box, int width, int height, int frames,
+                          double step, double elevation, std::uint64_t& count)
+{
+    const openvdb::Coord dim = box.dim();
+    const size_t nx = size_t(dim.x()), ny = size_t(dim.y()), nz = size_t(dim.z());
+    checkMemory("the dense baseline", saturatingMul(saturatingMul(nx * 4, ny), nz));
+    std::vector<float> dense(nx * ny * nz);
+    openvdb::FloatGrid::ConstAccessor acc = grid.getConstAccessor();
+    for (size_t x = 0; x < nx; ++x) for (size_t y = 0; y < ny; ++y) for (size_t z = 0; z < nz; ++z) {
+        dense[(x * ny + y) * nz + z] = acc.getValue(box.min().offsetBy(int(x), int(y), int(z)));
+    }
+    const float hi[3] = {float(nx - 1), float(ny - 1), float(nz - 1)};
+    const openvdb::Vec3d centre(0.5 * hi[0], 0.5 * hi[1], 0.5 * hi[2]);
+    const double radius = 0.5 * std::sqrt(double(hi[0]) * hi[0] + double(hi[1]) * hi[1] + double(hi[2]) * hi[2]);
+    double sum = 0.0, seconds = 0.0;
+    count = 0;
+    for (int f = 0; f < frames; ++f) {
+        const double a = 2.0 * M_PI * f / frames, e = elevation * M_PI / 180.0;
+        const openvdb::Vec3d d(std::cos(e) * std::sin(a), std::sin(e), std::cos(e) * std::cos(a));
+        openvdb::Vec3d u = d.cross(openvdb::Vec3d(0, 1, 0));
+        u.normalize();
+        const openvdb::Vec3d v = u.cross(d);
+        const auto start = std::chrono::steady_clock::now();
+        for (int j = 0; j < height; ++j) for (int i = 0; i < width; ++i) {
+            const openvdb::Vec3d o = centre + u * (radius * (2.0 * (i + 0.5) / width - 1.0)) +
+                                     v * (radius * (2.0 * (j + 0.5) / height - 1.0)) - d * radius;
+            // The ray's part inside the box (slabs), then samples step apart.
+            double t0 = 0.0, t1 = 2.0 * radius;
+            for (int k = 0; k < 3; ++k) {
+                if (std::abs(d[k]) < 1e-12) {
+                    if (o[k] < 0.0 || o[k] > hi[k]) t1 = -1.0;
+                    continue;
+                }
+                double a0 = (0.0 - o[k]) / d[k], a1 = (hi[k] - o[k]) / d[k];
+                if (a0 > a1) std::swap(a0, a1);
+                t0 = std::max(t0, a0);
+                t1 = std::min(t1, a1 - 1e-6);
+            }
+            float acc1 = 0.0f;
+            for (double t = t0; t < t1; t += step) {
+                const float px = float(o[0] + t * d[0]), py = float(o[1] + t * d[1]), pz = float(o[2] + t * d[2]);
+                const int x = std::min(int(px), int(nx) - 2), y = std::min(int(py), int(ny) - 2), z = std::min(int(pz), int(nz) - 2);
+                const float fx = px - float(x), fy = py - float(y), fz = pz - float(z);
+                const float* c = dense.data() + (size_t(x) * ny + size_t(y)) * nz + size_t(z);
+                const size_t X = ny * nz, Y = nz;
+                const float c00 = c[0] + (c[1] - c[0]) * fz, c01 = c[Y] + (c[Y + 1] - c[Y]) * fz;
+                const float c10 = c[X] + (c[X + 1] - c[X]) * fz, c11 = c[X + Y] + (c[X + Y + 1] - c[X + Y]) * fz;
+                const float c0 = c00 + (c01 - c00) * fy, c1 = c10 + (c11 - c10) * fy;
+                acc1 += c0 + (c1 - c0) * fx;
+                ++count;
+            }
+            sum += acc1;
+        }
+        seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    }
+    if (sum == 1234.5678) std::printf(" ");  // keeps the sum live
+    return double(count) / seconds;
+}
+
+/// `sparse_bench sampler`: samples per second per core of the raycaster (monomodal and each
+/// fusion mode), beside the dense trilinear baseline, in one run.
+int sampler(const std::string& studyPath, const std::string& modality, const std::string& inputList, const std::string& modeList,
+            int width, int height, int frames, double step, double elevation)
+{
+    const Study study = Study::load(studyPath);
+    const Modality& m = study.at(modality.empty() ? study[0].name() : modality);
+    if (m.voxelClass() != VoxelClass::Scalar) throw ValueError("sampler: modality '" + m.name() + "' is not scalar");
+    // One thread: per-core rates.
+    auto renderer = makeRenderer("raycast");
+    renderer->setThreaded(false);
+    auto orbit = [&](Scene scene) {
+        scene.width = width;
+        scene.height = height;
+        scene.settings.step = step;
+        scene.camera.view.clear();
+        scene.camera.elevation = elevation;
+        scene.validate();
+        std::uint64_t samples = 0;
+        double seconds = 0.0;
+        for (int f = 0; f < frames; ++f) {
+            scene.camera.azimuth = 360.0 * f / frames;
+            RenderStats stats;
+            renderer->render(study, scene, &stats);
+            samples += stats.samples;
+            seconds += stats.renderSeconds;
+        }
+        return std::make_pair(samples, seconds);
+    };
+    std::uint64_t baseCount = 0;
+    const double base = denseTrilinearRate(*m.gridAs<openvdb::FloatGrid>(), m.indexBBox(), width, height, frames, step, elevation, baseCount);
+    std::printf("| sampler (1 thread, %dx%d, %d frames, step %.2f) | M samples/s | of dense trilinear | samples per frame |\n"
+                "|---|---|---|---|\n", width, height, frames, step);
+    std::printf("| dense trilinear baseline (%s, plain scalar code, no classification) | %.1f | 1.00 | %.0f |\n",
+                m.name().c_str(), 1e-6 * base, double(baseCount) / frames);
+    Scene mono = defaultScene();
+    mono.modality = m.name();
+    const auto [ms, mt] = orbit(mono);
+    const double monoRate = double(ms) / mt;
+    std::printf("| sparse raycast %s (classify, shade, composite) | %.1f | %.3f | %.0f |\n", m.name().c_str(), 1e-6 * monoRate,
+                monoRate / base, double(ms) / frames);
+    std::vector<std::string> inputs, modes;
+    for (std::stringstream in(inputList); in.good();) { std::string t; std::getline(in, t, ','); if (!t.empty()) inputs.push_back(t); }
+    for (std::stringstream in(modeList); in.good();) { std::string t; std::getline(in, t, ','); if (!t.empty()) modes.push_back(t); }
+    for (const std::string& mode : modes) {
+        Scene fused = defaultScene();
+        FusionSpec spec;
+        spec.mode = parseFusionMode(mode);
+        for (const std::string& name : inputs) {
+            FusionInput in;
+            in.modality = study.at(name).name();
+            spec.inputs.push_back(in);
+        }
+        fused.fusion = spec;
+        const auto [fs, ft] = orbit(fused);
+        const double rate = double(fs) / ft;
+        std::printf("| sparse raycast %s of %s (per fused sample) | %.1f | %.3f | %.0f |\n", mode.c_str(), inputList.c_str(),
+                    1e-6 * rate, rate / base, double(fs) / frames);
+    }
+    return tool::kOk;
+}
+
 int run(int argc, char** argv)
 {
     std::string study, modality, size = "512x512", tf, scenePath, rendererName;
@@ -266,6 +396,15 @@ int run(int argc, char** argv)
     t1->add_option("--json", jsonPath, "also write the tables as JSON to this file");
     bool force = false;
     t1->add_flag("--force", force, "overwrite an existing --json file");
+    CLI::App* sa = app.add_subcommand("sampler", "samples per second per core, monomodal and fused, beside a dense trilinear baseline");
+    sa->add_option("study", study, "study file (.vdb)")->required();
+    sa->add_option("-m,--modality", modality, "the monomodal modality and the baseline's grid (default: first)");
+    sa->add_option("--inputs", inputs, "modalities to fuse, comma-separated");
+    sa->add_option("--modes", modeList, "fusion modes, comma-separated (empty: none)");
+    sa->add_option("--size", size, "image size WIDTHxHEIGHT");
+    sa->add_option("--step", step, "sample step in voxels of the finest grid");
+    sa->add_option("--frames", frames, "frames over a full orbit (>= 1)")->check(CLI::Range(1, 10000));
+    sa->add_option("--elevation", elevation, "orbit elevation in degrees")->check(tool::Finite);
     std::string reference;
     CLI::App* al = app.add_subcommand("alignment", "the error the object-order renderers' on-the-fly alignment (splat, shearwarp) adds, per modality");
     al->add_option("study", study, "study file (.vdb)")->required();
@@ -298,6 +437,7 @@ int run(int argc, char** argv)
         }
         return tool::kOk;
     }
+    if (sa->parsed()) return sampler(study, modality, inputs, modeList, width, height, frames, step, elevation);
     if (t1->parsed()) {
         return table1(study, rendererName.empty() ? "raycast" : rendererName, inputs, modeList, width, height, repeats,
                       jsonPath, force);

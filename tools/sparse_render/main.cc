@@ -9,6 +9,7 @@
 #include <sparse/Numbers.h>
 #include <sparse/Resources.h>
 #include <sparse/io/OutputFile.h>
+#include <sparse/ModelStore.h>
 #include <sparse/RenderSession.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
@@ -38,7 +39,9 @@ struct Settings
     std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline, renderer, memoryLimit;
     std::vector<std::string> weights;
     double step = 0.0, azimuth = kUnset, elevation = kUnset, cacheMb = 0.0;
-    bool force = false, verbose = false, quiet = false, aov = false;
+    bool force = false, verbose = false, quiet = false, aov = false, clearStore = false;
+    std::string modelStore;  ///< empty: ModelStore::defaultDirectory()
+    double modelStoreMb = double(ModelStore::kDefaultBudget >> 20);
     std::string fit;
     int threads = 0;
 };
@@ -113,6 +116,12 @@ int run(int argc, char** argv)
     app.add_option("--pipeline", st.pipeline, "full, or intermediate: fused renders read the session's intermediate models");
     app.add_option("--cache-mb", st.cacheMb, "memory budget of the intermediate-model cache in MiB (0: half the --memory-limit budget)")
         ->check(CLI::NonNegativeNumber);
+    app.add_option("--model-store", st.modelStore,
+                   "directory of the persistent model store (the raycaster's bricks, found by the grids' content), or off "
+                   "(default: $SPARSE_MODEL_STORE, else $XDG_CACHE_HOME/sparse/models or ~/.cache/sparse/models)");
+    app.add_option("--model-store-mb", st.modelStoreMb, "size bound of the model store on disk in MiB (default 4096; least recently used out)")
+        ->check(CLI::PositiveNumber);
+    app.add_flag("--clear-model-store", st.clearStore, "remove every entry of the model store before rendering");
     app.add_flag("--force", st.force, "overwrite an existing output image");
     app.add_flag("-v,--verbose", st.verbose,
                  "print a timing breakdown, the samples taken, and the intermediate models found and built");
@@ -267,6 +276,16 @@ int run(int argc, char** argv)
     checkMemory("--cache-mb " + std::to_string(st.cacheMb) + " (the model cache)", cacheBytes);
     const size_t budget = size_t(cacheBytes);
     RenderSession session(study, scene, std::move(renderer), budget);
+    const std::string storeDir = st.modelStore.empty() ? ModelStore::defaultDirectory() : st.modelStore;
+    std::unique_ptr<ModelStore> store;
+    if (storeDir != "off") {
+        store = std::make_unique<ModelStore>(storeDir, std::uint64_t(st.modelStoreMb * 1048576.0));
+        if (st.clearStore) {
+            const size_t n = store->clear();
+            if (st.verbose) std::fprintf(stderr, "model store %s: cleared %zu entries\n", storeDir.c_str(), n);
+        }
+        session.setModelStore(store.get());
+    }
     const bool bar = !st.quiet && ::isatty(2);
     for (size_t k = 0; k < renders; ++k) {
         if (!weights.empty()) session.setWeights(weights[k]);
@@ -314,6 +333,15 @@ int run(int argc, char** argv)
                     std::fprintf(stderr, "  model built %s in %.3f s (%.1f MiB)\n", readableKey(e.key).c_str(), e.seconds,
                                  double(e.bytes) / 1048576.0);
                 }
+            }
+            if (store) {
+                const ModelStore::Stats& ms = store->stats();
+                std::fprintf(stderr, "  model store %s: %zu found (%.1f MiB), %zu built and stored (%.1f MiB), %zu rejected, "
+                                     "%.3f s; %zu entries, %.1f of %.0f MiB\n",
+                             storeDir.c_str(), ms.hits, double(ms.bytesRead) / 1048576.0, ms.written, double(ms.bytesWritten) / 1048576.0,
+                             ms.rejected, ms.seconds, store->entries(), double(store->bytesOnDisk()) / 1048576.0,
+                             double(store->budget()) / 1048576.0);
+                if (!ms.lastProblem.empty()) std::fprintf(stderr, "  model store: %s\n", ms.lastProblem.c_str());
             }
             if (session.cache().size() > 0) {
                 std::fprintf(stderr, "  cache %.1f MiB in %zu models\n", double(session.cache().bytes()) / 1048576.0,

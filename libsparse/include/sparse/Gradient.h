@@ -5,6 +5,8 @@
 #include <openvdb/openvdb.h>
 #include <openvdb/util/NullInterrupter.h>
 
+#include <vector>
+
 namespace sparse {
 
 /// @brief The world-space gradient of a scalar grid: central differences in index space
@@ -23,5 +25,32 @@ openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::FloatGrid& grid, bool threa
 /// into the labelled region and gives label surfaces a normal.
 openvdb::Vec3SGrid::Ptr worldGradient(const openvdb::Int32Grid& grid, bool threaded = true,
                                       openvdb::util::NullInterrupter* interrupter = nullptr);
+
+/// @brief worldGradient()'s values at the voxels of any box of a grid's index space, without
+/// building the gradient grid: what a renderer copies into bricks of its own reads the
+/// gradient from here, so its setup allocates no grid it throws away.
+///
+/// A voxel gets what the grid worldGradient() returns holds there: the gradient where
+/// @a grid has a leaf or an active tile, zero (the gradient's background) elsewhere.
+/// Values are read leaf by leaf (copyBox()). Not thread-safe: one per thread.
+template<typename GridT>
+class GradientBox
+{
+public:
+    /// @a grid must outlive this object and not change meanwhile.
+    explicit GradientBox(const GridT& grid);
+    /// Fill @a out (z fastest: out[(x * dim.y + y) * dim.z + z]) for the box [min, min + dim).
+    void operator()(const openvdb::Coord& min, const openvdb::Coord& dim, openvdb::Vec3s* out);
+
+private:
+    typename GridT::ConstAccessor mAccessor;
+    openvdb::Mat3s mToWorld;
+    typename GridT::ValueType mBackground;
+    std::vector<typename GridT::ValueType> mRaw;
+    std::vector<float> mValues;
+};
+
+extern template class GradientBox<openvdb::FloatGrid>;
+extern template class GradientBox<openvdb::Int32Grid>;
 
 } // namespace sparse

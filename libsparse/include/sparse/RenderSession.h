@@ -55,6 +55,9 @@ public:
     /// Whether CF's pre-shaded colours include the view-dependent terms (exact, but rebuilt
     /// when the camera moves) or only the view-independent ones (default: true).
     void setPreshadeSpecular(bool on) { mPreshadeSpecular = on; }
+    /// A persistent store the renderer reads its per-grid preparation from, and keeps it in
+    /// (null: none, the default). Not owned: it must outlive the session's renders.
+    void setModelStore(ModelStore* store) { mStore = store; }
 
     /// @brief The grid models the renderer reads for the scene's fusion mode
     /// (Renderer::modelNeeds()), found in the cache or built now (lastEvents() says which).
@@ -75,6 +78,7 @@ private:
     std::unique_ptr<Renderer> mRenderer;
     ModelCache mCache;
     bool mPreshadeSpecular = true;
+    ModelStore* mStore = nullptr;
     std::vector<ModelCache::Event> mEvents;
 };
 

@@ -19,6 +19,7 @@
 namespace sparse {
 
 class ModelCache;
+class ModelStore;
 
 /// What one render cost.
 struct RenderStats
@@ -50,6 +51,9 @@ struct RenderContext
     /// A cache in which the renderer may keep models of its own (view-dependent ones, keyed
     /// by the renderer) between renders; null: none.
     ModelCache* cache = nullptr;
+    /// A persistent store in which the renderer may find and keep its per-grid preparation
+    /// (the raycaster's bricks) between processes; null: none.
+    ModelStore* store = nullptr;
 };
 
 /// @brief A rendering algorithm: a traversal (where samples are) and a compositor (in which

@@ -7,8 +7,12 @@
 /// memory this process may use (physical memory, or the cgroup's limit when lower).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <string>
+#include <type_traits>
+#include <utility>
 
 namespace sparse {
 
@@ -36,5 +40,47 @@ std::uint64_t saturatingAdd(std::uint64_t a, std::uint64_t b);
 
 /// "12.3 MiB" style sizes.
 std::string formatBytes(std::uint64_t bytes);
+
+/// @brief Raw memory for large arrays filled in parallel: whole pages, advised as
+/// transparent huge pages, untouched until written. The first write to a page is a page
+/// fault, and on the virtual machines here a fault costs about 10 us, i.e. 2.5 s for a
+/// GiB of 4 KiB pages written by one thread: filling from worker threads into huge pages
+/// takes a fraction of it. @a bytes of 0 gives a null pointer.
+std::shared_ptr<void> allocatePages(size_t bytes);
+
+/// @brief @a n objects of a trivially destructible type in allocatePages() memory, left
+/// unconstructed: the caller writes every element (in parallel) before reading it.
+template<typename T>
+class PageArray
+{
+    static_assert(std::is_trivially_destructible_v<T>);
+
+public:
+    PageArray() = default;
+    explicit PageArray(size_t n) : mMemory(allocatePages(n * sizeof(T))), mData(static_cast<T*>(mMemory.get())), mSize(n) {}
+    /// @brief A view of @a n objects at @a data inside @a memory (e.g. a read-only mapping of
+    /// a stored model: then it must not be written), which it keeps alive.
+    PageArray(std::shared_ptr<const void> memory, const T* data, size_t n)
+        : mMemory(std::const_pointer_cast<void>(std::move(memory))), mData(const_cast<T*>(data)), mSize(n) {}
+    PageArray(PageArray&& o) noexcept { *this = std::move(o); }
+    PageArray& operator=(PageArray&& o) noexcept
+    {
+        mMemory = std::move(o.mMemory);
+        mData = std::exchange(o.mData, nullptr);
+        mSize = std::exchange(o.mSize, 0);
+        return *this;
+    }
+    size_t size() const { return mSize; }
+    bool empty() const { return mSize == 0; }
+    T* data() { return mData; }
+    const T* data() const { return mData; }
+    T& operator[](size_t i) { return mData[i]; }
+    const T& operator[](size_t i) const { return mData[i]; }
+
+private:
+    std::shared_ptr<void> mMemory;
+    T* mData = nullptr;
+    size_t mSize = 0;
+};
 
 } // namespace sparse

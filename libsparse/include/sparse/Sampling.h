@@ -4,6 +4,7 @@
 
 #include <openvdb/openvdb.h>
 
+#include <algorithm>
 #include <cmath>
 
 namespace sparse {
@@ -40,6 +41,41 @@ void touchLeavesReached(openvdb::BoolTree& out, const openvdb::Coord& origin, co
     for (int x = a.x() >> 3; x <= b.x() >> 3; ++x)
         for (int y = a.y() >> 3; y <= b.y() >> 3; ++y)
             for (int z = a.z() >> 3; z <= b.z() >> 3; ++z) out.touchLeaf(openvdb::Coord(x * 8, y * 8, z * 8));
+}
+
+/// @brief Copy the values of the box [@a min, @a min + @a dim) of a tree into @a out (dense,
+/// z fastest: out[(x * dim.y + y) * dim.z + z]), leaf by leaf: one probe per leaf the box
+/// meets, then the leaf's buffer; a tile or the background fills its part at once. Reads
+/// every voxel as ValueAccessor::getValue() does, at a fraction of its cost per voxel.
+/// @a acc: an accessor of the tree (its cache is reused from box to box).
+template<typename AccessorT, typename OutT>
+void copyBox(AccessorT& acc, const openvdb::Coord& min, const openvdb::Coord& dim, OutT* out)
+{
+    using LeafT = typename AccessorT::TreeType::LeafNodeType;
+    const openvdb::Coord max = min + dim - openvdb::Coord(1);
+    for (int lx = min.x() & ~7; lx <= max.x(); lx += 8) {
+        const int x0 = std::max(lx, min.x()), x1 = std::min(lx + 7, max.x());
+        for (int ly = min.y() & ~7; ly <= max.y(); ly += 8) {
+            const int y0 = std::max(ly, min.y()), y1 = std::min(ly + 7, max.y());
+            for (int lz = min.z() & ~7; lz <= max.z(); lz += 8) {
+                const int z0 = std::max(lz, min.z()), z1 = std::min(lz + 7, max.z());
+                const openvdb::Coord origin(lx, ly, lz);
+                const LeafT* leaf = acc.probeConstLeaf(origin);
+                const auto fill = leaf ? typename LeafT::ValueType{} : acc.getValue(origin);
+                for (int x = x0; x <= x1; ++x) {
+                    for (int y = y0; y <= y1; ++y) {
+                        OutT* row = out + (size_t(x - min.x()) * dim.y() + size_t(y - min.y())) * dim.z() - min.z();
+                        if (leaf) {
+                            const openvdb::Index base = openvdb::Index(((x & 7) << 6) | ((y & 7) << 3));
+                            for (int z = z0; z <= z1; ++z) row[z] = OutT(leaf->getValue(base | openvdb::Index(z & 7)));
+                        } else {
+                            for (int z = z0; z <= z1; ++z) row[z] = OutT(fill);
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// @brief Trilinear and nearest-neighbour sampling that caches the current leaf and reads its

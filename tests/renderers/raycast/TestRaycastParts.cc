@@ -40,7 +40,7 @@ TEST(RaycastBricks, TrilinearMatchesOpenVdbWithinQuantisation)
 {
     auto grid = ballGrid();
     auto gradient = worldGradient(*grid);
-    const Bricks bricks(*grid, *gradient);
+    const Bricks bricks(*grid);
     ASSERT_GT(bricks.size(), 0u);
     openvdb::FloatGrid::ConstAccessor va = grid->getConstAccessor();
     openvdb::Vec3SGrid::ConstAccessor ga = gradient->getConstAccessor();
@@ -76,8 +76,7 @@ TEST(RaycastBricks, TrilinearMatchesOpenVdbWithinQuantisation)
 TEST(RaycastBricks, ThreadedEqualsSerialAndVisibilityIsConservative)
 {
     auto grid = ballGrid();
-    auto gradient = worldGradient(*grid);
-    const Bricks a(*grid, *gradient, true), b(*grid, *gradient, false);
+    const Bricks a(*grid, true), b(*grid, false);
     ASSERT_EQ(a.size(), b.size());
     for (size_t i = 0; i < a.size(); ++i) {
         ASSERT_EQ(a.brick(i).origin, b.brick(i).origin);

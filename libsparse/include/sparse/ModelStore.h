@@ -1,0 +1,170 @@
+/// @file ModelStore.h
+/// @brief A persistent store of renderer models on disk, so that the next process rendering
+/// the same grids does not build them again.
+///
+/// An entry is one file, `KIND-KEY.model`, in the store's directory: a header (magic,
+/// version, kind, key, payload size and a 64-bit hash of the payload) and the payload,
+/// 64-byte aligned. KEY is a fingerprint of everything the model depends on: the grid's
+/// content (fingerprint(const openvdb::GridBase&), not its file or name) and the builder's
+/// parameters and version. find() maps an entry read-only and checks all of it (header,
+/// size, payload hash) before handing it out: a stale key simply misses, and an entry that
+/// fails a check is removed and reported, never trusted. put() writes through
+/// io::OutputFile (a temporary, synced, renamed into place), so concurrent processes never
+/// see half an entry. The store keeps itself within a byte budget, least recently used
+/// entries out (a hit refreshes an entry's time). Failures to write (a read-only or full
+/// disk) are counted and reported, never thrown: the store only ever saves work.
+#pragma once
+
+#include <openvdb/openvdb.h>
+
+#include <cstdint>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+namespace sparse {
+
+/// @brief A 64-bit hash of @a size bytes at memory speed (four independent multiply-xor
+/// lanes over 8-byte words), in 1 MiB chunks over worker threads when @a threaded (the
+/// value does not depend on it). Not cryptographic: it detects corruption and change.
+std::uint64_t hashBytes(const void* data, size_t size, bool threaded = true);
+
+/// @brief A fingerprint of a grid's content: value type, transform, background, every
+/// leaf's origin, value mask and values, every tile (level, origin, value, state), leaf-
+/// parallel. Two grids with equal fingerprints render alike whatever their names or files.
+/// FloatGrid, DoubleGrid, Int32Grid, Vec3SGrid and BoolGrid; @throw TypeError for others.
+std::uint64_t fingerprint(const openvdb::GridBase& grid);
+
+/// A read-only view of a stored payload (the mapping lives as long as the view).
+class StoredModel
+{
+public:
+    StoredModel(std::shared_ptr<const void> mapping, const char* data, size_t size)
+        : mMapping(std::move(mapping)), mData(data), mSize(size) {}
+    size_t size() const { return mSize; }
+    const std::shared_ptr<const void>& mapping() const { return mMapping; }
+
+    /// @brief The next @a n objects of type T (64-byte aligned in the payload, as
+    /// ModelWriter put them). @throw FormatError past the end.
+    template<typename T>
+    const T* read(size_t n = 1)
+    {
+        static_assert(std::is_trivially_copyable_v<T>);
+        return static_cast<const T*>(next(n, sizeof(T)));
+    }
+    /// @brief A vector of T written by ModelWriter::vector().
+    template<typename T>
+    std::vector<T> vector()
+    {
+        const std::uint64_t n = *read<std::uint64_t>();
+        const T* p = read<T>(size_t(n));
+        return std::vector<T>(p, p + n);
+    }
+    /// Whether every byte was read.
+    bool atEnd() const { return mOffset == mSize; }
+
+private:
+    const void* next(size_t n, size_t each);
+    std::shared_ptr<const void> mMapping;
+    const char* mData = nullptr;
+    size_t mSize = 0, mOffset = 0;
+};
+
+/// @brief A payload in pieces (no copy of large arrays): sections 64-byte aligned.
+class ModelWriter
+{
+public:
+    /// @a n objects at @a data, which must stay valid until the store has written them.
+    template<typename T>
+    void write(const T* data, size_t n = 1)
+    {
+        static_assert(std::is_trivially_copyable_v<T>);
+        add(data, n * sizeof(T));
+    }
+    /// A copy of one value (for small fields).
+    template<typename T>
+    void value(const T& v)
+    {
+        static_assert(std::is_trivially_copyable_v<T>);
+        mOwned.emplace_back(sizeof(T));
+        std::memcpy(mOwned.back().data(), &v, sizeof(T));
+        add(mOwned.back().data(), sizeof(T));
+    }
+    /// A vector (its size, then its elements).
+    template<typename T>
+    void vector(const std::vector<T>& v)
+    {
+        value(std::uint64_t(v.size()));
+        write(v.data(), v.size());
+    }
+
+    struct Piece
+    {
+        const void* data;
+        size_t size;
+    };
+    const std::vector<Piece>& pieces() const { return mPieces; }
+    /// The payload's size, padding included.
+    size_t size() const { return mSize; }
+
+private:
+    void add(const void* data, size_t size);
+    std::vector<Piece> mPieces;
+    std::vector<std::vector<char>> mOwned;
+    size_t mSize = 0;
+};
+
+class ModelStore
+{
+public:
+    /// What the store did since it was made.
+    struct Stats
+    {
+        size_t hits = 0, misses = 0, written = 0;
+        size_t rejected = 0;      ///< entries that failed a check (removed)
+        size_t writeFailures = 0;  ///< entries that could not be written
+        size_t evicted = 0;
+        std::uint64_t bytesRead = 0, bytesWritten = 0;
+        double seconds = 0.0;     ///< spent finding, checking and writing entries
+        std::string lastProblem;  ///< the last rejection or write failure, in words
+    };
+
+    /// @brief The store in @a directory (made when first written), kept within
+    /// @a budgetBytes on disk.
+    ModelStore(std::string directory, std::uint64_t budgetBytes);
+
+    /// $SPARSE_MODEL_STORE, else $XDG_CACHE_HOME/sparse/models, else ~/.cache/sparse/models.
+    static std::string defaultDirectory();
+    /// 4 GiB.
+    static constexpr std::uint64_t kDefaultBudget = std::uint64_t(4) << 30;
+
+    /// @brief The entry of @a kind under @a key, checked; null when absent or rejected.
+    std::unique_ptr<StoredModel> find(const std::string& kind, std::uint64_t key);
+    /// @brief Store @a payload as the entry of @a kind under @a key (replacing one), then
+    /// evict to the budget. A payload larger than the budget is not stored.
+    void put(const std::string& kind, std::uint64_t key, const ModelWriter& payload);
+    /// @brief Remove the entry of @a kind under @a key, which find() returned but whose
+    /// payload its reader refused (@a why), and count it as rejected.
+    void discard(const std::string& kind, std::uint64_t key, const std::string& why);
+    /// Remove every entry; returns how many.
+    size_t clear();
+
+    const std::string& directory() const { return mDirectory; }
+    std::uint64_t budget() const { return mBudget; }
+    /// Bytes of the entries on disk now.
+    std::uint64_t bytesOnDisk() const;
+    /// Entries on disk now.
+    size_t entries() const;
+    const Stats& stats() const { return mStats; }
+
+private:
+    std::string path(const std::string& kind, std::uint64_t key) const;
+    void evict();
+    std::string mDirectory;
+    std::uint64_t mBudget;
+    Stats mStats;
+};
+
+} // namespace sparse

@@ -1,0 +1,387 @@
+#include <sparse/ModelStore.h>
+
+#include <sparse/Exceptions.h>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <system_error>
+
+namespace sparse {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr std::uint64_t kPrime1 = 0x9E3779B185EBCA87ull, kPrime2 = 0xC2B2AE3D27D4EB4Full;
+
+inline std::uint64_t rotl(std::uint64_t x, int r) { return (x << r) | (x >> (64 - r)); }
+inline std::uint64_t mix(std::uint64_t h)
+{
+    h ^= h >> 33;
+    h *= kPrime2;
+    h ^= h >> 29;
+    h *= kPrime1;
+    return h ^ (h >> 32);
+}
+
+/// One chunk: four lanes of 8-byte words, then the tail byte by byte.
+std::uint64_t hashChunk(const unsigned char* p, size_t n, std::uint64_t seed)
+{
+    std::uint64_t lane[4] = {seed + kPrime1, seed ^ kPrime2, seed - kPrime1, ~seed};
+    size_t i = 0;
+    for (; i + 32 <= n; i += 32) {
+        for (int k = 0; k < 4; ++k) {
+            std::uint64_t w;
+            std::memcpy(&w, p + i + 8 * k, 8);
+            lane[k] = rotl(lane[k] ^ (w * kPrime2), 31) * kPrime1;
+        }
+    }
+    std::uint64_t h = rotl(lane[0], 1) + rotl(lane[1], 7) + rotl(lane[2], 12) + rotl(lane[3], 18) + n;
+    for (; i < n; ++i) h = (h ^ p[i]) * kPrime1;
+    return mix(h);
+}
+
+struct Header
+{
+    char magic[8];
+    std::uint32_t version, headerSize;
+    std::uint64_t key, payloadSize, payloadHash;
+    char kind[24];
+};
+static_assert(sizeof(Header) == 64);
+constexpr char kMagic[8] = {'S', 'P', 'A', 'R', 'S', 'E', 'M', 'D'};
+constexpr std::uint32_t kVersion = 1;
+constexpr size_t kAlign = 64;
+
+double since(std::chrono::steady_clock::time_point t)
+{
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+template<typename GridT>
+std::uint64_t gridFingerprint(const GridT& grid)
+{
+    using TreeT = typename GridT::TreeType;
+    using LeafT = typename TreeT::LeafNodeType;
+    std::vector<const LeafT*> leaves;
+    leaves.reserve(grid.tree().leafCount());
+    for (auto leaf = grid.tree().cbeginLeaf(); leaf; ++leaf) leaves.push_back(leaf.getLeaf());
+    // One hash per leaf (origin, mask, values), then a hash of those in leaf order.
+    std::vector<std::uint64_t> perLeaf(leaves.size());
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, leaves.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const LeafT& leaf = *leaves[i];
+            std::uint64_t h = hashChunk(reinterpret_cast<const unsigned char*>(&leaf.origin()), sizeof(openvdb::Coord), 1);
+            openvdb::Index64 words[LeafT::NodeMaskType::WORD_COUNT];
+            for (openvdb::Index w = 0; w < LeafT::NodeMaskType::WORD_COUNT; ++w) {
+                words[w] = leaf.getValueMask().template getWord<openvdb::Index64>(w);
+            }
+            h = hashChunk(reinterpret_cast<const unsigned char*>(words), sizeof words, h);
+            h = hashChunk(reinterpret_cast<const unsigned char*>(leaf.buffer().data()),
+                          LeafT::SIZE * sizeof(typename GridT::ValueType), h);
+            perLeaf[i] = h;
+        }
+    });
+    std::uint64_t h = hashChunk(reinterpret_cast<const unsigned char*>(perLeaf.data()), perLeaf.size() * 8, 2);
+    auto add = [&](const void* p, size_t n) { h = hashChunk(static_cast<const unsigned char*>(p), n, h); };
+    const std::string type = grid.valueType();
+    add(type.data(), type.size());
+    const openvdb::Mat4d m = grid.transform().baseMap()->getAffineMap()->getMat4();
+    add(m.asPointer(), 16 * sizeof(double));
+    const auto background = grid.background();
+    add(&background, sizeof(background));
+    auto tiles = grid.tree().cbeginValueAll();
+    tiles.setMaxDepth(TreeT::ValueAllCIter::LEAF_DEPTH - 1);
+    for (; tiles; ++tiles) {
+        const openvdb::Coord c = tiles.getCoord();
+        const auto v = *tiles;
+        const unsigned level = tiles.getLevel(), on = tiles.isValueOn();
+        add(&c, sizeof(c));
+        add(&v, sizeof(v));
+        add(&level, sizeof(level));
+        add(&on, sizeof(on));
+    }
+    return h;
+}
+
+} // namespace
+
+std::uint64_t hashBytes(const void* data, size_t size, bool threaded)
+{
+    constexpr size_t kChunk = size_t(1) << 20;
+    const auto* p = static_cast<const unsigned char*>(data);
+    if (size <= kChunk) return hashChunk(p, size, 0);
+    const size_t chunks = (size + kChunk - 1) / kChunk;
+    std::vector<std::uint64_t> each(chunks);
+    auto run = [&](size_t a, size_t b) {
+        for (size_t c = a; c != b; ++c) each[c] = hashChunk(p + c * kChunk, std::min(kChunk, size - c * kChunk), c);
+    };
+    if (threaded) {
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, chunks), [&](const tbb::blocked_range<size_t>& r) { run(r.begin(), r.end()); });
+    } else {
+        run(0, chunks);
+    }
+    return hashChunk(reinterpret_cast<const unsigned char*>(each.data()), chunks * 8, size);
+}
+
+std::uint64_t fingerprint(const openvdb::GridBase& grid)
+{
+    if (auto g = dynamic_cast<const openvdb::FloatGrid*>(&grid)) return gridFingerprint(*g);
+    if (auto g = dynamic_cast<const openvdb::DoubleGrid*>(&grid)) return gridFingerprint(*g);
+    if (auto g = dynamic_cast<const openvdb::Int32Grid*>(&grid)) return gridFingerprint(*g);
+    if (auto g = dynamic_cast<const openvdb::Vec3SGrid*>(&grid)) return gridFingerprint(*g);
+    throw ValueError("fingerprint: grid '" + grid.getName() + "' holds " + grid.valueType() +
+                     "; expected float, double, int32 or vec3s");
+}
+
+const void* StoredModel::next(size_t n, size_t each)
+{
+    const size_t at = (mOffset + kAlign - 1) & ~(kAlign - 1);
+    if (n != 0 && each > (mSize - std::min(at, mSize)) / n) {
+        throw FormatError("stored model: a section of " + std::to_string(n) + " x " + std::to_string(each) +
+                          " bytes at offset " + std::to_string(at) + " runs past its end (" + std::to_string(mSize) + " bytes)");
+    }
+    if (at > mSize) throw FormatError("stored model: read past its end");
+    mOffset = at + n * each;
+    return mData + at;
+}
+
+void ModelWriter::add(const void* data, size_t size)
+{
+    mSize = (mSize + kAlign - 1) & ~(kAlign - 1);
+    mPieces.push_back(Piece{data, size});
+    mSize += size;
+}
+
+ModelStore::ModelStore(std::string directory, std::uint64_t budgetBytes)
+    : mDirectory(std::move(directory)), mBudget(budgetBytes)
+{
+    if (mDirectory.empty()) throw ValueError("model store: expected a directory, got an empty path");
+}
+
+std::string ModelStore::defaultDirectory()
+{
+    if (const char* d = std::getenv("SPARSE_MODEL_STORE"); d && *d) return d;
+    if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/sparse/models";
+    if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/sparse/models";
+    return "/tmp/sparse-models";
+}
+
+std::string ModelStore::path(const std::string& kind, std::uint64_t key) const
+{
+    char hex[17];
+    std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(key));
+    return mDirectory + "/" + kind + "-" + hex + ".model";
+}
+
+std::unique_ptr<StoredModel> ModelStore::find(const std::string& kind, std::uint64_t key)
+{
+    const auto start = std::chrono::steady_clock::now();
+    const std::string file = path(kind, key);
+    auto done = [&](std::unique_ptr<StoredModel> m) {
+        mStats.seconds += since(start);
+        return m;
+    };
+    auto reject = [&](const std::string& why) {
+        ++mStats.rejected;
+        mStats.lastProblem = file + ": " + why + "; removed, the model is built again";
+        std::error_code ec;
+        fs::remove(file, ec);
+        return done(nullptr);
+    };
+    const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+        ++mStats.misses;
+        return done(nullptr);
+    }
+    struct stat st{};
+    if (::fstat(fd, &st) != 0 || st.st_size < off_t(sizeof(Header))) {
+        ::close(fd);
+        return reject("shorter than its header");
+    }
+    const size_t size = size_t(st.st_size);
+    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
+    ::close(fd);
+    if (map == MAP_FAILED) return reject("cannot be mapped");
+    std::shared_ptr<const void> mapping(map, [size](const void* p) { ::munmap(const_cast<void*>(p), size); });
+    Header h;
+    std::memcpy(&h, map, sizeof h);
+    if (std::memcmp(h.magic, kMagic, 8) != 0) return reject("not a sparse model (bad magic)");
+    if (h.version != kVersion || h.headerSize != sizeof(Header)) {
+        return reject("version " + std::to_string(h.version) + ", expected " + std::to_string(kVersion));
+    }
+    if (h.key != key || std::string(h.kind, strnlen(h.kind, sizeof h.kind)) != kind) return reject("header names another model");
+    if (h.payloadSize != size - sizeof(Header)) {
+        return reject("payload of " + std::to_string(size - sizeof(Header)) + " bytes, the header says " +
+                      std::to_string(h.payloadSize));
+    }
+    const char* payload = static_cast<const char*>(map) + sizeof(Header);
+    if (hashBytes(payload, size_t(h.payloadSize)) != h.payloadHash) return reject("payload hash mismatch (corrupt)");
+    ::utimensat(AT_FDCWD, file.c_str(), nullptr, 0);  // most recently used
+    ++mStats.hits;
+    mStats.bytesRead += size;
+    return done(std::make_unique<StoredModel>(std::move(mapping), payload, size_t(h.payloadSize)));
+}
+
+void ModelStore::discard(const std::string& kind, std::uint64_t key, const std::string& why)
+{
+    const std::string file = path(kind, key);
+    std::error_code ec;
+    fs::remove(file, ec);
+    --mStats.hits;
+    ++mStats.rejected;
+    mStats.lastProblem = file + ": " + why + "; removed, the model is built again";
+}
+
+void ModelStore::put(const std::string& kind, std::uint64_t key, const ModelWriter& payload)
+{
+    const auto start = std::chrono::steady_clock::now();
+    const std::uint64_t total = sizeof(Header) + payload.size();
+    if (total > mBudget) {
+        mStats.seconds += since(start);
+        return;
+    }
+    const std::string file = path(kind, key);
+    int fd = -1;
+    std::string temporary;
+    try {
+        std::error_code ec;
+        fs::create_directories(mDirectory, ec);
+        if (ec) throw IoError("model store " + mDirectory + ": cannot create it: " + ec.message());
+        // Written unnamed where the file system can (nothing is left if the process dies),
+        // else under a temporary name; not synced: the store is a cache, and an entry torn
+        // by a crash fails its hash and is built again.
+        fd = ::open(mDirectory.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0644);
+        if (fd < 0) {
+            temporary = file + ".tmp." + std::to_string(::getpid());
+            fd = ::open(temporary.c_str(), O_CREAT | O_EXCL | O_RDWR | O_CLOEXEC, 0644);
+        }
+        if (fd < 0) throw IoError("model store " + mDirectory + ": cannot write in it: " + std::strerror(errno));
+        auto writeAll = [&](const void* data, size_t n) {
+            const char* p = static_cast<const char*>(data);
+            while (n > 0) {
+                const ssize_t w = ::write(fd, p, n);
+                if (w < 0 && errno == EINTR) continue;
+                if (w <= 0) throw IoError(file + ": cannot write: " + std::strerror(errno));
+                p += w;
+                n -= size_t(w);
+            }
+        };
+        Header h{};
+        writeAll(&h, sizeof h);  // replaced once the payload's hash is known
+        size_t at = 0;
+        static const char zeros[kAlign] = {};
+        for (const ModelWriter::Piece& p : payload.pieces()) {
+            const size_t pad = ((at + kAlign - 1) & ~(kAlign - 1)) - at;
+            writeAll(zeros, pad);
+            writeAll(p.data, p.size);
+            at += pad + p.size;
+        }
+        // The payload's hash, read back through the page cache (no copy of it in memory).
+        void* map = ::mmap(nullptr, sizeof(Header) + at, PROT_READ, MAP_SHARED, fd, 0);
+        if (map == MAP_FAILED) throw IoError(file + ": cannot map what was written: " + std::strerror(errno));
+        const std::uint64_t hash = hashBytes(static_cast<const char*>(map) + sizeof(Header), at);
+        ::munmap(map, sizeof(Header) + at);
+        std::memcpy(h.magic, kMagic, 8);
+        h.version = kVersion;
+        h.headerSize = sizeof(Header);
+        h.key = key;
+        h.payloadSize = at;
+        h.payloadHash = hash;
+        std::strncpy(h.kind, kind.c_str(), sizeof h.kind - 1);
+        if (::pwrite(fd, &h, sizeof h, 0) != ssize_t(sizeof h)) throw IoError(file + ": cannot write its header: " + std::strerror(errno));
+        if (temporary.empty()) {
+            // Named under a temporary name, then moved over any older entry.
+            temporary = file + ".tmp." + std::to_string(::getpid());
+            const std::string self = "/proc/self/fd/" + std::to_string(fd);
+            if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, temporary.c_str(), AT_SYMLINK_FOLLOW) != 0) {
+                throw IoError(file + ": cannot name it: " + std::strerror(errno));
+            }
+        }
+        ::close(fd);
+        fd = -1;
+        if (::rename(temporary.c_str(), file.c_str()) != 0) throw IoError(file + ": cannot move it into place: " + std::strerror(errno));
+        temporary.clear();
+        ++mStats.written;
+        mStats.bytesWritten += sizeof(Header) + at;
+    } catch (const std::exception& e) {
+        if (fd >= 0) ::close(fd);
+        if (!temporary.empty()) ::unlink(temporary.c_str());
+        ++mStats.writeFailures;
+        mStats.lastProblem = e.what();
+    }
+    evict();
+    mStats.seconds += since(start);
+}
+
+namespace {
+
+struct Entry
+{
+    fs::path path;
+    std::uint64_t bytes;
+    fs::file_time_type time;
+};
+
+std::vector<Entry> listEntries(const std::string& dir)
+{
+    std::vector<Entry> out;
+    std::error_code ec;
+    for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+        if (it->path().extension() != ".model") continue;
+        std::error_code e1, e2;
+        const auto bytes = it->file_size(e1);
+        const auto time = it->last_write_time(e2);
+        if (!e1 && !e2) out.push_back(Entry{it->path(), bytes, time});
+    }
+    return out;
+}
+
+} // namespace
+
+void ModelStore::evict()
+{
+    std::vector<Entry> all = listEntries(mDirectory);
+    std::sort(all.begin(), all.end(), [](const Entry& a, const Entry& b) { return a.time > b.time; });
+    std::uint64_t kept = 0;
+    for (const Entry& e : all) {
+        kept += e.bytes;
+        if (kept <= mBudget) continue;
+        std::error_code ec;
+        if (fs::remove(e.path, ec)) ++mStats.evicted;
+        kept -= e.bytes;
+    }
+}
+
+size_t ModelStore::clear()
+{
+    size_t n = 0;
+    for (const Entry& e : listEntries(mDirectory)) {
+        std::error_code ec;
+        n += fs::remove(e.path, ec) ? 1 : 0;
+    }
+    return n;
+}
+
+std::uint64_t ModelStore::bytesOnDisk() const
+{
+    std::uint64_t n = 0;
+    for (const Entry& e : listEntries(mDirectory)) n += e.bytes;
+    return n;
+}
+
+size_t ModelStore::entries() const { return listEntries(mDirectory).size(); }
+
+} // namespace sparse
