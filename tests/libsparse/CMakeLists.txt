@@ -10,6 +10,7 @@ add_executable(sparse_tests
   TestPhantom.cc
   TestSharedData.cc
   TestModels.cc
+  TestModelStore.cc
   TestScene.cc
   TestFusion.cc
   TestPipeline.cc

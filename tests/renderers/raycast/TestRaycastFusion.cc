@@ -4,13 +4,17 @@
 #include "RenderScenes.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/ModelStore.h>
 #include <sparse/Phantom.h>
 #include <sparse/raycast/Raycaster.h>
 
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 
 using namespace sparse;
 using namespace sparse::test;
+namespace fs = std::filesystem;
 
 namespace {
 
@@ -73,3 +77,49 @@ TEST(Fusion, NonAlignedMultiResolutionPairFusesInOneRender)
     EXPECT_GT(meanAbsDiff(fused, ctAlone), 1e-3);
 }
 
+
+TEST(RaycastFusion, BricksFromTheModelStoreRenderTheSameImage)
+{
+    // MR, PET and the label grid fused: scalar and label bricks, built, stored, read back by
+    // another renderer (as a second process would), then rebuilt when an entry is corrupt.
+    const Study& study = phantomStudy();
+    Scene s = phantomScene();
+    FusionSpec f = mrPet(FusionMode::Material, {0.4f, 0.3f, 0.3f});
+    FusionInput labels;
+    labels.modality = "labels";
+    f.inputs.push_back(labels);
+    f.fusedGiven = false;
+    s.fusion = f;
+    TempDir dir;
+    ModelStore store(dir.file("store"), std::uint64_t(1) << 30);
+    RenderContext context;
+    const Image plain = raycast::Raycaster().render(study, s, context);
+    context.store = &store;
+    const Image built = raycast::Raycaster().render(study, s, context);
+    EXPECT_EQ(store.stats().written, 3u);
+    EXPECT_EQ(store.stats().hits, 0u);
+    const Image stored = raycast::Raycaster().render(study, s, context);
+    EXPECT_EQ(store.stats().hits, 3u);
+    EXPECT_EQ(store.stats().written, 3u);
+    // Flip one byte deep in the largest entry: it is rejected and built again.
+    fs::path largest;
+    for (const auto& e : fs::directory_iterator(store.directory())) {
+        if (largest.empty() || fs::file_size(e.path()) > fs::file_size(largest)) largest = e.path();
+    }
+    {
+        std::fstream file(largest, std::ios::in | std::ios::out | std::ios::binary);
+        file.seekg(std::streamoff(fs::file_size(largest) / 2));
+        const char c = char(file.peek());
+        file.seekp(std::streamoff(fs::file_size(largest) / 2));
+        file.put(char(c ^ 0x10));
+    }
+    const Image rebuilt = raycast::Raycaster().render(study, s, context);
+    EXPECT_EQ(store.stats().rejected, 1u);
+    EXPECT_EQ(store.stats().written, 4u);
+    for (const Image* img : {&built, &stored, &rebuilt}) {
+        for (int y = 0; y < s.height; ++y) for (int x = 0; x < s.width; ++x) {
+            ASSERT_EQ(plain.rgba(x, y), img->rgba(x, y)) << x << "," << y;
+        }
+    }
+    EXPECT_GT(plain.rgba(s.width / 2, s.height / 2)[3], 0.0f);
+}
