@@ -68,6 +68,18 @@ public:
         RayResult image;
         bool imageDone = false;
         const float recordStop = 1.0f - (1.0f - mFrame.settings.earlyTermination) / RayRecord::kMargin;
+        // pf, pgf and mf without records or per-input outputs shade four samples at a time:
+        // each sample's opacity is composited when it is taken (the ray stops where it
+        // always did), its colour once its batch is shaded.
+        constexpr bool kBatchable = !Record && pipeline::fusesMaterial(M);
+        const bool batched = kBatchable && !mFused.aov && mStage.shade;
+        pipeline::ShadeBatch batch;
+        float batchWeight[pipeline::ShadeBatch::kSize] = {};
+        auto flush = [&] {
+            batch.shade(true, mStage.ramp, mStage.lights, mToEye);
+            for (int i = 0; i < batch.size(); ++i) acc.addColour(batchWeight[i], batch.colour(i));
+            batch.clear();
+        };
         double t0, t1, k = kFrom;
         while (spans.next(t0, t1)) {
             if (t0 > mTask.clipHi) break;  // past what every input's cutaway keeps
@@ -85,6 +97,19 @@ public:
                     }
                 }
                 float a = 0.0f;
+                if constexpr (kBatchable) {
+                    if (batched) {
+                        Material m;
+                        openvdb::Vec3s g;
+                        if (!pipeline::fuseMaterial<M>(mSample, mCount, mStage, m, g, a)) continue;
+                        batchWeight[batch.size()] = acc.addOpacity(a, float(t), mFrame.settings.depthThreshold);
+                        batch.add(m, g, pw);
+                        const bool done = acc.alpha >= mFrame.settings.earlyTermination;
+                        if (batch.full() || done) flush();
+                        if (done) return finished(acc, r);
+                        continue;
+                    }
+                }
                 openvdb::Vec3s c(0.0f);
                 if (!pipeline::fuseSample<M>(mSample, mCount, mStage, mToEye, pw, c, a)) continue;
                 if (mFused.aov) {
@@ -109,6 +134,9 @@ public:
                 image.samples = r.samples;
                 return image;
             }
+        }
+        if constexpr (kBatchable) {
+            if (batch.size() > 0) flush();
         }
         return finished(acc, r);
     }

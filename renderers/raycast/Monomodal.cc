@@ -58,6 +58,15 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
     SpanWindows spans(task.inter, ray, start, frame.window);
+    // Shading four samples at a time: each sample's opacity is composited when it is taken
+    // (so the ray stops where it always did), its colour once its batch is shaded.
+    pipeline::ShadeBatch batch;
+    float batchWeight[pipeline::ShadeBatch::kSize] = {};
+    auto flush = [&] {
+        batch.shade(true, stage.ramp, stage.lights, toEye);
+        for (int i = 0; i < batch.size(); ++i) acc.addColour(batchWeight[i], batch.colour(i));
+        batch.clear();
+    };
     double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
         if (t0 > task.clip.hi) break;  // past what the cutaway keeps
@@ -99,11 +108,18 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                 mat = &mat2;
                 a = pipeline::correctOpacity(mat2.alpha, stepOverUnit);
             }
-            const openvdb::Vec3s c = pipeline::shadeSample<float>(*mat, g, Shade, stage.ramp, stage.lights, toEye,
-                                                                  stage.position(frame.camera.eye(), t, worldDir));
-            if (addSample(acc, c, a, t, frame)) return finished(acc, r);
+            if constexpr (Shade) {
+                batchWeight[batch.size()] = acc.addOpacity(a, float(t), frame.settings.depthThreshold);
+                batch.add(*mat, g, stage.position(frame.camera.eye(), t, worldDir));
+                const bool done = acc.alpha >= frame.settings.earlyTermination;
+                if (batch.full() || done) flush();
+                if (done) return finished(acc, r);
+            } else {
+                if (addSample(acc, mat->emission, a, t, frame)) return finished(acc, r);
+            }
         }
     }
+    if constexpr (Shade) flush();
     return finished(acc, r);
 }
 

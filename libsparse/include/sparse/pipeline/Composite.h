@@ -30,13 +30,22 @@ struct FrontToBack
     /// opacity reaches @a earlyTermination (the ray may stop).
     SPARSE_INLINE bool add(const openvdb::Vec3s& c, float a, float t, float earlyTermination, float depthThreshold)
     {
+        addColour(addOpacity(a, t, depthThreshold), c);
+        return alpha >= earlyTermination;
+    }
+    /// @brief add() in two halves, for loops that shade later what they composite now: the
+    /// opacity (and depth) of a sample, returning its weight w; then, in the same order of
+    /// samples, its colour by that weight. The same numbers as add(): the colour never
+    /// enters the opacity.
+    SPARSE_INLINE float addOpacity(float a, float t, float depthThreshold)
+    {
         const float w = (1.0f - alpha) * a;
-        rgb += w * c;
         const float before = alpha;
         alpha += w;
         if (before < depthThreshold && alpha >= depthThreshold) depth = t;
-        return alpha >= earlyTermination;
+        return w;
     }
+    SPARSE_INLINE void addColour(float w, const openvdb::Vec3s& c) { rgb += w * c; }
     /// Premultiplied RGBA.
     openvdb::Vec4s rgba() const { return openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha); }
 };

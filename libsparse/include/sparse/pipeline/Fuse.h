@@ -54,37 +54,55 @@ SPARSE_INLINE openvdb::Vec3s fuseGradient(const float* beta, const openvdb::Vec3
 /// shade the mix with the mixed gradient; SF mixes the shaded colours and the opacities;
 /// CF the opacity-weighted colours and the step opacities. @a toEye: unit vector to the
 /// eye; @a position: the world position (read for point lights).
+/// Whether mode @a M fuses into one material that is then shaded (pf, pgf, mf): its
+/// samples can be fused now and shaded later (fuseMaterial(), ShadeBatch).
+constexpr bool fusesMaterial(FusionMode M)
+{
+    return M == FusionMode::Property || M == FusionMode::PropertyGradient || M == FusionMode::Material;
+}
+
+/// @brief The first half of fuseSample() in pf, pgf and mf: the fused material @a m (pf: the
+/// fused transfer function's), the gradient @a g it is shaded with and the step opacity
+/// @a a; false where the sample is transparent. shadeSample(m, g, ...) gives its colour.
+template<FusionMode M>
+SPARSE_INLINE bool fuseMaterial(const SampleInputs& s, size_t n, const StageFrame& frame, Material& m, openvdb::Vec3s& g,
+                                float& a)
+{
+    static_assert(fusesMaterial(M));
+    if constexpr (M == FusionMode::Property) {
+        const float pv = fuseProperty(s.beta, s.u, n);
+        g = fuseGradient(s.beta, s.g, n);
+        if (frame.fused.kind == Classifier::Kind::Function2D) {
+            m = frame.fused.tf2.classify(pv, g.length());
+            a = frame.stepOpacity(m.alpha);
+        } else {
+            const int index = frame.fused.tf1.tableIndex(pv);
+            a = frame.fusedStepAlpha[size_t(index)];
+            if (a <= 0.0f) return false;
+            m = frame.fused.tf1.tableEntry(index);
+        }
+    } else {
+        m = zeroMaterial();
+        g = openvdb::Vec3s(0.0f);
+        for (size_t i = 0; i < n; ++i) {
+            if (s.beta[i] <= 0.0f) continue;
+            addMaterial(m, *s.mats[i], s.beta[i]);
+            g += s.beta[i] * s.g[i];
+        }
+        a = frame.stepOpacity(m.alpha);
+    }
+    return a > 0.0f;
+}
+
 template<FusionMode M>
 SPARSE_INLINE bool fuseSample(const SampleInputs& s, size_t n, const StageFrame& frame, const openvdb::Vec3s& toEye,
                               const openvdb::Vec3s& position, openvdb::Vec3s& c, float& a)
 {
-    if constexpr (M == FusionMode::Property) {
-        const float pv = fuseProperty(s.beta, s.u, n);
-        const openvdb::Vec3s gf = fuseGradient(s.beta, s.g, n);
-        Material m2;
-        const Material* m;
-        if (frame.fused.kind == Classifier::Kind::Function2D) {
-            m2 = frame.fused.tf2.classify(pv, gf.length());
-            m = &m2;
-            a = frame.stepOpacity(m2.alpha);
-        } else {
-            const int index = frame.fused.tf1.tableIndex(pv);
-            a = frame.fusedStepAlpha[size_t(index)];
-            m = &frame.fused.tf1.tableEntry(index);
-        }
-        if (a <= 0.0f) return false;
-        c = shadeSample<float>(*m, gf, frame.shade, frame.ramp, frame.lights, toEye, position);
-    } else if constexpr (M == FusionMode::PropertyGradient || M == FusionMode::Material) {
-        Material m = zeroMaterial();
-        openvdb::Vec3s gf(0.0f);
-        for (size_t i = 0; i < n; ++i) {
-            if (s.beta[i] <= 0.0f) continue;
-            addMaterial(m, *s.mats[i], s.beta[i]);
-            gf += s.beta[i] * s.g[i];
-        }
-        a = frame.stepOpacity(m.alpha);
-        if (a <= 0.0f) return false;
-        c = shadeSample<float>(m, gf, frame.shade, frame.ramp, frame.lights, toEye, position);
+    if constexpr (fusesMaterial(M)) {
+        Material m;
+        openvdb::Vec3s g;
+        if (!fuseMaterial<M>(s, n, frame, m, g, a)) return false;
+        c = shadeSample<float>(m, g, frame.shade, frame.ramp, frame.lights, toEye, position);
     } else if constexpr (M == FusionMode::Shading) {
         float am = 0.0f;
         c = openvdb::Vec3s(0.0f);

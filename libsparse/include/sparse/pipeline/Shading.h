@@ -165,6 +165,98 @@ SPARSE_INLINE Vec3L<F> shadeSample(const MaterialT& m, const Vec3L<F>& g, bool s
     return shadeLanes<F>(m, n, toEye, position, lights, ramp.weight(gm), lanes);
 }
 
+/// @brief Samples shaded four at a time: add() up to kSize samples (a copy of the material,
+/// gradient, world position), shade() them at once, then read colour(i) in the order they were added.
+/// With SSE2 one shadeSample<Float4> call shades the four (lanes a partial batch leaves empty
+/// repeat the first sample); without it, shadeSample<float> each. Either way every colour
+/// is the one shadeSample<float> gives that sample, bit for bit: the same operations in the
+/// same order, lane by lane. For sample loops whose per-sample work is otherwise scalar:
+/// they keep their order of composition and batch only the shading.
+class ShadeBatch
+{
+public:
+    static constexpr int kSize = 4;
+
+    int size() const { return mCount; }
+    bool full() const { return mCount == kSize; }
+    void clear() { mCount = 0; }
+
+    SPARSE_INLINE void add(const Material& m, const openvdb::Vec3s& g, const openvdb::Vec3s& position)
+    {
+        const int i = mCount++;
+        mMaterials[i] = m;
+        for (int k = 0; k < 3; ++k) {
+            mGradient[k][i] = g[k];
+            mPosition[k][i] = position[k];
+        }
+    }
+
+    /// Shade what was added (@a shade: surface-and-volume, else volume shading).
+    SPARSE_INLINE void shade(bool shade, const SurfaceRamp& ramp, const ShadingLights& lights, const openvdb::Vec3s& toEye)
+    {
+#if defined(__SSE2__)
+        if (!shade) {
+            for (int i = 0; i < mCount; ++i) for (int k = 0; k < 3; ++k) mColour[k][i] = mMaterials[i].emission[k];
+            return;
+        }
+        for (int i = mCount; i < kSize; ++i) {
+            mMaterials[i] = mMaterials[0];
+            for (int k = 0; k < 3; ++k) {
+                mGradient[k][i] = mGradient[k][0];
+                mPosition[k][i] = mPosition[k][0];
+            }
+        }
+        alignas(16) float scalar[5][kSize], colour[4][3][kSize];
+        for (int i = 0; i < kSize; ++i) {
+            const Material& m = mMaterials[i];
+            scalar[0][i] = m.alpha;
+            scalar[1][i] = m.ka;
+            scalar[2][i] = m.kd;
+            scalar[3][i] = m.ks;
+            scalar[4][i] = m.shininess;
+            for (int k = 0; k < 3; ++k) {
+                colour[0][k][i] = m.emission[k];
+                colour[1][k][i] = m.ambient[k];
+                colour[2][k][i] = m.diffuse[k];
+                colour[3][k][i] = m.specular[k];
+            }
+        }
+        MaterialLanes<Float4> m;
+        m.alpha = Float4::load(scalar[0]);
+        m.ka = Float4::load(scalar[1]);
+        m.kd = Float4::load(scalar[2]);
+        m.ks = Float4::load(scalar[3]);
+        m.shininess = Float4::load(scalar[4]);
+        Vec3L<Float4> g, position, eye;
+        for (int k = 0; k < 3; ++k) {
+            m.emission[k] = Float4::load(colour[0][k]);
+            m.ambient[k] = Float4::load(colour[1][k]);
+            m.diffuse[k] = Float4::load(colour[2][k]);
+            m.specular[k] = Float4::load(colour[3][k]);
+            g[k] = Float4::load(mGradient[k]);
+            position[k] = Float4::load(mPosition[k]);
+            eye[k] = Float4(toEye[k]);
+        }
+        const Vec3L<Float4> c = shadeSample<Float4>(m, g, true, ramp, lights, eye, position);
+        for (int k = 0; k < 3; ++k) c[k].store(mColour[k]);
+#else
+        for (int i = 0; i < mCount; ++i) {
+            const openvdb::Vec3s c = shadeSample<float>(mMaterials[i], openvdb::Vec3s(mGradient[0][i], mGradient[1][i], mGradient[2][i]),
+                                                        shade, ramp, lights, toEye,
+                                                        openvdb::Vec3s(mPosition[0][i], mPosition[1][i], mPosition[2][i]));
+            for (int k = 0; k < 3; ++k) mColour[k][i] = c[k];
+        }
+#endif
+    }
+
+    openvdb::Vec3s colour(int i) const { return openvdb::Vec3s(mColour[0][i], mColour[1][i], mColour[2][i]); }
+
+private:
+    int mCount = 0;
+    Material mMaterials[kSize];  ///< copies: a loop's material may be a temporary
+    alignas(16) float mGradient[3][kSize] = {}, mPosition[3][kSize] = {}, mColour[3][kSize] = {};
+};
+
 /// @brief Opacity @a alpha of a reference step corrected for a step @a stepOverReference times
 /// as long: 1 - (1 - alpha)^(step / reference), so images converge as the step shrinks.
 inline float correctOpacity(float alpha, float stepOverReference)
