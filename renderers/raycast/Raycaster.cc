@@ -210,11 +210,12 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     const double threshold = leap ? cls.tf1.firstOpaqueValue() : -HUGE_VAL;
     bool anything;
     if (e.scalar) {
-        anything = e.scalar->setSpanThreshold(threshold, scene.clip);
+        anything = e.scalar->setSpanThreshold(threshold, scene.clip, mPrepared->store);
     } else if (scene.settings.blend == BlendMode::Composite) {
-        anything = e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; }, scene.clip);
+        anything = e.label->setVisibleLabels([&](int id) { return cls.labels.classify(id).alpha > 0.0f; }, scene.clip,
+                                             mPrepared->store);
     } else {
-        anything = e.label->setVisibleLabels([](int) { return true; }, scene.clip);
+        anything = e.label->setVisibleLabels([](int) { return true; }, scene.clip, mPrepared->store);
     }
     frame.clip = scene.clip;
     stats.setupSeconds = secondsSince(setupStart);
@@ -251,8 +252,9 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
         in.volume = e.volume();
         in.colour = e.colour.get();
         const pipeline::ResolvedInput& res = in.resolved;
-        in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom, res.clips)
-                              : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); }, res.clips);
+        in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom, res.clips, mPrepared->store)
+                              : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); }, res.clips,
+                                                          mPrepared->store);
         if (fusedFrame.preshaded) {
             const auto& model = models->shaded[i];
             in.shaded = &mPrepared->shadedBricks(model, *in.volume->bricks);

@@ -55,13 +55,13 @@ namespace {
 /// The bricks of @a grid, from @a store when it holds them (keyed by the grid's content and
 /// the bricks' layout), else built and stored.
 template<typename GridT>
-std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store)
+std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store, std::uint64_t& key)
 {
     if (!store) return std::make_unique<Bricks>(grid);
     static const std::string kKind = "raycast-bricks";
     constexpr std::uint32_t kFormat = 1;  // bump when what Bricks stores changes
-    const std::uint64_t key = Fingerprint().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
-                                  .add(std::uint32_t(Bricks::kSide)).value();
+    key = Fingerprint().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
+              .add(std::uint32_t(Bricks::kSide)).value();
     if (std::unique_ptr<StoredModel> stored = store->find(kKind, key)) {
         try {
             return std::make_unique<Bricks>(*stored);
@@ -76,6 +76,38 @@ std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store)
     return bricks;
 }
 
+/// The visible cells of @a bricks (stored under @a key, which names the bricks and what
+/// makes a cell visible) from @a store when it holds them, else built and stored.
+std::vector<Bricks::CellMask> storedCells(ModelStore* store, std::uint64_t key, size_t bricks,
+                                          const std::function<std::vector<Bricks::CellMask>()>& build)
+{
+    if (!store) return build();
+    static const std::string kKind = "raycast-cells";
+    constexpr size_t kWords = Bricks::CellMask::WORD_COUNT;  // a mask's 64-bit words, stored as such
+    if (std::unique_ptr<StoredModel> stored = store->find(kKind, key)) {
+        try {
+            const std::vector<openvdb::Index64> words = stored->vector<openvdb::Index64>();
+            if (words.size() != bricks * kWords || !stored->atEnd()) throw FormatError("stored cells: not one mask per brick");
+            std::vector<Bricks::CellMask> masks(bricks);
+            for (size_t b = 0; b < bricks; ++b) {
+                for (size_t w = 0; w < kWords; ++w) masks[b].getWord<openvdb::Index64>(openvdb::Index(w)) = words[b * kWords + w];
+            }
+            return masks;
+        } catch (const FormatError& e) {
+            store->discard(kKind, key, e.what());
+        }
+    }
+    std::vector<Bricks::CellMask> masks = build();
+    std::vector<openvdb::Index64> words(masks.size() * kWords);
+    for (size_t b = 0; b < masks.size(); ++b) {
+        for (size_t w = 0; w < kWords; ++w) words[b * kWords + w] = masks[b].getWord<openvdb::Index64>(openvdb::Index(w));
+    }
+    ModelWriter out;
+    out.vector(words);
+    store->put(kKind, key, out);
+    return masks;
+}
+
 } // namespace
 
 template<typename GridT>
@@ -87,34 +119,39 @@ Volume<GridT>::Volume(typename GridT::ConstPtr g, const openvdb::CoordBBox& fiel
     spans.worldToIndex = indexToWorld.inverse();
     const openvdb::Vec3d vs = grid->voxelSize();
     finestVoxel = std::min(vs.x(), std::min(vs.y(), vs.z()));
-    bricks = storedBricks(*grid, store);
+    bricks = storedBricks(*grid, store, storeKey);
 }
 
 template<typename GridT>
-bool Volume<GridT>::setSpanThreshold(double threshold, const pipeline::Clipping& clips)
+bool Volume<GridT>::setSpanThreshold(double threshold, const pipeline::Clipping& clips, ModelStore* store)
 {
     static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
     if (spans.intersector && threshold == mThreshold && clips == mClips) return true;
     mThreshold = threshold;
+    if (threshold == HUGE_VAL || threshold == -HUGE_VAL || !storeKey) store = nullptr;  // nothing to save
+    const std::uint64_t key = Fingerprint().add(storeKey).add(threshold).value();
     return setVisible(threshold == HUGE_VAL ? std::vector<Bricks::CellMask>(bricks->size())
-                                            : bricks->cellsReaching(threshold), clips);
+                                            : storedCells(store, key, bricks->size(), [&] { return bricks->cellsReaching(threshold); }),
+                      clips);
 }
 
 template<typename GridT>
-bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible, const pipeline::Clipping& clips)
+bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible, const pipeline::Clipping& clips, ModelStore* store)
 {
     static_assert(std::is_same_v<GridT, openvdb::Int32Grid>);
-    std::vector<char> key;
-    for (int id : bricks->labels()) key.push_back(isVisible(id));
-    if (spans.intersector && key == mVisibleIds && clips == mClips) return true;
-    mVisibleIds = std::move(key);
-    return setVisible(bricks->cellsWithLabels(isVisible), clips);
+    std::vector<char> ids;
+    for (int id : bricks->labels()) ids.push_back(isVisible(id));
+    if (spans.intersector && ids == mVisibleIds && clips == mClips) return true;
+    mVisibleIds = std::move(ids);
+    if (!storeKey) store = nullptr;
+    const std::uint64_t key = Fingerprint().add(storeKey).add(mVisibleIds).value();
+    return setVisible(storedCells(store, key, bricks->size(), [&] { return bricks->cellsWithLabels(isVisible); }), clips);
 }
 
 template Volume<openvdb::FloatGrid>::Volume(openvdb::FloatGrid::ConstPtr, const openvdb::CoordBBox&, ModelStore*);
 template Volume<openvdb::Int32Grid>::Volume(openvdb::Int32Grid::ConstPtr, const openvdb::CoordBBox&, ModelStore*);
-template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double, const pipeline::Clipping&);
-template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&, const pipeline::Clipping&);
+template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double, const pipeline::Clipping&, ModelStore*);
+template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&, const pipeline::Clipping&, ModelStore*);
 
 openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common)
 {

@@ -31,6 +31,7 @@ struct VolumeBase
     std::vector<Bricks::CellMask> visible;
     openvdb::Mat4d indexToWorld;  ///< column convention
     double finestVoxel = 1.0;     ///< the smallest of the three voxel sides (mm)
+    std::uint64_t storeKey = 0;   ///< the bricks' key in a model store (0: none was given)
     openvdb::CoordBBox field;     ///< the scanned box (index space; Modality::indexBBox())
     /// Where the grid has data (Modality::fieldOfView()): no cell outside it is visible.
     openvdb::CoordBBox dataField = kWholeIndexSpace;
@@ -59,12 +60,15 @@ struct Volume : VolumeBase
     /// eight corners reaches the threshold. -inf: every cell near an active voxel. Leaves
     /// that @a clips cut away are not sampled.
     /// @return false if nothing is left to sample.
-    bool setSpanThreshold(double threshold, const pipeline::Clipping& clips = {});
+    /// The cells come from @a store when it holds them for this grid and threshold (and go
+    /// there when built).
+    bool setSpanThreshold(double threshold, const pipeline::Clipping& clips = {}, ModelStore* store = nullptr);
 
     /// Label grids: sample only the cells with a corner whose id is @a visible, in the
     /// leaves @a clips keep.
     /// @return false if nothing is left to sample.
-    bool setVisibleLabels(const std::function<bool(int)>& isVisible, const pipeline::Clipping& clips = {});
+    bool setVisibleLabels(const std::function<bool(int)>& isVisible, const pipeline::Clipping& clips = {},
+                          ModelStore* store = nullptr);
 
 private:
     double mThreshold = std::numeric_limits<double>::quiet_NaN();  ///< of the current spans
