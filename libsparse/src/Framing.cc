@@ -38,7 +38,9 @@ openvdb::CoordBBox visibleIndexBox(const GridT& grid, const openvdb::CoordBBox& 
         [&](const tbb::blocked_range<size_t>& r, openvdb::CoordBBox acc) {
             for (size_t i = r.begin(); i != r.end(); ++i) {
                 const LeafT& leaf = *leaves[i];
-                if (!field.hasOverlap(leaf.getNodeBoundingBox())) continue;
+                const openvdb::CoordBBox leafBox = leaf.getNodeBoundingBox();
+                // A leaf inside the box so far cannot grow it (most leaves, once it is large).
+                if (!field.hasOverlap(leafBox) || (!acc.empty() && acc.isInside(leafBox))) continue;
                 for (auto it = leaf.cbeginValueOn(); it; ++it) {
                     const openvdb::Coord c = it.getCoord();
                     if (!field.isInside(c) || acc.isInside(c) || !visible(*it)) continue;
