@@ -72,14 +72,8 @@ public:
         // each sample's opacity is composited when it is taken (the ray stops where it
         // always did), its colour once its batch is shaded.
         constexpr bool kBatchable = !Record && pipeline::fusesMaterial(M);
-        const bool batched = kBatchable && !mFused.aov && mStage.shade;
-        pipeline::ShadeBatch batch;
-        float batchWeight[pipeline::ShadeBatch::kSize] = {};
-        auto flush = [&] {
-            batch.shade(true, mStage.ramp, mStage.lights, mToEye);
-            for (int i = 0; i < batch.size(); ++i) acc.addColour(batchWeight[i], batch.colour(i));
-            batch.clear();
-        };
+        const bool batch = kBatchable && !mFused.aov && mStage.shade;
+        pipeline::BatchedFrontToBack batched(acc, mStage, mToEye);
         double t0, t1, k = kFrom;
         while (spans.next(t0, t1)) {
             if (t0 > mTask.clipHi) break;  // past what every input's cutaway keeps
@@ -98,15 +92,13 @@ public:
                 }
                 float a = 0.0f;
                 if constexpr (kBatchable) {
-                    if (batched) {
+                    if (batch) {
                         Material m;
                         openvdb::Vec3s g;
                         if (!pipeline::fuseMaterial<M>(mSample, mCount, mStage, m, g, a)) continue;
-                        batchWeight[batch.size()] = acc.addOpacity(a, float(t), mFrame.settings.depthThreshold);
-                        batch.add(m, g, pw);
-                        const bool done = acc.alpha >= mFrame.settings.earlyTermination;
-                        if (batch.full() || done) flush();
-                        if (done) return finished(acc, r);
+                        if (batched.add(m, g, pw, a, float(t), mFrame.settings.earlyTermination, mFrame.settings.depthThreshold)) {
+                            return finished(acc, r);
+                        }
                         continue;
                     }
                 }
@@ -135,9 +127,7 @@ public:
                 return image;
             }
         }
-        if constexpr (kBatchable) {
-            if (batch.size() > 0) flush();
-        }
+        batched.flush();
         return finished(acc, r);
     }
 

@@ -58,15 +58,8 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     const openvdb::Vec3s eye(ray.eye()), dir(ray.dir());
     SpanWindows spans(task.inter, ray, start, frame.window);
-    // Shading four samples at a time: each sample's opacity is composited when it is taken
-    // (so the ray stops where it always did), its colour once its batch is shaded.
-    pipeline::ShadeBatch batch;
-    float batchWeight[pipeline::ShadeBatch::kSize] = {};
-    auto flush = [&] {
-        batch.shade(true, stage.ramp, stage.lights, toEye);
-        for (int i = 0; i < batch.size(); ++i) acc.addColour(batchWeight[i], batch.colour(i));
-        batch.clear();
-    };
+    // Shaded four samples at a time (the ray still stops where it would one by one).
+    pipeline::BatchedFrontToBack batched(acc, stage, toEye);
     double t0, t1, k = -HUGE_VAL;
     while (spans.next(t0, t1)) {
         if (t0 > task.clip.hi) break;  // past what the cutaway keeps
@@ -109,17 +102,16 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                 a = pipeline::correctOpacity(mat2.alpha, stepOverUnit);
             }
             if constexpr (Shade) {
-                batchWeight[batch.size()] = acc.addOpacity(a, float(t), frame.settings.depthThreshold);
-                batch.add(*mat, g, stage.position(frame.camera.eye(), t, worldDir));
-                const bool done = acc.alpha >= frame.settings.earlyTermination;
-                if (batch.full() || done) flush();
-                if (done) return finished(acc, r);
+                if (batched.add(*mat, g, stage.position(frame.camera.eye(), t, worldDir), a, float(t),
+                                frame.settings.earlyTermination, frame.settings.depthThreshold)) {
+                    return finished(acc, r);
+                }
             } else {
                 if (addSample(acc, mat->emission, a, t, frame)) return finished(acc, r);
             }
         }
     }
-    if constexpr (Shade) flush();
+    if constexpr (Shade) batched.flush();
     return finished(acc, r);
 }
 

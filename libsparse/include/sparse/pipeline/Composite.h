@@ -50,6 +50,45 @@ struct FrontToBack
     openvdb::Vec4s rgba() const { return openvdb::Vec4s(rgb[0], rgb[1], rgb[2], alpha); }
 };
 
+/// @brief Front-to-back composition of samples shaded four at a time (ShadeBatch): add()
+/// composites a sample's opacity at once (so a ray stops where it would one by one) and
+/// its colour once its batch is shaded, in the order the samples came. The same numbers as
+/// FrontToBack::add() on shadeSample<float>'s colours.
+class BatchedFrontToBack
+{
+public:
+    /// @a stage and @a toEye (unit, toward the eye) must outlive it.
+    BatchedFrontToBack(FrontToBack& acc, const StageFrame& stage, const openvdb::Vec3s& toEye)
+        : mAcc(&acc), mStage(&stage), mToEye(toEye) {}
+
+    /// Add a sample of material @a m, gradient @a g, world position @a position (point
+    /// lights), step opacity @a a at depth @a t; true once the ray is done (all added).
+    SPARSE_INLINE bool add(const Material& m, const openvdb::Vec3s& g, const openvdb::Vec3s& position, float a, float t,
+                           float earlyTermination, float depthThreshold)
+    {
+        mWeight[mBatch.size()] = mAcc->addOpacity(a, t, depthThreshold);
+        mBatch.add(m, g, position);
+        const bool done = mAcc->alpha >= earlyTermination;
+        if (mBatch.full() || done) flush();
+        return done;
+    }
+    /// Shade and add what is pending (at the end of a ray).
+    SPARSE_INLINE void flush()
+    {
+        if (mBatch.size() == 0) return;
+        mBatch.shade(true, mStage->ramp, mStage->lights, mToEye);
+        for (int i = 0; i < mBatch.size(); ++i) mAcc->addColour(mWeight[i], mBatch.colour(i));
+        mBatch.clear();
+    }
+
+private:
+    FrontToBack* mAcc;
+    const StageFrame* mStage;
+    openvdb::Vec3s mToEye;
+    ShadeBatch mBatch;
+    float mWeight[ShadeBatch::kSize] = {};
+};
+
 /// @brief Back-to-front composition (the "over" operator applied from the far end): C =
 /// a c + (1 - a) C, A = a + (1 - a) A. The same samples give front-to-back's colour.
 struct BackToFront
