@@ -359,3 +359,55 @@ TEST(Pipeline, ResolvedInputsHoldWindowsEmptyValuesAndVisibility)
     EXPECT_THROW(resolveInput(*openvdb::BoolGrid::create(), 0.0, 1.0, cls, FusionMode::Material, nullptr, false), ValueError);
     EXPECT_THROW(resolveInput(*scalars, 1.0, 1.0, cls, FusionMode::Material, nullptr, false), ValueError);
 }
+
+TEST(Pipeline, BatchedCompositionEqualsSampleBySample)
+{
+    // Rays of 1 to 40 samples (partial batches, rays that stop early and rays that do not):
+    // the batched composition gives the same colour, opacity, depth and stopping sample as
+    // shading and compositing one sample at a time, bit for bit.
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> unit(0.0f, 1.0f), side(-1.0f, 1.0f);
+    Lighting lighting;
+    Light d, p;
+    d.direction = openvdb::Vec3d(-0.2, 0.6, 0.7).unit();
+    p.type = Light::Type::Point;
+    p.position = {-30.0, 10.0, 45.0};
+    lighting.lights = {d, p};
+    StageFrame stage;
+    stage.lights = ShadingLights(lighting);
+    stage.ramp = SurfaceRamp(0.05f, 0.4f);
+    const float stop = 0.95f, depthAt = 0.5f;
+    int stopped = 0;
+    for (int trial = 0; trial < 300; ++trial) {
+        const openvdb::Vec3s toEye = openvdb::Vec3s(side(rng), side(rng), side(rng)).unitSafe();
+        const int n = 1 + trial % 40;
+        FrontToBack one, many;
+        BatchedFrontToBack batched(many, stage, toEye);
+        int oneAt = -1, manyAt = -1;
+        for (int i = 0; i < n; ++i) {
+            Material m;
+            m.emission = {unit(rng), unit(rng), unit(rng)};
+            m.ambient = m.diffuse = {unit(rng), unit(rng), unit(rng)};
+            m.ka = unit(rng);
+            m.kd = unit(rng);
+            m.ks = unit(rng);
+            m.shininess = (trial % 3) ? 16.0f : 7.5f;
+            const openvdb::Vec3s g = openvdb::Vec3s(side(rng), side(rng), side(rng)) * 0.5f;
+            const openvdb::Vec3s pos = openvdb::Vec3s(side(rng), side(rng), side(rng)) * 50.0f;
+            const float a = 0.3f * unit(rng), t = float(i);
+            if (oneAt < 0) {
+                const openvdb::Vec3s c = shadeSample<float>(m, g, true, stage.ramp, stage.lights, toEye, pos);
+                if (one.add(c, a, t, stop, depthAt)) oneAt = i;
+            }
+            if (manyAt < 0 && batched.add(m, g, pos, a, t, stop, depthAt)) manyAt = i;
+        }
+        batched.flush();
+        EXPECT_EQ(oneAt, manyAt);
+        stopped += oneAt >= 0;
+        for (int c = 0; c < 3; ++c) ASSERT_EQ(one.rgb[c], many.rgb[c]) << "trial " << trial;
+        ASSERT_EQ(one.alpha, many.alpha);
+        ASSERT_EQ(one.depth, many.depth);
+    }
+    EXPECT_GT(stopped, 50);   // early termination was exercised
+    EXPECT_LT(stopped, 280);  // and so were rays that run to their end
+}
