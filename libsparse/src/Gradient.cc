@@ -9,16 +9,9 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <type_traits>
 
 namespace sparse {
-
-namespace {
-
-/// The scalar whose gradient is taken: the value, or a label grid's indicator.
-inline float indicatorOrValue(float v, float) { return v; }
-inline float indicatorOrValue(openvdb::Int32 v, openvdb::Int32 background) { return v != background ? 1.0f : 0.0f; }
-
-} // namespace
 
 template<typename GridT>
 GradientBox<GridT>::GradientBox(const GridT& grid)
@@ -37,10 +30,15 @@ void GradientBox<GridT>::operator()(const openvdb::Coord& min, const openvdb::Co
     // The box and a voxel around it; then central differences.
     const openvdb::Coord big = dim + openvdb::Coord(2);
     const size_t n = size_t(big.x()) * size_t(big.y()) * size_t(big.z());
-    mRaw.resize(n);
     mValues.resize(n);
-    copyBox(mAccessor, min.offsetBy(-1), big, mRaw.data());
-    for (size_t i = 0; i < n; ++i) mValues[i] = indicatorOrValue(mRaw[i], mBackground);
+    if constexpr (std::is_same_v<typename GridT::ValueType, float>) {
+        copyBox(mAccessor, min.offsetBy(-1), big, mValues.data());
+    } else {
+        // Label ids compared as ids (as floats large ones could equal the background).
+        mRaw.resize(n);
+        copyBox(mAccessor, min.offsetBy(-1), big, mRaw.data());
+        for (size_t i = 0; i < n; ++i) mValues[i] = mRaw[i] != mBackground ? 1.0f : 0.0f;
+    }
     const int Y = big.z(), X = big.y() * big.z();
     const openvdb::Coord max = min + dim - openvdb::Coord(1);
     // Leaf by leaf of the box: the gradient grid has voxels where the grid has a leaf or an

@@ -52,60 +52,47 @@ bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks, const pipeline:
 
 namespace {
 
-/// The bricks of @a grid, from @a store when it holds them (keyed by the grid's content and
+/// The bricks of @a grid, from @a store when it holds them (@a key: the grid's content and
 /// the bricks' layout), else built and stored.
 template<typename GridT>
 std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store, std::uint64_t& key)
 {
-    if (!store) return std::make_unique<Bricks>(grid);
-    static const std::string kKind = "raycast-bricks";
     constexpr std::uint32_t kFormat = 1;  // bump when what Bricks stores changes
-    key = Fingerprint().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
-              .add(std::uint32_t(Bricks::kSide)).value();
-    if (std::unique_ptr<StoredModel> stored = store->find(kKind, key)) {
-        try {
-            return std::make_unique<Bricks>(*stored);
-        } catch (const FormatError& e) {
-            store->discard(kKind, key, e.what());
-        }
+    if (store) {
+        key = Fingerprint().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
+                  .add(std::uint32_t(Bricks::kSide)).value();
     }
-    auto bricks = std::make_unique<Bricks>(grid);
-    ModelWriter out;
-    bricks->save(out);
-    store->put(kKind, key, out);
-    return bricks;
+    return findOrBuild<std::unique_ptr<Bricks>>(
+        store, "raycast-bricks", key, [](StoredModel& in) { return std::make_unique<Bricks>(in); },
+        [&] { return std::make_unique<Bricks>(grid); }, [](const std::unique_ptr<Bricks>& b, ModelWriter& out) { b->save(out); });
 }
 
-/// The visible cells of @a bricks (stored under @a key, which names the bricks and what
-/// makes a cell visible) from @a store when it holds them, else built and stored.
+/// The visible cells of @a bricks bricks (stored under @a key, which names the bricks and
+/// what makes a cell visible) from @a store when it holds them, else built and stored, each
+/// mask as its 64-bit words.
 std::vector<Bricks::CellMask> storedCells(ModelStore* store, std::uint64_t key, size_t bricks,
                                           const std::function<std::vector<Bricks::CellMask>()>& build)
 {
-    if (!store) return build();
-    static const std::string kKind = "raycast-cells";
-    constexpr size_t kWords = Bricks::CellMask::WORD_COUNT;  // a mask's 64-bit words, stored as such
-    if (std::unique_ptr<StoredModel> stored = store->find(kKind, key)) {
-        try {
-            const std::vector<openvdb::Index64> words = stored->vector<openvdb::Index64>();
-            if (words.size() != bricks * kWords || !stored->atEnd()) throw FormatError("stored cells: not one mask per brick");
-            std::vector<Bricks::CellMask> masks(bricks);
-            for (size_t b = 0; b < bricks; ++b) {
-                for (size_t w = 0; w < kWords; ++w) masks[b].getWord<openvdb::Index64>(openvdb::Index(w)) = words[b * kWords + w];
-            }
-            return masks;
-        } catch (const FormatError& e) {
-            store->discard(kKind, key, e.what());
+    using Masks = std::vector<Bricks::CellMask>;
+    constexpr size_t kWords = Bricks::CellMask::WORD_COUNT;
+    auto read = [&](StoredModel& in) {
+        const std::vector<openvdb::Index64> words = in.vector<openvdb::Index64>();
+        if (words.size() != bricks * kWords || !in.atEnd()) throw FormatError("stored cells: not one mask per brick");
+        Masks masks(bricks);
+        for (size_t b = 0; b < bricks; ++b) {
+            for (size_t w = 0; w < kWords; ++w) masks[b].getWord<openvdb::Index64>(openvdb::Index(w)) = words[b * kWords + w];
         }
-    }
-    std::vector<Bricks::CellMask> masks = build();
-    std::vector<openvdb::Index64> words(masks.size() * kWords);
-    for (size_t b = 0; b < masks.size(); ++b) {
-        for (size_t w = 0; w < kWords; ++w) words[b * kWords + w] = masks[b].getWord<openvdb::Index64>(openvdb::Index(w));
-    }
-    ModelWriter out;
-    out.vector(words);
-    store->put(kKind, key, out);
-    return masks;
+        return masks;
+    };
+    std::vector<openvdb::Index64> words;  // kept until the store has written them
+    auto write = [&](const Masks& masks, ModelWriter& out) {
+        words.resize(masks.size() * kWords);
+        for (size_t b = 0; b < masks.size(); ++b) {
+            for (size_t w = 0; w < kWords; ++w) words[b * kWords + w] = masks[b].getWord<openvdb::Index64>(openvdb::Index(w));
+        }
+        out.vector(words);
+    };
+    return findOrBuild<Masks>(store, "raycast-cells", key, read, build, write);
 }
 
 } // namespace

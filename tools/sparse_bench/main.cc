@@ -341,10 +341,14 @@ int sampler(const std::string& studyPath, const std::string& modality, const std
     const double monoRate = double(ms) / mt;
     std::printf("| sparse raycast %s (classify, shade, composite) | %.1f | %.3f | %.0f |\n", m.name().c_str(), 1e-6 * monoRate,
                 monoRate / base, double(ms) / frames);
-    std::vector<std::string> inputs, modes;
-    for (std::stringstream in(inputList); in.good();) { std::string t; std::getline(in, t, ','); if (!t.empty()) inputs.push_back(t); }
-    for (std::stringstream in(modeList); in.good();) { std::string t; std::getline(in, t, ','); if (!t.empty()) modes.push_back(t); }
-    for (const std::string& mode : modes) {
+    auto names = [](const std::string& list) {
+        std::vector<std::string> out;
+        std::stringstream in(list);
+        for (std::string t; std::getline(in, t, ',');) if (!t.empty()) out.push_back(t);
+        return out;
+    };
+    const std::vector<std::string> inputs = names(inputList);
+    for (const std::string& mode : names(modeList)) {
         Scene fused = defaultScene();
         FusionSpec spec;
         spec.mode = parseFusionMode(mode);

@@ -46,8 +46,8 @@ private:
     typename GridT::ConstAccessor mAccessor;
     openvdb::Mat3s mToWorld;
     typename GridT::ValueType mBackground;
-    std::vector<typename GridT::ValueType> mRaw;
-    std::vector<float> mValues;
+    std::vector<typename GridT::ValueType> mRaw;  ///< label grids: the ids, before the indicator
+    std::vector<float> mValues;                    ///< the box and a voxel around it, as gradients read them
 };
 
 extern template class GradientBox<openvdb::FloatGrid>;

@@ -15,6 +15,8 @@
 /// disk) are counted and reported, never thrown: the store only ever saves work.
 #pragma once
 
+#include <sparse/Exceptions.h>
+
 #include <openvdb/openvdb.h>
 
 #include <cstdint>
@@ -166,5 +168,28 @@ private:
     std::uint64_t mBudget;
     Stats mStats;
 };
+
+/// @brief The model of @a kind under @a key: read from @a store by @a read(StoredModel&) when
+/// it holds it, else made by @a build() and kept there through @a write(const T&,
+/// ModelWriter&). An entry that @a read refuses (FormatError) is discarded and built again.
+/// Without a store, build() alone.
+template<typename T, typename ReadFn, typename BuildFn, typename WriteFn>
+T findOrBuild(ModelStore* store, const std::string& kind, std::uint64_t key, const ReadFn& read, const BuildFn& build,
+              const WriteFn& write)
+{
+    if (!store) return build();
+    if (std::unique_ptr<StoredModel> stored = store->find(kind, key)) {
+        try {
+            return read(*stored);
+        } catch (const FormatError& e) {
+            store->discard(kind, key, e.what());
+        }
+    }
+    T model = build();
+    ModelWriter out;
+    write(model, out);
+    store->put(kind, key, out);
+    return model;
+}
 
 } // namespace sparse

@@ -76,7 +76,7 @@ public:
     SPARSE_INLINE void flush()
     {
         if (mBatch.size() == 0) return;
-        mBatch.shade(true, mStage->ramp, mStage->lights, mToEye);
+        mBatch.shade(mStage->ramp, mStage->lights, mToEye);
         for (int i = 0; i < mBatch.size(); ++i) mAcc->addColour(mWeight[i], mBatch.colour(i));
         mBatch.clear();
     }

@@ -48,12 +48,6 @@ SPARSE_INLINE openvdb::Vec3s fuseGradient(const float* beta, const openvdb::Vec3
     return out;
 }
 
-/// @brief Fuse one sample in mode @a M into colour @a c and step opacity @a a; false where the
-/// fused sample is transparent. PF fuses the values and gradients, classifies the fused
-/// value with the fused transfer function and shades it; PGF and MF mix the materials and
-/// shade the mix with the mixed gradient; SF mixes the shaded colours and the opacities;
-/// CF the opacity-weighted colours and the step opacities. @a toEye: unit vector to the
-/// eye; @a position: the world position (read for point lights).
 /// Whether mode @a M fuses into one material that is then shaded (pf, pgf, mf): its
 /// samples can be fused now and shaded later (fuseMaterial(), ShadeBatch).
 constexpr bool fusesMaterial(FusionMode M)
@@ -94,6 +88,12 @@ SPARSE_INLINE bool fuseMaterial(const SampleInputs& s, size_t n, const StageFram
     return a > 0.0f;
 }
 
+/// @brief Fuse one sample in mode @a M into colour @a c and step opacity @a a; false where the
+/// fused sample is transparent. PF fuses the values and gradients, classifies the fused
+/// value with the fused transfer function and shades it; PGF and MF mix the materials and
+/// shade the mix with the mixed gradient; SF mixes the shaded colours and the opacities;
+/// CF the opacity-weighted colours and the step opacities. @a toEye: unit vector to the
+/// eye; @a position: the world position (read for point lights).
 template<FusionMode M>
 SPARSE_INLINE bool fuseSample(const SampleInputs& s, size_t n, const StageFrame& frame, const openvdb::Vec3s& toEye,
                               const openvdb::Vec3s& position, openvdb::Vec3s& c, float& a)

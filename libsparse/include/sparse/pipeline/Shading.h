@@ -191,14 +191,11 @@ public:
         }
     }
 
-    /// Shade what was added (@a shade: surface-and-volume, else volume shading).
-    SPARSE_INLINE void shade(bool shade, const SurfaceRamp& ramp, const ShadingLights& lights, const openvdb::Vec3s& toEye)
+    /// Shade what was added with equation (3) (surface-and-volume shading: under volume
+    /// shading a sample's colour is its emission, with nothing to batch).
+    SPARSE_INLINE void shade(const SurfaceRamp& ramp, const ShadingLights& lights, const openvdb::Vec3s& toEye)
     {
 #if defined(__SSE2__)
-        if (!shade) {
-            for (int i = 0; i < mCount; ++i) for (int k = 0; k < 3; ++k) mColour[k][i] = mMaterials[i].emission[k];
-            return;
-        }
         for (int i = mCount; i < kSize; ++i) {
             mMaterials[i] = mMaterials[0];
             for (int k = 0; k < 3; ++k) {
@@ -206,14 +203,14 @@ public:
                 mPosition[k][i] = mPosition[k][0];
             }
         }
-        alignas(16) float scalar[5][kSize], colour[4][3][kSize];
+        // Shading reads every part of a material but its opacity.
+        alignas(16) float scalar[4][kSize], colour[4][3][kSize];
         for (int i = 0; i < kSize; ++i) {
             const Material& m = mMaterials[i];
-            scalar[0][i] = m.alpha;
-            scalar[1][i] = m.ka;
-            scalar[2][i] = m.kd;
-            scalar[3][i] = m.ks;
-            scalar[4][i] = m.shininess;
+            scalar[0][i] = m.ka;
+            scalar[1][i] = m.kd;
+            scalar[2][i] = m.ks;
+            scalar[3][i] = m.shininess;
             for (int k = 0; k < 3; ++k) {
                 colour[0][k][i] = m.emission[k];
                 colour[1][k][i] = m.ambient[k];
@@ -222,11 +219,11 @@ public:
             }
         }
         MaterialLanes<Float4> m;
-        m.alpha = Float4::load(scalar[0]);
-        m.ka = Float4::load(scalar[1]);
-        m.kd = Float4::load(scalar[2]);
-        m.ks = Float4::load(scalar[3]);
-        m.shininess = Float4::load(scalar[4]);
+        m.alpha = Float4(0.0f);
+        m.ka = Float4::load(scalar[0]);
+        m.kd = Float4::load(scalar[1]);
+        m.ks = Float4::load(scalar[2]);
+        m.shininess = Float4::load(scalar[3]);
         Vec3L<Float4> g, position, eye;
         for (int k = 0; k < 3; ++k) {
             m.emission[k] = Float4::load(colour[0][k]);
@@ -242,7 +239,7 @@ public:
 #else
         for (int i = 0; i < mCount; ++i) {
             const openvdb::Vec3s c = shadeSample<float>(mMaterials[i], openvdb::Vec3s(mGradient[0][i], mGradient[1][i], mGradient[2][i]),
-                                                        shade, ramp, lights, toEye,
+                                                        true, ramp, lights, toEye,
                                                         openvdb::Vec3s(mPosition[0][i], mPosition[1][i], mPosition[2][i]));
             for (int k = 0; k < 3; ++k) mColour[k][i] = c[k];
         }
