@@ -58,6 +58,10 @@ find_package(OpenVDB REQUIRED COMPONENTS openvdb)
 find_package(TBB REQUIRED)
 find_package(ITK 5 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONIFTI ITKIONRRD ITKIOMeta ITKIOGDCM)
 find_package(ZLIB REQUIRED)
+# Images are encoded by the formats' own libraries (OpenImageIO only in tests, to read them back).
+find_package(PNG REQUIRED)
+find_package(JPEG REQUIRED)
+find_package(OpenEXR 3 CONFIG REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 # OpenImageIO's Debian CMake package points at OpenCV headers it does not depend on, so

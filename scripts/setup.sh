@@ -12,7 +12,7 @@ BENCH=0
 PACKAGES=(
   build-essential cmake ninja-build pkg-config ccache git
   libopenvdb-dev libtbb-dev libblosc-dev libimath-dev libopenexr-dev zlib1g-dev libboost-iostreams-dev
-  libopenimageio-dev libglm-dev
+  libpng-dev libjpeg-dev libopenimageio-dev libglm-dev
   libinsighttoolkit5-dev
   libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev

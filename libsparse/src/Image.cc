@@ -2,15 +2,27 @@
 #include <sparse/Image.h>
 #include <sparse/Resources.h>
 
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
-
 #include <Imath/half.h>
+#include <OpenEXR/ImfChannelList.h>
+#include <OpenEXR/ImfFrameBuffer.h>
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfOutputFile.h>
+#include <OpenEXR/ImfStdIO.h>
+
+#include <png.h>
 
 #include <algorithm>
 #include <cmath>
+#include <csetjmp>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <limits>
+#include <memory>
+
+// libjpeg's header needs size_t and FILE declared first.
+#include <jpeglib.h>
 
 namespace fs = std::filesystem;
 
@@ -100,23 +112,106 @@ void Image::write(const std::string& path, const openvdb::Vec4s& bg, bool overwr
     write(out, bg, withValue);
 }
 
+namespace {
+
+// The encoders write into memory (the OutputFile writes the bytes and checks every write)
+// through the formats' own libraries: libpng, libjpeg and OpenEXR. (OpenImageIO did this
+// before, and loading its 260 shared libraries cost every process 0.3 s at start.)
+
+/// A buffer open_memstream() grows, freed with its owner.
+struct MemStream
+{
+    char* data = nullptr;
+    size_t size = 0;
+    std::FILE* file = nullptr;
+    MemStream() : file(open_memstream(&data, &size)) {}
+    ~MemStream()
+    {
+        if (file) std::fclose(file);
+        std::free(data);
+    }
+    MemStream(const MemStream&) = delete;
+    MemStream& operator=(const MemStream&) = delete;
+    /// Flush and close the stream; false if it failed.
+    bool close()
+    {
+        const bool ok = file && std::fclose(file) == 0;
+        file = nullptr;
+        return ok;
+    }
+};
+
+/// 8-bit sRGB RGBA (straight alpha) as PNG into @a out; the error in words, or empty.
+std::string encodePng(const unsigned char* rgba, int width, int height, MemStream& out)
+{
+    if (!out.file) return "cannot open a memory stream";
+    png_image image;
+    std::memset(&image, 0, sizeof image);
+    image.version = PNG_IMAGE_VERSION;
+    image.width = png_uint_32(width);
+    image.height = png_uint_32(height);
+    image.format = PNG_FORMAT_RGBA;  // 8-bit sRGB (libpng writes the sRGB chunk)
+    const int ok = png_image_write_to_stdio(&image, out.file, 0, rgba, 0, nullptr);
+    std::string err = ok ? "" : std::string("libpng: ") + image.message;
+    png_image_free(&image);
+    if (!out.close() && err.empty()) err = "cannot flush the memory stream";
+    return err;
+}
+
+struct JpegError
+{
+    jpeg_error_mgr mgr;
+    std::jmp_buf jump;
+    char message[JMSG_LENGTH_MAX];
+};
+
+[[noreturn]] void jpegErrorExit(j_common_ptr cinfo)
+{
+    JpegError* e = reinterpret_cast<JpegError*>(cinfo->err);
+    (*cinfo->err->format_message)(cinfo, e->message);
+    std::longjmp(e->jump, 1);
+}
+
+/// 8-bit sRGB RGB as JPEG (quality 95) into @a *out / @a *size (free() it); the error in
+/// words, or empty. Only trivially destructible objects live between setjmp and longjmp.
+std::string encodeJpeg(const unsigned char* rgb, int width, int height, unsigned char** out, unsigned long* size)
+{
+    jpeg_compress_struct cinfo;
+    JpegError err;
+    cinfo.err = jpeg_std_error(&err.mgr);
+    err.mgr.error_exit = jpegErrorExit;
+    if (setjmp(err.jump)) {
+        jpeg_destroy_compress(&cinfo);
+        return std::string("libjpeg: ") + err.message;
+    }
+    jpeg_create_compress(&cinfo);
+    jpeg_mem_dest(&cinfo, out, size);
+    cinfo.image_width = JDIMENSION(width);
+    cinfo.image_height = JDIMENSION(height);
+    cinfo.input_components = 3;
+    cinfo.in_color_space = JCS_RGB;
+    jpeg_set_defaults(&cinfo);
+    jpeg_set_quality(&cinfo, 95, TRUE);
+    jpeg_start_compress(&cinfo, TRUE);
+    while (cinfo.next_scanline < cinfo.image_height) {
+        JSAMPROW row = const_cast<JSAMPROW>(rgb + size_t(cinfo.next_scanline) * size_t(width) * 3);
+        jpeg_write_scanlines(&cinfo, &row, 1);
+    }
+    jpeg_finish_compress(&cinfo);
+    jpeg_destroy_compress(&cinfo);
+    return "";
+}
+
+} // namespace
+
 void Image::write(io::OutputFile& out, const openvdb::Vec4s& bg, bool withValue) const
 {
     const std::string& path = out.path();
     const std::string ext = imageFormat(path);
-    const bool exr = ext == ".exr", png = ext == ".png", jpg = !exr && !png;
     const size_t n = size_t(mWidth) * size_t(mHeight);
-    // Encoded in memory and written by the OutputFile, which checks every write.
-    auto writer = OIIO::ImageOutput::create(ext.substr(1));
-    if (!writer) throw IoError(path + ": cannot create an image writer: " + OIIO::geterror());
-    std::vector<unsigned char> encoded;
-    OIIO::Filesystem::IOVecOutput proxy(encoded);
-    const bool inMemory = writer->supports("ioproxy") != 0 && writer->set_ioproxy(&proxy);
-    const std::string target = inMemory ? path : out.writePath();
-    bool ok = false;
-    if (exr) {
+    if (ext == ".exr") {
         // Channels: half RGBA, float Z (and value), then per layer half RGBA, float Z and
-        // the float weight, interleaved per pixel in native formats.
+        // the float weight; each copied into a plane of its own file type.
         struct Channel
         {
             std::string name;
@@ -139,60 +234,75 @@ void Image::write(io::OutputFile& out, const openvdb::Vec4s& bg, bool withValue)
             channels.push_back({l.name + ".Z", false, l.depth.data(), 1, true});
             channels.push_back({"weights." + l.name, false, l.weight.data(), 1, false});
         }
-        OIIO::ImageSpec spec(mWidth, mHeight, int(channels.size()), OIIO::TypeDesc::FLOAT);
-        spec.channelnames.clear();
-        spec.channelformats.clear();
-        size_t pixelBytes = 0;
+        Imf::Header header(mWidth, mHeight);
+        header.compression() = Imf::ZIP_COMPRESSION;
+        Imf::FrameBuffer frame;
+        std::vector<std::vector<Imath::half>> halves;
+        std::vector<std::vector<float>> floats;
         for (const Channel& c : channels) {
-            spec.channelnames.push_back(c.name);
-            spec.channelformats.push_back(c.half ? OIIO::TypeDesc::HALF : OIIO::TypeDesc::FLOAT);
-            pixelBytes += c.half ? sizeof(Imath::half) : sizeof(float);
-        }
-        spec.alpha_channel = 3;
-        spec.z_channel = 4;
-        spec.attribute("compression", "zip");
-        std::vector<unsigned char> buf(n * pixelBytes);
-        for (size_t i = 0; i < n; ++i) {
-            unsigned char* p = buf.data() + i * pixelBytes;
-            for (const Channel& c : channels) {
-                float v = c.data[i * c.stride];
-                if (c.depth && !std::isfinite(v)) v = std::numeric_limits<float>::max();
-                if (c.half) {
-                    const Imath::half h(v);
-                    std::memcpy(p, &h, sizeof h);
-                    p += sizeof h;
-                } else {
-                    std::memcpy(p, &v, sizeof v);
-                    p += sizeof v;
+            char* base;
+            size_t bytes;
+            if (c.half) {
+                halves.emplace_back(n);
+                for (size_t i = 0; i < n; ++i) halves.back()[i] = Imath::half(c.data[i * c.stride]);
+                base = reinterpret_cast<char*>(halves.back().data());
+                bytes = sizeof(Imath::half);
+            } else {
+                floats.emplace_back(n);
+                for (size_t i = 0; i < n; ++i) {
+                    const float v = c.data[i * c.stride];
+                    floats.back()[i] = c.depth && !std::isfinite(v) ? std::numeric_limits<float>::max() : v;
                 }
+                base = reinterpret_cast<char*>(floats.back().data());
+                bytes = sizeof(float);
             }
+            const Imf::PixelType type = c.half ? Imf::HALF : Imf::FLOAT;
+            header.channels().insert(c.name, Imf::Channel(type));
+            frame.insert(c.name, Imf::Slice(type, base, bytes, bytes * size_t(mWidth)));
         }
-        ok = writer->open(target, spec)
-            && writer->write_image(OIIO::TypeDesc::UNKNOWN, buf.data());
-    } else {
-        const int nc = png ? 4 : 3;
-        OIIO::ImageSpec spec(mWidth, mHeight, nc, OIIO::TypeDesc::UINT8);
-        spec.attribute("oiio:ColorSpace", "sRGB");
-        if (jpg) spec.attribute("CompressionQuality", 95);
-        std::vector<unsigned char> buf(n * size_t(nc));
-        for (size_t i = 0; i < n; ++i) {
-            // Composite the premultiplied pixel over the straight background.
-            const openvdb::Vec4s& c = mRgba[i];
-            const float a = c[3] + (1.0f - c[3]) * bg[3];
-            for (int k = 0; k < 3; ++k) {
-                float v = c[k] + (1.0f - c[3]) * bg[k] * bg[3];
-                if (png) v = a > 0.0f ? v / a : 0.0f;  // PNG stores straight alpha
-                buf[i * nc + k] = static_cast<unsigned char>(std::lround(255.0f * linearToSrgb(v)));
-            }
-            if (png) buf[i * nc + 3] = static_cast<unsigned char>(std::lround(255.0f * std::min(1.0f, a)));
+        std::string encoded;
+        try {
+            Imf::StdOSStream stream;
+            Imf::OutputFile file(stream, header);
+            file.setFrameBuffer(frame);
+            file.writePixels(mHeight);
+            encoded = stream.str();
+        } catch (const std::bad_alloc&) {
+            throw;
+        } catch (const std::exception& e) {
+            throw IoError(path + ": cannot write image: OpenEXR: " + e.what());
         }
-        ok = writer->open(target, spec)
-            && writer->write_image(OIIO::TypeDesc::UINT8, buf.data());
+        out.write(encoded.data(), encoded.size());
+        out.commit();
+        return;
     }
-    const std::string err = writer->geterror();
-    ok = writer->close() && ok;
-    if (!ok) throw IoError(path + ": cannot write image: " + err);
-    if (inMemory) out.write(encoded.data(), encoded.size());
+    const bool png = ext == ".png";
+    const int nc = png ? 4 : 3;
+    std::vector<unsigned char> buf(n * size_t(nc));
+    for (size_t i = 0; i < n; ++i) {
+        // Composite the premultiplied pixel over the straight background.
+        const openvdb::Vec4s& c = mRgba[i];
+        const float a = c[3] + (1.0f - c[3]) * bg[3];
+        for (int k = 0; k < 3; ++k) {
+            float v = c[k] + (1.0f - c[3]) * bg[k] * bg[3];
+            if (png) v = a > 0.0f ? v / a : 0.0f;  // PNG stores straight alpha
+            buf[i * nc + k] = static_cast<unsigned char>(std::lround(255.0f * linearToSrgb(v)));
+        }
+        if (png) buf[i * nc + 3] = static_cast<unsigned char>(std::lround(255.0f * std::min(1.0f, a)));
+    }
+    if (png) {
+        MemStream encoded;
+        const std::string err = encodePng(buf.data(), mWidth, mHeight, encoded);
+        if (!err.empty()) throw IoError(path + ": cannot write image: " + err);
+        out.write(encoded.data, encoded.size);
+    } else {
+        unsigned char* encoded = nullptr;
+        unsigned long size = 0;
+        const std::string err = encodeJpeg(buf.data(), mWidth, mHeight, &encoded, &size);
+        std::unique_ptr<unsigned char, void (*)(void*)> owner(encoded, std::free);
+        if (!err.empty()) throw IoError(path + ": cannot write image: " + err);
+        out.write(encoded, size);
+    }
     out.commit();
 }
 

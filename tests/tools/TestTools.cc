@@ -7,6 +7,8 @@
 
 #include <OpenImageIO/imageio.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -216,6 +218,66 @@ TEST(SparseRender, WritesPngAndExrWithDepth)
     EXPECT_EQ(pin->spec().nchannels, 4);
     EXPECT_EQ(pin->spec().format, OIIO::TypeDesc::UINT8);
     pin->close();
+}
+
+TEST(SparseRender, ExrLayersPngAndJpegReadBackAsWritten)
+{
+    // The encoders (libpng, libjpeg, OpenEXR) read back by another library: every channel
+    // named and typed as documented, and the 8-bit images equal to the EXR's pixels.
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 2 -o " + d + "p.vdb").rc, 0);
+    const std::string args = d + "p.vdb --fuse CT,MR --fusion mf --size 80x48 -q -o " + d;
+    ASSERT_EQ(render(dir, args + "f.exr --aov").rc, 0);
+    ASSERT_EQ(render(dir, args + "f.png").rc, 0);
+    ASSERT_EQ(render(dir, args + "f.jpg").rc, 0);
+    auto read = [](const std::string& path, OIIO::ImageSpec& spec) {
+        auto in = OIIO::ImageInput::open(path);
+        EXPECT_TRUE(in) << path;
+        if (!in) return std::vector<float>();
+        spec = in->spec();
+        std::vector<float> px(size_t(spec.width) * size_t(spec.height) * size_t(spec.nchannels));
+        EXPECT_TRUE(in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, px.data()));
+        in->close();
+        return px;
+    };
+    OIIO::ImageSpec exr, png, jpg;
+    const std::vector<float> e = read(d + "f.exr", exr), p = read(d + "f.png", png), j = read(d + "f.jpg", jpg);
+    ASSERT_EQ(exr.width, 80);
+    ASSERT_EQ(exr.height, 48);
+    std::vector<std::string> names(exr.channelnames.begin(), exr.channelnames.end());
+    for (const char* name : {"R", "G", "B", "A", "Z", "CT.R", "CT.A", "CT.Z", "MR.B", "MR.Z", "weights.CT", "weights.MR"}) {
+        const auto it = std::find(names.begin(), names.end(), name);
+        ASSERT_NE(it, names.end()) << name;
+        // RGBA (the image's and each layer's) in half; depths and weights in float.
+        const std::string c(name);
+        const bool half = c.rfind("weights.", 0) != 0 && (c.size() == 1 || c[c.size() - 2] == '.') &&
+                          std::string("RGBA").find(c.back()) != std::string::npos;
+        EXPECT_EQ(exr.channelformat(int(it - names.begin())), half ? OIIO::TypeDesc::HALF : OIIO::TypeDesc::FLOAT) << name;
+    }
+    EXPECT_EQ(exr.get_string_attribute("compression"), "zip");
+    ASSERT_EQ(png.nchannels, 4);
+    ASSERT_EQ(jpg.nchannels, 3);
+    EXPECT_EQ(png.get_string_attribute("oiio:ColorSpace"), "sRGB");
+    auto srgb = [](float v) {
+        v = std::min(1.0f, std::max(0.0f, v));
+        return v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
+    };
+    const size_t n = size_t(80) * 48, ne = size_t(exr.nchannels);
+    const int r = int(std::find(names.begin(), names.end(), "R") - names.begin());
+    double pngErr = 0.0, jpgErr = 0.0, lit = 0.0;
+    for (size_t i = 0; i < n; ++i) {
+        EXPECT_EQ(p[i * 4 + 3], 1.0f);  // opaque over the default black background
+        for (int c = 0; c < 3; ++c) {
+            const float want = srgb(e[i * ne + size_t(r + c)]);
+            pngErr = std::max(pngErr, double(std::abs(p[i * 4 + size_t(c)] - want)));
+            jpgErr += std::abs(j[i * 3 + size_t(c)] - want);
+            lit += want;
+        }
+    }
+    EXPECT_GT(lit / double(3 * n), 0.02);  // something was rendered
+    EXPECT_LT(pngErr, 1.5 / 255.0);        // half RGBA against 8 bits
+    EXPECT_LT(jpgErr / double(3 * n), 3.0 / 255.0);
 }
 
 TEST(SparseRender, BadScenesAndInputsWriteNoImage)
