@@ -18,6 +18,7 @@ add_library(sparse SHARED
   src/Scene.cc
   src/Framing.cc
   src/Fusion.cc
+  src/JointFunction.cc
   src/Image.cc
   src/Gradient.cc
   src/Models.cc

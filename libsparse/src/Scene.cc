@@ -5,6 +5,8 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <array>
+#include <limits>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -135,12 +137,9 @@ private:
     const std::string& mSource;
 };
 
-ControlPoint readPoint(const json& j, const std::string& path, const std::string& source)
+/// A control point's material fields (colour, alpha and the Phong terms) from @a r.
+void readMaterialFields(const Reader& r, ControlPoint& p)
 {
-    Reader r(j, path, source, {"value", "colour", "alpha", "ke", "ka", "kd", "ks", "shininess"});
-    if (!r.has("value")) throw FormatError(source + ": " + path + ": missing field 'value'");
-    ControlPoint p;
-    p.value = r.number("value", 0.0);
     p.colour = r.colour("colour", p.colour);
     p.alpha = float(r.number("alpha", p.alpha, 0.0, 1.0));
     p.ke = float(r.number("ke", p.ke, 0.0, 10.0));
@@ -148,6 +147,15 @@ ControlPoint readPoint(const json& j, const std::string& path, const std::string
     p.kd = float(r.number("kd", p.kd, 0.0, 10.0));
     p.ks = float(r.number("ks", p.ks, 0.0, 10.0));
     p.shininess = float(r.number("shininess", p.shininess, 1.0, 1000.0));
+}
+
+ControlPoint readPoint(const json& j, const std::string& path, const std::string& source)
+{
+    Reader r(j, path, source, {"value", "colour", "alpha", "ke", "ka", "kd", "ks", "shininess"});
+    if (!r.has("value")) throw FormatError(source + ": " + path + ": missing field 'value'");
+    ControlPoint p;
+    p.value = r.number("value", 0.0);
+    readMaterialFields(r, p);
     return p;
 }
 
@@ -282,9 +290,90 @@ pipeline::Clipping readClip(const json& j, const std::string& path, const std::s
     return {region};
 }
 
+/// @a n coordinates of the joint space at @a key of @a r (null: @a missing, an unbounded side).
+std::array<float, kMaxJointAxes> readJointPoint(const Reader& r, const char* key, size_t n, float missing)
+{
+    std::array<float, kMaxJointAxes> out;
+    out.fill(missing);
+    const json& v = r.at(key);
+    if (!v.is_array() || v.size() != n) r.fail(r.where(key), "expected an array of " + std::to_string(n) + " coordinates (one per axis)", v);
+    for (size_t a = 0; a < n; ++a) {
+        if (v[a].is_null() && std::isinf(missing)) continue;
+        if (!v[a].is_number() || !std::isfinite(v[a].get<double>())) {
+            r.fail(r.where(key) + "[" + std::to_string(a) + "]", std::isinf(missing) ? "expected a number or null" : "expected a number", v[a]);
+        }
+        out[a] = float(v[a].get<double>());
+    }
+    return out;
+}
+
+/// The joint transfer function of a pgf fusion (JointFunction.h), on the inputs of @a f.
+template<typename InputIndexFn>
+JointFunction readJoint(const json& j, const std::string& source, const InputIndexFn& inputIndex)
+{
+    Reader r(j, "fusion.joint", source, {"axes", "blend", "regions"});
+    JointFunction out;
+    if (!r.has("axes") || !r.has("regions")) throw FormatError(source + ": fusion.joint: needs axes and regions");
+    const json& axes = r.at("axes");
+    if (!axes.is_array() || axes.size() < 2 || axes.size() > kMaxJointAxes) {
+        r.fail("fusion.joint.axes", "expected an array of 2 to " + std::to_string(kMaxJointAxes) + " axes", axes);
+    }
+    for (size_t a = 0; a < axes.size(); ++a) {
+        Reader ar(axes[a], "fusion.joint.axes[" + std::to_string(a) + "]", source, {"modality", "quantity"});
+        if (!ar.has("modality")) throw FormatError(source + ": " + ar.where("modality") + ": missing");
+        JointAxis axis;
+        axis.input = inputIndex(ar);
+        axis.quantity = ar.choice("quantity", "value", "value", "gradient") == "gradient" ? JointAxis::Quantity::Gradient
+                                                                                           : JointAxis::Quantity::Value;
+        out.axes.push_back(axis);
+    }
+    const std::string blend = r.choice("blend", "first", "first", "max", "mix");
+    out.blend = blend == "max" ? JointFunction::Blend::Max : blend == "mix" ? JointFunction::Blend::Mix : JointFunction::Blend::First;
+    const json& regions = r.at("regions");
+    if (!regions.is_array() || regions.empty()) r.fail("fusion.joint.regions", "expected a non-empty array of regions", regions);
+    const size_t n = out.axes.size();
+    const float inf = std::numeric_limits<float>::infinity();
+    for (size_t k = 0; k < regions.size(); ++k) {
+        const std::string path = "fusion.joint.regions[" + std::to_string(k) + "]";
+        Reader rr(regions[k], path, source, {"box", "gaussian", "triangle", "colour", "alpha", "ke", "ka", "kd", "ks", "shininess"});
+        const int shapes = int(rr.has("box")) + int(rr.has("gaussian")) + int(rr.has("triangle"));
+        if (shapes != 1) throw FormatError(source + ": " + path + ": expected exactly one of box, gaussian, triangle");
+        JointRegion region;
+        region.point.alpha = 1.0f;
+        readMaterialFields(rr, region.point);
+        const char* shape = rr.has("box") ? "box" : rr.has("gaussian") ? "gaussian" : "triangle";
+        Reader sr(rr.at(shape), rr.where(shape), source, {"min", "max", "centre", "sigma", "corners"});
+        if (sr.has("min")) region.lo = readJointPoint(sr, "min", n, -inf);
+        if (sr.has("max")) region.hi = readJointPoint(sr, "max", n, inf);
+        if (rr.has("box")) {
+            if (sr.has("centre") || sr.has("sigma") || sr.has("corners")) throw FormatError(source + ": " + sr.where("min") + ": a box takes min and max only");
+            if (!sr.has("min") && !sr.has("max")) throw FormatError(source + ": " + rr.where("box") + ": needs min, max or both");
+        } else if (rr.has("gaussian")) {
+            region.shape = JointRegion::Shape::Gaussian;
+            if (!sr.has("centre") || !sr.has("sigma") || sr.has("corners")) throw FormatError(source + ": " + rr.where("gaussian") + ": needs centre and sigma");
+            region.centre = readJointPoint(sr, "centre", n, 0.0f);
+            region.sigma = readJointPoint(sr, "sigma", n, 0.0f);
+        } else {
+            region.shape = JointRegion::Shape::Triangle;
+            if (!sr.has("corners") || sr.has("centre") || sr.has("sigma")) throw FormatError(source + ": " + rr.where("triangle") + ": needs corners");
+            const json& c = sr.at("corners");
+            if (!c.is_array() || c.size() != 3) sr.fail(sr.where("corners"), "expected 3 corners in the plane of the first two axes", c);
+            for (size_t v = 0; v < 3; ++v) {
+                const json& p = c[v];
+                if (!p.is_array() || p.size() != 2 || !p[0].is_number() || !p[1].is_number()) {
+                    sr.fail(sr.where("corners") + "[" + std::to_string(v) + "]", "expected [x, y]", p);
+                }
+                region.corners[v] = {float(p[0].get<double>()), float(p[1].get<double>())};
+            }
+        }
+        out.regions.push_back(region);
+    }
+    return out;
+}
+
 void readFusion(const json& j, const std::string& source, FusionSpec& f)
 {
-    Reader r(j, "fusion", source, {"mode", "inputs", "weights", "transfer_function"});
+    Reader r(j, "fusion", source, {"mode", "inputs", "weights", "transfer_function", "joint"});
     f.mode = parseFusionMode(r.choice("mode", "mf", "pf", "pgf", "mf", "sf", "cf", "image"));
     if (!r.has("inputs")) throw FormatError(source + ": fusion.inputs: missing (1 to " + std::to_string(kMaxInputs) + " modalities)");
     const json& arr = r.at("inputs");
@@ -378,6 +467,14 @@ void readFusion(const json& j, const std::string& source, FusionSpec& f)
         }
         readClassification(r.at("transfer_function"), "fusion.transfer_function", source, f.fused);
         f.fusedGiven = true;
+    }
+    if (r.has("joint")) {
+        if (f.mode != FusionMode::PropertyGradient) {
+            throw ValueError(source + ": fusion.joint: a joint transfer function classifies property-and-gradient fusion "
+                             "(mode pgf), got mode " + fusionModeName(f.mode));
+        }
+        f.joint = readJoint(r.at("joint"), source, inputIndex);
+        f.joint->validate(f.inputs.size(), {}, source + ": fusion.joint");
     }
     f.weights.validate(f.inputs.size(), f.mode, source + ": fusion.weights");
 }
@@ -498,6 +595,13 @@ void Scene::validate() const
             throw ValueError("fusion: expected 1 to " + std::to_string(kMaxInputs) + " inputs, got " + std::to_string(fusion->inputs.size()));
         }
         fusion->weights.validate(fusion->inputs.size(), fusion->mode, "fusion.weights");
+        if (fusion->joint) {
+            if (fusion->mode != FusionMode::PropertyGradient) {
+                throw ValueError(std::string("fusion.joint: a joint transfer function classifies pgf, got mode ") +
+                                 fusionModeName(fusion->mode));
+            }
+            fusion->joint->validate(fusion->inputs.size(), {}, "fusion.joint");
+        }
         if (settings.blend != BlendMode::Composite) throw ValueError("fusion: renders by composition only (renderer.blend)");
     }
 }

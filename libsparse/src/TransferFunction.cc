@@ -8,8 +8,6 @@
 
 namespace sparse {
 
-namespace {
-
 Material materialOf(const ControlPoint& p)
 {
     Material m;
@@ -24,6 +22,8 @@ Material materialOf(const ControlPoint& p)
     m.shininess = p.shininess;
     return m;
 }
+
+namespace {
 
 void checkPoint(const ControlPoint& p, size_t i)
 {

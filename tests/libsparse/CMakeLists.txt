@@ -13,6 +13,7 @@ add_executable(sparse_tests
   TestModelStore.cc
   TestScene.cc
   TestFusion.cc
+  TestJointFunction.cc
   TestPipeline.cc
   TestRenderer.cc
 )

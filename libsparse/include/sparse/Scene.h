@@ -6,6 +6,7 @@
 #include <sparse/Camera.h>
 #include <sparse/Classifier.h>
 #include <sparse/Fusion.h>
+#include <sparse/JointFunction.h>
 #include <sparse/Lighting.h>
 #include <sparse/TransferFunction.h>
 #include <sparse/pipeline/Clip.h>
@@ -64,6 +65,9 @@ struct FusionSpec
     /// the "grey" preset.
     ClassificationSpec fused;
     bool fusedGiven = false;
+    /// P&GF: one joint transfer function over the inputs (equation (5)) in place of each
+    /// input's own; the weights then only fuse the gradient.
+    std::optional<JointFunction> joint;
 };
 
 /// @brief The settings every renderer reads from the scene's @c renderer block: where

@@ -23,6 +23,10 @@ struct ControlPoint
     float ka = 0.1f, kd = 0.7f, ks = 0.2f, shininess = 20.0f;
 };
 
+/// The material of a control point (its value aside): emission ke * colour, ambient and
+/// diffuse colour, white specular.
+Material materialOf(const ControlPoint& p);
+
 /// @brief A 1D piecewise-linear transfer function over the sample value, baked into a lookup
 /// table for the hot loop. Below the first and above the last control point the end points'
 /// materials hold.

@@ -1,0 +1,109 @@
+/// @file JointFunction.h
+/// @brief A joint transfer function (equation (5) of the paper, P&GF as one classification):
+/// one material for the joint point of several inputs' windowed values, label ids and
+/// gradient magnitudes, given as region primitives in the joint space (boxes, Gaussian
+/// blobs, triangles), in the manner of multidimensional transfer-function widgets.
+#pragma once
+
+#include <sparse/Material.h>
+#include <sparse/TransferFunction.h>
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace sparse {
+
+/// The most axes a joint function has (2 or 3 inputs, each with value and gradient).
+constexpr size_t kMaxJointAxes = 6;
+
+/// @brief One axis of the joint space: an input's windowed value u (scalars: the input's
+/// window mapped to [0, 1]; label inputs: the label id), or its gradient magnitude on the
+/// common scale (windowed units per mm, as the weight rules read it).
+struct JointAxis
+{
+    enum class Quantity { Value, Gradient };
+    int input = 0;  ///< index into the fusion's inputs
+    Quantity quantity = Quantity::Value;
+};
+
+/// @brief One region of the joint space, with the material and peak opacity it classifies to
+/// (a control point's fields; its value is unused). Its coverage c(x) in [0, 1] scales the
+/// opacity: 1 inside a box or triangle, exp(-|(x - centre) / sigma|^2 / 2) for a Gaussian
+/// (0 beyond 3 sigma on any axis).
+struct JointRegion
+{
+    enum class Shape { Box, Gaussian, Triangle };
+    Shape shape = Shape::Box;
+    /// Box: the bounds per axis (inclusive; infinite: unbounded). Gaussian and triangle: the
+    /// axes they do not constrain may still be bounded here.
+    std::array<float, kMaxJointAxes> lo, hi;
+    /// Gaussian: centre and standard deviation per axis (sigma 0: the axis is unconstrained).
+    std::array<float, kMaxJointAxes> centre{}, sigma{};
+    /// Triangle: its corners in the plane of the first two axes.
+    std::array<std::array<float, 2>, 3> corners{};
+    ControlPoint point;
+
+    JointRegion()
+    {
+        lo.fill(-std::numeric_limits<float>::infinity());
+        hi.fill(std::numeric_limits<float>::infinity());
+    }
+
+    /// The coverage at joint point @a x (one coordinate per axis, @a dims of them).
+    float coverage(const float* x, size_t dims) const;
+    /// The extent of the region's support on axis @a a: where its coverage can be above 0.
+    std::pair<float, float> extent(size_t a) const;
+};
+
+/// @brief A joint transfer function: axes, and regions in their space. Where regions
+/// overlap, @c blend decides: the first region that covers the point (First, the scene's
+/// order), the one with the highest opacity (Max), or a mix of all of them weighted by
+/// their opacities, the opacity being 1 - prod(1 - alpha_r c_r) (Mix). Outside every region
+/// the material is transparent.
+class JointFunction
+{
+public:
+    enum class Blend { First, Max, Mix };
+
+    std::vector<JointAxis> axes;
+    std::vector<JointRegion> regions;
+    Blend blend = Blend::First;
+
+    /// @brief Check against a fusion of @a inputs inputs, of which those in @a labels are label
+    /// inputs (no gradient axis on a label input; a Gaussian on a label axis makes no sense
+    /// either). @a where names the function in errors.
+    /// @throw ValueError naming the axis or region.
+    void validate(size_t inputs, const std::vector<bool>& labels, const std::string& where) const;
+
+    /// The material at joint point @a x (axes.size() coordinates).
+    Material classify(const float* x) const;
+
+    /// @brief The joint point of one sample: per axis, u of its input (label inputs: the id)
+    /// or its gradient magnitude @a gm.
+    void point(const float* u, const float* gm, const int* ids, const std::vector<bool>& labels, float* x) const
+    {
+        for (size_t a = 0; a < axes.size(); ++a) {
+            const size_t i = size_t(axes[a].input);
+            x[a] = axes[a].quantity == JointAxis::Quantity::Gradient ? gm[i] : labels[i] ? float(ids[i]) : u[i];
+        }
+    }
+
+    /// Whether some axis is a gradient magnitude.
+    bool usesGradients() const;
+
+    /// @brief The lowest value of input @a input's value axis at which the function can be
+    /// opaque (the lowest extent of a region with opacity; -inf: any value, an axis a region
+    /// does not bound), +inf if the input has no value axis or no region has opacity: cells
+    /// below it cannot make a sample visible on their own.
+    float visibleFrom(int input) const;
+};
+
+/// A fingerprint of what the function classifies to (model and record keys).
+std::uint64_t fingerprint(const JointFunction& joint);
+
+} // namespace sparse

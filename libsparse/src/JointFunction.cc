@@ -1,0 +1,199 @@
+#include <sparse/Exceptions.h>
+#include <sparse/JointFunction.h>
+#include <sparse/ModelCache.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace sparse {
+
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+/// Twice the signed area of the triangle (a, b, p).
+float edge(const std::array<float, 2>& a, const std::array<float, 2>& b, float px, float py)
+{
+    return (b[0] - a[0]) * (py - a[1]) - (b[1] - a[1]) * (px - a[0]);
+}
+
+} // namespace
+
+float JointRegion::coverage(const float* x, size_t dims) const
+{
+    for (size_t a = 0; a < dims; ++a) {
+        if (!(x[a] >= lo[a] && x[a] <= hi[a])) return 0.0f;
+    }
+    switch (shape) {
+    case Shape::Box: return 1.0f;
+    case Shape::Triangle: {
+        // Inside (edges included) whichever way the corners wind.
+        const float e0 = edge(corners[0], corners[1], x[0], x[1]);
+        const float e1 = edge(corners[1], corners[2], x[0], x[1]);
+        const float e2 = edge(corners[2], corners[0], x[0], x[1]);
+        const bool inside = (e0 >= 0.0f && e1 >= 0.0f && e2 >= 0.0f) || (e0 <= 0.0f && e1 <= 0.0f && e2 <= 0.0f);
+        return inside ? 1.0f : 0.0f;
+    }
+    case Shape::Gaussian: {
+        float d2 = 0.0f;
+        for (size_t a = 0; a < dims; ++a) {
+            if (sigma[a] <= 0.0f) continue;
+            const float d = (x[a] - centre[a]) / sigma[a];
+            if (std::abs(d) > 3.0f) return 0.0f;
+            d2 += d * d;
+        }
+        return std::exp(-0.5f * d2);
+    }
+    }
+    return 0.0f;
+}
+
+std::pair<float, float> JointRegion::extent(size_t a) const
+{
+    float l = lo[a], h = hi[a];
+    if (shape == Shape::Triangle && a < 2) {
+        const float cl = std::min({corners[0][a], corners[1][a], corners[2][a]});
+        const float ch = std::max({corners[0][a], corners[1][a], corners[2][a]});
+        l = std::max(l, cl);
+        h = std::min(h, ch);
+    } else if (shape == Shape::Gaussian && sigma[a] > 0.0f) {
+        l = std::max(l, centre[a] - 3.0f * sigma[a]);
+        h = std::min(h, centre[a] + 3.0f * sigma[a]);
+    }
+    return {l, h};
+}
+
+void JointFunction::validate(size_t inputs, const std::vector<bool>& labels, const std::string& where) const
+{
+    if (axes.size() < 2 || axes.size() > kMaxJointAxes) {
+        throw ValueError(where + ".axes: expected 2 to " + std::to_string(kMaxJointAxes) + " axes, got " +
+                         std::to_string(axes.size()));
+    }
+    for (size_t a = 0; a < axes.size(); ++a) {
+        const std::string w = where + ".axes[" + std::to_string(a) + "]";
+        const JointAxis& ax = axes[a];
+        if (ax.input < 0 || size_t(ax.input) >= inputs) {
+            throw ValueError(w + ": expected one of the fusion's " + std::to_string(inputs) + " inputs, got input " +
+                             std::to_string(ax.input));
+        }
+        if (ax.quantity == JointAxis::Quantity::Gradient && size_t(ax.input) < labels.size() && labels[size_t(ax.input)]) {
+            throw ValueError(w + ": a label input has no gradient-magnitude axis (its axis takes ids)");
+        }
+        for (size_t b = 0; b < a; ++b) {
+            if (axes[b].input == ax.input && axes[b].quantity == ax.quantity) {
+                throw ValueError(w + ": the same axis as axes[" + std::to_string(b) + "]");
+            }
+        }
+    }
+    if (regions.empty()) throw ValueError(where + ".regions: expected at least one region");
+    for (size_t r = 0; r < regions.size(); ++r) {
+        const std::string w = where + ".regions[" + std::to_string(r) + "]";
+        const JointRegion& reg = regions[r];
+        for (size_t a = 0; a < axes.size(); ++a) {
+            if (std::isnan(reg.lo[a]) || std::isnan(reg.hi[a]) || reg.lo[a] > reg.hi[a]) {
+                throw ValueError(w + ": axis " + std::to_string(a) + ": expected min <= max, got [" +
+                                 std::to_string(reg.lo[a]) + ", " + std::to_string(reg.hi[a]) + "]");
+            }
+            if (reg.shape == JointRegion::Shape::Gaussian) {
+                if (!std::isfinite(reg.centre[a]) || !(reg.sigma[a] >= 0.0f) || !std::isfinite(reg.sigma[a])) {
+                    throw ValueError(w + ": axis " + std::to_string(a) + ": expected a finite centre and sigma >= 0");
+                }
+                const size_t in = size_t(axes[a].input);
+                if (reg.sigma[a] > 0.0f && axes[a].quantity == JointAxis::Quantity::Value && in < labels.size() && labels[in]) {
+                    throw ValueError(w + ": axis " + std::to_string(a) + " takes label ids: give it a box range, not a sigma");
+                }
+            }
+        }
+        if (reg.shape == JointRegion::Shape::Triangle) {
+            for (const auto& c : reg.corners) {
+                if (!std::isfinite(c[0]) || !std::isfinite(c[1])) throw ValueError(w + ": triangle corners must be finite");
+            }
+            if (std::abs(edge(reg.corners[0], reg.corners[1], reg.corners[2][0], reg.corners[2][1])) <= 0.0f) {
+                throw ValueError(w + ": the triangle's corners lie on one line");
+            }
+        }
+        if (reg.shape == JointRegion::Shape::Gaussian &&
+            std::none_of(reg.sigma.begin(), reg.sigma.begin() + std::ptrdiff_t(axes.size()), [](float s) { return s > 0.0f; })) {
+            throw ValueError(w + ": a Gaussian needs a sigma above 0 on some axis");
+        }
+    }
+}
+
+Material JointFunction::classify(const float* x) const
+{
+    const size_t dims = axes.size();
+    Material out;
+    out.alpha = 0.0f;
+    switch (blend) {
+    case Blend::First:
+        for (const JointRegion& r : regions) {
+            const float c = r.coverage(x, dims);
+            if (c <= 0.0f) continue;
+            out = materialOf(r.point);
+            out.alpha *= c;
+            return out;
+        }
+        return out;
+    case Blend::Max: {
+        float best = 0.0f;
+        for (const JointRegion& r : regions) {
+            const float a = r.point.alpha * r.coverage(x, dims);
+            if (a <= best) continue;
+            best = a;
+            out = materialOf(r.point);
+            out.alpha = a;
+        }
+        return out;
+    }
+    case Blend::Mix: {
+        // The opacity-weighted mean of the covering regions' materials.
+        Material mean;
+        float weight = 0.0f, clear = 1.0f;
+        for (const JointRegion& r : regions) {
+            const float a = r.point.alpha * r.coverage(x, dims);
+            if (a <= 0.0f) continue;
+            const Material m = materialOf(r.point);
+            mean = weight > 0.0f ? Material::lerp(mean, m, a / (weight + a)) : m;
+            weight += a;
+            clear *= 1.0f - a;
+        }
+        if (weight <= 0.0f) return out;
+        mean.alpha = 1.0f - clear;
+        return mean;
+    }
+    }
+    return out;
+}
+
+bool JointFunction::usesGradients() const
+{
+    return std::any_of(axes.begin(), axes.end(), [](const JointAxis& a) { return a.quantity == JointAxis::Quantity::Gradient; });
+}
+
+float JointFunction::visibleFrom(int input) const
+{
+    float from = kInf;
+    for (size_t a = 0; a < axes.size(); ++a) {
+        if (axes[a].input != input || axes[a].quantity != JointAxis::Quantity::Value) continue;
+        for (const JointRegion& r : regions) {
+            if (r.point.alpha > 0.0f) from = std::min(from, r.extent(a).first);
+        }
+    }
+    return from;
+}
+
+std::uint64_t fingerprint(const JointFunction& joint)
+{
+    Fingerprint f;
+    f.add(joint.blend).add(joint.axes.size());
+    for (const JointAxis& a : joint.axes) f.add(a.input).add(a.quantity);
+    f.add(joint.regions.size());
+    for (const JointRegion& r : joint.regions) {
+        f.add(r.shape).add(r.lo).add(r.hi).add(r.centre).add(r.sigma).add(r.corners);
+        const ControlPoint& p = r.point;
+        f.add(p.colour).add(p.alpha).add(p.ke).add(p.ka).add(p.kd).add(p.ks).add(p.shininess);
+    }
+    return f.value();
+}
+
+} // namespace sparse
