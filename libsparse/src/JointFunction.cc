@@ -22,6 +22,7 @@ float edge(const std::array<float, 2>& a, const std::array<float, 2>& b, float p
 float JointRegion::coverage(const float* x, size_t dims) const
 {
     for (size_t a = 0; a < dims; ++a) {
+        if (lo[a] == -kInf && hi[a] == kInf) continue;  // unbounded: any value, or none (NaN)
         if (!(x[a] >= lo[a] && x[a] <= hi[a])) return 0.0f;
     }
     switch (shape) {
@@ -39,7 +40,7 @@ float JointRegion::coverage(const float* x, size_t dims) const
         for (size_t a = 0; a < dims; ++a) {
             if (sigma[a] <= 0.0f) continue;
             const float d = (x[a] - centre[a]) / sigma[a];
-            if (std::abs(d) > 3.0f) return 0.0f;
+            if (!(std::abs(d) <= 3.0f)) return 0.0f;  // beyond 3 sigma, or no value (NaN)
             d2 += d * d;
         }
         return std::exp(-0.5f * d2);
@@ -172,12 +173,26 @@ bool JointFunction::usesGradients() const
 
 float JointFunction::visibleFrom(int input) const
 {
+    // A sample in region r has every value axis r bounds from below at or above that bound,
+    // so it is enough that one of those inputs finds its cell worth sampling: each takes
+    // the bound. A region that bounds no value axis from below can cover any sample: every
+    // input on a value axis must sample every cell.
+    bool onAxis = false;
+    for (const JointAxis& axis : axes) onAxis = onAxis || (axis.input == input && axis.quantity == JointAxis::Quantity::Value);
+    if (!onAxis) return kInf;
     float from = kInf;
-    for (size_t a = 0; a < axes.size(); ++a) {
-        if (axes[a].input != input || axes[a].quantity != JointAxis::Quantity::Value) continue;
-        for (const JointRegion& r : regions) {
-            if (r.point.alpha > 0.0f) from = std::min(from, r.extent(a).first);
+    for (const JointRegion& r : regions) {
+        if (r.point.alpha <= 0.0f) continue;
+        bool bounded = false;
+        float own = kInf;
+        for (size_t a = 0; a < axes.size(); ++a) {
+            if (axes[a].quantity != JointAxis::Quantity::Value) continue;
+            const float lo = r.extent(a).first;
+            if (lo == -kInf) continue;
+            bounded = true;
+            if (axes[a].input == input) own = std::min(own, lo);
         }
+        from = std::min(from, bounded ? own : -kInf);
     }
     return from;
 }

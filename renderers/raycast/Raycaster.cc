@@ -337,6 +337,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     fusedFrame.spans = prepareInputs(study, spec, scene.clip, models, spec.mode == FusionMode::Property ? &fused : nullptr, fusedFrame, finest);
     Frame frame = makeFrame(scene, study, finest);
     frame.stage.fused = std::move(fused);
+    frame.stage.setJoint(spec);
     for (FusedInput& in : fusedFrame.inputs) in.shadedEmptyAlpha = frame.stage.stepOpacity(in.shadedEmptyAlpha);
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
     frame.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
@@ -353,10 +354,10 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     // marching (the record's replays have no per-input shares).
     const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property && !scene.aov &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
-         std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {
-             // pgf and mf record table indices: a colour's material is not one of them.
+         (std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {
+             // pgf and mf record table indices: a colour's material is not one of them,
              return in.resolved.cls.kind == Classifier::Kind::Function2D || in.resolved.colour;
-         }));
+         }) && !frame.stage.joint));  // nor a joint function's
     std::vector<std::shared_ptr<const void>> keyed;
     const std::string rayKey = fusedFrame.spans && recordable ? rayRecordKey(study, scene, fusedFrame, frame, models, keyed) : "";
     if (!rayKey.empty()) {

@@ -111,4 +111,35 @@ inline WeightFunction selection(int input, double above)
     return w;
 }
 
+/// A relative transfer function that is transparent below @a step and the constant
+/// material @a colour with opacity @a alpha above it (a ramp of 1e-3 between).
+inline ClassificationSpec stepFunction(double step, openvdb::Vec3s colour, float alpha)
+{
+    ClassificationSpec c;
+    c.kind = ClassificationSpec::Kind::Points;
+    c.relative = true;
+    ControlPoint a, b, top;
+    a.value = step - 1e-3;
+    a.alpha = 0.0f;
+    b.value = step;
+    top.value = 1.0;
+    b.alpha = top.alpha = alpha;
+    a.colour = b.colour = top.colour = colour;
+    c.points = {a, b, top};
+    return c;
+}
+
+/// A box of the joint space of @a axes axes, bounded from below on the axes of @a lo (index,
+/// value), classified to @a colour with opacity @a alpha (a step function's material).
+inline JointRegion jointBox(size_t axes, std::vector<std::pair<size_t, float>> lo, openvdb::Vec3s colour, float alpha)
+{
+    JointRegion r;
+    for (const auto& [a, v] : lo) {
+        if (a < axes) r.lo[a] = v;
+    }
+    r.point.colour = colour;
+    r.point.alpha = alpha;
+    return r;
+}
+
 } // namespace sparse::test

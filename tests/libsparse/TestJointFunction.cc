@@ -106,12 +106,21 @@ TEST(JointFunction, VisibilityBoundsPerInput)
     EXPECT_FLOAT_EQ(f.visibleFrom(0), 0.3f);
     EXPECT_FLOAT_EQ(f.visibleFrom(1), 0.6f);
     EXPECT_EQ(f.visibleFrom(2), std::numeric_limits<float>::infinity());  // no axis
-    f.regions[0].lo[1] = -std::numeric_limits<float>::infinity();
-    EXPECT_EQ(f.visibleFrom(1), -std::numeric_limits<float>::infinity());
+    // Bounded on input 0 alone: its cells find every sample of the region.
+    const float inf = std::numeric_limits<float>::infinity();
+    f.regions[0].lo[1] = -inf;
+    EXPECT_FLOAT_EQ(f.visibleFrom(0), 0.3f);
+    EXPECT_EQ(f.visibleFrom(1), inf);
+    // Bounded on no value axis from below: the region can cover any sample.
+    f.regions[0].lo[0] = -inf;
+    EXPECT_EQ(f.visibleFrom(0), -inf);
+    EXPECT_EQ(f.visibleFrom(1), -inf);
     // A gradient axis bounds no value.
+    f.regions[0].lo[0] = 0.3f;
     f.axes[1].quantity = JointAxis::Quantity::Gradient;
     EXPECT_TRUE(f.usesGradients());
-    EXPECT_EQ(f.visibleFrom(1), std::numeric_limits<float>::infinity());
+    EXPECT_FLOAT_EQ(f.visibleFrom(0), 0.3f);
+    EXPECT_EQ(f.visibleFrom(1), inf);
     EXPECT_THROW(f.validate(2, {false, true}, "joint"), ValueError);  // a label has no gradient axis
     EXPECT_NE(fingerprint(f), fingerprint(twoAxes(JointFunction::Blend::First, {f.regions[0]})));
 }

@@ -175,6 +175,91 @@ TEST_P(EveryRenderer, PropertyGradientWithGradientFreeRulesEqualsPropertyFusionS
     EXPECT_GT(meanAbsDiff(pgf, render(monomodalScene(*s.fusion))), 1e-3);
 }
 
+namespace {
+
+const openvdb::Vec3s kMrColour(0.9f, 0.6f, 0.4f), kPetColour(0.3f, 0.5f, 1.0f);
+
+/// The phantom's MR and PET in pgf, each a step function at 0.5 (so that a joint region
+/// holds each input's material exactly), and a joint function over their values (and the
+/// MR's gradient magnitude when @a gradientAxis) holding @a regions, first region first.
+Scene jointScene(std::vector<JointRegion> regions, bool gradientAxis = false)
+{
+    Scene s = phantomScene();
+    s.fusion = mrPet(FusionMode::PropertyGradient, {});
+    s.fusion->inputs[0].classification = stepFunction(0.5, kMrColour, 0.6f);
+    s.fusion->inputs[1].classification = stepFunction(0.5, kPetColour, 0.6f);
+    JointFunction joint;
+    joint.axes = {JointAxis{0, JointAxis::Quantity::Value}, JointAxis{1, JointAxis::Quantity::Value}};
+    if (gradientAxis) joint.axes.push_back(JointAxis{0, JointAxis::Quantity::Gradient});
+    joint.regions = std::move(regions);
+    s.fusion->joint = joint;
+    return s;
+}
+
+} // namespace
+
+TEST_P(EveryRenderer, AJointFunctionOnOneAxisEqualsThatInputsTransferFunction)
+{
+    // The MR's step function, and a box over the MR's values above its step (the weights,
+    // which fuse the gradient, the same): the function's table and its 1e-3 ramp against
+    // the box's exact edge is all that differs.
+    Scene joint = jointScene({jointBox(2, {{0, 0.5f}}, kMrColour, 0.6f)});
+    joint.fusion->weights.constant = {1.0f, 0.0f};
+    Scene own = joint;
+    own.fusion->joint.reset();
+    const Image a = render(joint), b = render(own);
+    ASSERT_GT(meanAlpha(b), 0.05) << "the view must show the phantom";
+    EXPECT_LT(meanAbsDiff(a, b), 1e-4);
+    joint.fusion->joint->regions[0].lo[0] = 0.7f;
+    EXPECT_GT(meanAbsDiff(render(joint), b), 5e-3);  // the test can tell
+}
+
+TEST_P(EveryRenderer, JointBoxesEqualTheBinarySelectionTheyEncode)
+{
+    // "MR where MR > 0.6, else PET" as rules, and as two boxes: MR above 0.6, then PET above
+    // its step. The rules' weights fuse the gradient in both.
+    Scene joint = jointScene({jointBox(2, {{0, 0.6f}}, kMrColour, 0.6f), jointBox(2, {{1, 0.5f}}, kPetColour, 0.6f)});
+    joint.fusion->weights = selection(0, 0.6);
+    Scene rules = joint;
+    rules.fusion->joint.reset();
+    const Image a = render(joint), b = render(rules);
+    ASSERT_GT(meanAlpha(b), 0.05);
+    EXPECT_LT(meanAbsDiff(a, b), 1e-4);
+    std::swap(joint.fusion->joint->regions[0].point.colour, joint.fusion->joint->regions[1].point.colour);
+    EXPECT_GT(meanAbsDiff(render(joint), b), 5e-3);
+}
+
+TEST_P(EveryRenderer, AJointRegionOnGradientMagnitudeReplacesOnlyEdges)
+{
+    // The paper's Figure 2: where the MR's gradient magnitude is high (its edges), PET's
+    // material replaces the MR's. As rules on the MR's gradient, and as regions over (MR,
+    // PET, MR's gradient magnitude): PET at the edges, nothing else at the edges, MR elsewhere.
+    const float edge = 0.02f;
+    JointRegion petAtEdges = jointBox(3, {{1, 0.5f}, {2, edge}}, kPetColour, 0.6f);
+    JointRegion clearAtEdges = jointBox(3, {{2, edge}}, kPetColour, 0.0f);
+    Scene joint = jointScene({petAtEdges, clearAtEdges, jointBox(3, {{0, 0.5f}}, kMrColour, 0.6f)}, true);
+    WeightFunction rules;
+    rules.kind = WeightFunction::Kind::Rules;
+    WeightRule rule;
+    WeightCondition cond;
+    cond.input = 0;
+    cond.gradientAbove = edge;
+    rule.conditions = {cond};
+    rule.weights = {0.0f, 1.0f};
+    rules.rules = {rule};
+    rules.otherwise = {1.0f, 0.0f};
+    joint.fusion->weights = rules;
+    Scene byRules = joint;
+    byRules.fusion->joint.reset();
+    const Image a = render(joint), b = render(byRules);
+    ASSERT_GT(meanAlpha(b), 0.05);
+    EXPECT_LT(meanAbsDiff(a, b), 1e-4);
+    // Without the edge regions the MR shows alone: the edges did change the image.
+    Scene mrOnly = jointScene({jointBox(3, {{0, 0.5f}}, kMrColour, 0.6f)}, true);
+    mrOnly.fusion->weights = rules;
+    EXPECT_GT(meanAbsDiff(render(mrOnly), a), 1e-3);
+}
+
 TEST_P(EveryRenderer, AnEmptyInputWithWeightZeroChangesNothing)
 {
     Study study = phantomStudy();

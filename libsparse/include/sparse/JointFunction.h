@@ -96,10 +96,12 @@ public:
     /// Whether some axis is a gradient magnitude.
     bool usesGradients() const;
 
-    /// @brief The lowest value of input @a input's value axis at which the function can be
-    /// opaque (the lowest extent of a region with opacity; -inf: any value, an axis a region
-    /// does not bound), +inf if the input has no value axis or no region has opacity: cells
-    /// below it cannot make a sample visible on their own.
+    /// @brief Where input @a input's cells are worth sampling: the lowest windowed value that
+    /// an opaque region bounding its value axis from below takes there (a sample in such a
+    /// region reaches that bound on every axis the region bounds, so one of those inputs
+    /// sampling it is enough); -inf when some opaque region bounds no value axis from below
+    /// (it can cover any sample); +inf for an input on no value axis (its cells make no
+    /// sample visible by themselves).
     float visibleFrom(int input) const;
 };
 

@@ -151,6 +151,7 @@ void LatticeFrame::begin(const Study& study, const Scene& scene, const FusionSpe
     settings = scene.settings;
     blend = mono ? scene.settings.blend : BlendMode::Composite;
     if (spec.mode == FusionMode::Property) stage.fused = resolveFusedClassifier(spec);
+    stage.setJoint(spec);
     resolved = resolveInputs(study, spec, spec.mode == FusionMode::Property ? &stage.fused : nullptr, scene.clip);
     const size_t n = spec.inputs.size();
     const bool preclassified = models && !postClassify && (spec.mode == FusionMode::Material || spec.mode == FusionMode::Shading) &&

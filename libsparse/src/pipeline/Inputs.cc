@@ -1,6 +1,7 @@
 #include <sparse/pipeline/Inputs.h>
 
 #include <sparse/pipeline/Fuse.h>
+#include <sparse/pipeline/Sample.h>
 
 #include <sparse/Exceptions.h>
 #include <sparse/Scene.h>
@@ -51,6 +52,11 @@ ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, 
     return in;
 }
 
+void StageFrame::setJoint(const FusionSpec& spec)
+{
+    joint = spec.joint && spec.mode == FusionMode::PropertyGradient ? std::make_shared<const JointFunction>(*spec.joint) : nullptr;
+}
+
 const Material& noDataMaterial()
 {
     static const Material kEmpty = zeroMaterial();
@@ -75,6 +81,28 @@ std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& f
         out.back().field = m.fieldOfView();
         out.back().clips = sceneClip;
         out.back().clips.insert(out.back().clips.end(), input.clip.begin(), input.clip.end());
+    }
+    if (fusion.joint && fusion.mode == FusionMode::PropertyGradient) {
+        // A joint function classifies in place of each input's own: a cell is worth sampling
+        // where its input reaches the lowest value a region with opacity takes on its axis
+        // (an input on no value axis makes no sample visible by itself; label inputs, whose
+        // axis takes ids, every cell); gradient axes read gradient magnitudes.
+        const JointFunction& joint = *fusion.joint;
+        std::vector<bool> labels;
+        for (const ResolvedInput& in : out) labels.push_back(in.label);
+        joint.validate(out.size(), labels, "fusion.joint");
+        for (size_t i = 0; i < out.size(); ++i) {
+            ResolvedInput& in = out[i];
+            const float u0 = joint.visibleFrom(int(i));
+            for (const JointAxis& axis : joint.axes) {
+                if (axis.input == int(i) && axis.quantity == JointAxis::Quantity::Gradient) in.needGradientMagnitude = true;
+            }
+            if (in.label) {
+                in.labelVisibleFrom = u0 < HUGE_VALF ? -HUGE_VAL : HUGE_VAL;
+            } else {
+                in.visibleFrom = std::isfinite(u0) ? double(in.lo) + double(u0) / double(in.invRange) : double(u0);
+            }
+        }
     }
     return out;
 }

@@ -6,9 +6,12 @@
 #pragma once
 
 #include <sparse/Fusion.h>
+#include <sparse/JointFunction.h>
 #include <sparse/pipeline/Inputs.h>
 #include <sparse/pipeline/Sample.h>
 #include <sparse/pipeline/Shading.h>
+
+#include <limits>
 
 namespace sparse::pipeline {
 
@@ -24,6 +27,7 @@ struct InputReadings
     openvdb::Vec3s rgb[kMaxInputs];
     bool absent[kMaxInputs];
     Material store[kMaxInputs];  ///< 2D transfer functions and colours classify into these
+    Material joint;              ///< a joint transfer function classifies into this
 
     /// Input @a i read as its background (@a absent: as having no data).
     void setEmpty(const ResolvedInput& in, size_t i, bool absentHere)
@@ -51,6 +55,24 @@ SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stag
     s.alphas[i] = M == FusionMode::Colour ? stage.stepOpacity(s.mats[i]->alpha) : s.mats[i]->alpha;
 }
 
+/// @brief Classify one sample by the joint transfer function @a joint into r.joint (s.joint
+/// points there): its point is each axis input's u (labels: the id; an input without data
+/// there: NaN, which only regions that leave its axis unbounded cover) or gradient magnitude.
+SPARSE_INLINE void classifyJoint(const JointFunction& joint, const ResolvedInput* const* inputs, InputReadings& r,
+                                 SampleInputs& s)
+{
+    float x[kMaxJointAxes];
+    for (size_t a = 0; a < joint.axes.size(); ++a) {
+        const JointAxis& axis = joint.axes[a];
+        const size_t i = size_t(axis.input);
+        x[a] = r.absent[i] ? std::numeric_limits<float>::quiet_NaN()
+             : axis.quantity == JointAxis::Quantity::Gradient ? r.gm[i]
+             : inputs[i]->label ? float(r.ids[i]) : s.u[i];
+    }
+    r.joint = joint.classify(x);
+    s.joint = &r.joint;
+}
+
 /// @brief The weights of one sample and, for the modes that fuse after classification, each
 /// input's classification and (sf, cf) its shading with its own normal, equations (7) to (9),
 /// at world position @a pw seen along @a toEye. Only the inputs with a weight are
@@ -68,6 +90,16 @@ SPARSE_INLINE void classifyAndWeigh(const ResolvedInput* const* inputs, size_t n
         weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
         return;
     } else {
+        if constexpr (M == FusionMode::PropertyGradient) {
+            if (stage.joint) {
+                // Equation (5) as one classification of the joint point; the weights fuse
+                // the gradient. Each input's own classification only where it is asked for.
+                classifyJoint(*stage.joint, inputs, r, s);
+                weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
+                if (every) for (size_t i = 0; i < n; ++i) classifyInput<M>(*inputs[i], stage, i, r, s);
+                return;
+            }
+        }
         if constexpr (!Classify) {
             weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
         } else if (every || weights.kind == WeightFunction::Kind::Opacity) {

@@ -76,12 +76,17 @@ SPARSE_INLINE bool fuseMaterial(const SampleInputs& s, size_t n, const StageFram
             m = frame.fused.tf1.tableEntry(index);
         }
     } else {
-        m = zeroMaterial();
-        g = openvdb::Vec3s(0.0f);
-        for (size_t i = 0; i < n; ++i) {
-            if (s.beta[i] <= 0.0f) continue;
-            addMaterial(m, *s.mats[i], s.beta[i]);
-            g += s.beta[i] * s.g[i];
+        if (M == FusionMode::PropertyGradient && s.joint) {
+            m = *s.joint;
+            g = fuseGradient(s.beta, s.g, n);
+        } else {
+            m = zeroMaterial();
+            g = openvdb::Vec3s(0.0f);
+            for (size_t i = 0; i < n; ++i) {
+                if (s.beta[i] <= 0.0f) continue;
+                addMaterial(m, *s.mats[i], s.beta[i]);
+                g += s.beta[i] * s.g[i];
+            }
         }
         a = frame.stepOpacity(m.alpha);
     }
@@ -140,6 +145,7 @@ SPARSE_INLINE float fuseOpacity(const SampleInputs& s, size_t n, const StageFram
         }
         return frame.fusedStepAlpha[size_t(frame.fused.tf1.tableIndex(pv))];
     } else {
+        if (M == FusionMode::PropertyGradient && s.joint) return frame.stepOpacity(s.joint->alpha);
         float a = 0.0f;
         for (size_t i = 0; i < n; ++i) {
             if (s.beta[i] <= 0.0f) continue;

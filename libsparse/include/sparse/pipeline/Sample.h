@@ -5,12 +5,18 @@
 
 #include <sparse/Classifier.h>
 #include <sparse/Fusion.h>
+#include <sparse/JointFunction.h>
 #include <sparse/Material.h>
 #include <sparse/pipeline/Shading.h>
 
 #include <openvdb/Types.h>
 
+#include <memory>
 #include <vector>
+
+namespace sparse {
+struct FusionSpec;
+}
 
 namespace sparse::pipeline {
 
@@ -25,6 +31,9 @@ struct SampleInputs
     openvdb::Vec3s shaded[kMaxInputs];  ///< each input's shaded colour (sf, cf)
     float alphas[kMaxInputs];           ///< material opacities (cf: step opacities)
     float beta[kMaxInputs];             ///< the weights
+    /// pgf with a joint transfer function: the sample's one material (the weights then only
+    /// fuse the gradient); null otherwise.
+    const Material* joint = nullptr;
 };
 
 /// @brief The per-frame constants of shading, step opacity and property fusion: what every
@@ -37,6 +46,11 @@ struct StageFrame
     StepOpacity stepOpacity;        ///< for the frame's step
     Classifier fused;               ///< pf: the fused property's transfer function on [0, 1]
     std::vector<float> fusedStepAlpha;  ///< pf, 1D: its table's opacities corrected for the step
+    /// pgf: the fusion's joint transfer function (a copy of FusionSpec::joint), or null.
+    std::shared_ptr<const JointFunction> joint;
+
+    /// Take @a spec's joint function (pgf), if it has one.
+    void setJoint(const FusionSpec& spec);
 
     /// The world position of the sample at distance @a t along the ray from @a eye in
     /// direction @a dir, where shading reads it (point lights), else zero.
