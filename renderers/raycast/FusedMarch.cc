@@ -86,7 +86,9 @@ public:
                 // A sample where no input has opacity is transparent under any weights: it
                 // is not recorded.
                 if constexpr (Record && M != FusionMode::Property) {
-                    if (std::any_of(mSample.alphas, mSample.alphas + mCount, [](float a) { return a > 0.0f; })) {
+                    // (With a joint function the sample's one material decides.)
+                    if (mSample.joint ? mSample.joint->alpha > 0.0f
+                                      : std::any_of(mSample.alphas, mSample.alphas + mCount, [](float a) { return a > 0.0f; })) {
                         mTask.record->recordSample<M>(*mTask.tile, mFused, t, mSample, mRead.values, mRead.gm, mRead.ids, mRead.absent);
                     }
                 }

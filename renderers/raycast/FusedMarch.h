@@ -40,6 +40,7 @@ struct FusedFrame
     WeightFunction weights;
     bool preshaded = false;         ///< cf from pre-shaded models (the intermediate pipeline)
     bool weightsReadValues = false;  ///< rules or tables: the inputs' values are needed
+    bool recordValues = false;       ///< a ray record keeps the inputs' values (the weights or a joint function read them)
     bool aov = false;  ///< fill the image's per-input layers (one per input, in order)
 };
 

@@ -1,11 +1,12 @@
 #include "RayRecord.h"
 
+#include <sparse/pipeline/Classify.h>
 #include <sparse/pipeline/Fuse.h>
 
 namespace sparse::raycast::detail {
 
 RayRecord::RayRecord(const FusedFrame& fusedFrame, int w, int h)
-    : inputs(fusedFrame.inputs.size()), extra(fusedFrame.weightsReadValues), width(w), tilesX((w + kTile - 1) / kTile),
+    : inputs(fusedFrame.inputs.size()), extra(fusedFrame.recordValues), width(w), tilesX((w + kTile - 1) / kTile),
       rays(size_t(w) * size_t(h)), tiles(size_t(tilesX) * size_t((h + kTile - 1) / kTile)),
       gradientStep(inputs, 1.0f), labelIds(inputs)
 {
@@ -49,9 +50,14 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
     const size_t n = rec.inputs;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
     pipeline::SampleInputs s;
-    float gm[kMaxInputs] = {};  // read by the weights only where the record has them
-    int ids[kMaxInputs] = {};
+    pipeline::InputReadings read;  // gradient magnitudes and ids: read only where the record has them
+    std::fill(read.gm, read.gm + n, 0.0f);
+    std::fill(read.ids, read.ids + n, 0);
     std::fill(s.u, s.u + n, 0.0f);
+    // pgf with a joint function: each sample's material from its recorded joint point.
+    const JointFunction* joint = M == FusionMode::PropertyGradient ? frame.stage.joint.get() : nullptr;
+    const pipeline::ResolvedInput* inputs[kMaxInputs];
+    for (size_t i = 0; i < n; ++i) inputs[i] = &fusedFrame.inputs[i].resolved;
     if (constantBeta) std::copy(constantBeta, constantBeta + n, s.beta);
     for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
         const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
@@ -76,17 +82,19 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
                 s.alphas[i] = RayRecord::fromUnorm(ch[i][3], 1.0f);
             }
         }
-        if (!constantBeta) {
-            if (rec.extra) {
-                const RayRecord::Extra* e = &tile.extra[size_t(j) * n];
-                for (size_t i = 0; i < n; ++i) {
-                    s.u[i] = e[i].u;
-                    gm[i] = e[i].gm;
-                    ids[i] = e[i].id;
-                }
+        if (rec.extra && (!constantBeta || joint)) {
+            const RayRecord::Extra* e = &tile.extra[size_t(j) * n];
+            for (size_t i = 0; i < n; ++i) {
+                s.u[i] = e[i].u;
+                read.gm[i] = e[i].gm;
+                read.ids[i] = e[i].id;
             }
-            fusedFrame.weights.evaluate(s.u, gm, ids, s.alphas, s.beta, n);
         }
+        if (joint) {
+            for (size_t i = 0; i < n; ++i) read.absent[i] = ch[i][0] == RayRecord::kNoData;
+            pipeline::classifyJoint(*joint, inputs, read, s);
+        }
+        if (!constantBeta) fusedFrame.weights.evaluate(s.u, read.gm, read.ids, s.alphas, s.beta, n);
         ++r.samples;
         const double t = tile.t[j];
         openvdb::Vec3s c;
@@ -108,7 +116,8 @@ Replayer::Replayer(const RayRecord& record, const FusedFrame& fusedFrame, const 
         fusedFrame.weights.evaluate(nullptr, nullptr, nullptr, nullptr, mConstantBeta.data(), n);
     }
 #if defined(__SSE2__)
-    if (!mConstantBeta.empty() && (fusedFrame.mode == FusionMode::PropertyGradient || fusedFrame.mode == FusionMode::Material)) {
+    if (!mConstantBeta.empty() && !frame.stage.joint &&
+        (fusedFrame.mode == FusionMode::PropertyGradient || fusedFrame.mode == FusionMode::Material)) {
         mPacked = packTables(fusedFrame, record, mConstantBeta.data());
     }
 #endif
@@ -127,7 +136,11 @@ bool Replayer::replay(int x, int y, const openvdb::Vec3d& d, pipeline::FrontToBa
     }
 #endif
     switch (mFused.mode) {
-    case FusionMode::PropertyGradient:  // fused as mf is (equation 5 mixes the materials too)
+    case FusionMode::PropertyGradient:
+        // With a joint function, one material per sample; otherwise fused as mf is
+        // (equation 5 mixes the materials too).
+        if (mFrame.stage.joint) return replayRecord<FusionMode::PropertyGradient>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
+        [[fallthrough]];
     case FusionMode::Material:
         return replayRecord<FusionMode::Material>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
     case FusionMode::Shading: return replayRecord<FusionMode::Shading>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);

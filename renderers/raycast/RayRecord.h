@@ -42,7 +42,7 @@ struct RayRecord
     {
         std::vector<float> t;
         std::vector<Channels> stage;  ///< inputs per sample
-        std::vector<Extra> extra;     ///< inputs per sample, where the weights read values
+        std::vector<Extra> extra;     ///< inputs per sample, where the weights or a joint function read values
     };
     static constexpr float kColourMax = 4.0f;  ///< shaded colours are clamped here
     static constexpr float kMargin = 20.0f;    ///< transmittance ratio recorded past termination

@@ -148,6 +148,8 @@ std::string rayRecordKey(const Study& study, const Scene& scene, const FusedFram
     }
     std::ostringstream key;
     key << "rays/" << fusionModeName(spec.mode) << "/camera=" << std::hex << fingerprint(frame.camera);
+    // A joint function decides the samples' materials and which are recorded.
+    if (frame.stage.joint) key << "/joint=" << fingerprint(*frame.stage.joint);
     for (size_t i = 0; i < fusedFrame.inputs.size(); ++i) {
         const Modality& m = study.at(spec.inputs[i].modality);
         const pipeline::ResolvedInput& in = fusedFrame.inputs[i].resolved;
@@ -330,6 +332,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     fusedFrame.weights = spec.weights;
     fusedFrame.preshaded = intermediate && spec.mode == FusionMode::Colour;
     fusedFrame.weightsReadValues = spec.weights.kind == WeightFunction::Kind::Rules || spec.weights.kind == WeightFunction::Kind::Table;
+    fusedFrame.recordValues = fusedFrame.weightsReadValues || (spec.mode == FusionMode::PropertyGradient && spec.joint);
     fusedFrame.aov = scene.aov;
     Classifier fused;  // pf: the fused property's transfer function
     if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
@@ -354,10 +357,11 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     // marching (the record's replays have no per-input shares).
     const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property && !scene.aov &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
-         (std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {
-             // pgf and mf record table indices: a colour's material is not one of them,
+         frame.stage.joint ||  // pgf with a joint function: the record keeps the joint points
+         std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {
+             // pgf and mf record table indices: a colour's material is not one of them.
              return in.resolved.cls.kind == Classifier::Kind::Function2D || in.resolved.colour;
-         }) && !frame.stage.joint));  // nor a joint function's
+         }));
     std::vector<std::shared_ptr<const void>> keyed;
     const std::string rayKey = fusedFrame.spans && recordable ? rayRecordKey(study, scene, fusedFrame, frame, models, keyed) : "";
     if (!rayKey.empty()) {

@@ -382,6 +382,59 @@ TEST(RenderSession, ReFusionFromTheRayRecordMatchesTheFullPipeline)
     }
 }
 
+TEST(RenderSession, ReFusionWithAJointFunctionMatchesTheFullPipeline)
+{
+    // pgf classified by a joint function over the MR's and PET's values, the labels' ids and
+    // the MR's gradient magnitude: the record keeps each sample's joint point, so new weights
+    // (which fuse the gradient) replay it; a new joint function records anew.
+    Scene scene = fusedScene(FusionMode::PropertyGradient);
+    scene.width = scene.height = 64;
+    scene.pipeline = Scene::Pipeline::Intermediate;
+    JointFunction joint;
+    joint.axes = {JointAxis{0, JointAxis::Quantity::Value}, JointAxis{1, JointAxis::Quantity::Value},
+                  JointAxis{2, JointAxis::Quantity::Value}, JointAxis{0, JointAxis::Quantity::Gradient}};
+    JointRegion hot, edges, tissue;
+    hot.lo[1] = 0.6f;  // PET high, at any MR value
+    hot.point.colour = openvdb::Vec3s(1.0f, 0.3f, 0.1f);
+    hot.point.alpha = 0.5f;
+    edges.shape = JointRegion::Shape::Gaussian;  // the MR's edges, inside a label
+    edges.centre[3] = 0.05f;
+    edges.sigma[3] = 0.02f;
+    edges.lo[2] = 1.0f;
+    edges.point.colour = openvdb::Vec3s(0.2f, 0.9f, 0.3f);
+    edges.point.alpha = 0.4f;
+    tissue.lo[0] = 0.3f;
+    tissue.point.colour = openvdb::Vec3s(0.8f, 0.8f, 0.9f);
+    tissue.point.alpha = 0.05f;
+    joint.regions = {hot, edges, tissue};
+    joint.blend = JointFunction::Blend::Mix;
+    scene.fusion->joint = joint;
+    WeightFunction mrNormals, petNormals;
+    mrNormals.constant = {0.8f, 0.1f, 0.1f};
+    petNormals.constant = {0.1f, 0.8f, 0.1f};
+    scene.fusion->weights = mrNormals;
+    RenderSession session(phantomStudy(), scene, std::make_unique<raycast::Raycaster>());
+    session.render();
+    const Image recorded = session.render();
+    EXPECT_EQ(built(session.lastEvents()).count("rays"), 1u);
+    session.setWeights(petNormals);
+    RenderStats stats;
+    const Image replayed = session.render(&stats);
+    EXPECT_GT(stats.replayed, stats.samples / 2);
+    expectEqualsUnrecordedRender(session, replayed);
+    EXPECT_GT(difference(recorded, replayed).mean, 1e-4) << "the weights (the normals) must show";
+
+    Scene changed = session.scene();
+    changed.fusion->joint->regions[2].point.colour = openvdb::Vec3s(1.0f, 0.2f, 0.2f);
+    session.setScene(changed);
+    session.render(&stats);
+    EXPECT_EQ(stats.replayed, 0u) << "a new joint function is a new classification";
+    const Image again = session.render(&stats);
+    EXPECT_EQ(built(session.lastEvents()).count("rays"), 1u);
+    expectEqualsUnrecordedRender(session, again);
+    EXPECT_GT(difference(again, replayed).mean, 1e-3);
+}
+
 TEST(RenderSession, PropertyFusionFromTheFusedGridMatchesTheFullPipeline)
 {
     // The fused property sampled once on the finest input's grid, then interpolated, against
