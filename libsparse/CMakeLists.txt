@@ -19,6 +19,7 @@ add_library(sparse SHARED
   src/Framing.cc
   src/Fusion.cc
   src/JointFunction.cc
+  src/JointHistogram.cc
   src/Image.cc
   src/Gradient.cc
   src/Models.cc

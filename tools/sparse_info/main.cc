@@ -1,9 +1,12 @@
 // sparse_info: describe a study: per modality grid type, dims, voxel size, transform, world
-// box, active voxels, memory, value range and metadata; which modalities overlap, how much.
+// box, active voxels, memory, value range and metadata; which modalities overlap, how much;
+// and, with --histogram2d, the joint histogram of two modalities as an image.
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/JointHistogram.h>
 #include <sparse/Resources.h>
+#include <sparse/Scene.h>
 #include <sparse/Study.h>
 #include <sparse/Version.h>
 
@@ -11,6 +14,7 @@
 
 #include <cstdio>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 using namespace sparse;
@@ -25,7 +29,50 @@ struct Settings
     bool json = false;
     bool noOverlap = false;
     int threads = 0;
+    std::string histogram;  ///< "A,B"
+    std::string output, scene;
+    int bins = 256;
+    bool logScale = false, force = false;
 };
+
+/// The joint histogram of the two modalities of @a st.histogram, drawn to st.output with the
+/// joint function of st.scene over it (and that fusion's windows on its axes).
+int writeHistogram(const Settings& st, const Study& study)
+{
+    const size_t comma = st.histogram.find(',');
+    if (comma == std::string::npos || st.histogram.find(',', comma + 1) != std::string::npos) {
+        throw ValueError("--histogram2d: expected two modalities as A,B, got '" + st.histogram + "'");
+    }
+    if (st.output.empty()) throw ValueError("--histogram2d: needs -o IMAGE.{png,exr,jpg}");
+    const Modality& a = study.at(st.histogram.substr(0, comma));
+    const Modality& b = study.at(st.histogram.substr(comma + 1));
+    std::optional<Scene> scene;
+    if (!st.scene.empty()) scene = loadScene(st.scene);
+    // The scene's fusion windows, so that the axes are the joint function's coordinates.
+    auto window = [&](const Modality& m, int& axis) -> std::optional<std::pair<double, double>> {
+        axis = -1;
+        if (!scene || !scene->fusion) return std::nullopt;
+        const FusionSpec& f = *scene->fusion;
+        for (size_t i = 0; i < f.inputs.size(); ++i) {
+            if (f.inputs[i].modality != m.name()) continue;
+            if (f.joint) {
+                for (size_t k = 0; k < f.joint->axes.size(); ++k) {
+                    if (f.joint->axes[k].input == int(i) && f.joint->axes[k].quantity == JointAxis::Quantity::Value) axis = int(k);
+                }
+            }
+            if (m.voxelClass() != VoxelClass::Label) return fusionWindow(f.inputs[i], m);
+        }
+        return std::nullopt;
+    };
+    int axisA, axisB;
+    const auto wa = window(a, axisA), wb = window(b, axisB);
+    const JointHistogram h = jointHistogram(a, b, st.bins, wa, wb);
+    const JointFunction* joint = scene && scene->fusion && scene->fusion->joint ? &*scene->fusion->joint : nullptr;
+    drawJointHistogram(h, st.logScale, 512, joint, axisA, axisB).write(st.output, openvdb::Vec4s(0.0f), st.force);
+    std::cout << "wrote " << st.output << ": " << a.name() << " x " << b.name() << ", " << st.bins << "x" << st.bins
+              << " bins, " << h.samples << " points" << (joint ? ", the scene's joint regions drawn" : "") << "\n";
+    return tool::kOk;
+}
 
 json vec3(const openvdb::Vec3d& v) { return json::array({v.x(), v.y(), v.z()}); }
 
@@ -166,6 +213,13 @@ int run(int argc, char** argv)
     app.add_flag("--json", st.json, "print JSON on stdout instead of text");
     app.add_flag("--no-overlap", st.noOverlap, "skip the overlap analysis");
     app.add_option("--threads", st.threads, "worker threads (0 = all cores)");
+    app.add_option("--histogram2d", st.histogram,
+                   "A,B: write the joint histogram of modalities A (horizontal) and B (vertical) over their overlap to -o");
+    app.add_option("-o,--output", st.output, "--histogram2d: the image to write (.png, .jpg or .exr)");
+    app.add_option("--bins", st.bins, "--histogram2d: bins per axis (2 to 4096, default 256)");
+    app.add_flag("--log", st.logScale, "--histogram2d: log(1 + count) intensities");
+    app.add_option("--scene", st.scene, "--histogram2d: draw this scene's joint transfer function over it (and use its fusion windows)");
+    app.add_flag("--force", st.force, "--histogram2d: overwrite an existing image");
     std::string memoryLimit;
     tool::addMemoryLimitOption(app, memoryLimit);
     app.set_version_flag("--version", SPARSE_VERSION_STRING);
@@ -174,6 +228,8 @@ int run(int argc, char** argv)
     tool::applyMemoryLimit(memoryLimit);
 
     const Study study = Study::load(st.study);
+    if (!st.histogram.empty()) return writeHistogram(st, study);
+    if (!st.output.empty() || !st.scene.empty()) throw ValueError("-o and --scene go with --histogram2d");
     std::vector<const Modality*> chosen;
     if (st.modalities.empty()) {
         for (const auto& m : study.modalities()) chosen.push_back(&m);
