@@ -64,7 +64,18 @@ HistogramAxis axisOf(const Modality& m, const std::optional<std::pair<double, do
     if (axis.label && window) {
         throw ValueError("joint histogram: '" + m.name() + "' is a label modality: its axis takes ids, not a window");
     }
-    const auto [lo, hi] = window ? *window : m.valueRange();
+    auto [lo, hi] = window ? *window : m.valueRange();
+    if (axis.label) {
+        // The ids present (and the background), whatever range the study stored.
+        const openvdb::Int32Grid& g = *m.gridAs<openvdb::Int32Grid>();
+        int idLo = g.background(), idHi = g.background();
+        for (auto it = g.cbeginValueOn(); it; ++it) {
+            idLo = std::min(idLo, *it);
+            idHi = std::max(idHi, *it);
+        }
+        lo = idLo;
+        hi = idHi;
+    }
     if (!std::isfinite(lo) || !std::isfinite(hi) || (!axis.label && !(hi > lo)) || hi < lo) {
         throw ValueError("joint histogram: '" + m.name() + "': expected a window lo < hi, got [" + formatNumber(lo) + ", " +
                          formatNumber(hi) + "]");
@@ -93,7 +104,7 @@ JointHistogram jointHistogram(const Modality& a, const Modality& b, int bins, st
     const bool aFiner = volume(a) <= volume(b);
     const Modality& fine = aFiner ? a : b;
     const Modality& other = aFiner ? b : a;
-    const openvdb::CoordBBox box = fine.fieldOfView();
+    const openvdb::CoordBBox box = fine.indexBBox();  // its scanned box (else its active voxels' box)
     const openvdb::CoordBBox otherField = other.fieldOfView();
     const openvdb::BBoxd otherHull(otherField.min().asVec3d(), otherField.max().asVec3d());
     const openvdb::math::Transform& fineXform = fine.grid()->transform();

@@ -14,6 +14,7 @@ add_executable(sparse_tests
   TestScene.cc
   TestFusion.cc
   TestJointFunction.cc
+  TestJointHistogram.cc
   TestPipeline.cc
   TestRenderer.cc
 )

@@ -137,6 +137,32 @@ TEST(SparseInfo, ReportsModalitiesAndOverlaps)
     EXPECT_EQ(info(dir, "").rc, 2);
 }
 
+TEST(SparseInfo, WritesJointHistogramsWithASceneOverlay)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 2 -o " + d + "p.vdb").rc, 0);
+    std::ofstream(d + "joint.json") << R"({"fusion": {"mode": "pgf", "inputs": [{"modality": "MR"}, {"modality": "PET"}],
+        "joint": {"axes": [{"modality": "MR"}, {"modality": "PET"}],
+                  "regions": [{"box": {"min": [0.5, 0.2], "max": [0.9, 0.8]}, "colour": [0, 1, 0]}]}}})";
+    const Result r = info(dir, d + "p.vdb --histogram2d MR,PET --bins 64 --log --scene " + d + "joint.json -o " + d + "h.png");
+    ASSERT_EQ(r.rc, 0) << r.err;
+    EXPECT_NE(r.out.find("MR x PET, 64x64 bins"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("joint regions drawn"), std::string::npos) << r.out;
+    auto in = OIIO::ImageInput::open(d + "h.png");
+    ASSERT_TRUE(in);
+    EXPECT_EQ(in->spec().width, 16 + 512 + 16);
+    in->close();
+    const std::string i = SPARSE_INFO_EXE;
+    expectFailure(dir, d + "p.vdb --histogram2d MR,PET -o " + d + "h.png", 1, {"h.png", "exists"}, i);
+    expectFailure(dir, d + "p.vdb --histogram2d MR -o " + d + "x.png", 1, {"--histogram2d", "expected two modalities as A,B", "'MR'"}, i);
+    expectFailure(dir, d + "p.vdb --histogram2d MR,PET", 1, {"--histogram2d: needs -o"}, i);
+    expectFailure(dir, d + "p.vdb --histogram2d MR,SPECT -o " + d + "x.png", 1, {"no modality named 'SPECT'"}, i);
+    expectFailure(dir, d + "p.vdb --histogram2d MR,PET --bins 1 -o " + d + "x.png", 1, {"expected 2 to 4096 bins, got 1"}, i);
+    expectFailure(dir, d + "p.vdb -o " + d + "x.png", 1, {"-o and --scene go with --histogram2d"}, i);
+    EXPECT_FALSE(fs::exists(d + "x.png"));
+}
+
 TEST(SparseConvert, RealStudyWithRegistration)
 {
     const std::string data = test::sharedDataDir();

@@ -48,9 +48,10 @@ struct JointHistogram
 };
 
 /// @brief The joint histogram of @a a and @a b in @a bins x @a bins bins. The points are the
-/// voxel centres of the input with the smaller voxels inside its field of view; each is
-/// mapped through world space into the other's index space and counted where it lies inside
-/// that one's field of view. Each modality is read in its own index space (no resampled
+/// voxel centres of the input with the smaller voxels in its scanned box (indexBBox()); each
+/// is mapped through world space into the other's index space and counted where it lies
+/// inside that one's field of view (fieldOfView(): everywhere for a grid without scanned
+/// dimensions). Each modality is read in its own index space (no resampled
 /// copy): the finer at its voxel, the other trilinear (labels: the nearest voxel). Windows
 /// default to the modalities' value ranges (@a windowA, @a windowB; labels take none).
 /// Voxel-parallel when @a threaded; the counts do not depend on it.
