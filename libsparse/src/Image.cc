@@ -7,6 +7,7 @@
 #include <OpenEXR/ImfFrameBuffer.h>
 #include <OpenEXR/ImfHeader.h>
 #include <OpenEXR/ImfOutputFile.h>
+#include <OpenEXR/ImfRgbaFile.h>
 #include <OpenEXR/ImfStdIO.h>
 
 #include <png.h>
@@ -304,6 +305,71 @@ void Image::write(io::OutputFile& out, const openvdb::Vec4s& bg, bool withValue)
         out.write(encoded, size);
     }
     out.commit();
+}
+
+} // namespace sparse
+
+namespace sparse {
+
+std::vector<openvdb::Vec4s> readRgbaImage(const std::string& path, int& width, int& height)
+{
+    const std::string ext = imageFormat(path);
+    std::error_code ec;
+    if (!fs::is_regular_file(path, ec)) throw IoError(path + ": no such image file");
+    std::vector<openvdb::Vec4s> out;
+    if (ext == ".exr") {
+        try {
+            Imf::RgbaInputFile file(path.c_str());
+            const Imath::Box2i dw = file.dataWindow();
+            width = dw.max.x - dw.min.x + 1;
+            height = dw.max.y - dw.min.y + 1;
+            checkMemory("image " + path, saturatingMul(std::uint64_t(width) * std::uint64_t(height), 2 * sizeof(openvdb::Vec4s)));
+            std::vector<Imf::Rgba> px(size_t(width) * size_t(height));
+            file.setFrameBuffer(px.data() - std::ptrdiff_t(dw.min.x) - std::ptrdiff_t(dw.min.y) * std::ptrdiff_t(width), 1, size_t(width));
+            file.readPixels(dw.min.y, dw.max.y);
+            out.reserve(px.size());
+            for (const Imf::Rgba& p : px) {
+                const float a = float(p.a);
+                // EXR stores premultiplied colour.
+                out.emplace_back(a > 0.0f ? float(p.r) / a : 0.0f, a > 0.0f ? float(p.g) / a : 0.0f, a > 0.0f ? float(p.b) / a : 0.0f, a);
+            }
+        } catch (const std::bad_alloc&) {
+            throw;
+        } catch (const Exception&) {
+            throw;
+        } catch (const std::exception& e) {
+            throw IoError(path + ": cannot read image: OpenEXR: " + e.what());
+        }
+        return out;
+    }
+    if (ext != ".png") throw ValueError(path + ": expected a .png or .exr image here, got '" + ext + "'");
+    png_image image;
+    std::memset(&image, 0, sizeof image);
+    image.version = PNG_IMAGE_VERSION;
+    if (!png_image_begin_read_from_file(&image, path.c_str())) {
+        const std::string why = image.message;
+        png_image_free(&image);
+        throw IoError(path + ": cannot read image: libpng: " + why);
+    }
+    image.format = PNG_FORMAT_RGBA;
+    width = int(image.width);
+    height = int(image.height);
+    checkMemory("image " + path, saturatingMul(std::uint64_t(width) * std::uint64_t(height), sizeof(openvdb::Vec4s) + 4));
+    std::vector<unsigned char> buf(PNG_IMAGE_SIZE(image));
+    if (!png_image_finish_read(&image, nullptr, buf.data(), 0, nullptr)) {
+        const std::string why = image.message;
+        png_image_free(&image);
+        throw IoError(path + ": cannot read image: libpng: " + why);
+    }
+    auto linear = [](unsigned char c) {
+        const float v = float(c) / 255.0f;
+        return v <= 0.04045f ? v / 12.92f : std::pow((v + 0.055f) / 1.055f, 2.4f);
+    };
+    out.reserve(size_t(width) * size_t(height));
+    for (size_t i = 0; i + 3 < buf.size(); i += 4) {
+        out.emplace_back(linear(buf[i]), linear(buf[i + 1]), linear(buf[i + 2]), float(buf[i + 3]) / 255.0f);
+    }
+    return out;
 }
 
 } // namespace sparse

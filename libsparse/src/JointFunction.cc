@@ -64,6 +64,34 @@ std::pair<float, float> JointRegion::extent(size_t a) const
     return {l, h};
 }
 
+openvdb::Vec4s JointLookup::sample(float x, float y) const
+{
+    // Texel centres at (i + 0.5) / width of the range; rows from the top.
+    const float fx = (x - range[0][0]) / (range[0][1] - range[0][0]), fy = (y - range[1][0]) / (range[1][1] - range[1][0]);
+    if (!(fx >= 0.0f && fx <= 1.0f && fy >= 0.0f && fy <= 1.0f)) return openvdb::Vec4s(0.0f);
+    const float px = std::min(std::max(fx * float(width) - 0.5f, 0.0f), float(width - 1));
+    const float py = std::min(std::max((1.0f - fy) * float(height) - 0.5f, 0.0f), float(height - 1));
+    const int x0 = int(px), y0 = int(py), x1 = std::min(x0 + 1, width - 1), y1 = std::min(y0 + 1, height - 1);
+    const float tx = px - float(x0), ty = py - float(y0);
+    auto at = [&](int i, int k) { return texels[size_t(k) * size_t(width) + size_t(i)]; };
+    const openvdb::Vec4s top = at(x0, y0) + (at(x1, y0) - at(x0, y0)) * tx;
+    const openvdb::Vec4s bottom = at(x0, y1) + (at(x1, y1) - at(x0, y1)) * tx;
+    return top + (bottom - top) * ty;
+}
+
+float JointLookup::lowest(size_t a) const
+{
+    int best = -1;  // the lowest column (a = 0) or row from the bottom (a = 1) with opacity
+    for (int k = 0; k < height; ++k) for (int i = 0; i < width; ++i) {
+        if (texels[size_t(k) * size_t(width) + size_t(i)][3] <= 0.0f) continue;
+        const int index = a == 0 ? i : height - 1 - k;
+        best = best < 0 ? index : std::min(best, index);
+    }
+    if (best < 0) return kInf;
+    const int n = a == 0 ? width : height;
+    return range[a][0] + (range[a][1] - range[a][0]) * (float(best) - 0.5f) / float(n);
+}
+
 void JointFunction::validate(size_t inputs, const std::vector<bool>& labels, const std::string& where) const
 {
     if (axes.size() < 2 || axes.size() > kMaxJointAxes) {
@@ -85,6 +113,19 @@ void JointFunction::validate(size_t inputs, const std::vector<bool>& labels, con
                 throw ValueError(w + ": the same axis as axes[" + std::to_string(b) + "]");
             }
         }
+    }
+    if (lookup) {
+        if (axes.size() != 2) throw ValueError(where + ".image: a lookup image spans exactly two axes, got " + std::to_string(axes.size()));
+        if (!regions.empty()) throw ValueError(where + ": give regions or an image, not both");
+        if (lookup->width < 1 || lookup->height < 1 || lookup->texels.size() != size_t(lookup->width) * size_t(lookup->height)) {
+            throw ValueError(where + ".image: " + lookup->path + ": expected a non-empty image");
+        }
+        for (size_t a = 0; a < 2; ++a) {
+            if (!(lookup->range[a][1] > lookup->range[a][0])) {
+                throw ValueError(where + ".range[" + std::to_string(a) + "]: expected lo < hi");
+            }
+        }
+        return;
     }
     if (regions.empty()) throw ValueError(where + ".regions: expected at least one region");
     for (size_t r = 0; r < regions.size(); ++r) {
@@ -125,6 +166,15 @@ Material JointFunction::classify(const float* x) const
     const size_t dims = axes.size();
     Material out;
     out.alpha = 0.0f;
+    if (lookup) {
+        const openvdb::Vec4s v = lookup->sample(x[0], x[1]);
+        if (!(v[3] > 0.0f)) return out;
+        ControlPoint p = lookup->point;
+        p.colour = openvdb::Vec3s(v[0], v[1], v[2]);
+        out = materialOf(p);
+        out.alpha = std::min(1.0f, v[3] * lookup->point.alpha);
+        return out;
+    }
     switch (blend) {
     case Blend::First:
         for (const JointRegion& r : regions) {
@@ -180,6 +230,14 @@ float JointFunction::visibleFrom(int input) const
     bool onAxis = false;
     for (const JointAxis& axis : axes) onAxis = onAxis || (axis.input == input && axis.quantity == JointAxis::Quantity::Value);
     if (!onAxis) return kInf;
+    if (lookup) {
+        // One region bounded on both axes by the image's opaque texels.
+        float from = kInf;
+        for (size_t a = 0; a < 2; ++a) {
+            if (axes[a].input == input && axes[a].quantity == JointAxis::Quantity::Value) from = std::min(from, lookup->lowest(a));
+        }
+        return from;
+    }
     float from = kInf;
     for (const JointRegion& r : regions) {
         if (r.point.alpha <= 0.0f) continue;
@@ -202,6 +260,12 @@ std::uint64_t fingerprint(const JointFunction& joint)
     Fingerprint f;
     f.add(joint.blend).add(joint.axes.size());
     for (const JointAxis& a : joint.axes) f.add(a.input).add(a.quantity);
+    if (joint.lookup) {
+        const JointLookup& l = *joint.lookup;
+        f.add(l.width).add(l.height).add(l.range).add(l.point.alpha).add(l.point.ke).add(l.point.ka).add(l.point.kd).add(l.point.ks)
+            .add(l.point.shininess);
+        f.bytes(l.texels.data(), l.texels.size() * sizeof(openvdb::Vec4s));
+    }
     f.add(joint.regions.size());
     for (const JointRegion& r : joint.regions) {
         f.add(r.shape).add(r.lo).add(r.hi).add(r.centre).add(r.sigma).add(r.corners);

@@ -1,4 +1,5 @@
 #include <sparse/Exceptions.h>
+#include <sparse/Image.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 
@@ -8,12 +9,15 @@
 #include <array>
 #include <limits>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <set>
 #include <sstream>
 
 using nlohmann::json;
+
+namespace fs = std::filesystem;
 
 namespace sparse {
 
@@ -311,9 +315,11 @@ std::array<float, kMaxJointAxes> readJointPoint(const Reader& r, const char* key
 template<typename InputIndexFn>
 JointFunction readJoint(const json& j, const std::string& source, const InputIndexFn& inputIndex)
 {
-    Reader r(j, "fusion.joint", source, {"axes", "blend", "regions"});
+    Reader r(j, "fusion.joint", source, {"axes", "blend", "regions", "image", "range", "alpha", "ke", "ka", "kd", "ks", "shininess"});
     JointFunction out;
-    if (!r.has("axes") || !r.has("regions")) throw FormatError(source + ": fusion.joint: needs axes and regions");
+    if (!r.has("axes") || r.has("regions") == r.has("image")) {
+        throw FormatError(source + ": fusion.joint: needs axes, and regions or an image");
+    }
     const json& axes = r.at("axes");
     if (!axes.is_array() || axes.size() < 2 || axes.size() > kMaxJointAxes) {
         r.fail("fusion.joint.axes", "expected an array of 2 to " + std::to_string(kMaxJointAxes) + " axes", axes);
@@ -326,6 +332,35 @@ JointFunction readJoint(const json& j, const std::string& source, const InputInd
         axis.quantity = ar.choice("quantity", "value", "value", "gradient") == "gradient" ? JointAxis::Quantity::Gradient
                                                                                            : JointAxis::Quantity::Value;
         out.axes.push_back(axis);
+    }
+    if (r.has("image")) {
+        // A lookup image over the two axes, its path relative to the scene file.
+        auto lookup = std::make_shared<JointLookup>();
+        const std::string name = r.string("image", "");
+        const fs::path dir = fs::path(source).parent_path();
+        lookup->path = fs::path(name).is_absolute() || dir.empty() ? name : (dir / name).string();
+        try {
+            lookup->texels = readRgbaImage(lookup->path, lookup->width, lookup->height);
+        } catch (const Exception& e) {
+            throw FormatError(source + ": fusion.joint.image: " + e.what());
+        }
+        lookup->point.alpha = 1.0f;
+        readMaterialFields(r, lookup->point);
+        if (r.has("range")) {
+            const json& range = r.at("range");
+            if (!range.is_array() || range.size() != 2) r.fail("fusion.joint.range", "expected [[lo, hi], [lo, hi]] (one per axis)", range);
+            for (size_t a = 0; a < 2; ++a) {
+                if (!range[a].is_array() || range[a].size() != 2 || !range[a][0].is_number() || !range[a][1].is_number()) {
+                    r.fail("fusion.joint.range[" + std::to_string(a) + "]", "expected [lo, hi]", range[a]);
+                }
+                lookup->range[a] = {float(range[a][0].get<double>()), float(range[a][1].get<double>())};
+            }
+        }
+        out.lookup = lookup;
+        return out;
+    }
+    if (r.has("range") || r.has("alpha") || r.has("ke") || r.has("ka") || r.has("kd") || r.has("ks") || r.has("shininess")) {
+        throw FormatError(source + ": fusion.joint: range and the material fields go with an image (regions carry their own)");
     }
     const std::string blend = r.choice("blend", "first", "first", "max", "mix");
     out.blend = blend == "max" ? JointFunction::Blend::Max : blend == "mix" ? JointFunction::Blend::Mix : JointFunction::Blend::First;

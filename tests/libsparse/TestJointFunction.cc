@@ -172,3 +172,59 @@ TEST(JointFunction, ScenesParseAndNameWhatIsWrong)
     expectError(scene("{" + two + R"(, "blend": "over", )" + one + "}"), "fusion.joint.blend: expected one of first, max, mix, got 'over'");
     expectError(scene(R"({"axes": [{"modality": "T1"}, {"modality": "T1"}], )" + one + "}"), "fusion.joint.axes[1]: the same axis as axes[0]");
 }
+
+TEST(JointFunction, LookupImagesSampleBilinearlyOverTheirRanges)
+{
+    // A 2x2 EXR: (left, top) red, (right, top) green, (left, bottom) blue, (right, bottom)
+    // transparent; axis 0 over [0, 2], axis 1 over [0, 1].
+    test::TempDir dir;
+    const std::string path = (dir.path() / "lut.exr").string();
+    Image img(2, 2);
+    img.rgba(0, 0) = openvdb::Vec4s(1, 0, 0, 1);
+    img.rgba(1, 0) = openvdb::Vec4s(0, 0.5f, 0, 0.5f);  // premultiplied: green at opacity 0.5
+    img.rgba(0, 1) = openvdb::Vec4s(0, 0, 1, 1);
+    img.write(path, openvdb::Vec4s(0.0f), false);
+    const Scene s = parseScene(R"({"fusion": {"mode": "pgf", "inputs": [{"modality": "T1"}, {"modality": "SPECT"}],
+        "joint": {"axes": [{"modality": "T1"}, {"modality": "SPECT"}], "image": "lut.exr", "range": [[0, 2], [0, 1]],
+                  "alpha": 0.5, "ks": 0.4}}})", (dir.path() / "scene.json").string());
+    ASSERT_TRUE(s.fusion->joint && s.fusion->joint->lookup);
+    const JointFunction& f = *s.fusion->joint;
+    const JointLookup& l = *f.lookup;
+    ASSERT_EQ(l.width, 2);
+    ASSERT_EQ(l.height, 2);
+    // Texel centres at x = 0.5, 1.5 and y = 0.75 (top), 0.25 (bottom).
+    const Material red = at(f, 0.5f, 0.75f);
+    EXPECT_EQ(red.diffuse, openvdb::Vec3s(1, 0, 0));
+    EXPECT_FLOAT_EQ(red.alpha, 0.5f);  // scaled by the function's alpha
+    EXPECT_FLOAT_EQ(red.ks, 0.4f);
+    EXPECT_NEAR(at(f, 1.5f, 0.75f).diffuse.y(), 1.0f, 1e-3f);
+    EXPECT_NEAR(at(f, 1.5f, 0.75f).alpha, 0.25f, 1e-3f);
+    EXPECT_EQ(at(f, 0.5f, 0.25f).diffuse, openvdb::Vec3s(0, 0, 1));
+    EXPECT_EQ(at(f, 1.5f, 0.25f).alpha, 0.0f);
+    // Half way between the top texels: the mean of their straight RGBA.
+    const Material mid = at(f, 1.0f, 0.75f);
+    EXPECT_NEAR(mid.alpha, 0.5f * 0.75f, 1e-3f);
+    EXPECT_NEAR(mid.diffuse.x(), 0.5f, 1e-3f);
+    // Beyond the texel centres the edge texels hold; outside the ranges, nothing.
+    EXPECT_FLOAT_EQ(at(f, 0.1f, 0.9f).alpha, 0.5f);
+    EXPECT_EQ(at(f, 2.1f, 0.5f).alpha, 0.0f);
+    EXPECT_EQ(at(f, 0.5f, -0.1f).alpha, 0.0f);
+    // Cells are worth sampling from one texel below the lowest opaque one.
+    EXPECT_FLOAT_EQ(f.visibleFrom(0), -0.5f);
+    EXPECT_FLOAT_EQ(f.visibleFrom(1), -0.25f);
+
+    auto expectError = [&](const std::string& joint, const std::string& needle) {
+        try {
+            parseScene(R"({"fusion": {"mode": "pgf", "inputs": [{"modality": "T1"}, {"modality": "SPECT"}], "joint": )" + joint + "}}",
+                       (dir.path() / "scene.json").string());
+            ADD_FAILURE() << "accepted " << joint;
+        } catch (const Exception& e) {
+            EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+        }
+    };
+    const std::string axes = R"("axes": [{"modality": "T1"}, {"modality": "SPECT"}])";
+    expectError("{" + axes + R"(, "image": "missing.png"})", "missing.png: no such image file");
+    expectError("{" + axes + R"(, "image": "lut.exr", "regions": []})", "needs axes, and regions or an image");
+    expectError("{" + axes + R"(, "image": "lut.exr", "range": [[1, 0], [0, 1]]})", "fusion.joint.range[0]: expected lo < hi");
+    expectError("{" + axes + R"(, "regions": [{"box": {"min": [0, 0]}}], "alpha": 0.5})", "range and the material fields go with an image");
+}

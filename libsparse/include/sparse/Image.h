@@ -89,4 +89,10 @@ private:
 /// Linear to sRGB transfer function on [0, 1].
 float linearToSrgb(float v);
 
+/// @brief Read a PNG (8-bit sRGB, decoded to linear) or an EXR (its R, G, B, A; linear) as
+/// straight (not premultiplied) RGBA, rows from the top; for images that parameterise a
+/// render (a joint transfer function's lookup image). @throw IoError for a file that cannot
+/// be read, ValueError for another extension.
+std::vector<openvdb::Vec4s> readRgbaImage(const std::string& path, int& width, int& height);
+
 } // namespace sparse

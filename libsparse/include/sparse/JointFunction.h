@@ -6,12 +6,14 @@
 #pragma once
 
 #include <sparse/Material.h>
+#include <openvdb/Types.h>
 #include <sparse/TransferFunction.h>
 
 #include <array>
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -60,7 +62,27 @@ struct JointRegion
     std::pair<float, float> extent(size_t a) const;
 };
 
-/// @brief A joint transfer function: axes, and regions in their space. Where regions
+/// @brief A joint transfer function given as a 2D lookup image over its two axes: the image's
+/// columns span axis 0 over range[0] (left to right), its rows axis 1 over range[1] (bottom
+/// to top, as the joint histogram's plot), each texel's straight RGBA the colour and opacity
+/// of its point (bilinear between texel centres; outside the ranges, transparent). The
+/// control point gives the Phong terms and scales the opacity.
+struct JointLookup
+{
+    std::string path;  ///< where it was read from (errors)
+    int width = 0, height = 0;
+    std::vector<openvdb::Vec4s> texels;  ///< rows from the top
+    std::array<std::array<float, 2>, 2> range{{{0.0f, 1.0f}, {0.0f, 1.0f}}};
+    ControlPoint point;
+
+    /// The RGBA at joint coordinates (@a x, @a y).
+    openvdb::Vec4s sample(float x, float y) const;
+    /// The lowest coordinate on axis @a a (0 or 1) at which the image has opacity (one texel
+    /// below the lowest opaque texel's centre), +inf if it has none.
+    float lowest(size_t a) const;
+};
+
+/// @brief A joint transfer function: axes, and regions in their space (or one lookup image). Where regions
 /// overlap, @c blend decides: the first region that covers the point (First, the scene's
 /// order), the one with the highest opacity (Max), or a mix of all of them weighted by
 /// their opacities, the opacity being 1 - prod(1 - alpha_r c_r) (Mix). Outside every region
@@ -73,6 +95,8 @@ public:
     std::vector<JointAxis> axes;
     std::vector<JointRegion> regions;
     Blend blend = Blend::First;
+    /// In place of the regions: a lookup image over exactly two axes.
+    std::shared_ptr<const JointLookup> lookup;
 
     /// @brief Check against a fusion of @a inputs inputs, of which those in @a labels are label
     /// inputs (no gradient axis on a label input; a Gaussian on a label axis makes no sense
