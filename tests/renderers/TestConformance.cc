@@ -214,6 +214,32 @@ TEST_P(EveryRenderer, AJointFunctionOnOneAxisEqualsThatInputsTransferFunction)
     EXPECT_GT(meanAbsDiff(render(joint), b), 5e-3);  // the test can tell
 }
 
+TEST_P(EveryRenderer, AJointLookupImageOnOneAxisEqualsThatInputsTransferFunction)
+{
+    // The MR's piecewise-linear function (mrPet's) baked into a 256 x 1 lookup image over
+    // (MR, PET): bilinear between texel centres is the function wherever it is linear there.
+    Scene own = phantomScene();
+    own.fusion = mrPet(FusionMode::PropertyGradient, {1.0f, 0.0f});
+    const TransferFunction1D tf(own.fusion->inputs[0].classification.points);
+    auto lookup = std::make_shared<JointLookup>();
+    lookup->width = 256;
+    lookup->height = 1;
+    for (int i = 0; i < lookup->width; ++i) {
+        const Material m = tf.evaluate((i + 0.5) / lookup->width);
+        lookup->texels.emplace_back(m.diffuse[0], m.diffuse[1], m.diffuse[2], m.alpha);
+    }
+    lookup->point = own.fusion->inputs[0].classification.points[0];  // the points' Phong terms
+    lookup->point.alpha = 1.0f;
+    Scene joint = own;
+    JointFunction f;
+    f.axes = {JointAxis{0, JointAxis::Quantity::Value}, JointAxis{1, JointAxis::Quantity::Value}};
+    f.lookup = lookup;
+    joint.fusion->joint = f;
+    const Image a = render(joint), b = render(own);
+    ASSERT_GT(meanAlpha(b), 0.05);
+    EXPECT_LT(meanAbsDiff(a, b), 1e-3);
+}
+
 TEST_P(EveryRenderer, JointBoxesEqualTheBinarySelectionTheyEncode)
 {
     // "MR where MR > 0.6, else PET" as rules, and as two boxes: MR above 0.6, then PET above
