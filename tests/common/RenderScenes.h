@@ -111,6 +111,23 @@ inline WeightFunction selection(int input, double above)
     return w;
 }
 
+/// Weights @a steep where input @a input's gradient magnitude is above @a threshold, else
+/// @a otherwise (the paper's Figure 2: one input's edges replaced).
+inline WeightFunction gradientSelection(int input, double threshold, std::vector<float> steep, std::vector<float> otherwise)
+{
+    WeightFunction w;
+    w.kind = WeightFunction::Kind::Rules;
+    WeightRule rule;
+    WeightCondition cond;
+    cond.input = input;
+    cond.gradientAbove = threshold;
+    rule.conditions = {cond};
+    rule.weights = std::move(steep);
+    w.rules = {rule};
+    w.otherwise = std::move(otherwise);
+    return w;
+}
+
 /// A relative transfer function that is transparent below @a step and the constant
 /// material @a colour with opacity @a alpha above it (a ramp of 1e-3 between).
 inline ClassificationSpec stepFunction(double step, openvdb::Vec3s colour, float alpha)

@@ -264,16 +264,7 @@ TEST_P(EveryRenderer, AJointRegionOnGradientMagnitudeReplacesOnlyEdges)
     JointRegion petAtEdges = jointBox(3, {{1, 0.5f}, {2, edge}}, kPetColour, 0.6f);
     JointRegion clearAtEdges = jointBox(3, {{2, edge}}, kPetColour, 0.0f);
     Scene joint = jointScene({petAtEdges, clearAtEdges, jointBox(3, {{0, 0.5f}}, kMrColour, 0.6f)}, true);
-    WeightFunction rules;
-    rules.kind = WeightFunction::Kind::Rules;
-    WeightRule rule;
-    WeightCondition cond;
-    cond.input = 0;
-    cond.gradientAbove = edge;
-    rule.conditions = {cond};
-    rule.weights = {0.0f, 1.0f};
-    rules.rules = {rule};
-    rules.otherwise = {1.0f, 0.0f};
+    const WeightFunction rules = gradientSelection(0, edge, {0.0f, 1.0f}, {1.0f, 0.0f});
     joint.fusion->weights = rules;
     Scene byRules = joint;
     byRules.fusion->joint.reset();

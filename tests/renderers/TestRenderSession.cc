@@ -1,5 +1,5 @@
 // RenderSession: each kind of parameter change rebuilds exactly the models it invalidates.
-#include "TestUtil.h"
+#include "RenderScenes.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/Phantom.h>
@@ -305,17 +305,7 @@ TEST(RenderSession, ReFusionUnderWeightsOnValuesMatchesTheFullPipeline)
     // Weights that read the inputs' gradients: the record keeps values, gradient magnitudes
     // and ids too, and a re-fusion under new rules equals the full render under them.
     auto rules = [](double threshold, std::vector<float> steep, std::vector<float> otherwise) {
-        WeightFunction w;
-        w.kind = WeightFunction::Kind::Rules;
-        WeightRule rule;
-        WeightCondition cond;
-        cond.input = 0;
-        cond.gradientAbove = threshold;
-        rule.conditions = {cond};
-        rule.weights = std::move(steep);
-        w.rules = {rule};
-        w.otherwise = std::move(otherwise);
-        return w;
+        return test::gradientSelection(0, threshold, std::move(steep), std::move(otherwise));
     };
     for (FusionMode mode : {FusionMode::PropertyGradient, FusionMode::Material, FusionMode::Shading, FusionMode::Colour}) {
         SCOPED_TRACE(fusionModeName(mode));

@@ -107,16 +107,6 @@ public:
     /// The material at joint point @a x (axes.size() coordinates).
     Material classify(const float* x) const;
 
-    /// @brief The joint point of one sample: per axis, u of its input (label inputs: the id)
-    /// or its gradient magnitude @a gm.
-    void point(const float* u, const float* gm, const int* ids, const std::vector<bool>& labels, float* x) const
-    {
-        for (size_t a = 0; a < axes.size(); ++a) {
-            const size_t i = size_t(axes[a].input);
-            x[a] = axes[a].quantity == JointAxis::Quantity::Gradient ? gm[i] : labels[i] ? float(ids[i]) : u[i];
-        }
-    }
-
     /// Whether some axis is a gradient magnitude.
     bool usesGradients() const;
 
