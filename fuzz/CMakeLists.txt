@@ -10,6 +10,8 @@ add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/Classifier.cc
   ${SPARSE_LIB}/src/Framing.cc
   ${SPARSE_LIB}/src/Fusion.cc
+  ${SPARSE_LIB}/src/JointFunction.cc
+  ${SPARSE_LIB}/src/Image.cc
   ${SPARSE_LIB}/src/Camera.cc
   ${SPARSE_LIB}/src/Study.cc
   ${SPARSE_LIB}/src/Modality.cc
@@ -24,7 +26,8 @@ add_library(sparse_fuzz_core STATIC
 configure_file(${SPARSE_LIB}/include/sparse/Version.h.in ${CMAKE_CURRENT_BINARY_DIR}/include/sparse/Version.h @ONLY)
 target_include_directories(sparse_fuzz_core PUBLIC ${SPARSE_LIB}/include ${CMAKE_CURRENT_BINARY_DIR}/include
   PRIVATE ${SPARSE_LIB}/src)
-target_link_libraries(sparse_fuzz_core PUBLIC OpenVDB::openvdb TBB::tbb ZLIB::ZLIB nlohmann_json::nlohmann_json)
+target_link_libraries(sparse_fuzz_core PUBLIC OpenVDB::openvdb TBB::tbb ZLIB::ZLIB PNG::PNG JPEG::JPEG OpenEXR::OpenEXR
+  nlohmann_json::nlohmann_json)
 
 set(SPARSE_FUZZ_TARGETS "")
 function(sparse_fuzz_target name source)
