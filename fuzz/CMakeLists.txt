@@ -6,6 +6,7 @@
 set(SPARSE_LIB ${PROJECT_SOURCE_DIR}/libsparse)
 add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/Scene.cc
+  ${SPARSE_LIB}/src/SceneFusion.cc
   ${SPARSE_LIB}/src/TransferFunction.cc
   ${SPARSE_LIB}/src/Classifier.cc
   ${SPARSE_LIB}/src/Framing.cc

@@ -16,6 +16,7 @@ add_library(sparse SHARED
   src/pipeline/Channels.cc
   src/pipeline/Alignment.cc
   src/Scene.cc
+  src/SceneFusion.cc
   src/Framing.cc
   src/Fusion.cc
   src/JointFunction.cc

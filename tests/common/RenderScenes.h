@@ -95,37 +95,36 @@ inline Scene monomodalScene(const FusionSpec& f)
     return s;
 }
 
-/// Binary selection of two inputs: (1, 0) where input @a input is above @a above, else (0, 1).
-inline WeightFunction selection(int input, double above)
+/// Weights @a chosen where condition @a cond holds, else @a otherwise: one rule.
+inline WeightFunction oneRule(WeightCondition cond, std::vector<float> chosen, std::vector<float> otherwise)
 {
     WeightFunction w;
     w.kind = WeightFunction::Kind::Rules;
     WeightRule rule;
+    rule.conditions = {cond};
+    rule.weights = std::move(chosen);
+    w.rules = {rule};
+    w.otherwise = std::move(otherwise);
+    return w;
+}
+
+/// Binary selection of two inputs: (1, 0) where input @a input is above @a above, else (0, 1).
+inline WeightFunction selection(int input, double above)
+{
     WeightCondition cond;
     cond.input = input;
     cond.above = above;
-    rule.conditions = {cond};
-    rule.weights = {1.0f, 0.0f};
-    w.rules = {rule};
-    w.otherwise = {0.0f, 1.0f};
-    return w;
+    return oneRule(cond, {1.0f, 0.0f}, {0.0f, 1.0f});
 }
 
 /// Weights @a steep where input @a input's gradient magnitude is above @a threshold, else
 /// @a otherwise (the paper's Figure 2: one input's edges replaced).
 inline WeightFunction gradientSelection(int input, double threshold, std::vector<float> steep, std::vector<float> otherwise)
 {
-    WeightFunction w;
-    w.kind = WeightFunction::Kind::Rules;
-    WeightRule rule;
     WeightCondition cond;
     cond.input = input;
     cond.gradientAbove = threshold;
-    rule.conditions = {cond};
-    rule.weights = std::move(steep);
-    w.rules = {rule};
-    w.otherwise = std::move(otherwise);
-    return w;
+    return oneRule(cond, std::move(steep), std::move(otherwise));
 }
 
 /// A relative transfer function that is transparent below @a step and the constant
