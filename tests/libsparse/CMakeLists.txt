@@ -9,6 +9,7 @@ add_executable(sparse_tests
   TestItkReader.cc
   TestPhantom.cc
   TestSharedData.cc
+  TestGradient.cc
   TestModels.cc
   TestModelStore.cc
   TestScene.cc

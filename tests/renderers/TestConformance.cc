@@ -277,6 +277,96 @@ TEST_P(EveryRenderer, AJointRegionOnGradientMagnitudeReplacesOnlyEdges)
     EXPECT_GT(meanAbsDiff(render(mrOnly), a), 1e-3);
 }
 
+TEST_P(EveryRenderer, ATiltedPlaneOnARotatedAnisotropicGridIsLitByNDotL)
+{
+    // A plane through the origin with unit normal n (towards the camera), as a linear ramp of
+    // 8 mm across the iso-value 0.5 on a grid of 0.5 x 1 x 1.5 mm voxels rotated about an
+    // oblique axis. The transfer function is opaque above 0.5, diffuse only (kd 1, no
+    // emission, ambient or specular): each pixel that sees the plane shows max(0, n.l) for
+    // the light towards l, whatever the voxels' shape and orientation.
+    const openvdb::Vec3d n = openvdb::Vec3d(0.3, -1.0, 0.4).unit();
+    openvdb::Mat4d m = openvdb::Mat4d::identity();
+    m.setToRotation(openvdb::Vec3d(0.4, 1.0, -0.3).unit(), 25.0 * M_PI / 180.0);
+    m.preScale(openvdb::Vec3d(0.5, 1.0, 1.5));  // row vectors: scale the index first
+    auto grid = openvdb::FloatGrid::create(0.0f);
+    grid->setName("plane");
+    grid->setTransform(openvdb::math::Transform::createLinearTransform(m));
+    const openvdb::CoordBBox box = grid->transform().worldToIndexNodeCentered(openvdb::BBoxd(openvdb::Vec3d(-20), openvdb::Vec3d(20)));
+    auto acc = grid->getAccessor();
+    for (auto it = box.begin(); it; ++it) {
+        const double d = n.dot(grid->transform().indexToWorld(*it));
+        acc.setValue(*it, float(std::clamp(0.5 - d / 8.0, 0.0, 1.0)));
+    }
+    Modality plane(grid);
+    plane.setValueRange(0.0, 1.0);
+    Study study;
+    study.add(plane);
+
+    Scene s = slabScene(1.0f, 0.25);
+    s.shading = ShadingModel::SurfaceAndVolume;
+    s.camera.orthoHeight = 16.0;
+    s.width = s.height = 32;
+    for (ControlPoint& p : s.classification.points) {
+        p.ke = p.ka = p.ks = 0.0f;
+        p.kd = 1.0f;
+    }
+    s.lighting.ambient = openvdb::Vec3s(0.0f);
+    for (const openvdb::Vec3d toLight : {openvdb::Vec3d(0, -1, 0), openvdb::Vec3d(0.7, -0.5, 0.5), openvdb::Vec3d(-0.8, -0.3, 0.6),
+                                         openvdb::Vec3d(0.2, -0.3, -0.9)}) {
+        Light l;
+        l.direction = -toLight.unit();
+        s.lighting.lights = {l};
+        s.lightInCameraFrame = {false};
+        const double expected = std::max(0.0, n.dot(toLight.unit()));
+        const Image img = render(study, s);
+        double worst = 0.0;
+        for (int y = 8; y < 24; ++y) for (int x = 8; x < 24; ++x) {
+            const openvdb::Vec4s& c = img.rgba(x, y);
+            ASSERT_NEAR(c[3], 1.0, 1e-3) << "the plane is opaque at " << x << "," << y;
+            for (int k = 0; k < 3; ++k) worst = std::max(worst, std::abs(double(c[k]) - expected));
+        }
+        EXPECT_LT(worst, 0.02) << "light towards " << toLight << ": n.l = " << expected;
+    }
+}
+
+TEST_P(EveryRenderer, ALabelBoxsSilhouetteEdgesSitHalfAVoxelOutsideItsOuterVoxels)
+{
+    // Labels take the nearest voxel's id: a box of label voxels i in [-5, 4] on 2 mm voxels
+    // (shifted 0.3 mm) covers x in [2 (-5) - 1, 2 (4) + 1] + 0.3 = [-10.7, 9.3]. Seen along
+    // +y at 0.5 mm a pixel, the opacity steps there, to a quarter pixel.
+    openvdb::initialize();
+    auto grid = openvdb::Int32Grid::create(0);
+    grid->setName("box");
+    auto xform = openvdb::math::Transform::createLinearTransform(2.0);
+    xform->postTranslate(openvdb::Vec3d(0.3, 0.0, 0.3));
+    grid->setTransform(xform);
+    grid->denseFill(openvdb::CoordBBox(openvdb::Coord(-5), openvdb::Coord(4)), 3, true);
+    Study study;
+    study.add(Modality(grid));
+    Scene s = slabScene(0.2f, 0.25);
+    s.classification = ClassificationSpec();
+    s.classification.kind = ClassificationSpec::Kind::Labels;
+    s.classification.labelsGiven = true;
+    LabelTable::Entry e;
+    e.material.alpha = 0.2f;
+    s.classification.labels.set(3, e);
+    s.camera.orthoHeight = 32.0;
+    const Image img = render(study, s);
+    // Where the middle row's opacity crosses half its peak, between pixel centres.
+    const int row = 32;
+    float peak = 0.0f;
+    for (int x = 0; x < 64; ++x) peak = std::max(peak, img.rgba(x, row)[3]);
+    ASSERT_GT(peak, 0.5f);
+    std::vector<double> edges;
+    for (int x = 0; x + 1 < 64; ++x) {
+        const double a = img.rgba(x, row)[3] - 0.5 * peak, b = img.rgba(x + 1, row)[3] - 0.5 * peak;
+        if ((a < 0.0) != (b < 0.0)) edges.push_back(-16.0 + 0.5 * (x + 0.5 + a / (a - b)));
+    }
+    ASSERT_EQ(edges.size(), 2u);
+    EXPECT_NEAR(edges[0], -10.7, 0.3);
+    EXPECT_NEAR(edges[1], 9.3, 0.3);
+}
+
 TEST_P(EveryRenderer, AnEmptyInputWithWeightZeroChangesNothing)
 {
     Study study = phantomStudy();

@@ -73,6 +73,38 @@ TEST(RaycastBricks, TrilinearMatchesOpenVdbWithinQuantisation)
     EXPECT_GT(seams, 500);  // cells whose corners lie in the next leaf were exercised
 }
 
+TEST(RaycastBricks, NearestLabelMatchesOpenVdbsPointSampler)
+{
+    // Ids that change from voxel to voxel, across leaf seams, against OpenVDB's nearest-voxel
+    // sampler at random fractional positions (no position sits on a half).
+    openvdb::initialize();
+    auto grid = openvdb::Int32Grid::create(0);
+    auto acc = grid->getAccessor();
+    std::mt19937 rng(11);
+    std::uniform_int_distribution<int> id(1, 40);
+    for (int x = -12; x <= 12; ++x) for (int y = -12; y <= 12; ++y) for (int z = -12; z <= 12; ++z) {
+        if (x * x + y * y + z * z < 140) acc.setValue(openvdb::Coord(x, y, z), id(rng));
+    }
+    const Bricks bricks(*grid);
+    ASSERT_GT(bricks.size(), 0u);
+    const auto va = grid->getConstAccessor();
+    std::uniform_real_distribution<double> u(-13.0, 13.0);
+    int sampled = 0, rounded = 0;
+    for (int i = 0; i < 20000; ++i) {
+        const openvdb::Vec3d p(u(rng), u(rng), u(rng));
+        const openvdb::Coord c(int(std::floor(p.x())), int(std::floor(p.y())), int(std::floor(p.z())));
+        const Bricks::Brick* b = bricks.find(c);
+        if (!b) continue;
+        const float fx = float(p.x() - c.x()), fy = float(p.y() - c.y()), fz = float(p.z() - c.z());
+        const int got = bricks.nearestLabel(*b, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
+        ASSERT_EQ(got, openvdb::tools::PointSampler::sample(va, p)) << p;
+        ++sampled;
+        rounded += fx > 0.5f || fy > 0.5f || fz > 0.5f;
+    }
+    EXPECT_GT(sampled, 5000);
+    EXPECT_GT(rounded, sampled / 2) << "most samples round up on some axis";
+}
+
 TEST(RaycastBricks, ThreadedEqualsSerialAndVisibilityIsConservative)
 {
     auto grid = ballGrid();
