@@ -5,6 +5,7 @@
 #include <sparse/Study.h>
 
 #include <fstream>
+#include <set>
 
 using namespace sparse;
 namespace fs = std::filesystem;
@@ -156,11 +157,14 @@ TEST(Study, SaveRefusesToOverwriteWithoutPermission)
 
 TEST(Study, SaveFailureLeavesNothingBehind)
 {
+    // A write that breaks half-way over an existing study: the old study and a hard link to
+    // it are whole (still the one file), and no temporary is left beside them.
     test::TempDir dir;
-    const std::string path = dir.file("s.vdb");
+    const std::string path = dir.file("s.vdb"), keep = dir.file("keep.vdb");
     Study good;
     good.add(scalar("a", 1));
     good.save(path);
+    fs::create_hard_link(path, keep);
     const auto before = fs::file_size(path);
 
     // The second grid's metadata breaks the write after the first grid is out.
@@ -170,19 +174,50 @@ TEST(Study, SaveFailureLeavesNothingBehind)
     b.grid()->insertMeta("breaks", FailingMetadata());
     broken.add(b);
     EXPECT_THROW(broken.save(path, true), IoError);
-    // The old study is whole, and no temporary is left beside it.
-    EXPECT_EQ(fs::file_size(path), before);
-    const Study reread = Study::load(path);
-    ASSERT_EQ(reread.size(), 1u);
-    EXPECT_EQ(reread.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 1.0f);
-    size_t files = 0;
-    for (const auto& entry : fs::directory_iterator(dir.path())) {
-        ++files;
-        EXPECT_EQ(entry.path().filename(), "s.vdb") << "left behind: " << entry.path();
+    for (const std::string& p : {path, keep}) {
+        SCOPED_TRACE(p);
+        EXPECT_EQ(fs::file_size(p), before);
+        const Study reread = Study::load(p);
+        ASSERT_EQ(reread.size(), 1u);
+        EXPECT_EQ(reread.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 1.0f);
     }
-    EXPECT_EQ(files, 1u);
+    EXPECT_EQ(fs::hard_link_count(path), 2u);
+    std::set<std::string> names;
+    for (const auto& entry : fs::directory_iterator(dir.path())) names.insert(entry.path().filename().string());
+    EXPECT_EQ(names, (std::set<std::string>{"keep.vdb", "s.vdb"})) << "left behind";
     // A directory that does not exist: nothing written anywhere.
     EXPECT_THROW(good.save("/nonexistent-dir/x/s.vdb"), IoError);
+}
+
+TEST(Study, OverwriteReplacesTheNameNotTheFile)
+{
+    // A save writes a new file and renames it over the old name: a hard link to the old file
+    // still reads the old study, byte for byte, and no temporary stays beside either.
+    test::TempDir dir;
+    const std::string path = dir.file("s.vdb"), keep = dir.file("keep.vdb");
+    Study first;
+    first.add(scalar("a", 1));
+    first.save(path);
+    fs::create_hard_link(path, keep);
+    const auto bytes = [](const std::string& p) {
+        std::ifstream in(p, std::ios::binary);
+        return std::string(std::istreambuf_iterator<char>(in), {});
+    };
+    const std::string before = bytes(keep);
+    Study second;
+    second.add(scalar("b", 2));
+    second.add(scalar("c", 3));
+    second.save(path, true);
+    EXPECT_EQ(bytes(keep), before);
+    const Study old = Study::load(keep), now = Study::load(path);
+    ASSERT_EQ(old.size(), 1u);
+    EXPECT_EQ(old.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 1.0f);
+    ASSERT_EQ(now.size(), 2u);
+    EXPECT_EQ(now.at("c").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 3.0f);
+    EXPECT_EQ(fs::hard_link_count(keep), 1u) << "the new study is a new file";
+    std::set<std::string> names;
+    for (const auto& entry : fs::directory_iterator(dir.path())) names.insert(entry.path().filename().string());
+    EXPECT_EQ(names, (std::set<std::string>{"keep.vdb", "s.vdb"}));
 }
 
 TEST(Study, LoadReportsBadFiles)
