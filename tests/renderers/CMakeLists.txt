@@ -8,6 +8,7 @@ add_executable(sparse_render_tests
   raycast/TestRaycast.cc
   raycast/TestRaycastParts.cc
   raycast/TestRaycastFusion.cc
+  raycast/TestRaycastReplay.cc
   TestModalityDefaults.cc
   splat/TestSplat.cc
   shearwarp/TestShearWarp.cc
