@@ -79,6 +79,13 @@ MUTANTS = [
     ("cf-left-premultiplied", "libsparse/include/sparse/pipeline/Fuse.h",
      "c = premult / a;", "c = premult;",
      "cf: the mixed colour is not divided by the mixed opacity"),
+    # The shared pipeline's opacity correction and shading (equation (3)).
+    ("opacity-uncorrected", "libsparse/include/sparse/pipeline/Shading.h",
+     "return 1.0f - std::pow(1.0f - alpha, stepOverReference);", "return std::min(1.0f, alpha * stepOverReference);",
+     "opacity corrected for the step linearly, not by 1 - (1 - a)^s"),
+    ("phong-reflection-halved", "libsparse/include/sparse/pipeline/Shading.h",
+     "reflected[k] = twoNdl * n[k] - toLight[k];", "reflected[k] = ndl * n[k] - toLight[k];",
+     "the specular term reflects the light about a wrong vector"),
     # One per renderer's compositing.
     ("raycast-opacity-clamped", "renderers/raycast/Frame.h",
      "return acc.add(c, a, float(t), frame.settings.earlyTermination",
@@ -150,7 +157,7 @@ def test(work, jobs, log):
     text = Path(log).read_text(errors="replace")
     if "The following tests FAILED:" in text:
         tail = text.split("The following tests FAILED:", 1)[1]
-        failed = re.findall(r"^\s*\d+ - (\S+) \(([^)]*)\)", tail, re.M)
+        failed = re.findall(r"^\s*\d+ - (.+) \(([\w ]+)\)\s*$", tail, re.M)
     return rc == 0, [f"{n} ({why})" if why != "Failed" else n for n, why in failed], secs
 
 

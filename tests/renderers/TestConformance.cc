@@ -63,6 +63,33 @@ TEST_P(EveryRenderer, HomogeneousSlabFollowsBeerLambert)
     EXPECT_NEAR(img.depth(32, 32), depth, 0.5);
 }
 
+TEST_P(EveryRenderer, PerspectiveSlabFollowsBeerLambertAlongEveryRay)
+{
+    // The slab above seen in perspective: a ray theta off the axis crosses 20 / cos(theta) mm
+    // of it, and planes, sheets or steps along it are their spacing / cos(theta) apart. Near
+    // the image's corner theta is about 19 degrees; an opacity not corrected for the spacing
+    // along each ray would follow the axis's path.
+    if (!makeRenderer(GetParam())->perspective()) GTEST_SKIP() << GetParam() << " renders parallel projections only";
+    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-60, -10, -60), openvdb::Coord(59, 9, 59)), 1.0f);
+    const float a = 0.05f;
+    Scene s = slabScene(a, 0.5);
+    s.camera.orthographic = false;
+    s.camera.fov = 40.0;
+    const Image img = render(study, s);
+    const double sigma = -std::log(1.0 - a);
+    const Camera cam = resolveCamera(s, study);
+    for (const auto& [x, y] : {std::pair<int, int>(32, 32), {4, 4}, {60, 8}}) {
+        openvdb::Vec3d o, d;
+        cam.ray(x + 0.5, y + 0.5, o, d);
+        const double cosTheta = d.dot(cam.forward());
+        const double expected = 1.0 - std::exp(-sigma * 20.0 / cosTheta);
+        EXPECT_NEAR(img.rgba(x, y)[3], expected, 0.01) << x << ", " << y;
+        if (x != 32) {
+            EXPECT_GT(std::abs(expected - (1.0 - std::exp(-sigma * 20.0))), 0.02);
+        }
+    }
+}
+
 TEST_P(EveryRenderer, AColourModalityEmitsItsColourWithItsChannelsOpacity)
 {
     // The slab of HomogeneousSlabFollowsBeerLambert in colour: orange (1, 0.5, 0), opacity

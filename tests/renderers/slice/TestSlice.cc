@@ -1,6 +1,6 @@
-// The slicing renderer's own tests: Beer-Lambert off the axis of a perspective view (the
-// opacity correction for the plane spacing along each ray), back to front against front to
-// back, brick budgets below the study, half-angle shadows against a closed form, threads, and
+// The slicing renderer's own tests (its perspective Beer-Lambert is the conformance suite's):
+// back to front against front to back, brick budgets below the study, half-angle shadows
+// against closed forms, threads, and
 // every mode against the reference raycast on the real scans (skipped without
 // ../shared/data or mricron-data).
 #include "MniStudy.h"
@@ -48,17 +48,18 @@ float maxDiff(const Image& a, const Image& b)
     return d;
 }
 
-/// A floor (60 x 60 x 4 mm at z = -20) and a 10 mm cube 20 mm above it, 1 mm voxels.
-Study floorAndCube()
+/// A floor (60 x 60 x 4 mm at z = -20, value @a floor) and a 10 mm cube 20 mm above it
+/// (value 1), 1 mm voxels; values from 0 to @a floor.
+Study floorAndCube(float floor = 1.0f)
 {
     openvdb::initialize();
     auto grid = openvdb::FloatGrid::create(0.0f);
     grid->setName("scene");
     grid->setTransform(openvdb::math::Transform::createLinearTransform(1.0));
-    grid->denseFill(openvdb::CoordBBox(openvdb::Coord(-30, -30, -20), openvdb::Coord(29, 29, -17)), 1.0f, true);
+    grid->denseFill(openvdb::CoordBBox(openvdb::Coord(-30, -30, -20), openvdb::Coord(29, 29, -17)), floor, true);
     grid->denseFill(openvdb::CoordBBox(openvdb::Coord(-5, -5, 0), openvdb::Coord(4, 4, 9)), 1.0f, true);
     Modality m(grid);
-    m.setValueRange(0.0, 1.0);
+    m.setValueRange(0.0, floor);
     Study s;
     s.add(m);
     return s;
@@ -102,32 +103,6 @@ openvdb::Vec2i pixelOf(const Study& study, const Scene& scene, const openvdb::Ve
 }
 
 } // namespace
-
-TEST(Slice, PerspectiveSlabFollowsBeerLambertAlongEveryRay)
-{
-    // The conformance suite's slab (20 mm along y) seen in perspective: view-aligned planes
-    // are step / cos(theta) apart along a ray theta off the axis, and its path through the
-    // slab is 20 / cos(theta). Near the image's corner theta is about 19 degrees; without the
-    // correction the opacity would follow the axis's path.
-    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-60, -10, -60), openvdb::Coord(59, 9, 59)), 1.0f);
-    const float a = 0.05f;
-    Scene s = slabScene(a, 0.5);
-    s.camera.orthographic = false;
-    s.camera.fov = 40.0;
-    const Image img = sliced(study, s);
-    const double sigma = -std::log(1.0 - a);
-    const Camera cam = resolveCamera(s, study);
-    for (const auto& [x, y] : {std::pair<int, int>(32, 32), {4, 4}, {60, 8}}) {
-        openvdb::Vec3d o, d;
-        cam.ray(x + 0.5, y + 0.5, o, d);
-        const double cosTheta = d.dot(cam.forward());
-        const double expected = 1.0 - std::exp(-sigma * 20.0 / cosTheta);
-        EXPECT_NEAR(img.rgba(x, y)[3], expected, 0.01) << x << ", " << y;
-        if (x != 32) {
-            EXPECT_GT(std::abs(expected - (1.0 - std::exp(-sigma * 20.0))), 0.02);
-        }
-    }
-}
 
 TEST(Slice, BackToFrontEqualsFrontToBackWithItsDepthsAndLayers)
 {
@@ -245,6 +220,33 @@ TEST(Slice, ACubeShadowsTheFloorBelowIt)
     ASSERT_GT(grey(bPlain, beside2), 0.3f);
     EXPECT_NEAR(grey(bPlain, under2), grey(bPlain, beside2), 0.02f);
     EXPECT_LT(grey(b, under2), 0.5f * grey(b, beside2));
+}
+
+TEST(Slice, ATranslucentCubesShadowFollowsBeerLambertAlongTheLight)
+{
+    // The cube at 0.05 opacity per mm over an opaque floor (value 2): straight down, the light
+    // reaches the floor under it through 10 mm of the cube, T = 0.95^10. There the floor shows
+    // its ambient term plus the direct light of the floor beside it, times T (seen: T within
+    // 4e-4).
+    const Study study = floorAndCube(2.0f);
+    Scene s = floorScene();
+    ControlPoint clear = s.classification.points[0], cube = s.classification.points[1], floor = cube;
+    cube.alpha = 0.05f;
+    std::vector<ControlPoint> points{clear, cube, cube, floor, floor};
+    points[2].value = 1.2;
+    points[3].value = 1.3;
+    points[4].value = 2.0;
+    s.classification.points = points;
+    const Image plain = sliced(study, s);
+    const Image shadowed = sliced(study, s, {{"shadows", "true"}});
+    const openvdb::Vec2i under = pixelOf(study, s, openvdb::Vec3d(0, 0, -16.5));
+    const openvdb::Vec2i beside = pixelOf(study, s, openvdb::Vec3d(18, 0, -16.5));
+    auto grey = [](const Image& img, const openvdb::Vec2i& p) { return double(img.rgba(p.x(), p.y())[1]); };
+    ASSERT_GT(grey(plain, beside), 0.5);
+    EXPECT_NEAR(grey(plain, under), grey(plain, beside), 0.02) << "the cube does not hide the floor point";
+    const double ambient = 0.2 * grey(plain, under), t = std::pow(0.95, 10.0);
+    EXPECT_NEAR(grey(shadowed, under), ambient + (grey(shadowed, beside) - ambient) * t, 0.01)
+        << "transmittance " << (grey(shadowed, under) - ambient) / (grey(shadowed, beside) - ambient) << ", expected " << t;
 }
 
 TEST(Slice, ShadowsAreThreadSafeAndLitFromEitherSide)
