@@ -6,12 +6,14 @@ and survives when the suite passes. The table at the end (and, with --readme, th
 testing section) names the first tests that failed under each.
 
 Runs by hand, not in CI: a mutant costs a rebuild of what includes the changed file and up
-to a whole suite (a header of the shared pipeline rebuilds every renderer).
+to a whole suite (a header of the shared pipeline rebuilds every renderer). With --full the
+suite runs to its end under each mutant and the table names every test that failed.
 
   scripts/mutate.py                 every mutant
   scripts/mutate.py --only a,b      those mutants (their rows replace the old ones)
   scripts/mutate.py --list          the mutants, without running anything
   scripts/mutate.py --table         the table of the last results, without running anything
+  scripts/mutate.py --full          run the whole suite under each mutant (every killer named)
   scripts/mutate.py --readme        also write the table into README.md (between markers)
 
 The worktree and its build stay in $SPARSE_MUTATE_DIR (default /tmp/sparse-mutate) from
@@ -149,26 +151,31 @@ def build(work, env, log):
     return run(["bash", "scripts/build.sh"], work, env, log)
 
 
-def test(work, jobs, log):
-    """The whole suite, stopping at the first failure: (passed, first failures, seconds)."""
-    rc, secs = run(["ctest", "-j", str(jobs), "--timeout", "600", "--stop-on-failure", "--output-on-failure"],
+def test(work, jobs, log, full=False):
+    """The whole suite, stopping at the first failure unless @a full: (passed, failures, seconds)."""
+    rc, secs = run(["ctest", "-j", str(jobs), "--timeout", "600", "--output-on-failure"] + ([] if full else ["--stop-on-failure"]),
                    work / "build", log=log)
     failed = []
     text = Path(log).read_text(errors="replace")
     if "The following tests FAILED:" in text:
         tail = text.split("The following tests FAILED:", 1)[1]
         failed = re.findall(r"^\s*\d+ - (.+) \(([\w ]+)\)\s*$", tail, re.M)
-    return rc == 0, [f"{n} ({why})" if why != "Failed" else n for n, why in failed], secs
+    names = [n.split("  #")[0].strip() for n, _ in failed]  # a parameterised test's "  # GetParam() = ..." dropped
+    return rc == 0, [n if why == "Failed" else f"{n} ({why})" for n, (_, why) in zip(names, failed)], secs
 
 
 def table(results):
-    rows = ["| mutant | file | breaks | result | first failing tests | commit |", "|---|---|---|---|---|---|"]
+    rows = ["| mutant | file | breaks | result | failing tests | commit |", "|---|---|---|---|---|---|"]
     for name, path, _, _, what in MUTANTS:
         r = results.get(name)
         if not r:
             rows.append(f"| `{name}` | `{path}` | {what} | not run | | |")
             continue
-        killers = ", ".join(f"`{t}`" for t in r["failed"][:3]) + (" …" if len(r["failed"]) > 3 else "")
+        killers = ", ".join(f"`{t}`" for t in r["failed"][:3])
+        if len(r["failed"]) > 3:
+            killers += f" and {len(r['failed']) - 3} more"
+        if r.get("full"):
+            killers += " (whole suite run)"
         rows.append(f"| `{name}` | `{path}` | {what} | **{r['result']}** | {killers} | {r['commit'][:7]} |")
     killed = sum(1 for n, *_ in MUTANTS if results.get(n, {}).get("result") == "killed")
     rows.append("")
@@ -195,6 +202,7 @@ def main():
     ap.add_argument("--table", action="store_true", help="print the last results' table and exit")
     ap.add_argument("--readme", action="store_true", help="also write the table into README.md")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2, help="CTest jobs")
+    ap.add_argument("--full", action="store_true", help="run the whole suite under each mutant, naming every test it fails")
     ap.add_argument("--skip-baseline", action="store_true", help="do not check that the unmutated suite passes")
     args = ap.parse_args()
 
@@ -246,8 +254,9 @@ def main():
             if rc != 0:
                 row = {"result": "does not build", "failed": [], "build_s": build_s, "test_s": 0.0}
             else:
-                ok, failed, test_s = test(work, args.jobs, logs / f"{name}-test.log")
-                row = {"result": "survived" if ok else "killed", "failed": failed, "build_s": build_s, "test_s": test_s}
+                ok, failed, test_s = test(work, args.jobs, logs / f"{name}-test.log", args.full)
+                row = {"result": "survived" if ok else "killed", "failed": failed, "build_s": build_s, "test_s": test_s,
+                       "full": args.full}
         finally:
             target.write_text(original)
         row["commit"] = head
