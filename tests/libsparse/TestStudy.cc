@@ -48,6 +48,29 @@ protected:
 
 const PhantomOptions kSmall = [] { PhantomOptions o; o.voxelScale = 3.0; return o; }();
 
+/// The names of the files in @a dir.
+std::set<std::string> fileNames(const fs::path& dir)
+{
+    std::set<std::string> names;
+    for (const auto& entry : fs::directory_iterator(dir)) names.insert(entry.path().filename().string());
+    return names;
+}
+
+/// A study of one modality "a" (value 1) saved at @a path, hard-linked at @a link.
+void saveLinkedStudy(const std::string& path, const std::string& link)
+{
+    Study s;
+    s.add(scalar("a", 1));
+    s.save(path);
+    fs::create_hard_link(path, link);
+}
+
+/// Voxel (1, 1, 1) of modality @a name of @a s.
+float valueOf(const Study& s, const std::string& name)
+{
+    return s.at(name).gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1));
+}
+
 } // namespace
 
 TEST(Study, AddReplaceRemoveKeepOrder)
@@ -161,10 +184,7 @@ TEST(Study, SaveFailureLeavesNothingBehind)
     // it are whole (still the one file), and no temporary is left beside them.
     test::TempDir dir;
     const std::string path = dir.file("s.vdb"), keep = dir.file("keep.vdb");
-    Study good;
-    good.add(scalar("a", 1));
-    good.save(path);
-    fs::create_hard_link(path, keep);
+    saveLinkedStudy(path, keep);
     const auto before = fs::file_size(path);
 
     // The second grid's metadata breaks the write after the first grid is out.
@@ -179,14 +199,12 @@ TEST(Study, SaveFailureLeavesNothingBehind)
         EXPECT_EQ(fs::file_size(p), before);
         const Study reread = Study::load(p);
         ASSERT_EQ(reread.size(), 1u);
-        EXPECT_EQ(reread.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 1.0f);
+        EXPECT_EQ(valueOf(reread, "a"), 1.0f);
     }
     EXPECT_EQ(fs::hard_link_count(path), 2u);
-    std::set<std::string> names;
-    for (const auto& entry : fs::directory_iterator(dir.path())) names.insert(entry.path().filename().string());
-    EXPECT_EQ(names, (std::set<std::string>{"keep.vdb", "s.vdb"})) << "left behind";
+    EXPECT_EQ(fileNames(dir.path()), (std::set<std::string>{"keep.vdb", "s.vdb"})) << "left behind";
     // A directory that does not exist: nothing written anywhere.
-    EXPECT_THROW(good.save("/nonexistent-dir/x/s.vdb"), IoError);
+    EXPECT_THROW(broken.save("/nonexistent-dir/x/s.vdb"), IoError);
 }
 
 TEST(Study, OverwriteReplacesTheNameNotTheFile)
@@ -195,10 +213,7 @@ TEST(Study, OverwriteReplacesTheNameNotTheFile)
     // still reads the old study, byte for byte, and no temporary stays beside either.
     test::TempDir dir;
     const std::string path = dir.file("s.vdb"), keep = dir.file("keep.vdb");
-    Study first;
-    first.add(scalar("a", 1));
-    first.save(path);
-    fs::create_hard_link(path, keep);
+    saveLinkedStudy(path, keep);
     const auto bytes = [](const std::string& p) {
         std::ifstream in(p, std::ios::binary);
         return std::string(std::istreambuf_iterator<char>(in), {});
@@ -211,13 +226,11 @@ TEST(Study, OverwriteReplacesTheNameNotTheFile)
     EXPECT_EQ(bytes(keep), before);
     const Study old = Study::load(keep), now = Study::load(path);
     ASSERT_EQ(old.size(), 1u);
-    EXPECT_EQ(old.at("a").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 1.0f);
+    EXPECT_EQ(valueOf(old, "a"), 1.0f);
     ASSERT_EQ(now.size(), 2u);
-    EXPECT_EQ(now.at("c").gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(1)), 3.0f);
+    EXPECT_EQ(valueOf(now, "c"), 3.0f);
     EXPECT_EQ(fs::hard_link_count(keep), 1u) << "the new study is a new file";
-    std::set<std::string> names;
-    for (const auto& entry : fs::directory_iterator(dir.path())) names.insert(entry.path().filename().string());
-    EXPECT_EQ(names, (std::set<std::string>{"keep.vdb", "s.vdb"}));
+    EXPECT_EQ(fileNames(dir.path()), (std::set<std::string>{"keep.vdb", "s.vdb"}));
 }
 
 TEST(Study, LoadReportsBadFiles)
