@@ -153,7 +153,7 @@ void expectReplay(Scene scene, const WeightFunction& first, const Weights& first
     RenderSession session(twoSlabs(), scene, std::make_unique<raycast::Raycaster>());
     RenderStats stats;
     expectPixels(session.render(&stats), expected(mode, firstW), tol, "marched");
-    const Image recorded = session.render(&stats);
+    expectPixels(session.render(&stats), expected(mode, firstW), tol, "marched while recorded");
     EXPECT_EQ(stats.replayed, 0u);
     session.setWeights(second);
     const Image replayed = session.render(&stats);
