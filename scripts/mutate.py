@@ -171,7 +171,7 @@ def table(results):
         if not r:
             rows.append(f"| `{name}` | `{path}` | {what} | not run | | |")
             continue
-        killers = ", ".join(f"`{t}`" for t in r["failed"][:3])
+        killers = ", ".join(f"`{t.split('  #')[0]}`" for t in r["failed"][:3])
         if len(r["failed"]) > 3:
             killers += f" and {len(r['failed']) - 3} more"
         if r.get("full"):
