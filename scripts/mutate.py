@@ -49,6 +49,10 @@ MUTANTS = [
      "return label(b.voxels[((x + (fx >= 0.5f)) * kSide + y + (fy >= 0.5f)) * kSide + z + (fz >= 0.5f)]);",
      "return label(b.voxels[(x * kSide + y) * kSide + z]);",
      "a label sample takes its cell's origin corner, not the nearest voxel"),
+    ("slice-label-cell-origin", "renderers/slice/Planes.cc",
+     "const float* n = p + (fx >= 0.5f ? dx : 0) + (fy >= 0.5f ? dy : 0) + (fz >= 0.5f ? dz : 0) + size_t(f.channels);",
+     "const float* n = p + size_t(f.channels);",
+     "slice: a label sample takes its cell's origin corner, not the nearest voxel"),
     # Re-fusion from the ray record: the scalar path and the packed SSE paths.
     ("replay-rules-read-no-values", "renderers/raycast/RayRecord.cc",
      "if (rec.extra && (!constantBeta || joint)) {", "if (rec.extra && joint) {",
