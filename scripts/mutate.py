@@ -138,7 +138,7 @@ def run(cmd, cwd, env=None, log=None):
 
 
 def prepare(work, shared):
-    """A worktree of HEAD at @a work (made once, then reset to HEAD) with its build."""
+    """A worktree of HEAD at @a work (made once, then reset to HEAD): (HEAD, the build's environment)."""
     head = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=ROOT, text=True).strip()
     if not (work / ".git").exists():
         work.parent.mkdir(parents=True, exist_ok=True)
