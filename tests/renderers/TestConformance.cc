@@ -360,7 +360,8 @@ TEST_P(EveryRenderer, ALabelBoxsSilhouetteEdgesSitHalfAVoxelOutsideItsOuterVoxel
 {
     // Labels take the nearest voxel's id: a box of label voxels i in [-5, 4] on 2 mm voxels
     // (shifted 0.3 mm) covers x in [2 (-5) - 1, 2 (4) + 1] + 0.3 = [-10.7, 9.3]. Seen along
-    // +y at 0.5 mm a pixel, the opacity steps there, to a quarter pixel.
+    // +y at 0.5 mm a pixel, the opacity steps there, within 0.3 mm (a lookup from the cell's
+    // origin corner would move both edges 1 mm).
     openvdb::initialize();
     auto grid = openvdb::Int32Grid::create(0);
     grid->setName("box");
