@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -164,6 +165,8 @@ def test(work, jobs, log, full=False):
     if "The following tests FAILED:" in text:
         tail = text.split("The following tests FAILED:", 1)[1]
         failed = re.findall(r"^\s*\d+ - (.+) \(([\w ]+)\)\s*$", tail, re.M)
+    if rc < 0:
+        raise KeyboardInterrupt  # CTest was stopped by a signal: no verdict
     names = [n.split("  #")[0].strip() for n, _ in failed]  # a parameterised test's "  # GetParam() = ..." dropped
     return rc == 0, [n if why == "Failed" else f"{n} ({why})" for n, (_, why) in zip(names, failed)], secs
 
@@ -209,6 +212,11 @@ def main():
     ap.add_argument("--full", action="store_true", help="run the whole suite under each mutant, naming every test it fails")
     ap.add_argument("--skip-baseline", action="store_true", help="do not check that the unmutated suite passes")
     args = ap.parse_args()
+    # SIGTERM (and SIGINT, which a background job ignores) stop the run and restore the file.
+    def stop(*_):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
 
     names = [m[0] for m in MUTANTS]
     if len(set(names)) != len(names):
@@ -259,8 +267,12 @@ def main():
                 row = {"result": "does not build", "failed": [], "build_s": build_s, "test_s": 0.0}
             else:
                 ok, failed, test_s = test(work, args.jobs, logs / f"{name}-test.log", args.full)
-                row = {"result": "survived" if ok else "killed", "failed": failed, "build_s": build_s, "test_s": test_s,
-                       "full": args.full}
+                # A failing suite that names no failed test (CTest itself failed) is no kill.
+                result = "survived" if ok else "killed" if failed else "unclear (see its test log)"
+                row = {"result": result, "failed": failed, "build_s": build_s, "test_s": test_s, "full": args.full}
+        except KeyboardInterrupt:
+            target.write_text(original)
+            sys.exit(f"mutate.py: interrupted at mutant {name}; its row is not recorded")
         finally:
             target.write_text(original)
         row["commit"] = head
