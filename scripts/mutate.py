@@ -130,10 +130,10 @@ MARK_BEGIN = "<!-- mutate.py table: begin -->"
 MARK_END = "<!-- mutate.py table: end -->"
 
 
-def run(cmd, cwd, env=None, log=None):
+def run(cmd, cwd, env, log):
     """Run @a cmd, its output to @a log; (return code, seconds)."""
     start = time.time()
-    with open(log, "w") if log else open(os.devnull, "w") as out:
+    with open(log, "w") as out:
         rc = subprocess.call(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
     return rc, time.time() - start
 
@@ -159,7 +159,7 @@ def build(work, env, log):
 def test(work, jobs, log, full=False):
     """The whole suite, stopping at the first failure unless @a full: (passed, failures, seconds)."""
     rc, secs = run(["ctest", "-j", str(jobs), "--timeout", "600", "--output-on-failure"] + ([] if full else ["--stop-on-failure"]),
-                   work / "build", log=log)
+                   work / "build", None, log)
     failed = []
     text = Path(log).read_text(errors="replace")
     if "The following tests FAILED:" in text:
@@ -270,8 +270,7 @@ def main():
                 # A failing suite that names no failed test (CTest itself failed) is no kill.
                 result = "survived" if ok else "killed" if failed else "unclear (see its test log)"
                 row = {"result": result, "failed": failed, "build_s": build_s, "test_s": test_s, "full": args.full}
-        except KeyboardInterrupt:
-            target.write_text(original)
+        except KeyboardInterrupt:  # the file is restored below
             sys.exit(f"mutate.py: interrupted at mutant {name}; its row is not recorded")
         finally:
             target.write_text(original)

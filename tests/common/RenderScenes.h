@@ -12,18 +12,26 @@
 
 namespace sparse::test {
 
-/// A study of one float grid: value @a v on the index box @a box, 1 mm voxels unless given.
-inline Study boxStudy(const openvdb::CoordBBox& box, float v, openvdb::math::Transform::Ptr xform = nullptr)
+/// A float grid named @a name: value @a v on the index box @a box, 1 mm voxels unless given;
+/// values from 0 to @a v.
+inline Modality boxModality(const openvdb::CoordBBox& box, float v, openvdb::math::Transform::Ptr xform = nullptr,
+                            const std::string& name = "box")
 {
     openvdb::initialize();
     auto grid = openvdb::FloatGrid::create(0.0f);
-    grid->setName("box");
+    grid->setName(name);
     grid->setTransform(xform ? xform : openvdb::math::Transform::createLinearTransform(1.0));
     grid->denseFill(box, v, true);
     Modality m(grid);
     m.setValueRange(0.0, v);
+    return m;
+}
+
+/// A study of boxModality().
+inline Study boxStudy(const openvdb::CoordBBox& box, float v, openvdb::math::Transform::Ptr xform = nullptr)
+{
     Study s;
-    s.add(m);
+    s.add(boxModality(box, v, xform));
     return s;
 }
 

@@ -18,18 +18,11 @@ namespace {
 /// quarter-millimetre lattice falls on a face (where the value crosses 0.5).
 Study twoSlabs()
 {
-    openvdb::initialize();
     Study s;
     for (const auto& [name, half] : {std::pair<const char*, int>{"A", 10}, {"B", 5}}) {
         auto xform = openvdb::math::Transform::createLinearTransform(1.0);
         xform->postTranslate(openvdb::Vec3d(0.0, 0.1, 0.0));
-        auto grid = openvdb::FloatGrid::create(0.0f);
-        grid->setName(name);
-        grid->setTransform(xform);
-        grid->denseFill(openvdb::CoordBBox(openvdb::Coord(-40, -half, -40), openvdb::Coord(39, half - 1, 39)), 1.0f, true);
-        Modality m(grid);
-        m.setValueRange(0.0, 1.0);
-        s.add(m);
+        s.add(boxModality(openvdb::CoordBBox(openvdb::Coord(-40, -half, -40), openvdb::Coord(39, half - 1, 39)), 1.0f, xform, name));
     }
     return s;
 }
