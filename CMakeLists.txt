@@ -64,6 +64,7 @@ find_package(JPEG REQUIRED)
 find_package(OpenEXR 3 CONFIG REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(assimp REQUIRED)
 # OpenImageIO's Debian CMake package points at OpenCV headers it does not depend on, so
 # find the library directly.
 find_path(SPARSE_OIIO_INCLUDE_DIR OpenImageIO/imageio.h REQUIRED)

@@ -32,6 +32,8 @@ add_library(sparse SHARED
   src/Resources.cc
   src/OutputFile.cc
   src/VdbFile.cc
+  src/Surface.cc
+  src/MeshReader.cc
 )
 add_library(sparse::sparse ALIAS sparse)
 set_target_properties(sparse PROPERTIES
@@ -45,7 +47,7 @@ target_include_directories(sparse PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(sparse
   PUBLIC OpenVDB::openvdb TBB::tbb
-  PRIVATE ${ITK_LIBRARIES} ZLIB::ZLIB PNG::PNG JPEG::JPEG OpenEXR::OpenEXR nlohmann_json::nlohmann_json sparse_warnings)
+  PRIVATE ${ITK_LIBRARIES} assimp::assimp ZLIB::ZLIB PNG::PNG JPEG::JPEG OpenEXR::OpenEXR nlohmann_json::nlohmann_json sparse_warnings)
 # ITK headers are used by src/ItkReader.cc only; keep them out of the public interface.
 # (/usr/include is dropped from ITK's list: as -isystem it breaks libstdc++'s #include_next.)
 set(SPARSE_ITK_INCLUDE_DIRS ${ITK_INCLUDE_DIRS})

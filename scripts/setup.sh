@@ -14,7 +14,7 @@ PACKAGES=(
   libopenvdb-dev libtbb-dev libblosc-dev libimath-dev libopenexr-dev zlib1g-dev libboost-iostreams-dev
   libpng-dev libjpeg-dev libopenimageio-dev libglm-dev
   libinsighttoolkit5-dev
-  libcli11-dev nlohmann-json3-dev
+  libcli11-dev nlohmann-json3-dev libassimp-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang libclang-rt-14-dev
   mricron-data

@@ -85,6 +85,7 @@ openvdb::BBoxd visibleBox(const Modality& m, const pipeline::ResolvedInput& in)
     key.precision(17);
     key << in.visibleFrom << "/" << in.labelVisibleFrom << "/" << int(in.cls.channel) << "/" << in.field;
     if (in.label) key << "/" << std::hex << fingerprint(in.cls);
+    if (in.surface) key << "/surface";
     const openvdb::GridBase::ConstPtr grid = m.grid();
     const openvdb::Index64 active = grid->activeVoxelCount();
     {
@@ -99,7 +100,9 @@ openvdb::BBoxd visibleBox(const Modality& m, const pipeline::ResolvedInput& in)
     } else if (const auto colours = m.gridAs<openvdb::Vec3SGrid>()) {
         b = visibleIndexBox(*colours, in.field, [&](const openvdb::Vec3s& v) { return colourScalar(v, in.cls.channel) >= in.visibleFrom; });
     } else if (const auto scalars = m.gridAs<openvdb::FloatGrid>()) {
-        b = visibleIndexBox(*scalars, in.field, [&](float v) { return double(v) >= in.visibleFrom; });
+        // A surface shows where its distance crosses zero: the box of its inside voxels.
+        b = in.surface ? visibleIndexBox(*scalars, in.field, [&](float v) { return v <= 0.0f; })
+                       : visibleIndexBox(*scalars, in.field, [&](float v) { return double(v) >= in.visibleFrom; });
     }
     // The world box of the voxel centres (Transform maps all eight corners).
     const openvdb::BBoxd box = b.empty() ? openvdb::BBoxd() : grid->transform().indexToWorld(b);
@@ -113,6 +116,7 @@ openvdb::BBoxd visibleBox(const Modality& m, const pipeline::ResolvedInput& in)
 
 openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study)
 {
+    if (!scene.fusion && sceneModality(scene, study).isSurface()) return visibleWorldBBox(surfacesAsFusion(scene, study), study);
     std::vector<const Modality*> modalities;
     std::vector<pipeline::ResolvedInput> inputs;
     if (scene.fusion) {

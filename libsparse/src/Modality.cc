@@ -36,7 +36,7 @@ const KindEntry kKinds[] = {
     {ModalityKind::PET, "PET"},       {ModalityKind::SPECT, "SPECT"},
     {ModalityKind::MRA, "MRA"},       {ModalityKind::fMRI, "fMRI"},
     {ModalityKind::Label, "label"},   {ModalityKind::Colour, "colour"},
-    {ModalityKind::Other, "other"},
+    {ModalityKind::Surface, "surface"}, {ModalityKind::Other, "other"},
 };
 
 std::string lower(std::string s)
@@ -144,6 +144,9 @@ void Modality::validateContents() const
     } catch (const ValueError& e) {
         throw ValueError(where + ": " + e.what());
     }
+    if (isSurface() && voxelClass() != VoxelClass::Scalar) {
+        throw ValueError(where + ": kind surface: expected a float grid of signed distances, got a " + mGrid->valueType() + " grid");
+    }
     const auto range = valueRange();
     if (!std::isfinite(range.first) || !std::isfinite(range.second) || range.first > range.second) {
         std::ostringstream got;
@@ -201,7 +204,8 @@ ModalityKind Modality::kind() const
         switch (voxelClass()) {
         case VoxelClass::Label: return ModalityKind::Label;
         case VoxelClass::Colour: return ModalityKind::Colour;
-        case VoxelClass::Scalar: return ModalityKind::Other;
+        case VoxelClass::Scalar:
+            return mGrid->getGridClass() == openvdb::GRID_LEVEL_SET ? ModalityKind::Surface : ModalityKind::Other;
         }
     }
     return parseModalityKind(s);

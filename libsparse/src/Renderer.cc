@@ -98,6 +98,22 @@ void fusedPropertyScene(const Study& original, const Scene& originalScene, std::
     if (cam.projection() == Camera::Projection::Orthographic) scene.camera.orthoHeight = cam.orthoHeight();
 }
 
+void refuseSurfaces(const Study& study, const Scene& scene, const std::string& renderer)
+{
+    if (!drawsSurfaces(scene, study)) return;
+    std::string name = sceneModality(scene, study).name();
+    if (scene.fusion) {
+        for (const FusionInput& in : scene.fusion->inputs) {
+            if (study.at(in.modality).isSurface()) {
+                name = in.modality;
+                break;
+            }
+        }
+    }
+    throw ValueError(renderer + ": modality '" + name + "' is a surface (a level set), which this renderer cannot draw yet:"
+                     " expected volumes only; render surfaces with renderer raycast");
+}
+
 void checkRenderMemory(const Study& study, const Scene& scene)
 {
     // Unknown names are left to the renderer, which reports them.

@@ -26,6 +26,12 @@ void readMaterialFields(const Reader& r, ControlPoint& p)
     p.shininess = float(r.number("shininess", p.shininess, 1.0, 1000.0));
 }
 
+void readSurfaceMaterial(const json& j, const std::string& path, const std::string& source, ControlPoint& p)
+{
+    Reader r(j, path, source, {"colour", "alpha", "ke", "ka", "kd", "ks", "shininess"});
+    readMaterialFields(r, p);
+}
+
 ControlPoint readPoint(const json& j, const std::string& path, const std::string& source)
 {
     Reader r(j, path, source, {"value", "colour", "alpha", "ke", "ka", "kd", "ks", "shininess"});
@@ -312,10 +318,11 @@ Scene parseScene(const std::string& text, const std::string& source)
     const json j = parseJson(text, source);
     Scene s = defaultScene();
     Reader r(j, "", source, {"comment", "modality", "transfer_function", "shading", "lights", "ambient", "camera", "image", "renderer", "fusion",
-                                  "pipeline", "clip"});
+                                  "pipeline", "clip", "surface"});
     r.string("comment", "");  // free text for the reader of the file: checked to be a string, unused
     s.modality = r.string("modality", "");
     if (r.has("transfer_function")) readClassification(r.at("transfer_function"), "transfer_function", source, s.classification);
+    if (r.has("surface")) readSurfaceMaterial(r.at("surface"), "surface", source, s.surface);
     if (r.has("shading")) {
         Reader sr(r.at("shading"), "shading", source, {"model", "surface_gradient"});
         s.shading = sr.choice("model", "surface-and-volume", "volume", "surface-and-volume") == "volume"
@@ -428,6 +435,40 @@ Scene loadScene(const std::string& path)
     std::stringstream ss;
     ss << in.rdbuf();
     return parseScene(ss.str(), path);
+}
+
+ControlPoint defaultSurfaceMaterial()
+{
+    ControlPoint p;
+    p.colour = openvdb::Vec3s(0.9f, 0.8f, 0.7f);
+    p.alpha = 1.0f;
+    p.ke = 0.0f;
+    p.ka = 0.15f;
+    p.kd = 0.75f;
+    p.ks = 0.3f;
+    p.shininess = 30.0f;
+    return p;
+}
+
+Scene surfacesAsFusion(const Scene& scene, const Study& study)
+{
+    if (scene.fusion || !sceneModality(scene, study).isSurface()) return scene;
+    Scene out = scene;
+    FusionInput in;
+    in.modality = sceneModality(scene, study).name();
+    in.classification = scene.classification;
+    in.surface = scene.surface;
+    out.fusion.emplace();
+    out.fusion->mode = FusionMode::Material;
+    out.fusion->inputs.push_back(in);
+    return out;
+}
+
+bool drawsSurfaces(const Scene& scene, const Study& study)
+{
+    if (!scene.fusion) return sceneModality(scene, study).isSurface();
+    return std::any_of(scene.fusion->inputs.begin(), scene.fusion->inputs.end(),
+                       [&](const FusionInput& in) { return study.at(in.modality).isSurface(); });
 }
 
 const Modality& sceneModality(const Scene& scene, const Study& study)

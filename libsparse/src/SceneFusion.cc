@@ -139,7 +139,7 @@ void readFusion(const json& j, const std::string& source, FusionSpec& f)
     }
     for (size_t i = 0; i < arr.size(); ++i) {
         const std::string path = "fusion.inputs[" + std::to_string(i) + "]";
-        Reader ir(arr[i], path, source, {"modality", "window", "transfer_function", "clip"});
+        Reader ir(arr[i], path, source, {"modality", "window", "transfer_function", "clip", "surface"});
         FusionInput in;
         if (!ir.has("modality")) throw FormatError(source + ": " + path + ".modality: missing");
         in.modality = ir.string("modality", "");
@@ -155,6 +155,7 @@ void readFusion(const json& j, const std::string& source, FusionSpec& f)
         }
         if (ir.has("transfer_function")) readClassification(ir.at("transfer_function"), path + ".transfer_function", source, in.classification);
         if (ir.has("clip")) in.clip = readClip(ir.at("clip"), path + ".clip", source);
+        if (ir.has("surface")) readSurfaceMaterial(ir.at("surface"), path + ".surface", source, in.surface);
         f.inputs.push_back(in);
     }
     auto inputIndex = [&](const Reader& cr) {

@@ -139,6 +139,8 @@ private:
 
 /// A control point's material fields (colour, alpha and the Phong terms) from @a r.
 void readMaterialFields(const Reader& r, ControlPoint& p);
+/// A surface material block at @a path into @a p (defaultSurfaceMaterial()'s fields).
+void readSurfaceMaterial(const json& j, const std::string& path, const std::string& source, ControlPoint& p);
 /// A transfer-function block at @a path into @a c.
 void readClassification(const json& j, const std::string& path, const std::string& source, ClassificationSpec& c);
 /// The weight vector at @a key of @a r.

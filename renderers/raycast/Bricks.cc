@@ -315,21 +315,21 @@ Bricks::Bricks(const Bricks& layout, const Vec4GridT& grid, bool threaded)
 }
 
 template<typename Fn>
-std::vector<Bricks::CellMask> Bricks::cellsWith(Fn reaches, bool threaded) const
+std::vector<Bricks::CellMask> Bricks::cellsWith(Fn code, unsigned need, bool threaded) const
 {
     std::vector<CellMask> masks(mBricks.size());
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
-        bool reach[kSide][kSide][kSide];
+        unsigned codes[kSide][kSide][kSide];
         for (size_t b = begin; b != end; ++b) {
             const Voxel* v = mBricks[b].voxels;
             for (int x = 0; x < kSide; ++x) for (int y = 0; y < kSide; ++y) for (int z = 0; z < kSide; ++z) {
-                reach[x][y][z] = reaches(*v++);
+                codes[x][y][z] = code(*v++);
             }
             CellMask& m = masks[b];
             for (int x = 0; x < 8; ++x) for (int y = 0; y < 8; ++y) for (int z = 0; z < 8; ++z) {
-                bool any = false;
-                for (int c = 0; c < 8 && !any; ++c) any = reach[x + (c >> 2)][y + ((c >> 1) & 1)][z + (c & 1)];
-                if (any) m.setOn(openvdb::Index((x << 6) | (y << 3) | z));
+                unsigned any = 0;
+                for (int c = 0; c < 8 && (any & need) != need; ++c) any |= codes[x + (c >> 2)][y + ((c >> 1) & 1)][z + (c & 1)];
+                if ((any & need) == need) m.setOn(openvdb::Index((x << 6) | (y << 3) | z));
             }
         }
     });
@@ -343,14 +343,19 @@ std::vector<Bricks::CellMask> Bricks::cellsReaching(double threshold, bool threa
         for (CellMask& m : masks) m.setOn();
         return masks;
     }
-    return cellsWith([&](const Voxel& v) { return double(value(v)) >= threshold; }, threaded);
+    return cellsWith([&](const Voxel& v) { return double(value(v)) >= threshold ? 1u : 0u; }, 1u, threaded);
+}
+
+std::vector<Bricks::CellMask> Bricks::cellsCrossing(float level, bool threaded) const
+{
+    return cellsWith([&](const Voxel& v) { return value(v) <= level ? 1u : 2u; }, 3u, threaded);
 }
 
 std::vector<Bricks::CellMask> Bricks::cellsWithLabels(const std::function<bool(int)>& visible, bool threaded) const
 {
     std::vector<char> byCode(mLabels.size());
     for (size_t i = 0; i < mLabels.size(); ++i) byCode[i] = visible(mLabels[i]);
-    return cellsWith([&](const Voxel& v) { return byCode[size_t(int(v[3]) + 32768)] != 0; }, threaded);
+    return cellsWith([&](const Voxel& v) { return byCode[size_t(int(v[3]) + 32768)] != 0 ? 1u : 0u; }, 1u, threaded);
 }
 
 template Bricks::Bricks(const openvdb::FloatGrid&, bool);

@@ -105,6 +105,10 @@ public:
     /// every cell.
     std::vector<CellMask> cellsReaching(double threshold, bool threaded = true) const;
 
+    /// Per brick, the cells with corners on both sides of @a level (at or below it, and
+    /// above): the cells a level set's surface crosses, where @a level is 0.
+    std::vector<CellMask> cellsCrossing(float level, bool threaded = true) const;
+
     /// Label bricks: per brick, the cells with a corner whose id is @a visible (the nearest
     /// id of a sample is one of its cell's corners).
     std::vector<CellMask> cellsWithLabels(const std::function<bool(int)>& visible, bool threaded = true) const;
@@ -176,8 +180,10 @@ private:
     float mOffset[4] = {0, 0, 0, 0};
     std::vector<int> mLabels;  ///< label bricks: the distinct ids, ascending
 
+    /// The cells whose eight corners' codes (@a code of each voxel, bits) together hold
+    /// every bit of @a need.
     template<typename Fn>
-    std::vector<CellMask> cellsWith(Fn reaches, bool threaded) const;
+    std::vector<CellMask> cellsWith(Fn code, unsigned need, bool threaded) const;
     /// Make every brick, at the origin of @a layout's, its voxels fn(value of the grid there).
     template<typename GridT, typename Fn>
     void fill(const Bricks& layout, const GridT& grid, bool threaded, const Fn& fn);

@@ -4,6 +4,7 @@
 
 #include <sparse/pipeline/Classify.h>
 #include <sparse/pipeline/Fuse.h>
+#include <sparse/pipeline/Surface.h>
 
 #include <cmath>
 
@@ -53,8 +54,12 @@ public:
             mRead.absent[i] = !fusedFrame.inputs[i].readable;  // an empty modality has no data anywhere
             setEmpty(i);
             mStates[i] = CellState::kNoLeaf;
+            mDistanceK[i] = -HUGE_VAL;
+            mDistance[i] = 0.0f;
+            mDistanceKnown[i] = false;
             if (!fusedFrame.inputs[i].readable) continue;
             mLive[mLiveCount++] = i;
+            if (fusedFrame.inputs[i].resolved.surface) mSurfaces[mSurfaceCount++] = i;
             mEyes[i] = openvdb::Vec3s(task.rays[i].eye());
             mDirs[i] = openvdb::Vec3s(task.rays[i].dir());
         }
@@ -75,10 +80,22 @@ public:
         const bool batch = kBatchable && !mFused.aov && mStage.shade;
         pipeline::BatchedFrontToBack batched(acc, mStage, mToEye);
         double t0, t1, k = kFrom;
+        // Surfaces: the crossings between lattice points k - 1 and k composite before
+        // sample k; true once the ray is done.
+        auto crossed = [&](double kk) {
+            if constexpr (Record) {
+                return false;  // rays through surfaces are not recorded
+            } else {
+                if (mSurfaceCount == 0 || !crossings(kk, acc, r)) return false;
+                batched.flush();
+                return true;
+            }
+        };
         while (spans.next(t0, t1)) {
             if (t0 > mTask.clipHi) break;  // past what every input's cutaway keeps
             for (k = std::max(k, std::ceil(t0 / mFrame.step)); k * mFrame.step <= t1; k += 1.0) {
                 const double t = k * mFrame.step;
+                if (crossed(k)) return finished(acc, r);
                 if (!gather(t)) continue;
                 ++r.samples;
                 const openvdb::Vec3s pw = mStage.position(mFrame.camera.eye(), t, mDir);
@@ -121,6 +138,8 @@ public:
                     return image;
                 }
             }
+            // A crossing in the span's last half-step lies before the first lattice point past it.
+            if (crossed(k)) return finished(acc, r);
         }
         if constexpr (Record) {
             mTask.kNext = -1.0;
@@ -156,6 +175,13 @@ private:
     {
         // First the cells alone: most lattice points inside the union of spans lie in no
         // input's visible cells and need no interpolation.
+        return locate(t) && readLocated();
+    }
+
+    /// Find every input's cell at ray parameter @a t, and whether it has data there; whether
+    /// any of them is a visible one.
+    SPARSE_INLINE bool locate(double t)
+    {
         bool anyOn = false;
         for (size_t j = 0; j < mLiveCount; ++j) {
             const size_t i = mLive[j];
@@ -170,7 +196,12 @@ private:
             mStates[i] = mRead.absent[i] ? CellState::kOff : state;
             anyOn = anyOn || mStates[i] == CellState::kOn;
         }
-        if (!anyOn) return false;
+        return anyOn;
+    }
+
+    /// Read every input in the cells locate() found; whether any makes the sample visible.
+    SPARSE_INLINE bool readLocated()
+    {
         bool anyVisible = false;
         for (size_t j = 0; j < mLiveCount; ++j) {
             const size_t i = mLive[j];
@@ -225,6 +256,79 @@ private:
         return visible;
     }
 
+    /// @brief Surface input @a i's signed distance at ray parameter @a t into @a d (and,
+    /// with @a gradient, its world gradient); false where it has no bricks there (no
+    /// crossing can be near: the narrow band and the bricks around it hold every one).
+    SPARSE_INLINE bool distance(size_t i, double t, float& d, openvdb::Vec3s* gradient = nullptr)
+    {
+        const Cell cell(mEyes[i] + mDirs[i] * float(t));
+        BrickCursor& cursor = *mTask.cursors[i];
+        if (cursor.state(cell.c) == CellState::kNoLeaf) return false;
+        const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+        d = vg[3];
+        if (gradient) *gradient = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+        return true;
+    }
+
+    /// @brief Composite, in depth order, every surface crossing between lattice points
+    /// @a k - 1 and @a k (each interval once; pipeline/Surface.h); true once the ray may stop.
+    bool crossings(double k, pipeline::FrontToBack& acc, RayResult& r)
+    {
+        if (k <= mCheckedK) return false;
+        struct Hit { double t; size_t input; };
+        Hit hits[kMaxInputs];
+        size_t count = 0;
+        for (size_t j = 0; j < mSurfaceCount; ++j) {
+            const size_t i = mSurfaces[j];
+            // The distance at k - 1: kept from the interval before, else read.
+            float before = mDistance[i], after = 0.0f;
+            const bool known = mDistanceK[i] == k - 1.0 ? mDistanceKnown[i] : distance(i, (k - 1.0) * mFrame.step, before);
+            mDistanceKnown[i] = distance(i, k * mFrame.step, after);
+            mDistanceK[i] = k;
+            mDistance[i] = after;
+            if (!known || !mDistanceKnown[i] || !pipeline::crosses(before, after)) continue;
+            const double tc = pipeline::findCrossing([&](double t) {
+                float d = 0.0f;
+                return distance(i, t, d) ? d : after;
+            }, (k - 1.0) * mFrame.step, before, k * mFrame.step, after, 1e-4 * mFrame.step);
+            hits[count++] = Hit{tc, i};
+        }
+        mCheckedK = k;
+        if (count == 0) return false;
+        for (size_t h = 1; h < count; ++h) {  // in depth order (a few at most)
+            for (size_t j = h; j > 0 && hits[j].t < hits[j - 1].t; --j) std::swap(hits[j], hits[j - 1]);
+        }
+        for (size_t h = 0; h < count; ++h) {
+            const size_t i = hits[h].input;
+            const double tc = hits[h].t;
+            // The weights where the surface is crossed: every input read there when they
+            // read values (a rule on a distance or a value), else any reading does.
+            locate(tc);
+            if (mRead.absent[i]) continue;  // cut away, or outside its field of view
+            if (mFused.weightsReadValues) readLocated();
+            float d = 0.0f;
+            openvdb::Vec3s g(0.0f);
+            distance(i, tc, d, &g);
+            float beta = 1.0f;  // opacity weights: the crossing is the only matter there
+            if (mFused.weights.kind != WeightFunction::Kind::Opacity) {
+                mFused.weights.evaluate(mSample.u, mRead.gm, mRead.ids, mSample.alphas, mSample.beta, mCount);
+                beta = mSample.beta[i];
+            }
+            const openvdb::Vec3s pw = mStage.position(mFrame.camera.eye(), tc, mDir);
+            openvdb::Vec3s c(0.0f);
+            float a = 0.0f;
+            pipeline::shadeCrossing(mFused.inputs[i].resolved, g, beta, mStage, mToEye, pw, c, a);
+            if (a <= 0.0f) continue;
+            ++r.samples;
+            if (mFused.aov) {
+                mTask.aovs.addCrossing(i, c, a, mFused.inputs[i].resolved.surfaceMaterial.alpha, acc.alpha, float(tc),
+                                       mFrame.settings.depthThreshold);
+            }
+            if (addSample(acc, c, a, tc, mFrame)) return true;
+        }
+        return false;
+    }
+
     /// The weights and, for the modes that fuse after it, each input's classification and
     /// shading (at world position @a pw): the shared stage (pipeline/Classify.h), with every
     /// input classified where the ray is recorded or per-input outputs are made.
@@ -246,6 +350,12 @@ private:
     const openvdb::Vec3s mToEye;
     const size_t mCount;
     size_t mLive[kMaxInputs], mLiveCount = 0;  ///< the inputs with bricks
+    size_t mSurfaces[kMaxInputs], mSurfaceCount = 0;  ///< of them, the surfaces
+    double mCheckedK = -HUGE_VAL;  ///< crossings() has composited every interval up to this lattice point
+    /// Per surface, its distance at lattice point mDistanceK (mDistanceKnown: it has bricks there).
+    double mDistanceK[kMaxInputs];
+    float mDistance[kMaxInputs];
+    bool mDistanceKnown[kMaxInputs];
     openvdb::Vec3s mEyes[kMaxInputs], mDirs[kMaxInputs];  ///< the ray in each input's index space
     Cell mCells[kMaxInputs];
     CellState mStates[kMaxInputs];

@@ -180,6 +180,7 @@ Image Raycaster::renderScene(const Study& study, const Scene& scene, const Rende
 {
     mPrepared->store = context.store;
     if (scene.fusion) return renderFused(study, scene, context, statsOut, progress);
+    if (sceneModality(scene, study).isSurface()) return renderFused(study, surfacesAsFusion(scene, study), context, statsOut, progress);
     Image image = renderMonomodal(study, scene, statsOut, progress);
     mPrepared->keep({sceneModality(scene, study).grid()});
     return image;
@@ -254,7 +255,8 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
         in.volume = e.volume();
         in.colour = e.colour.get();
         const pipeline::ResolvedInput& res = in.resolved;
-        in.visible = e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom, res.clips, mPrepared->store)
+        in.visible = res.surface ? e.scalar->setCrossings(res.clips, mPrepared->store)
+                   : e.scalar ? e.scalar->setSpanThreshold(res.visibleFrom, res.clips, mPrepared->store)
                               : e.label->setVisibleLabels([&](int id) { return res.labelVisible(id); }, res.clips,
                                                           mPrepared->store);
         if (fusedFrame.preshaded) {
@@ -299,6 +301,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
         std::vector<openvdb::GridBase::ConstPtr> used;
         Image out = sparse::renderImageFusion(study, scene, statsOut, progress, [&](const Scene& one, RenderStats* s) {
             used.push_back(study.at(one.modality).grid());
+            if (study.at(one.modality).isSurface()) return renderFused(study, surfacesAsFusion(one, study), context, s, {});
             return renderMonomodal(study, one, s, {});
         });
         mPrepared->keep(used);
@@ -355,7 +358,10 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     // The intermediate pipeline of pgf, mf, sf and cf keeps a ray record in the session's
     // cache; re-fusion (only the weights changed) replays it. Per-input outputs are made by
     // marching (the record's replays have no per-input shares).
-    const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property && !scene.aov &&
+    // Rays through surfaces are marched: a record keeps samples, not crossings.
+    const bool surfaces = std::any_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(),
+                                      [](const FusedInput& in) { return in.resolved.surface; });
+    const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property && !scene.aov && !surfaces &&
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
          frame.stage.joint ||  // pgf with a joint function: the record keeps the joint points
          std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {

@@ -115,11 +115,24 @@ bool Volume<GridT>::setSpanThreshold(double threshold, const pipeline::Clipping&
     static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
     if (spans.intersector && threshold == mThreshold && clips == mClips) return true;
     mThreshold = threshold;
+    mCrossings = false;
     if (threshold == HUGE_VAL || threshold == -HUGE_VAL || !storeKey) store = nullptr;  // nothing to save
     const std::uint64_t key = Fingerprint().add(storeKey).add(threshold).value();
     return setVisible(threshold == HUGE_VAL ? std::vector<Bricks::CellMask>(bricks->size())
                                             : storedCells(store, key, bricks->size(), [&] { return bricks->cellsReaching(threshold); }),
                       clips);
+}
+
+template<typename GridT>
+bool Volume<GridT>::setCrossings(const pipeline::Clipping& clips, ModelStore* store)
+{
+    static_assert(std::is_same_v<GridT, openvdb::FloatGrid>);
+    if (spans.intersector && mCrossings && clips == mClips) return true;
+    mThreshold = std::numeric_limits<double>::quiet_NaN();
+    mCrossings = true;
+    if (!storeKey) store = nullptr;
+    const std::uint64_t key = Fingerprint().add(storeKey).add(std::uint32_t(0x5a45524f)).value();  // "ZERO": the zero crossings
+    return setVisible(storedCells(store, key, bricks->size(), [&] { return bricks->cellsCrossing(0.0f); }), clips);
 }
 
 template<typename GridT>
@@ -138,6 +151,7 @@ bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible, 
 template Volume<openvdb::FloatGrid>::Volume(openvdb::FloatGrid::ConstPtr, const openvdb::CoordBBox&, ModelStore*);
 template Volume<openvdb::Int32Grid>::Volume(openvdb::Int32Grid::ConstPtr, const openvdb::CoordBBox&, ModelStore*);
 template bool Volume<openvdb::FloatGrid>::setSpanThreshold(double, const pipeline::Clipping&, ModelStore*);
+template bool Volume<openvdb::FloatGrid>::setCrossings(const pipeline::Clipping&, ModelStore*);
 template bool Volume<openvdb::Int32Grid>::setVisibleLabels(const std::function<bool(int)>&, const pipeline::Clipping&, ModelStore*);
 
 openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common)

@@ -64,6 +64,11 @@ struct Volume : VolumeBase
     /// there when built).
     bool setSpanThreshold(double threshold, const pipeline::Clipping& clips = {}, ModelStore* store = nullptr);
 
+    /// @brief Surfaces (level sets): sample only the cells the zero crossing passes through
+    /// (pipeline/Surface.h), in the leaves @a clips keep.
+    /// @return false if nothing is left to sample.
+    bool setCrossings(const pipeline::Clipping& clips = {}, ModelStore* store = nullptr);
+
     /// Label grids: sample only the cells with a corner whose id is @a visible, in the
     /// leaves @a clips keep.
     /// @return false if nothing is left to sample.
@@ -71,7 +76,8 @@ struct Volume : VolumeBase
                           ModelStore* store = nullptr);
 
 private:
-    double mThreshold = std::numeric_limits<double>::quiet_NaN();  ///< of the current spans
+    double mThreshold = std::numeric_limits<double>::quiet_NaN();  ///< of the current spans (NaN: crossings or none)
+    bool mCrossings = false;                                        ///< the current spans are setCrossings()'s
     std::vector<char> mVisibleIds;                                  ///< of the current spans
 };
 

@@ -18,6 +18,7 @@ add_executable(sparse_tests
   TestJointHistogram.cc
   TestPipeline.cc
   TestRenderer.cc
+  TestSurface.cc
 )
 target_include_directories(sparse_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tests PRIVATE

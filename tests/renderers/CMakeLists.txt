@@ -9,6 +9,7 @@ add_executable(sparse_render_tests
   raycast/TestRaycastParts.cc
   raycast/TestRaycastFusion.cc
   raycast/TestRaycastReplay.cc
+  raycast/TestRaycastSurface.cc
   TestModalityDefaults.cc
   splat/TestSplat.cc
   shearwarp/TestShearWarp.cc

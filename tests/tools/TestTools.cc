@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 
 using namespace sparse;
@@ -371,4 +372,61 @@ TEST(SparseRender, SeveralWeightsReFuseFromTheSessionsModels)
     expectFailure(dir, d + "p.vdb -o " + d + "g.png --fuse MR,PET --weights 0.5,0.6", 2, {"--weights 0.5,0.6", "sum to 1"}, r2);
     expectFailure(dir, d + "p.vdb -o " + d + "g.png --weights 0.5,0.5", 2, {"--weights", "no fusion block"}, r2);
     expectFailure(dir, d + "p.vdb -o " + d + "g.png --pipeline fast", 2, {"--pipeline", "full or intermediate"}, r2);
+}
+
+TEST(SparseConvert, MeshesAndLabelsBecomeSurfacesThatInfoMeasures)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    // A 20 x 10 x 8 mm box written in RAS, moved 5 mm along RAS x by the registration.
+    {
+        std::ofstream out(d + "box.obj");
+        const double lo[3] = {0.0, 0.0, 0.0}, hi[3] = {20.0, 10.0, 8.0};
+        for (int i = 0; i < 8; ++i) out << "v " << (i & 1 ? hi[0] : lo[0]) << " " << (i & 2 ? hi[1] : lo[1]) << " " << (i & 4 ? hi[2] : lo[2]) << "\n";
+        out << "f 1 3 4 2\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n";
+        std::ofstream(d + "move.txt") << "1 0 0 5\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+    }
+    const Result made = convert(dir, "-q -o " + d + "s.vdb --phantom -i " + d + "box.obj --kind surface --voxel-size 0.25 "
+                                     "--registration " + d + "move.txt --registration-frame ras");
+    ASSERT_EQ(made.rc, 0) << made.err;
+    const Result r = info(dir, "--json " + d + "s.vdb");
+    ASSERT_EQ(r.rc, 0) << r.err;
+    const json j = json::parse(r.out);
+    const json* box = nullptr;
+    for (const json& m : j["modalities"]) if (m["name"] == "box") box = &m;
+    ASSERT_NE(box, nullptr);
+    EXPECT_EQ((*box)["kind"], "surface");
+    EXPECT_NEAR((*box)["enclosed_volume_mm3"].get<double>(), 1600.0, 16.0);
+    EXPECT_NEAR((*box)["surface_area_mm2"].get<double>(), 2.0 * (200.0 + 80.0 + 160.0), 0.02 * 880.0);
+    // RAS x in [5, 25] is LPS x in [-25, -5]; RAS y in [0, 10] is LPS y in [-10, 0]. The
+    // world box holds the narrow band, 3 voxels (0.75 mm) beyond the faces.
+    EXPECT_NEAR((*box)["world_bbox"]["min"][0].get<double>(), -25.75, 0.3);
+    EXPECT_NEAR((*box)["world_bbox"]["max"][0].get<double>(), -4.25, 0.3);
+    EXPECT_NEAR((*box)["world_bbox"]["min"][1].get<double>(), -10.75, 0.3);
+    EXPECT_NEAR((*box)["world_bbox"]["max"][2].get<double>(), 8.75, 0.3);
+    const Result text = info(dir, "-m box " + d + "s.vdb");
+    EXPECT_NE(text.out.find("enclosed volume"), std::string::npos) << text.out;
+
+    // A surface around label ids, beside the labels.
+    const std::string aal = "/usr/share/mricron/templates/aal.nii.gz";
+    if (fs::exists(aal)) {
+        const Result lab = convert(dir, "-q -o " + d + "aal.vdb -i " + aal + " --name AAL --kind label --surface-from-label 37,38 "
+                                        "--surface-name Hippocampus");
+        ASSERT_EQ(lab.rc, 0) << lab.err;
+        const json a = json::parse(info(dir, "--json " + d + "aal.vdb").out);
+        ASSERT_EQ(a["modalities"].size(), 2u);
+        EXPECT_EQ(a["modalities"][0]["kind"], "label");
+        EXPECT_EQ(a["modalities"][1]["name"], "Hippocampus");
+        EXPECT_EQ(a["modalities"][1]["kind"], "surface");
+        EXPECT_GT(a["modalities"][1]["enclosed_volume_mm3"].get<double>(), 5000.0);  // both hippocampi, several mL
+    } else {
+        std::cout << "[ SKIPPED part ] --surface-from-label needs " << aal << " (Debian's mricron-data)\n";
+    }
+    const Result bad = convert(dir, "-q -o " + d + "x.vdb -i " + d + "box.obj --surface-at 3");
+    EXPECT_EQ(bad.rc, 2) << bad.err;
+    EXPECT_NE(bad.err.find("a mesh is a surface already"), std::string::npos) << bad.err;
+    const Result stray = convert(dir, "-q -o " + d + "x.vdb --phantom -i " + d + "box.obj --kind surface --half-width 0.5");
+    EXPECT_EQ(stray.rc, 1) << stray.err;
+    EXPECT_NE(stray.err.find("half-width"), std::string::npos) << stray.err;
+    EXPECT_FALSE(fs::exists(d + "x.vdb"));
 }

@@ -10,6 +10,7 @@
 #include <sparse/Phantom.h>
 #include <sparse/Registration.h>
 #include <sparse/Study.h>
+#include <sparse/Surface.h>
 #include <sparse/Version.h>
 #include <sparse/io/OutputFile.h>
 #include <sparse/io/ScanReader.h>
@@ -53,12 +54,18 @@ struct InputSpec
     std::string rawType = "u8", rawEndian = "little";
     std::vector<double> rawSpacing{1.0, 1.0, 1.0}, rawOrigin{0.0, 0.0, 0.0};
     std::int64_t rawOffset = 0;
+    // Surfaces
+    double voxelSize = 0.0, halfWidth = 3.0;
+    std::vector<int> surfaceLabels;
+    std::optional<double> surfaceAt;
+    std::string surfaceName;
 };
 
 const char* const kInputHelp = R"(
 Inputs: each "-i FILE" is followed by the options for that input only:
   --name NAME              modality name (default: file name without extension)
-  --kind KIND              MR, CT, PET, SPECT, MRA, fMRI, label, colour, other (label: Int32 grid)
+  --kind KIND              MR, CT, PET, SPECT, MRA, fMRI, label, colour, surface, other (label:
+                           Int32 grid; surface: FILE is a mesh, made a level set)
   --units TEXT             units of the values (e.g. HU)
   --background V           voxels within --tolerance of V become inactive (default: by kind:
                            CT air, inactive at or below air + 200 HU; MR, MRA, PET, SPECT the
@@ -71,6 +78,13 @@ Inputs: each "-i FILE" is followed by the options for that input only:
   --registration-frame F   lps (sparse's world frame, default) or ras (NIfTI/nibabel/FSL)
   --replace                replace the modality of the same name in the --add-to study
   --dicom-series UID       the series to read from a DICOM directory holding several
+  Surfaces (level sets: signed distances in mm on cubic voxels, drawn where they are zero):
+  --surface-from-label IDS also make a surface around the voxels of these label ids (1,2,...)
+  --surface-at ISO         also make a surface at this isovalue of a scalar scan (inside: above)
+  --surface-name NAME      the name of that surface (default: NAME-surface)
+  --voxel-size MM          the surface's voxel (default: the scan's finest; a mesh: its largest
+                           extent / 256)
+  --half-width N           its narrow band, in voxels each side (default 3)
   Raw binary (x varies fastest; skip a header with --raw-offset):
   --raw-dims X Y Z         (required for raw input)
   --raw-type T             u8 i8 u16 i16 u32 i32 f32 f64 (default u8)
@@ -78,7 +92,9 @@ Inputs: each "-i FILE" is followed by the options for that input only:
   --raw-spacing X Y Z      voxel size in mm (default 1 1 1)
   --raw-origin X Y Z       world (LPS mm) position of voxel 0 (default 0 0 0)
   --raw-offset BYTES       header bytes to skip (default 0)
-FILE is a NIfTI (.nii, .nii.gz), NRRD, MetaImage (.mha, .mhd) file, a DICOM directory, or raw.)";
+FILE is a NIfTI (.nii, .nii.gz), NRRD, MetaImage (.mha, .mhd) file, a DICOM directory, raw, or
+a mesh (.stl, .obj, .ply, .off: --kind surface; vertices in LPS mm, or RAS with
+--registration-frame ras, then --registration).)";
 
 void addInputOptions(CLI::App& app, InputSpec& s)
 {
@@ -99,12 +115,72 @@ void addInputOptions(CLI::App& app, InputSpec& s)
     app.add_option("--raw-spacing", s.rawSpacing)->expected(3)->check(tool::Finite);
     app.add_option("--raw-origin", s.rawOrigin)->expected(3)->check(tool::Finite);
     app.add_option("--raw-offset", s.rawOffset);
+    app.add_option("--voxel-size", s.voxelSize)->check(tool::Finite);
+    app.add_option("--half-width", s.halfWidth)->check(tool::Finite);
+    app.add_option("--surface-from-label", s.surfaceLabels)->delimiter(',');
+    app.add_option("--surface-at", s.surfaceAt)->check(tool::Finite);
+    app.add_option("--surface-name", s.surfaceName);
+}
+
+/// Whether @a path names a mesh file (by its extension).
+bool isMeshFile(const std::string& path)
+{
+    std::string ext = fs::path(path).extension().string();
+    for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+    return ext == ".stl" || ext == ".obj" || ext == ".ply" || ext == ".off";
 }
 
 bool isInputFlag(const std::string& a) { return a == "-i" || a == "--input"; }
 
-Modality convertInput(const InputSpec& s)
+/// The surface options of input @a s, for the surface named @a name.
+SurfaceOptions surfaceOptions(const InputSpec& s, const std::string& name)
 {
+    SurfaceOptions o;
+    o.name = name;
+    o.voxelSize = s.voxelSize;
+    o.halfWidth = s.halfWidth;
+    o.sourceFile = s.path;
+    return o;
+}
+
+/// The modalities input @a s makes: its scan, or its mesh's surface; and the surface asked
+/// of its labels or values.
+std::vector<Modality> convertInput(const InputSpec& s)
+{
+    const bool mesh = isMeshFile(s.path) || (!s.kind.empty() && parseModalityKind(s.kind) == ModalityKind::Surface);
+    const bool derived = !s.surfaceLabels.empty() || s.surfaceAt.has_value();
+    if (mesh && derived) {
+        throw tool::UsageError("input " + s.path + ": a mesh is a surface already: --surface-from-label and --surface-at "
+                               "take a label or scalar scan");
+    }
+    if (!s.surfaceLabels.empty() && s.surfaceAt) {
+        throw tool::UsageError("input " + s.path + ": expected one of --surface-from-label and --surface-at, got both");
+    }
+    if (!mesh && !derived && (s.voxelSize != 0.0 || s.halfWidth != 3.0 || !s.surfaceName.empty())) {
+        throw tool::UsageError("input " + s.path + ": --voxel-size, --half-width and --surface-name apply to surfaces: "
+                               "give --kind surface (a mesh), --surface-from-label or --surface-at");
+    }
+    const WorldFrame frame = parseWorldFrame(s.frame);
+    // Read the registration first: a bad matrix fails before a long conversion.
+    std::optional<openvdb::Mat4d> registration;
+    if (!s.registration.empty()) {
+        const openvdb::Mat4d m = toLps(readMatrixFile(s.registration), frame);
+        validateRegistration(m, s.registration);
+        registration = m;
+    }
+    if (mesh) {
+        if (!s.rawDims.empty()) throw tool::UsageError("input " + s.path + ": a mesh takes no --raw-dims");
+        Mesh polygons = io::readMesh(s.path);
+        if (frame == WorldFrame::RAS) {
+            openvdb::Mat4d rasToLps = openvdb::Mat4d::identity();
+            rasToLps(0, 0) = rasToLps(1, 1) = -1.0;
+            polygons.transform(rasToLps);
+        }
+        if (registration) polygons.transform(*registration);
+        const std::string name = !s.name.empty() ? s.name : fs::path(s.path).stem().string();
+        return {meshToSurface(polygons, surfaceOptions(s, name))};
+    }
+
     io::ConversionOptions conv;
     conv.name = s.name;
     if (!s.kind.empty()) conv.kind = parseModalityKind(s.kind);
@@ -115,14 +191,6 @@ Modality convertInput(const InputSpec& s)
     conv.half = s.half;
     conv.dicomSeries = s.dicomSeries;
     conv.validate();
-
-    // Read the registration first: a bad matrix fails before a long conversion.
-    std::optional<openvdb::Mat4d> registration;
-    if (!s.registration.empty()) {
-        const openvdb::Mat4d m = toLps(readMatrixFile(s.registration), parseWorldFrame(s.frame));
-        validateRegistration(m, s.registration);
-        registration = m;
-    }
 
     Modality modality;
     if (!s.rawDims.empty()) {
@@ -142,7 +210,12 @@ Modality convertInput(const InputSpec& s)
         modality = io::readScan(s.path, conv);
     }
     if (registration) modality.applyRegistration(*registration);
-    return modality;
+    std::vector<Modality> out{modality};
+    if (derived) {
+        const SurfaceOptions o = surfaceOptions(s, s.surfaceName.empty() ? modality.name() + "-surface" : s.surfaceName);
+        out.push_back(s.surfaceAt ? isoToSurface(modality, *s.surfaceAt, o) : labelToSurface(modality, s.surfaceLabels, o));
+    }
+    return out;
 }
 
 int run(int argc, char** argv)
@@ -240,12 +313,13 @@ int run(int argc, char** argv)
         if (st.verbose) std::cerr << "phantom: " << timer.lap() << " s\n";
     }
     for (const auto& s : inputs) {
-        Modality m = convertInput(s);
-        if (s.replace) study.replace(m);
-        else study.add(m);
-        if (st.verbose) {
-            std::cerr << "convert " << s.path << ": " << timer.lap() << " s\n"
-                      << "  background of " << m.name() << ": " << m.backgroundNote() << "\n";
+        for (const Modality& m : convertInput(s)) {
+            if (s.replace) study.replace(m);
+            else study.add(m);
+            if (st.verbose) {
+                std::cerr << "convert " << s.path << " (" << m.name() << "): " << timer.lap() << " s\n"
+                          << "  background of " << m.name() << ": " << m.backgroundNote() << "\n";
+            }
         }
     }
     study.save(output);

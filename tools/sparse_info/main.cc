@@ -1,5 +1,5 @@
 // sparse_info: describe a study: per modality grid type, dims, voxel size, transform, world
-// box, active voxels, memory, value range and metadata; which modalities overlap, how much;
+// box, active voxels, memory, value range and metadata (surfaces: area and enclosed volume); which modalities overlap, how much;
 // and, with --histogram2d, the joint histogram of two modalities as an image.
 #include "ToolSupport.h"
 
@@ -8,6 +8,7 @@
 #include <sparse/Resources.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
+#include <sparse/Surface.h>
 #include <sparse/Version.h>
 
 #include <nlohmann/json.hpp>
@@ -118,6 +119,11 @@ json describe(const Modality& m)
         j["robust_range"] = json::array({robust.first, robust.second});
     }
     j["background"] = m.backgroundNote();
+    if (m.isSurface()) {
+        const SurfaceMeasures s = measureSurface(m);
+        j["surface_area_mm2"] = s.area;
+        j["enclosed_volume_mm3"] = s.volume;
+    }
     j["units"] = m.units();
     j["source"] = m.sourceFile();
     const openvdb::Mat4d reg = m.registration();
@@ -174,6 +180,13 @@ void printText(const json& info)
             std::cout << "  robust range   " << fmtVec(m["robust_range"]) << " (0.5th..99.5th percentile of the active voxels)\n";
         }
         if (!m["background"].get<std::string>().empty()) std::cout << "  background     " << m["background"].get<std::string>() << "\n";
+        if (m.contains("surface_area_mm2")) {
+            char line[160];
+            std::snprintf(line, sizeof line, "  surface        area %.6g mm^2, enclosed volume %.6g mm^3 (%.6g mL)\n",
+                          m["surface_area_mm2"].get<double>(), m["enclosed_volume_mm3"].get<double>(),
+                          m["enclosed_volume_mm3"].get<double>() / 1000.0);
+            std::cout << line;
+        }
         if (!m["source"].get<std::string>().empty()) std::cout << "  source         " << m["source"].get<std::string>() << "\n";
         if (m.contains("registration")) {
             std::cout << "  registration   ";

@@ -16,11 +16,13 @@ namespace sparse {
 inline const openvdb::CoordBBox kWholeIndexSpace{openvdb::Coord(std::numeric_limits<int>::min() / 2),
                                                  openvdb::Coord(std::numeric_limits<int>::max() / 2)};
 
-/// What was scanned. Stored as a string in the grid metadata ("MR", "CT", ...).
-enum class ModalityKind { MR, CT, PET, SPECT, MRA, fMRI, Label, Colour, Other };
+/// @brief What was scanned. Stored as a string in the grid metadata ("MR", "CT", ...).
+/// Surface: a level set (a narrow-band signed distance in mm, negative inside; a FloatGrid),
+/// rendered as the surface where the distance is zero, not as a density.
+enum class ModalityKind { MR, CT, PET, SPECT, MRA, fMRI, Label, Colour, Surface, Other };
 
 /// @brief The canonical name of a kind ("MR", "CT", "PET", "SPECT", "MRA", "fMRI", "label",
-/// "colour", "other").
+/// "colour", "surface", "other").
 std::string kindName(ModalityKind kind);
 
 /// @brief Parse a kind name, case-insensitively.
@@ -65,8 +67,12 @@ public:
     void setName(const std::string& name);
 
     VoxelClass voxelClass() const;
+    /// The kind stored on the grid; without one, by voxel class, and a level-set grid
+    /// (GRID_LEVEL_SET, as OpenVDB's own tools write them) is a surface.
     ModalityKind kind() const;
     void setKind(ModalityKind kind);
+    /// Whether the modality is a surface (kind() is ModalityKind::Surface).
+    bool isSurface() const { return kind() == ModalityKind::Surface; }
 
     std::string units() const;
     void setUnits(const std::string& units);

@@ -43,6 +43,11 @@ struct CameraSpec
     static constexpr double kFitMargin = 0.05;
 };
 
+/// @brief The material of a surface (a level-set modality) where a ray crosses it: colour,
+/// ka, kd, ks, shininess and ke as a transfer function's point (materialOf()), and alpha,
+/// the opacity of one crossing (a surface has no thickness: it is not corrected for the step).
+ControlPoint defaultSurfaceMaterial();
+
 /// @brief One modality of a fusion: its value window (mapped to [0, 1], the common scale
 /// of property fusion and of the weight rules; default: the modality's value range) and its
 /// own transfer function.
@@ -53,6 +58,8 @@ struct FusionInput
     double windowLo = 0.0, windowHi = 1.0;
     ClassificationSpec classification;
     pipeline::Clipping clip;  ///< its own cutaway (with the scene's)
+    /// A surface input: the material of its crossings (it takes no transfer function).
+    ControlPoint surface = defaultSurfaceMaterial();
 };
 
 /// @brief A fused render of 1 to kMaxInputs modalities (see FusionMode).
@@ -121,6 +128,7 @@ struct Scene
 {
     std::string modality;  ///< empty: the first modality of the study
     ClassificationSpec classification;
+    ControlPoint surface = defaultSurfaceMaterial();  ///< a surface modality: its material
     ShadingModel shading = ShadingModel::SurfaceAndVolume;
     /// Gradient magnitudes (per mm, relative to the modality's value range) between which
     /// the surface term of equation (3) fades in.
@@ -152,6 +160,13 @@ struct Scene
 
 /// @brief The default scene (one camera-relative directional light from the upper left).
 Scene defaultScene();
+
+/// @brief @a scene with a surface modality rendered alone made a fusion of that one input in
+/// mf (surfaces are drawn where the fused path finds their crossings); any other scene as it is.
+Scene surfacesAsFusion(const Scene& scene, const Study& study);
+
+/// @brief Whether @a scene draws a surface modality (alone or as a fusion input).
+bool drawsSurfaces(const Scene& scene, const Study& study);
 
 /// @brief Parse a JSON scene; @a source names it in errors ("scene.json: camera.fov:
 /// expected a number, got a string").

@@ -75,9 +75,36 @@ std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& f
             throw ValueError("fusion.inputs[" + std::to_string(i) + "].window: '" + m.name()
                              + "' is a label volume, whose fusion value is 1 inside a label and 0 outside: it takes no window");
         }
-        const auto [lo, hi] = m.voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0) : fusionWindow(input, m);
-        Classifier cls = resolveClassifier(input.classification, m);
+        const bool surface = m.isSurface();
+        auto [lo, hi] = m.voxelClass() == VoxelClass::Label ? std::pair<double, double>(0.0, 1.0) : fusionWindow(input, m);
+        if (surface && !(hi > lo)) {
+            // A level set from another tool has no value range: its narrow band's.
+            const double band = std::abs(double(m.gridAs<openvdb::FloatGrid>()->background()));
+            lo = -band;
+            hi = band > 0.0 ? band : 1.0;
+        }
+        const ClassificationSpec& spec = input.classification;
+        if (surface && (spec.kind != ClassificationSpec::Kind::Preset || !spec.preset.empty())) {
+            throw ValueError("fusion.inputs[" + std::to_string(i) + "].transfer_function: '" + m.name()
+                             + "' is a surface (a level set), drawn with its surface material: it takes no transfer function");
+        }
+        // A surface's own function is empty (no opacity, no colour): it shows only at its
+        // crossings.
+        Classifier cls;
+        if (surface) {
+            ControlPoint empty;
+            empty.colour = openvdb::Vec3s(0.0f);
+            empty.ke = 0.0f;
+            cls.tf1 = TransferFunction1D({empty});
+        } else {
+            cls = resolveClassifier(spec, m);
+        }
         out.push_back(resolveInput(*m.grid(), lo, hi, std::move(cls), fusion.mode, fused, gradientWeights));
+        if (surface) {
+            out.back().surface = true;
+            out.back().surfaceMaterial = materialOf(input.surface);
+            out.back().visibleFrom = HUGE_VAL;  // no cell is visible as a volume
+        }
         out.back().field = m.fieldOfView();
         out.back().clips = sceneClip;
         out.back().clips.insert(out.back().clips.end(), input.clip.begin(), input.clip.end());

@@ -147,6 +147,21 @@ struct InputAovs
         total += T * a;
     }
 
+    /// @brief Add a crossing of surface input @a i (pipeline/Surface.h: colour @a c, opacity
+    /// @a a, the surface's own alpha @a own) at depth @a t behind opacity @a before: all of
+    /// it is that input's.
+    SPARSE_INLINE void addCrossing(size_t i, const openvdb::Vec3s& c, float a, float own, float before, float t,
+                                   float depthThreshold)
+    {
+        const float T = 1.0f - before;
+        rgba[i] += T * a * openvdb::Vec4s(c[0], c[1], c[2], 1.0f);
+        weight[i] += T * a;
+        const float was = this->own[i];
+        this->own[i] += (1.0f - this->own[i]) * own;
+        if (was < depthThreshold && this->own[i] >= depthThreshold) depth[i] = t;
+        total += T * a;
+    }
+
     /// @brief Back-to-front: add sample @a s in front of everything added so far (the "over"
     /// operator on every output; BackToFront's colour and alpha, split like add()'s). The
     /// per-input depths need the samples in front, which are not known yet: the renderer

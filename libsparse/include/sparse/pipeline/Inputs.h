@@ -61,6 +61,11 @@ struct ResolvedInput
     /// input has no data (no walls where the scan's border meets the background).
     openvdb::CoordBBox field = kWholeIndexSpace;
     Clipping clips;  ///< world space: where it is cut away it has no data
+    /// @brief A surface (a level set): transparent between its crossings (cls classifies
+    /// nothing; its value, the signed distance in mm, is still a property the weights read),
+    /// drawn where the distance crosses zero with @c surfaceMaterial (see pipeline/Surface.h).
+    bool surface = false;
+    Material surfaceMaterial;
 
     /// Whether the trilinear cell with origin voxel @a c lies in the field of view (one
     /// unsigned compare per axis: the sample loops ask it per input and sample).

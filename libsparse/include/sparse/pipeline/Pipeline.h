@@ -12,6 +12,7 @@
 /// | fusion, fuseSample<Mode> | Fuse.h |
 /// | shading, step opacity (scalar and SIMD lanes) | Shading.h, Lanes.h |
 /// | compositors, image blending | Composite.h |
+/// | surfaces: crossings of a level set, their colour and opacity | Surface.h |
 #pragma once
 
 #include <sparse/pipeline/Classify.h>
@@ -20,3 +21,4 @@
 #include <sparse/pipeline/Inputs.h>
 #include <sparse/pipeline/Sample.h>
 #include <sparse/pipeline/Shading.h>
+#include <sparse/pipeline/Surface.h>
