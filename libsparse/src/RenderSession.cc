@@ -2,6 +2,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
+#include <sparse/pipeline/Inputs.h>
 
 #include <algorithm>
 #include <sstream>
@@ -155,7 +156,7 @@ IntermediateModels buildIntermediateModels(const Study& study, const Scene& scen
     const Lighting lights = resolveLighting(scene, camera);
     for (size_t i = 0; i < n; ++i) {
         const Modality& m = *mods[i];
-        const Classifier cls = resolveClassifier(spec.inputs[i].classification, m);
+        const Classifier cls = pipeline::inputClassifier(spec, i, m);
         if (gradients) out.gradients.push_back(gradientModel(cache, m));
         if (materials) out.materials.push_back(materialModel(cache, m, cls));
         if (!shaded) continue;

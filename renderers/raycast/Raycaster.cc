@@ -246,6 +246,7 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
     for (const FusionInput& input : spec.inputs) used.push_back(study.at(input.modality).grid());
     std::vector<pipeline::ResolvedInput> resolved = pipeline::resolveInputs(study, spec, fused, clip);
     finest = HUGE_VAL;
+    double finestSurface = HUGE_VAL;
     for (size_t i = 0; i < spec.inputs.size(); ++i) {
         const Modality& m = study.at(spec.inputs[i].modality);
         if (spec.mode != FusionMode::Property) checkColourClassifier(m, resolved[i].cls);
@@ -266,12 +267,18 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
             in.shadedEmpty = openvdb::Vec3s(bg[0], bg[1], bg[2]);
             in.shadedEmptyAlpha = bg[3];  // corrected for the step by the caller
         }
-        // The step follows the finest grid with something to show.
+        // The step follows the finest grid with something to show; surfaces only where
+        // nothing else shows (their crossings are found exactly between lattice points,
+        // whatever the step: it bounds only the thinnest feature a ray can find).
         in.readable = in.volume->bricks->size() > 0;
-        if (in.visible) finest = std::min(finest, in.volume->finestVoxel);
+        if (in.visible) {
+            double& f = res.surface ? finestSurface : finest;
+            f = std::min(f, in.volume->finestVoxel);
+        }
         fusedFrame.inputs.push_back(std::move(in));
     }
     mPrepared->keep(used);
+    if (finest == HUGE_VAL) finest = finestSurface;
     if (finest == HUGE_VAL) finest = 1.0;  // nothing to show: any step
     // One set of spans for all inputs, in the index space of the finest.
     const VolumeBase* common = nullptr;

@@ -63,6 +63,23 @@ const Material& noDataMaterial()
     return kEmpty;
 }
 
+Classifier inputClassifier(const FusionSpec& fusion, size_t i, const Modality& m)
+{
+    const ClassificationSpec& spec = fusion.inputs[i].classification;
+    if (!m.isSurface()) return resolveClassifier(spec, m);
+    if (spec.kind != ClassificationSpec::Kind::Preset || !spec.preset.empty()) {
+        throw ValueError("fusion.inputs[" + std::to_string(i) + "].transfer_function: '" + m.name()
+                         + "' is a surface (a level set), drawn with its surface material: it takes no transfer function");
+    }
+    // Empty (no opacity, no colour): a surface shows only at its crossings.
+    ControlPoint empty;
+    empty.colour = openvdb::Vec3s(0.0f);
+    empty.ke = 0.0f;
+    Classifier cls;
+    cls.tf1 = TransferFunction1D({empty});
+    return cls;
+}
+
 std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused,
                                          const Clipping& sceneClip)
 {
@@ -83,23 +100,7 @@ std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& f
             lo = -band;
             hi = band > 0.0 ? band : 1.0;
         }
-        const ClassificationSpec& spec = input.classification;
-        if (surface && (spec.kind != ClassificationSpec::Kind::Preset || !spec.preset.empty())) {
-            throw ValueError("fusion.inputs[" + std::to_string(i) + "].transfer_function: '" + m.name()
-                             + "' is a surface (a level set), drawn with its surface material: it takes no transfer function");
-        }
-        // A surface's own function is empty (no opacity, no colour): it shows only at its
-        // crossings.
-        Classifier cls;
-        if (surface) {
-            ControlPoint empty;
-            empty.colour = openvdb::Vec3s(0.0f);
-            empty.ke = 0.0f;
-            cls.tf1 = TransferFunction1D({empty});
-        } else {
-            cls = resolveClassifier(spec, m);
-        }
-        out.push_back(resolveInput(*m.grid(), lo, hi, std::move(cls), fusion.mode, fused, gradientWeights));
+        out.push_back(resolveInput(*m.grid(), lo, hi, inputClassifier(fusion, i, m), fusion.mode, fused, gradientWeights));
         if (surface) {
             out.back().surface = true;
             out.back().surfaceMaterial = materialOf(input.surface);

@@ -210,16 +210,22 @@ TEST(RaycastSurface, ASurfaceInsideAHomogeneousSlabIsAttenuatedByItsDepth)
             openvdb::Vec3d hit;
             double fromAxis = 0.0;
             if (!hitSphere(cam, x, y, kRadius, hit, fromAxis) || fromAxis > kRadius - 1.0) continue;
-            // mm of slab in front of the surface: its face at value 1/2 lies half a voxel
-            // before its first voxel's centre, y = -20.
-            const double depth = hit.y() + 20.5;
+            // The slab in front of the surface: from its face at value 1/2, half a voxel
+            // before its first voxel's centre (y = -20), to the crossing. Its samples lie on
+            // the lattice k step from the ray's origin (one on the face: value 1/2 is opaque
+            // already): the depth they cover is n step.
+            openvdb::Vec3d o, d;
+            cam.ray(x + 0.5, y + 0.5, o, d);
+            const double step = s.settings.step;  // mm: the slab's voxels are 1 mm
+            const double n = std::ceil((hit.y() - o.y()) / step) - std::ceil((-20.5 - o.y()) / step);
+            const double depth = n * step;
             const double t = std::pow(1.0 - kAlpha, depth);  // exp(-sigma depth), sigma = -ln(1 - alpha)
             const openvdb::Vec4s px = image.rgba(x, y);
             EXPECT_NEAR(px[3], 1.0f, 1e-5f);
             // The slab's emission is its colour (stepFunction: ke 1), behind it the surface's.
-            EXPECT_NEAR(px[0], 0.2 * (1.0 - t) + 1.0 * t, 3e-3) << x << "," << y << " depth " << depth;
-            EXPECT_NEAR(px[1], 0.6 * (1.0 - t) + 0.5 * t, 3e-3) << x << "," << y;
-            EXPECT_NEAR(px[2], 1.0 * (1.0 - t), 3e-3) << x << "," << y;
+            EXPECT_NEAR(px[0], 0.2 * (1.0 - t) + 1.0 * t, 1e-3) << x << "," << y << " depth " << depth;
+            EXPECT_NEAR(px[1], 0.6 * (1.0 - t) + 0.5 * t, 1e-3) << x << "," << y;
+            EXPECT_NEAR(px[2], 1.0 * (1.0 - t), 1e-3) << x << "," << y;
             ++checked;
         }
     }
@@ -305,4 +311,42 @@ TEST(RaycastSurface, ASurfaceTakesNoTransferFunction)
     s.modality = "sphere";
     raycast::Raycaster r;
     EXPECT_THROW(r.render(study, s), ValueError);
+}
+
+TEST(RaycastSurface, TheIntermediatePipelineDrawsTheSameCrossings)
+{
+    // cf from the pre-shaded models: the volume pre-classified, the surface's crossings
+    // found in its distances as in the full pipeline.
+    Study study;
+    study.add(boxModality(openvdb::CoordBBox(openvdb::Coord(-30, -20, -30), openvdb::Coord(30, 19, 30)), 1.0f, nullptr, "slab"));
+    study.add(sphere("ball", 0.5));
+    Scene s = surfaceScene(48, openvdb::Vec3d(0.3, 1.0, 0.2));
+    FusionSpec f;
+    f.mode = FusionMode::Colour;
+    FusionInput slab;
+    slab.modality = "slab";
+    slab.classification = stepFunction(0.5, openvdb::Vec3s(0.2f, 0.6f, 1.0f), 0.03f);
+    FusionInput ball;
+    ball.modality = "ball";
+    ball.surface = diffuseWhite();
+    f.inputs = {slab, ball};
+    s.fusion = f;
+    raycast::Raycaster r;
+    const Image full = r.render(study, s);
+    s.pipeline = Scene::Pipeline::Intermediate;
+    const Image models = r.render(study, s);
+    EXPECT_GT(meanAlpha(full), 0.3);
+    // Inside the disc the two differ only where the slab's faces are pre-classified.
+    const Camera cam = resolveCamera(s, study);
+    int checked = 0;
+    for (int y = 0; y < full.height(); ++y) {
+        for (int x = 0; x < full.width(); ++x) {
+            openvdb::Vec3d hit;
+            double fromAxis = 0.0;
+            if (!hitSphere(cam, x, y, kRadius, hit, fromAxis) || fromAxis > kRadius - 1.0) continue;
+            for (int c = 0; c < 4; ++c) EXPECT_NEAR(models.rgba(x, y)[c], full.rgba(x, y)[c], 0.02) << x << "," << y;
+            ++checked;
+        }
+    }
+    EXPECT_GT(checked, 200);
 }

@@ -112,6 +112,12 @@ struct ResolvedInput
 ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, Classifier cls, FusionMode mode,
                            const Classifier* fused, bool gradientWeights);
 
+/// @brief The transfer function of input @a i of @a fusion on its modality @a m: the input's
+/// own, resolved; for a surface an empty one (no opacity, no colour: it shows only at its
+/// crossings). Model builders and resolveInputs() take it from here.
+/// @throw ValueError for a transfer function given to a surface.
+Classifier inputClassifier(const FusionSpec& fusion, size_t i, const Modality& m);
+
 /// @brief Resolve every input of @a fusion on @a study: each modality's grid, window
 /// (fusionWindow()), transfer function, field of view and cutaways (@a sceneClip, the
 /// scene's, then the input's own). @a fused as for resolveInput().
