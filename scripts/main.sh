@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The main job on a fresh Debian 12 machine: install what is missing, build, convert the
 # Colin27 T1 MRI and the AAL and JHU-WhiteMatter-2mm label atlases (Debian mricron-data)
-# into one study, print its summary, render the T1 and the AAL labels to PNG, and render
-# T1 + AAL fused in every fusion mode.
+# into one study with the AAL hippocampi as a surface, print its summary, render the T1 and
+# the AAL labels to PNG, T1 + AAL fused in every fusion mode, and the hippocampi inside the T1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -12,7 +12,7 @@ T=/usr/share/mricron/templates
 mkdir -p out
 "$BUILD_DIR/tools/sparse_convert" --force -o out/mni_study.vdb \
   -i "$T/ch2.nii.gz" --name T1 --kind MR \
-  -i "$T/aal.nii.gz" --name AAL --kind label \
+  -i "$T/aal.nii.gz" --name AAL --kind label --surface-from-label 37,38 --surface-name Hippocampus \
   -i "$T/JHU-WhiteMatter-labels-2mm.nii.gz" --name JHU --kind label
 echo
 "$BUILD_DIR/tools/sparse_info" out/mni_study.vdb
@@ -25,3 +25,5 @@ for mode in pf pgf mf sf cf image; do
     --fusion "$mode" -o "out/fusion_$mode.png"
 done
 echo "wrote out/fusion_{pf,pgf,mf,sf,cf,image}.png"
+"$BUILD_DIR/tools/sparse_render" --force -v out/mni_study.vdb -s examples/scenes/colin27_hippocampus_surface.json \
+  -o out/hippocampus_surface.png

@@ -18,6 +18,7 @@ struct FusedTask
 {
     Intersector inter;
     std::vector<std::optional<BrickCursor>> cursors;
+    std::vector<std::optional<openvdb::FloatGrid::ConstAccessor>> distances;  ///< per surface
     RayT ray;                    ///< this pixel's ray in the union's index space
     double start = 0.0;          ///< where it may start marching
     std::vector<RayT> rays;      ///< and in each input's
@@ -28,11 +29,13 @@ struct FusedTask
     double kNext = -1.0;               ///< and where its ray's record stops
     pipeline::InputAovs aovs;          ///< the pixel's per-input outputs (FusedFrame::aov)
     explicit FusedTask(const FusedFrame& fusedFrame)
-        : inter(*fusedFrame.spans->intersector), cursors(fusedFrame.inputs.size()), rays(fusedFrame.inputs.size())
+        : inter(*fusedFrame.spans->intersector), cursors(fusedFrame.inputs.size()), distances(fusedFrame.inputs.size()),
+          rays(fusedFrame.inputs.size())
     {
         for (size_t i = 0; i < fusedFrame.inputs.size(); ++i) {
             const FusedInput& in = fusedFrame.inputs[i];
             if (in.readable) cursors[i].emplace(*in.volume->bricks, in.volume->visible, in.volume->dataField);
+            if (in.distances) distances[i].emplace(in.distances->getConstAccessor());
         }
     }
 };
@@ -58,8 +61,10 @@ public:
             mDistance[i] = 0.0f;
             mDistanceKnown[i] = false;
             if (!fusedFrame.inputs[i].readable) continue;
-            mLive[mLiveCount++] = i;
+            // A surface has no matter between its crossings: no sample reads it (its
+            // distance, for the weights, comes from crossings()).
             if (fusedFrame.inputs[i].resolved.surface) mSurfaces[mSurfaceCount++] = i;
+            else mLive[mLiveCount++] = i;
             mEyes[i] = openvdb::Vec3s(task.rays[i].eye());
             mDirs[i] = openvdb::Vec3s(task.rays[i].dir());
         }
@@ -259,15 +264,35 @@ private:
     /// @brief Surface input @a i's signed distance at ray parameter @a t into @a d (and,
     /// with @a gradient, its world gradient); false where it has no bricks there (no
     /// crossing can be near: the narrow band and the bricks around it hold every one).
-    SPARSE_INLINE bool distance(size_t i, double t, float& d, openvdb::Vec3s* gradient = nullptr)
+    /// Unless @a exact, in a cell the surface does not cross only its sign is right (the
+    /// distance at the cell's origin, which has the sign of every point of the cell).
+    SPARSE_INLINE bool distance(size_t i, double t, float& d, bool exact, openvdb::Vec3s* gradient = nullptr)
     {
         const Cell cell(mEyes[i] + mDirs[i] * float(t));
         BrickCursor& cursor = *mTask.cursors[i];
-        if (cursor.state(cell.c) == CellState::kNoLeaf) return false;
+        const CellState state = cursor.state(cell.c);
+        if (state == CellState::kNoLeaf) return false;
+        if (state == CellState::kOff && !exact && !gradient) {
+            d = cursor.originValue(cell.c);
+            return true;
+        }
         const openvdb::Vec4s vg = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
         d = vg[3];
         if (gradient) *gradient = openvdb::Vec3s(vg[0], vg[1], vg[2]);
         return true;
+    }
+
+    /// Surface input @a i's value at ray parameter @a t for the weights: its distance @a d
+    /// where it has bricks (@a known), else its tiles' (the band's value, with its sign).
+    void setDistance(size_t i, double t, bool known, float d)
+    {
+        if (!known) {
+            const Cell cell(mEyes[i] + mDirs[i] * float(t));
+            d = mTask.distances[i]->getValue(cell.c);
+        }
+        const pipeline::ResolvedInput& res = mFused.inputs[i].resolved;
+        mRead.values[i] = d;
+        mSample.u[i] = (d - res.lo) * res.invRange;
     }
 
     /// @brief Composite, in depth order, every surface crossing between lattice points
@@ -282,15 +307,21 @@ private:
             const size_t i = mSurfaces[j];
             // The distance at k - 1: kept from the interval before, else read.
             float before = mDistance[i], after = 0.0f;
-            const bool known = mDistanceK[i] == k - 1.0 ? mDistanceKnown[i] : distance(i, (k - 1.0) * mFrame.step, before);
-            mDistanceKnown[i] = distance(i, k * mFrame.step, after);
+            const bool exact = mFused.weightsReadValues;  // the weights read the distance itself
+            const bool known = mDistanceK[i] == k - 1.0 ? mDistanceKnown[i] : distance(i, (k - 1.0) * mFrame.step, before, exact);
+            mDistanceKnown[i] = distance(i, k * mFrame.step, after, exact);
             mDistanceK[i] = k;
             mDistance[i] = after;
+            if (exact) setDistance(i, k * mFrame.step, mDistanceKnown[i], after);
             if (!known || !mDistanceKnown[i] || !pipeline::crosses(before, after)) continue;
+            // The bracket's ends exactly, then its root.
+            const double ta = (k - 1.0) * mFrame.step, tb = k * mFrame.step;
+            distance(i, ta, before, true);
+            distance(i, tb, after, true);
             const double tc = pipeline::findCrossing([&](double t) {
                 float d = 0.0f;
-                return distance(i, t, d) ? d : after;
-            }, (k - 1.0) * mFrame.step, before, k * mFrame.step, after, 1e-4 * mFrame.step);
+                return distance(i, t, d, true) ? d : after;
+            }, ta, before, tb, after, 1e-4 * mFrame.step);
             hits[count++] = Hit{tc, i};
         }
         mCheckedK = k;
@@ -301,14 +332,20 @@ private:
         for (size_t h = 0; h < count; ++h) {
             const size_t i = hits[h].input;
             const double tc = hits[h].t;
-            // The weights where the surface is crossed: every input read there when they
-            // read values (a rule on a distance or a value), else any reading does.
-            locate(tc);
-            if (mRead.absent[i]) continue;  // cut away, or outside its field of view
-            if (mFused.weightsReadValues) readLocated();
+            // Cut away, or outside its field of view.
+            const pipeline::ResolvedInput& res = mFused.inputs[i].resolved;
+            const pipeline::RayClip& clip = mTask.clips[i];
+            if ((!clip.empty() && !clip.keeps(tc)) || !res.cellInField(Cell(mEyes[i] + mDirs[i] * float(tc)).c)) continue;
             float d = 0.0f;
             openvdb::Vec3s g(0.0f);
-            distance(i, tc, d, &g);
+            distance(i, tc, d, true, &g);
+            // The weights where the surface is crossed: every input read there when they
+            // read values (a rule on a distance or a value), else any reading does.
+            if (mFused.weightsReadValues) {
+                locate(tc);
+                readLocated();
+                setDistance(i, tc, true, d);
+            }
             float beta = 1.0f;  // opacity weights: the crossing is the only matter there
             if (mFused.weights.kind != WeightFunction::Kind::Opacity) {
                 mFused.weights.evaluate(mSample.u, mRead.gm, mRead.ids, mSample.alphas, mSample.beta, mCount);

@@ -29,6 +29,8 @@ struct FusedInput
     const Bricks* shaded = nullptr;      ///< pre-shaded RGBA, same brick indices as volume's
     openvdb::Vec3s shadedEmpty{0.0f};    ///< its colour and step opacity where it has no data
     float shadedEmptyAlpha = 0.0f;
+    /// Surfaces: the level set, whose tiles hold the distance's sign beyond the bricks.
+    const openvdb::FloatGrid* distances = nullptr;
 };
 
 /// What a fused frame adds to the Frame.

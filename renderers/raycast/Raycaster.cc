@@ -271,6 +271,7 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
         // nothing else shows (their crossings are found exactly between lattice points,
         // whatever the step: it bounds only the thinnest feature a ray can find).
         in.readable = in.volume->bricks->size() > 0;
+        if (res.surface) in.distances = e.scalar->grid.get();
         if (in.visible) {
             double& f = res.surface ? finestSurface : finest;
             f = std::min(f, in.volume->finestVoxel);

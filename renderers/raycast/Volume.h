@@ -130,6 +130,12 @@ public:
     /// Index of the brick of the last state() call (not kNoLeaf).
     size_t index() const { return mBricks->indexOf(mBrick); }
 
+    /// The value at the origin voxel of cell @a c of the last state() call (not kNoLeaf).
+    float originValue(const openvdb::Coord& c) const
+    {
+        return mBricks->value(mBrick->voxels[((c.x() & 7) * Bricks::kSide + (c.y() & 7)) * Bricks::kSide + (c.z() & 7)]);
+    }
+
     /// Label bricks: the nearest id in the cell of the last state() call (not kNoLeaf).
     int nearestLabel(const openvdb::Coord& c, float fx, float fy, float fz) const
     {

@@ -57,12 +57,6 @@ void StageFrame::setJoint(const FusionSpec& spec)
     joint = spec.joint && spec.mode == FusionMode::PropertyGradient ? std::make_shared<const JointFunction>(*spec.joint) : nullptr;
 }
 
-const Material& noDataMaterial()
-{
-    static const Material kEmpty = zeroMaterial();
-    return kEmpty;
-}
-
 Classifier inputClassifier(const FusionSpec& fusion, size_t i, const Modality& m)
 {
     const ClassificationSpec& spec = fusion.inputs[i].classification;

@@ -46,7 +46,7 @@ template<FusionMode M>
 SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stage, size_t i, InputReadings& r,
                                  SampleInputs& s)
 {
-    if (r.absent[i]) {
+    if (r.absent[i] || in.surface) {  // a surface has no matter between its crossings
         s.mats[i] = &noDataMaterial();
         s.alphas[i] = 0.0f;
         return;
@@ -88,6 +88,13 @@ SPARSE_INLINE void classifyAndWeigh(const ResolvedInput* const* inputs, size_t n
 {
     if constexpr (M == FusionMode::Property) {
         weights.evaluate(s.u, r.gm, r.ids, s.alphas, s.beta, n);
+        // A surface's distance steers the weights; it is no property to fuse (it has no
+        // matter between its crossings): it adds 0, as an input without data does.
+        for (size_t i = 0; i < n; ++i) {
+            if (!inputs[i]->surface) continue;
+            s.u[i] = 0.0f;
+            s.g[i] = openvdb::Vec3s(0.0f);
+        }
         return;
     } else {
         if constexpr (M == FusionMode::PropertyGradient) {

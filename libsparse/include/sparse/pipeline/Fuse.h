@@ -3,6 +3,7 @@
 /// record into a colour and a step opacity, with the mode chosen at compile time.
 #pragma once
 
+#include <sparse/pipeline/Inputs.h>
 #include <sparse/pipeline/Sample.h>
 
 namespace sparse::pipeline {
@@ -83,7 +84,9 @@ SPARSE_INLINE bool fuseMaterial(const SampleInputs& s, size_t n, const StageFram
             m = zeroMaterial();
             g = openvdb::Vec3s(0.0f);
             for (size_t i = 0; i < n; ++i) {
-                if (s.beta[i] <= 0.0f) continue;
+                // The empty material adds nothing (an input without data there has no
+                // gradient either).
+                if (s.beta[i] <= 0.0f || s.mats[i] == &noDataMaterial()) continue;
                 addMaterial(m, *s.mats[i], s.beta[i]);
                 g += s.beta[i] * s.g[i];
             }

@@ -125,7 +125,20 @@ Classifier inputClassifier(const FusionSpec& fusion, size_t i, const Modality& m
 std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused = nullptr,
                                          const Clipping& sceneClip = {});
 
-/// The empty material: what an input reads where it has no data.
-const Material& noDataMaterial();
+namespace detail {
+inline Material makeNoDataMaterial()
+{
+    Material m;
+    m.alpha = 0.0f;
+    m.emission = m.ambient = m.diffuse = m.specular = openvdb::Vec3s(0.0f);
+    m.ka = m.kd = m.ks = m.shininess = 0.0f;
+    return m;
+}
+inline const Material kNoDataMaterial = makeNoDataMaterial();
+} // namespace detail
+
+/// @brief The empty material (every component zero): what an input reads where it has no
+/// data, and a surface between its crossings. One object: a mix may skip it by address.
+inline const Material& noDataMaterial() { return detail::kNoDataMaterial; }
 
 } // namespace sparse::pipeline
