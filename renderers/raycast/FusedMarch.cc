@@ -344,7 +344,7 @@ private:
             if (mFused.weightsReadValues) {
                 locate(tc);
                 readLocated();
-                setDistance(i, tc, true, d);
+                surfaceDistancesAt(tc);
             }
             float beta = 1.0f;  // opacity weights: the crossing is the only matter there
             if (mFused.weights.kind != WeightFunction::Kind::Opacity) {
@@ -363,7 +363,18 @@ private:
             }
             if (addSample(acc, c, a, tc, mFrame)) return true;
         }
+        if (mFused.weightsReadValues) surfaceDistancesAt(k * mFrame.step);  // sample k's again
         return false;
+    }
+
+    /// Every surface's distance at ray parameter @a t, for the weights.
+    void surfaceDistancesAt(double t)
+    {
+        for (size_t j = 0; j < mSurfaceCount; ++j) {
+            float d = 0.0f;
+            const bool known = distance(mSurfaces[j], t, d, true);
+            setDistance(mSurfaces[j], t, known, d);
+        }
     }
 
     /// The weights and, for the modes that fuse after it, each input's classification and
