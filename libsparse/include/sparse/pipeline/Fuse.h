@@ -22,16 +22,6 @@ SPARSE_INLINE void addMaterial(Material& out, const Material& m, float w)
     out.specular += w * m.specular;
 }
 
-/// A material with every component zero (the start of a material sum).
-inline Material zeroMaterial()
-{
-    Material m;
-    m.alpha = 0.0f;
-    m.emission = m.ambient = m.diffuse = m.specular = openvdb::Vec3s(0.0f);
-    m.ka = m.kd = m.ks = m.shininess = 0.0f;
-    return m;
-}
-
 /// Property fusion's fused value, equation (4): p = sum of beta_i u_i over @a n inputs.
 SPARSE_INLINE float fuseProperty(const float* beta, const float* u, size_t n)
 {

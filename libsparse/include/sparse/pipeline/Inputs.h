@@ -125,8 +125,8 @@ Classifier inputClassifier(const FusionSpec& fusion, size_t i, const Modality& m
 std::vector<ResolvedInput> resolveInputs(const Study& study, const FusionSpec& fusion, const Classifier* fused = nullptr,
                                          const Clipping& sceneClip = {});
 
-namespace detail {
-inline Material makeNoDataMaterial()
+/// A material with every component zero (the start of a material sum).
+inline Material zeroMaterial()
 {
     Material m;
     m.alpha = 0.0f;
@@ -134,7 +134,9 @@ inline Material makeNoDataMaterial()
     m.ka = m.kd = m.ks = m.shininess = 0.0f;
     return m;
 }
-inline const Material kNoDataMaterial = makeNoDataMaterial();
+
+namespace detail {
+inline const Material kNoDataMaterial = zeroMaterial();
 } // namespace detail
 
 /// @brief The empty material (every component zero): what an input reads where it has no
