@@ -179,6 +179,10 @@ using namespace scene_json;
 
 namespace {
 
+/// The fields of a scene's renderer block that every renderer reads (RenderSettings).
+const std::vector<const char*> kCommonRendererFields{"name", "step", "blend", "early_termination", "opacity_unit_mm",
+                                                     "depth_threshold", "jitter"};
+
 /// @brief Parse JSON text, refusing a key given twice in one object (nlohmann keeps the
 /// last one silently, so a typo'd copy would override the intended field).
 json parseJson(const std::string& text, const std::string& source)
@@ -263,7 +267,8 @@ void RendererOptions::expectOnly(const std::vector<std::string>& known, const st
 {
     for (const auto& kv : mValues) {
         if (std::find(known.begin(), known.end(), kv.first) != known.end()) continue;
-        std::string list = "name, step, blend, early_termination, opacity_unit_mm, depth_threshold";
+        std::string list;
+        for (const char* k : kCommonRendererFields) list += std::string(list.empty() ? "" : ", ") + k;
         for (const std::string& k : known) list += ", " + k;
         throw FormatError(mWhere + "." + kv.first + ": unknown field for renderer '" + renderer + "' (expected one of " +
                           list + ")");
@@ -398,15 +403,15 @@ Scene parseScene(const std::string& text, const std::string& source)
         json common = json::object();
         s.rendererOptions = RendererOptions(source + ": renderer");
         if (block.is_object()) {
-            static const std::set<std::string> kCommon{"name", "step", "blend", "early_termination", "opacity_unit_mm",
-                                                       "depth_threshold"};
             for (auto it = block.begin(); it != block.end(); ++it) {
-                if (kCommon.count(it.key())) common[it.key()] = it.value();
+                if (std::find(kCommonRendererFields.begin(), kCommonRendererFields.end(), it.key()) !=
+                    kCommonRendererFields.end()) {
+                    common[it.key()] = it.value();
+                }
                 else s.rendererOptions.set(it.key(), it.value().dump());
             }
         }
-        Reader rr(block.is_object() ? common : block, "renderer", source,
-                  {"name", "step", "blend", "early_termination", "opacity_unit_mm", "depth_threshold"});
+        Reader rr(block.is_object() ? common : block, "renderer", source, kCommonRendererFields);
         s.renderer = rr.string("name", s.renderer);
         RenderSettings& rc = s.settings;
         rc.step = rr.number("step", rc.step, 1e-3, 16.0);
@@ -416,6 +421,7 @@ Scene parseScene(const std::string& text, const std::string& source)
         rc.earlyTermination = float(rr.number("early_termination", rc.earlyTermination, 1e-3, 1.0));
         rc.opacityUnitMm = float(rr.number("opacity_unit_mm", rc.opacityUnitMm, 1e-6));
         rc.depthThreshold = float(rr.number("depth_threshold", rc.depthThreshold, 1e-3, 1.0));
+        rc.jitter = rr.boolean("jitter", rc.jitter);
     }
     if (r.has("fusion")) {
         s.fusion.emplace();

@@ -22,8 +22,7 @@ using nlohmann::json;
 class Reader
 {
 public:
-    Reader(const json& obj, std::string path, const std::string& source,
-           std::initializer_list<const char*> allowed)
+    Reader(const json& obj, std::string path, const std::string& source, const std::vector<const char*>& allowed)
         : mObj(obj), mPath(std::move(path)), mSource(source)
     {
         if (!mObj.is_object()) fail(mPath.empty() ? "the scene" : mPath, "expected an object", mObj);

@@ -9,6 +9,7 @@
 #include <sparse/Scene.h>
 #include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Composite.h>
+#include <sparse/pipeline/Jitter.h>
 #include <sparse/pipeline/Sample.h>
 
 #include <tbb/blocked_range2d.h>
@@ -40,6 +41,11 @@ struct Frame
     /// Monomodal 1D transfer functions: each table entry's opacity corrected for the step.
     std::vector<float> stepAlpha;
     pipeline::Clipping clip;  ///< monomodal: the scene's cutaway (fused inputs carry their own)
+
+    /// @brief How far (mm) before the eye the lattice of pixel (@a x, @a y)'s ray starts:
+    /// its offset (pipeline/Jitter.h) in steps, 0 without jitter. A pixel marches the ray
+    /// from eye - shift * dir, so that its samples sit at k * step - shift from the eye.
+    double shift(int x, int y) const { return settings.jitter ? step * pipeline::rayOffset(x, y) : 0.0; }
 };
 
 /// What one ray produced.
@@ -51,6 +57,14 @@ struct RayResult
     std::uint64_t samples = 0;
     std::uint64_t replayed = 0;  ///< of them, re-fused from a ray record
 };
+
+/// @a r with its depth, a parameter of the ray moved back by @a shift (Frame::shift()),
+/// measured from the eye again.
+inline RayResult unshifted(RayResult r, double shift)
+{
+    r.depth -= float(shift);
+    return r;
+}
 
 /// Add a sample of colour @a c and step opacity @a a at ray parameter @a t to @a acc; true
 /// once the ray may stop.

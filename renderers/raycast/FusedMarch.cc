@@ -20,6 +20,8 @@ struct FusedTask
     std::vector<std::optional<BrickCursor>> cursors;
     std::vector<std::optional<openvdb::FloatGrid::ConstAccessor>> distances;  ///< per surface
     RayT ray;                    ///< this pixel's ray in the union's index space
+    double shift = 0.0;          ///< its lattice's offset (Frame::shift())
+    openvdb::Vec3d origin;       ///< and its world origin, moved back by that
     double start = 0.0;          ///< where it may start marching
     std::vector<RayT> rays;      ///< and in each input's
     pipeline::RayClip clips[kMaxInputs];  ///< the pixel's ray through each input's cutaway
@@ -103,7 +105,7 @@ public:
                 if (crossed(k)) return finished(acc, r);
                 if (!gather(t)) continue;
                 ++r.samples;
-                const openvdb::Vec3s pw = mStage.position(mFrame.camera.eye(), t, mDir);
+                const openvdb::Vec3s pw = mStage.position(mTask.origin, t, mDir);
                 classifyAndWeigh(pw);
                 // A sample where no input has opacity is transparent under any weights: it
                 // is not recorded.
@@ -351,7 +353,7 @@ private:
                 mFused.weights.evaluate(mSample.u, mRead.gm, mRead.ids, mSample.alphas, mSample.beta, mCount);
                 beta = mSample.beta[i];
             }
-            const openvdb::Vec3s pw = mStage.position(mFrame.camera.eye(), tc, mDir);
+            const openvdb::Vec3s pw = mStage.position(mTask.origin, tc, mDir);
             openvdb::Vec3s c(0.0f);
             float a = 0.0f;
             pipeline::shadeCrossing(mFused.inputs[i].resolved, g, beta, mStage, mToEye, pw, c, a);
@@ -463,12 +465,14 @@ void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool thr
             if (replay && replay->ray(x, y).count == 0 && replay->ray(x, y).kNext < 0.0) return RayResult{};
             openvdb::Vec3d o, d;
             frame.camera.ray(x + 0.5, y + 0.5, o, d);
+            o -= task.shift * d;
+            task.origin = o;
             pipeline::FrontToBack acc;
             RayResult r;
             double kFrom = -HUGE_VAL;
             if (replay) {
                 const RayRecord::Ray& ray = replay->ray(x, y);
-                const bool done = replayer->replay(x, y, d, acc, r);
+                const bool done = replayer->replay(x, y, o, d, acc, r);
                 r.replayed = r.samples;
                 if (done || ray.kNext < 0.0) return finished(acc, r);
                 kFrom = ray.kNext;  // the new weights see deeper than the record: march on
@@ -503,11 +507,12 @@ void renderFusedImage(const FusedFrame& fusedFrame, const Frame& frame, bool thr
     const bool aov = fusedFrame.aov && image.layers().size() == n;
     renderTiles<FusedTask>(image, threaded, stats, progress, [&] { return std::make_unique<FusedTask>(fusedFrame); },
         [&](FusedTask& task, int x, int y) {
-            if (!aov) return pixel(task, x, y);
+            task.shift = frame.shift(x, y);
+            if (!aov) return unshifted(pixel(task, x, y), task.shift);
             task.aovs.reset(n);
             const RayResult out = pixel(task, x, y);
-            task.aovs.store(image, x, y, n);
-            return out;
+            task.aovs.store(image, x, y, n, float(task.shift));
+            return unshifted(out, task.shift);
         });
 }
 

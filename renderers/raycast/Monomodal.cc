@@ -20,6 +20,7 @@ struct TaskState
     BrickCursor cursor;
     const Bricks* colour;  ///< colour modalities: the RGB bricks
     pipeline::RayClip clip;  ///< the current ray's cutaway
+    openvdb::Vec3d origin;   ///< and its world origin (Frame::shift())
     TaskState(const Volume<GridT>& v, const Bricks* rgb)
         : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible), colour(rgb) {}
 
@@ -102,7 +103,7 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                 a = pipeline::correctOpacity(mat2.alpha, stepOverUnit);
             }
             if constexpr (Shade) {
-                if (batched.add(*mat, g, stage.position(frame.camera.eye(), t, worldDir), a, float(t),
+                if (batched.add(*mat, g, stage.position(task.origin, t, worldDir), a, float(t),
                                 frame.settings.earlyTermination, frame.settings.depthThreshold)) {
                     return finished(acc, r);
                 }
@@ -183,12 +184,15 @@ void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& fr
         [&](TaskState<GridT>& task, int x, int y) {
             openvdb::Vec3d o, d;
             frame.camera.ray(x + 0.5, y + 0.5, o, d);
+            const double shift = frame.shift(x, y);
+            o -= shift * d;
             task.clip = pipeline::RayClip(frame.clip, o, d);
             if (task.clip.lo > task.clip.hi) return RayResult{};
             const RayT ray = vol.spans.indexRay(o, d);
             const double start = vol.spans.start(ray);
             if (start < 0.0) return RayResult{};
-            return rayFn(task, ray, std::max(start, task.clip.lo), d);
+            task.origin = o;
+            return unshifted(rayFn(task, ray, std::max(start, task.clip.lo), d), shift);
         });
 }
 

@@ -44,8 +44,8 @@ namespace {
 /// @a r; true once the ray terminates.
 template<FusionMode M>
 bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const FusedFrame& fusedFrame,
-                  const Frame& frame, const openvdb::Vec3d& worldDir, const float* constantBeta, pipeline::FrontToBack& acc,
-                  RayResult& r)
+                  const Frame& frame, const openvdb::Vec3d& origin, const openvdb::Vec3d& worldDir, const float* constantBeta,
+                  pipeline::FrontToBack& acc, RayResult& r)
 {
     const size_t n = rec.inputs;
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
@@ -99,7 +99,7 @@ bool replayRecord(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
         const double t = tile.t[j];
         openvdb::Vec3s c;
         float a;
-        if (!pipeline::fuseSample<M>(s, n, frame.stage, toEye, frame.stage.position(frame.camera.eye(), t, worldDir), c, a)) continue;
+        if (!pipeline::fuseSample<M>(s, n, frame.stage, toEye, frame.stage.position(origin, t, worldDir), c, a)) continue;
         if (addSample(acc, c, a, t, frame)) return true;
     }
     return false;
@@ -123,14 +123,15 @@ Replayer::Replayer(const RayRecord& record, const FusedFrame& fusedFrame, const 
 #endif
 }
 
-bool Replayer::replay(int x, int y, const openvdb::Vec3d& d, pipeline::FrontToBack& acc, RayResult& r) const
+bool Replayer::replay(int x, int y, const openvdb::Vec3d& o, const openvdb::Vec3d& d, pipeline::FrontToBack& acc,
+                      RayResult& r) const
 {
     const RayRecord::Ray& ray = mRecord.ray(x, y);
     const RayRecord::Tile& tile = mRecord.tile(x, y);
     const float* beta = mConstantBeta.empty() ? nullptr : mConstantBeta.data();
 #if defined(__SSE2__)
     // Constant weights: the packed re-fusions, vectorised (replayRecord() up to rounding).
-    if (mPacked) return replayPacked(mRecord, tile, ray, mFrame, d, *mPacked, acc, r);
+    if (mPacked) return replayPacked(mRecord, tile, ray, mFrame, o, d, *mPacked, acc, r);
     if (beta && (mFused.mode == FusionMode::Shading || mFused.mode == FusionMode::Colour)) {
         return replayPackedShaded(mFused.mode == FusionMode::Colour, mRecord, tile, ray, mFrame, beta, acc, r);
     }
@@ -139,12 +140,12 @@ bool Replayer::replay(int x, int y, const openvdb::Vec3d& d, pipeline::FrontToBa
     case FusionMode::PropertyGradient:
         // With a joint function, one material per sample; otherwise fused as mf is
         // (equation 5 mixes the materials too).
-        if (mFrame.stage.joint) return replayRecord<FusionMode::PropertyGradient>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
+        if (mFrame.stage.joint) return replayRecord<FusionMode::PropertyGradient>(mRecord, tile, ray, mFused, mFrame, o, d, beta, acc, r);
         [[fallthrough]];
     case FusionMode::Material:
-        return replayRecord<FusionMode::Material>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
-    case FusionMode::Shading: return replayRecord<FusionMode::Shading>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
-    default: return replayRecord<FusionMode::Colour>(mRecord, tile, ray, mFused, mFrame, d, beta, acc, r);
+        return replayRecord<FusionMode::Material>(mRecord, tile, ray, mFused, mFrame, o, d, beta, acc, r);
+    case FusionMode::Shading: return replayRecord<FusionMode::Shading>(mRecord, tile, ray, mFused, mFrame, o, d, beta, acc, r);
+    default: return replayRecord<FusionMode::Colour>(mRecord, tile, ray, mFused, mFrame, o, d, beta, acc, r);
     }
 }
 

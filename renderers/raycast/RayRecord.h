@@ -124,9 +124,10 @@ class Replayer
 public:
     Replayer(const RayRecord& record, const FusedFrame& fusedFrame, const Frame& frame);
 
-    /// @brief Fuse the recorded samples of pixel (@a x, @a y) (world direction @a worldDir)
-    /// into @a acc and @a r; true once the ray terminates.
-    bool replay(int x, int y, const openvdb::Vec3d& worldDir, pipeline::FrontToBack& acc, RayResult& r) const;
+    /// @brief Fuse the recorded samples of pixel (@a x, @a y) (its ray from world @a origin in
+    /// direction @a worldDir) into @a acc and @a r; true once the ray terminates.
+    bool replay(int x, int y, const openvdb::Vec3d& origin, const openvdb::Vec3d& worldDir, pipeline::FrontToBack& acc,
+                RayResult& r) const;
 
 private:
     const RayRecord& mRecord;
@@ -141,7 +142,8 @@ private:
 std::shared_ptr<const PackedTables> packTables(const FusedFrame& fusedFrame, const RayRecord& rec, const float* beta);
 /// @brief pgf or mf re-fusion of one ray under constant weights, four samples at a time.
 bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& frame,
-                  const openvdb::Vec3d& worldDir, const PackedTables& packed, pipeline::FrontToBack& acc, RayResult& r);
+                  const openvdb::Vec3d& origin, const openvdb::Vec3d& worldDir, const PackedTables& packed,
+                  pipeline::FrontToBack& acc, RayResult& r);
 /// @brief sf (@a colour false) or cf re-fusion of one ray under constant weights @a beta, each
 /// input's channels decoded and weighted as one vector.
 bool replayPackedShaded(bool colour, const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray,

@@ -141,7 +141,8 @@ std::string rayRecordKey(const Study& study, const Scene& scene, const FusedFram
     const bool shadedBefore = spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour;
     Fingerprint fp;
     fp.add(scene.width).add(scene.height).add(frame.step).add(frame.stage.stepOpacity.stepOverReference())
-        .add(frame.settings.earlyTermination).add(frame.settings.depthThreshold).add(fusedFrame.weightsReadValues)
+        .add(frame.settings.earlyTermination).add(frame.settings.depthThreshold).add(frame.settings.jitter)
+        .add(fusedFrame.weightsReadValues)
         .add(spec.weights.usesGradients()).add(frame.stage.shade).add(fusedFrame.preshaded);
     if (shadedBefore) {
         fp.add(fingerprint(resolveLighting(scene, frame.camera))).add(frame.stage.ramp.lo).add(frame.stage.ramp.hi);

@@ -74,7 +74,8 @@ std::shared_ptr<const PackedTables> packTables(const FusedFrame& fusedFrame, con
 }
 
 bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRecord::Ray& ray, const Frame& frame,
-                  const openvdb::Vec3d& worldDir, const PackedTables& packed, pipeline::FrontToBack& acc, RayResult& r)
+                  const openvdb::Vec3d& origin, const openvdb::Vec3d& worldDir, const PackedTables& packed,
+                  pipeline::FrontToBack& acc, RayResult& r)
 {
     const size_t n = rec.inputs, live = packed.inputs.size();
     const pipeline::StageFrame& stage = frame.stage;
@@ -131,7 +132,7 @@ bool replayPacked(const RayRecord& rec, const RayRecord::Tile& tile, const RayRe
         if (stage.lights.anyPoint) {
             alignas(16) float p[3][4] = {};
             for (std::uint32_t q = 0; q < m; ++q) {
-                const openvdb::Vec3s x = stage.position(frame.camera.eye(), double(tile.t[j0 + q]), worldDir);
+                const openvdb::Vec3s x = stage.position(origin, double(tile.t[j0 + q]), worldDir);
                 for (int k = 0; k < 3; ++k) p[k][q] = x[k];
             }
             for (int k = 0; k < 3; ++k) position[k] = Float4::load(p[k]);

@@ -27,6 +27,7 @@ TEST(Scene, EveryFieldHasADefault)
     EXPECT_EQ(s.settings.blend, BlendMode::Composite);
     EXPECT_EQ(s.shading, ShadingModel::SurfaceAndVolume);
     EXPECT_EQ(s.lighting.lights.size(), 1u);
+    EXPECT_TRUE(s.settings.jitter);
 }
 
 TEST(Scene, ParsesTheFullSchema)
@@ -41,7 +42,7 @@ TEST(Scene, ParsesTheFullSchema)
                  {"type": "point", "position": [10, 0, 0], "colour": [1, 0.9, 0.8], "intensity": 2}],
       "camera": {"view": "left", "projection": "orthographic", "height": 200},
       "image": {"width": 320, "height": 200, "background": [1, 1, 1, 0]},
-      "renderer": {"name": "raycast", "step": 0.25, "blend": "mip", "early_termination": 0.95}
+      "renderer": {"name": "raycast", "step": 0.25, "blend": "mip", "early_termination": 0.95, "jitter": false}
     })", "s.json");
     EXPECT_EQ(s.modality, "T1");
     EXPECT_TRUE(s.classification.relative);
@@ -57,6 +58,7 @@ TEST(Scene, ParsesTheFullSchema)
     EXPECT_EQ(s.background[3], 0.0f);
     EXPECT_EQ(s.settings.blend, BlendMode::Maximum);
     EXPECT_DOUBLE_EQ(s.settings.step, 0.25);
+    EXPECT_FALSE(s.settings.jitter);
 }
 
 TEST(Scene, BadScenesNameTheField)
@@ -66,6 +68,7 @@ TEST(Scene, BadScenesNameTheField)
     expectSceneError(R"({"camera": {"fov": "wide"}})", "camera.fov: expected a number, got a string");
     expectSceneError(R"({"image": {"width": 0}})", "image.width: expected a value in [1, 32768], got 0");
     expectSceneError(R"({"renderer": {"step": -1}})", "renderer.step");
+    expectSceneError(R"({"renderer": {"jitter": 1}})", "renderer.jitter: expected true or false");
     expectSceneError(R"({"renderer": {"blend": "sum"}})", "expected one of composite, mip, minip, average, got 'sum'");
     expectSceneError(R"({"transfer_function": {"preset": "rainbow"}})", "unknown transfer-function preset 'rainbow'");
     expectSceneError(R"({"transfer_function": {"points": [{"value": 2}, {"value": 1}]}})", "values must increase");

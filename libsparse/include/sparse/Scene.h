@@ -86,6 +86,9 @@ struct RenderSettings
     float opacityUnitMm = 1.0f;    ///< length (mm) over which a TF opacity applies
     float depthThreshold = 0.5f;   ///< opacity at which the depth (Z) is recorded
     BlendMode blend = BlendMode::Composite;
+    /// Ray renderers: start each ray's samples at its pixel's fixed offset in [0, 1) steps
+    /// (pipeline/Jitter.h), so that the lattice shows no wood-grain rings.
+    bool jitter = true;
     /// @throw ValueError for out-of-range values.
     void validate() const;
 };

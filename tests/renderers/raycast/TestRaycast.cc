@@ -2,6 +2,7 @@
 #include "RenderScenes.h"
 
 #include <sparse/Phantom.h>
+#include <sparse/pipeline/Jitter.h>
 #include <sparse/raycast/Raycaster.h>
 
 #include <cmath>
@@ -135,4 +136,62 @@ TEST(Raycast, EmptySpaceSkippingIsReal)
     EXPECT_GT(sparseStats.samples, 0u);
     EXPECT_LT(double(sparseStats.samples), 0.05 * double(denseStats.samples))
         << sparseStats.samples << " vs " << denseStats.samples;
+}
+
+TEST(Raycast, JitterOffsetsAreFixedPerPixelAndSpreadOverAStep)
+{
+    // Offsets in [0, 1), spread evenly, and unlike between neighbours (no rings); the same
+    // pixel always gets the same one.
+    int quarters[4] = {0, 0, 0, 0};
+    double neighbours = 0.0;
+    for (int y = 0; y < 64; ++y) {
+        for (int x = 0; x < 64; ++x) {
+            const double j = pipeline::rayOffset(x, y);
+            ASSERT_GE(j, 0.0);
+            ASSERT_LT(j, 1.0);
+            EXPECT_EQ(j, pipeline::rayOffset(x, y));
+            ++quarters[int(j * 4.0)];
+            neighbours += std::abs(j - pipeline::rayOffset(x + 1, y)) + std::abs(j - pipeline::rayOffset(x, y + 1));
+        }
+    }
+    for (int q : quarters) EXPECT_NEAR(q / 4096.0, 0.25, 0.03);
+    EXPECT_GT(neighbours / (2 * 4096.0), 0.25);  // independent uniform offsets: 1/3
+}
+
+TEST(Raycast, JitteredRaysFindTheFaceWithinAStepAndAreDeterministic)
+{
+    // An opaque box face at y = -20.5 mm seen along +y: the depth is the first sample past
+    // the face, k step - shift from the pixel's origin, so within one step of the face in
+    // every pixel (were the depth not measured from the eye again, up to two steps); without
+    // jitter it is the same in every pixel.
+    Study study;
+    study.add(boxModality(openvdb::CoordBBox(openvdb::Coord(-30, -20, -30), openvdb::Coord(30, 19, 30)), 1.0f));
+    Scene s = slabScene(1.0f, 0.3);
+    const Camera cam = resolveCamera(s, study);
+    auto depths = [&](bool jitter, double& lo, double& hi) {
+        s.settings.jitter = jitter;
+        const Image image = render(study, s);
+        EXPECT_EQ(image.rgba(7, 9), render(study, s, nullptr, false).rgba(7, 9));
+        lo = HUGE_VAL;
+        hi = -HUGE_VAL;
+        for (int y = 0; y < image.height(); ++y) {
+            for (int x = 0; x < image.width(); ++x) {
+                openvdb::Vec3d o, d;
+                cam.ray(x + 0.5, y + 0.5, o, d);
+                const double face = -20.5 - o.y();
+                lo = std::min(lo, double(image.depth(x, y)) - face);
+                hi = std::max(hi, double(image.depth(x, y)) - face);
+            }
+        }
+        return image;
+    };
+    double lo = 0.0, hi = 0.0;
+    const Image jittered = depths(true, lo, hi);
+    EXPECT_GE(lo, -0.01);  // the function's ramp: values 0.49 to 0.51, 0.01 mm either side
+    EXPECT_LT(hi, 0.3 + 0.01);
+    EXPECT_GT(hi - lo, 0.25);  // spread over the step
+    const Image again = render(study, s);
+    for (int y = 0; y < 64; ++y) for (int x = 0; x < 64; ++x) ASSERT_EQ(jittered.rgba(x, y), again.rgba(x, y));
+    depths(false, lo, hi);
+    EXPECT_LT(hi - lo, 1e-4);
 }

@@ -5,6 +5,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Surface.h>
+#include <sparse/pipeline/Jitter.h>
 #include <sparse/raycast/Raycaster.h>
 
 #include <openvdb/tools/LevelSetSphere.h>
@@ -212,12 +213,20 @@ TEST(RaycastSurface, ASurfaceInsideAHomogeneousSlabIsAttenuatedByItsDepth)
             if (!hitSphere(cam, x, y, kRadius, hit, fromAxis) || fromAxis > kRadius - 1.0) continue;
             // The slab in front of the surface: from its face at value 1/2, half a voxel
             // before its first voxel's centre (y = -20), to the crossing. Its samples lie on
-            // the lattice k step from the ray's origin (one on the face: value 1/2 is opaque
-            // already): the depth they cover is n step.
+            // the lattice k step - shift from the ray's origin, shift the pixel's jitter (one
+            // on the face: value 1/2 is opaque already): the depth they cover is n step.
             openvdb::Vec3d o, d;
             cam.ray(x + 0.5, y + 0.5, o, d);
             const double step = s.settings.step;  // mm: the slab's voxels are 1 mm
-            const double n = std::ceil((hit.y() - o.y()) / step) - std::ceil((-20.5 - o.y()) / step);
+            const double from = o.y() - step * pipeline::rayOffset(x, y);
+            // A lattice point within 0.01 mm of either end may fall on either side of it (the
+            // level set's sphere is not the exact one): skip those rays.
+            auto nearLattice = [&](double y) {
+                const double k = (y - from) / step;
+                return std::abs(k - std::round(k)) * step < 0.01;
+            };
+            if (nearLattice(hit.y()) || nearLattice(-20.5)) continue;
+            const double n = std::ceil((hit.y() - from) / step) - std::ceil((-20.5 - from) / step);
             const double depth = n * step;
             const double t = std::pow(1.0 - kAlpha, depth);  // exp(-sigma depth), sigma = -ln(1 - alpha)
             const openvdb::Vec4s px = image.rgba(x, y);

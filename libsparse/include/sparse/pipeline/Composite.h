@@ -190,14 +190,15 @@ struct InputAovs
         return M == FusionMode::Property ? a * s.beta[i] : M == FusionMode::Colour ? s.alphas[i] : stage.stepOpacity(s.alphas[i]);
     }
 
-    /// Write the @a n inputs' outputs at pixel (@a x, @a y) of @a image's layers (one per input).
-    void store(Image& image, int x, int y, size_t n) const
+    /// Write the @a n inputs' outputs at pixel (@a x, @a y) of @a image's layers (one per
+    /// input), the depths less @a depthShift (a ray marched from before the eye).
+    void store(Image& image, int x, int y, size_t n, float depthShift = 0.0f) const
     {
         for (size_t i = 0; i < n; ++i) {
             Image::Layer& layer = image.layers()[i];
             const size_t p = layer.index(x, y, image.width());
             layer.rgba[p] = rgba[i];
-            layer.depth[p] = depth[i];
+            layer.depth[p] = depth[i] - depthShift;
             layer.weight[p] = total > 0.0f ? weight[i] / total : 0.0f;
         }
     }

@@ -13,12 +13,14 @@
 /// | shading, step opacity (scalar and SIMD lanes) | Shading.h, Lanes.h |
 /// | compositors, image blending | Composite.h |
 /// | surfaces: crossings of a level set, their colour and opacity | Surface.h |
+/// | where a ray's samples start (the per-pixel jitter) | Jitter.h |
 #pragma once
 
 #include <sparse/pipeline/Classify.h>
 #include <sparse/pipeline/Composite.h>
 #include <sparse/pipeline/Fuse.h>
 #include <sparse/pipeline/Inputs.h>
+#include <sparse/pipeline/Jitter.h>
 #include <sparse/pipeline/Sample.h>
 #include <sparse/pipeline/Shading.h>
 #include <sparse/pipeline/Surface.h>
