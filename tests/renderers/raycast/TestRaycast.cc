@@ -155,7 +155,7 @@ TEST(Raycast, JitterOffsetsAreFixedPerPixelAndSpreadOverAStep)
         }
     }
     for (int q : quarters) EXPECT_NEAR(q / 4096.0, 0.25, 0.03);
-    EXPECT_GT(neighbours / (2 * 4096.0), 0.25);  // independent uniform offsets: 1/3
+    EXPECT_GT(neighbours / (2 * 4096.0), 0.3);  // independent uniform offsets: 1/3
 }
 
 TEST(Raycast, JitteredRaysFindTheFaceWithinAStepAndAreDeterministic)

@@ -6,19 +6,24 @@
 /// the same image.
 #pragma once
 
-#include <cmath>
+#include <cstdint>
 
 namespace sparse::pipeline {
 
-/// @brief The lattice offset of pixel (@a x, @a y), in [0, 1) steps: interleaved gradient
-/// noise (Jimenez 2014), frac(52.9829189 frac(0.06711056 x + 0.00583715 y)), whose
-/// neighbouring values are spread over [0, 1) like blue noise. In double precision, so that
-/// every platform gives the same offsets.
+/// @brief The lattice offset of pixel (@a x, @a y), in [0, 1) steps: a 32-bit integer hash
+/// of the pixel (Wellons' "lowbias32" mix), whose values are independent between neighbours
+/// (white noise: fine grain, no structure for the lattice to beat against; a structured
+/// pattern such as interleaved gradient noise shows as moire on a smooth surface). Integer
+/// arithmetic: every platform gives the same offsets.
 inline double rayOffset(int x, int y)
 {
-    const double inner = 0.06711056 * double(x) + 0.00583715 * double(y);
-    const double outer = 52.9829189 * (inner - std::floor(inner));
-    return outer - std::floor(outer);
+    std::uint32_t h = std::uint32_t(x) * 0x9E3779B1u ^ std::uint32_t(y) * 0x85EBCA77u;
+    h ^= h >> 16;
+    h *= 0x7FEB352Du;
+    h ^= h >> 15;
+    h *= 0x846CA68Bu;
+    h ^= h >> 16;
+    return double(h) * (1.0 / 4294967296.0);
 }
 
 } // namespace sparse::pipeline
