@@ -33,6 +33,7 @@ add_library(sparse SHARED
   src/OutputFile.cc
   src/VdbFile.cc
   src/Surface.cc
+  src/PreIntegration.cc
   src/MeshReader.cc
 )
 add_library(sparse::sparse ALIAS sparse)

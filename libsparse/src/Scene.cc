@@ -181,7 +181,7 @@ namespace {
 
 /// The fields of a scene's renderer block that every renderer reads (RenderSettings).
 const std::vector<const char*> kCommonRendererFields{"name", "step", "blend", "early_termination", "opacity_unit_mm",
-                                                     "depth_threshold", "jitter"};
+                                                     "depth_threshold", "jitter", "preintegration"};
 
 /// @brief Parse JSON text, refusing a key given twice in one object (nlohmann keeps the
 /// last one silently, so a typo'd copy would override the intended field).
@@ -422,6 +422,7 @@ Scene parseScene(const std::string& text, const std::string& source)
         rc.opacityUnitMm = float(rr.number("opacity_unit_mm", rc.opacityUnitMm, 1e-6));
         rc.depthThreshold = float(rr.number("depth_threshold", rc.depthThreshold, 1e-3, 1.0));
         rc.jitter = rr.boolean("jitter", rc.jitter);
+        rc.preintegration = rr.boolean("preintegration", rc.preintegration);
     }
     if (r.has("fusion")) {
         s.fusion.emplace();

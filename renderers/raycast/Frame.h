@@ -4,6 +4,7 @@
 #pragma once
 
 #include <sparse/Camera.h>
+#include <sparse/PreIntegration.h>
 #include <sparse/Image.h>
 #include <sparse/Renderer.h>
 #include <sparse/Scene.h>
@@ -40,6 +41,9 @@ struct Frame
     float valueLo = 0, valueHi = 1;  ///< window for the grey of projections
     /// Monomodal 1D transfer functions: each table entry's opacity corrected for the step.
     std::vector<float> stepAlpha;
+    /// Monomodal 1D transfer functions with pre-integration: the function over segments of
+    /// this step (null: classify samples).
+    std::shared_ptr<const PreIntegratedFunction> preintegrated;
     pipeline::Clipping clip;  ///< monomodal: the scene's cutaway (fused inputs carry their own)
 
     /// @brief How far (mm) before the eye the lattice of pixel (@a x, @a y)'s ray starts:

@@ -5,6 +5,7 @@
 #include <sparse/pipeline/Shading.h>
 
 #include <cmath>
+#include <type_traits>
 
 namespace sparse::raycast::detail {
 
@@ -21,8 +22,41 @@ struct TaskState
     const Bricks* colour;  ///< colour modalities: the RGB bricks
     pipeline::RayClip clip;  ///< the current ray's cutaway
     openvdb::Vec3d origin;   ///< and its world origin (Frame::shift())
+    /// Pre-integration: the lattice point last read along the ray, and its (gradient, value)
+    /// or id.
+    double lastK = -HUGE_VAL;
+    openvdb::Vec4s last{0.0f};
+    int lastId = 0;
+    const typename GridT::ValueType empty;  ///< the value where there are no bricks
     TaskState(const Volume<GridT>& v, const Bricks* rgb)
-        : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible), colour(rgb) {}
+        : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible), colour(rgb),
+          empty(v.grid->background()) {}
+
+    /// @brief The (gradient, value) at lattice point @a k - 1 before the sample at @a k in
+    /// cell @a current, at index position @a before: the one last read if it was that
+    /// point, else read there (the background without bricks); the cursor is left on
+    /// @a current.
+    SPARSE_INLINE openvdb::Vec4s before(double k, const openvdb::Vec3s& position, const openvdb::Coord& current)
+    {
+        if (lastK == k - 1.0) return last;
+        const Cell cell(position);
+        openvdb::Vec4s v(0.0f, 0.0f, 0.0f, float(empty));
+        if (cursor.state(cell.c) != CellState::kNoLeaf) v = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+        cursor.state(current);
+        return v;
+    }
+
+    /// The label at lattice point @a k - 1 before the sample at @a k in cell @a current (as
+    /// before()).
+    SPARSE_INLINE int labelBefore(double k, const openvdb::Vec3s& position, const openvdb::Coord& current)
+    {
+        if (lastK == k - 1.0) return lastId;
+        const Cell cell(position);
+        int id = int(empty);
+        if (cursor.state(cell.c) != CellState::kNoLeaf) id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
+        cursor.state(current);
+        return id;
+    }
 
     /// The colour in the cell of the last cursor state (colour modalities).
     openvdb::Vec3s rgb(const Cell& cell) const
@@ -54,6 +88,7 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
 {
     RayResult r;
     pipeline::FrontToBack acc;
+    task.lastK = -HUGE_VAL;
     const pipeline::StageFrame& stage = frame.stage;
     const float stepOverUnit = stage.stepOpacity.stepOverReference();
     const openvdb::Vec3s toEye = -openvdb::Vec3s(worldDir);
@@ -76,7 +111,18 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
             float a = 0.0f;
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
-                mat = &cls.labels.classify(task.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz));
+                const int id = task.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
+                mat = &cls.labels.classify(id);
+                if (frame.settings.preintegration) {
+                    // Between two labels the segment is half each one's.
+                    const int front = task.labelBefore(k, eye + dir * float(t - frame.step), cell.c);
+                    task.lastK = k;
+                    task.lastId = id;
+                    if (front != id) {
+                        mat2 = labelSegment(cls.labels.classify(front), *mat);
+                        mat = &mat2;
+                    }
+                }
                 if (mat->alpha <= 0.0f) continue;
                 a = pipeline::correctOpacity(mat->alpha, stepOverUnit);
                 if constexpr (Shade) {
@@ -84,12 +130,25 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                     g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 }
             } else if constexpr (K == ClassKind::Tf1 || K == ClassKind::Colour) {
+                const openvdb::Vec4s front =
+                    frame.preintegrated ? task.before(k, eye + dir * float(t - frame.step), cell.c) : openvdb::Vec4s(0.0f);
                 const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                const int index = cls.tf1.tableIndex(vg[3]);
                 if constexpr (Shade) g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
-                a = frame.stepAlpha[size_t(index)];
-                if (a <= 0.0f) continue;  // empty: no shading
-                mat = &cls.tf1.tableEntry(index);
+                if (const PreIntegratedFunction* pre = frame.preintegrated.get()) {
+                    task.lastK = k;
+                    task.last = vg;
+                    // The segment's normal: the mean of its ends' gradients.
+                    if constexpr (Shade) g = 0.5f * (g + openvdb::Vec3s(front[0], front[1], front[2]));
+                    const int f = pre->bin(front[3]), b = pre->bin(vg[3]);
+                    a = pre->stepAlpha(f, b);
+                    if (a <= 0.0f) continue;
+                    mat = &pre->material(f, b);
+                } else {
+                    const int index = cls.tf1.tableIndex(vg[3]);
+                    a = frame.stepAlpha[size_t(index)];
+                    if (a <= 0.0f) continue;  // empty: no shading
+                    mat = &cls.tf1.tableEntry(index);
+                }
                 if constexpr (K == ClassKind::Colour) {
                     mat2 = pipeline::colourMaterial(*mat, task.rgb(cell));
                     mat = &mat2;

@@ -37,6 +37,30 @@ struct Raycaster::Prepared
     std::vector<Entry> entries;
     /// Where bricks are found and kept between processes (the render context's; null: none).
     ModelStore* store = nullptr;
+    /// Where view-independent models of the raycaster's own are kept between renders (the
+    /// render context's; null: none, the last one is kept here).
+    ModelCache* cache = nullptr;
+    std::string preintegratedKey;
+    std::shared_ptr<const PreIntegratedFunction> preintegrated;
+
+    /// @a cls's function pre-integrated over segments of @a stepOverReference, for values in
+    /// [@a lo, @a hi] (one per function, step and range, from the cache).
+    std::shared_ptr<const PreIntegratedFunction> preIntegrate(const Classifier& cls, float stepOverReference, double lo,
+                                                              double hi)
+    {
+        std::ostringstream key;
+        key << "preintegrated/tf=" << std::hex << fingerprint(cls) << "/step,range="
+            << Fingerprint().add(stepOverReference).add(lo).add(hi).value();
+        auto build = [&] { return std::make_shared<const PreIntegratedFunction>(cls.tf1, stepOverReference, lo, hi); };
+        if (cache) {
+            return cache->get<PreIntegratedFunction>(key.str(), build, [](const PreIntegratedFunction& p) { return p.bytes(); });
+        }
+        if (key.str() != preintegratedKey) {
+            preintegrated = build();
+            preintegratedKey = key.str();
+        }
+        return preintegrated;
+    }
     /// The union of the last fused render's spans, and what it was built from: the common
     /// space's span mask, then each visible input's.
     std::vector<openvdb::BoolGrid::ConstPtr> unionKey;
@@ -180,6 +204,7 @@ Image Raycaster::renderScene(const Study& study, const Scene& scene, const Rende
                              const ProgressFn& progress)
 {
     mPrepared->store = context.store;
+    mPrepared->cache = context.cache;
     if (scene.fusion) return renderFused(study, scene, context, statsOut, progress);
     if (sceneModality(scene, study).isSurface()) return renderFused(study, surfacesAsFusion(scene, study), context, statsOut, progress);
     Image image = renderMonomodal(study, scene, statsOut, progress);
@@ -205,6 +230,9 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     frame.stage.ramp = pipeline::SurfaceRamp(float(scene.surfaceLo * gradScale), float(scene.surfaceHi * gradScale));
     if (cls.kind == Classifier::Kind::Function1D && m.voxelClass() != VoxelClass::Label) {
         frame.stepAlpha = frame.stage.stepOpacity.exactTable(cls.tf1, TransferFunction1D::kTableSize);
+        if (scene.settings.preintegration && scene.settings.blend == BlendMode::Composite) {
+            frame.preintegrated = mPrepared->preIntegrate(cls, frame.stage.stepOpacity.stepOverReference(), lo, hi);
+        }
     }
     frame.valueLo = float(lo);
     frame.valueHi = float(hi > lo ? hi : lo + 1.0);

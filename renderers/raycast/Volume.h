@@ -121,7 +121,7 @@ public:
     /// (false where there is no brick).
     bool brickInField() const { return mInField; }
 
-    /// (gradient, value) in the cell of the last state() call, which must have been kOn.
+    /// (gradient, value) in the cell of the last state() call (not kNoLeaf).
     SPARSE_INLINE openvdb::Vec4s trilinear(const openvdb::Coord& c, float fx, float fy, float fz) const
     {
         return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);

@@ -39,7 +39,7 @@ struct Settings
     std::string modality, view, size, tf, blend, shading, projection, fusion, fuse, pipeline, renderer, memoryLimit;
     std::vector<std::string> weights;
     double step = 0.0, azimuth = kUnset, elevation = kUnset, cacheMb = 0.0;
-    bool force = false, verbose = false, quiet = false, aov = false, clearStore = false, noJitter = false;
+    bool force = false, verbose = false, quiet = false, aov = false, clearStore = false, noJitter = false, preintegrate = false;
     std::string modelStore;  ///< empty: ModelStore::defaultDirectory()
     double modelStoreMb = double(ModelStore::kDefaultBudget >> 20);
     std::string fit;
@@ -103,6 +103,7 @@ int run(int argc, char** argv)
     app.add_option("--size", st.size, "image size WIDTHxHEIGHT");
     app.add_option("--step", st.step, "sample step in voxels of the finest grid (0.001 to 16)")->check(tool::Finite);
     app.add_flag("--no-jitter", st.noJitter, "start every ray's samples on the same lattice (the scene's renderer.jitter: false)");
+    app.add_flag("--preintegrate", st.preintegrate, "pre-integrated classification (the scene's renderer.preintegration: true)");
     app.add_option("--tf", st.tf, "transfer-function preset: ct-bone, ct-skin, mr-skin, mr-brain, hot-metal, grey");
     app.add_option("--blend", st.blend, "composite, mip, minip or average");
     app.add_option("--shading", st.shading, "volume or surface-and-volume");
@@ -207,6 +208,7 @@ int run(int argc, char** argv)
     }
     if (app.count("--step") > 0) scene.settings.step = st.step;
     if (st.noJitter) scene.settings.jitter = false;
+    if (st.preintegrate) scene.settings.preintegration = true;
     if (!st.tf.empty()) {
         makePreset(st.tf, 0.0, 1.0);  // validates the name
         scene.classification = ClassificationSpec{};

@@ -89,6 +89,9 @@ struct RenderSettings
     /// Ray renderers: start each ray's samples at its pixel's fixed offset in [0, 1) steps
     /// (pipeline/Jitter.h), so that the lattice shows no wood-grain rings.
     bool jitter = true;
+    /// Pre-integrated classification (PreIntegration.h): 1D functions and labels classify
+    /// the segment between two samples, not the sample alone.
+    bool preintegration = false;
     /// @throw ValueError for out-of-range values.
     void validate() const;
 };
