@@ -3,8 +3,10 @@
 step-0.125 reference, with and without each remedy for the sample lattice: the per-pixel
 jitter (renderer.jitter) and pre-integrated classification (renderer.preintegration).
 
-The reference is the plain render (no jitter, no pre-integration) at step 0.125, the closest
-to the continuous integral that sampling alone gets. Cases: Colin27 T1 (mr-skin), the AAL
+Two references, both plain renders (no jitter, no pre-integration): at step 0.125, as asked,
+and at step 1/32, nearer the continuous integral. Without jitter the plain renders' samples
+are a subset of the step-0.125 reference's (every lattice is fixed to the eye), which
+flatters them against it; the second reference shares nothing with any of them. Cases: Colin27 T1 (mr-skin), the AAL
 labels (default palette), T1 + AAL fused in mf, and, with ../shared/data, the porcine CT
 (ct-bone). Images: 512x512 RGB (EXR, linear), PSNR over every pixel, peak 1.
 
@@ -69,17 +71,18 @@ def main():
             run([render, "-q", "--force", study, "-s", path, "-o", os.path.join(args.keep, name + ".png")])
         return read(out)
 
-    print(f"{args.size}x{args.size}; PSNR (dB) against the plain render at step 0.125")
+    print(f"{args.size}x{args.size}; PSNR (dB) against the plain render at step 0.125 / at step 1/32")
     print()
     print("| case | step | " + " | ".join(v[0] for v in VARIANTS) + " |")
     print("|---|---|" + "---|" * len(VARIANTS))
     for c, (title, study, base) in enumerate(cases):
         ref = image(study, base, 0.125, False, False, f"case{c}_ref")
+        fine = image(study, base, 1.0 / 32.0, False, False, f"case{c}_fine")
         for step in STEPS:
             cells = []
             for name, jitter, pre in VARIANTS:
                 got = image(study, base, step, jitter, pre, f"case{c}_step{step}_{name.replace(' ', '_')}")
-                cells.append(f"{psnr(got, ref):.2f}")
+                cells.append(f"{psnr(got, ref):.2f} / {psnr(got, fine):.2f}")
             print(f"| {title} | {step:g} | " + " | ".join(cells) + " |", flush=True)
     return 0
 

@@ -87,6 +87,19 @@ Modality::Modality(openvdb::GridBase::Ptr grid)
             + "': the grid transform is not linear (" + mGrid->transform().mapType()
             + "): expected an affine index-to-world map");
     }
+    // A grid from another tool has no stored value range: its active values give one (what
+    // windows, presets and pre-integration read), the finite ones only.
+    if (!mGrid->getMetadata<openvdb::DoubleMetadata>(kMinKey)) {
+        if (const auto scalars = openvdb::GridBase::grid<openvdb::FloatGrid>(mGrid)) {
+            double lo = HUGE_VAL, hi = -HUGE_VAL;
+            for (auto it = scalars->cbeginValueOn(); it; ++it) {
+                if (!std::isfinite(*it)) continue;
+                lo = std::min(lo, double(*it));
+                hi = std::max(hi, double(*it));
+            }
+            if (lo <= hi) setValueRange(lo, hi);
+        }
+    }
 }
 
 namespace {

@@ -62,6 +62,8 @@ public:
             mDistanceK[i] = -HUGE_VAL;
             mDistance[i] = 0.0f;
             mDistanceKnown[i] = false;
+            mLastK[i] = -HUGE_VAL;
+            mLastOn[i] = false;
             if (!fusedFrame.inputs[i].readable) continue;
             // A surface has no matter between its crossings: no sample reads it (its
             // distance, for the weights, comes from crossings()).
@@ -100,9 +102,12 @@ public:
         };
         while (spans.next(t0, t1)) {
             if (t0 > mTask.clipHi) break;  // past what every input's cutaway keeps
-            for (k = std::max(k, std::ceil(t0 / mFrame.step)); k * mFrame.step <= t1; k += 1.0) {
+            // With pre-integration a span's last sample that shows something closes its
+            // segment at the next lattice point, past the span.
+            for (k = std::max(k, std::ceil(t0 / mFrame.step)); k * mFrame.step <= t1 || closes(k); k += 1.0) {
                 const double t = k * mFrame.step;
                 if (crossed(k)) return finished(acc, r);
+                mK = k;
                 if (!gather(t)) continue;
                 ++r.samples;
                 const openvdb::Vec3s pw = mStage.position(mTask.origin, t, mDir);
@@ -175,11 +180,14 @@ private:
         mSample.shaded[i] = mRead.absent[i] ? openvdb::Vec3s(0.0f) : input.shadedEmpty;
         mSample.alphas[i] = mRead.absent[i] ? 0.0f : input.shadedEmptyAlpha;
         mRead.rgb[i] = openvdb::Vec3s(0.0f);
+        mRead.segment[i] = false;
     }
 
-    /// Read every input at ray parameter @a t; false where no input can be visible there.
+    /// Read every input at lattice point mK, ray parameter @a t; false where no input can be
+    /// visible there.
     SPARSE_INLINE bool gather(double t)
     {
+        mOnLattice = true;
         // First the cells alone: most lattice points inside the union of spans lie in no
         // input's visible cells and need no interpolation.
         return locate(t) && readLocated();
@@ -201,7 +209,7 @@ private:
             mRead.absent[i] = (!cursor.brickInField() && !mFused.inputs[i].resolved.cellInField(mCells[i].c)) ||
                               (!clip.empty() && !clip.keeps(t));
             mStates[i] = mRead.absent[i] ? CellState::kOff : state;
-            anyOn = anyOn || mStates[i] == CellState::kOn;
+            anyOn = anyOn || mStates[i] == CellState::kOn || (mOnLattice && closes(i, mK) && state == CellState::kOff);
         }
         return anyOn;
     }
@@ -246,12 +254,15 @@ private:
             const int id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
             mRead.ids[i] = id;
             mSample.u[i] = id != res.labelBackground ? 1.0f : 0.0f;
+            const bool matter = res.preintegrate && mOnLattice && readFront(i, vg, id, on);
             if constexpr (!Preshaded) {
-                visible = on && (M == FusionMode::Property || res.cls.labels.classify(id).alpha > 0.0f);
+                // With pre-integration the segment shows either end's label.
+                visible = matter || (on && (M == FusionMode::Property || res.cls.labels.classify(id).alpha > 0.0f));
             }
         } else {
             mRead.values[i] = vg[3];
             mSample.u[i] = (vg[3] - res.lo) * res.invRange;
+            if (res.preintegrate && mOnLattice) visible = readFront(i, vg, 0, on) || visible;
             if (input.colour) {
                 const Bricks& cb = *input.colour;
                 const openvdb::Vec4s c = cb.trilinear(cb.brick(cursor.index()), cell.c.x() & 7, cell.c.y() & 7,
@@ -261,6 +272,52 @@ private:
         }
         if (res.needGradientMagnitude) mRead.gm[i] = mSample.g[i].length();
         return visible;
+    }
+
+    /// Pre-integration: whether input @a i's segment from lattice point @a k - 1 ends at
+    /// @a k whatever its cell shows (its front sample showed something).
+    SPARSE_INLINE bool closes(size_t i, double k) const
+    {
+        return mFused.inputs[i].resolved.preintegrate && mLastK[i] == k - 1.0 && mLastOn[i];
+    }
+    /// Whether any input's segment ends at lattice point @a k (closes()).
+    bool closes(double k) const
+    {
+        for (size_t j = 0; j < mLiveCount; ++j) if (closes(mLive[j], k)) return true;
+        return false;
+    }
+
+    /// @brief Pre-integration: input @a i's front sample, at lattice point mK - 1 (the last
+    /// one read if it was that one, else read there), into mRead; its current (gradient,
+    /// value) @a vg and id @a id kept for the next segment (@a on: in a visible cell). The
+    /// segment's normal is the mean of its ends' gradients. Whether the segment has matter.
+    SPARSE_INLINE bool readFront(size_t i, const openvdb::Vec4s& vg, int id, bool on)
+    {
+        const pipeline::ResolvedInput& res = mFused.inputs[i].resolved;
+        openvdb::Vec4s front = mLast[i];
+        int frontId = mLastId[i];
+        if (mLastK[i] != mK - 1.0) {
+            const Cell cell(mEyes[i] + mDirs[i] * float((mK - 1.0) * mFrame.step));
+            BrickCursor& cursor = *mTask.cursors[i];
+            front = openvdb::Vec4s(0.0f, 0.0f, 0.0f, res.background);
+            frontId = res.labelBackground;
+            if (cursor.state(cell.c) != CellState::kNoLeaf) {
+                front = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                if (res.label) frontId = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
+            }
+            cursor.state(mCells[i].c);  // back on the current cell
+        }
+        mRead.segment[i] = true;
+        mRead.frontValues[i] = front[3];
+        mRead.frontIds[i] = frontId;
+        mLastK[i] = mK;
+        mLast[i] = vg;
+        mLastId[i] = id;
+        mSample.g[i] = 0.5f * (mSample.g[i] + openvdb::Vec3s(front[0], front[1], front[2]) * res.invRange);
+        const bool matter = res.label ? res.cls.labels.classify(frontId).alpha > 0.0f || res.cls.labels.classify(id).alpha > 0.0f
+                          : res.preintegrated->stepAlpha(res.preintegrated->bin(front[3]), res.preintegrated->bin(vg[3])) > 0.0f;
+        mLastOn[i] = on || matter;
+        return matter;
     }
 
     /// @brief Surface input @a i's signed distance at ray parameter @a t into @a d (and,
@@ -344,6 +401,7 @@ private:
             // The weights where the surface is crossed: every input read there when they
             // read values (a rule on a distance or a value), else any reading does.
             if (mFused.weightsReadValues) {
+                mOnLattice = false;  // no segment ends here
                 locate(tc);
                 readLocated();
                 surfaceDistancesAt(tc);
@@ -401,6 +459,14 @@ private:
     const size_t mCount;
     size_t mLive[kMaxInputs], mLiveCount = 0;  ///< the inputs with bricks
     size_t mSurfaces[kMaxInputs], mSurfaceCount = 0;  ///< of them, the surfaces
+    /// Pre-integration: the lattice point being read (mOnLattice: gather() reads it, not a
+    /// crossing), and per input the last one read, its (gradient, value) and id.
+    double mK = 0.0;
+    bool mOnLattice = false;
+    double mLastK[kMaxInputs];
+    bool mLastOn[kMaxInputs];  ///< whether its cell or segment showed something there
+    openvdb::Vec4s mLast[kMaxInputs];
+    int mLastId[kMaxInputs];
     double mCheckedK = -HUGE_VAL;  ///< crossings() has composited every interval up to this lattice point
     /// Per surface, its distance at lattice point mDistanceK (mDistanceKnown: it has bricks there).
     double mDistanceK[kMaxInputs];

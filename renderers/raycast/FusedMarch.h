@@ -44,6 +44,8 @@ struct FusedFrame
     bool weightsReadValues = false;  ///< rules or tables: the inputs' values are needed
     bool recordValues = false;       ///< a ray record keeps the inputs' values (the weights or a joint function read them)
     bool aov = false;  ///< fill the image's per-input layers (one per input, in order)
+    /// The pre-integrated functions the inputs' ResolvedInput::preintegrated point to.
+    std::vector<std::shared_ptr<const PreIntegratedFunction>> preintegrated;
 };
 
 /// @brief Render all pixels of a fused frame; into @a record (which it fills) or from

@@ -25,6 +25,8 @@ struct TaskState
     /// Pre-integration: the lattice point last read along the ray, and its (gradient, value)
     /// or id.
     double lastK = -HUGE_VAL;
+    /// Whether that point's cell or segment showed something (else it only closed a segment).
+    bool lastOn = false;
     openvdb::Vec4s last{0.0f};
     int lastId = 0;
     const typename GridT::ValueType empty;  ///< the value where there are no bricks
@@ -97,21 +99,35 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
     // Shaded four samples at a time (the ray still stops where it would one by one).
     pipeline::BatchedFrontToBack batched(acc, stage, toEye);
     double t0, t1, k = -HUGE_VAL;
+    const bool segments = frame.preintegrated || (K == ClassKind::Labels && frame.settings.preintegration);
     while (spans.next(t0, t1)) {
         if (t0 > task.clip.hi) break;  // past what the cutaway keeps
         // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
         // carries over so that a lattice point on a window's end is not taken twice.
-        for (k = std::max(k, std::ceil(t0 / frame.step)); k * frame.step <= t1; k += 1.0) {
+        // With pre-integration a span's last sample that shows something closes its segment
+        // at the next lattice point, past the span.
+        for (k = std::max(k, std::ceil(t0 / frame.step));
+             k * frame.step <= t1 || (segments && task.lastOn && task.lastK == k - 1.0); k += 1.0) {
             const double t = k * frame.step;
             const Cell cell(eye + dir * float(t));
-            if (task.skip(ray, t, cell.c, frame.step, k)) continue;
+            // Pre-integration: the segment from a sample read ends here even where the
+            // cells show nothing (it leaves the values they show).
+            bool inBrick = true;
+            const bool closing = segments && task.lastK == k - 1.0 && task.lastOn;
+            if (closing) {
+                if (!task.clip.empty() && !task.clip.keeps(t)) continue;
+                inBrick = task.cursor.state(cell.c) != CellState::kNoLeaf;
+            } else if (task.skip(ray, t, cell.c, frame.step, k)) {
+                continue;
+            }
+            task.lastOn = !closing;
             ++r.samples;
             const Material* mat = nullptr;
             Material mat2;
             float a = 0.0f;
             openvdb::Vec3s g(0.0f);
             if constexpr (K == ClassKind::Labels) {
-                const int id = task.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
+                const int id = inBrick ? task.cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz) : int(task.empty);
                 mat = &cls.labels.classify(id);
                 if (frame.settings.preintegration) {
                     // Between two labels the segment is half each one's.
@@ -122,17 +138,21 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                         mat2 = labelSegment(cls.labels.classify(front), *mat);
                         mat = &mat2;
                     }
+                    if (mat->alpha > 0.0f) task.lastOn = true;  // as for functions
                 }
                 if (mat->alpha <= 0.0f) continue;
                 a = pipeline::correctOpacity(mat->alpha, stepOverUnit);
                 if constexpr (Shade) {
-                    const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                    g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                    if (inBrick) {
+                        const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                        g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
+                    }
                 }
             } else if constexpr (K == ClassKind::Tf1 || K == ClassKind::Colour) {
                 const openvdb::Vec4s front =
                     frame.preintegrated ? task.before(k, eye + dir * float(t - frame.step), cell.c) : openvdb::Vec4s(0.0f);
-                const openvdb::Vec4s vg = task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
+                const openvdb::Vec4s vg = inBrick ? task.cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz)
+                                                  : openvdb::Vec4s(0.0f, 0.0f, 0.0f, float(task.empty));
                 if constexpr (Shade) g = openvdb::Vec3s(vg[0], vg[1], vg[2]);
                 if (const PreIntegratedFunction* pre = frame.preintegrated.get()) {
                     task.lastK = k;
@@ -142,6 +162,7 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                     const int f = pre->bin(front[3]), b = pre->bin(vg[3]);
                     a = pre->stepAlpha(f, b);
                     if (a <= 0.0f) continue;
+                    task.lastOn = true;  // a segment with matter: the next one may have some too
                     mat = &pre->material(f, b);
                 } else {
                     const int index = cls.tf1.tableIndex(vg[3]);
@@ -150,7 +171,7 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                     mat = &cls.tf1.tableEntry(index);
                 }
                 if constexpr (K == ClassKind::Colour) {
-                    mat2 = pipeline::colourMaterial(*mat, task.rgb(cell));
+                    mat2 = pipeline::colourMaterial(*mat, inBrick ? task.rgb(cell) : openvdb::Vec3s(0.0f));
                     mat = &mat2;
                 }
             } else {

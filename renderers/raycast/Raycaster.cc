@@ -382,6 +382,24 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     frame.stage.fused = std::move(fused);
     frame.stage.setJoint(spec);
     for (FusedInput& in : fusedFrame.inputs) in.shadedEmptyAlpha = frame.stage.stepOpacity(in.shadedEmptyAlpha);
+    // Pre-integration classifies each input's segments where each input is classified on its
+    // own (pgf without a joint function, mf, sf, cf from the grids): 1D functions through
+    // their tables, labels by halves.
+    const bool preintegrate = scene.settings.preintegration && !fusedFrame.preshaded && spec.mode != FusionMode::Property &&
+                              !frame.stage.joint;
+    for (size_t i = 0; preintegrate && i < fusedFrame.inputs.size(); ++i) {
+        pipeline::ResolvedInput& res = fusedFrame.inputs[i].resolved;
+        if (res.surface || !fusedFrame.inputs[i].readable) continue;
+        if (res.label) {
+            res.preintegrate = true;
+        } else if (res.cls.kind == Classifier::Kind::Function1D) {
+            const auto [lo, hi] = study.at(spec.inputs[i].modality).valueRange();
+            fusedFrame.preintegrated.push_back(
+                mPrepared->preIntegrate(res.cls, frame.stage.stepOpacity.stepOverReference(), lo, hi));
+            res.preintegrated = fusedFrame.preintegrated.back().get();
+            res.preintegrate = true;
+        }
+    }
     // Gradients on the common scale (value windows mapped to [0, 1]), per mm.
     frame.stage.ramp = pipeline::SurfaceRamp(scene.surfaceLo, scene.surfaceHi);
     if (spec.mode == FusionMode::Property && frame.stage.fused.kind == Classifier::Kind::Function1D) {
@@ -399,6 +417,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     const bool surfaces = std::any_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(),
                                       [](const FusedInput& in) { return in.resolved.surface; });
     const bool recordable = intermediate && context.cache && spec.mode != FusionMode::Property && !scene.aov && !surfaces &&
+        !preintegrate &&  // a record's samples are classified alone
         (spec.mode == FusionMode::Shading || spec.mode == FusionMode::Colour ||
          frame.stage.joint ||  // pgf with a joint function: the record keeps the joint points
          std::none_of(fusedFrame.inputs.begin(), fusedFrame.inputs.end(), [](const FusedInput& in) {

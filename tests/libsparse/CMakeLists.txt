@@ -19,6 +19,7 @@ add_executable(sparse_tests
   TestPipeline.cc
   TestRenderer.cc
   TestSurface.cc
+  TestPreIntegration.cc
 )
 target_include_directories(sparse_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tests PRIVATE

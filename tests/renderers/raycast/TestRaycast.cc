@@ -195,3 +195,97 @@ TEST(Raycast, JitteredRaysFindTheFaceWithinAStepAndAreDeterministic)
     depths(false, lo, hi);
     EXPECT_LT(hi - lo, 1e-4);
 }
+
+namespace {
+
+/// Values 0.6 (1 - |y| / 30) along the view: the peak of shellFunction(), 0.495 to 0.505,
+/// lies 0.5 mm deep twice along every ray, between samples 1 mm apart.
+Modality shellVolume()
+{
+    openvdb::initialize();
+    auto grid = openvdb::FloatGrid::create(0.0f);
+    grid->setName("shell");
+    auto acc = grid->getAccessor();
+    for (int x = -30; x < 30; ++x)
+        for (int y = -30; y <= 30; ++y)
+            for (int z = -30; z < 30; ++z) acc.setValue(openvdb::Coord(x, y, z), 0.6f * (1.0f - float(std::abs(y)) / 30.0f));
+    return Modality(grid);
+}
+
+std::vector<ControlPoint> shellFunction()
+{
+    ControlPoint lo, peak, hi;
+    lo.value = 0.495;
+    peak.value = 0.5;
+    peak.alpha = 0.9f;
+    hi.value = 0.505;
+    return {lo, peak, hi};
+}
+
+/// The opacity of a ray through shellVolume(): optical depth 2 integral(tau(v) dv) / 0.02 per mm.
+double shellOpacity()
+{
+    double integral = 0.0;
+    constexpr int kN = 100000;
+    for (int i = 0; i < kN; ++i) {
+        const double u = (i + 0.5) / kN;  // across 0.495 to 0.505
+        const double a = 0.9 * (1.0 - std::abs(2.0 * u - 1.0));
+        integral += -std::log(1.0 - a) * 0.01 / kN;
+    }
+    return 1.0 - std::exp(-2.0 * integral / 0.02);
+}
+
+/// The worst difference of @a image's opacity from @a expected.
+double worstOpacityError(const Image& image, double expected)
+{
+    double error = 0.0;
+    for (int y = 0; y < image.height(); ++y)
+        for (int x = 0; x < image.width(); ++x) error = std::max(error, std::abs(image.rgba(x, y)[3] - expected));
+    return error;
+}
+
+} // namespace
+
+TEST(Raycast, PreIntegrationFindsAThinShellBetweenSamples)
+{
+    // Pre-integration composites the shell in every pixel; sampling alone finds it or not
+    // depending on where the samples fall.
+    Study study;
+    study.add(shellVolume());
+    Scene s = slabScene(0.0f, 1.0);
+    s.classification.points = shellFunction();
+    s.modality = "shell";
+    const double expected = shellOpacity();
+    s.settings.preintegration = true;
+    // The table's bins are 0.6 / 255 wide: a segment's ends are rounded to them, measured
+    // worst 0.022 (0.505 to 0.547).
+    EXPECT_LT(worstOpacityError(render(study, s), expected), 0.03) << "expected opacity " << expected;
+    s.settings.preintegration = false;
+    EXPECT_GT(worstOpacityError(render(study, s), expected), 0.2);
+}
+
+TEST(Raycast, PreIntegrationFindsTheShellInEveryModeThatClassifiesEachInput)
+{
+    // The shell fused with an empty input under weights (1, 0): pgf, mf, sf and cf classify
+    // it by segments as the monomodal render does.
+    Study study;
+    study.add(shellVolume());
+    study.add(boxModality(openvdb::CoordBBox(openvdb::Coord(-2), openvdb::Coord(1)), 0.0f, nullptr, "empty"));
+    Scene s = slabScene(0.0f, 1.0);
+    s.settings.preintegration = true;
+    FusionSpec f;
+    FusionInput shell, empty;
+    shell.modality = "shell";
+    shell.classification.kind = ClassificationSpec::Kind::Points;
+    shell.classification.points = shellFunction();
+    empty.modality = "empty";
+    empty.classification = shell.classification;
+    f.inputs = {shell, empty};
+    f.weights.constant = {1.0f, 0.0f};
+    const double expected = shellOpacity();
+    for (FusionMode mode : {FusionMode::PropertyGradient, FusionMode::Material, FusionMode::Shading, FusionMode::Colour}) {
+        f.mode = mode;
+        s.fusion = f;
+        EXPECT_LT(worstOpacityError(render(study, s), expected), 0.03) << fusionModeName(mode);
+    }
+}

@@ -26,7 +26,12 @@ struct InputReadings
     int ids[kMaxInputs];
     openvdb::Vec3s rgb[kMaxInputs];
     bool absent[kMaxInputs];
-    Material store[kMaxInputs];  ///< 2D transfer functions and colours classify into these
+    /// Pre-integration (ResolvedInput::preintegrate): whether the sample ends a segment
+    /// whose front sample was read, and that sample's value and id.
+    bool segment[kMaxInputs];
+    float frontValues[kMaxInputs];
+    int frontIds[kMaxInputs];
+    Material store[kMaxInputs];  ///< 2D transfer functions, colours and label segments classify into these
     Material joint;              ///< a joint transfer function classifies into this
 
     /// Input @a i read as its background (@a absent: as having no data).
@@ -37,6 +42,7 @@ struct InputReadings
         ids[i] = in.labelBackground;
         rgb[i] = openvdb::Vec3s(0.0f);
         absent[i] = absentHere;
+        segment[i] = false;
     }
 };
 
@@ -51,7 +57,20 @@ SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stag
         s.alphas[i] = 0.0f;
         return;
     }
-    s.mats[i] = in.classify(r.values[i], r.gm[i], r.ids[i], r.rgb[i], r.store[i]);
+    if (r.segment[i] && in.preintegrated) {
+        // The segment from the front sample: its material (alpha per reference length).
+        const PreIntegratedFunction& p = *in.preintegrated;
+        s.mats[i] = &p.material(p.bin(r.frontValues[i]), p.bin(r.values[i]));
+        if (in.colour) {
+            r.store[i] = colourMaterial(*s.mats[i], r.rgb[i]);
+            s.mats[i] = &r.store[i];
+        }
+    } else if (r.segment[i] && in.label && r.frontIds[i] != r.ids[i]) {
+        r.store[i] = labelSegment(in.cls.labels.classify(r.frontIds[i]), in.cls.labels.classify(r.ids[i]));
+        s.mats[i] = &r.store[i];
+    } else {
+        s.mats[i] = in.classify(r.values[i], r.gm[i], r.ids[i], r.rgb[i], r.store[i]);
+    }
     s.alphas[i] = M == FusionMode::Colour ? stage.stepOpacity(s.mats[i]->alpha) : s.mats[i]->alpha;
 }
 

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <sparse/Classifier.h>
+#include <sparse/PreIntegration.h>
 #include <sparse/Fusion.h>
 #include <sparse/Material.h>
 #include <sparse/Modality.h>
@@ -66,6 +67,11 @@ struct ResolvedInput
     /// drawn where the distance crosses zero with @c surfaceMaterial (see pipeline/Surface.h).
     bool surface = false;
     Material surfaceMaterial;
+    /// @brief Pre-integrated classification (PreIntegration.h), where the renderer reads
+    /// each sample's front value (InputReadings::segment): 1D functions classify the segment
+    /// through @c preintegrated (owned by the renderer), labels by labelSegment().
+    bool preintegrate = false;
+    const PreIntegratedFunction* preintegrated = nullptr;
 
     /// Whether the trilinear cell with origin voxel @a c lies in the field of view (one
     /// unsigned compare per axis: the sample loops ask it per input and sample).
