@@ -98,8 +98,12 @@ void fusedPropertyScene(const Study& original, const Scene& originalScene, std::
     if (cam.projection() == Camera::Projection::Orthographic) scene.camera.orthoHeight = cam.orthoHeight();
 }
 
-void refuseSurfaces(const Study& study, const Scene& scene, const std::string& renderer)
+void refuseRaycasterOnly(const Study& study, const Scene& scene, const std::string& renderer)
 {
+    if (scene.settings.preintegration) {
+        throw ValueError(renderer + ": renderer.preintegration: pre-integrated classification needs the segments between "
+                         "a ray's samples, which this renderer does not have: expected false; use renderer raycast");
+    }
     if (!drawsSurfaces(scene, study)) return;
     std::string name = sceneModality(scene, study).name();
     if (scene.fusion) {

@@ -144,7 +144,7 @@ void ShearWarp::configure(const RendererOptions& options)
 Image ShearWarp::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                              const ProgressFn& progress)
 {
-    refuseSurfaces(study, scene, name());
+    refuseRaycasterOnly(study, scene, name());
     if (std::optional<Image> derived = renderDerived(study, scene, context, statsOut, progress)) {
         return std::move(*derived);
     }

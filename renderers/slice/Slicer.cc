@@ -419,7 +419,7 @@ void Slicer::configure(const RendererOptions& options)
 Image Slicer::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                           const ProgressFn& progress)
 {
-    refuseSurfaces(study, scene, name());
+    refuseRaycasterOnly(study, scene, name());
     if (std::optional<Image> derived = renderDerived(study, scene, context, statsOut, progress)) {
         return std::move(*derived);
     }

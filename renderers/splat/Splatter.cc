@@ -88,7 +88,7 @@ std::string sheetRecordKey(const Study& study, const Scene& scene, const FusionS
 Image Splatter::renderScene(const Study& study, const Scene& scene, const RenderContext& context, RenderStats* statsOut,
                             const ProgressFn& progress)
 {
-    refuseSurfaces(study, scene, name());
+    refuseRaycasterOnly(study, scene, name());
     if (std::optional<Image> derived = renderDerived(study, scene, context, statsOut, progress)) {
         return std::move(*derived);
     }

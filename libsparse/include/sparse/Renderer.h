@@ -110,9 +110,10 @@ private:
 /// would not fit the memory budget (Resources.h). Renderer::render and RenderSession call it.
 void checkRenderMemory(const Study& study, const Scene& scene);
 
-/// @brief For renderers that cannot draw surfaces yet (level-set modalities, drawn by the
-/// raycaster): @throw ValueError naming @a renderer and the first surface @a scene draws.
-void refuseSurfaces(const Study& study, const Scene& scene, const std::string& renderer);
+/// @brief For renderers without the raycaster's own features: @throw ValueError naming
+/// @a renderer and the first surface @a scene draws (level-set modalities), or its
+/// pre-integration (RenderSettings::preintegration: segments between a ray's samples).
+void refuseRaycasterOnly(const Study& study, const Scene& scene, const std::string& renderer);
 
 /// @brief Image-level intermixing (FusionMode::Image), the same for every renderer: each input
 /// of @a scene's fusion rendered alone by @a renderAlone (a monomodal scene; its stats),

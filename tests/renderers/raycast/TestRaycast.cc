@@ -1,7 +1,9 @@
 // The raycaster against closed forms and invariants (DESIGN.md section 8).
 #include "RenderScenes.h"
 
+#include <sparse/Exceptions.h>
 #include <sparse/Phantom.h>
+#include <sparse/Renderer.h>
 #include <sparse/pipeline/Jitter.h>
 #include <sparse/raycast/Raycaster.h>
 
@@ -287,5 +289,23 @@ TEST(Raycast, PreIntegrationFindsTheShellInEveryModeThatClassifiesEachInput)
         f.mode = mode;
         s.fusion = f;
         EXPECT_LT(worstOpacityError(render(study, s), expected), 0.03) << fusionModeName(mode);
+    }
+}
+
+TEST(Raycast, OnlyTheRaycasterPreIntegrates)
+{
+    Study study;
+    study.add(shellVolume());
+    Scene s = slabScene(0.0f, 1.0);
+    s.classification.points = shellFunction();
+    s.settings.preintegration = true;
+    for (const char* name : {"splat", "shearwarp", "slice"}) {
+        s.renderer = name;
+        try {
+            makeRenderer(name)->render(study, s);
+            ADD_FAILURE() << name << " pre-integrated";
+        } catch (const ValueError& e) {
+            EXPECT_NE(std::string(e.what()).find("preintegration"), std::string::npos) << e.what();
+        }
     }
 }

@@ -92,6 +92,7 @@ Scene twoSlabScene(FusionMode mode)
     Scene s = slabScene(0.0f, kStep);
     s.width = s.height = 24;
     s.pipeline = Scene::Pipeline::Intermediate;
+    s.settings.jitter = false;  // the lattice of twoSlabs(): no sample on a face
     FusionSpec f;
     f.mode = mode;
     for (const auto& [name, colour, alpha] : {std::tuple{"A", kA, kAlphaA}, std::tuple{"B", kB, kAlphaB}}) {

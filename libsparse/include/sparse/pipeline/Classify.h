@@ -26,8 +26,8 @@ struct InputReadings
     int ids[kMaxInputs];
     openvdb::Vec3s rgb[kMaxInputs];
     bool absent[kMaxInputs];
-    /// Pre-integration (ResolvedInput::preintegrate): whether the sample ends a segment
-    /// whose front sample was read, and that sample's value and id.
+    /// Pre-integration (read only where ResolvedInput::preintegrate): whether the sample
+    /// ends a segment whose front sample was read, and that sample's value and id.
     bool segment[kMaxInputs];
     float frontValues[kMaxInputs];
     int frontIds[kMaxInputs];
@@ -57,7 +57,7 @@ SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stag
         s.alphas[i] = 0.0f;
         return;
     }
-    if (r.segment[i] && in.preintegrated) {
+    if (in.preintegrate && r.segment[i] && in.preintegrated) {
         // The segment from the front sample: its material (alpha per reference length).
         const PreIntegratedFunction& p = *in.preintegrated;
         s.mats[i] = &p.material(p.bin(r.frontValues[i]), p.bin(r.values[i]));
@@ -65,7 +65,7 @@ SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stag
             r.store[i] = colourMaterial(*s.mats[i], r.rgb[i]);
             s.mats[i] = &r.store[i];
         }
-    } else if (r.segment[i] && in.label && r.frontIds[i] != r.ids[i]) {
+    } else if (in.preintegrate && r.segment[i] && in.label && r.frontIds[i] != r.ids[i]) {
         r.store[i] = labelSegment(in.cls.labels.classify(r.frontIds[i]), in.cls.labels.classify(r.ids[i]));
         s.mats[i] = &r.store[i];
     } else {
