@@ -3,12 +3,13 @@
 step-0.125 reference, with and without each remedy for the sample lattice: the per-pixel
 jitter (renderer.jitter) and pre-integrated classification (renderer.preintegration).
 
-Two references, both plain renders (no jitter, no pre-integration): at step 0.125, as asked,
-and at step 1/32, nearer the continuous integral. Without jitter the plain renders' samples
-are a subset of the step-0.125 reference's (every lattice is fixed to the eye), which
-flatters them against it; the second reference shares nothing with any of them. Cases: Colin27 T1 (mr-skin), the AAL
-labels (default palette), T1 + AAL fused in mf, and, with ../shared/data, the porcine CT
-(ct-bone). Images: 512x512 RGB (EXR, linear), PSNR over every pixel, peak 1.
+Two references: the plain render (no jitter, no pre-integration) at step 0.125, as asked,
+and the jittered one at step 1/32, nearer the continuous integral. Without jitter every
+lattice is fixed to the eye, so the plain renders' samples are a subset of the step-0.125
+reference's, which flatters them against it; the jittered reference's are not. Cases:
+Colin27 T1 (mr-skin), a thin shell of the T1 (a function 0.04 of its range wide, volume
+shading: what pre-integration is for), the AAL labels (default palette), T1 + AAL fused in
+mf, and, with ../shared/data, the porcine CT (ct-bone). Images: 512x512 RGB (EXR, linear), PSNR over every pixel, peak 1.
 
   /usr/bin/python3 bench/quality.py [--build build] [--size 512] [--keep DIR]
 """
@@ -47,6 +48,11 @@ def main():
         run([convert, "-q", "-o", mni, "-i", f"{T}/ch2.nii.gz", "--name", "T1", "--kind", "MR",
              "-i", f"{T}/aal.nii.gz", "--name", "AAL", "--kind", "label"])
         cases += [("Colin27 T1, mr-skin", mni, {"modality": "T1", "transfer_function": {"preset": "mr-skin"}}),
+                  ("Colin27 T1, thin shell", mni, {"modality": "T1", "shading": {"model": "volume"},
+                      "transfer_function": {"value_space": "relative", "points": [
+                          {"value": 0.40, "colour": [1, 0.8, 0.6], "alpha": 0.0},
+                          {"value": 0.42, "colour": [1, 0.8, 0.6], "alpha": 0.6},
+                          {"value": 0.44, "colour": [1, 0.8, 0.6], "alpha": 0.0}]}}),
                   ("AAL labels", mni, {"modality": "AAL"}),
                   ("T1 + AAL, mf", mni, {"fusion": {"mode": "mf", "inputs": [
                       {"modality": "T1", "transfer_function": {"preset": "mr-skin"}},
@@ -71,13 +77,13 @@ def main():
             run([render, "-q", "--force", study, "-s", path, "-o", os.path.join(args.keep, name + ".png")])
         return read(out)
 
-    print(f"{args.size}x{args.size}; PSNR (dB) against the plain render at step 0.125 / at step 1/32")
+    print(f"{args.size}x{args.size}; PSNR (dB) against the plain render at step 0.125 / the jittered one at step 1/32")
     print()
     print("| case | step | " + " | ".join(v[0] for v in VARIANTS) + " |")
     print("|---|---|" + "---|" * len(VARIANTS))
     for c, (title, study, base) in enumerate(cases):
         ref = image(study, base, 0.125, False, False, f"case{c}_ref")
-        fine = image(study, base, 1.0 / 32.0, False, False, f"case{c}_fine")
+        fine = image(study, base, 1.0 / 32.0, True, False, f"case{c}_fine")
         for step in STEPS:
             cells = []
             for name, jitter, pre in VARIANTS:

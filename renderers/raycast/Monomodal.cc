@@ -116,11 +116,14 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
             const bool closing = segments && task.lastK == k - 1.0 && task.lastOn;
             if (closing) {
                 if (!task.clip.empty() && !task.clip.keeps(t)) continue;
-                inBrick = task.cursor.state(cell.c) != CellState::kNoLeaf;
+                const CellState state = task.cursor.state(cell.c);
+                inBrick = state != CellState::kNoLeaf;
+                task.lastOn = state == CellState::kOn;
             } else if (task.skip(ray, t, cell.c, frame.step, k)) {
                 continue;
+            } else {
+                task.lastOn = true;
             }
-            task.lastOn = !closing;
             ++r.samples;
             const Material* mat = nullptr;
             Material mat2;
