@@ -153,8 +153,10 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
     }
 }
 
-/// Check that @a path holds @a claim's bytes from @a offset, by its size (uncompressed data).
-void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where)
+/// Check that @a path holds @a claim's bytes from @a offset, by its size (uncompressed data);
+/// with @a exact (no skip says where the voxels start), no more than them either.
+void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
+               bool exact = false)
 {
     const std::uint64_t size = fileSize(path, where);
     const std::uint64_t need = claim.bytes();
@@ -162,6 +164,12 @@ void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim
         throw FormatError(where + ": truncated: the header (" + claim.shape() + ", " + std::to_string(claim.bytesPerValue)
             + " bytes per value) needs " + bytesText(need) + " bytes of voxel data from byte " + std::to_string(offset)
             + ", " + path + " has " + std::to_string(size) + " bytes in all");
+    }
+    if (exact && size - offset > need) {
+        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
+            + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(need)
+            + " bytes of voxel data from byte " + std::to_string(offset) + ", " + path + " holds " + std::to_string(size - offset)
+            + " (" + std::to_string(size - offset - need) + " more; a byte skip says where the voxels start)");
     }
 }
 
@@ -340,8 +348,10 @@ std::vector<std::uint64_t> positiveIntegers(const std::string& text, const std::
     return out;
 }
 
-/// Inflate a zlib or gzip stream of @a path from @a offset, checking it yields @a need bytes.
-void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where)
+/// Inflate a zlib or gzip stream of @a path from @a offset, checking it yields @a need bytes
+/// (with @a exact, no more either: the whole stream is inflated).
+void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
+                  bool exact = false)
 {
     std::ifstream in(path, std::ios::binary);
     in.seekg(std::streamoff(offset));
@@ -350,7 +360,7 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
     std::vector<unsigned char> src(1 << 16), dst(1 << 18);
     std::uint64_t out = 0;
     int rc = Z_OK;
-    while (out < need && rc != Z_STREAM_END) {
+    while ((out < need || exact) && rc != Z_STREAM_END) {
         if (z.avail_in == 0) {
             in.read(reinterpret_cast<char*>(src.data()), std::streamsize(src.size()));
             z.next_in = src.data();
@@ -371,6 +381,11 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
     if (out < need) {
         throw FormatError(where + ": truncated: the header needs " + bytesText(need) + " bytes of voxel data, the compressed data hold "
             + std::to_string(out));
+    }
+    if (exact && out > need) {
+        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header needs "
+            + bytesText(need) + " bytes of voxel data, the compressed data hold " + std::to_string(out) + " ("
+            + std::to_string(out - need) + " more; a byte skip says where the voxels start)");
     }
 }
 
@@ -538,12 +553,15 @@ void checkNrrd(const std::string& path)
         file = (fs::path(path).parent_path() / dataFile).string();
     }
     if (!field("line skip").empty() || !field("lineskip").empty()) return;  // line-based offsets: left to teem
+    // Without a byte skip the voxels are all the data holds: more is refused (it would be read
+    // from the wrong byte), as well-known NRRD readers do.
+    const bool exact = field("byte skip").empty() && field("byteskip").empty();
     if (encoding == "raw") {
         if (byteSkip == -1) checkSize(file, 0, claim, where);
-        else checkSize(file, offset + std::uint64_t(std::max(byteSkip, 0LL)), claim, where);
+        else checkSize(file, offset + std::uint64_t(std::max(byteSkip, 0LL)), claim, where, exact);
     } else if (encoding == "gzip" || encoding == "gz") {
         claim.floatBytes = 0;  // NaN voxels are refused after reading, as for every format
-        checkInflate(file, offset, claim.bytes(), where);
+        checkInflate(file, offset, claim.bytes(), where, exact);
     } else if (encoding.empty()) {
         throw FormatError(where + ": NRRD header without an encoding");
     }

@@ -325,6 +325,22 @@ TEST(Hardening, BrokenMetaImageAndNrrdFilesAreRefused)
         + std::string(reinterpret_cast<const char*>(gzipped(std::vector<unsigned char>(100, 1)).data()),
                       gzipped(std::vector<unsigned char>(100, 1)).size()));
     expectFailure(dir, convertArgs(dir, "gz.nrrd"), 1, {"gz.nrrd", "truncated"});
+
+    // Data longer than the header's sizes, with no byte skip to say where the voxels start,
+    // would be read from the wrong byte: refused with both byte counts (8192 needed).
+    std::vector<unsigned char> longer(data.begin(), data.end());
+    longer.insert(longer.begin(), 352, 0);
+    writeFile(dir.file("long.raw"), longer);
+    const std::string detached = "NRRD0004\ntype: ushort\ndimension: 3\nsizes: 16 16 16\nendian: little\n";
+    writeText(dir.file("long.nhdr"), detached + "encoding: raw\ndata file: long.raw\n\n");
+    expectFailure(dir, convertArgs(dir, "long.nhdr"), 1, {"long.nhdr", "8192", "8544", "352 more", "byte skip"});
+    writeText(dir.file("skip.nhdr"), detached + "encoding: raw\nbyte skip: 352\ndata file: long.raw\n\n");
+    ASSERT_EQ(convert(dir, convertArgs(dir, "skip.nhdr", "", "-q")).rc, 0);
+    fs::remove(dir.file("out.vdb"));
+    const std::vector<unsigned char> longGz = gzipped(longer);
+    writeFile(dir.file("long.raw.gz"), longGz);
+    writeText(dir.file("longgz.nhdr"), detached + "encoding: gzip\ndata file: long.raw.gz\n\n");
+    expectFailure(dir, convertArgs(dir, "longgz.nhdr"), 1, {"longgz.nhdr", "8192", "8544"});
 }
 
 // 5. Command-line values that cannot bound the work.
