@@ -78,12 +78,13 @@ PreIntegratedFunction::PreIntegratedFunction(const TransferFunction1D& tf, float
         sumTau[size_t(b)] = sumTau[size_t(b) - 1] + t;
         for (size_t k = 0; k < kComponents; ++k) sumWeighted[size_t(b)][k] = sumWeighted[size_t(b) - 1][k] + w[k];
     }
+    std::vector<Material> points(static_cast<size_t>(kBins));  // the function at each bin
+    for (int b = 0; b < kBins; ++b) points[size_t(b)] = tf.evaluate(lo + width * b);
     for (int f = 0; f < kBins; ++f) {
         for (int b = 0; b < kBins; ++b) {
             const size_t at = size_t(f) * kBins + size_t(b);
-            const Material point = tf.evaluate(lo + width * f);
             if (f == b) {
-                mMaterials[at] = point;
+                mMaterials[at] = points[size_t(f)];
             } else {
                 const int a = std::min(f, b), z = std::max(f, b);
                 const double integral = sumTau[size_t(z)] - sumTau[size_t(a)];
@@ -92,7 +93,7 @@ PreIntegratedFunction::PreIntegratedFunction(const TransferFunction1D& tf, float
                 if (integral > 1e-12) {
                     for (size_t k = 0; k < kComponents; ++k) c[k] = (sumWeighted[size_t(z)][k] - sumWeighted[size_t(a)][k]) / integral;
                 } else {  // transparent all along: the mean of the two ends (shows nothing)
-                    const Components p = componentsOf(point), q = componentsOf(tf.evaluate(lo + width * b));
+                    const Components p = componentsOf(points[size_t(f)]), q = componentsOf(points[size_t(b)]);
                     for (size_t k = 0; k < kComponents; ++k) c[k] = 0.5 * (p[k] + q[k]);
                 }
                 mMaterials[at] = materialOf(c, extinction);

@@ -94,14 +94,19 @@ void validateRegistration(const openvdb::Mat4d& m, const std::string& where)
     }
 }
 
+openvdb::Mat4d pointsToLps(WorldFrame frame)
+{
+    // F = diag(-1, -1, 1, 1) maps RAS to LPS and back.
+    openvdb::Mat4d f = openvdb::Mat4d::identity();
+    if (frame == WorldFrame::RAS) f(0, 0) = f(1, 1) = -1.0;
+    return f;
+}
+
 openvdb::Mat4d toLps(const openvdb::Mat4d& m, WorldFrame frame)
 {
     if (frame == WorldFrame::LPS) return m;
-    // F = diag(-1, -1, 1, 1) maps RAS to LPS and back: M_lps = F * M_ras * F.
-    openvdb::Mat4d f = openvdb::Mat4d::identity();
-    f(0, 0) = -1.0;
-    f(1, 1) = -1.0;
-    return f * m * f;
+    const openvdb::Mat4d f = pointsToLps(frame);
+    return f * m * f;  // M_lps = F * M_ras * F
 }
 
 } // namespace sparse

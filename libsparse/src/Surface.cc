@@ -70,12 +70,16 @@ Modality levelSetOf(const Mesh& mesh, double voxel, const SurfaceOptions& option
     return m;
 }
 
-/// The isosurface at @a iso of @a grid as a mesh in world space.
-Mesh isosurface(const openvdb::FloatGrid& grid, double iso)
+/// The surface of the isosurface at @a iso of @a grid (world space), made from modality
+/// @a source: on its finest voxel unless the options give one, named after its file unless
+/// they give another.
+Modality isosurfaceOf(const openvdb::FloatGrid& grid, double iso, const Modality& source, const SurfaceOptions& options)
 {
     Mesh mesh;
     openvdb::tools::volumeToMesh(grid, mesh.points, mesh.triangles, mesh.quads, iso);
-    return mesh;
+    SurfaceOptions o = options;
+    if (o.sourceFile.empty()) o.sourceFile = source.sourceFile();
+    return levelSetOf(mesh, options.voxelSize > 0.0 ? options.voxelSize : finestVoxel(source), o);
 }
 
 } // namespace
@@ -117,9 +121,7 @@ Modality labelToSurface(const Modality& labels, const std::vector<int>& ids, con
         for (int id : ids) list += (list.empty() ? "" : ",") + std::to_string(id);
         throw ValueError("surface '" + options.name + "' from labels: '" + labels.name() + "' has no voxel with id " + list);
     }
-    SurfaceOptions o = options;
-    if (o.sourceFile.empty()) o.sourceFile = labels.sourceFile();
-    return levelSetOf(isosurface(*indicator, 0.5), options.voxelSize > 0.0 ? options.voxelSize : finestVoxel(labels), o);
+    return isosurfaceOf(*indicator, 0.5, labels, options);
 }
 
 Modality isoToSurface(const Modality& scalars, double iso, const SurfaceOptions& options)
@@ -137,9 +139,7 @@ Modality isoToSurface(const Modality& scalars, double iso, const SurfaceOptions&
             << "' (" << lo << " to " << hi << "), got " << iso;
         throw ValueError(got.str());
     }
-    SurfaceOptions o = options;
-    if (o.sourceFile.empty()) o.sourceFile = scalars.sourceFile();
-    return levelSetOf(isosurface(*grid, iso), options.voxelSize > 0.0 ? options.voxelSize : finestVoxel(scalars), o);
+    return isosurfaceOf(*grid, iso, scalars, options);
 }
 
 SurfaceMeasures measureSurface(const Modality& surface)

@@ -64,6 +64,7 @@ public:
             mDistanceKnown[i] = false;
             mLastK[i] = -HUGE_VAL;
             mLastOn[i] = false;
+            mSegments = mSegments || fusedFrame.inputs[i].resolved.preintegrate;
             if (!fusedFrame.inputs[i].readable) continue;
             // A surface has no matter between its crossings: no sample reads it (its
             // distance, for the weights, comes from crossings()).
@@ -209,7 +210,8 @@ private:
             mRead.absent[i] = (!cursor.brickInField() && !mFused.inputs[i].resolved.cellInField(mCells[i].c)) ||
                               (!clip.empty() && !clip.keeps(t));
             mStates[i] = mRead.absent[i] ? CellState::kOff : state;
-            anyOn = anyOn || mStates[i] == CellState::kOn || (mOnLattice && closes(i, mK) && state == CellState::kOff);
+            anyOn = anyOn || mStates[i] == CellState::kOn ||
+                    (mSegments && mOnLattice && state == CellState::kOff && closes(i, mK));
         }
         return anyOn;
     }
@@ -283,6 +285,7 @@ private:
     /// Whether any input's segment ends at lattice point @a k (closes()).
     bool closes(double k) const
     {
+        if (!mSegments) return false;
         for (size_t j = 0; j < mLiveCount; ++j) if (closes(mLive[j], k)) return true;
         return false;
     }
@@ -297,15 +300,9 @@ private:
         openvdb::Vec4s front = mLast[i];
         int frontId = mLastId[i];
         if (mLastK[i] != mK - 1.0) {
-            const Cell cell(mEyes[i] + mDirs[i] * float((mK - 1.0) * mFrame.step));
-            BrickCursor& cursor = *mTask.cursors[i];
-            front = openvdb::Vec4s(0.0f, 0.0f, 0.0f, res.background);
-            frontId = res.labelBackground;
-            if (cursor.state(cell.c) != CellState::kNoLeaf) {
-                front = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-                if (res.label) frontId = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
-            }
-            cursor.state(mCells[i].c);  // back on the current cell
+            front = mTask.cursors[i]->peek(Cell(mEyes[i] + mDirs[i] * float((mK - 1.0) * mFrame.step)), mCells[i].c,
+                                           openvdb::Vec4s(0.0f, 0.0f, 0.0f, res.background), res.label ? &frontId : nullptr,
+                                           res.labelBackground);
         }
         mRead.segment[i] = true;
         mRead.frontValues[i] = front[3];
@@ -461,6 +458,7 @@ private:
     size_t mSurfaces[kMaxInputs], mSurfaceCount = 0;  ///< of them, the surfaces
     /// Pre-integration: the lattice point being read (mOnLattice: gather() reads it, not a
     /// crossing), and per input the last one read, its (gradient, value) and id.
+    bool mSegments = false;  ///< whether any input pre-integrates
     double mK = 0.0;
     bool mOnLattice = false;
     double mLastK[kMaxInputs];

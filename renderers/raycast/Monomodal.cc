@@ -34,30 +34,17 @@ struct TaskState
         : inter(*v.spans.intersector), sampler(v.grid->tree()), cursor(*v.bricks, v.visible), colour(rgb),
           empty(v.grid->background()) {}
 
-    /// @brief The (gradient, value) at lattice point @a k - 1 before the sample at @a k in
-    /// cell @a current, at index position @a before: the one last read if it was that
-    /// point, else read there (the background without bricks); the cursor is left on
-    /// @a current.
-    SPARSE_INLINE openvdb::Vec4s before(double k, const openvdb::Vec3s& position, const openvdb::Coord& current)
+    /// @brief The (gradient, value) and, with @a id, the label at lattice point @a k - 1
+    /// before the sample at @a k in cell @a current, at index position @a position: the
+    /// ones last read if they were that point's, else read there (BrickCursor::peek()).
+    SPARSE_INLINE openvdb::Vec4s before(double k, const openvdb::Vec3s& position, const openvdb::Coord& current,
+                                        int* id = nullptr)
     {
-        if (lastK == k - 1.0) return last;
-        const Cell cell(position);
-        openvdb::Vec4s v(0.0f, 0.0f, 0.0f, float(empty));
-        if (cursor.state(cell.c) != CellState::kNoLeaf) v = cursor.trilinear(cell.c, cell.fx, cell.fy, cell.fz);
-        cursor.state(current);
-        return v;
-    }
-
-    /// The label at lattice point @a k - 1 before the sample at @a k in cell @a current (as
-    /// before()).
-    SPARSE_INLINE int labelBefore(double k, const openvdb::Vec3s& position, const openvdb::Coord& current)
-    {
-        if (lastK == k - 1.0) return lastId;
-        const Cell cell(position);
-        int id = int(empty);
-        if (cursor.state(cell.c) != CellState::kNoLeaf) id = cursor.nearestLabel(cell.c, cell.fx, cell.fy, cell.fz);
-        cursor.state(current);
-        return id;
+        if (lastK == k - 1.0) {
+            if (id) *id = lastId;
+            return last;
+        }
+        return cursor.peek(Cell(position), current, openvdb::Vec4s(0.0f, 0.0f, 0.0f, float(empty)), id, int(empty));
     }
 
     /// The colour in the cell of the last cursor state (colour modalities).
@@ -134,7 +121,8 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                 mat = &cls.labels.classify(id);
                 if (frame.settings.preintegration) {
                     // Between two labels the segment is half each one's.
-                    const int front = task.labelBefore(k, eye + dir * float(t - frame.step), cell.c);
+                    int front = 0;
+                    task.before(k, eye + dir * float(t - frame.step), cell.c, &front);
                     task.lastK = k;
                     task.lastId = id;
                     if (front != id) {

@@ -92,6 +92,24 @@ openvdb::BoolGrid::Ptr unionLeaves(const std::vector<const VolumeBase*>& inputs,
 
 enum class CellState { kNoLeaf, kOff, kOn };
 
+/// A sample position split into its cell and the fractions inside it. Single precision:
+/// index coordinates stay far below 2^24, and float floors and products are cheaper in the
+/// sample loop.
+struct Cell
+{
+    openvdb::Coord c;
+    float fx = 0, fy = 0, fz = 0;
+    Cell() = default;
+    explicit Cell(const openvdb::Vec3s& p)
+    {
+        const int x = floorToInt(p.x()), y = floorToInt(p.y()), z = floorToInt(p.z());
+        c = openvdb::Coord{x, y, z};
+        fx = p.x() - float(x);
+        fy = p.y() - float(y);
+        fz = p.z() - float(z);
+    }
+};
+
 /// Finds the brick and visibility of a cell, with the current brick cached, and whether
 /// that brick lies wholly inside a field of view (its cells need no test of their own).
 class BrickCursor
@@ -142,6 +160,22 @@ public:
         return mBricks->nearestLabel(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
     }
 
+    /// @brief A look aside at cell @a at: its (gradient, value), or @a empty where it has no
+    /// brick, and with @a label its nearest label id (@a emptyLabel without a brick); the
+    /// cursor is then put back on cell @a current (the last state() call's).
+    openvdb::Vec4s peek(const Cell& at, const openvdb::Coord& current, const openvdb::Vec4s& empty, int* label = nullptr,
+                        int emptyLabel = 0)
+    {
+        openvdb::Vec4s v = empty;
+        if (label) *label = emptyLabel;
+        if (state(at.c) != CellState::kNoLeaf) {
+            v = trilinear(at.c, at.fx, at.fy, at.fz);
+            if (label) *label = nearestLabel(at.c, at.fx, at.fy, at.fz);
+        }
+        state(current);
+        return v;
+    }
+
 private:
     const Bricks* mBricks;
     const std::vector<Bricks::CellMask>* mVisible;
@@ -151,24 +185,6 @@ private:
     bool mValid = false;
     openvdb::CoordBBox mFieldCells;
     bool mInField = false;
-};
-
-/// A sample position split into its cell and the fractions inside it. Single precision:
-/// index coordinates stay far below 2^24, and float floors and products are cheaper in the
-/// sample loop.
-struct Cell
-{
-    openvdb::Coord c;
-    float fx = 0, fy = 0, fz = 0;
-    Cell() = default;
-    explicit Cell(const openvdb::Vec3s& p)
-    {
-        const int x = floorToInt(p.x()), y = floorToInt(p.y()), z = floorToInt(p.z());
-        c = openvdb::Coord{x, y, z};
-        fx = p.x() - float(x);
-        fy = p.y() - float(y);
-        fz = p.z() - float(z);
-    }
 };
 
 } // namespace sparse::raycast::detail

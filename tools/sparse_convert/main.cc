@@ -171,11 +171,7 @@ std::vector<Modality> convertInput(const InputSpec& s)
     if (mesh) {
         if (!s.rawDims.empty()) throw tool::UsageError("input " + s.path + ": a mesh takes no --raw-dims");
         Mesh polygons = io::readMesh(s.path);
-        if (frame == WorldFrame::RAS) {
-            openvdb::Mat4d rasToLps = openvdb::Mat4d::identity();
-            rasToLps(0, 0) = rasToLps(1, 1) = -1.0;
-            polygons.transform(rasToLps);
-        }
+        if (frame == WorldFrame::RAS) polygons.transform(pointsToLps(frame));
         if (registration) polygons.transform(*registration);
         const std::string name = !s.name.empty() ? s.name : fs::path(s.path).stem().string();
         return {meshToSurface(polygons, surfaceOptions(s, name))};

@@ -33,4 +33,7 @@ void validateRegistration(const openvdb::Mat4d& m, const std::string& where);
 /// @brief Express a world-to-world matrix given in @a frame in sparse's LPS world frame.
 openvdb::Mat4d toLps(const openvdb::Mat4d& m, WorldFrame frame);
 
+/// The map of points given in @a frame to sparse's LPS world frame (RAS: x and y negated).
+openvdb::Mat4d pointsToLps(WorldFrame frame);
+
 } // namespace sparse

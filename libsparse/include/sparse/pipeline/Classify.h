@@ -57,20 +57,21 @@ SPARSE_INLINE void classifyInput(const ResolvedInput& in, const StageFrame& stag
         s.alphas[i] = 0.0f;
         return;
     }
-    if (in.preintegrate && r.segment[i] && in.preintegrated) {
+    s.mats[i] = nullptr;
+    if (in.preintegrate && r.segment[i]) {
         // The segment from the front sample: its material (alpha per reference length).
-        const PreIntegratedFunction& p = *in.preintegrated;
-        s.mats[i] = &p.material(p.bin(r.frontValues[i]), p.bin(r.values[i]));
-        if (in.colour) {
-            r.store[i] = colourMaterial(*s.mats[i], r.rgb[i]);
+        if (const PreIntegratedFunction* p = in.preintegrated) {
+            s.mats[i] = &p->material(p->bin(r.frontValues[i]), p->bin(r.values[i]));
+            if (in.colour) {
+                r.store[i] = colourMaterial(*s.mats[i], r.rgb[i]);
+                s.mats[i] = &r.store[i];
+            }
+        } else if (in.label && r.frontIds[i] != r.ids[i]) {
+            r.store[i] = labelSegment(in.cls.labels.classify(r.frontIds[i]), in.cls.labels.classify(r.ids[i]));
             s.mats[i] = &r.store[i];
         }
-    } else if (in.preintegrate && r.segment[i] && in.label && r.frontIds[i] != r.ids[i]) {
-        r.store[i] = labelSegment(in.cls.labels.classify(r.frontIds[i]), in.cls.labels.classify(r.ids[i]));
-        s.mats[i] = &r.store[i];
-    } else {
-        s.mats[i] = in.classify(r.values[i], r.gm[i], r.ids[i], r.rgb[i], r.store[i]);
     }
+    if (!s.mats[i]) s.mats[i] = in.classify(r.values[i], r.gm[i], r.ids[i], r.rgb[i], r.store[i]);
     s.alphas[i] = M == FusionMode::Colour ? stage.stepOpacity(s.mats[i]->alpha) : s.mats[i]->alpha;
 }
 
