@@ -58,6 +58,7 @@ find_package(OpenVDB REQUIRED COMPONENTS openvdb)
 find_package(TBB REQUIRED)
 find_package(ITK 5 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONIFTI ITKIONRRD ITKIOMeta ITKIOGDCM)
 find_package(ZLIB REQUIRED)
+find_package(BZip2 REQUIRED)
 # Images are encoded by the formats' own libraries (OpenImageIO only in tests, to read them back).
 find_package(PNG REQUIRED)
 find_package(JPEG REQUIRED)

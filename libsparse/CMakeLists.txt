@@ -7,6 +7,7 @@ add_library(sparse SHARED
   src/RawReader.cc
   src/ItkReader.cc
   src/ScanHeaders.cc
+  src/ScanFrames.cc
   src/Phantom.cc
   src/Camera.cc
   src/TransferFunction.cc
@@ -48,7 +49,7 @@ target_include_directories(sparse PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(sparse
   PUBLIC OpenVDB::openvdb TBB::tbb
-  PRIVATE ${ITK_LIBRARIES} assimp::assimp ZLIB::ZLIB PNG::PNG JPEG::JPEG OpenEXR::OpenEXR nlohmann_json::nlohmann_json sparse_warnings)
+  PRIVATE ${ITK_LIBRARIES} assimp::assimp ZLIB::ZLIB BZip2::BZip2 PNG::PNG JPEG::JPEG OpenEXR::OpenEXR nlohmann_json::nlohmann_json sparse_warnings)
 # ITK headers are used by src/ItkReader.cc only; keep them out of the public interface.
 # (/usr/include is dropped from ITK's list: as -isystem it breaks libstdc++'s #include_next.)
 set(SPARSE_ITK_INCLUDE_DIRS ${ITK_INCLUDE_DIRS})

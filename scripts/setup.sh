@@ -11,7 +11,7 @@ BENCH=0
 
 PACKAGES=(
   build-essential cmake ninja-build pkg-config ccache git
-  libopenvdb-dev libtbb-dev libblosc-dev libimath-dev libopenexr-dev zlib1g-dev libboost-iostreams-dev
+  libopenvdb-dev libtbb-dev libblosc-dev libimath-dev libopenexr-dev zlib1g-dev libbz2-dev libboost-iostreams-dev
   libpng-dev libjpeg-dev libopenimageio-dev libglm-dev
   libinsighttoolkit5-dev
   libcli11-dev nlohmann-json3-dev libassimp-dev

@@ -317,6 +317,7 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
     modality.setValueRange(range.lo, range.hi);
     modality.setIndexDims(scan.dims);
     modality.setBackgroundNote(bg.note);
+    if (scan.frame) modality.setFrame(*scan.frame);
     modality.computeRobustRange();
     return modality;
 }

@@ -16,8 +16,7 @@
 #include <itkNrrdImageIO.h>
 #include <itkVectorImage.h>
 
-#include <zlib.h>
-
+#include <stdlib.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -29,6 +28,8 @@
 #include <optional>
 #include <cstring>
 #include <filesystem>
+#include <functional>
+#include <limits>
 
 namespace fs = std::filesystem;
 
@@ -36,18 +37,13 @@ namespace sparse::io {
 
 namespace {
 
-/// Copy an ITK image's voxels and geometry into a dense scan (LPS, column convention).
+/// The geometry of an ITK image's first three axes into a dense scan (LPS, column convention).
 template<typename ImageT>
-void copyImage(const ImageT& image, int components, detail::DenseScan& scan)
+void copyGeometry(const ImageT& image, detail::DenseScan& scan)
 {
     const auto region = image.GetLargestPossibleRegion();
     const auto size = region.GetSize();
     scan.dims = openvdb::Coord(int(size[0]), int(size[1]), int(size[2]));
-    scan.components = components;
-    const size_t count = scan.voxelCount() * size_t(components);
-    scan.values.resize(count);
-    std::memcpy(scan.values.data(), image.GetBufferPointer(), count * sizeof(float));
-
     // World position of voxel index ijk: origin + Direction * diag(spacing) * (ijk + start).
     const auto& origin = image.GetOrigin();
     const auto& spacing = image.GetSpacing();
@@ -172,63 +168,13 @@ detail::DenseScan readDicomSeries(const std::string& dir, const std::string& ser
     }
     detail::DenseScan scan;
     scan.source = dir;
-    copyImage(*reader->GetOutput(), 1, scan);
+    const ImageT& image = *reader->GetOutput();
+    copyGeometry(image, scan);
+    scan.values.assign(image.GetBufferPointer(), image.GetBufferPointer() + scan.voxelCount());
     if (const auto* dicts = reader->GetMetaDataDictionaryArray(); dicts && !dicts->empty() && dicts->front()) {
         scan.paddingValue = dicomPaddingValue(*dicts->front());
     }
     return scan;
-}
-
-/// @brief The NIfTI-1 sform (RAS, column convention), when the header's sform_code is set.
-///
-/// ITK 5.2 prefers the qform when both are set; NIfTI readers in neuroimaging (SPM, FSL,
-/// nibabel) prefer the sform, and files exist whose two transforms disagree (mricron's
-/// JHU-WhiteMatter-labels-2mm has a z-flipped qform). We follow the sform, as those tools do.
-std::optional<openvdb::Mat4d> niftiSform(const std::string& path)
-{
-    gzFile f = gzopen(path.c_str(), "rb");
-    if (!f) return std::nullopt;
-    std::array<unsigned char, 348> h{};
-    const int got = gzread(f, h.data(), unsigned(h.size()));
-    gzclose(f);
-    if (got != int(h.size())) return std::nullopt;
-    auto i32 = [&](size_t off, bool swap) {
-        std::uint32_t v;
-        std::memcpy(&v, h.data() + off, 4);
-        if (swap) v = __builtin_bswap32(v);
-        std::int32_t r;
-        std::memcpy(&r, &v, 4);
-        return r;
-    };
-    bool swap = false;
-    if (i32(0, false) != 348) {
-        if (i32(0, true) != 348) return std::nullopt;  // not NIfTI-1 (NIfTI-2 is left to ITK)
-        swap = true;
-    }
-    if (!(h[344] == 'n' && (h[345] == '+' || h[345] == 'i') && h[346] == '1')) return std::nullopt;
-    std::uint16_t code;
-    std::memcpy(&code, h.data() + 254, 2);
-    if (swap) code = __builtin_bswap16(code);
-    if (code == 0) return std::nullopt;
-    auto f32 = [&](size_t off) {
-        std::uint32_t v;
-        std::memcpy(&v, h.data() + off, 4);
-        if (swap) v = __builtin_bswap32(v);
-        float r;
-        std::memcpy(&r, &v, 4);
-        return double(r);
-    };
-    openvdb::Mat4d m = openvdb::Mat4d::identity();
-    for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 4; ++c) m(r, c) = f32(280 + size_t(16 * r + 4 * c));
-    }
-    for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 4; ++c) {
-            if (!std::isfinite(m(r, c))) return std::nullopt;
-        }
-    }
-    if (std::abs(m.getMat3().det()) < 1e-12) return std::nullopt;  // unusable: fall back to qform
-    return m;
 }
 
 itk::ImageIOBase::Pointer pickImageIO(const std::string& path)
@@ -244,74 +190,276 @@ itk::ImageIOBase::Pointer pickImageIO(const std::string& path)
     return nullptr;
 }
 
-detail::DenseScan readImageFile(const std::string& path)
+/// Which volumes of a scan to read: frames first..last (0-based, included), or, when not
+/// requested, the one volume a 3-D scan has.
+struct FrameSelection
 {
-    // sparse's own checks first: ITK zero-fills short data and aborts on some headers.
-    detail::checkScanFile(path);
-    StderrCapture printed;
-    itk::ImageIOBase::Pointer io = pickImageIO(path);
-    if (!io) {
-        throw FormatError(path + ": not a readable image: expected NIfTI (.nii, .nii.gz), NRRD "
-            "(.nrrd, .nhdr), MetaImage (.mha, .mhd), a DICOM directory, or a raw file with --raw-dims");
-    }
-    try {
-        io->SetFileName(path);
-        io->ReadImageInformation();
-    } catch (const itk::ExceptionObject& e) {
-        rethrow(path, e, printed);
-    }
-    const unsigned nd = io->GetNumberOfDimensions();
-    std::string shape;
-    for (unsigned i = 0; i < nd; ++i) shape += (i ? "x" : "") + std::to_string(io->GetDimensions(i));
-    if (nd < 3) throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(nd) + "-D image (" + shape + ")");
-    for (unsigned i = 3; i < nd; ++i) {
-        if (io->GetDimensions(i) > 1) {
-            throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(nd)
-                + "-D image (" + shape + ")");
-        }
-    }
-    const unsigned components = io->GetNumberOfComponents();
-    if (components != 1 && components != 3) {
-        throw FormatError(path + ": unsupported voxels with " + std::to_string(components)
-            + " components: expected 1 (scalar) or 3 (RGB colour)");
-    }
+    bool requested = false;
+    int first = 0, last = 0;
+};
 
-    using ImageT = itk::VectorImage<float, 3>;
+/// Refuse a selection that does not fit @a count volumes of a scan of @a shape.
+void checkSelection(const std::string& path, const std::string& shape, int count, const FrameSelection& sel)
+{
+    if (!sel.requested && count > 1) {
+        throw FormatError(path + ": a " + shape + " image holds " + std::to_string(count) + " volumes: expected one 3-D volume: "
+            "pick one with --frame N (0 to " + std::to_string(count - 1) + "; ConversionOptions::frame), or several with "
+            "--frames A:B; sparse_info --list-frames " + path + " lists them");
+    }
+    if (sel.first < 0 || sel.last < sel.first || sel.last >= count) {
+        const std::string asked = sel.first == sel.last ? "frame " + std::to_string(sel.first)
+            : "frames " + std::to_string(sel.first) + " to " + std::to_string(sel.last);
+        throw ValueError(path + ": " + asked + (sel.first == sel.last ? " is" : " are") + " out of range: the scan holds "
+            + std::to_string(count) + (count == 1 ? " volume (frame 0)" : " volumes (frames 0 to " + std::to_string(count - 1) + ")"));
+    }
+}
+
+/// What an ITK image IO says about a file's shape: its dims, components, and how the
+/// volumes are laid out.
+struct ItkShape
+{
+    std::string shape;
+    unsigned dimensions = 3;
+    int components = 1;
+    int volumes = 1;            ///< the product of the dims beyond the third
+    bool overComponents = false;  ///< the frames are the components (a DWI's gradient list)
+    int frames() const { return overComponents ? volumes * components : volumes; }
+};
+
+ItkShape itkShape(const std::string& path, itk::ImageIOBase& io, bool framesRequested)
+{
+    ItkShape s;
+    s.dimensions = io.GetNumberOfDimensions();
+    for (unsigned i = 0; i < s.dimensions; ++i) s.shape += (i ? "x" : "") + std::to_string(io.GetDimensions(i));
+    s.components = int(io.GetNumberOfComponents());
+    if (s.components > 1) s.shape += " x " + std::to_string(s.components) + " components";
+    if (s.dimensions < 3) {
+        throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(s.dimensions) + "-D image (" + s.shape + ")");
+    }
+    if (s.dimensions > 5) {
+        throw FormatError(path + ": expected a 3-D, 4-D or 5-D image, got a " + std::to_string(s.dimensions) + "-D image ("
+            + s.shape + ")");
+    }
+    std::uint64_t volumes = 1;
+    for (unsigned i = 3; i < s.dimensions; ++i) volumes *= io.GetDimensions(i);
+    if (volumes > std::uint64_t(std::numeric_limits<int>::max())) throw FormatError(path + ": too many volumes (" + s.shape + ")");
+    s.volumes = int(volumes);
+    // Three components are a colour, unless frames are asked of a single volume; any other
+    // count is a list of volumes (a DWI's gradients, a NRRD "list" axis).
+    s.overComponents = s.components != 1 && (s.components != 3 || (framesRequested && s.volumes == 1));
+    return s;
+}
+
+/// Each volume a reader makes, in order, with its frame number.
+using FrameSink = std::function<void(int frame, detail::DenseScan& scan)>;
+
+/// Read frames sel.first..sel.last of an image of @a Dim dimensions through ITK.
+template<unsigned Dim>
+void readItkFrames(const std::string& path, const std::string& source, itk::ImageIOBase* io, const ItkShape& shape,
+                   const FrameSelection& sel, StderrCapture& printed, const FrameSink& each)
+{
+    using ImageT = itk::VectorImage<float, Dim>;
     auto reader = itk::ImageFileReader<ImageT>::New();
     reader->SetImageIO(io);
     reader->SetFileName(path);
     try {
         reader->Update();
     } catch (const itk::ExceptionObject& e) {
-        rethrow(path, e, printed);
+        rethrow(source, e, printed);
     }
-    detail::DenseScan scan;
-    scan.source = path;
     const ImageT& image = *reader->GetOutput();
-    copyImage(image, int(image.GetNumberOfComponentsPerPixel()), scan);
-    if (dynamic_cast<itk::NiftiImageIO*>(io.GetPointer())) {
-        if (auto sform = niftiSform(path)) {
-            // RAS -> LPS: negate the first two rows.
-            for (int c = 0; c < 4; ++c) {
-                (*sform)(0, c) = -(*sform)(0, c);
-                (*sform)(1, c) = -(*sform)(1, c);
-            }
-            scan.indexToWorld = *sform;
+    const int c = int(image.GetNumberOfComponentsPerPixel());
+    const int perFrame = shape.overComponents ? 1 : c;
+    const std::vector<FrameInfo> info = shape.frames() > 1 ? detail::frameMetadata(source, shape.frames()) : std::vector<FrameInfo>();
+    for (int frame = sel.first; frame <= sel.last; ++frame) {
+        detail::DenseScan scan;
+        scan.source = source;
+        copyGeometry(image, scan);
+        scan.components = perFrame;
+        // Frame f is volume f % volumes (and, over components, component f / volumes).
+        const size_t voxels = scan.voxelCount();
+        const size_t volume = size_t(frame % shape.volumes), component = shape.overComponents ? size_t(frame / shape.volumes) : 0;
+        const float* src = image.GetBufferPointer() + volume * voxels * size_t(c);
+        scan.values.resize(voxels * size_t(perFrame));
+        if (shape.overComponents) {
+            for (size_t i = 0; i < voxels; ++i) scan.values[i] = src[i * size_t(c) + component];
+        } else {
+            std::copy(src, src + voxels * size_t(c), scan.values.begin());
+        }
+        if (!info.empty()) scan.frame = info[size_t(frame)];
+        each(frame, scan);
+    }
+}
+
+/// A directory of its own for decoded copies of files, removed with it.
+class TempDirectory
+{
+public:
+    TempDirectory()
+    {
+        std::string pattern = (fs::temp_directory_path() / "sparse-XXXXXX").string();
+        if (!::mkdtemp(pattern.data())) throw IoError("cannot make a temporary directory in " + fs::temp_directory_path().string());
+        mPath = pattern;
+    }
+    ~TempDirectory()
+    {
+        std::error_code ec;
+        fs::remove_all(mPath, ec);
+    }
+    TempDirectory(const TempDirectory&) = delete;
+    TempDirectory& operator=(const TempDirectory&) = delete;
+    fs::path path() const { return mPath; }
+
+private:
+    fs::path mPath;
+};
+
+void readImageFrames(const std::string& path, const FrameSelection& sel, const FrameSink& each)
+{
+    // sparse's own checks first: ITK zero-fills short data and aborts on some headers.
+    detail::checkScanFile(path);
+    if (detail::scanFormat(path) == detail::ScanFormat::Nifti) {
+        // NIfTI-2, and the volumes of 4-D/5-D NIfTI, by sparse's reader (ITK 5.2 reads no
+        // NIfTI-2, and drops a fifth dimension); a 3-D NIfTI-1 through ITK.
+        const detail::NiftiHeader h = detail::readNiftiHeader(path);
+        if (h.version == 2 || h.frameCount() > 1) {
+            std::string shape;
+            for (auto d : h.dims) shape += (shape.empty() ? "" : "x") + std::to_string(d);
+            checkSelection(path, shape, int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max())), sel);
+            detail::readNiftiFrames(path, sel.first, sel.last, each);
+            return;
         }
     }
-    return scan;
+    // Encodings ITK's NRRD reader lacks (bzip2): a raw copy in a temporary directory.
+    std::optional<TempDirectory> temp;
+    std::string file = path;
+    if (detail::nrrdNeedsDecoding(path)) {
+        temp.emplace();
+        file = (temp->path() / "decoded.nrrd").string();
+        detail::decodeNrrd(path, file);
+    }
+    StderrCapture printed;
+    itk::ImageIOBase::Pointer io = pickImageIO(file);
+    if (!io) {
+        throw FormatError(path + ": not a readable image: expected NIfTI (.nii, .nii.gz), NRRD "
+            "(.nrrd, .nhdr), MetaImage (.mha, .mhd), a DICOM directory, or a raw file with --raw-dims");
+    }
+    try {
+        io->SetFileName(file);
+        io->ReadImageInformation();
+    } catch (const itk::ExceptionObject& e) {
+        rethrow(path, e, printed);
+    }
+    const ItkShape shape = itkShape(path, *io, sel.requested);
+    checkSelection(path, shape.shape, shape.frames(), sel);
+    if (!shape.overComponents && shape.components != 1 && shape.components != 3) {
+        throw FormatError(path + ": unsupported voxels with " + std::to_string(shape.components)
+            + " components: expected 1 (scalar) or 3 (RGB colour)");
+    }
+    // sparse follows a NIfTI's sform where ITK 5.2 prefers the qform: neuroimaging tools
+    // (SPM, FSL, nibabel) prefer the sform, and files exist whose two transforms disagree
+    // (mricron's JHU-WhiteMatter-labels-2mm has a z-flipped qform).
+    std::optional<openvdb::Mat4d> sform;
+    if (dynamic_cast<itk::NiftiImageIO*>(io.GetPointer())) {
+        const detail::NiftiHeader h = detail::readNiftiHeader(path);
+        if (h.sformCode > 0) sform = detail::niftiIndexToWorld(h);
+    }
+    const FrameSink withSform = [&](int frame, detail::DenseScan& scan) {
+        if (sform) scan.indexToWorld = *sform;
+        each(frame, scan);
+    };
+    switch (shape.dimensions) {
+    case 3: readItkFrames<3>(file, path, io, shape, sel, printed, withSform); break;
+    case 4: readItkFrames<4>(file, path, io, shape, sel, printed, withSform); break;
+    default: readItkFrames<5>(file, path, io, shape, sel, printed, withSform); break;
+    }
+}
+
+/// @brief The modalities of the frames @a sel of @a path (a file or a DICOM directory), each
+/// named by @a name (its frame number; none: the options' name). Each volume becomes its
+/// modality before the next is decoded, so a long series need not fit in memory densely.
+std::vector<Modality> readFrames(const std::string& path, const ConversionOptions& options, const FrameSelection& sel,
+                                 const std::function<std::string(int)>& name = nullptr)
+{
+    options.validate();
+    std::error_code ec;
+    if (!fs::exists(path, ec)) throw IoError(path + ": no such file or directory");
+    std::vector<Modality> out;
+    ConversionOptions named = options;
+    const FrameSink build = [&](int frame, detail::DenseScan& scan) {
+        if (name) named.name = name(frame);
+        out.push_back(detail::buildModality(scan, named));
+    };
+    if (fs::is_directory(path, ec)) {
+        checkSelection(path, "DICOM series", 1, sel);
+        detail::DenseScan scan = readDicomSeries(path, options.dicomSeries);
+        build(0, scan);
+    } else {
+        readImageFrames(path, sel, build);
+    }
+    return out;
 }
 
 } // namespace
 
 Modality readScan(const std::string& path, const ConversionOptions& options)
 {
-    options.validate();
+    FrameSelection sel;
+    if (options.frame) sel = {true, *options.frame, *options.frame};
+    return readFrames(path, options, sel).front();
+}
+
+std::vector<Modality> readScanFrames(const std::string& path, const ConversionOptions& options, int first, int last)
+{
+    const std::string base = options.name.empty() ? defaultModalityName(path) : options.name;
+    const int digits = std::max<int>(3, int(std::to_string(std::max(last, 0)).size()));
+    return readFrames(path, options, FrameSelection{true, first, last}, [&](int frame) {
+        std::string number = std::to_string(frame);
+        number.insert(0, size_t(std::max(0, digits - int(number.size()))), '0');
+        return base + "_t" + number;
+    });
+}
+
+ScanFrames listFrames(const std::string& path)
+{
     std::error_code ec;
     if (!fs::exists(path, ec)) throw IoError(path + ": no such file or directory");
-    detail::DenseScan scan = fs::is_directory(path, ec) ? readDicomSeries(path, options.dicomSeries)
-                                                        : readImageFile(path);
-    return detail::buildModality(scan, options);
+    ScanFrames out;
+    int count = 1;
+    if (fs::is_directory(path, ec)) {
+        out.shape = "DICOM series";
+    } else if (detail::scanFormat(path) == detail::ScanFormat::Nifti) {
+        const detail::NiftiHeader h = detail::readNiftiHeader(path);
+        for (auto d : h.dims) out.shape += (out.shape.empty() ? "" : "x") + std::to_string(d);
+        count = int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max()));
+        out.axis = h.dims.size() > 4 && h.dims[4] > 1 ? "volume" : "time";
+    } else {
+        std::optional<TempDirectory> temp;
+        std::string file = path;
+        if (detail::nrrdNeedsDecoding(path)) {
+            temp.emplace();
+            file = (temp->path() / "decoded.nrrd").string();
+            detail::decodeNrrd(path, file);
+        }
+        StderrCapture printed;
+        itk::ImageIOBase::Pointer io = pickImageIO(file);
+        if (!io) throw FormatError(path + ": not a readable image");
+        try {
+            io->SetFileName(file);
+            io->ReadImageInformation();
+        } catch (const itk::ExceptionObject& e) {
+            rethrow(path, e, printed);
+        }
+        const ItkShape shape = itkShape(path, *io, true);
+        out.shape = shape.shape;
+        count = shape.frames();
+        out.axis = shape.overComponents ? "gradient" : "volume";
+    }
+    out.frames = detail::frameMetadata(path, count);
+    if (count > 1 && !out.frames.empty() && out.frames.front().time) out.axis = "time";
+    if (count > 1 && !out.frames.empty() && (out.frames.front().bValue || out.frames.front().direction)) out.axis = "gradient";
+    if (count <= 1) out.axis.clear();
+    return out;
 }
 
 } // namespace sparse::io

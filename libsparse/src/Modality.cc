@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <sstream>
 #include <vector>
@@ -29,6 +30,14 @@ const char* const kRegistrationKey = "sparse_registration";
 const char* const kRobustLoKey = "sparse_robust_min";
 const char* const kRobustHiKey = "sparse_robust_max";
 const char* const kBackgroundNoteKey = "sparse_background_rule";
+const char* const kFrameKey = "sparse_frame";
+const char* const kFrameCountKey = "sparse_frame_count";
+const char* const kFrameTimeKey = "sparse_frame_time_s";
+const char* const kFrameDurationKey = "sparse_frame_duration_s";
+const char* const kEchoTimeKey = "sparse_echo_time_s";
+const char* const kBValueKey = "sparse_b_value";
+const char* const kGradientKey = "sparse_gradient";
+const char* const kFrameOriginKey = "sparse_frame_origin";
 
 struct KindEntry { ModalityKind kind; const char* name; };
 const KindEntry kKinds[] = {
@@ -249,6 +258,62 @@ void Modality::setSourceFile(const std::string& path)
 {
     requireGrid();
     mGrid->insertMeta(kSourceKey, openvdb::StringMetadata(path));
+}
+
+std::optional<FrameInfo> Modality::frame() const
+{
+    requireGrid();
+    if (!mGrid->getMetadata<openvdb::Int32Metadata>(kFrameKey)) return std::nullopt;
+    FrameInfo f;
+    f.index = metaOr<openvdb::Int32Metadata>(*mGrid, kFrameKey, 0);
+    f.count = metaOr<openvdb::Int32Metadata>(*mGrid, kFrameCountKey, 1);
+    auto number = [&](const char* key, std::optional<double>& out) {
+        if (auto m = mGrid->getMetadata<openvdb::DoubleMetadata>(key)) out = m->value();
+    };
+    number(kFrameTimeKey, f.time);
+    number(kFrameDurationKey, f.duration);
+    number(kEchoTimeKey, f.echoTime);
+    number(kBValueKey, f.bValue);
+    if (auto m = mGrid->getMetadata<openvdb::Vec3DMetadata>(kGradientKey)) f.direction = m->value();
+    f.origin = metaOr<openvdb::StringMetadata>(*mGrid, kFrameOriginKey, std::string());
+    return f;
+}
+void Modality::setFrame(const FrameInfo& f)
+{
+    requireGrid();
+    mGrid->insertMeta(kFrameKey, openvdb::Int32Metadata(f.index));
+    mGrid->insertMeta(kFrameCountKey, openvdb::Int32Metadata(f.count));
+    auto number = [&](const char* key, const std::optional<double>& v) {
+        if (v) mGrid->insertMeta(key, openvdb::DoubleMetadata(*v));
+        else mGrid->removeMeta(key);
+    };
+    number(kFrameTimeKey, f.time);
+    number(kFrameDurationKey, f.duration);
+    number(kEchoTimeKey, f.echoTime);
+    number(kBValueKey, f.bValue);
+    if (f.direction) mGrid->insertMeta(kGradientKey, openvdb::Vec3DMetadata(*f.direction));
+    else mGrid->removeMeta(kGradientKey);
+    mGrid->insertMeta(kFrameOriginKey, openvdb::StringMetadata(f.origin));
+}
+
+std::string FrameInfo::describe() const
+{
+    auto num = [](double v) {
+        char buf[32];
+        std::snprintf(buf, sizeof buf, "%.6g", v);
+        return std::string(buf);
+    };
+    std::string s = "frame " + std::to_string(index) + " of " + std::to_string(count);
+    std::string parts;
+    auto add = [&](const std::string& p) { parts += (parts.empty() ? ": " : ", ") + p; };
+    if (time) add("t = " + num(*time) + " s");
+    if (duration) add(num(*duration) + " s long");
+    if (echoTime) add("echo time " + num(*echoTime * 1000.0) + " ms");
+    if (bValue) add("b = " + num(*bValue) + " s/mm^2");
+    if (direction) add("gradient (" + num(direction->x()) + ", " + num(direction->y()) + ", " + num(direction->z()) + ")");
+    s += parts;
+    if (!origin.empty() && !parts.empty()) s += " (" + origin + ")";
+    return s;
 }
 
 std::pair<double, double> Modality::valueRange() const

@@ -57,10 +57,12 @@ VoxelType parseVoxelType(const std::string& text)
     if (t == "i16" || t == "int16" || t == "short") return VoxelType::Int16;
     if (t == "u32" || t == "uint32" || t == "uint") return VoxelType::UInt32;
     if (t == "i32" || t == "int32" || t == "int") return VoxelType::Int32;
+    if (t == "u64" || t == "uint64") return VoxelType::UInt64;
+    if (t == "i64" || t == "int64") return VoxelType::Int64;
     if (t == "f32" || t == "float32" || t == "float") return VoxelType::Float32;
     if (t == "f64" || t == "float64" || t == "double") return VoxelType::Float64;
     throw ValueError("unsupported voxel type '" + text
-        + "': expected one of u8, i8, u16, i16, u32, i32, f32, f64");
+        + "': expected one of u8, i8, u16, i16, u32, i32, u64, i64, f32, f64");
 }
 
 size_t voxelTypeSize(VoxelType type)
@@ -69,10 +71,30 @@ size_t voxelTypeSize(VoxelType type)
     case VoxelType::UInt8: case VoxelType::Int8: return 1;
     case VoxelType::UInt16: case VoxelType::Int16: return 2;
     case VoxelType::UInt32: case VoxelType::Int32: case VoxelType::Float32: return 4;
-    case VoxelType::Float64: return 8;
+    case VoxelType::UInt64: case VoxelType::Int64: case VoxelType::Float64: return 8;
     }
     return 0;
 }
+
+namespace detail {
+
+void decodeValues(const unsigned char* bytes, size_t n, VoxelType type, bool swap, float* out)
+{
+    switch (type) {
+    case VoxelType::UInt8: decode<std::uint8_t>(bytes, n, swap, out); break;
+    case VoxelType::Int8: decode<std::int8_t>(bytes, n, swap, out); break;
+    case VoxelType::UInt16: decode<std::uint16_t>(bytes, n, swap, out); break;
+    case VoxelType::Int16: decode<std::int16_t>(bytes, n, swap, out); break;
+    case VoxelType::UInt32: decode<std::uint32_t>(bytes, n, swap, out); break;
+    case VoxelType::Int32: decode<std::int32_t>(bytes, n, swap, out); break;
+    case VoxelType::UInt64: decode<std::uint64_t>(bytes, n, swap, out); break;
+    case VoxelType::Int64: decode<std::int64_t>(bytes, n, swap, out); break;
+    case VoxelType::Float32: decode<float>(bytes, n, swap, out); break;
+    case VoxelType::Float64: decode<double>(bytes, n, swap, out); break;
+    }
+}
+
+} // namespace detail
 
 Endian parseEndian(const std::string& text)
 {
@@ -142,17 +164,7 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
 
     scan.values.resize(n);
     const bool swap = (layout.endian == Endian::Little) != hostIsLittleEndian();
-    float* out = scan.values.data();
-    switch (layout.type) {
-    case VoxelType::UInt8: decode<std::uint8_t>(bytes.data(), n, swap, out); break;
-    case VoxelType::Int8: decode<std::int8_t>(bytes.data(), n, swap, out); break;
-    case VoxelType::UInt16: decode<std::uint16_t>(bytes.data(), n, swap, out); break;
-    case VoxelType::Int16: decode<std::int16_t>(bytes.data(), n, swap, out); break;
-    case VoxelType::UInt32: decode<std::uint32_t>(bytes.data(), n, swap, out); break;
-    case VoxelType::Int32: decode<std::int32_t>(bytes.data(), n, swap, out); break;
-    case VoxelType::Float32: decode<float>(bytes.data(), n, swap, out); break;
-    case VoxelType::Float64: decode<double>(bytes.data(), n, swap, out); break;
-    }
+    detail::decodeValues(bytes.data(), n, layout.type, swap, scan.values.data());
     bytes = std::vector<unsigned char>();
 
     scan.indexToWorld = openvdb::Mat4d::identity();

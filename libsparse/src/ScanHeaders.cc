@@ -3,6 +3,7 @@
 #include <sparse/Exceptions.h>
 #include <sparse/Resources.h>
 
+#include <bzlib.h>
 #include <zlib.h>
 
 #include <algorithm>
@@ -12,6 +13,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <map>
 #include <sstream>
@@ -86,8 +88,10 @@ std::string bytesText(std::uint64_t n)
 
 /// @brief Stream @a claim.bytes() bytes of @a path from @a offset (through zlib, which reads
 /// plain and gzip files alike), checking that they are all there, the stream is not
-/// corrupt and, for float data, that every value is finite.
-void checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where)
+/// corrupt and, for float data, that every value is finite; with @a exact, that nothing
+/// follows them.
+void checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
+               bool exact = false)
 {
     const std::uint64_t need = claim.bytes();
     gzFile f = gzopen(path.c_str(), "rb");
@@ -130,6 +134,10 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
         }
         got += std::uint64_t(n);
     }
+    std::uint64_t extra = 0;
+    if (exact && got == need) {
+        for (int n; (n = gzread(f, buf.data(), unsigned(buf.size()))) > 0;) extra += std::uint64_t(n);
+    }
     int err = Z_OK;
     const char* message = gzerror(f, &err);
     const std::string zmsg = message ? message : "";
@@ -147,6 +155,12 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
              + ", " + path + " holds " + std::to_string(got));
     }
     gzclose(f);
+    if (extra > 0) {
+        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
+            + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(need)
+            + " bytes of voxel data from byte " + std::to_string(offset) + ", " + path + " holds " + std::to_string(need + extra)
+            + " (" + std::to_string(extra) + " more)");
+    }
     if (nonFinite > 0) {
         throw FormatError(where + ": " + std::to_string(nonFinite) + " voxel values are NaN or infinite (the first at voxel "
             + std::to_string(firstBad) + " in file order): expected finite values");
@@ -154,9 +168,10 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
 }
 
 /// Check that @a path holds @a claim's bytes from @a offset, by its size (uncompressed data);
-/// with @a exact (no skip says where the voxels start), no more than them either.
+/// with a @a skipHint (no skip says where the voxels start: the hint names the field that
+/// would), no more than them either.
 void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
-               bool exact = false)
+               const char* skipHint = nullptr)
 {
     const std::uint64_t size = fileSize(path, where);
     const std::uint64_t need = claim.bytes();
@@ -165,11 +180,11 @@ void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim
             + " bytes per value) needs " + bytesText(need) + " bytes of voxel data from byte " + std::to_string(offset)
             + ", " + path + " has " + std::to_string(size) + " bytes in all");
     }
-    if (exact && size - offset > need) {
+    if (skipHint && size - offset > need) {
         throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
             + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(need)
             + " bytes of voxel data from byte " + std::to_string(offset) + ", " + path + " holds " + std::to_string(size - offset)
-            + " (" + std::to_string(size - offset - need) + " more; a byte skip says where the voxels start)");
+            + " (" + std::to_string(size - offset - need) + " more; " + skipHint + " says where the voxels start)");
     }
 }
 
@@ -196,7 +211,7 @@ std::uint64_t niftiBytes(int datatype, int& floatBytes, std::uint64_t& component
 
 } // namespace
 
-void checkNifti(const std::string& path)
+NiftiHeader readNiftiHeader(const std::string& path)
 {
     const std::string where = path;
     std::array<unsigned char, 544> h{};
@@ -224,8 +239,10 @@ void checkNifti(const std::string& path)
     auto f32 = [&](size_t off, bool s) { auto v = raw(off, 4, s); float r; std::memcpy(&r, v.data(), 4); return double(r); };
     auto f64 = [&](size_t off, bool s) { auto v = raw(off, 8, s); double r; std::memcpy(&r, v.data(), 8); return r; };
 
-    int version = 0;
-    bool swap = false;
+    NiftiHeader n;
+    int& version = n.version;
+    bool& swap = n.swap;
+    version = 0;
     for (bool s : {false, true}) {
         if (i32(0, s) == 348) { version = 1; swap = s; break; }
         if (i32(0, s) == 540) { version = 2; swap = s; break; }
@@ -234,42 +251,44 @@ void checkNifti(const std::string& path)
     if (version == 2 && got < 540) {
         throw FormatError(where + ": truncated NIfTI-2: the header needs 540 bytes, the file holds " + std::to_string(got));
     }
-    const size_t magicAt = version == 1 ? 344 : 4;
+    const bool v1 = version == 1;
+    const size_t magicAt = v1 ? 344 : 4;
     const char m1 = char(h[magicAt]), m2 = char(h[magicAt + 1]), m3 = char(h[magicAt + 2]);
     const bool single = m2 == '+';
     if (m1 != 'n' || (m2 != '+' && m2 != 'i') || m3 != char('0' + version)) {
         throw FormatError(where + ": not a NIfTI-" + std::to_string(version) + " file: bad magic string");
     }
     std::int64_t dim[8];
-    for (int i = 0; i < 8; ++i) dim[i] = version == 1 ? i16(40 + 2 * size_t(i), swap) : i64(16 + 8 * size_t(i), swap);
-    const int datatype = int(version == 1 ? i16(70, swap) : i16(12, swap));
-    const int bitpix = int(version == 1 ? i16(72, swap) : i16(14, swap));
-    double pixdim[8];
-    for (int i = 0; i < 8; ++i) pixdim[i] = version == 1 ? f32(76 + 4 * size_t(i), swap) : f64(104 + 8 * size_t(i), swap);
-    const double voxOffset = version == 1 ? f32(108, swap) : double(i64(168, swap));
-    const std::int64_t qcode = version == 1 ? i16(252, swap) : i32(344, swap);
-    const std::int64_t scode = version == 1 ? i16(254, swap) : i32(348, swap);
-    double quat[6], srow[12];
-    for (int i = 0; i < 6; ++i) quat[i] = version == 1 ? f32(256 + 4 * size_t(i), swap) : f64(352 + 8 * size_t(i), swap);
-    for (int i = 0; i < 12; ++i) srow[i] = version == 1 ? f32(280 + 4 * size_t(i), swap) : f64(400 + 8 * size_t(i), swap);
+    for (int i = 0; i < 8; ++i) dim[i] = v1 ? i16(40 + 2 * size_t(i), swap) : i64(16 + 8 * size_t(i), swap);
+    n.datatype = int(v1 ? i16(70, swap) : i16(12, swap));
+    const int bitpix = int(v1 ? i16(72, swap) : i16(14, swap));
+    double* pixdim = n.pixdim;
+    for (int i = 0; i < 8; ++i) pixdim[i] = v1 ? f32(76 + 4 * size_t(i), swap) : f64(104 + 8 * size_t(i), swap);
+    const double voxOffset = v1 ? f32(108, swap) : double(i64(168, swap));
+    n.sclSlope = v1 ? f32(112, swap) : f64(176, swap);
+    n.sclInter = v1 ? f32(116, swap) : f64(184, swap);
+    n.toffset = v1 ? f32(132, swap) : f64(216, swap);
+    n.xyztUnits = v1 ? int(h[123]) : int(i32(500, swap));
+    n.qformCode = int(v1 ? i16(252, swap) : i32(344, swap));
+    n.sformCode = int(v1 ? i16(254, swap) : i32(348, swap));
+    for (int i = 0; i < 6; ++i) n.quatern[i] = v1 ? f32(256 + 4 * size_t(i), swap) : f64(352 + 8 * size_t(i), swap);
+    for (int i = 0; i < 12; ++i) n.srow[i] = v1 ? f32(280 + 4 * size_t(i), swap) : f64(400 + 8 * size_t(i), swap);
 
     if (dim[0] < 1 || dim[0] > 7) {
         throw FormatError(where + ": NIfTI dim[0] (the number of dimensions) is " + std::to_string(dim[0]) + ": expected 1 to 7");
     }
-    Claim claim;
-    claim.swap = swap;
     for (int i = 1; i <= dim[0]; ++i) {
         if (dim[i] < 1) {
             throw FormatError(where + ": NIfTI dim[" + std::to_string(i) + "] is " + std::to_string(dim[i])
                 + ": expected at least 1 voxel on every axis");
         }
-        claim.dims.push_back(std::uint64_t(dim[i]));
+        n.dims.push_back(std::uint64_t(dim[i]));
     }
-    claim.bytesPerValue = niftiBytes(datatype, claim.floatBytes, claim.components);
-    if (claim.bytesPerValue == 0) throw FormatError(where + ": unsupported NIfTI datatype " + std::to_string(datatype));
-    if (std::uint64_t(bitpix) != 8 * claim.bytesPerValue * claim.components) {
-        throw FormatError(where + ": NIfTI bitpix is " + std::to_string(bitpix) + ", datatype " + std::to_string(datatype)
-            + " has " + std::to_string(8 * claim.bytesPerValue * claim.components) + " bits per voxel");
+    n.bytesPerValue = niftiBytes(n.datatype, n.floatBytes, n.components);
+    if (n.bytesPerValue == 0) throw FormatError(where + ": unsupported NIfTI datatype " + std::to_string(n.datatype));
+    if (std::uint64_t(bitpix) != 8 * n.bytesPerValue * n.components) {
+        throw FormatError(where + ": NIfTI bitpix is " + std::to_string(bitpix) + ", datatype " + std::to_string(n.datatype)
+            + " has " + std::to_string(8 * n.bytesPerValue * n.components) + " bits per voxel");
     }
     for (int i = 1; i <= std::min<std::int64_t>(dim[0], 3); ++i) {
         if (!std::isfinite(pixdim[i]) || pixdim[i] == 0.0) {
@@ -278,24 +297,24 @@ void checkNifti(const std::string& path)
         }
     }
     if (!std::isfinite(pixdim[0])) throw FormatError(where + ": NIfTI pixdim[0] (qfac) is not finite");
-    if (qcode > 0) {
-        for (double q : quat) {
+    if (n.qformCode > 0) {
+        for (double q : n.quatern) {
             if (!std::isfinite(q)) throw FormatError(where + ": NIfTI qform (quatern_b..qoffset_z) has a non-finite value");
         }
     }
-    if (scode > 0) {
-        for (double s : srow) {
+    if (n.sformCode > 0) {
+        for (double s : n.srow) {
             if (!std::isfinite(s)) throw FormatError(where + ": NIfTI sform (srow_x/y/z) has a non-finite value");
         }
     }
-    const size_t headerBytes = version == 1 ? 348 : 540;
+    const size_t headerBytes = v1 ? 348 : 540;
     if (!std::isfinite(voxOffset) || voxOffset < 0 || voxOffset > 1e15
         || (single && voxOffset < double(headerBytes))) {
         throw FormatError(where + ": NIfTI vox_offset is " + std::to_string(voxOffset) + ": expected a byte offset "
             + (single ? "at or after the " + std::to_string(headerBytes) + "-byte header" : std::string(">= 0")));
     }
-    claim.checkBudget(where);
-    std::string data = path;
+    n.voxOffset = std::uint64_t(voxOffset);
+    n.dataFile = path;
     if (!single) {
         // A .hdr/.img pair: the voxels are in the .img (or .img.gz) beside the header.
         std::string base = path;
@@ -306,10 +325,31 @@ void checkNifti(const std::string& path)
             }
         }
         std::error_code ec;
-        data = fs::exists(base + ".img", ec) ? base + ".img" : base + ".img.gz";
-        if (!fs::exists(data, ec)) throw FormatError(where + ": the NIfTI header's image file " + base + ".img is missing");
+        n.dataFile = fs::exists(base + ".img", ec) ? base + ".img" : base + ".img.gz";
+        if (!fs::exists(n.dataFile, ec)) throw FormatError(where + ": the NIfTI header's image file " + base + ".img is missing");
     }
-    checkData(data, std::uint64_t(voxOffset), claim, where);
+    return n;
+}
+
+std::uint64_t NiftiHeader::frameCount() const
+{
+    std::uint64_t count = 1;
+    for (size_t i = 3; i < dims.size(); ++i) count = saturatingMul(count, dims[i]);
+    return count;
+}
+
+void checkNifti(const std::string& path)
+{
+    const NiftiHeader n = readNiftiHeader(path);
+    Claim claim;
+    claim.dims = n.dims;
+    claim.components = n.components;
+    claim.bytesPerValue = n.bytesPerValue;
+    claim.floatBytes = n.floatBytes;
+    claim.swap = n.swap;
+    claim.checkBudget(path);
+    // vox_offset says where the voxels start; nothing may follow them.
+    checkData(n.dataFile, n.voxOffset, claim, path, true);
 }
 
 // --- MetaImage -------------------------------------------------------------------------
@@ -349,9 +389,9 @@ std::vector<std::uint64_t> positiveIntegers(const std::string& text, const std::
 }
 
 /// Inflate a zlib or gzip stream of @a path from @a offset, checking it yields @a need bytes
-/// (with @a exact, no more either: the whole stream is inflated).
+/// (with a @a skipHint, as checkSize(), no more either: the whole stream is inflated).
 void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
-                  bool exact = false)
+                  const char* skipHint = nullptr)
 {
     std::ifstream in(path, std::ios::binary);
     in.seekg(std::streamoff(offset));
@@ -360,6 +400,7 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
     std::vector<unsigned char> src(1 << 16), dst(1 << 18);
     std::uint64_t out = 0;
     int rc = Z_OK;
+    const bool exact = skipHint != nullptr;
     while ((out < need || exact) && rc != Z_STREAM_END) {
         if (z.avail_in == 0) {
             in.read(reinterpret_cast<char*>(src.data()), std::streamsize(src.size()));
@@ -385,7 +426,7 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
     if (exact && out > need) {
         throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header needs "
             + bytesText(need) + " bytes of voxel data, the compressed data hold " + std::to_string(out) + " ("
-            + std::to_string(out - need) + " more; a byte skip says where the voxels start)");
+            + std::to_string(out - need) + " more; " + skipHint + " says where the voxels start)");
     }
 }
 
@@ -437,6 +478,8 @@ void checkMetaImage(const std::string& path)
     claim.checkBudget(where);
     const bool compressed = lower(field("compresseddata")) == "true";
     long long headerSize = 0;
+    // Without a HeaderSize the voxels are all the data file holds.
+    const char* const exact = field("headersize").empty() ? "a HeaderSize" : nullptr;
     if (!field("headersize").empty()) {
         try {
             headerSize = std::stoll(field("headersize"));
@@ -464,7 +507,7 @@ void checkMetaImage(const std::string& path)
     }
     if (compressed) {
         if (files.size() != 1) return;  // compressed slices: left to MetaIO
-        checkInflate(files[0], offset + std::uint64_t(std::max(headerSize, 0LL)), claim.bytes(), where);
+        checkInflate(files[0], offset + std::uint64_t(std::max(headerSize, 0LL)), claim.bytes(), where, exact);
         return;
     }
     if (files.size() == 1) {
@@ -473,7 +516,7 @@ void checkMetaImage(const std::string& path)
         } else {
             offset += std::uint64_t(std::max(headerSize, 0LL));
         }
-        checkSize(files[0], offset, claim, where);
+        checkSize(files[0], offset, claim, where, exact);
         return;
     }
     std::uint64_t total = 0;
@@ -481,6 +524,11 @@ void checkMetaImage(const std::string& path)
     if (total < claim.bytes()) {
         throw FormatError(where + ": truncated: the header (" + claim.shape() + ") needs " + bytesText(claim.bytes())
             + " bytes of voxel data, its " + std::to_string(files.size()) + " listed files hold " + std::to_string(total));
+    }
+    if (exact && total > claim.bytes()) {
+        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
+            + claim.shape() + ") needs " + bytesText(claim.bytes()) + " bytes of voxel data, its " + std::to_string(files.size())
+            + " listed files hold " + std::to_string(total) + " (" + std::to_string(total - claim.bytes()) + " more)");
     }
 }
 
@@ -506,65 +554,233 @@ std::uint64_t nrrdBytes(const std::string& type, int& floatBytes)
 
 } // namespace
 
-void checkNrrd(const std::string& path)
+NrrdHeader readNrrdHeader(const std::string& path)
 {
-    const std::string where = path;
     std::ifstream in(path, std::ios::binary);
-    if (!in) throw FormatError(where + ": cannot open the NRRD header");
+    if (!in) throw FormatError(path + ": cannot open the NRRD header");
     std::string line;
-    if (!std::getline(in, line) || line.compare(0, 4, "NRRD") != 0) throw FormatError(where + ": not a NRRD file: no NRRD magic");
-    std::map<std::string, std::string> fields;
-    bool ended = false;
+    if (!std::getline(in, line) || line.compare(0, 4, "NRRD") != 0) throw FormatError(path + ": not a NRRD file: no NRRD magic");
+    NrrdHeader hdr;
+    hdr.lines.push_back(line);
     for (int n = 0; n < 4096 && std::getline(in, line); ++n) {
         if (trim(line).empty()) {
-            ended = true;
+            hdr.ended = true;
             break;
         }
-        if (line[0] == '#' || line.find(":=") != std::string::npos) continue;
+        hdr.lines.push_back(line);
+        if (line[0] == '#') continue;
+        if (const auto kv = line.find(":="); kv != std::string::npos) {
+            hdr.keyValues[trim(line.substr(0, kv))] = trim(line.substr(kv + 2));
+            continue;
+        }
         const auto colon = line.find(':');
         if (colon == std::string::npos) continue;
-        fields[lower(trim(line.substr(0, colon)))] = trim(line.substr(colon + 1));
+        hdr.fields[lower(trim(line.substr(0, colon)))] = trim(line.substr(colon + 1));
     }
-    auto field = [&](const std::string& k) { auto it = fields.find(k); return it == fields.end() ? std::string() : it->second; };
-    std::string dataFile = field("data file");
-    if (dataFile.empty()) dataFile = field("datafile");
-    if (!ended && dataFile.empty()) throw FormatError(where + ": NRRD header without its blank line (truncated)");
+    // Both spellings of the two-word fields.
+    for (const char* k : {"data file", "byte skip", "line skip"}) {
+        std::string joined = k;
+        joined.erase(joined.find(' '), 1);
+        if (!hdr.field(k).empty() || hdr.field(joined).empty()) continue;
+        hdr.fields[k] = hdr.field(joined);
+    }
+    hdr.dataStart = hdr.ended ? std::uint64_t(in.tellg()) : 0;
+    return hdr;
+}
+
+std::string NrrdHeader::field(const std::string& key) const
+{
+    const auto it = fields.find(key);
+    return it == fields.end() ? std::string() : it->second;
+}
+
+namespace {
+
+/// @brief Count the values of an ascii (whitespace- or comma-separated numbers) or hex (two
+/// digits per byte) NRRD encoding in @a path from @a offset, against @a claim.
+void checkTextData(const std::string& path, std::uint64_t offset, const Claim& claim, bool hex, const std::string& where,
+                   const char* skipHint)
+{
+    std::ifstream in(path, std::ios::binary);
+    in.seekg(std::streamoff(offset));
+    const std::uint64_t need = hex ? saturatingMul(claim.bytes(), 2) : claim.values();
+    std::uint64_t got = 0;
+    std::string token;
+    auto endToken = [&] {
+        if (token.empty()) return;
+        char* end = nullptr;
+        std::strtod(token.c_str(), &end);
+        if (end != token.c_str() + token.size()) {
+            throw FormatError(where + ": NRRD ascii data: expected a number, got '" + token + "' (value "
+                + std::to_string(got) + ")");
+        }
+        ++got;
+        token.clear();
+    };
+    for (int c; (c = in.get()) != EOF;) {
+        if (hex) {
+            if (std::isxdigit(c)) ++got;
+            else if (!std::isspace(c)) {
+                throw FormatError(where + ": NRRD hex data: expected hexadecimal digits, got '" + std::string(1, char(c))
+                    + "' after " + std::to_string(got) + " digits");
+            }
+        } else if (std::isspace(c) || c == ',') {
+            endToken();
+        } else {
+            token += char(c);
+        }
+    }
+    endToken();
+    const std::string unit = hex ? " hex digits" : " values";
+    if (got < need) {
+        throw FormatError(where + ": truncated: the header (" + claim.shape() + ") needs " + bytesText(need) + unit + ", "
+            + path + " holds " + std::to_string(got));
+    }
+    if (skipHint && got > need) {
+        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
+            + claim.shape() + ") needs " + bytesText(need) + unit + ", " + path + " holds " + std::to_string(got) + " ("
+            + std::to_string(got - need) + " more; " + skipHint + " says where the voxels start)");
+    }
+}
+
+/// @brief Decompress the bzip2 stream of @a path from @a offset, giving each block of bytes
+/// to @a sink (none: only count them); checks that it yields @a need bytes (with a
+/// @a skipHint, no more either). @return the bytes it yields.
+std::uint64_t inflateBzip2(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
+                           const char* skipHint, const std::function<void(const char*, size_t)>& sink)
+{
+    std::ifstream in(path, std::ios::binary);
+    in.seekg(std::streamoff(offset));
+    bz_stream z{};
+    if (BZ2_bzDecompressInit(&z, 0, 0) != BZ_OK) throw FormatError(where + ": cannot start bzip2");
+    std::vector<char> src(1 << 16), dst(1 << 18);
+    std::uint64_t out = 0;
+    int rc = BZ_OK;
+    while ((out < need || skipHint) && rc != BZ_STREAM_END) {
+        if (z.avail_in == 0) {
+            in.read(src.data(), std::streamsize(src.size()));
+            z.next_in = src.data();
+            z.avail_in = unsigned(in.gcount());
+            if (z.avail_in == 0) break;
+        }
+        z.next_out = dst.data();
+        z.avail_out = unsigned(dst.size());
+        rc = BZ2_bzDecompress(&z);
+        const size_t n = dst.size() - z.avail_out;
+        if (sink && n) sink(dst.data(), size_t(std::min<std::uint64_t>(n, need > out ? need - out : 0)));
+        out += n;
+        if (rc != BZ_OK && rc != BZ_STREAM_END) break;
+    }
+    BZ2_bzDecompressEnd(&z);
+    if (rc != BZ_OK && rc != BZ_STREAM_END) {
+        throw FormatError(where + ": corrupt bzip2 data (bzip2 error " + std::to_string(rc) + ") after " + std::to_string(out)
+            + " bytes");
+    }
+    if (out < need) {
+        throw FormatError(where + ": truncated: the header needs " + bytesText(need) + " bytes of voxel data, the bzip2 data hold "
+            + std::to_string(out));
+    }
+    if (skipHint && out > need) {
+        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header needs "
+            + bytesText(need) + " bytes of voxel data, the bzip2 data hold " + std::to_string(out) + " (" + std::to_string(out - need)
+            + " more; " + skipHint + " says where the voxels start)");
+    }
+    return out;
+}
+
+/// Where a NRRD's data are and what they should hold; @a decodable false for layouts left to teem.
+struct NrrdData
+{
     Claim claim;
-    claim.dims = positiveIntegers(field("sizes"), where + ": NRRD sizes");
-    if (claim.dims.empty() || std::to_string(claim.dims.size()) != field("dimension")) {
-        throw FormatError(where + ": NRRD sizes '" + field("sizes") + "' do not match dimension '" + field("dimension") + "'");
-    }
-    claim.bytesPerValue = nrrdBytes(field("type"), claim.floatBytes);
-    if (claim.bytesPerValue == 0) throw FormatError(where + ": unsupported NRRD type '" + field("type") + "'");
-    claim.checkBudget(where);
-    const std::string encoding = lower(field("encoding"));
+    std::string encoding, file;
+    std::uint64_t offset = 0;
     long long byteSkip = 0;
-    if (!field("byte skip").empty() || !field("byteskip").empty()) {
+    const char* skipHint = nullptr;  ///< set when nothing says where the voxels start (exact sizes)
+    bool decodable = true;
+};
+
+NrrdData nrrdData(const std::string& path, const NrrdHeader& hdr)
+{
+    const std::string& where = path;
+    NrrdData d;
+    const std::string dataFile = hdr.field("data file");
+    if (!hdr.ended && dataFile.empty()) throw FormatError(where + ": NRRD header without its blank line (truncated)");
+    d.claim.dims = positiveIntegers(hdr.field("sizes"), where + ": NRRD sizes");
+    if (d.claim.dims.empty() || std::to_string(d.claim.dims.size()) != hdr.field("dimension")) {
+        throw FormatError(where + ": NRRD sizes '" + hdr.field("sizes") + "' do not match dimension '" + hdr.field("dimension") + "'");
+    }
+    d.claim.bytesPerValue = nrrdBytes(hdr.field("type"), d.claim.floatBytes);
+    if (d.claim.bytesPerValue == 0) throw FormatError(where + ": unsupported NRRD type '" + hdr.field("type") + "'");
+    d.encoding = lower(hdr.field("encoding"));
+    if (d.encoding.empty()) throw FormatError(where + ": NRRD header without an encoding");
+    if (!hdr.field("byte skip").empty()) {
         try {
-            byteSkip = std::stoll(field("byte skip").empty() ? field("byteskip") : field("byte skip"));
+            d.byteSkip = std::stoll(hdr.field("byte skip"));
         } catch (const std::exception&) {
             throw FormatError(where + ": NRRD byte skip: expected a number");
         }
     }
-    std::string file = path;
-    std::uint64_t offset = ended && dataFile.empty() ? std::uint64_t(in.tellg()) : 0;
+    d.file = path;
+    d.offset = dataFile.empty() ? hdr.dataStart : 0;
     if (!dataFile.empty()) {
-        if (dataFile.find('%') != std::string::npos || lower(dataFile.substr(0, 4)) == "list") return;  // left to teem
-        file = (fs::path(path).parent_path() / dataFile).string();
+        if (dataFile.find('%') != std::string::npos || lower(dataFile.substr(0, 4)) == "list") d.decodable = false;  // left to teem
+        d.file = (fs::path(path).parent_path() / dataFile).string();
     }
-    if (!field("line skip").empty() || !field("lineskip").empty()) return;  // line-based offsets: left to teem
+    if (!hdr.field("line skip").empty()) d.decodable = false;  // line-based offsets: left to teem
     // Without a byte skip the voxels are all the data holds: more is refused (it would be read
     // from the wrong byte), as well-known NRRD readers do.
-    const bool exact = field("byte skip").empty() && field("byteskip").empty();
-    if (encoding == "raw") {
-        if (byteSkip == -1) checkSize(file, 0, claim, where);
-        else checkSize(file, offset + std::uint64_t(std::max(byteSkip, 0LL)), claim, where, exact);
-    } else if (encoding == "gzip" || encoding == "gz") {
-        claim.floatBytes = 0;  // NaN voxels are refused after reading, as for every format
-        checkInflate(file, offset, claim.bytes(), where, exact);
-    } else if (encoding.empty()) {
-        throw FormatError(where + ": NRRD header without an encoding");
+    if (hdr.field("byte skip").empty()) d.skipHint = "a byte skip";
+    return d;
+}
+
+} // namespace
+
+void checkNrrd(const std::string& path)
+{
+    const NrrdHeader hdr = readNrrdHeader(path);
+    NrrdData d = nrrdData(path, hdr);
+    d.claim.checkBudget(path);
+    if (!d.decodable) return;
+    const std::string& e = d.encoding;
+    if (e == "raw") {
+        if (d.byteSkip == -1) checkSize(d.file, 0, d.claim, path);
+        else checkSize(d.file, d.offset + std::uint64_t(std::max(d.byteSkip, 0LL)), d.claim, path, d.skipHint);
+    } else if (e == "gzip" || e == "gz") {
+        checkInflate(d.file, d.offset, d.claim.bytes(), path, d.skipHint);
+    } else if (e == "bzip2" || e == "bz2") {
+        inflateBzip2(d.file, d.offset, d.claim.bytes(), path, d.skipHint, nullptr);
+    } else if (e == "ascii" || e == "text" || e == "txt" || e == "hex") {
+        checkTextData(d.file, d.offset + std::uint64_t(std::max(d.byteSkip, 0LL)), d.claim, e == "hex", path, d.skipHint);
+    } else {
+        throw FormatError(path + ": unsupported NRRD encoding '" + hdr.field("encoding")
+            + "': expected raw, ascii, hex, gzip or bzip2");
     }
+}
+
+bool nrrdNeedsDecoding(const std::string& path)
+{
+    if (scanFormat(path) != ScanFormat::Nrrd) return false;
+    const std::string e = lower(readNrrdHeader(path).field("encoding"));
+    return e == "bzip2" || e == "bz2";
+}
+
+void decodeNrrd(const std::string& path, const std::string& out)
+{
+    const NrrdHeader hdr = readNrrdHeader(path);
+    const NrrdData d = nrrdData(path, hdr);
+    std::ofstream o(out, std::ios::binary | std::ios::trunc);
+    if (!o) throw IoError(out + ": cannot write the decoded NRRD");
+    for (const std::string& line : hdr.lines) {
+        const auto colon = line.find(':');
+        const std::string key = colon == std::string::npos || line.find(":=") == colon ? "" : lower(trim(line.substr(0, colon)));
+        if (key == "encoding") o << "encoding: raw\n";
+        else if (key != "data file" && key != "datafile" && key != "byte skip" && key != "byteskip" && key != "line skip"
+                 && key != "lineskip") o << line << "\n";
+    }
+    o << "\n";
+    inflateBzip2(d.file, d.offset, d.claim.bytes(), path, d.skipHint, [&](const char* p, size_t n) { o.write(p, std::streamsize(n)); });
+    o.close();
+    if (!o) throw IoError(out + ": cannot write the decoded NRRD");
 }
 
 // --- dispatch --------------------------------------------------------------------------

@@ -6,7 +6,9 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <string>
+#include <vector>
 
 namespace sparse::io::detail {
 
@@ -14,15 +16,55 @@ namespace sparse::io::detail {
 enum class ScanFormat { Nifti, MetaImage, Nrrd, Unknown };
 ScanFormat scanFormat(const std::string& path);
 
+/// @brief A NIfTI-1 or NIfTI-2 header, its fields in host order (NIfTI-1's floats widened).
+struct NiftiHeader
+{
+    int version = 1;                  ///< 1 or 2
+    bool swap = false;                ///< the file's byte order is not the host's
+    std::vector<std::uint64_t> dims;  ///< dim[1..dim[0]]
+    int datatype = 0;
+    std::uint64_t bytesPerValue = 0, components = 1;
+    int floatBytes = 0;               ///< 4 or 8 for float voxels
+    double pixdim[8] = {};
+    std::uint64_t voxOffset = 0;
+    double sclSlope = 0.0, sclInter = 0.0, toffset = 0.0;
+    int xyztUnits = 0, qformCode = 0, sformCode = 0;
+    double quatern[6] = {};           ///< quatern_b, _c, _d, qoffset_x, _y, _z
+    double srow[12] = {};             ///< srow_x, srow_y, srow_z
+    std::string dataFile;             ///< the file holding the voxels (the .nii, or the .img of a .hdr)
+
+    /// Volumes: the product of the dims beyond the third.
+    std::uint64_t frameCount() const;
+};
+/// @brief Read and check a NIfTI header's fields (not its data). @throw FormatError naming the field.
+NiftiHeader readNiftiHeader(const std::string& path);
+
+/// A NRRD header: its fields (lower-case keys, "datafile" also as "data file", etc.), its
+/// key/value pairs ("key:=value", keys as written), and its lines as written.
+struct NrrdHeader
+{
+    std::map<std::string, std::string> fields, keyValues;
+    std::vector<std::string> lines;
+    bool ended = false;               ///< the blank line after the header was found
+    std::uint64_t dataStart = 0;      ///< byte after it (attached data)
+    std::string field(const std::string& key) const;  ///< empty when absent
+};
+NrrdHeader readNrrdHeader(const std::string& path);
+
+/// Whether a NRRD's encoding is one ITK's reader cannot decode (bzip2): decodeNrrd() first.
+bool nrrdNeedsDecoding(const std::string& path);
+/// @brief Write @a path as a NRRD with raw, attached data to @a out (checked as checkNrrd() does).
+void decodeNrrd(const std::string& path, const std::string& out);
+
 /// @brief Check a NIfTI-1/-2 file (.nii, .nii.gz, .hdr/.img pair): header fields, finite
 /// transforms, dims >= 1, the voxel data present in full (decompressing .gz), and finite
-/// float voxels. @throw FormatError naming the field or byte; ResourceError over budget.
+/// float voxels, and no bytes after them. @throw FormatError naming the field or byte; ResourceError over budget.
 void checkNifti(const std::string& path);
 /// @brief Check a MetaImage header (.mha, .mhd) and its data file(s) (LOCAL, a file name or
 /// LIST): dims, element type, that the data hold every voxel. @throw FormatError, ResourceError.
 void checkMetaImage(const std::string& path);
 /// @brief Check a NRRD header (.nrrd, .nhdr) and its data (attached or "data file", raw or
-/// gzip). @throw FormatError, ResourceError.
+/// ascii, hex, gzip or bzip2). @throw FormatError, ResourceError.
 void checkNrrd(const std::string& path);
 
 /// Run the check for @a path's format (nothing for Unknown).

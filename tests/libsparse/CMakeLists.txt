@@ -20,11 +20,12 @@ add_executable(sparse_tests
   TestRenderer.cc
   TestSurface.cc
   TestPreIntegration.cc
+  TestScanFrames.cc
 )
 target_include_directories(sparse_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tests PRIVATE
   SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}" SPARSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(sparse_tests PRIVATE sparse::sparse GTest::gtest_main ${ITK_LIBRARIES} sparse_warnings)
+target_link_libraries(sparse_tests PRIVATE sparse::sparse GTest::gtest_main ${ITK_LIBRARIES} ZLIB::ZLIB BZip2::BZip2 sparse_warnings)
 # TestItkReader.cc writes NRRD, MetaImage, NIfTI and DICOM files with ITK to read them back.
 set(SPARSE_TEST_ITK_INCLUDE_DIRS ${ITK_INCLUDE_DIRS})
 list(REMOVE_ITEM SPARSE_TEST_ITK_INCLUDE_DIRS /usr/include)

@@ -23,7 +23,7 @@ double pattern(size_t i, VoxelType type)
 {
     if (i % 3 == 0) return 0.0;
     const bool isSigned = type == VoxelType::Int8 || type == VoxelType::Int16
-        || type == VoxelType::Int32 || type == VoxelType::Float32 || type == VoxelType::Float64;
+        || type == VoxelType::Int32 || type == VoxelType::Int64 || type == VoxelType::Float32 || type == VoxelType::Float64;
     const double v = double((i * 37) % 120 + 1);
     return (isSigned && i % 2) ? -v : v;
 }
@@ -53,6 +53,8 @@ std::string writeRaw(const test::TempDir& dir, VoxelType type, Endian endian, si
         case VoxelType::Int16: appendValue<std::int16_t>(bytes, v, big); break;
         case VoxelType::UInt32: appendValue<std::uint32_t>(bytes, v, big); break;
         case VoxelType::Int32: appendValue<std::int32_t>(bytes, v, big); break;
+        case VoxelType::UInt64: appendValue<std::uint64_t>(bytes, v, big); break;
+        case VoxelType::Int64: appendValue<std::int64_t>(bytes, v, big); break;
         case VoxelType::Float32: appendValue<float>(bytes, v, big); break;
         case VoxelType::Float64: appendValue<double>(bytes, v, big); break;
         }
@@ -113,7 +115,7 @@ TEST_P(RawRoundTrip, RawToVdbToDenseIsExact)
 INSTANTIATE_TEST_SUITE_P(AllTypes, RawRoundTrip,
     ::testing::Combine(::testing::Values(VoxelType::UInt8, VoxelType::Int8, VoxelType::UInt16,
                                          VoxelType::Int16, VoxelType::UInt32, VoxelType::Int32,
-                                         VoxelType::Float32, VoxelType::Float64),
+                                         VoxelType::UInt64, VoxelType::Int64, VoxelType::Float32, VoxelType::Float64),
                        ::testing::Values(Endian::Little, Endian::Big)));
 
 TEST(RawReader, BackgroundToleranceAndWindow)

@@ -6,6 +6,7 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Numbers.h>
 #include <sparse/Resources.h>
 #include <sparse/Phantom.h>
 #include <sparse/Registration.h>
@@ -15,6 +16,7 @@
 #include <sparse/io/OutputFile.h>
 #include <sparse/io/ScanReader.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -50,6 +52,8 @@ struct InputSpec
     std::string frame = "lps";
     bool replace = false;
     std::string dicomSeries;
+    std::optional<int> timeFrame;  ///< --frame N
+    std::string frames;            ///< --frames A:B
     std::vector<int> rawDims;
     std::string rawType = "u8", rawEndian = "little";
     std::vector<double> rawSpacing{1.0, 1.0, 1.0}, rawOrigin{0.0, 0.0, 0.0};
@@ -78,6 +82,10 @@ Inputs: each "-i FILE" is followed by the options for that input only:
   --registration-frame F   lps (sparse's world frame, default) or ras (NIfTI/nibabel/FSL)
   --replace                replace the modality of the same name in the --add-to study
   --dicom-series UID       the series to read from a DICOM directory holding several
+  4-D and 5-D scans (fMRI, dynamic PET, diffusion; sparse_info --list-frames FILE lists them):
+  --frame N                read volume N (0-based, in the file's order) as this modality
+  --frames A:B             read volumes A to B (both included; A: to the last) as modalities
+                           NAME_t00A .. NAME_t00B, each with its time, b-value or gradient
   Surfaces (level sets: signed distances in mm on cubic voxels, drawn where they are zero):
   --surface-from-label IDS also make a surface around the voxels of these label ids (1,2,...)
   --surface-at ISO         also make a surface at this isovalue of a scalar scan (inside: above)
@@ -109,6 +117,8 @@ void addInputOptions(CLI::App& app, InputSpec& s)
     app.add_option("--registration-frame", s.frame);
     app.add_flag("--replace", s.replace);
     app.add_option("--dicom-series", s.dicomSeries);
+    app.add_option("--frame", s.timeFrame)->check(CLI::NonNegativeNumber);
+    app.add_option("--frames", s.frames);
     app.add_option("--raw-dims", s.rawDims)->expected(3);
     app.add_option("--raw-type", s.rawType);
     app.add_option("--raw-endian", s.rawEndian);
@@ -143,6 +153,28 @@ SurfaceOptions surfaceOptions(const InputSpec& s, const std::string& name)
     return o;
 }
 
+/// The frames --frames A:B (or A:, to the last) of input @a s names.
+std::pair<int, int> frameRange(const InputSpec& s)
+{
+    const std::string& text = s.frames;
+    const size_t colon = text.find(':');
+    auto bad = [&] {
+        return tool::UsageError("input " + s.path + ": --frames: expected A:B (0-based frames, both included) or A: (to the "
+                                "last frame), got '" + text + "'");
+    };
+    if (colon == std::string::npos) throw bad();
+    auto whole = [&](const std::string& t) {
+        const std::optional<double> v = parseNumber(t);
+        if (!v || *v < 0 || *v != std::floor(*v) || *v > 1e9) throw bad();
+        return int(*v);
+    };
+    const int first = whole(text.substr(0, colon));
+    const std::string tail = text.substr(colon + 1);
+    const int last = tail.empty() ? int(io::listFrames(s.path).frames.size()) - 1 : whole(tail);
+    if (last < first) throw bad();
+    return {first, last};
+}
+
 /// The modalities input @a s makes: its scan, or its mesh's surface; and the surface asked
 /// of its labels or values.
 std::vector<Modality> convertInput(const InputSpec& s)
@@ -170,6 +202,7 @@ std::vector<Modality> convertInput(const InputSpec& s)
     }
     if (mesh) {
         if (!s.rawDims.empty()) throw tool::UsageError("input " + s.path + ": a mesh takes no --raw-dims");
+        if (s.timeFrame || !s.frames.empty()) throw tool::UsageError("input " + s.path + ": a mesh has no frames");
         Mesh polygons = io::readMesh(s.path);
         if (frame == WorldFrame::RAS) polygons.transform(pointsToLps(frame));
         if (registration) polygons.transform(*registration);
@@ -187,6 +220,26 @@ std::vector<Modality> convertInput(const InputSpec& s)
     conv.half = s.half;
     conv.dicomSeries = s.dicomSeries;
     conv.validate();
+
+    const bool manyFrames = !s.frames.empty();
+    if (manyFrames && s.timeFrame) throw tool::UsageError("input " + s.path + ": expected one of --frame and --frames, got both");
+    if ((manyFrames || s.timeFrame) && !s.rawDims.empty()) {
+        throw tool::UsageError("input " + s.path + ": a raw file is one volume (--raw-dims X Y Z): --frame and --frames "
+                               "take a 4-D or 5-D NIfTI, NRRD or MetaImage file");
+    }
+    if (manyFrames && derived) {
+        throw tool::UsageError("input " + s.path + ": --surface-from-label and --surface-at take one volume: give --frame N, "
+                               "not --frames");
+    }
+    conv.frame = s.timeFrame;
+    if (manyFrames) {
+        const auto [first, last] = frameRange(s);
+        std::vector<Modality> out = io::readScanFrames(s.path, conv, first, last);
+        if (registration) {
+            for (Modality& m : out) m.applyRegistration(*registration);
+        }
+        return out;
+    }
 
     Modality modality;
     if (!s.rawDims.empty()) {

@@ -10,6 +10,7 @@
 #include <sparse/Study.h>
 #include <sparse/Surface.h>
 #include <sparse/Version.h>
+#include <sparse/io/ScanReader.h>
 
 #include <nlohmann/json.hpp>
 
@@ -77,6 +78,37 @@ int writeHistogram(const Settings& st, const Study& study)
 
 json vec3(const openvdb::Vec3d& v) { return json::array({v.x(), v.y(), v.z()}); }
 
+json frameJson(const FrameInfo& f)
+{
+    json j = {{"index", f.index}, {"count", f.count}, {"text", f.describe()}};
+    if (f.time) j["time_s"] = *f.time;
+    if (f.duration) j["duration_s"] = *f.duration;
+    if (f.echoTime) j["echo_time_s"] = *f.echoTime;
+    if (f.bValue) j["b_value"] = *f.bValue;
+    if (f.direction) j["gradient"] = vec3(*f.direction);
+    if (!f.origin.empty()) j["from"] = f.origin;
+    return j;
+}
+
+/// sparse_info --list-frames SCAN: the volumes of a scan file, from its header and sidecars.
+int listFrames(const std::string& path, bool asJson)
+{
+    const io::ScanFrames frames = io::listFrames(path);
+    json j = {{"file", path}, {"shape", frames.shape}, {"axis", frames.axis}, {"frames", json::array()}};
+    for (const FrameInfo& f : frames.frames) j["frames"].push_back(frameJson(f));
+    if (asJson) {
+        std::cout << j.dump(2) << "\n";
+        return tool::kOk;
+    }
+    const size_t n = frames.frames.size();
+    std::cout << path << ": " << frames.shape << ", " << n << (n == 1 ? " volume" : " volumes")
+              << (frames.axis.empty() ? "" : " along " + frames.axis) << "\n";
+    if (n > 1) {
+        for (const FrameInfo& f : frames.frames) std::cout << "  " << f.describe() << "\n";
+    }
+    return tool::kOk;
+}
+
 json describe(const Modality& m)
 {
     json j;
@@ -126,6 +158,7 @@ json describe(const Modality& m)
     }
     j["units"] = m.units();
     j["source"] = m.sourceFile();
+    if (const auto f = m.frame()) j["frame"] = frameJson(*f);
     const openvdb::Mat4d reg = m.registration();
     if (!reg.eq(openvdb::Mat4d::identity())) {
         json rr = json::array();
@@ -188,6 +221,7 @@ void printText(const json& info)
             std::cout << line;
         }
         if (!m["source"].get<std::string>().empty()) std::cout << "  source         " << m["source"].get<std::string>() << "\n";
+        if (m.contains("frame")) std::cout << "  frame          " << m["frame"]["text"].get<std::string>() << "\n";
         if (m.contains("registration")) {
             std::cout << "  registration   ";
             for (int r = 0; r < 3; ++r) {
@@ -221,7 +255,10 @@ int run(int argc, char** argv)
 {
     Settings st;
     CLI::App app("sparse_info " SPARSE_VERSION_STRING ": describe a sparse study", "sparse_info");
-    app.add_option("study", st.study, "study file (.vdb)")->required();
+    app.add_option("study", st.study, "study file (.vdb); with --list-frames, a scan file")->required();
+    bool frames = false;
+    app.add_flag("--list-frames", frames, "list the volumes (frames) of a 4-D or 5-D scan file with their times, "
+                 "b-values and gradients, from its header and sidecars");
     app.add_option("-m,--modality", st.modalities, "describe only these modalities (repeatable)");
     app.add_flag("--json", st.json, "print JSON on stdout instead of text");
     app.add_flag("--no-overlap", st.noOverlap, "skip the overlap analysis");
@@ -239,6 +276,7 @@ int run(int argc, char** argv)
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
     auto threadLimit = tool::limitThreads(st.threads);
     tool::applyMemoryLimit(memoryLimit);
+    if (frames) return listFrames(st.study, st.json);
 
     const Study study = Study::load(st.study);
     if (!st.histogram.empty()) return writeHistogram(st, study);

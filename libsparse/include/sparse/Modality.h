@@ -6,6 +6,7 @@
 #include <openvdb/openvdb.h>
 
 #include <limits>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -34,6 +35,23 @@ enum class VoxelClass {
     Scalar, ///< openvdb::FloatGrid, sampled trilinearly
     Label,  ///< openvdb::Int32Grid, sampled with nearest neighbour, never interpolated
     Colour  ///< openvdb::Vec3SGrid (RGB scans)
+};
+
+/// @brief Where in a 4-D or 5-D scan (an fMRI run, a dynamic PET, a diffusion series) a
+/// modality's volume came from, with what the source says about that volume.
+struct FrameInfo
+{
+    int index = 0;                       ///< 0-based, in the file's order of volumes
+    int count = 1;                       ///< volumes in the source
+    std::optional<double> time;          ///< start of the volume, seconds from the series' start
+    std::optional<double> duration;      ///< seconds (dynamic PET: the frame's length)
+    std::optional<double> echoTime;      ///< seconds
+    std::optional<double> bValue;        ///< diffusion weighting, s/mm^2
+    std::optional<openvdb::Vec3d> direction;  ///< diffusion gradient direction, as the source gives it
+    std::string origin;                  ///< where the values come from ("NIfTI header", "BIDS sidecar x.json", ...)
+
+    /// One line: "frame 3 of 20: t = 6 s, 2 s long", "frame 1 of 7: b = 1000 s/mm^2, gradient (1, 0, 0)".
+    std::string describe() const;
 };
 
 /// @brief A named grid with medical metadata.
@@ -76,6 +94,10 @@ public:
 
     std::string units() const;
     void setUnits(const std::string& units);
+
+    /// The volume of a 4-D or 5-D source this modality is (none for a 3-D source).
+    std::optional<FrameInfo> frame() const;
+    void setFrame(const FrameInfo& frame);
 
     /// The file or directory the scan was converted from (empty if synthetic).
     std::string sourceFile() const;

@@ -1,9 +1,11 @@
 /// @file io/ScanReader.h
 /// @brief Conversion of medical and raw scans into modalities.
 ///
-/// Readers: NIfTI (.nii, .nii.gz; scl_slope/scl_inter applied, sform/qform honoured, oblique
-/// grids kept oblique), NRRD (.nrrd, .nhdr), MetaImage (.mha, .mhd) and DICOM series (a
-/// directory) through ITK, and headerless raw binary. The resulting grid's transform maps
+/// Readers: NIfTI-1 (.nii, .nii.gz, .hdr/.img; scl_slope/scl_inter applied, sform/qform
+/// honoured, oblique grids kept oblique) and NRRD (.nrrd, .nhdr; raw, ascii, hex, gzip and
+/// bzip2), MetaImage (.mha, .mhd) and DICOM series (a directory) through ITK; NIfTI-2 and the
+/// volumes of 4-D/5-D NIfTI by sparse's own reader, with the same rules; headerless raw binary.
+/// A 4-D or 5-D scan (fMRI, dynamic PET, diffusion) is read one volume (frame) at a time. The resulting grid's transform maps
 /// index space to world space in millimetres, LPS (the scanner frame as ITK reads it).
 /// Voxels within a tolerance of the background become inactive, so empty space is empty.
 #pragma once
@@ -14,6 +16,7 @@
 #include <optional>
 #include <string>
 #include <utility>
+#include <vector>
 
 namespace sparse::io {
 
@@ -39,6 +42,9 @@ struct ConversionOptions
     bool half = false;
     /// For a DICOM directory holding several series, the SeriesInstanceUID to read.
     std::string dicomSeries;
+    /// The volume of a 4-D or 5-D scan to read (0-based, in file order; see listFrames()).
+    /// Unset: the scan must hold one volume.
+    std::optional<int> frame;
 
     /// @throw ValueError for a negative tolerance, an empty window or a NaN.
     void validate() const;
@@ -73,9 +79,9 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
                                   const ConversionOptions& options);
 
 /// Voxel types of raw files.
-enum class VoxelType { UInt8, Int8, UInt16, Int16, UInt32, Int32, Float32, Float64 };
+enum class VoxelType { UInt8, Int8, UInt16, Int16, UInt32, Int32, UInt64, Int64, Float32, Float64 };
 
-/// @brief Parse "u8", "i8", "u16", "i16", "u32", "i32", "f32" or "f64" (also "uint8",
+/// @brief Parse "u8", "i8", "u16", "i16", "u32", "i32", "u64", "i64", "f32" or "f64" (also "uint8",
 /// "int16", "float", "double", ...). @throw ValueError listing the accepted names.
 VoxelType parseVoxelType(const std::string& text);
 size_t voxelTypeSize(VoxelType type);
@@ -107,9 +113,33 @@ Modality readRaw(const std::string& path, const RawLayout& layout,
                  const ConversionOptions& options);
 
 /// @brief Read a NIfTI, NRRD or MetaImage file, or the DICOM series in a directory.
-/// @throw IoError if the path is missing; FormatError for an unrecognised, corrupt,
-/// non-3-D or unsupported file, or a directory without (or with several) DICOM series.
+/// A scan of several volumes needs options.frame; the modality records its frame (Modality::frame()).
+/// @throw IoError if the path is missing; FormatError for an unrecognised, corrupt or
+/// unsupported file, one of several volumes without options.frame (the message says how to
+/// pick one), or a directory without (or with several) DICOM series; ValueError for a frame
+/// out of range.
 Modality readScan(const std::string& path, const ConversionOptions& options);
+
+/// @brief Read frames @a first to @a last (both included; 0-based) of a 4-D or 5-D scan, each
+/// as its own modality named NAME_t003 (NAME: options.name or the file's name; the number
+/// padded to 3 digits or to the digits of the last frame), carrying its frame's time, echo time,
+/// b-value or gradient where the source says them. options.frame is ignored.
+/// @throw as readScan(); ValueError for a range outside the scan's frames.
+std::vector<Modality> readScanFrames(const std::string& path, const ConversionOptions& options, int first, int last);
+
+/// @brief The volumes of a scan, from its header (and sidecars), without reading voxels.
+struct ScanFrames
+{
+    std::string shape;               ///< all dims, "128x96x24x2"
+    std::string axis;                ///< what the frames are along: "time", "gradient", "volume"
+    std::vector<FrameInfo> frames;   ///< one for a 3-D scan
+};
+/// @brief Where a frame's values come from, beside the header: a BIDS sidecar (NAME.json:
+/// FrameTimesStart, FrameDuration, RepetitionTime, EchoTime), FSL's NAME.bval and NAME.bvec,
+/// NRRD's DWMRI_b-value and DWMRI_gradient_NNNN keys, NIfTI's toffset + frame x pixdim[4]
+/// (in the time unit of xyzt_units), a NRRD time axis's "axis mins" + frame x "spacings".
+/// @throw IoError, FormatError (also for a sidecar whose lists do not match the frames).
+ScanFrames listFrames(const std::string& path);
 
 /// The default modality name for a path: its file name without ".nii.gz", ".nii", etc.
 std::string defaultModalityName(const std::string& path);
