@@ -1,4 +1,5 @@
 // Command-line cases: sparse_convert and sparse_info run as a user would run them.
+#include "NiftiWriter.h"
 #include "ToolRun.h"
 
 #include <sparse/Study.h>
@@ -429,4 +430,59 @@ TEST(SparseConvert, MeshesAndLabelsBecomeSurfacesThatInfoMeasures)
     EXPECT_EQ(stray.rc, 1) << stray.err;
     EXPECT_NE(stray.err.find("half-width"), std::string::npos) << stray.err;
     EXPECT_FALSE(fs::exists(d + "x.vdb"));
+}
+
+TEST(SparseConvert, FramesOfADynamicPetBecomeModalitiesCarryingTheirTimes)
+{
+    // A dynamic PET: four frames of 5x4x3, frame t holding 100 (t + 1) + i; irregular frame
+    // times in a BIDS sidecar, as PET-BIDS converters write them.
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    test::NiftiFile pet;
+    pet.dims = {5, 4, 3, 4};
+    for (int t = 0; t < 4; ++t) {
+        for (int v = 0; v < 60; ++v) pet.values.push_back(std::int16_t(100 * (t + 1) + v % 5));
+    }
+    pet.write(d + "pet.nii.gz");
+    std::ofstream(d + "pet.json") << R"({"Modality": "PT", "FrameTimesStart": [0, 30, 90, 210],
+                                        "FrameDuration": [30, 60, 120, 240]})";
+    const double starts[4] = {0, 30, 90, 210}, lengths[4] = {30, 60, 120, 240};
+
+    const Result listed = info(dir, "--list-frames " + d + "pet.nii.gz");
+    ASSERT_EQ(listed.rc, 0) << listed.err;
+    EXPECT_NE(listed.out.find("5x4x3x4, 4 volumes along time"), std::string::npos) << listed.out;
+    EXPECT_NE(listed.out.find("frame 2 of 4: t = 90 s, 120 s long (pet.json)"), std::string::npos) << listed.out;
+
+    // Without a frame: one clear line saying how to pick one, and no study.
+    expectFailure(dir, "-o " + d + "s.vdb -i " + d + "pet.nii.gz --kind PET", 1,
+                  {"pet.nii.gz", "4 volumes", "--frame N (0 to 3", "--frames A:B"});
+    expectFailure(dir, "-o " + d + "s.vdb -i " + d + "pet.nii.gz --frame 4", 1, {"frame 4 is out of range", "frames 0 to 3"});
+    expectFailure(dir, "-o " + d + "s.vdb -i " + d + "pet.nii.gz --frames 3:1", 2, {"--frames: expected A:B"});
+    expectFailure(dir, "-o " + d + "s.vdb -i " + d + "pet.nii.gz --frames 0:1 --frame 1", 2, {"one of --frame and --frames"});
+
+    const Result all = convert(dir, "-q -o " + d + "s.vdb -i " + d + "pet.nii.gz --kind PET --frames 0:3");
+    ASSERT_EQ(all.rc, 0) << all.err;
+    const Result described = info(dir, "--json --no-overlap " + d + "s.vdb");
+    ASSERT_EQ(described.rc, 0) << described.err;
+    const json j = json::parse(described.out);
+    ASSERT_EQ(j["modalities"].size(), 4u);
+    for (int t = 0; t < 4; ++t) {
+        const json& m = j["modalities"][size_t(t)];
+        EXPECT_EQ(m["name"], "pet_t00" + std::to_string(t));
+        EXPECT_EQ(m["kind"], "PET");
+        EXPECT_EQ(m["frame"]["index"], t);
+        EXPECT_EQ(m["frame"]["time_s"].get<double>(), starts[t]);
+        EXPECT_EQ(m["frame"]["duration_s"].get<double>(), lengths[t]);
+        EXPECT_EQ(m["value_range"][0].get<double>(), 100.0 * (t + 1)) << "frame " << t << "'s own values";
+    }
+    const Result text = info(dir, "--no-overlap -m pet_t003 " + d + "s.vdb");
+    EXPECT_NE(text.out.find("frame          frame 3 of 4: t = 210 s, 240 s long (pet.json)"), std::string::npos) << text.out;
+
+    // One frame by number, under its own name; and "A:" runs to the last frame.
+    ASSERT_EQ(convert(dir, "-q -o " + d + "one.vdb -i " + d + "pet.nii.gz --frame 1 --name early").rc, 0);
+    const Study one = Study::load(d + "one.vdb");
+    ASSERT_EQ(one.size(), 1u);
+    EXPECT_EQ(one.at("early").frame()->time, 30.0);
+    ASSERT_EQ(convert(dir, "-q -o " + d + "late.vdb -i " + d + "pet.nii.gz --frames 2:").rc, 0);
+    EXPECT_EQ(Study::load(d + "late.vdb").size(), 2u);
 }
