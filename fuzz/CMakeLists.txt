@@ -22,12 +22,13 @@ add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/OutputFile.cc
   ${SPARSE_LIB}/src/VdbFile.cc
   ${SPARSE_LIB}/src/ScanHeaders.cc
+  ${SPARSE_LIB}/src/ScanFrames.cc
   ${SPARSE_LIB}/src/RawReader.cc
   ${SPARSE_LIB}/src/DenseToGrid.cc)
 configure_file(${SPARSE_LIB}/include/sparse/Version.h.in ${CMAKE_CURRENT_BINARY_DIR}/include/sparse/Version.h @ONLY)
 target_include_directories(sparse_fuzz_core PUBLIC ${SPARSE_LIB}/include ${CMAKE_CURRENT_BINARY_DIR}/include
   PRIVATE ${SPARSE_LIB}/src)
-target_link_libraries(sparse_fuzz_core PUBLIC OpenVDB::openvdb TBB::tbb ZLIB::ZLIB PNG::PNG JPEG::JPEG OpenEXR::OpenEXR
+target_link_libraries(sparse_fuzz_core PUBLIC OpenVDB::openvdb TBB::tbb ZLIB::ZLIB BZip2::BZip2 PNG::PNG JPEG::JPEG OpenEXR::OpenEXR
   nlohmann_json::nlohmann_json)
 
 set(SPARSE_FUZZ_TARGETS "")

@@ -123,6 +123,9 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
 {
     layout.validate();
     options.validate();
+    if (options.frame && *options.frame != 0) {
+        throw ValueError(path + ": frame " + std::to_string(*options.frame) + " is out of range: a raw file holds one volume (frame 0)");
+    }
     std::error_code ec;
     if (!fs::exists(path, ec)) throw IoError(path + ": no such file");
     if (fs::is_directory(path, ec)) throw IoError(path + ": is a directory, expected a raw file");

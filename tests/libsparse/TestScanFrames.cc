@@ -382,3 +382,20 @@ TEST(LongerData, EveryFormatRefusesDataLongerThanItsHeaderWithBothCounts)
     writeText(dir.file("skip.raw"), std::string(352, '\0') + raw);
     EXPECT_EQ(readScan(dir.file("skip.mhd"), ConversionOptions{}).gridAs<openvdb::FloatGrid>()->activeVoxelCount(), 60u);
 }
+
+TEST(NrrdEncodings, AFiveDimensionalNrrdsVolumesAreItsFramesInFileOrder)
+{
+    test::TempDir dir;
+    std::vector<std::int16_t> v;
+    for (int t = 0; t < 6; ++t) {
+        for (int k = 0; k < 3; ++k) for (int j = 0; j < 4; ++j) for (int i = 0; i < 5; ++i) v.push_back(frameValue(i, j, k, t));
+    }
+    writeText(dir.file("five.nrrd"), "NRRD0004\ntype: short\ndimension: 5\nsizes: 5 4 3 2 3\nendian: little\nencoding: bzip2\n\n"
+                                         + bzip2Bytes(rawBytes(v)));
+    const ScanFrames listed = listFrames(dir.file("five.nrrd"));
+    EXPECT_EQ(listed.shape, "5x4x3x2x3");
+    ASSERT_EQ(listed.frames.size(), 6u);
+    const std::vector<Modality> frames = readScanFrames(dir.file("five.nrrd"), ConversionOptions{}, 0, 5);
+    ASSERT_EQ(frames.size(), 6u);
+    for (int t = 0; t < 6; ++t) EXPECT_EQ(frameMismatches(frames[size_t(t)], t), 0) << t;
+}
