@@ -133,6 +133,36 @@ std::optional<double> dicomPaddingValue(const itk::MetaDataDictionary& dict)
     return *raw * number("0028|1053").value_or(1.0) + number("0028|1052").value_or(0.0);
 }
 
+itk::ImageIOBase::Pointer pickImageIO(const std::string& path)
+{
+    const itk::ImageIOBase::Pointer candidates[] = {
+        itk::NiftiImageIO::New().GetPointer(),
+        itk::NrrdImageIO::New().GetPointer(),
+        itk::MetaImageIO::New().GetPointer(),
+    };
+    for (const auto& io : candidates) {
+        if (io->CanReadFile(path.c_str())) return io;
+    }
+    return nullptr;
+}
+
+/// The ITK image IO for @a file (the scan @a path, or a decoded copy of it), its header read.
+itk::ImageIOBase::Pointer openImage(const std::string& path, const std::string& file, StderrCapture& printed)
+{
+    itk::ImageIOBase::Pointer io = pickImageIO(file);
+    if (!io) {
+        throw FormatError(path + ": not a readable image: expected NIfTI (.nii, .nii.gz), NRRD "
+            "(.nrrd, .nhdr), MetaImage (.mha, .mhd), a DICOM directory, or a raw file with --raw-dims");
+    }
+    try {
+        io->SetFileName(file);
+        io->ReadImageInformation();
+    } catch (const itk::ExceptionObject& e) {
+        rethrow(path, e, printed);
+    }
+    return io;
+}
+
 detail::DenseScan readDicomSeries(const std::string& dir, const std::string& seriesUid)
 {
     // ITK prints warnings (e.g. "No Series were found") on stderr; a library must not.
@@ -177,18 +207,6 @@ detail::DenseScan readDicomSeries(const std::string& dir, const std::string& ser
     return scan;
 }
 
-itk::ImageIOBase::Pointer pickImageIO(const std::string& path)
-{
-    const itk::ImageIOBase::Pointer candidates[] = {
-        itk::NiftiImageIO::New().GetPointer(),
-        itk::NrrdImageIO::New().GetPointer(),
-        itk::MetaImageIO::New().GetPointer(),
-    };
-    for (const auto& io : candidates) {
-        if (io->CanReadFile(path.c_str())) return io;
-    }
-    return nullptr;
-}
 
 /// Which volumes of a scan to read: frames first..last (0-based, included), or, when not
 /// requested, the one volume a 3-D scan has.
@@ -323,9 +341,7 @@ void readImageFrames(const std::string& path, const FrameSelection& sel, const F
         // NIfTI-2, and drops a fifth dimension); a 3-D NIfTI-1 through ITK.
         const detail::NiftiHeader h = detail::readNiftiHeader(path);
         if (h.version == 2 || h.frameCount() > 1) {
-            std::string shape;
-            for (auto d : h.dims) shape += (shape.empty() ? "" : "x") + std::to_string(d);
-            checkSelection(path, shape, int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max())), sel);
+            checkSelection(path, h.shape(), int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max())), sel);
             detail::readNiftiFrames(path, sel.first, sel.last, each);
             return;
         }
@@ -339,17 +355,7 @@ void readImageFrames(const std::string& path, const FrameSelection& sel, const F
         detail::decodeNrrd(path, file);
     }
     StderrCapture printed;
-    itk::ImageIOBase::Pointer io = pickImageIO(file);
-    if (!io) {
-        throw FormatError(path + ": not a readable image: expected NIfTI (.nii, .nii.gz), NRRD "
-            "(.nrrd, .nhdr), MetaImage (.mha, .mhd), a DICOM directory, or a raw file with --raw-dims");
-    }
-    try {
-        io->SetFileName(file);
-        io->ReadImageInformation();
-    } catch (const itk::ExceptionObject& e) {
-        rethrow(path, e, printed);
-    }
+    itk::ImageIOBase::Pointer io = openImage(path, file, printed);
     const ItkShape shape = itkShape(path, *io, sel.requested);
     checkSelection(path, shape.shape, shape.frames(), sel);
     if (!shape.overComponents && shape.components != 1 && shape.components != 3) {
@@ -430,35 +436,18 @@ ScanFrames listFrames(const std::string& path)
         out.shape = "DICOM series";
     } else if (detail::scanFormat(path) == detail::ScanFormat::Nifti) {
         const detail::NiftiHeader h = detail::readNiftiHeader(path);
-        for (auto d : h.dims) out.shape += (out.shape.empty() ? "" : "x") + std::to_string(d);
+        out.shape = h.shape();
         count = int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max()));
-        out.axis = h.dims.size() > 4 && h.dims[4] > 1 ? "volume" : "time";
     } else {
-        std::optional<TempDirectory> temp;
-        std::string file = path;
-        if (detail::nrrdNeedsDecoding(path)) {
-            temp.emplace();
-            file = (temp->path() / "decoded.nrrd").string();
-            detail::decodeNrrd(path, file);
-        }
+        // The header only (ITK reads a bzip2 NRRD's header without its data).
         StderrCapture printed;
-        itk::ImageIOBase::Pointer io = pickImageIO(file);
-        if (!io) throw FormatError(path + ": not a readable image");
-        try {
-            io->SetFileName(file);
-            io->ReadImageInformation();
-        } catch (const itk::ExceptionObject& e) {
-            rethrow(path, e, printed);
-        }
-        const ItkShape shape = itkShape(path, *io, true);
+        const ItkShape shape = itkShape(path, *openImage(path, path, printed), true);
         out.shape = shape.shape;
         count = shape.frames();
-        out.axis = shape.overComponents ? "gradient" : "volume";
     }
     out.frames = detail::frameMetadata(path, count);
-    if (count > 1 && !out.frames.empty() && out.frames.front().time) out.axis = "time";
-    if (count > 1 && !out.frames.empty() && (out.frames.front().bValue || out.frames.front().direction)) out.axis = "gradient";
-    if (count <= 1) out.axis.clear();
+    const FrameInfo& f = out.frames.front();
+    if (count > 1) out.axis = f.bValue || f.direction ? "gradient" : f.time ? "time" : "volume";
     return out;
 }
 

@@ -277,9 +277,7 @@ void readNiftiFrames(const std::string& path, int first, int last, const std::fu
     checkNifti(path);
     const NiftiHeader h = readNiftiHeader(path);
     if (h.dims.size() < 3) {
-        std::string shape;
-        for (auto d : h.dims) shape += (shape.empty() ? "" : "x") + std::to_string(d);
-        throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(h.dims.size()) + "-D image (" + shape + ")");
+        throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(h.dims.size()) + "-D image (" + h.shape() + ")");
     }
     const int count = int(h.frameCount());  // the caller checked first..last against it
     const VoxelType type = niftiVoxelType(h.datatype);

@@ -338,6 +338,13 @@ std::uint64_t NiftiHeader::frameCount() const
     return count;
 }
 
+std::string NiftiHeader::shape() const
+{
+    std::string s;
+    for (std::uint64_t d : dims) s += (s.empty() ? "" : "x") + std::to_string(d);
+    return s;
+}
+
 void checkNifti(const std::string& path)
 {
     const NiftiHeader n = readNiftiHeader(path);

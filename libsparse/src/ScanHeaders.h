@@ -35,6 +35,7 @@ struct NiftiHeader
 
     /// Volumes: the product of the dims beyond the third.
     std::uint64_t frameCount() const;
+    std::string shape() const;  ///< "64x64x35x2"
 };
 /// @brief Read and check a NIfTI header's fields (not its data). @throw FormatError naming the field.
 NiftiHeader readNiftiHeader(const std::string& path);
