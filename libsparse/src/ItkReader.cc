@@ -207,7 +207,6 @@ detail::DenseScan readDicomSeries(const std::string& dir, const std::string& ser
     return scan;
 }
 
-
 /// Which volumes of a scan to read: frames first..last (0-based, included), or, when not
 /// requested, the one volume a 3-D scan has.
 struct FrameSelection
@@ -246,6 +245,8 @@ struct ItkShape
 
 ItkShape itkShape(const std::string& path, itk::ImageIOBase& io, bool framesRequested)
 {
+    // A NRRD says what its component axis is: a colour, or a list (a DWI's gradients, the
+    // volumes of a 4-D series) even of three.
     ItkShape s;
     s.dimensions = io.GetNumberOfDimensions();
     for (unsigned i = 0; i < s.dimensions; ++i) s.shape += (i ? "x" : "") + std::to_string(io.GetDimensions(i));
@@ -264,7 +265,8 @@ ItkShape itkShape(const std::string& path, itk::ImageIOBase& io, bool framesRequ
     s.volumes = int(volumes);
     // Three components are a colour, unless frames are asked of a single volume; any other
     // count is a list of volumes (a DWI's gradients, a NRRD "list" axis).
-    s.overComponents = s.components != 1 && (s.components != 3 || (framesRequested && s.volumes == 1));
+    s.overComponents = s.components != 1
+        && (s.components != 3 || (framesRequested && s.volumes == 1) || detail::nrrdHasListAxis(path));
     return s;
 }
 

@@ -764,6 +764,19 @@ void checkNrrd(const std::string& path)
     }
 }
 
+bool nrrdHasListAxis(const std::string& path)
+{
+    if (scanFormat(path) != ScanFormat::Nrrd) return false;
+    std::istringstream kinds(readNrrdHeader(path).field("kinds"));
+    for (std::string k; kinds >> k;) {
+        k = lower(k);
+        const bool domain = k == "domain" || k == "space" || k == "time" || k == "none" || k == "???";
+        const bool colour = k.size() > 6 && k.compare(k.size() - 6, 6, "-color") == 0;
+        if (!domain && !colour) return true;
+    }
+    return false;
+}
+
 bool nrrdNeedsDecoding(const std::string& path)
 {
     if (scanFormat(path) != ScanFormat::Nrrd) return false;

@@ -52,6 +52,9 @@ struct NrrdHeader
 };
 NrrdHeader readNrrdHeader(const std::string& path);
 
+/// @brief Whether @a path is a NRRD with an axis of a kind that is neither a domain (space, time)
+/// nor a colour ("list", "vector", "3-vector", "point", ...): its values are a list of volumes.
+bool nrrdHasListAxis(const std::string& path);
 /// Whether a NRRD's encoding is one ITK's reader cannot decode (bzip2): decodeNrrd() first.
 bool nrrdNeedsDecoding(const std::string& path);
 /// @brief Write @a path as a NRRD with raw, attached data to @a out (checked as checkNrrd() does).

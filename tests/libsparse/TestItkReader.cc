@@ -139,6 +139,8 @@ TEST(ItkReader, ColourScansBecomeVec3Grids)
     }
     test::TempDir dir;
     write(image, dir.file("rgb.mha"));
+    write(image, dir.file("rgb.nrrd"));  // its kinds say RGB-color: a colour, not three frames
+    EXPECT_EQ(readScan(dir.file("rgb.nrrd"), ConversionOptions{}).voxelClass(), VoxelClass::Colour);
     const Modality m = readScan(dir.file("rgb.mha"), ConversionOptions{});
     ASSERT_EQ(m.voxelClass(), VoxelClass::Colour);
     EXPECT_EQ(m.kind(), ModalityKind::Colour);

@@ -399,3 +399,19 @@ TEST(NrrdEncodings, AFiveDimensionalNrrdsVolumesAreItsFramesInFileOrder)
     ASSERT_EQ(frames.size(), 6u);
     for (int t = 0; t < 6; ++t) EXPECT_EQ(frameMismatches(frames[size_t(t)], t), 0) << t;
 }
+
+TEST(NrrdEncodings, AListAxisOfThreeIsThreeFramesNotAColour)
+{
+    // ITK reads a "list" axis as the voxels' components, even of three; sparse reads the kind.
+    test::TempDir dir;
+    std::vector<std::int16_t> v;
+    for (int t = 0; t < 3; ++t) {
+        for (int k = 0; k < 3; ++k) for (int j = 0; j < 4; ++j) for (int i = 0; i < 5; ++i) v.push_back(frameValue(i, j, k, t));
+    }
+    writeText(dir.file("three.nrrd"), "NRRD0004\ntype: short\ndimension: 4\nsizes: 5 4 3 3\nkinds: space space space list\n"
+                                          "endian: little\nencoding: raw\n\n" + rawBytes(v));
+    EXPECT_THROW(readScan(dir.file("three.nrrd"), ConversionOptions{}), FormatError);
+    const std::vector<Modality> frames = readScanFrames(dir.file("three.nrrd"), ConversionOptions{}, 0, 2);
+    ASSERT_EQ(frames.size(), 3u);
+    for (int t = 0; t < 3; ++t) EXPECT_EQ(frameMismatches(frames[size_t(t)], t), 0) << t;
+}
