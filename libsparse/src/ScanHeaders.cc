@@ -354,7 +354,10 @@ void checkNifti(const std::string& path)
     claim.bytesPerValue = n.bytesPerValue;
     claim.floatBytes = n.floatBytes;
     claim.swap = n.swap;
-    claim.checkBudget(path);
+    // sparse reads a NIfTI of several volumes one volume at a time: the budget is one volume's.
+    Claim volume = claim;
+    if (volume.dims.size() > 3) volume.dims.resize(3);
+    volume.checkBudget(path);
     // vox_offset says where the voxels start; nothing may follow them.
     checkData(n.dataFile, n.voxOffset, claim, path, true);
 }
