@@ -56,6 +56,35 @@ for f in "${scans[@]}"; do
   rm -f "$voxels"
   [ $i -ge 12 ] && break
 done
+# Whole small files for what sparse itself decodes: 4-D NIfTI-1 and NIfTI-2 (its own reader),
+# NRRD in every encoding (ascii, hex, gzip, bzip2; the real scan's voxels again).
+/usr/bin/python3 - "$CORPUS" <<'PY'
+import bz2, gzip, os, struct, sys
+corpus = sys.argv[1]
+voxels = bytes((i * 37) % 251 for i in range(16 * 16 * 4))
+for v in (1, 2):
+    dims, size = (4, 4, 4, 3, 2), 352 if v == 1 else 544
+    h = bytearray(size)
+    struct.pack_into('<i', h, 0, size - 4)
+    if v == 1:
+        struct.pack_into('<8h', h, 40, len(dims), *dims, *[1] * (7 - len(dims)))
+        struct.pack_into('<2h', h, 70, 2, 8); struct.pack_into('<8f', h, 76, 1, 1, 1, 2, 2.5, 1, 1, 1)
+        struct.pack_into('<f', h, 108, size); h[123] = 10; struct.pack_into('<h', h, 254, 1)
+        struct.pack_into('<12f', h, 280, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 2, 0); h[344:348] = b'n+1\0'
+    else:
+        h[4:12] = b'n+2\0\r\n\x1a\n'; struct.pack_into('<2h', h, 12, 2, 8)
+        struct.pack_into('<8q', h, 16, len(dims), *dims, *[1] * (7 - len(dims)))
+        struct.pack_into('<8d', h, 104, 1, 1, 1, 2, 2.5, 1, 1, 1); struct.pack_into('<q', h, 168, size)
+        struct.pack_into('<2i', h, 344, 1, 0); struct.pack_into('<6d', h, 352, 0, 0, 0, 0, 0, 0); struct.pack_into('<i', h, 500, 10)
+    data = bytes(h) + voxels[:4 * 4 * 4 * 3 * 2]
+    open(os.path.join(corpus, 'fuzz_nifti', 'frames%d.nii' % v), 'wb').write(data)
+    open(os.path.join(corpus, 'fuzz_nifti', 'frames%d.nii.gz' % v), 'wb').write(gzip.compress(data))
+head = 'NRRD0004\ntype: uchar\ndimension: 3\nsizes: 16 16 4\nencoding: %s\n\n'
+bodies = {'ascii': ' '.join(map(str, voxels)).encode(), 'hex': voxels.hex().encode(), 'gzip': gzip.compress(voxels),
+          'bzip2': bz2.compress(voxels)}
+for name, body in bodies.items():
+    open(os.path.join(corpus, 'fuzz_nrrd', name + '.nrrd'), 'wb').write((head % name).encode() + body)
+PY
 # Studies: real scans converted by the release build, described as text.
 if [ -x "$RELEASE/tools/sparse_convert" ]; then
   tmp=$(mktemp -d)
