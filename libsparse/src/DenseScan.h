@@ -26,6 +26,10 @@ struct DenseScan
 /// Turn a dense scan into a modality following @a options; consumes scan.values.
 Modality buildModality(DenseScan& scan, const ConversionOptions& options);
 
+/// @brief @a volumes as a frame count. @throw FormatError beyond 2^20 volumes (no scan has
+/// that many; a header that says so would have its frames listed without end).
+int frameCount(std::uint64_t volumes, const std::string& path, const std::string& shape);
+
 /// Decode @a n values of @a type (swapping bytes when asked) into floats.
 void decodeValues(const unsigned char* bytes, size_t n, VoxelType type, bool swap, float* out);
 

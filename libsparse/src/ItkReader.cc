@@ -4,6 +4,7 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Numbers.h>
+#include <sparse/Resources.h>
 
 #include <itkGDCMImageIO.h>
 #include <itkGDCMSeriesFileNames.h>
@@ -29,7 +30,6 @@
 #include <cstring>
 #include <filesystem>
 #include <functional>
-#include <limits>
 
 namespace fs = std::filesystem;
 
@@ -260,9 +260,9 @@ ItkShape itkShape(const std::string& path, itk::ImageIOBase& io, bool framesRequ
             + s.shape + ")");
     }
     std::uint64_t volumes = 1;
-    for (unsigned i = 3; i < s.dimensions; ++i) volumes *= io.GetDimensions(i);
-    if (volumes > std::uint64_t(std::numeric_limits<int>::max())) throw FormatError(path + ": too many volumes (" + s.shape + ")");
-    s.volumes = int(volumes);
+    for (unsigned i = 3; i < s.dimensions; ++i) volumes = saturatingMul(volumes, io.GetDimensions(i));
+    s.volumes = detail::frameCount(volumes, path, s.shape);
+    detail::frameCount(saturatingMul(volumes, std::uint64_t(s.components)), path, s.shape);
     // Three components are a colour, unless frames are asked of a single volume; any other
     // count is a list of volumes (a DWI's gradients, a NRRD "list" axis).
     s.overComponents = s.components != 1
@@ -343,7 +343,7 @@ void readImageFrames(const std::string& path, const FrameSelection& sel, const F
         // NIfTI-2, and drops a fifth dimension); a 3-D NIfTI-1 through ITK.
         const detail::NiftiHeader h = detail::readNiftiHeader(path);
         if (h.version == 2 || h.frameCount() > 1) {
-            checkSelection(path, h.shape(), int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max())), sel);
+            checkSelection(path, h.shape(), detail::frameCount(h.frameCount(), path, h.shape()), sel);
             detail::readNiftiFrames(path, sel.first, sel.last, each);
             return;
         }
@@ -439,7 +439,7 @@ ScanFrames listFrames(const std::string& path)
     } else if (detail::scanFormat(path) == detail::ScanFormat::Nifti) {
         const detail::NiftiHeader h = detail::readNiftiHeader(path);
         out.shape = h.shape();
-        count = int(std::min<std::uint64_t>(h.frameCount(), std::numeric_limits<int>::max()));
+        count = detail::frameCount(h.frameCount(), path, h.shape());
     } else {
         // The header only (ITK reads a bzip2 NRRD's header without its data).
         StderrCapture printed;

@@ -17,6 +17,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <sstream>
 
 namespace fs = std::filesystem;
@@ -26,7 +27,7 @@ namespace sparse::io::detail {
 namespace {
 
 /// The VoxelType of a NIfTI datatype (RGB24: its bytes).
-VoxelType niftiVoxelType(int datatype)
+VoxelType niftiVoxelType(int datatype, const std::string& path)
 {
     switch (datatype) {
     case 2: case 128: return VoxelType::UInt8;
@@ -39,7 +40,9 @@ VoxelType niftiVoxelType(int datatype)
     case 1280: return VoxelType::UInt64;
     case 16: return VoxelType::Float32;
     case 64: return VoxelType::Float64;
-    default: throw FormatError("unsupported NIfTI datatype " + std::to_string(datatype));
+    default:
+        throw FormatError(path + ": unsupported NIfTI datatype " + std::to_string(datatype)
+            + ": expected an integer, float or RGB24 scalar type");
     }
 }
 
@@ -222,6 +225,16 @@ void nrrdFrames(const NrrdHeader& h, std::vector<FrameInfo>& frames)
 
 } // namespace
 
+int frameCount(std::uint64_t volumes, const std::string& path, const std::string& shape)
+{
+    constexpr std::uint64_t kMaxFrames = 1u << 20;
+    if (volumes > kMaxFrames) {
+        throw FormatError(path + ": a " + shape + " image of " + std::to_string(volumes) + " volumes: expected at most "
+            + std::to_string(kMaxFrames));
+    }
+    return int(volumes);
+}
+
 openvdb::Mat4d niftiIndexToWorld(const NiftiHeader& h)
 {
     openvdb::Mat4d m = openvdb::Mat4d::identity();
@@ -279,13 +292,13 @@ void readNiftiFrames(const std::string& path, int first, int last, const std::fu
     if (h.dims.size() < 3) {
         throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(h.dims.size()) + "-D image (" + h.shape() + ")");
     }
-    const int count = int(h.frameCount());  // the caller checked first..last against it
-    const VoxelType type = niftiVoxelType(h.datatype);
+    const int count = frameCount(h.frameCount(), path, h.shape());  // the caller checked first..last against it
     const int components = int(h.components);
     if (components != 1 && components != 3) {
         throw FormatError(path + ": unsupported voxels with " + std::to_string(components)
             + " components: expected 1 (scalar) or 3 (RGB colour)");
     }
+    const VoxelType type = niftiVoxelType(h.datatype, path);
     const openvdb::Coord dims(int(h.dims[0]), int(h.dims[1]), int(h.dims[2]));
     const size_t values = size_t(dims.x()) * size_t(dims.y()) * size_t(dims.z()) * size_t(components);
     const size_t frameBytes = values * size_t(h.bytesPerValue);
@@ -294,13 +307,13 @@ void readNiftiFrames(const std::string& path, int first, int last, const std::fu
         && !(h.sclSlope == 1.0 && h.sclInter == 0.0);
     const std::vector<FrameInfo> info = frameMetadata(path, count);
 
-    gzFile f = gzopen(h.dataFile.c_str(), "rb");
+    const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(h.dataFile.c_str(), "rb"), gzclose);
+    gzFile f = file.get();
     if (!f) throw IoError(h.dataFile + ": cannot open for reading");
     gzbuffer(f, 1 << 17);
     std::vector<unsigned char> bytes(frameBytes);
     const std::uint64_t start = h.voxOffset + std::uint64_t(first) * frameBytes;
     if (gzseek(f, z_off_t(start), SEEK_SET) != z_off_t(start)) {
-        gzclose(f);
         throw FormatError(path + ": cannot seek to frame " + std::to_string(first) + " at byte " + std::to_string(start));
     }
     for (int frame = first; frame <= last; ++frame) {
@@ -312,7 +325,6 @@ void readNiftiFrames(const std::string& path, int first, int last, const std::fu
             got += size_t(n);
         }
         if (got != frameBytes) {
-            gzclose(f);
             throw FormatError(path + ": truncated: frame " + std::to_string(frame) + " needs " + std::to_string(frameBytes)
                 + " bytes, " + std::to_string(got) + " were read");
         }
@@ -327,14 +339,8 @@ void readNiftiFrames(const std::string& path, int first, int last, const std::fu
             for (float& v : scan.values) v = float(double(v) * h.sclSlope + h.sclInter);
         }
         if (count > 1) scan.frame = info[size_t(frame)];
-        try {
-            each(frame, scan);
-        } catch (...) {
-            gzclose(f);
-            throw;
-        }
+        each(frame, scan);
     }
-    gzclose(f);
 }
 
 std::vector<FrameInfo> frameMetadata(const std::string& path, int count)

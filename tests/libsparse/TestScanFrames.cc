@@ -132,6 +132,18 @@ TEST(ScanFrames, AFiveDimensionalNiftiIsReadInFileOrder)
     for (int t = 0; t < 6; ++t) EXPECT_EQ(frameMismatches(all[size_t(t)], t), 0) << t;
 }
 
+TEST(ScanFrames, AHeaderClaimingMillionsOfVolumesIsRefusedBeforeTheyAreListed)
+{
+    test::TempDir dir;
+    test::NiftiFile n;
+    n.version = 2;  // 64-bit dims (NIfTI-1 stops at 32767 per axis)
+    n.dims = {1, 1, 1, 3000000};
+    n.write(dir.file("many.nii"));
+    const std::string why = message([&] { listFrames(dir.file("many.nii")); });
+    EXPECT_NE(why.find("3000000 volumes: expected at most 1048576"), std::string::npos) << why;
+    EXPECT_THROW(readScan(dir.file("many.nii"), ConversionOptions{}), FormatError);
+}
+
 TEST(ScanFrames, FslAndBidsSidecarsGiveGradientsAndFrameTimes)
 {
     test::TempDir dir;
