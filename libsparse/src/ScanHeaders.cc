@@ -86,6 +86,23 @@ std::string bytesText(std::uint64_t n)
     return n == std::numeric_limits<std::uint64_t>::max() ? std::string("more than 2^64") : std::to_string(n);
 }
 
+/// @brief The error for data longer than their header says: "the header NEEDS, HOLDER HOLDS
+/// (N more[; SKIPHINT says where the voxels start])".
+FormatError longerData(const std::string& where, const std::string& needs, const std::string& holder, std::uint64_t holds,
+                       std::uint64_t need, const char* skipHint)
+{
+    return FormatError(where + ": the size of the data does not equal the product of the dimensions: the header " + needs
+        + ", " + holder + " " + std::to_string(holds) + " (" + std::to_string(holds - need) + " more"
+        + (skipHint ? std::string("; ") + skipHint + " says where the voxels start" : std::string()) + ")");
+}
+
+/// What a claim needs, in words: "(5x4x3, 2 bytes per value) needs 120 bytes of voxel data from byte 352".
+std::string needsText(const Claim& claim, std::uint64_t offset)
+{
+    return "(" + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(claim.bytes())
+        + " bytes of voxel data from byte " + std::to_string(offset);
+}
+
 /// @brief Stream @a claim.bytes() bytes of @a path from @a offset (through zlib, which reads
 /// plain and gzip files alike), checking that they are all there, the stream is not
 /// corrupt and, for float data, that every value is finite; with @a exact, that nothing
@@ -150,16 +167,11 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
              + " (" + std::to_string(skipped) + " bytes)");
     }
     if (got < need) {
-        fail(where + ": truncated: the header (" + claim.shape() + ", " + std::to_string(claim.bytesPerValue)
-             + " bytes per value) needs " + bytesText(need) + " bytes of voxel data from byte " + std::to_string(offset)
-             + ", " + path + " holds " + std::to_string(got));
+        fail(where + ": truncated: the header " + needsText(claim, offset) + ", " + path + " holds " + std::to_string(got));
     }
     gzclose(f);
     if (extra > 0) {
-        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
-            + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(need)
-            + " bytes of voxel data from byte " + std::to_string(offset) + ", " + path + " holds " + std::to_string(need + extra)
-            + " (" + std::to_string(extra) + " more)");
+        throw longerData(where, needsText(claim, offset), path + " holds", need + extra, need, nullptr);
     }
     if (nonFinite > 0) {
         throw FormatError(where + ": " + std::to_string(nonFinite) + " voxel values are NaN or infinite (the first at voxel "
@@ -176,15 +188,11 @@ void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim
     const std::uint64_t size = fileSize(path, where);
     const std::uint64_t need = claim.bytes();
     if (offset > size || size - offset < need) {
-        throw FormatError(where + ": truncated: the header (" + claim.shape() + ", " + std::to_string(claim.bytesPerValue)
-            + " bytes per value) needs " + bytesText(need) + " bytes of voxel data from byte " + std::to_string(offset)
-            + ", " + path + " has " + std::to_string(size) + " bytes in all");
+        throw FormatError(where + ": truncated: the header " + needsText(claim, offset) + ", " + path + " has "
+            + std::to_string(size) + " bytes in all");
     }
     if (skipHint && size - offset > need) {
-        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
-            + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(need)
-            + " bytes of voxel data from byte " + std::to_string(offset) + ", " + path + " holds " + std::to_string(size - offset)
-            + " (" + std::to_string(size - offset - need) + " more; " + skipHint + " says where the voxels start)");
+        throw longerData(where, needsText(claim, offset), path + " holds", size - offset, need, skipHint);
     }
 }
 
@@ -434,9 +442,7 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
             + std::to_string(out));
     }
     if (exact && out > need) {
-        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header needs "
-            + bytesText(need) + " bytes of voxel data, the compressed data hold " + std::to_string(out) + " ("
-            + std::to_string(out - need) + " more; " + skipHint + " says where the voxels start)");
+        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the compressed data hold", out, need, skipHint);
     }
 }
 
@@ -536,9 +542,8 @@ void checkMetaImage(const std::string& path)
             + " bytes of voxel data, its " + std::to_string(files.size()) + " listed files hold " + std::to_string(total));
     }
     if (exact && total > claim.bytes()) {
-        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
-            + claim.shape() + ") needs " + bytesText(claim.bytes()) + " bytes of voxel data, its " + std::to_string(files.size())
-            + " listed files hold " + std::to_string(total) + " (" + std::to_string(total - claim.bytes()) + " more)");
+        throw longerData(where, "(" + claim.shape() + ") needs " + bytesText(claim.bytes()) + " bytes of voxel data",
+                         "its " + std::to_string(files.size()) + " listed files hold", total, claim.bytes(), nullptr);
     }
 }
 
@@ -647,9 +652,7 @@ void checkTextData(const std::string& path, std::uint64_t offset, const Claim& c
             + path + " holds " + std::to_string(got));
     }
     if (skipHint && got > need) {
-        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header ("
-            + claim.shape() + ") needs " + bytesText(need) + unit + ", " + path + " holds " + std::to_string(got) + " ("
-            + std::to_string(got - need) + " more; " + skipHint + " says where the voxels start)");
+        throw longerData(where, "(" + claim.shape() + ") needs " + bytesText(need) + unit, path + " holds", got, need, skipHint);
     }
 }
 
@@ -691,9 +694,7 @@ std::uint64_t inflateBzip2(const std::string& path, std::uint64_t offset, std::u
             + std::to_string(out));
     }
     if (skipHint && out > need) {
-        throw FormatError(where + ": the size of the data does not equal the product of the dimensions: the header needs "
-            + bytesText(need) + " bytes of voxel data, the bzip2 data hold " + std::to_string(out) + " (" + std::to_string(out - need)
-            + " more; " + skipHint + " says where the voxels start)");
+        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the bzip2 data hold", out, need, skipHint);
     }
     return out;
 }
