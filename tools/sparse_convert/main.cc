@@ -85,7 +85,8 @@ Inputs: each "-i FILE" is followed by the options for that input only:
   4-D and 5-D scans (fMRI, dynamic PET, diffusion; sparse_info --list-frames FILE lists them):
   --frame N                read volume N (0-based, in the file's order) as this modality
   --frames A:B             read volumes A to B (both included; A: to the last) as modalities
-                           NAME_t00A .. NAME_t00B, each with its time, b-value or gradient
+                           NAME_t000, NAME_t001, ... (the frame's number), each with its time,
+                           b-value or gradient
   Surfaces (level sets: signed distances in mm on cubic voxels, drawn where they are zero):
   --surface-from-label IDS also make a surface around the voxels of these label ids (1,2,...)
   --surface-at ISO         also make a surface at this isovalue of a scalar scan (inside: above)
