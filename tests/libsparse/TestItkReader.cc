@@ -199,6 +199,43 @@ TEST(ItkReader, CorruptAndUnsupportedFiles)
     }
 }
 
+TEST(ItkReader, TheFramesOf4DFilesItkWroteAreTheirVolumes)
+{
+    // 4-D MetaImage and NRRD as ITK writes them (read through ITK) and NIfTI (sparse's reader):
+    // frame t of each is volume t, with the 3-D geometry of the first three axes.
+    using Image4 = itk::Image<short, 4>;
+    auto four = Image4::New();
+    four->SetRegions(Image4::RegionType(Image4::SizeType{{9, 6, 4, 3}}));
+    four->Allocate();
+    Image4::SpacingType spacing;
+    spacing[0] = 0.5; spacing[1] = 0.8; spacing[2] = 2.0; spacing[3] = 1.5;
+    four->SetSpacing(spacing);
+    Image4::PointType origin;
+    origin[0] = 10; origin[1] = -20; origin[2] = 30; origin[3] = 0;
+    four->SetOrigin(origin);
+    for (int t = 0; t < 3; ++t) for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
+        four->SetPixel({{i, j, k, t}}, static_cast<short>(valueAt(i, j, k) + 100 * t));
+    }
+    auto three = makeImage();  // the same voxels and geometry, as 3-D, axis-aligned as the 4-D is
+    itk::Image<short, 3>::DirectionType axes;
+    axes.SetIdentity();
+    three->SetDirection(axes);
+    test::TempDir dir;
+    for (const char* name : {"four.mha", "four.nrrd", "four.nii"}) {
+        write(four, dir.file(name));
+        EXPECT_EQ(listFrames(dir.file(name)).frames.size(), 3u) << name;
+        ConversionOptions o;
+        o.kind = ModalityKind::CT;
+        o.background = -1000.0;
+        const std::vector<Modality> frames = readScanFrames(dir.file(name), o, 0, 2);
+        ASSERT_EQ(frames.size(), 3u) << name;
+        for (int t = 0; t < 3; ++t) {
+            SCOPED_TRACE(std::string(name) + " frame " + std::to_string(t));
+            expectMatchesImage(frames[size_t(t)], three, 100.0f * float(t));
+        }
+    }
+}
+
 TEST(ItkReader, DefaultNames)
 {
     EXPECT_EQ(defaultModalityName("/a/b/ch2.nii.gz"), "ch2");
