@@ -283,11 +283,22 @@ void readItkFrames(const std::string& path, const std::string& source, itk::Imag
     reader->SetImageIO(io);
     reader->SetFileName(path);
     try {
+        reader->UpdateOutputInformation();
+        if constexpr (Dim == 4) {
+            // Only the volumes asked for, where the format streams (MetaImage does; NRRD reads all).
+            if (!shape.overComponents) {
+                auto region = reader->GetOutput()->GetLargestPossibleRegion();
+                region.SetIndex(3, sel.first);
+                region.SetSize(3, size_t(sel.last - sel.first + 1));
+                reader->GetOutput()->SetRequestedRegion(region);
+            }
+        }
         reader->Update();
     } catch (const itk::ExceptionObject& e) {
         rethrow(source, e, printed);
     }
     const ImageT& image = *reader->GetOutput();
+    const auto buffered = image.GetBufferedRegion();
     const int c = int(image.GetNumberOfComponentsPerPixel());
     const int perFrame = shape.overComponents ? 1 : c;
     const std::vector<FrameInfo> info = shape.frames() > 1 ? detail::frameMetadata(source, shape.frames()) : std::vector<FrameInfo>();
@@ -299,7 +310,16 @@ void readItkFrames(const std::string& path, const std::string& source, itk::Imag
         // Frame f is volume f % volumes (and, over components, component f / volumes).
         const size_t voxels = scan.voxelCount();
         const size_t volume = size_t(frame % shape.volumes), component = shape.overComponents ? size_t(frame / shape.volumes) : 0;
-        const float* src = image.GetBufferPointer() + volume * voxels * size_t(c);
+        // The volume's place in the buffer: its index on the axes beyond the third, from the
+        // buffered region's start, flattened over the buffered sizes.
+        size_t offset = 0, stride = 1, rest = volume;
+        for (unsigned a = 3; a < Dim; ++a) {
+            const size_t n = image.GetLargestPossibleRegion().GetSize(a);
+            offset += (rest % n - size_t(buffered.GetIndex(a))) * stride;
+            stride *= buffered.GetSize(a);
+            rest /= n;
+        }
+        const float* src = image.GetBufferPointer() + offset * voxels * size_t(c);
         scan.values.resize(voxels * size_t(perFrame));
         if (shape.overComponents) {
             for (size_t i = 0; i < voxels; ++i) scan.values[i] = src[i * size_t(c) + component];

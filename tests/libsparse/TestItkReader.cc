@@ -233,6 +233,10 @@ TEST(ItkReader, TheFramesOf4DFilesItkWroteAreTheirVolumes)
             SCOPED_TRACE(std::string(name) + " frame " + std::to_string(t));
             expectMatchesImage(frames[size_t(t)], three, 100.0f * float(t));
         }
+        // One volume alone (a MetaImage streams just it): the same.
+        o.frame = 2;
+        expectMatchesImage(readScan(dir.file(name), o), three, 200.0f);
+        expectMatchesImage(readScanFrames(dir.file(name), o, 1, 1).front(), three, 100.0f);
     }
 }
 
