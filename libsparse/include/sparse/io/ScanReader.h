@@ -5,8 +5,9 @@
 /// honoured, oblique grids kept oblique) and NRRD (.nrrd, .nhdr; raw, ascii, hex, gzip and
 /// bzip2), MetaImage (.mha, .mhd) and DICOM series (a directory) through ITK; NIfTI-2 and the
 /// volumes of 4-D/5-D NIfTI by sparse's own reader, with the same rules; headerless raw binary.
-/// A 4-D or 5-D scan (fMRI, dynamic PET, diffusion) is read one volume (frame) at a time. The resulting grid's transform maps
-/// index space to world space in millimetres, LPS (the scanner frame as ITK reads it).
+/// A 4-D or 5-D scan (fMRI, dynamic PET, diffusion) is read one volume (frame) at a time.
+/// The resulting grid's transform maps index space to world space in millimetres, LPS (the
+/// scanner frame as ITK reads it).
 /// Voxels within a tolerance of the background become inactive, so empty space is empty.
 #pragma once
 
