@@ -21,6 +21,7 @@ add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/Resources.cc
   ${SPARSE_LIB}/src/OutputFile.cc
   ${SPARSE_LIB}/src/VdbFile.cc
+  ${SPARSE_LIB}/src/ScanData.cc
   ${SPARSE_LIB}/src/ScanHeaders.cc
   ${SPARSE_LIB}/src/ScanFrames.cc
   ${SPARSE_LIB}/src/RawReader.cc

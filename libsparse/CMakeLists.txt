@@ -6,6 +6,7 @@ add_library(sparse SHARED
   src/DenseToGrid.cc
   src/RawReader.cc
   src/ItkReader.cc
+  src/ScanData.cc
   src/ScanHeaders.cc
   src/ScanFrames.cc
   src/Phantom.cc

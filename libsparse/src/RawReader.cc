@@ -1,4 +1,5 @@
 #include "DenseScan.h"
+#include "ScanData.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/Resources.h>
@@ -15,12 +16,6 @@ namespace fs = std::filesystem;
 namespace sparse::io {
 
 namespace {
-
-std::string lower(std::string s)
-{
-    for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    return s;
-}
 
 template<typename T>
 void decode(const unsigned char* bytes, size_t n, bool swap, float* out)
@@ -50,7 +45,7 @@ bool hostIsLittleEndian()
 
 VoxelType parseVoxelType(const std::string& text)
 {
-    const std::string t = lower(text);
+    const std::string t = detail::lower(text);
     if (t == "u8" || t == "uint8" || t == "uchar") return VoxelType::UInt8;
     if (t == "i8" || t == "int8" || t == "char") return VoxelType::Int8;
     if (t == "u16" || t == "uint16" || t == "ushort") return VoxelType::UInt16;
@@ -98,7 +93,7 @@ void decodeValues(const unsigned char* bytes, size_t n, VoxelType type, bool swa
 
 Endian parseEndian(const std::string& text)
 {
-    const std::string t = lower(text);
+    const std::string t = detail::lower(text);
     if (t == "little" || t == "le") return Endian::Little;
     if (t == "big" || t == "be") return Endian::Big;
     throw ValueError("unknown endianness '" + text + "': expected little or big");

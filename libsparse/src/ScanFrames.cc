@@ -2,6 +2,7 @@
 // reads no NIfTI-2 and drops a NIfTI's fifth dimension), and what headers and sidecars say
 // about each frame (times, b-values, gradients). No ITK in this TU.
 #include "DenseScan.h"
+#include "ScanData.h"
 #include "ScanHeaders.h"
 
 #include <sparse/Exceptions.h>
@@ -51,9 +52,8 @@ std::string sidecarBase(const std::string& path)
 {
     std::string base = path;
     for (const char* ext : {".nii.gz", ".nii", ".hdr.gz", ".hdr", ".nrrd", ".nhdr", ".mha", ".mhd"}) {
-        const size_t n = std::strlen(ext);
-        if (base.size() > n && base.compare(base.size() - n, n, ext) == 0) {
-            base.resize(base.size() - n);
+        if (endsWith(base, ext)) {
+            base.resize(base.size() - std::strlen(ext));
             break;
         }
     }
@@ -207,9 +207,7 @@ void nrrdFrames(const NrrdHeader& h, std::vector<FrameInfo>& frames)
     const auto kinds = words(h.field("kinds"));
     const auto spacings = words(h.field("spacings")), mins = words(h.field("axis mins"));
     for (size_t a = 0; a < kinds.size(); ++a) {
-        std::string k = kinds[a];
-        for (char& c : k) c = char(std::tolower(static_cast<unsigned char>(c)));
-        if (k != "time") continue;
+        if (lower(kinds[a]) != "time") continue;
         const double nan = std::numeric_limits<double>::quiet_NaN();
         const double step = a < spacings.size() ? parseNumber(spacings[a]).value_or(nan) : nan;
         double start = a < mins.size() ? parseNumber(mins[a]).value_or(0.0) : 0.0;
@@ -287,7 +285,6 @@ openvdb::Mat4d niftiIndexToWorld(const NiftiHeader& h)
 
 void readNiftiFrames(const std::string& path, int first, int last, const std::function<void(int, DenseScan&)>& each)
 {
-    checkNifti(path);
     const NiftiHeader h = readNiftiHeader(path);
     if (h.dims.size() < 3) {
         throw FormatError(path + ": expected a 3-D volume, got a " + std::to_string(h.dims.size()) + "-D image (" + h.shape() + ")");

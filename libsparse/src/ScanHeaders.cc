@@ -1,9 +1,9 @@
 #include "ScanHeaders.h"
+#include "ScanData.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/Resources.h>
 
-#include <bzlib.h>
 #include <zlib.h>
 
 #include <algorithm>
@@ -13,7 +13,6 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <functional>
 #include <limits>
 #include <map>
 #include <sstream>
@@ -24,177 +23,6 @@ namespace fs = std::filesystem;
 namespace sparse::io::detail {
 
 namespace {
-
-std::string lower(std::string s)
-{
-    for (char& c : s) c = char(std::tolower(static_cast<unsigned char>(c)));
-    return s;
-}
-
-bool endsWith(const std::string& s, const std::string& tail)
-{
-    return s.size() >= tail.size() && lower(s.substr(s.size() - tail.size())) == tail;
-}
-
-std::string trim(const std::string& s)
-{
-    const auto b = s.find_first_not_of(" \t\r\n");
-    if (b == std::string::npos) return "";
-    return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
-}
-
-std::uint64_t fileSize(const std::string& path, const std::string& what)
-{
-    std::error_code ec;
-    const std::uint64_t size = fs::file_size(path, ec);
-    if (ec) throw FormatError(what + ": its data file " + path + " cannot be read: " + ec.message());
-    return size;
-}
-
-/// What a header says the voxel data are.
-struct Claim
-{
-    std::vector<std::uint64_t> dims;
-    std::uint64_t components = 1;
-    std::uint64_t bytesPerValue = 1;
-    int floatBytes = 0;  ///< 4 or 8 when the values are IEEE floats (checked for NaN/Inf)
-    bool swap = false;
-
-    std::uint64_t values() const
-    {
-        std::uint64_t n = components;
-        for (std::uint64_t d : dims) n = saturatingMul(n, d);
-        return n;
-    }
-    std::uint64_t bytes() const { return saturatingMul(values(), bytesPerValue); }
-    std::string shape() const
-    {
-        std::string s;
-        for (std::uint64_t d : dims) s += (s.empty() ? "" : "x") + std::to_string(d);
-        if (components > 1) s += " x " + std::to_string(components) + " components";
-        return s;
-    }
-    /// The budget check, before anything is allocated: ITK's buffer, sparse's copy, the file's values.
-    void checkBudget(const std::string& where) const
-    {
-        checkMemory(where + ": " + shape() + " voxels", saturatingMul(values(), 8 + bytesPerValue));
-    }
-};
-
-std::string bytesText(std::uint64_t n)
-{
-    return n == std::numeric_limits<std::uint64_t>::max() ? std::string("more than 2^64") : std::to_string(n);
-}
-
-/// @brief The error for data longer than their header says: "the header NEEDS, HOLDER HOLDS
-/// (N more[; SKIPHINT says where the voxels start])".
-FormatError longerData(const std::string& where, const std::string& needs, const std::string& holder, std::uint64_t holds,
-                       std::uint64_t need, const char* skipHint)
-{
-    return FormatError(where + ": the size of the data does not equal the product of the dimensions: the header " + needs
-        + ", " + holder + " " + std::to_string(holds) + " (" + std::to_string(holds - need) + " more"
-        + (skipHint ? std::string("; ") + skipHint + " says where the voxels start" : std::string()) + ")");
-}
-
-/// What a claim needs, in words: "(5x4x3, 2 bytes per value) needs 120 bytes of voxel data from byte 352".
-std::string needsText(const Claim& claim, std::uint64_t offset)
-{
-    return "(" + claim.shape() + ", " + std::to_string(claim.bytesPerValue) + " bytes per value) needs " + bytesText(claim.bytes())
-        + " bytes of voxel data from byte " + std::to_string(offset);
-}
-
-/// @brief Stream @a claim.bytes() bytes of @a path from @a offset (through zlib, which reads
-/// plain and gzip files alike), checking that they are all there, the stream is not
-/// corrupt and, for float data, that every value is finite; with @a exact, that nothing
-/// follows them.
-void checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
-               bool exact = false)
-{
-    const std::uint64_t need = claim.bytes();
-    gzFile f = gzopen(path.c_str(), "rb");
-    if (!f) throw FormatError(where + ": cannot open its data file " + path);
-    gzbuffer(f, 1 << 17);
-    std::vector<unsigned char> buf(1 << 20);
-    std::uint64_t skipped = 0, got = 0, nonFinite = 0, firstBad = 0;
-    auto fail = [&](const std::string& what) {
-        gzclose(f);
-        throw FormatError(what);
-    };
-    while (skipped < offset) {
-        const int n = gzread(f, buf.data(), unsigned(std::min<std::uint64_t>(buf.size(), offset - skipped)));
-        if (n <= 0) break;
-        skipped += std::uint64_t(n);
-    }
-    const size_t fb = size_t(claim.floatBytes);
-    while (skipped == offset && got < need) {
-        const int n = gzread(f, buf.data(), unsigned(std::min<std::uint64_t>(buf.size(), need - got)));
-        if (n <= 0) break;
-        // gzread returns less than asked only at the end of the data, so reads of a whole
-        // number of values stay aligned to values.
-        if (fb) {
-            for (size_t i = 0; i + fb <= size_t(n); i += fb) {
-                unsigned char v[8];
-                std::memcpy(v, buf.data() + i, fb);
-                if (claim.swap) std::reverse(v, v + fb);
-                double x;
-                if (fb == 4) {
-                    float y;
-                    std::memcpy(&y, v, 4);
-                    x = y;
-                } else {
-                    std::memcpy(&x, v, 8);
-                }
-                if (!std::isfinite(x)) {
-                    if (nonFinite++ == 0) firstBad = (got + i) / fb / claim.components;
-                }
-            }
-        }
-        got += std::uint64_t(n);
-    }
-    std::uint64_t extra = 0;
-    if (exact && got == need) {
-        for (int n; (n = gzread(f, buf.data(), unsigned(buf.size()))) > 0;) extra += std::uint64_t(n);
-    }
-    int err = Z_OK;
-    const char* message = gzerror(f, &err);
-    const std::string zmsg = message ? message : "";
-    if (err != Z_OK && err != Z_STREAM_END) {
-        fail(where + (err == Z_BUF_ERROR ? ": truncated" : ": corrupt") + " compressed data (" + zmsg + ") after "
-             + std::to_string(skipped + got) + " bytes of header and voxel data");
-    }
-    if (skipped < offset) {
-        fail(where + ": the voxel data start at byte " + std::to_string(offset) + ", past the end of " + path
-             + " (" + std::to_string(skipped) + " bytes)");
-    }
-    if (got < need) {
-        fail(where + ": truncated: the header " + needsText(claim, offset) + ", " + path + " holds " + std::to_string(got));
-    }
-    gzclose(f);
-    if (extra > 0) {
-        throw longerData(where, needsText(claim, offset), path + " holds", need + extra, need, nullptr);
-    }
-    if (nonFinite > 0) {
-        throw FormatError(where + ": " + std::to_string(nonFinite) + " voxel values are NaN or infinite (the first at voxel "
-            + std::to_string(firstBad) + " in file order): expected finite values");
-    }
-}
-
-/// Check that @a path holds @a claim's bytes from @a offset, by its size (uncompressed data);
-/// with a @a skipHint (no skip says where the voxels start: the hint names the field that
-/// would), no more than them either.
-void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
-               const char* skipHint = nullptr)
-{
-    const std::uint64_t size = fileSize(path, where);
-    const std::uint64_t need = claim.bytes();
-    if (offset > size || size - offset < need) {
-        throw FormatError(where + ": truncated: the header " + needsText(claim, offset) + ", " + path + " has "
-            + std::to_string(size) + " bytes in all");
-    }
-    if (skipHint && size - offset > need) {
-        throw longerData(where, needsText(claim, offset), path + " holds", size - offset, need, skipHint);
-    }
-}
 
 // --- NIfTI -----------------------------------------------------------------------------
 
@@ -388,64 +216,6 @@ std::uint64_t metaBytes(const std::string& type, int& floatBytes)
     return 0;
 }
 
-std::vector<std::uint64_t> positiveIntegers(const std::string& text, const std::string& what)
-{
-    std::vector<std::uint64_t> out;
-    std::istringstream in(text);
-    for (std::string tok; in >> tok;) {
-        size_t used = 0;
-        long long v = 0;
-        try {
-            v = std::stoll(tok, &used);
-        } catch (const std::exception&) {
-            used = 0;
-        }
-        if (used != tok.size() || v < 1) throw FormatError(what + ": expected whole numbers >= 1, got '" + text + "'");
-        out.push_back(std::uint64_t(v));
-    }
-    return out;
-}
-
-/// Inflate a zlib or gzip stream of @a path from @a offset, checking it yields @a need bytes
-/// (with a @a skipHint, as checkSize(), no more either: the whole stream is inflated).
-void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
-                  const char* skipHint = nullptr)
-{
-    std::ifstream in(path, std::ios::binary);
-    in.seekg(std::streamoff(offset));
-    z_stream z{};
-    if (inflateInit2(&z, 15 + 32) != Z_OK) throw FormatError(where + ": cannot start zlib");
-    std::vector<unsigned char> src(1 << 16), dst(1 << 18);
-    std::uint64_t out = 0;
-    int rc = Z_OK;
-    const bool exact = skipHint != nullptr;
-    while ((out < need || exact) && rc != Z_STREAM_END) {
-        if (z.avail_in == 0) {
-            in.read(reinterpret_cast<char*>(src.data()), std::streamsize(src.size()));
-            z.next_in = src.data();
-            z.avail_in = unsigned(in.gcount());
-            if (z.avail_in == 0) break;
-        }
-        z.next_out = dst.data();
-        z.avail_out = unsigned(dst.size());
-        rc = inflate(&z, Z_NO_FLUSH);
-        out += dst.size() - z.avail_out;
-        if (rc != Z_OK && rc != Z_STREAM_END) break;
-    }
-    inflateEnd(&z);
-    if (rc != Z_OK && rc != Z_STREAM_END) {
-        throw FormatError(where + ": corrupt compressed data (zlib error " + std::to_string(rc) + ") after "
-            + std::to_string(out) + " bytes");
-    }
-    if (out < need) {
-        throw FormatError(where + ": truncated: the header needs " + bytesText(need) + " bytes of voxel data, the compressed data hold "
-            + std::to_string(out));
-    }
-    if (exact && out > need) {
-        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the compressed data hold", out, need, skipHint);
-    }
-}
-
 /// Key-value header lines ("Key = Value" or "key: value") up to the data.
 struct TextHeader
 {
@@ -610,94 +380,6 @@ std::string NrrdHeader::field(const std::string& key) const
 }
 
 namespace {
-
-/// @brief Count the values of an ascii (whitespace- or comma-separated numbers) or hex (two
-/// digits per byte) NRRD encoding in @a path from @a offset, against @a claim.
-void checkTextData(const std::string& path, std::uint64_t offset, const Claim& claim, bool hex, const std::string& where,
-                   const char* skipHint)
-{
-    std::ifstream in(path, std::ios::binary);
-    in.seekg(std::streamoff(offset));
-    const std::uint64_t need = hex ? saturatingMul(claim.bytes(), 2) : claim.values();
-    std::uint64_t got = 0;
-    std::string token;
-    auto endToken = [&] {
-        if (token.empty()) return;
-        char* end = nullptr;
-        std::strtod(token.c_str(), &end);
-        if (end != token.c_str() + token.size()) {
-            throw FormatError(where + ": NRRD ascii data: expected a number, got '" + token + "' (value "
-                + std::to_string(got) + ")");
-        }
-        ++got;
-        token.clear();
-    };
-    for (int c; (c = in.get()) != EOF;) {
-        if (hex) {
-            if (std::isxdigit(c)) ++got;
-            else if (!std::isspace(c)) {
-                throw FormatError(where + ": NRRD hex data: expected hexadecimal digits, got '" + std::string(1, char(c))
-                    + "' after " + std::to_string(got) + " digits");
-            }
-        } else if (std::isspace(c) || c == ',') {
-            endToken();
-        } else {
-            token += char(c);
-        }
-    }
-    endToken();
-    const std::string unit = hex ? " hex digits" : " values";
-    if (got < need) {
-        throw FormatError(where + ": truncated: the header (" + claim.shape() + ") needs " + bytesText(need) + unit + ", "
-            + path + " holds " + std::to_string(got));
-    }
-    if (skipHint && got > need) {
-        throw longerData(where, "(" + claim.shape() + ") needs " + bytesText(need) + unit, path + " holds", got, need, skipHint);
-    }
-}
-
-/// @brief Decompress the bzip2 stream of @a path from @a offset, giving each block of bytes
-/// to @a sink (none: only count them); checks that it yields @a need bytes (with a
-/// @a skipHint, no more either). @return the bytes it yields.
-std::uint64_t inflateBzip2(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
-                           const char* skipHint, const std::function<void(const char*, size_t)>& sink)
-{
-    std::ifstream in(path, std::ios::binary);
-    in.seekg(std::streamoff(offset));
-    bz_stream z{};
-    if (BZ2_bzDecompressInit(&z, 0, 0) != BZ_OK) throw FormatError(where + ": cannot start bzip2");
-    std::vector<char> src(1 << 16), dst(1 << 18);
-    std::uint64_t out = 0;
-    int rc = BZ_OK;
-    while ((out < need || skipHint) && rc != BZ_STREAM_END) {
-        if (z.avail_in == 0) {
-            in.read(src.data(), std::streamsize(src.size()));
-            z.next_in = src.data();
-            z.avail_in = unsigned(in.gcount());
-            if (z.avail_in == 0) break;
-        }
-        z.next_out = dst.data();
-        z.avail_out = unsigned(dst.size());
-        rc = BZ2_bzDecompress(&z);
-        const size_t n = dst.size() - z.avail_out;
-        if (sink && n) sink(dst.data(), size_t(std::min<std::uint64_t>(n, need > out ? need - out : 0)));
-        out += n;
-        if (rc != BZ_OK && rc != BZ_STREAM_END) break;
-    }
-    BZ2_bzDecompressEnd(&z);
-    if (rc != BZ_OK && rc != BZ_STREAM_END) {
-        throw FormatError(where + ": corrupt bzip2 data (bzip2 error " + std::to_string(rc) + ") after " + std::to_string(out)
-            + " bytes");
-    }
-    if (out < need) {
-        throw FormatError(where + ": truncated: the header needs " + bytesText(need) + " bytes of voxel data, the bzip2 data hold "
-            + std::to_string(out));
-    }
-    if (skipHint && out > need) {
-        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the bzip2 data hold", out, need, skipHint);
-    }
-    return out;
-}
 
 /// Where a NRRD's data are and what they should hold; @a decodable false for layouts left to teem.
 struct NrrdData
