@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 BUILD=${SPARSE_BUILD_DIR:-build}
 LOG=$(mktemp)
 SPARSE_PROBE_LOG=$LOG SPARSE_PROBE_TRIALS=${1:-17} "$BUILD/tests/tools/sparse_tool_tests" \
-  --gtest_filter='Hardening.*:SparseConvert.*:SparseInfo.*:SparseRender.*' --gtest_brief=1
+  --gtest_filter='Hardening.*:BadInput*.*:SparseConvert.*:SparseInfo.*:SparseRender.*' --gtest_brief=1
 /usr/bin/python3 - "$LOG" <<'PY'
 import sys, re, collections
 runs, kills, writers = [], [], []

@@ -21,6 +21,7 @@ add_executable(sparse_tests
   TestSurface.cc
   TestPreIntegration.cc
   TestScanFrames.cc
+  TestScanData.cc
 )
 target_include_directories(sparse_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tests PRIVATE

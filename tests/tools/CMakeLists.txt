@@ -1,7 +1,8 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-add_executable(sparse_tool_tests TestTools.cc TestHardening.cc)
+add_executable(sparse_tool_tests TestTools.cc TestHardening.cc
+  TestBadInput.cc TestBadInputNan.cc TestBadInputDicom.cc TestBadInputStore.cc)
 target_include_directories(sparse_tool_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
 target_compile_definitions(sparse_tool_tests PRIVATE
   SPARSE_SHARED_DATA_DIR="${SPARSE_SHARED_DATA_DIR}"
