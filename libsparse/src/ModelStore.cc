@@ -53,17 +53,117 @@ std::uint64_t hashChunk(const unsigned char* p, size_t n, std::uint64_t seed)
     return mix(h);
 }
 
+/// Version 2: 128 bytes, then the entry's ModelKey, then the payload. Version 1 (an entry of an
+/// older sparse, still the store's own: cleared, evicted, rebuilt) was these fields alone,
+/// 64 bytes, without the ModelKey.
 struct Header
 {
     char magic[8];
     std::uint32_t version, headerSize;
     std::uint64_t key, payloadSize, payloadHash;
     char kind[24];
+    std::uint64_t keySize;  ///< the ModelKey's bytes, right after the header
+    char reserved[56];
 };
-static_assert(sizeof(Header) == 64);
+static_assert(sizeof(Header) == 128);
 constexpr char kMagic[8] = {'S', 'P', 'A', 'R', 'S', 'E', 'M', 'D'};
-constexpr std::uint32_t kVersion = 1;
+constexpr std::uint32_t kVersion = 2;
+constexpr size_t kHeaderV1 = 64;
 constexpr size_t kAlign = 64;
+/// More than any ModelKey a builder makes (a few fingerprints and parameters).
+constexpr std::uint64_t kMaxKeySize = std::uint64_t(1) << 20;
+
+constexpr size_t aligned(size_t n) { return (n + kAlign - 1) & ~(kAlign - 1); }
+
+std::string kindOf(const Header& h) { return std::string(h.kind, strnlen(h.kind, sizeof h.kind)); }
+
+/// Whether @a h (of a file of @a size bytes) is a header the store wrote for @a kind: the
+/// magic, a version it knows and that version's header size.
+bool ownHeader(const Header& h, std::uint64_t size, const std::string& kind)
+{
+    if (std::memcmp(h.magic, kMagic, 8) != 0 || kindOf(h) != kind) return false;
+    if (h.version == 1) return h.headerSize == kHeaderV1 && size >= kHeaderV1;
+    return h.version == kVersion && h.headerSize == sizeof(Header) && size >= sizeof(Header);
+}
+
+/// The kind named by a file name of the store's pattern, KIND-16 hex digits.model (KIND one
+/// of ModelStore::kinds()); empty for any other name.
+std::string entryKind(const std::string& name)
+{
+    constexpr size_t kHex = 16;
+    const std::string ext = ".model";
+    if (name.size() < kHex + 1 + ext.size() + 1 || name.compare(name.size() - ext.size(), ext.size(), ext) != 0) return {};
+    const size_t hexAt = name.size() - ext.size() - kHex;
+    if (name[hexAt - 1] != '-') return {};
+    for (size_t i = hexAt; i < hexAt + kHex; ++i) {
+        const char c = name[i];
+        if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return {};
+    }
+    const std::string kind = name.substr(0, hexAt - 1);
+    const auto& kinds = ModelStore::kinds();
+    return std::find(kinds.begin(), kinds.end(), kind) != kinds.end() ? kind : std::string();
+}
+
+/// A file under an entry's name, opened without blocking (a FIFO) or following a link.
+struct EntryFile
+{
+    int fd = -1;
+    struct stat st{};
+    int error = 0;  ///< errno of the open, when fd < 0
+    explicit EntryFile(const std::string& path)
+    {
+        fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOFOLLOW | O_NOCTTY);
+        if (fd < 0) {
+            error = errno;
+        } else if (::fstat(fd, &st) != 0) {
+            error = errno;
+            ::close(fd);
+            fd = -1;
+        }
+    }
+    ~EntryFile()
+    {
+        if (fd >= 0) ::close(fd);
+    }
+    EntryFile(const EntryFile&) = delete;
+    EntryFile& operator=(const EntryFile&) = delete;
+    /// Nothing under the name (or no directory yet).
+    bool absent() const { return fd < 0 && (error == ENOENT || error == ENOTDIR); }
+    bool regular() const { return fd >= 0 && S_ISREG(st.st_mode); }
+    /// The header, if the file is regular and long enough to hold one.
+    bool readHeader(Header& h) const
+    {
+        h = Header{};
+        if (!regular() || st.st_size < off_t(kHeaderV1)) return false;
+        const size_t n = std::min(sizeof h, size_t(st.st_size));
+        return ::pread(fd, &h, n, 0) == ssize_t(n);
+    }
+    /// Whether it is the store's own entry of @a kind.
+    bool own(const std::string& kind) const
+    {
+        Header h;
+        return readHeader(h) && ownHeader(h, std::uint64_t(st.st_size), kind);
+    }
+};
+
+/// What a file of @a st is, in words, when it is not a regular file.
+std::string fileType(const struct stat& st)
+{
+    if (S_ISFIFO(st.st_mode)) return "a FIFO";
+    if (S_ISDIR(st.st_mode)) return "a directory";
+    if (S_ISCHR(st.st_mode) || S_ISBLK(st.st_mode)) return "a device";
+    if (S_ISSOCK(st.st_mode)) return "a socket";
+    return "not a regular file";
+}
+
+void checkKind(const std::string& kind)
+{
+    const auto& kinds = ModelStore::kinds();
+    if (std::find(kinds.begin(), kinds.end(), kind) != kinds.end()) return;
+    std::string names;
+    for (const std::string& k : kinds) names += (names.empty() ? "" : ", ") + k;
+    throw ValueError("model store: kind '" + kind + "': expected one of " + names);
+}
 
 double since(std::chrono::steady_clock::time_point t)
 {
@@ -179,21 +279,29 @@ std::string ModelStore::defaultDirectory()
     return "/tmp/sparse-models";
 }
 
-std::string ModelStore::path(const std::string& kind, std::uint64_t key) const
+const std::vector<std::string>& ModelStore::kinds()
+{
+    static const std::vector<std::string> kinds = {"raycast-bricks", "raycast-cells"};
+    return kinds;
+}
+
+std::string ModelStore::path(const std::string& kind, const ModelKey& key) const
 {
     char hex[17];
-    std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(key));
+    std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(key.value()));
     return mDirectory + "/" + kind + "-" + hex + ".model";
 }
 
-std::unique_ptr<StoredModel> ModelStore::find(const std::string& kind, std::uint64_t key)
+std::unique_ptr<StoredModel> ModelStore::find(const std::string& kind, const ModelKey& key)
 {
+    checkKind(kind);
     const auto start = std::chrono::steady_clock::now();
     const std::string file = path(kind, key);
     auto done = [&](std::unique_ptr<StoredModel> m) {
         mStats.seconds += since(start);
         return m;
     };
+    // The store's own entry, which failed a check: removed.
     auto reject = [&](const std::string& why) {
         ++mStats.rejected;
         mStats.lastProblem = file + ": " + why + "; removed, the model is built again";
@@ -201,72 +309,106 @@ std::unique_ptr<StoredModel> ModelStore::find(const std::string& kind, std::uint
         fs::remove(file, ec);
         return done(nullptr);
     };
-    const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
+    // Something else under the entry's name: left alone, and never replaced by put().
+    auto foreign = [&](const std::string& why) {
+        ++mStats.rejected;
+        ++mStats.foreign;
+        mStats.lastProblem = file + ": " + why + ", not an entry of the store; left alone, the model is built without the store";
+        return done(nullptr);
+    };
+    const EntryFile entry(file);
+    if (entry.absent()) {
         ++mStats.misses;
         return done(nullptr);
     }
-    struct stat st{};
-    if (::fstat(fd, &st) != 0 || st.st_size < off_t(sizeof(Header))) {
-        ::close(fd);
-        return reject("shorter than its header");
+    if (entry.fd < 0) {
+        if (entry.error == ELOOP) return foreign("a symbolic link");
+        return foreign(std::string("cannot be opened (") + std::strerror(entry.error) + ")");
     }
-    const size_t size = size_t(st.st_size);
-    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd, 0);
-    ::close(fd);
-    if (map == MAP_FAILED) return reject("cannot be mapped");
-    std::shared_ptr<const void> mapping(map, [size](const void* p) { ::munmap(const_cast<void*>(p), size); });
+    if (!entry.regular()) return foreign(fileType(entry.st));
     Header h;
-    std::memcpy(&h, map, sizeof h);
-    if (std::memcmp(h.magic, kMagic, 8) != 0) return reject("not a sparse model (bad magic)");
-    if (h.version != kVersion || h.headerSize != sizeof(Header)) {
-        return reject("version " + std::to_string(h.version) + ", expected " + std::to_string(kVersion));
+    if (!entry.readHeader(h) || !ownHeader(h, std::uint64_t(entry.st.st_size), kind)) {
+        return foreign("no header of the store's (magic " + std::string(kMagic, 8) + ", version 1 to " + std::to_string(kVersion) +
+                       ", kind " + kind + ")");
     }
-    if (h.key != key || std::string(h.kind, strnlen(h.kind, sizeof h.kind)) != kind) return reject("header names another model");
-    if (h.payloadSize != size - sizeof(Header)) {
-        return reject("payload of " + std::to_string(size - sizeof(Header)) + " bytes, the header says " +
+    if (h.version != kVersion) return reject("version " + std::to_string(h.version) + ", expected " + std::to_string(kVersion));
+    const size_t size = size_t(entry.st.st_size);
+    if (h.key != key.value()) return reject("header names another model");
+    if (h.keySize != key.data().size()) {
+        return reject("built from another grid or other parameters (a key of " + std::to_string(h.keySize) + " bytes, expected " +
+                      std::to_string(key.data().size()) + ")");
+    }
+    const size_t payloadAt = sizeof(Header) + aligned(size_t(std::min(h.keySize, kMaxKeySize)));
+    if (h.keySize > kMaxKeySize || payloadAt > size || h.payloadSize != size - payloadAt) {
+        return reject("payload of " + std::to_string(size - std::min(payloadAt, size)) + " bytes, the header says " +
                       std::to_string(h.payloadSize));
     }
-    const char* payload = static_cast<const char*>(map) + sizeof(Header);
+    void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE | MAP_POPULATE, entry.fd, 0);
+    if (map == MAP_FAILED) return reject("cannot be mapped");
+    std::shared_ptr<const void> mapping(map, [size](const void* p) { ::munmap(const_cast<void*>(p), size); });
+    const char* stored = static_cast<const char*>(map) + sizeof(Header);
+    if (std::memcmp(stored, key.data().data(), key.data().size()) != 0) {
+        return reject("built from another grid or other parameters (its key differs)");
+    }
+    const char* payload = static_cast<const char*>(map) + payloadAt;
     if (hashBytes(payload, size_t(h.payloadSize)) != h.payloadHash) return reject("payload hash mismatch (corrupt)");
-    ::utimensat(AT_FDCWD, file.c_str(), nullptr, 0);  // most recently used
+    ::futimens(entry.fd, nullptr);  // most recently used
     ++mStats.hits;
     mStats.bytesRead += size;
     return done(std::make_unique<StoredModel>(std::move(mapping), payload, size_t(h.payloadSize)));
 }
 
-void ModelStore::discard(const std::string& kind, std::uint64_t key, const std::string& why)
+void ModelStore::discard(const std::string& kind, const ModelKey& key, const std::string& why)
 {
     const std::string file = path(kind, key);
-    std::error_code ec;
-    fs::remove(file, ec);
+    if (EntryFile(file).own(kind)) {
+        std::error_code ec;
+        fs::remove(file, ec);
+    }
     --mStats.hits;
     ++mStats.rejected;
     mStats.lastProblem = file + ": " + why + "; removed, the model is built again";
 }
 
-void ModelStore::put(const std::string& kind, std::uint64_t key, const ModelWriter& payload)
+void ModelStore::put(const std::string& kind, const ModelKey& key, const ModelWriter& payload)
 {
+    checkKind(kind);
     const auto start = std::chrono::steady_clock::now();
-    const std::uint64_t total = sizeof(Header) + payload.size();
-    if (total > mBudget) {
+    const size_t keyBytes = key.data().size();
+    const std::uint64_t total = sizeof(Header) + aligned(keyBytes) + payload.size();
+    if (total > mBudget || keyBytes > kMaxKeySize) {
         mStats.seconds += since(start);
         return;
     }
     const std::string file = path(kind, key);
     int fd = -1;
-    std::string temporary;
+    std::string temporary;  // set only once this process made it
     try {
+        {
+            // Never replace what is not the store's own (a user's file, a FIFO).
+            const EntryFile existing(file);
+            if (existing.fd < 0 && !existing.absent()) {
+                throw IoError(file + ": cannot be opened (" + std::strerror(existing.error) + "); left alone, the model is not stored");
+            }
+            if (!existing.absent() && !existing.own(kind)) {
+                throw IoError(file + ": exists and is not an entry of the store; left alone, the model is not stored");
+            }
+        }
         std::error_code ec;
         fs::create_directories(mDirectory, ec);
         if (ec) throw IoError("model store " + mDirectory + ": cannot create it: " + ec.message());
         // Written unnamed where the file system can (nothing is left if the process dies),
         // else under a temporary name; not synced: the store is a cache, and an entry torn
         // by a crash fails its hash and is built again.
+        const std::string tmpName = file + ".tmp." + std::to_string(::getpid());
+        bool named = false;
         fd = ::open(mDirectory.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0644);
         if (fd < 0) {
-            temporary = file + ".tmp." + std::to_string(::getpid());
-            fd = ::open(temporary.c_str(), O_CREAT | O_EXCL | O_RDWR | O_CLOEXEC, 0644);
+            fd = ::open(tmpName.c_str(), O_CREAT | O_EXCL | O_RDWR | O_CLOEXEC | O_NOFOLLOW, 0644);
+            if (fd >= 0) {
+                temporary = tmpName;
+                named = true;
+            }
         }
         if (fd < 0) throw IoError("model store " + mDirectory + ": cannot write in it: " + std::strerror(errno));
         auto writeAll = [&](const void* data, size_t n) {
@@ -279,43 +421,47 @@ void ModelStore::put(const std::string& kind, std::uint64_t key, const ModelWrit
                 n -= size_t(w);
             }
         };
+        static const char zeros[kAlign] = {};
         Header h{};
         writeAll(&h, sizeof h);  // replaced once the payload's hash is known
+        writeAll(key.data().data(), keyBytes);
+        writeAll(zeros, aligned(keyBytes) - keyBytes);
+        const size_t payloadAt = sizeof(Header) + aligned(keyBytes);
         size_t at = 0;
-        static const char zeros[kAlign] = {};
         for (const ModelWriter::Piece& p : payload.pieces()) {
-            const size_t pad = ((at + kAlign - 1) & ~(kAlign - 1)) - at;
+            const size_t pad = aligned(at) - at;
             writeAll(zeros, pad);
             writeAll(p.data, p.size);
             at += pad + p.size;
         }
         // The payload's hash, read back through the page cache (no copy of it in memory).
-        void* map = ::mmap(nullptr, sizeof(Header) + at, PROT_READ, MAP_SHARED, fd, 0);
+        void* map = ::mmap(nullptr, payloadAt + at, PROT_READ, MAP_SHARED, fd, 0);
         if (map == MAP_FAILED) throw IoError(file + ": cannot map what was written: " + std::strerror(errno));
-        const std::uint64_t hash = hashBytes(static_cast<const char*>(map) + sizeof(Header), at);
-        ::munmap(map, sizeof(Header) + at);
+        const std::uint64_t hash = hashBytes(static_cast<const char*>(map) + payloadAt, at);
+        ::munmap(map, payloadAt + at);
         std::memcpy(h.magic, kMagic, 8);
         h.version = kVersion;
         h.headerSize = sizeof(Header);
-        h.key = key;
+        h.key = key.value();
         h.payloadSize = at;
         h.payloadHash = hash;
         std::strncpy(h.kind, kind.c_str(), sizeof h.kind - 1);
+        h.keySize = keyBytes;
         if (::pwrite(fd, &h, sizeof h, 0) != ssize_t(sizeof h)) throw IoError(file + ": cannot write its header: " + std::strerror(errno));
-        if (temporary.empty()) {
+        if (!named) {
             // Named under a temporary name, then moved over any older entry.
-            temporary = file + ".tmp." + std::to_string(::getpid());
             const std::string self = "/proc/self/fd/" + std::to_string(fd);
-            if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, temporary.c_str(), AT_SYMLINK_FOLLOW) != 0) {
+            if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, tmpName.c_str(), AT_SYMLINK_FOLLOW) != 0) {
                 throw IoError(file + ": cannot name it: " + std::strerror(errno));
             }
+            temporary = tmpName;
         }
         ::close(fd);
         fd = -1;
         if (::rename(temporary.c_str(), file.c_str()) != 0) throw IoError(file + ": cannot move it into place: " + std::strerror(errno));
         temporary.clear();
         ++mStats.written;
-        mStats.bytesWritten += sizeof(Header) + at;
+        mStats.bytesWritten += payloadAt + at;
     } catch (const std::exception& e) {
         if (fd >= 0) ::close(fd);
         if (!temporary.empty()) ::unlink(temporary.c_str());
@@ -332,19 +478,21 @@ struct Entry
 {
     fs::path path;
     std::uint64_t bytes;
-    fs::file_time_type time;
+    std::int64_t time;  ///< last modification, ns
 };
 
+/// The store's own entries in @a dir: named in its pattern, regular files, with its header.
 std::vector<Entry> listEntries(const std::string& dir)
 {
     std::vector<Entry> out;
     std::error_code ec;
     for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
-        if (it->path().extension() != ".model") continue;
-        std::error_code e1, e2;
-        const auto bytes = it->file_size(e1);
-        const auto time = it->last_write_time(e2);
-        if (!e1 && !e2) out.push_back(Entry{it->path(), bytes, time});
+        const std::string kind = entryKind(it->path().filename().string());
+        if (kind.empty()) continue;
+        const EntryFile entry(it->path().string());
+        if (!entry.own(kind)) continue;
+        const std::int64_t time = std::int64_t(entry.st.st_mtim.tv_sec) * 1000000000 + entry.st.st_mtim.tv_nsec;
+        out.push_back(Entry{it->path(), std::uint64_t(entry.st.st_size), time});
     }
     return out;
 }

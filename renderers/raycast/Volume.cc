@@ -55,12 +55,12 @@ namespace {
 /// The bricks of @a grid, from @a store when it holds them (@a key: the grid's content and
 /// the bricks' layout), else built and stored.
 template<typename GridT>
-std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store, std::uint64_t& key)
+std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store, ModelKey& key)
 {
     constexpr std::uint32_t kFormat = 1;  // bump when what Bricks stores changes
     if (store) {
-        key = Fingerprint().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
-                  .add(std::uint32_t(Bricks::kSide)).value();
+        key = ModelKey().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
+                  .add(std::uint32_t(Bricks::kSide));
     }
     return findOrBuild<std::unique_ptr<Bricks>>(
         store, "raycast-bricks", key, [](StoredModel& in) { return std::make_unique<Bricks>(in); },
@@ -70,7 +70,7 @@ std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store, std::
 /// The visible cells of @a bricks bricks (stored under @a key, which names the bricks and
 /// what makes a cell visible) from @a store when it holds them, else built and stored, each
 /// mask as its 64-bit words.
-std::vector<Bricks::CellMask> storedCells(ModelStore* store, std::uint64_t key, size_t bricks,
+std::vector<Bricks::CellMask> storedCells(ModelStore* store, const ModelKey& key, size_t bricks,
                                           const std::function<std::vector<Bricks::CellMask>()>& build)
 {
     using Masks = std::vector<Bricks::CellMask>;
@@ -116,8 +116,8 @@ bool Volume<GridT>::setSpanThreshold(double threshold, const pipeline::Clipping&
     if (spans.intersector && threshold == mThreshold && clips == mClips) return true;
     mThreshold = threshold;
     mCrossings = false;
-    if (threshold == HUGE_VAL || threshold == -HUGE_VAL || !storeKey) store = nullptr;  // nothing to save
-    const std::uint64_t key = Fingerprint().add(storeKey).add(threshold).value();
+    if (threshold == HUGE_VAL || threshold == -HUGE_VAL || storeKey.empty()) store = nullptr;  // nothing to save
+    const ModelKey key = ModelKey(storeKey).add(std::uint32_t(0x54485245)).add(threshold);  // "THRE": cells reaching it
     return setVisible(threshold == HUGE_VAL ? std::vector<Bricks::CellMask>(bricks->size())
                                             : storedCells(store, key, bricks->size(), [&] { return bricks->cellsReaching(threshold); }),
                       clips);
@@ -130,8 +130,8 @@ bool Volume<GridT>::setCrossings(const pipeline::Clipping& clips, ModelStore* st
     if (spans.intersector && mCrossings && clips == mClips) return true;
     mThreshold = std::numeric_limits<double>::quiet_NaN();
     mCrossings = true;
-    if (!storeKey) store = nullptr;
-    const std::uint64_t key = Fingerprint().add(storeKey).add(std::uint32_t(0x5a45524f)).value();  // "ZERO": the zero crossings
+    if (storeKey.empty()) store = nullptr;
+    const ModelKey key = ModelKey(storeKey).add(std::uint32_t(0x5a45524f));  // "ZERO": the zero crossings
     return setVisible(storedCells(store, key, bricks->size(), [&] { return bricks->cellsCrossing(0.0f); }), clips);
 }
 
@@ -143,8 +143,8 @@ bool Volume<GridT>::setVisibleLabels(const std::function<bool(int)>& isVisible, 
     for (int id : bricks->labels()) ids.push_back(isVisible(id));
     if (spans.intersector && ids == mVisibleIds && clips == mClips) return true;
     mVisibleIds = std::move(ids);
-    if (!storeKey) store = nullptr;
-    const std::uint64_t key = Fingerprint().add(storeKey).add(mVisibleIds).value();
+    if (storeKey.empty()) store = nullptr;
+    const ModelKey key = ModelKey(storeKey).add(std::uint32_t(0x4c41424c)).add(mVisibleIds);  // "LABL": the labels shown
     return setVisible(storedCells(store, key, bricks->size(), [&] { return bricks->cellsWithLabels(isVisible); }), clips);
 }
 

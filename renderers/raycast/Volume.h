@@ -8,6 +8,7 @@
 #include "Spans.h"
 
 #include <sparse/Modality.h>
+#include <sparse/ModelStore.h>
 #include <sparse/Sampling.h>
 #include <sparse/pipeline/Clip.h>
 #include <sparse/pipeline/Lanes.h>
@@ -31,7 +32,7 @@ struct VolumeBase
     std::vector<Bricks::CellMask> visible;
     openvdb::Mat4d indexToWorld;  ///< column convention
     double finestVoxel = 1.0;     ///< the smallest of the three voxel sides (mm)
-    std::uint64_t storeKey = 0;   ///< the bricks' key in a model store (0: none was given)
+    ModelKey storeKey;            ///< the bricks' key in a model store (empty: none was given)
     openvdb::CoordBBox field;     ///< the scanned box (index space; Modality::indexBBox())
     /// Where the grid has data (Modality::fieldOfView()): no cell outside it is visible.
     openvdb::CoordBBox dataField = kWholeIndexSpace;

@@ -2,17 +2,26 @@
 /// @brief A persistent store of renderer models on disk, so that the next process rendering
 /// the same grids does not build them again.
 ///
-/// An entry is one file, `KIND-KEY.model`, in the store's directory: a header (magic,
-/// version, kind, key, payload size and a 64-bit hash of the payload) and the payload,
-/// 64-byte aligned. KEY is a fingerprint of everything the model depends on: the grid's
-/// content (fingerprint(const openvdb::GridBase&), not its file or name) and the builder's
-/// parameters and version. find() maps an entry read-only and checks all of it (header,
-/// size, payload hash) before handing it out: a stale key simply misses, and an entry that
-/// fails a check is removed and reported, never trusted. put() writes through
-/// io::OutputFile (a temporary, synced, renamed into place), so concurrent processes never
-/// see half an entry. The store keeps itself within a byte budget, least recently used
-/// entries out (a hit refreshes an entry's time). Failures to write (a read-only or full
-/// disk) are counted and reported, never thrown: the store only ever saves work.
+/// An entry is one file, `KIND-KEY.model`, in the store's directory (KIND one of kinds(), KEY
+/// 16 lowercase hex digits): a 128-byte header (magic "SPARSEMD", version, kind, key, the
+/// sizes of what follows and a 64-bit hash of the payload), then the entry's ModelKey whole
+/// (what the model was built from: the grid's content, fingerprint(const openvdb::GridBase&),
+/// not its file or name, and the builder's parameters and version), then the payload, each
+/// 64-byte aligned. KEY is the hash of the ModelKey. find() opens an entry without blocking
+/// and without following links, maps it read-only and checks all of it (header, sizes,
+/// ModelKey byte for byte, payload hash) before handing it out: a stale key simply misses,
+/// and an entry that fails a check is removed and reported, never trusted.
+///
+/// The store touches only its own entries: a file that is named like one and is a regular
+/// file carrying a header the store wrote (magic, a version it knows, its kind). Anything
+/// else in the directory, another program's `weights.model` or a FIFO or a headerless file
+/// under an entry's name, is never removed, evicted, counted, replaced or read as a model
+/// (one under an entry's name is reported and the model is built without the store).
+///
+/// put() writes an unnamed or temporary file and renames it into place, so concurrent
+/// processes never see half an entry. The store keeps its entries within a byte budget,
+/// least recently used out (a hit refreshes an entry's time). Failures to write (a read-only
+/// or full disk) are counted and reported, never thrown: the store only ever saves work.
 #pragma once
 
 #include <sparse/Exceptions.h>
@@ -36,8 +45,45 @@ std::uint64_t hashBytes(const void* data, size_t size, bool threaded = true);
 /// @brief A fingerprint of a grid's content: value type, transform, background, every
 /// leaf's origin, value mask and values, every tile (level, origin, value, state), leaf-
 /// parallel. Two grids with equal fingerprints render alike whatever their names or files.
-/// FloatGrid, DoubleGrid, Int32Grid, Vec3SGrid and BoolGrid; @throw TypeError for others.
+/// FloatGrid, DoubleGrid, Int32Grid and Vec3SGrid; @throw ValueError for others.
 std::uint64_t fingerprint(const openvdb::GridBase& grid);
+
+/// @brief What a stored model was built from, whole: the fingerprints of its grids and the
+/// builder's parameters and version, as the bytes added in order. value() (a hash of them)
+/// names the entry; the entry holds the bytes, and ModelStore::find() takes an entry only
+/// when they equal the caller's, so neither a 64-bit collision nor an entry under another
+/// entry's name or key is mistaken for the model.
+class ModelKey
+{
+public:
+    ModelKey& bytes(const void* data, size_t n)
+    {
+        mBytes.append(static_cast<const char*>(data), n);
+        return *this;
+    }
+    template<typename T>
+    ModelKey& add(const T& v)
+    {
+        static_assert(std::is_trivially_copyable_v<T>);
+        return bytes(&v, sizeof(T));
+    }
+    /// Its size, then its elements.
+    template<typename T>
+    ModelKey& add(const std::vector<T>& v)
+    {
+        static_assert(std::is_trivially_copyable_v<T>);
+        add(std::uint64_t(v.size()));
+        return bytes(v.data(), v.size() * sizeof(T));
+    }
+    /// Whether nothing was added (no key: the model is not stored).
+    bool empty() const { return mBytes.empty(); }
+    /// The hash that names the entry.
+    std::uint64_t value() const { return hashBytes(mBytes.data(), mBytes.size(), false); }
+    const std::string& data() const { return mBytes; }
+
+private:
+    std::string mBytes;
+};
 
 /// A read-only view of a stored payload (the mapping lives as long as the view).
 class StoredModel
@@ -125,8 +171,9 @@ public:
     struct Stats
     {
         size_t hits = 0, misses = 0, written = 0;
-        size_t rejected = 0;      ///< entries that failed a check (removed)
-        size_t writeFailures = 0;  ///< entries that could not be written
+        size_t rejected = 0;      ///< entries that failed a check (removed), and foreign ones
+        size_t foreign = 0;       ///< files under an entry's name that are not the store's (left alone)
+        size_t writeFailures = 0;  ///< entries that could not be written (a foreign file in the way too)
         size_t evicted = 0;
         std::uint64_t bytesRead = 0, bytesWritten = 0;
         double seconds = 0.0;     ///< spent finding, checking and writing entries
@@ -141,28 +188,35 @@ public:
     static std::string defaultDirectory();
     /// 4 GiB.
     static constexpr std::uint64_t kDefaultBudget = std::uint64_t(4) << 30;
+    /// @brief The kinds of model the store holds (a builder that stores a new kind adds it
+    /// here): only files named after these are ever the store's.
+    static const std::vector<std::string>& kinds();
 
     /// @brief The entry of @a kind under @a key, checked; null when absent or rejected.
-    std::unique_ptr<StoredModel> find(const std::string& kind, std::uint64_t key);
-    /// @brief Store @a payload as the entry of @a kind under @a key (replacing one), then
-    /// evict to the budget. A payload larger than the budget is not stored.
-    void put(const std::string& kind, std::uint64_t key, const ModelWriter& payload);
+    /// Never blocks on a FIFO or device under the entry's name. @throw ValueError for a kind
+    /// not in kinds().
+    std::unique_ptr<StoredModel> find(const std::string& kind, const ModelKey& key);
+    /// @brief Store @a payload as the entry of @a kind under @a key (replacing the store's own
+    /// entry, never a foreign file), then evict to the budget. A payload larger than the
+    /// budget is not stored. @throw ValueError for a kind not in kinds().
+    void put(const std::string& kind, const ModelKey& key, const ModelWriter& payload);
     /// @brief Remove the entry of @a kind under @a key, which find() returned but whose
     /// payload its reader refused (@a why), and count it as rejected.
-    void discard(const std::string& kind, std::uint64_t key, const std::string& why);
-    /// Remove every entry; returns how many.
+    void discard(const std::string& kind, const ModelKey& key, const std::string& why);
+    /// Remove every entry of the store's own (nothing else in the directory); returns how many.
     size_t clear();
 
     const std::string& directory() const { return mDirectory; }
     std::uint64_t budget() const { return mBudget; }
-    /// Bytes of the entries on disk now.
+    /// Bytes of the store's own entries on disk now.
     std::uint64_t bytesOnDisk() const;
-    /// Entries on disk now.
+    /// The store's own entries on disk now.
     size_t entries() const;
+    /// The file that holds (or would hold) the entry of @a kind under @a key.
+    std::string path(const std::string& kind, const ModelKey& key) const;
     const Stats& stats() const { return mStats; }
 
 private:
-    std::string path(const std::string& kind, std::uint64_t key) const;
     void evict();
     std::string mDirectory;
     std::uint64_t mBudget;
@@ -174,7 +228,7 @@ private:
 /// ModelWriter&). An entry that @a read refuses (FormatError) is discarded and built again.
 /// Without a store, build() alone.
 template<typename T, typename ReadFn, typename BuildFn, typename WriteFn>
-T findOrBuild(ModelStore* store, const std::string& kind, std::uint64_t key, const ReadFn& read, const BuildFn& build,
+T findOrBuild(ModelStore* store, const std::string& kind, const ModelKey& key, const ReadFn& read, const BuildFn& build,
               const WriteFn& write)
 {
     if (!store) return build();
