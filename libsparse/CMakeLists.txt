@@ -9,6 +9,7 @@ add_library(sparse SHARED
   src/ScanData.cc
   src/ScanHeaders.cc
   src/ScanFrames.cc
+  src/DicomCheck.cc
   src/Phantom.cc
   src/Camera.cc
   src/TransferFunction.cc

@@ -1,5 +1,6 @@
 // Medical image readers through ITK. The only TU that includes ITK headers.
 #include "DenseScan.h"
+#include "DicomCheck.h"
 #include "ScanHeaders.h"
 
 #include <sparse/Exceptions.h>
@@ -30,6 +31,7 @@
 #include <cstring>
 #include <filesystem>
 #include <functional>
+#include <map>
 
 namespace fs = std::filesystem;
 
@@ -163,34 +165,128 @@ itk::ImageIOBase::Pointer openImage(const std::string& path, const std::string& 
     return io;
 }
 
-detail::DenseScan readDicomSeries(const std::string& dir, const std::string& seriesUid)
+/// A directory of its own for decoded copies of files, removed with it.
+class TempDirectory
 {
-    // ITK prints warnings (e.g. "No Series were found") on stderr; a library must not.
-    itk::Object::GlobalWarningDisplayOff();
+public:
+    TempDirectory()
+    {
+        std::string pattern = (fs::temp_directory_path() / "sparse-XXXXXX").string();
+        if (!::mkdtemp(pattern.data())) throw IoError("cannot make a temporary directory in " + fs::temp_directory_path().string());
+        mPath = pattern;
+    }
+    ~TempDirectory()
+    {
+        std::error_code ec;
+        fs::remove_all(mPath, ec);
+    }
+    TempDirectory(const TempDirectory&) = delete;
+    TempDirectory& operator=(const TempDirectory&) = delete;
+    fs::path path() const { return mPath; }
+
+private:
+    fs::path mPath;
+};
+
+/// @brief The ids ITK's GDCMSeriesFileNames gives the series of @a folder (with series details:
+/// the SeriesInstanceUID followed by the series number, sequence name, slice thickness, rows
+/// and columns), each with its files. GDCM is shown only the files sparse checked (links to
+/// them in a folder of their own): it aborts on some damaged files, and would open a FIFO.
+std::vector<std::pair<std::string, std::vector<std::string>>> itkSeriesIds(const detail::DicomFolder& folder)
+{
+    TempDirectory links;
+    std::map<std::string, std::string> original;
+    for (const auto& s : folder.series) {
+        for (const auto& f : s.files) {
+            const fs::path name = fs::path(f.path).filename();
+            std::error_code ec;
+            fs::create_symlink(fs::absolute(f.path, ec), links.path() / name, ec);
+            if (ec) throw IoError((links.path() / name).string() + ": cannot link to " + f.path + ": " + ec.message());
+            original[name.string()] = f.path;
+        }
+    }
     auto names = itk::GDCMSeriesFileNames::New();
     names->SetUseSeriesDetails(true);
-    names->SetDirectory(dir);
-    const std::vector<std::string> uids = names->GetSeriesUIDs();
-    if (uids.empty()) throw FormatError(dir + ": no DICOM series found in this directory");
-    std::string uid = seriesUid;
-    if (uid.empty()) {
-        if (uids.size() > 1) {
-            std::string list;
-            for (const auto& u : uids) list += (list.empty() ? "" : ", ") + u;
-            throw FormatError(dir + ": the directory holds " + std::to_string(uids.size())
-                + " DICOM series (" + list + "): choose one with --dicom-series UID");
+    names->SetDirectory(links.path().string());
+    std::vector<std::pair<std::string, std::vector<std::string>>> out;
+    for (const std::string& id : names->GetSeriesUIDs()) {
+        std::vector<std::string> files;
+        for (const std::string& f : names->GetFileNames(id)) {
+            const auto it = original.find(fs::path(f).filename().string());
+            if (it != original.end()) files.push_back(it->second);
         }
-        uid = uids.front();
-    } else if (std::find(uids.begin(), uids.end(), uid) == uids.end()) {
-        throw FormatError(dir + ": no DICOM series '" + uid + "' in this directory");
+        out.emplace_back(id, files);
     }
-    const std::vector<std::string> files = names->GetFileNames(uid);
+    return out;
+}
+
+/// "UID (N files; ITK's id ID)" for each series of @a folder.
+std::string describeSeries(const detail::DicomFolder& folder)
+{
+    std::vector<std::pair<std::string, std::vector<std::string>>> ids;
+    try {
+        ids = itkSeriesIds(folder);
+    } catch (const std::exception&) {
+        // Only the ids are missing from the message.
+    }
+    std::string out;
+    for (const auto& s : folder.series) {
+        std::string itkIds;
+        for (const auto& [id, files] : ids) {
+            const bool ofThis = !files.empty() && std::any_of(s.files.begin(), s.files.end(), [&](const auto& f) { return f.path == files.front(); });
+            if (ofThis && id != s.uid) itkIds += (itkIds.empty() ? "" : ", ") + id;
+        }
+        out += (out.empty() ? "" : "; ") + (s.uid.empty() ? std::string("(no SeriesInstanceUID)") : s.uid) + " ("
+            + std::to_string(s.files.size()) + (s.files.size() == 1 ? " file" : " files") + (itkIds.empty() ? "" : "; ITK's id " + itkIds) + ")";
+    }
+    return out;
+}
+
+/// @brief The files of the series of @a folder that @a wanted names: its SeriesInstanceUID
+/// (0020,000E), or the id ITK gives it (see itkSeriesIds()); none: the folder's only series.
+/// @a hint says how to choose one, for the error when the folder holds several.
+std::vector<detail::DicomFile> chooseDicomSeries(const std::string& dir, const detail::DicomFolder& folder, const std::string& wanted,
+                                                 const std::string& hint)
+{
+    if (folder.series.empty()) throw FormatError(dir + ": no DICOM series found in this directory: " + folder.whyNoSeries());
+    if (wanted.empty()) {
+        if (folder.series.size() == 1) return folder.series.front().files;
+        throw FormatError(dir + ": the directory holds " + std::to_string(folder.series.size()) + " DICOM series ("
+            + describeSeries(folder) + "): " + hint);
+    }
+    for (const auto& s : folder.series) {
+        if (s.uid == wanted) return s.files;
+    }
+    for (const auto& [id, files] : itkSeriesIds(folder)) {
+        if (id != wanted) continue;
+        std::vector<detail::DicomFile> out;
+        for (const auto& s : folder.series) {
+            for (const auto& f : s.files) {
+                if (std::find(files.begin(), files.end(), f.path) != files.end()) out.push_back(f);
+            }
+        }
+        if (!out.empty()) return out;
+    }
+    throw FormatError(dir + ": no DICOM series '" + wanted + "' in this directory: it holds " + describeSeries(folder)
+        + " (give the SeriesInstanceUID, or ITK's id)");
+}
+
+detail::DenseScan readDicomSeries(const std::string& dir, const std::string& seriesUid)
+{
+    // ITK and GDCM print warnings and notes on stderr (e.g. "No Series were found"); a library must not.
+    // GDCM's notes go to std::cerr, which the capture holds: they are shown only in an error.
+    itk::Object::GlobalWarningDisplayOff();
+    StderrCapture printed;
+    // sparse's own check of every file first: GDCM aborts on some damaged ones, and drops the
+    // files it cannot read without a word.
+    const detail::DicomFolder folder = detail::scanDicomFolder(dir);
+    const std::vector<std::string> files = detail::checkDicomSeries(
+        dir, chooseDicomSeries(dir, folder, seriesUid, "choose one with --dicom-series UID (ConversionOptions::dicomSeries)"));
 
     using ImageT = itk::Image<float, 3>;
     auto reader = itk::ImageSeriesReader<ImageT>::New();
     reader->SetImageIO(itk::GDCMImageIO::New());
     reader->SetFileNames(files);
-    StderrCapture printed;
     try {
         reader->Update();
     } catch (const itk::ExceptionObject& e) {
@@ -331,42 +427,21 @@ void readItkFrames(const std::string& path, const std::string& source, itk::Imag
     }
 }
 
-/// A directory of its own for decoded copies of files, removed with it.
-class TempDirectory
-{
-public:
-    TempDirectory()
-    {
-        std::string pattern = (fs::temp_directory_path() / "sparse-XXXXXX").string();
-        if (!::mkdtemp(pattern.data())) throw IoError("cannot make a temporary directory in " + fs::temp_directory_path().string());
-        mPath = pattern;
-    }
-    ~TempDirectory()
-    {
-        std::error_code ec;
-        fs::remove_all(mPath, ec);
-    }
-    TempDirectory(const TempDirectory&) = delete;
-    TempDirectory& operator=(const TempDirectory&) = delete;
-    fs::path path() const { return mPath; }
-
-private:
-    fs::path mPath;
-};
-
 void readImageFrames(const std::string& path, const FrameSelection& sel, const FrameSink& each)
 {
     // sparse's own checks first: ITK zero-fills short data and aborts on some headers.
     detail::checkScanFile(path);
     if (detail::scanFormat(path) == detail::ScanFormat::Nifti) {
-        // NIfTI-2, and the volumes of 4-D/5-D NIfTI, by sparse's reader (ITK 5.2 reads no
-        // NIfTI-2, and drops a fifth dimension); a 3-D NIfTI-1 through ITK.
+        // Every NIfTI by sparse's reader, so that one set of rules reads them: ITK 5.2 reads
+        // no NIfTI-2 and drops a fifth dimension; its niftilib turns NaN voxels (no data)
+        // into 0, reads scl_slope 0 as "the intercept alone" (the standard says: no scaling)
+        // and prefers the qform to the sform (SPM, FSL and nibabel prefer the sform; files
+        // exist whose two transforms disagree: mricron's JHU-WhiteMatter-labels-2mm has a
+        // z-flipped qform).
         const detail::NiftiHeader h = detail::readNiftiHeader(path);
-        if (h.version == 2 || h.frameCount() > 1) {
-            checkSelection(path, h.shape(), detail::frameCount(h.frameCount(), path, h.shape()), sel);
-            detail::readNiftiFrames(path, sel.first, sel.last, each);
-            return;
-        }
+        checkSelection(path, h.shape(), detail::frameCount(h.frameCount(), path, h.shape()), sel);
+        detail::readNiftiFrames(path, sel.first, sel.last, each);
+        return;
     }
     // Encodings ITK's NRRD reader lacks (bzip2): a raw copy in a temporary directory.
     std::optional<TempDirectory> temp;
@@ -384,22 +459,10 @@ void readImageFrames(const std::string& path, const FrameSelection& sel, const F
         throw FormatError(path + ": unsupported voxels with " + std::to_string(shape.components)
             + " components: expected 1 (scalar) or 3 (RGB colour)");
     }
-    // sparse follows a NIfTI's sform where ITK 5.2 prefers the qform: neuroimaging tools
-    // (SPM, FSL, nibabel) prefer the sform, and files exist whose two transforms disagree
-    // (mricron's JHU-WhiteMatter-labels-2mm has a z-flipped qform).
-    std::optional<openvdb::Mat4d> sform;
-    if (dynamic_cast<itk::NiftiImageIO*>(io.GetPointer())) {
-        const detail::NiftiHeader h = detail::readNiftiHeader(path);
-        if (h.sformCode > 0) sform = detail::niftiIndexToWorld(h);
-    }
-    const FrameSink withSform = [&](int frame, detail::DenseScan& scan) {
-        if (sform) scan.indexToWorld = *sform;
-        each(frame, scan);
-    };
     switch (shape.dimensions) {
-    case 3: readItkFrames<3>(file, path, io, shape, sel, printed, withSform); break;
-    case 4: readItkFrames<4>(file, path, io, shape, sel, printed, withSform); break;
-    default: readItkFrames<5>(file, path, io, shape, sel, printed, withSform); break;
+    case 3: readItkFrames<3>(file, path, io, shape, sel, printed, each); break;
+    case 4: readItkFrames<4>(file, path, io, shape, sel, printed, each); break;
+    default: readItkFrames<5>(file, path, io, shape, sel, printed, each); break;
     }
 }
 
@@ -455,7 +518,15 @@ ScanFrames listFrames(const std::string& path)
     ScanFrames out;
     int count = 1;
     if (fs::is_directory(path, ec)) {
-        out.shape = "DICOM series";
+        StderrCapture printed;
+        const detail::DicomFolder folder = detail::scanDicomFolder(path);
+        const std::vector<detail::DicomFile> series = chooseDicomSeries(path, folder, "",
+            "sparse reads one series at a time: list the folder of one (or convert one with sparse_convert --dicom-series UID)");
+        const std::vector<std::string> files = detail::checkDicomSeries(path, series);
+        const detail::DicomFile& first = series.front();
+        const std::uint64_t slices = files.size() == 1 ? first.frames : files.size();
+        out.shape = std::to_string(first.columns) + "x" + std::to_string(first.rows) + "x" + std::to_string(slices) + " (DICOM series, "
+            + std::to_string(files.size()) + (files.size() == 1 ? " file)" : " files)");
     } else if (detail::scanFormat(path) == detail::ScanFormat::Nifti) {
         const detail::NiftiHeader h = detail::readNiftiHeader(path);
         out.shape = h.shape();

@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -26,6 +27,13 @@ namespace fs = std::filesystem;
 namespace sparse::io::detail {
 
 namespace {
+
+std::string num(double v)
+{
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.7g", v);
+    return buf;
+}
 
 /// The VoxelType of a NIfTI datatype (RGB24: its bytes).
 VoxelType niftiVoxelType(int datatype, const std::string& path)
@@ -127,29 +135,42 @@ void readBidsSidecar(const std::string& base, std::vector<FrameInfo>& frames)
     }
     if (!j.is_object()) return;
     const int count = int(frames.size());
-    auto list = [&](const char* key, auto set) {
+    // Times and durations in seconds: finite, and (but a start time) not negative.
+    auto number = [&](const char* key, const nlohmann::json& v, int frame, bool signedTime) {
+        const double x = v.get<double>();
+        if (!std::isfinite(x) || (!signedTime && x < 0.0)) {
+            throw FormatError(path + ": " + key + (frame >= 0 ? " of frame " + std::to_string(frame) : std::string()) + " is " + num(x)
+                + ": expected " + (signedTime ? "a finite time (s)" : "a duration >= 0 (s)"));
+        }
+        return x;
+    };
+    auto list = [&](const char* key, bool signedTime, auto set) {
         if (!j.contains(key)) return false;
         const auto& v = j[key];
         if (v.is_number()) {
-            for (int i = 0; i < count; ++i) set(frames[size_t(i)], i, v.get<double>());
+            const double x = number(key, v, -1, signedTime);
+            for (int i = 0; i < count; ++i) set(frames[size_t(i)], i, x);
             return true;
         }
         if (!v.is_array()) throw FormatError(path + ": " + key + ": expected a number or a list of numbers");
         expectCount(path, key, v.size(), count);
         for (int i = 0; i < count; ++i) {
             if (!v[size_t(i)].is_number()) throw FormatError(path + ": " + key + ": expected numbers");
-            set(frames[size_t(i)], i, v[size_t(i)].get<double>());
+            set(frames[size_t(i)], i, number(key, v[size_t(i)], i, signedTime));
         }
         return true;
     };
-    bool any = list("FrameTimesStart", [](FrameInfo& f, int, double v) { f.time = v; });
-    any |= list("FrameDuration", [](FrameInfo& f, int, double v) { f.duration = v; });
-    if (!j.contains("FrameTimesStart") && j.contains("RepetitionTime") && j["RepetitionTime"].is_number()) {
+    bool any = list("FrameTimesStart", true, [](FrameInfo& f, int, double v) { f.time = v; });
+    any |= list("FrameDuration", false, [](FrameInfo& f, int, double v) { f.duration = v; });
+    if (!j.contains("FrameTimesStart") && j.contains("RepetitionTime")) {
+        if (!j["RepetitionTime"].is_number() || !(number("RepetitionTime", j["RepetitionTime"], -1, false) > 0.0)) {
+            throw FormatError(path + ": RepetitionTime is " + j["RepetitionTime"].dump() + ": expected a time > 0 (s)");
+        }
         const double tr = j["RepetitionTime"].get<double>();
         for (int i = 0; i < count; ++i) frames[size_t(i)].time = i * tr;
         any = true;
     }
-    any |= list("EchoTime", [](FrameInfo& f, int, double v) { f.echoTime = v; });
+    any |= list("EchoTime", false, [](FrameInfo& f, int, double v) { f.echoTime = v; });
     if (any) {
         for (auto& f : frames) f.origin = fs::path(path).filename().string();
     }
@@ -159,14 +180,9 @@ void readBidsSidecar(const std::string& base, std::vector<FrameInfo>& frames)
 void niftiTimes(const NiftiHeader& h, std::vector<FrameInfo>& frames)
 {
     if (h.dims.size() < 4 || h.dims[3] < 2) return;
-    double scale = 0.0;
-    switch (h.xyztUnits & 0x38) {
-    case 8: scale = 1.0; break;      // seconds
-    case 16: scale = 1e-3; break;    // milliseconds
-    case 24: scale = 1e-6; break;    // microseconds
-    default: return;                 // unknown, Hz, ppm, rad/s: not a time axis
-    }
-    if (!(h.pixdim[4] > 0.0) || !std::isfinite(h.toffset)) return;
+    const double scale = niftiTimeScale(h.xyztUnits);
+    // readNiftiHeader() refused a negative or non-finite step and a non-finite toffset; a step of 0 gives no times.
+    if (scale == 0.0 || !(h.pixdim[4] > 0.0)) return;
     for (auto& f : frames) {
         const auto t = std::uint64_t(f.index) % h.dims[3];
         f.time = (h.toffset + double(t) * h.pixdim[4]) * scale;
@@ -242,7 +258,7 @@ openvdb::Mat4d niftiIndexToWorld(const NiftiHeader& h)
         for (int r = 0; r < 3; ++r) {
             for (int c = 0; c < 4; ++c) m(r, c) = h.srow[4 * r + c];
         }
-        done = std::abs(m.getMat3().det()) >= 1e-12;  // unusable: the qform
+        done = niftiSformUsable(h);  // singular (all zero): the qform
     }
     if (!done && h.qformCode > 0) {
         // The unit quaternion (a, b, c, d), a from the other three, as niftilib does.
@@ -300,8 +316,8 @@ void readNiftiFrames(const std::string& path, int first, int last, const std::fu
     const size_t values = size_t(dims.x()) * size_t(dims.y()) * size_t(dims.z()) * size_t(components);
     const size_t frameBytes = values * size_t(h.bytesPerValue);
     const openvdb::Mat4d indexToWorld = niftiIndexToWorld(h);
-    const bool scale = components == 1 && std::isfinite(h.sclSlope) && std::isfinite(h.sclInter) && h.sclSlope != 0.0
-        && !(h.sclSlope == 1.0 && h.sclInter == 0.0);
+    // readNiftiHeader() made a slope of 0 (or NaN) no scaling; colours are not scaled.
+    const bool scale = components == 1 && !(h.sclSlope == 1.0 && h.sclInter == 0.0);
     const std::vector<FrameInfo> info = frameMetadata(path, count);
 
     const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(h.dataFile.c_str(), "rb"), gzclose);

@@ -10,6 +10,7 @@
 #include <array>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -45,7 +46,32 @@ std::uint64_t niftiBytes(int datatype, int& floatBytes, std::uint64_t& component
     }
 }
 
+std::string num(double v)
+{
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.7g", v);
+    return buf;
+}
+
 } // namespace
+
+double niftiTimeScale(int xyztUnits)
+{
+    switch (xyztUnits & 0x38) {
+    case 8: return 1.0;      // seconds
+    case 16: return 1e-3;    // milliseconds
+    case 24: return 1e-6;    // microseconds
+    default: return 0.0;     // unknown, Hz, ppm, rad/s: not a time axis
+    }
+}
+
+bool niftiSformUsable(const NiftiHeader& h)
+{
+    if (h.sformCode <= 0) return false;
+    const double* r = h.srow;
+    const double det = r[0] * (r[5] * r[10] - r[6] * r[9]) - r[1] * (r[4] * r[10] - r[6] * r[8]) + r[2] * (r[4] * r[9] - r[5] * r[8]);
+    return std::abs(det) >= 1e-12;
+}
 
 NiftiHeader readNiftiHeader(const std::string& path)
 {
@@ -141,6 +167,51 @@ NiftiHeader readNiftiHeader(const std::string& path)
     if (n.sformCode > 0) {
         for (double s : n.srow) {
             if (!std::isfinite(s)) throw FormatError(where + ": NIfTI sform (srow_x/y/z) has a non-finite value");
+        }
+    }
+    // scl_slope 0 or not finite means no scaling at all, whatever scl_inter says (the NIfTI
+    // standard, nibabel); a slope with a non-finite intercept is refused (as nibabel does).
+    if (!std::isfinite(n.sclSlope) || n.sclSlope == 0.0) {
+        n.sclSlope = 1.0;
+        n.sclInter = 0.0;
+    } else if (!std::isfinite(n.sclInter)) {
+        throw FormatError(where + ": NIfTI scl_inter (the intercept) is " + num(n.sclInter) + " with scl_slope " + num(n.sclSlope)
+            + ": expected a finite intercept");
+    }
+    // The axes beyond the three of space: finite steps; a time axis's step, the time between
+    // volumes, and its start (toffset) as frame times: not negative, finite.
+    for (int i = 4; i <= dim[0]; ++i) {
+        if (!std::isfinite(pixdim[i])) {
+            throw FormatError(where + ": NIfTI pixdim[" + std::to_string(i) + "] (the step along axis " + std::to_string(i)
+                + (i == 4 ? ", the time between volumes" : "") + ") is " + num(pixdim[i]) + ": expected a finite number");
+        }
+    }
+    if (dim[0] >= 4 && dim[4] > 1 && niftiTimeScale(n.xyztUnits) > 0.0) {
+        if (pixdim[4] < 0.0) {
+            throw FormatError(where + ": NIfTI pixdim[4] (the time between volumes) is " + num(pixdim[4])
+                + ": expected a duration >= 0 (0: no frame times)");
+        }
+        if (!std::isfinite(n.toffset)) {
+            throw FormatError(where + ": NIfTI toffset (the time of the first volume) is " + num(n.toffset) + ": expected a finite time");
+        }
+    }
+    // The transform the readers place the voxels by (niftiIndexToWorld()): the sform, unless
+    // it is singular (an all-zero sform), then the qform. A singular sform with no qform
+    // leaves nothing to say where the voxels are; a qform's quaternion must be a rotation
+    // (niftilib normalises any other silently; nibabel refuses it).
+    const bool sform = niftiSformUsable(n);
+    if (n.sformCode > 0 && !sform && n.qformCode <= 0) {
+        throw FormatError(where + ": NIfTI sform (sform_code " + std::to_string(n.sformCode) + ") is singular (srow_x/y/z: "
+            + num(n.srow[0]) + " " + num(n.srow[1]) + " " + num(n.srow[2]) + " / " + num(n.srow[4]) + " " + num(n.srow[5]) + " "
+            + num(n.srow[6]) + " / " + num(n.srow[8]) + " " + num(n.srow[9]) + " " + num(n.srow[10])
+            + ") and qform_code is 0: no transform says where the voxels are (sform_code 0 would place them by their voxel sizes alone)");
+    }
+    if (!sform && n.qformCode > 0) {
+        const double b = n.quatern[0], c = n.quatern[1], d = n.quatern[2];
+        const double q2 = b * b + c * c + d * d;
+        if (q2 > 1.0 + 1e-6) {
+            throw FormatError(where + ": NIfTI qform quaternion (quatern_b, _c, _d) = (" + num(b) + ", " + num(c) + ", " + num(d)
+                + ") has b^2 + c^2 + d^2 = " + num(q2) + ": expected at most 1 (a unit quaternion, a rotation)");
         }
     }
     const size_t headerBytes = v1 ? 348 : 540;

@@ -27,7 +27,10 @@ struct NiftiHeader
     int floatBytes = 0;               ///< 4 or 8 for float voxels
     double pixdim[8] = {};
     std::uint64_t voxOffset = 0;
-    double sclSlope = 0.0, sclInter = 0.0, toffset = 0.0;
+    /// The scaling the voxels take (v x slope + inter): scl_slope 0 or not finite reads as
+    /// no scaling (1, 0), as the NIfTI standard and nibabel say.
+    double sclSlope = 1.0, sclInter = 0.0;
+    double toffset = 0.0;
     int xyztUnits = 0, qformCode = 0, sformCode = 0;
     double quatern[6] = {};           ///< quatern_b, _c, _d, qoffset_x, _y, _z
     double srow[12] = {};             ///< srow_x, srow_y, srow_z
@@ -37,8 +40,16 @@ struct NiftiHeader
     std::uint64_t frameCount() const;
     std::string shape() const;  ///< "64x64x35x2"
 };
-/// @brief Read and check a NIfTI header's fields (not its data). @throw FormatError naming the field.
+/// @brief Read and check a NIfTI header's fields (not its data): dims, datatype, finite voxel
+/// sizes and steps, scl_slope/scl_inter (see NiftiHeader::sclSlope), a time axis's step and
+/// toffset (not negative, finite), and the transform the voxels are placed by (a singular
+/// sform only with a qform to fall back to; that qform's quaternion a rotation).
+/// @throw FormatError naming the field.
 NiftiHeader readNiftiHeader(const std::string& path);
+/// Whether the sform is the transform to use: sform_code > 0 and its 3x3 part invertible.
+bool niftiSformUsable(const NiftiHeader& header);
+/// Seconds per unit of the time unit of xyzt_units (s, ms, us); 0 when it gives none.
+double niftiTimeScale(int xyztUnits);
 
 /// A NRRD header: its fields (lower-case keys, "datafile" also as "data file", etc.), its
 /// key/value pairs ("key:=value", keys as written), and its lines as written.

@@ -1,4 +1,5 @@
 // Readers through ITK: files written here by ITK itself are read back and compared.
+#include "DicomWriter.h"
 #include "TestUtil.h"
 
 #include <sparse/Exceptions.h>
@@ -13,9 +14,13 @@
 #include <itkNrrdImageIO.h>
 
 #include <fstream>
+#include <functional>
+
+#include <unistd.h>
 
 using namespace sparse;
 using namespace sparse::io;
+using namespace std::string_literals;
 namespace fs = std::filesystem;
 
 namespace {
@@ -245,4 +250,193 @@ TEST(ItkReader, DefaultNames)
     EXPECT_EQ(defaultModalityName("/a/b/ch2.nii.gz"), "ch2");
     EXPECT_EQ(defaultModalityName("x.mha"), "x");
     EXPECT_EQ(defaultModalityName("/data/dicom/"), "dicom");
+}
+
+// --- DICOM folders (issue 34): sparse's own check of every file before GDCM reads any ------
+
+namespace {
+
+std::string dicomError(const std::string& dir, const ConversionOptions& o = ConversionOptions{})
+{
+    try {
+        readScan(dir, o);
+    } catch (const std::exception& e) {
+        return e.what();
+    }
+    return "(no error)";
+}
+
+std::string listError(const std::string& dir)
+{
+    try {
+        const ScanFrames f = listFrames(dir);
+        return "(no error: " + f.shape + ")";
+    } catch (const std::exception& e) {
+        return e.what();
+    }
+}
+
+/// Byte offset of the first occurrence of @a needle in the file @a path.
+size_t offsetOf(const std::string& path, const std::string& needle)
+{
+    std::ifstream in(path, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    return bytes.find(needle);
+}
+
+} // namespace
+
+TEST(ItkReader, DicomSlicesAreStackedAlongTheirNormal)
+{
+    test::TempDir dir;
+    const std::string d = dir.file("series");
+    fs::create_directories(d);
+    // Four slices 2 mm apart, named against their order (the highest z first).
+    std::vector<test::DicomSlice> slices = test::dicomSeries(4);
+    for (size_t k = 0; k < slices.size(); ++k) slices[k].write(d + "/" + test::dicomSliceName(int(4 - k)));
+    std::ofstream(d + "/notes.txt") << "not a slice\n";  // set aside: not named like the slices
+    ConversionOptions o;
+    o.background = 0.0;
+    const Modality m = readScan(d, o);
+    ASSERT_EQ(m.indexDims(), openvdb::Coord(9, 6, 4));
+    auto acc = m.gridAs<openvdb::FloatGrid>()->getConstAccessor();
+    int bad = 0;
+    for (int k = 0; k < 4; ++k) for (int j = 0; j < 6; ++j) for (int i = 0; i < 9; ++i) {
+        bad += acc.getValue(openvdb::Coord(i, j, k)) != float(test::DicomSlice::value(i, j, k + 1));
+    }
+    EXPECT_EQ(bad, 0);
+    const openvdb::Mat4d a = m.indexToWorld();
+    EXPECT_NEAR(a(0, 0), 0.5, 1e-6);  // columns: PixelSpacing's second value
+    EXPECT_NEAR(a(1, 1), 0.8, 1e-6);
+    EXPECT_NEAR(a(2, 2), 2.0, 1e-6);
+    EXPECT_NEAR(a(0, 3), 10.0, 1e-6);
+    EXPECT_NEAR(a(1, 3), -20.0, 1e-6);
+    EXPECT_NEAR(a(2, 3), 30.0, 1e-6);
+    const ScanFrames listed = listFrames(d);
+    EXPECT_EQ(listed.shape, "9x6x4 (DICOM series, 4 files)");
+    EXPECT_EQ(listed.frames.size(), 1u);
+}
+
+TEST(ItkReader, EveryDamagedDicomSliceIsRefusedByName)
+{
+    test::TempDir dir;
+    int n = 0;
+    // A fresh series of 5 slices, the third damaged by @a damage; the error must name @a file and say @a why.
+    auto expectRefused = [&](const std::function<void(const std::string&, std::vector<test::DicomSlice>&)>& damage,
+                             const std::string& file, const std::string& why) {
+        const std::string d = dir.file("case" + std::to_string(n++));
+        fs::create_directories(d);
+        std::vector<test::DicomSlice> slices = test::dicomSeries(5);
+        damage(d, slices);
+        const std::string err = dicomError(d);
+        EXPECT_NE(err.find(d + "/" + file), std::string::npos) << "'" << file << "' not in: " << err;
+        EXPECT_NE(err.find(why), std::string::npos) << "'" << why << "' not in: " << err;
+        EXPECT_EQ(err.find('\n'), std::string::npos) << err;
+    };
+    const std::string third = test::dicomSliceName(3);
+    // Cut inside its sequence (where GDCM asserted and aborted), or inside its pixel data.
+    expectRefused([&](const std::string& d, auto& s) {
+        test::writeDicomSeries(d, s);
+        s[2].write(d + "/" + third, offsetOf(d + "/" + third, "1.2.840.10008.5.1.4.1.1.2\0\x08\x00\x55\x11"s) + 4);
+    }, third, "truncated DICOM file");
+    expectRefused([&](const std::string& d, auto& s) {
+        test::writeDicomSeries(d, s);
+        s[2].write(d + "/" + third, s[2].bytes().size() - 7);
+    }, third, "truncated DICOM file: element (7FE0,0010)");
+    // Random bytes, a dangling link, a missing file.
+    expectRefused([&](const std::string& d, auto& s) {
+        test::writeDicomSeries(d, s);
+        std::ofstream f(d + "/" + third, std::ios::binary | std::ios::trunc);
+        for (int i = 0; i < 700; ++i) f.put(char((i * 7919 + 13) % 251));
+    }, third, "not a DICOM file");
+    expectRefused([&](const std::string& d, auto& s) {
+        test::writeDicomSeries(d, s);
+        fs::remove(d + "/" + third);
+        fs::create_symlink(d + "/gone.dcm", d + "/" + third);
+    }, third, "a link to a missing file");
+    expectRefused([&](const std::string& d, auto& s) {
+        s.erase(s.begin() + 2);
+        test::writeDicomSeries(d, s);
+    }, test::dicomSliceName(2) + " and ", test::dicomSliceName(4) + " are 4 mm apart, the series' other slices 2 mm: a slice is missing");
+    // A copy, a second slice at one place, a tilted slice, a pixel spacing of 0.
+    expectRefused([&](const std::string& d, auto& s) {
+        test::writeDicomSeries(d, s);
+        s[2].write(d + "/" + test::dicomSliceName(3) + ".copy.dcm");
+    }, third + ".copy.dcm", "/" + third + " (the same SOPInstanceUID");
+    expectRefused([&](const std::string& d, auto& s) {
+        s[2].position = s[1].position;
+        test::writeDicomSeries(d, s);
+    }, third, "/" + test::dicomSliceName(2) + " (32 mm along the slices' normal)");
+    expectRefused([&](const std::string& d, auto& s) {
+        s[2].orientation = "1\\0\\0\\0\\0.9962\\0.0872";
+        test::writeDicomSeries(d, s);
+    }, third, "a tilted slice: its ImageOrientationPatient (0020,0037) is 1\\0\\0\\0\\0.9962\\0.0872");
+    expectRefused([&](const std::string& d, auto& s) {
+        s[2].pixelSpacing = "0\\0";
+        test::writeDicomSeries(d, s);
+    }, third, "PixelSpacing (0028,0030) is '0\\0': expected two positive numbers");
+    expectRefused([&](const std::string& d, auto& s) {
+        s[2].position = "13\\-20\\34";
+        test::writeDicomSeries(d, s);
+    }, third, "a slice off the stack");
+    if (::geteuid() != 0) {  // root reads every file
+        expectRefused([&](const std::string& d, auto& s) {
+            test::writeDicomSeries(d, s);
+            fs::permissions(d + "/" + third, fs::perms::none);
+        }, third, "cannot be read");
+    }
+}
+
+TEST(ItkReader, ADicomSeriesIsChosenByItsSeriesInstanceUidOrItksId)
+{
+    test::TempDir dir;
+    const std::string d = dir.file("two");
+    fs::create_directories(d);
+    std::vector<test::DicomSlice> a = test::dicomSeries(3), b = test::dicomSeries(2);
+    for (auto& s : b) {
+        s.seriesUid = "1.2.826.0.1.3680043.2.1125.7.2";
+        s.seriesNumber = "2";
+        s.instanceNumber += 10;
+    }
+    test::writeDicomSeries(d, a);
+    test::writeDicomSeries(d, b);
+    // Several series, none chosen: each listed by its UID and by ITK's id.
+    std::string err = dicomError(d);
+    for (const char* needle : {"holds 2 DICOM series", "1.2.826.0.1.3680043.2.1125.7.1 (3 files; ITK's id 1.2.826.0.1.3680043.2.1125.7.1.12",
+                               "1.2.826.0.1.3680043.2.1125.7.2 (2 files; ITK's id 1.2.826.0.1.3680043.2.1125.7.2.2", "--dicom-series"}) {
+        EXPECT_NE(err.find(needle), std::string::npos) << "'" << needle << "' not in: " << err;
+    }
+    ConversionOptions o;
+    o.dicomSeries = "1.2.826.0.1.3680043.2.1125.7.2";  // the SeriesInstanceUID (0020,000E)
+    EXPECT_EQ(readScan(d, o).indexDims(), openvdb::Coord(9, 6, 2));
+    o.dicomSeries = "1.2.826.0.1.3680043.2.1125.7.1.1269";  // ITK's id: UID + series number, thickness, rows, columns
+    EXPECT_EQ(readScan(d, o).indexDims(), openvdb::Coord(9, 6, 3));
+    o.dicomSeries = "1.2.3";
+    err = dicomError(d, o);
+    for (const char* needle : {"no DICOM series '1.2.3'", "1.2.826.0.1.3680043.2.1125.7.1 (3 files; ITK's id 1.2.826.0.1.3680043.2.1125.7.1.1269)"}) {
+        EXPECT_NE(err.find(needle), std::string::npos) << "'" << needle << "' not in: " << err;
+    }
+    EXPECT_NE(listError(d).find("holds 2 DICOM series"), std::string::npos) << listError(d);
+}
+
+TEST(ItkReader, FoldersWithoutADicomSeriesSayWhatTheyHold)
+{
+    test::TempDir dir;
+    fs::create_directories(dir.file("empty"));
+    fs::create_directories(dir.file("text"));
+    std::ofstream(dir.file("text/a.txt")) << "a\n";
+    std::ofstream(dir.file("text/b.txt")) << "b\n";
+    fs::create_directories(dir.file("niftis"));
+    write(makeImage(), dir.file("niftis/one.nii.gz"));
+    write(makeImage(), dir.file("niftis/two.nii"));
+    const std::pair<const char*, const char*> cases[] = {
+        {"empty", "no DICOM series found in this directory: it is empty"},
+        {"text", "none of its 2 files is DICOM (a.txt, b.txt)"},
+        {"niftis", "it holds 2 scan files (one.nii.gz, two.nii), not DICOM: give the file, not its folder"}};
+    for (const auto& [name, why] : cases) {
+        for (const std::string& err : {listError(dir.file(name)), dicomError(dir.file(name))}) {
+            EXPECT_NE(err.find(dir.file(name)), std::string::npos) << err;
+            EXPECT_NE(err.find(why), std::string::npos) << "'" << why << "' not in: " << err;
+        }
+    }
 }
