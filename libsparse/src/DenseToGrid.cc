@@ -3,6 +3,7 @@
 #include "Quantile.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Progress.h>
 #include <sparse/Registration.h>
 
@@ -23,8 +24,12 @@ namespace sparse::io {
 void ConversionOptions::validate() const
 {
     if (background && !std::isfinite(*background)) throw ValueError("background must be a finite number");
+    if (background && std::abs(*background) > double(std::numeric_limits<float>::max())) {
+        throw ValueError("background: expected a value within float range (magnitude up to "
+            + formatNumber(std::numeric_limits<float>::max()) + "), got " + formatNumber(*background));
+    }
     if (tolerance && (!(*tolerance >= 0.0) || !std::isfinite(*tolerance))) {
-        throw ValueError("tolerance must be a finite number >= 0, got " + std::to_string(*tolerance));
+        throw ValueError("tolerance must be a finite number >= 0, got " + formatNumber(*tolerance));
     }
     if (window) {
         if (!std::isfinite(window->first) || !std::isfinite(window->second)
@@ -34,6 +39,16 @@ void ConversionOptions::validate() const
             throw ValueError("value window: expected LO < HI, got " + got.str());
         }
     }
+}
+
+NanPolicy parseNanPolicy(const std::string& text)
+{
+    std::string t = text;
+    for (char& c : t) c = char(std::tolower(static_cast<unsigned char>(c)));
+    if (t == "no-data" || t == "nodata" || t == "inactive") return NanPolicy::NoData;
+    if (t == "error") return NanPolicy::Error;
+    throw ValueError("NaN policy: expected no-data (NaN voxels are inactive) or error (refuse a scan holding NaN), got '" + text
+        + "'");
 }
 
 std::string defaultModalityName(const std::string& path)
@@ -105,8 +120,11 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
         return given(out);
     }
     if (kind == ModalityKind::MR || kind == ModalityKind::MRA || kind == ModalityKind::PET || kind == ModalityKind::SPECT) {
-        // The six faces, two voxels deep (one where the scan is thinner).
+        // The six faces, two voxels deep (one where the scan is thinner); NaN is no data.
         std::vector<float> border;
+        auto keep = [&](float v) {
+            if (!std::isnan(v)) border.push_back(v);
+        };
         const size_t dx = std::min<size_t>(2, nx), dy = std::min<size_t>(2, ny), dz = std::min<size_t>(2, nz);
         for (size_t z = 0; z < nz; ++z) {
             const bool zEdge = z < dz || z + dz >= nz;
@@ -114,10 +132,10 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
                 const bool yEdge = zEdge || y < dy || y + dy >= ny;
                 const float* row = values + (z * ny + y) * nx;
                 if (yEdge) {
-                    border.insert(border.end(), row, row + nx);
+                    for (size_t x = 0; x < nx; ++x) keep(row[x]);
                 } else {
-                    for (size_t x = 0; x < dx; ++x) border.push_back(row[x]);
-                    for (size_t x = nx - dx; x < nx; ++x) if (x >= dx) border.push_back(row[x]);
+                    for (size_t x = 0; x < dx; ++x) keep(row[x]);
+                    for (size_t x = nx - dx; x < nx; ++x) if (x >= dx) keep(row[x]);
                 }
             }
         }
@@ -126,7 +144,17 @@ BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const 
         // content, and nothing is made inactive.
         std::vector<float> sample;
         const size_t stride = std::max<size_t>(1, n >> 20);
-        for (size_t i = 0; i < n; i += stride) sample.push_back(values[i]);
+        for (size_t i = 0; i < n; i += stride) {
+            if (!std::isnan(values[i])) sample.push_back(values[i]);
+        }
+        for (size_t i = 0; sample.empty() && i < n; ++i) {  // the stride met NaN only
+            if (!std::isnan(values[i])) sample.push_back(values[i]);
+        }
+        if (border.empty() || sample.empty()) {
+            // A masked scan: NaN outside the mask, where the noise would be.
+            out.note = kindName(kind) + ": the scan's faces are all NaN (no data): background 0, tolerance 0";
+            return given(out);
+        }
         const double bright = quantile(sample, 0.995);
         // The noise's median and spread from the faces' lower three quarters, which tissue
         // touching a face (a neck) does not reach: the floor is 5 spreads above the median,
@@ -153,27 +181,44 @@ namespace detail {
 
 namespace {
 
+/// The finite values' range, and what else the values hold: NaN voxels (no data; a colour
+/// voxel with a NaN channel is one) and infinite values, each with the first one's index.
 struct Range
 {
     float lo = std::numeric_limits<float>::max(), hi = -std::numeric_limits<float>::max();
-    bool finite = true;
+    size_t nanVoxels = 0, infinite = 0;
+    size_t firstNan = std::numeric_limits<size_t>::max(), firstInfinite = std::numeric_limits<size_t>::max();
 };
 
-Range valueRange(const std::vector<float>& v)
+Range valueRange(const std::vector<float>& v, int components)
 {
-    return tbb::parallel_reduce(tbb::blocked_range<size_t>(0, v.size(), 1 << 16), Range(),
+    const size_t c = size_t(components), voxels = v.size() / c;
+    return tbb::parallel_reduce(tbb::blocked_range<size_t>(0, voxels, 1 << 16), Range(),
         [&](const tbb::blocked_range<size_t>& r, Range acc) {
             for (size_t i = r.begin(); i != r.end(); ++i) {
-                acc.finite = acc.finite && std::isfinite(v[i]);
-                acc.lo = std::min(acc.lo, v[i]);
-                acc.hi = std::max(acc.hi, v[i]);
+                bool nan = false;
+                for (size_t k = 0; k < c; ++k) {
+                    const float x = v[i * c + k];
+                    if (std::isnan(x)) {
+                        nan = true;
+                    } else if (std::isinf(x)) {
+                        if (acc.infinite++ == 0) acc.firstInfinite = i;
+                    } else {
+                        acc.lo = std::min(acc.lo, x);
+                        acc.hi = std::max(acc.hi, x);
+                    }
+                }
+                if (nan && acc.nanVoxels++ == 0) acc.firstNan = i;
             }
             return acc;
         },
         [](Range a, const Range& b) {
             a.lo = std::min(a.lo, b.lo);
             a.hi = std::max(a.hi, b.hi);
-            a.finite = a.finite && b.finite;
+            a.nanVoxels += b.nanVoxels;
+            a.infinite += b.infinite;
+            a.firstNan = std::min(a.firstNan, b.firstNan);
+            a.firstInfinite = std::min(a.firstInfinite, b.firstInfinite);
             return a;
         });
 }
@@ -186,24 +231,30 @@ std::string voxelName(const openvdb::Coord& dims, size_t index)
     return os.str();
 }
 
-/// Voxels the background test @a bg takes (within its tolerance, or at or below it) are set
-/// to exactly the background, so that copyFromDense can run with a zero tolerance.
+/// Voxels the background test @a bg takes (within its tolerance, or at or below it), and NaN
+/// voxels when @a nan says there are some (a colour voxel with one NaN channel), are set to
+/// exactly the background, so that copyFromDense can run with a zero tolerance and makes them
+/// inactive.
 ///
 /// copyFromDense's own tolerance is not a background test: it also collapses any leaf-sized
 /// block whose values lie within the tolerance of each other into one tile, which flattened
 /// 8^3 blocks of soft tissue in the porcine CT at 300 HU. A zero tolerance keeps data exact.
 template<typename ValueT>
-void snapToBackground(ValueT* data, size_t n, const ValueT& background, const BackgroundChoice& bg)
+void snapToBackground(ValueT* data, size_t n, const ValueT& background, const BackgroundChoice& bg, bool nan)
 {
     const double tolerance = bg.tolerance;
-    if (tolerance <= 0.0 && !bg.atOrBelow) return;
+    if (tolerance <= 0.0 && !bg.atOrBelow && !nan) return;
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<size_t>& r) {
         for (size_t i = r.begin(); i != r.end(); ++i) {
             bool near;
             if constexpr (std::is_same_v<ValueT, openvdb::Vec3s>) {
-                near = std::abs(data[i][0] - background[0]) <= tolerance
+                near = std::isnan(data[i][0]) || std::isnan(data[i][1]) || std::isnan(data[i][2])
+                    || (std::abs(data[i][0] - background[0]) <= tolerance
                     && std::abs(data[i][1] - background[1]) <= tolerance
-                    && std::abs(data[i][2] - background[2]) <= tolerance;
+                    && std::abs(data[i][2] - background[2]) <= tolerance);
+            } else if constexpr (std::is_floating_point_v<ValueT>) {
+                near = std::isnan(data[i]) || (bg.atOrBelow ? double(data[i]) <= double(background) + tolerance
+                                                            : std::abs(double(data[i]) - double(background)) <= tolerance);
             } else if (bg.atOrBelow) {
                 near = double(data[i]) <= double(background) + tolerance;
             } else {
@@ -216,11 +267,11 @@ void snapToBackground(ValueT* data, size_t n, const ValueT& background, const Ba
 
 template<typename ValueT>
 typename openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>::Ptr
-denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background, const BackgroundChoice& bg)
+denseToGrid(const openvdb::Coord& dims, ValueT* data, const ValueT& background, const BackgroundChoice& bg, bool nan)
 {
     using GridT = openvdb::Grid<typename openvdb::tree::Tree4<ValueT, 5, 4, 3>::Type>;
     const openvdb::CoordBBox bbox(openvdb::Coord(0), dims - openvdb::Coord(1));
-    snapToBackground(data, size_t(bbox.volume()), background, bg);
+    snapToBackground(data, size_t(bbox.volume()), background, bg, nan);
     auto grid = GridT::create(background);
     // Our buffers are x fastest, which OpenVDB calls LayoutXYZ. Exactly uniform leaf-sized
     // blocks still become tiles (lossless).
@@ -244,10 +295,20 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
         throw FormatError(src + ": unsupported number of components per voxel: expected 1 or 3, got "
             + std::to_string(scan.components));
     }
-    const Range range = valueRange(scan.values);
-    if (!range.finite) {
-        throw FormatError(src + ": the scan holds non-finite values (NaN or infinity)");
+    const Range range = valueRange(scan.values, scan.components);
+    if (range.infinite > 0) {
+        throw FormatError(src + ": " + std::to_string(range.infinite) + " voxel values are infinite, or beyond float range "
+            "(the first at voxel " + voxelName(scan.dims, range.firstInfinite) + "): expected finite values (NaN reads as no data)");
     }
+    if (range.nanVoxels > 0 && options.nan == NanPolicy::Error) {
+        throw FormatError(src + ": " + std::to_string(range.nanVoxels) + " voxels are NaN (the first at voxel "
+            + voxelName(scan.dims, range.firstNan) + "): expected finite values (the NaN policy is error; no-data would "
+            "make them inactive)");
+    }
+    if (range.nanVoxels == n) {
+        throw FormatError(src + ": every voxel (" + std::to_string(n) + ") is NaN: the scan holds no data");
+    }
+    const bool nan = range.nanVoxels > 0;
 
     ModalityKind kind = options.kind ? *options.kind
         : (scan.components == 3 ? ModalityKind::Colour : ModalityKind::Other);
@@ -263,7 +324,8 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
         tbb::parallel_for(tbb::blocked_range<size_t>(0, scan.values.size(), 1 << 16),
             [&](const tbb::blocked_range<size_t>& r) {
                 for (size_t i = r.begin(); i != r.end(); ++i) {
-                    scan.values[i] = std::min(hi, std::max(lo, scan.values[i]));
+                    // NaN stays NaN (no data), where std::max(lo, NaN) would make it lo.
+                    if (!std::isnan(scan.values[i])) scan.values[i] = std::min(hi, std::max(lo, scan.values[i]));
                 }
             });
     }
@@ -284,8 +346,13 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
     openvdb::GridBase::Ptr grid;
     if (kind == ModalityKind::Label) {
         std::vector<openvdb::Int32> labels(n);
+        const openvdb::Int32 background = openvdb::Int32(std::lround(bg.value));
         for (size_t i = 0; i < n; ++i) {
             const float v = scan.values[i];
+            if (std::isnan(v)) {
+                labels[i] = background;  // no data: inactive
+                continue;
+            }
             if (v != std::nearbyint(v) || std::abs(v) > float(1 << 24)) {
                 std::ostringstream got;
                 got << v;
@@ -295,14 +362,14 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
             labels[i] = openvdb::Int32(v);
         }
         scan.values = std::vector<float>();
-        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), openvdb::Int32(std::lround(bg.value)), bg);
+        grid = denseToGrid<openvdb::Int32>(scan.dims, labels.data(), background, bg, false);
     } else if (scan.components == 3) {
         static_assert(sizeof(openvdb::Vec3s) == 3 * sizeof(float), "Vec3s must be packed");
         auto* data = reinterpret_cast<openvdb::Vec3s*>(scan.values.data());
-        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, openvdb::Vec3s(float(bg.value)), bg);
+        grid = denseToGrid<openvdb::Vec3s>(scan.dims, data, openvdb::Vec3s(float(bg.value)), bg, nan);
         scan.values = std::vector<float>();
     } else {
-        grid = denseToGrid<float>(scan.dims, scan.values.data(), float(bg.value), bg);
+        grid = denseToGrid<float>(scan.dims, scan.values.data(), float(bg.value), bg, nan);
         scan.values = std::vector<float>();
         grid->setSaveFloatAsHalf(options.half);
     }
@@ -317,6 +384,7 @@ Modality buildModality(DenseScan& scan, const ConversionOptions& options)
     modality.setValueRange(range.lo, range.hi);
     modality.setIndexDims(scan.dims);
     modality.setBackgroundNote(bg.note);
+    modality.setNanVoxelCount(range.nanVoxels);
     if (scan.frame) modality.setFrame(*scan.frame);
     modality.computeRobustRange();
     return modality;

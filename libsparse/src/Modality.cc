@@ -1,4 +1,5 @@
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Modality.h>
 #include <sparse/Registration.h>
 
@@ -30,6 +31,7 @@ const char* const kRegistrationKey = "sparse_registration";
 const char* const kRobustLoKey = "sparse_robust_min";
 const char* const kRobustHiKey = "sparse_robust_max";
 const char* const kBackgroundNoteKey = "sparse_background_rule";
+const char* const kNanVoxelsKey = "sparse_nan_voxels";
 const char* const kFrameKey = "sparse_frame";
 const char* const kFrameCountKey = "sparse_frame_count";
 const char* const kFrameTimeKey = "sparse_frame_time_s";
@@ -179,6 +181,16 @@ void Modality::validateContents() const
     if (d[0] < 0 || d[1] < 0 || d[2] < 0 || d[0] > (1 << 24) || d[1] > (1 << 24) || d[2] > (1 << 24)) {
         throw ValueError(where + ": index dims metadata: expected 0 (unknown) or 1 to 16777216 per axis, got "
             + std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]));
+    }
+    if (const auto nan = mGrid->getMetadata<openvdb::Int64Metadata>(kNanVoxelsKey)) {
+        const double voxels = double(d[0]) * double(d[1]) * double(d[2]);
+        if (nan->value() < 0 || (voxels > 0.0 && double(nan->value()) >= voxels)) {
+            char most[32];
+            std::snprintf(most, sizeof most, "%.0f", voxels - 1.0);
+            throw ValueError(where + ": NaN voxel count metadata (" + std::string(kNanVoxelsKey) + "): expected 0 to "
+                + (voxels > 0.0 ? std::string(most) + " (fewer than the voxels)" : std::string("the voxel count")) + ", got "
+                + std::to_string(nan->value()));
+        }
     }
     validateRegistration(indexToWorld(), where + ": index-to-world transform");
     openvdb::Coord first;
@@ -366,6 +378,19 @@ void Modality::computeRobustRange()
     if (sample.empty()) return;
     const double lo = detail::quantile(sample, 0.005), hi = detail::quantile(sample, 0.995);
     if (hi > lo) setRobustRange(lo, hi);
+}
+
+openvdb::Index64 Modality::nanVoxelCount() const
+{
+    requireGrid();
+    const std::int64_t n = metaOr<openvdb::Int64Metadata>(*mGrid, kNanVoxelsKey, std::int64_t(0));
+    return n > 0 ? openvdb::Index64(n) : 0;
+}
+void Modality::setNanVoxelCount(openvdb::Index64 count)
+{
+    requireGrid();
+    if (count == 0) mGrid->removeMeta(kNanVoxelsKey);
+    else mGrid->insertMeta(kNanVoxelsKey, openvdb::Int64Metadata(std::int64_t(count)));
 }
 
 std::string Modality::backgroundNote() const

@@ -2,14 +2,17 @@
 #include "ScanData.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Resources.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <cctype>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 namespace fs = std::filesystem;
 
@@ -31,6 +34,32 @@ void decode(const unsigned char* bytes, size_t n, bool swap, float* out)
         std::memcpy(&v, b, sizeof(T));
         out[i] = static_cast<float>(v);
     }
+}
+
+/// @brief Refuse a finite float64 beyond float range, which would become infinity as sparse
+/// stores it (float32), with its value and voxel. NaN and infinity pass: buildModality says
+/// what they mean.
+void checkFloatRange(const std::string& path, const unsigned char* bytes, size_t n, bool swap, const openvdb::Coord& dims)
+{
+    size_t count = 0, first = 0;
+    double firstValue = 0.0;
+    for (size_t i = 0; i < n; ++i) {
+        unsigned char b[8];
+        std::memcpy(b, bytes + 8 * i, 8);
+        if (swap) std::reverse(b, b + 8);
+        double v;
+        std::memcpy(&v, b, 8);
+        if (std::isfinite(v) && std::abs(v) > double(std::numeric_limits<float>::max()) && count++ == 0) {
+            first = i;
+            firstValue = v;
+        }
+    }
+    if (count == 0) return;
+    const size_t nx = size_t(dims.x()), ny = size_t(dims.y());
+    throw FormatError(path + ": " + std::to_string(count) + " float64 voxel values are beyond float range (the first, "
+        + formatNumber(firstValue) + ", at voxel (" + std::to_string(first % nx) + ", " + std::to_string(first / nx % ny) + ", "
+        + std::to_string(first / (nx * ny)) + ")): expected magnitudes up to " + formatNumber(std::numeric_limits<float>::max())
+        + " (sparse stores voxels as float32)");
 }
 
 bool hostIsLittleEndian()
@@ -107,7 +136,7 @@ void RawLayout::validate() const
     }
     for (int i = 0; i < 3; ++i) {
         if (!(spacing[i] > 0.0) || !std::isfinite(spacing[i])) {
-            throw ValueError("raw spacing must be positive, got " + std::to_string(spacing[i])
+            throw ValueError("raw spacing must be positive, got " + formatNumber(spacing[i])
                 + " on axis " + std::to_string(i));
         }
         if (!std::isfinite(origin[i])) throw ValueError("raw origin must be finite");
@@ -162,6 +191,7 @@ Modality readRaw(const std::string& path, const RawLayout& layout, const Convers
 
     scan.values.resize(n);
     const bool swap = (layout.endian == Endian::Little) != hostIsLittleEndian();
+    if (layout.type == VoxelType::Float64) checkFloatRange(path, bytes.data(), n, swap, layout.dims);
     detail::decodeValues(bytes.data(), n, layout.type, swap, scan.values.data());
     bytes = std::vector<unsigned char>();
 

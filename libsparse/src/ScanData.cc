@@ -49,10 +49,11 @@ std::string bytesText(std::uint64_t n)
 }
 
 FormatError longerData(const std::string& where, const std::string& needs, const std::string& holder, std::uint64_t holds,
-                       std::uint64_t need, const char* skipHint)
+                       std::uint64_t need, const char* skipHint, bool atLeast)
 {
+    const std::string least = atLeast ? "at least " : "";
     return FormatError(where + ": the size of the data does not equal the product of the dimensions: the header " + needs
-        + ", " + holder + " " + std::to_string(holds) + " (" + std::to_string(holds - need) + " more"
+        + ", " + holder + " " + least + std::to_string(holds) + " (" + least + std::to_string(holds - need) + " more"
         + (skipHint ? std::string("; ") + skipHint + " says where the voxels start" : std::string()) + ")");
 }
 
@@ -62,15 +63,56 @@ std::string needsText(const Claim& claim, std::uint64_t offset)
         + " bytes of voxel data from byte " + std::to_string(offset);
 }
 
-void checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
-               bool exact)
+namespace {
+
+/// What the float values of a stream hold beside finite numbers of float range.
+struct FloatScan
+{
+    std::uint64_t nan = 0, infinite = 0, beyond = 0;
+    std::uint64_t firstInfinite = 0, firstBeyond = 0;  ///< voxels, in file order
+    double beyondValue = 0.0;
+
+    void add(const unsigned char* bytes, size_t n, const Claim& claim, std::uint64_t firstValue)
+    {
+        const size_t fb = size_t(claim.floatBytes);
+        for (size_t i = 0; i + fb <= n; i += fb) {
+            unsigned char v[8];
+            std::memcpy(v, bytes + i, fb);
+            if (claim.swap) std::reverse(v, v + fb);
+            double x;
+            if (fb == 4) {
+                float y;
+                std::memcpy(&y, v, 4);
+                x = y;
+            } else {
+                std::memcpy(&x, v, 8);
+            }
+            if (std::isnan(x)) {
+                ++nan;
+            } else if (std::isinf(x)) {
+                if (infinite++ == 0) firstInfinite = (firstValue + i / fb) / claim.components;
+            } else if (std::abs(x) > double(std::numeric_limits<float>::max())) {
+                if (beyond++ == 0) {
+                    firstBeyond = (firstValue + i / fb) / claim.components;
+                    beyondValue = x;
+                }
+            }
+        }
+    }
+};
+
+} // namespace
+
+std::uint64_t checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
+                        bool exact)
 {
     const std::uint64_t need = claim.bytes();
     gzFile f = gzopen(path.c_str(), "rb");
     if (!f) throw FormatError(where + ": cannot open its data file " + path);
     gzbuffer(f, 1 << 17);
     std::vector<unsigned char> buf(1 << 20);
-    std::uint64_t skipped = 0, got = 0, nonFinite = 0, firstBad = 0;
+    std::uint64_t skipped = 0, got = 0;
+    FloatScan floats;
     auto fail = [&](const std::string& what) {
         gzclose(f);
         throw FormatError(what);
@@ -80,35 +122,28 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
         if (n <= 0) break;
         skipped += std::uint64_t(n);
     }
-    const size_t fb = size_t(claim.floatBytes);
     while (skipped == offset && got < need) {
         const int n = gzread(f, buf.data(), unsigned(std::min<std::uint64_t>(buf.size(), need - got)));
         if (n <= 0) break;
         // gzread returns less than asked only at the end of the data, so reads of a whole
         // number of values stay aligned to values.
-        if (fb) {
-            for (size_t i = 0; i + fb <= size_t(n); i += fb) {
-                unsigned char v[8];
-                std::memcpy(v, buf.data() + i, fb);
-                if (claim.swap) std::reverse(v, v + fb);
-                double x;
-                if (fb == 4) {
-                    float y;
-                    std::memcpy(&y, v, 4);
-                    x = y;
-                } else {
-                    std::memcpy(&x, v, 8);
-                }
-                if (!std::isfinite(x)) {
-                    if (nonFinite++ == 0) firstBad = (got + i) / fb / claim.components;
-                }
-            }
-        }
+        if (claim.floatBytes) floats.add(buf.data(), size_t(n), claim, got / std::uint64_t(claim.floatBytes));
         got += std::uint64_t(n);
     }
+    // What follows the data: a plain file's size says it; a compressed stream is inflated a
+    // little way (kTailProbeBytes), never to its end, which can be gigabytes of zeros away.
     std::uint64_t extra = 0;
+    bool atLeast = false;
     if (exact && got == need) {
-        for (int n; (n = gzread(f, buf.data(), unsigned(buf.size()))) > 0;) extra += std::uint64_t(n);
+        if (gzdirect(f)) {
+            std::error_code ec;
+            const std::uint64_t size = fs::file_size(path, ec);
+            if (!ec && size > offset + need) extra = size - offset - need;
+        } else {
+            const int n = gzread(f, buf.data(), unsigned(std::min<std::uint64_t>(buf.size(), kTailProbeBytes)));
+            if (n > 0) extra = std::uint64_t(n);
+            atLeast = extra == std::min<std::uint64_t>(buf.size(), kTailProbeBytes);
+        }
     }
     int err = Z_OK;
     const char* message = gzerror(f, &err);
@@ -126,12 +161,19 @@ void checkData(const std::string& path, std::uint64_t offset, const Claim& claim
     }
     gzclose(f);
     if (extra > 0) {
-        throw longerData(where, needsText(claim, offset), path + " holds", need + extra, need, nullptr);
+        throw longerData(where, needsText(claim, offset), path + " holds", need + extra, need, nullptr, atLeast);
     }
-    if (nonFinite > 0) {
-        throw FormatError(where + ": " + std::to_string(nonFinite) + " voxel values are NaN or infinite (the first at voxel "
-            + std::to_string(firstBad) + " in file order): expected finite values");
+    if (floats.infinite > 0) {
+        throw FormatError(where + ": " + std::to_string(floats.infinite) + " voxel values are infinite (the first at voxel "
+            + std::to_string(floats.firstInfinite) + " in file order): expected finite values (NaN reads as no data)");
     }
+    if (floats.beyond > 0) {
+        throw FormatError(where + ": " + std::to_string(floats.beyond) + " float64 voxel values are beyond float range (the first, "
+            + formatNumber(floats.beyondValue) + ", at voxel " + std::to_string(floats.firstBeyond)
+            + " in file order): expected magnitudes up to " + formatNumber(std::numeric_limits<float>::max())
+            + " (sparse stores voxels as float32)");
+    }
+    return floats.nan;
 }
 
 void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
@@ -166,24 +208,59 @@ std::vector<std::uint64_t> positiveIntegers(const std::string& text, const std::
     return out;
 }
 
+namespace {
+
+/// The bytes of a compressed stream in a file, read in blocks, with room to look ahead at the
+/// start of a next member (gzip) or stream (bzip2) after one ends.
+template<typename Char>
+struct StreamInput
+{
+    std::ifstream in;
+    std::vector<Char> buf = std::vector<Char>(1 << 16);
+
+    StreamInput(const std::string& path, std::uint64_t offset)
+        : in(path, std::ios::binary)
+    {
+        in.seekg(std::streamoff(offset));
+    }
+    /// Make at least @a k bytes available at @a next (@a avail of them are), as far as the file has them.
+    template<typename Next, typename Avail>
+    void fill(Next& next, Avail& avail, size_t k)
+    {
+        if (avail >= k || !in) return;
+        if (avail > 0) std::memmove(buf.data(), next, avail);
+        in.read(reinterpret_cast<char*>(buf.data()) + avail, std::streamsize(buf.size() - avail));
+        next = buf.data();
+        avail = Avail(avail + size_t(in.gcount()));
+    }
+};
+
+} // namespace
+
 void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
                   const char* skipHint)
 {
-    std::ifstream in(path, std::ios::binary);
-    in.seekg(std::streamoff(offset));
+    StreamInput<unsigned char> src(path, offset);
     z_stream z{};
     if (inflateInit2(&z, 15 + 32) != Z_OK) throw FormatError(where + ": cannot start zlib");
-    std::vector<unsigned char> src(1 << 16), dst(1 << 18);
+    std::vector<unsigned char> dst(1 << 18);
     std::uint64_t out = 0;
     int rc = Z_OK;
     const bool exact = skipHint != nullptr;
-    while ((out < need || exact) && rc != Z_STREAM_END) {
-        if (z.avail_in == 0) {
-            in.read(reinterpret_cast<char*>(src.data()), std::streamsize(src.size()));
-            z.next_in = src.data();
-            z.avail_in = unsigned(in.gcount());
-            if (z.avail_in == 0) break;
+    bool ended = false;  // the last member ended, and nothing but non-gzip bytes follows
+    while (out < need || (exact && out - need < kTailProbeBytes)) {
+        if (rc == Z_STREAM_END) {
+            // Another gzip member may follow (gzip -c a b > c): read it as more of the stream.
+            src.fill(z.next_in, z.avail_in, 2);
+            if (z.avail_in < 2 || z.next_in[0] != 0x1f || z.next_in[1] != 0x8b) {
+                ended = true;
+                break;
+            }
+            inflateReset(&z);
+            rc = Z_OK;
         }
+        src.fill(z.next_in, z.avail_in, 1);
+        if (z.avail_in == 0) break;
         z.next_out = dst.data();
         z.avail_out = unsigned(dst.size());
         rc = inflate(&z, Z_NO_FLUSH);
@@ -200,7 +277,7 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
             + std::to_string(out));
     }
     if (exact && out > need) {
-        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the compressed data hold", out, need, skipHint);
+        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the compressed data hold", out, need, skipHint, !ended);
     }
 }
 
@@ -250,20 +327,32 @@ void checkTextData(const std::string& path, std::uint64_t offset, const Claim& c
 std::uint64_t inflateBzip2(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
                            const char* skipHint, const std::function<void(const char*, size_t)>& sink)
 {
-    std::ifstream in(path, std::ios::binary);
-    in.seekg(std::streamoff(offset));
+    StreamInput<char> src(path, offset);
     bz_stream z{};
     if (BZ2_bzDecompressInit(&z, 0, 0) != BZ_OK) throw FormatError(where + ": cannot start bzip2");
-    std::vector<char> src(1 << 16), dst(1 << 18);
+    std::vector<char> dst(1 << 18);
     std::uint64_t out = 0;
     int rc = BZ_OK;
-    while ((out < need || skipHint) && rc != BZ_STREAM_END) {
-        if (z.avail_in == 0) {
-            in.read(src.data(), std::streamsize(src.size()));
-            z.next_in = src.data();
-            z.avail_in = unsigned(in.gcount());
-            if (z.avail_in == 0) break;
+    bool ended = false;  // the last stream ended, and nothing but non-bzip2 bytes follows
+    while (out < need || (skipHint && out - need < kTailProbeBytes)) {
+        if (rc == BZ_STREAM_END) {
+            // pbzip2 and lbzip2 write several streams one after another: each is more of the data.
+            src.fill(z.next_in, z.avail_in, 3);
+            if (z.avail_in < 3 || std::memcmp(z.next_in, "BZh", 3) != 0) {
+                ended = true;
+                break;
+            }
+            char* next = z.next_in;
+            const unsigned avail = z.avail_in;
+            BZ2_bzDecompressEnd(&z);
+            z = bz_stream{};
+            if (BZ2_bzDecompressInit(&z, 0, 0) != BZ_OK) throw FormatError(where + ": cannot start bzip2");
+            z.next_in = next;
+            z.avail_in = avail;
+            rc = BZ_OK;
         }
+        src.fill(z.next_in, z.avail_in, 1);
+        if (z.avail_in == 0) break;
         z.next_out = dst.data();
         z.avail_out = unsigned(dst.size());
         rc = BZ2_bzDecompress(&z);
@@ -282,7 +371,7 @@ std::uint64_t inflateBzip2(const std::string& path, std::uint64_t offset, std::u
             + std::to_string(out));
     }
     if (skipHint && out > need) {
-        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the bzip2 data hold", out, need, skipHint);
+        throw longerData(where, "needs " + bytesText(need) + " bytes of voxel data", "the bzip2 data hold", out, need, skipHint, !ended);
     }
     return out;
 }

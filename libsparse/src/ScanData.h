@@ -1,9 +1,11 @@
 // Internal: the byte-level checks every scan format's header check shares: what a header
 // claims the voxel data are, and whether a file (plain, gzip, bzip2, ascii or hex) holds them:
-// no fewer bytes, no more where nothing says where the voxels start, finite floats. No ITK.
+// no fewer bytes, no more where nothing says where the voxels start, no infinite floats (NaN is
+// no data: the conversion decides what it means, ConversionOptions::nan). No ITK.
 #pragma once
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Resources.h>
 
 #include <cstdint>
@@ -28,7 +30,7 @@ struct Claim
     std::vector<std::uint64_t> dims;
     std::uint64_t components = 1;
     std::uint64_t bytesPerValue = 1;
-    int floatBytes = 0;  ///< 4 or 8 when the values are IEEE floats (checked for NaN/Inf)
+    int floatBytes = 0;  ///< 4 or 8 when the values are IEEE floats (checked for inf, and float64 for float range)
     bool swap = false;
 
     std::uint64_t values() const
@@ -57,23 +59,34 @@ std::string bytesText(std::uint64_t n);
 /// What a claim needs, in words: "(5x4x3, 2 bytes per value) needs 120 bytes of voxel data from byte 352".
 std::string needsText(const Claim& claim, std::uint64_t offset);
 /// @brief The error for data longer than their header says: "the header NEEDS, HOLDER HOLDS
-/// (N more[; SKIPHINT says where the voxels start])".
+/// (N more[; SKIPHINT says where the voxels start])"; with @a atLeast (a compressed stream is
+/// not inflated to its end), "HOLDER at least HOLDS (at least N more...)".
 FormatError longerData(const std::string& where, const std::string& needs, const std::string& holder, std::uint64_t holds,
-                       std::uint64_t need, const char* skipHint);
+                       std::uint64_t need, const char* skipHint, bool atLeast = false);
+
+/// @brief How far past the data a compressed stream is inflated to count what follows them: a
+/// tail longer than this is reported as "at least" this much (a 20 GiB tail of zeros inflated to
+/// its end took 67 s before the refusal).
+constexpr std::uint64_t kTailProbeBytes = std::uint64_t(1) << 20;
 
 /// @brief Stream @a claim.bytes() bytes of @a path from @a offset (through zlib, which reads
-/// plain and gzip files alike), checking that they are all there, the stream is not
-/// corrupt and, for float data, that every value is finite; with @a exact, that nothing
-/// follows them.
-void checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
-               bool exact = false);
+/// plain and gzip files alike, concatenated gzip members too), checking that they are all
+/// there, the stream is not corrupt and, for float data, that no value is infinite and no
+/// float64 is beyond float range (sparse stores float32); with @a exact, that nothing follows
+/// them (a compressed tail is inflated kTailProbeBytes far, no further).
+/// NaN values are counted, not refused: NaN is no data, and what it means is the conversion's
+/// to say (ConversionOptions::nan, applied to the values read).
+/// @return the number of NaN values.
+std::uint64_t checkData(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
+                        bool exact = false);
 /// Check that @a path holds @a claim's bytes from @a offset, by its size (uncompressed data);
 /// with a @a skipHint (no skip says where the voxels start: the hint names the field that
 /// would), no more than them either.
 void checkSize(const std::string& path, std::uint64_t offset, const Claim& claim, const std::string& where,
                const char* skipHint = nullptr);
-/// Inflate a zlib or gzip stream of @a path from @a offset, checking it yields @a need bytes
-/// (with a @a skipHint, as checkSize(), no more either: the whole stream is inflated).
+/// @brief Inflate a zlib or gzip stream of @a path from @a offset (gzip members one after another,
+/// as `gzip -c a b` writes them, are one stream), checking it yields @a need bytes (with a
+/// @a skipHint, as checkSize(), no more either: up to kTailProbeBytes past them are inflated).
 void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
                   const char* skipHint = nullptr);
 /// @brief Count the values of an ascii (whitespace- or comma-separated numbers) or hex (two
@@ -81,9 +94,11 @@ void checkInflate(const std::string& path, std::uint64_t offset, std::uint64_t n
 /// as checkSize()).
 void checkTextData(const std::string& path, std::uint64_t offset, const Claim& claim, bool hex, const std::string& where,
                    const char* skipHint);
-/// @brief Decompress the bzip2 stream of @a path from @a offset, giving each block of bytes
-/// to @a sink (none: only count them); checks that it yields @a need bytes (with a
-/// @a skipHint, no more either). @return the bytes it yields.
+/// @brief Decompress the bzip2 data of @a path from @a offset: every stream of it, one after
+/// another (pbzip2 and lbzip2 write several, as Python's bz2 reads them), giving each block of
+/// the first @a need bytes to @a sink (none: only count them); checks that it yields @a need
+/// bytes (with a @a skipHint, no more either: up to kTailProbeBytes past them are decompressed).
+/// @return the bytes it yields (with a @a skipHint, those it decompressed).
 std::uint64_t inflateBzip2(const std::string& path, std::uint64_t offset, std::uint64_t need, const std::string& where,
                            const char* skipHint, const std::function<void(const char*, size_t)>& sink);
 

@@ -47,6 +47,7 @@ struct InputSpec
     std::string name, kind, units;
     std::optional<double> background, tolerance;
     std::vector<double> window;
+    std::string nan;  ///< --nan POLICY
     bool half = false;
     std::string registration;
     std::string frame = "lps";
@@ -76,6 +77,10 @@ Inputs: each "-i FILE" is followed by the options for that input only:
                            noise floor of the scan's faces; others 0; -v says what was chosen)
   --tolerance T            (default: by kind, as above; 0 with --background)
   --window LO HI           clamp values to [LO, HI] before the background test
+  --nan POLICY             what NaN voxels (resampled SPM, FSL, nibabel scans carry them outside
+                           their field or mask) mean: no-data (default: inactive, like voxels
+                           outside the field of view; -v and sparse_info count them) or error
+                           (refuse the scan). Infinite values are refused either way
   --half                   store the float grid as 16-bit half floats
   --registration FILE      4x4 world-to-world matrix (16 numbers, row by row) composed onto the
                            scan's index-to-world transform
@@ -113,6 +118,7 @@ void addInputOptions(CLI::App& app, InputSpec& s)
     app.add_option("--background", s.background)->check(tool::Finite);
     app.add_option("--tolerance", s.tolerance)->check(tool::Finite);
     app.add_option("--window", s.window)->expected(2)->check(tool::Finite);
+    app.add_option("--nan", s.nan);
     app.add_flag("--half", s.half);
     app.add_option("--registration", s.registration);
     app.add_option("--registration-frame", s.frame);
@@ -203,6 +209,7 @@ std::vector<Modality> convertInput(const InputSpec& s)
     }
     if (mesh) {
         if (!s.rawDims.empty()) throw tool::UsageError("input " + s.path + ": a mesh takes no --raw-dims");
+        if (!s.nan.empty()) throw tool::UsageError("input " + s.path + ": a mesh has no voxels: --nan takes a scan");
         if (s.timeFrame || !s.frames.empty()) throw tool::UsageError("input " + s.path + ": a mesh has no frames");
         Mesh polygons = io::readMesh(s.path);
         if (frame == WorldFrame::RAS) polygons.transform(pointsToLps(frame));
@@ -218,6 +225,13 @@ std::vector<Modality> convertInput(const InputSpec& s)
     conv.background = s.background;
     conv.tolerance = s.tolerance;
     if (!s.window.empty()) conv.window = std::make_pair(s.window[0], s.window[1]);
+    if (!s.nan.empty()) {
+        try {
+            conv.nan = io::parseNanPolicy(s.nan);
+        } catch (const ValueError& e) {
+            throw tool::UsageError("input " + s.path + ": --nan: " + e.what());
+        }
+    }
     conv.half = s.half;
     conv.dicomSeries = s.dicomSeries;
     conv.validate();
@@ -369,6 +383,9 @@ int run(int argc, char** argv)
             if (st.verbose) {
                 std::cerr << "convert " << s.path << " (" << m.name() << "): " << timer.lap() << " s\n"
                           << "  background of " << m.name() << ": " << m.backgroundNote() << "\n";
+                if (const openvdb::Index64 nan = m.nanVoxelCount()) {
+                    std::cerr << "  NaN voxels of " << m.name() << ": " << nan << " (no data: inactive)\n";
+                }
             }
         }
     }

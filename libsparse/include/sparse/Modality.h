@@ -116,6 +116,13 @@ public:
     /// Scalars: compute robustRange() from the active voxels and store it.
     void computeRobustRange();
 
+    /// @brief The voxels of the source scan that were NaN: no data, made inactive at conversion
+    /// like voxels outside the field of view (io::NanPolicy::NoData). 0 when none, or unknown
+    /// (a grid from another tool). Stored as the grid metadata "sparse_nan_voxels" (int64).
+    openvdb::Index64 nanVoxelCount() const;
+    /// Store @a count (0 removes the metadata).
+    void setNanVoxelCount(openvdb::Index64 count);
+
     /// @brief How the background was chosen at conversion, in words ("CT air: -1024 HU,
     /// inactive at or below -824 HU"); empty when unknown.
     std::string backgroundNote() const;

@@ -8,7 +8,9 @@
 /// A 4-D or 5-D scan (fMRI, dynamic PET, diffusion) is read one volume (frame) at a time.
 /// The resulting grid's transform maps index space to world space in millimetres, LPS (the
 /// scanner frame as ITK reads it).
-/// Voxels within a tolerance of the background become inactive, so empty space is empty.
+/// Voxels within a tolerance of the background become inactive, so empty space is empty, and
+/// so do NaN voxels (no data: resampled scans from SPM, FSL and nibabel carry NaN outside their
+/// field of view or mask); infinite values are refused.
 #pragma once
 
 #include <sparse/Modality.h>
@@ -20,6 +22,19 @@
 #include <vector>
 
 namespace sparse::io {
+
+/// @brief What a NaN voxel of a scan means.
+enum class NanPolicy {
+    /// No data, like a voxel outside the field of view: it becomes inactive (it reads back as
+    /// the background), and the value range, the quantiles and the background rule ignore it.
+    /// The count is stored on the modality (Modality::nanVoxelCount()).
+    NoData,
+    /// An error: a scan holding NaN is refused (FormatError).
+    Error
+};
+
+/// @brief Parse "no-data" (also "nodata", "inactive") or "error". @throw ValueError otherwise.
+NanPolicy parseNanPolicy(const std::string& text);
 
 /// @brief How the voxels of a scan become a modality.
 struct ConversionOptions
@@ -46,8 +61,12 @@ struct ConversionOptions
     /// The volume of a 4-D or 5-D scan to read (0-based, in file order; see listFrames()).
     /// Unset: the scan must hold one volume.
     std::optional<int> frame;
+    /// What a NaN voxel means (infinite values are refused whatever it says; a scan whose
+    /// every voxel is NaN is refused too: it holds no data).
+    NanPolicy nan = NanPolicy::NoData;
 
-    /// @throw ValueError for a negative tolerance, an empty window or a NaN.
+    /// @throw ValueError for a negative tolerance, an empty window, a NaN, or a background
+    /// beyond float range.
     void validate() const;
 };
 
@@ -74,7 +93,8 @@ struct BackgroundChoice
 ///   than its content: it is cropped to it): then 0, tolerance 0.
 /// - Others (fMRI maps, labels, colours, other): 0, within a tolerance of 0.
 /// @a values: the scan's voxels (x fastest; @a components per voxel), @a dims its size,
-/// @a range their smallest and largest value.
+/// @a range their smallest and largest value. NaN values are no data: the rules skip them (the
+/// faces of a masked scan, all NaN, say nothing of its noise: then 0, tolerance 0).
 BackgroundChoice chooseBackground(ModalityKind kind, const float* values, const openvdb::Coord& dims, int components,
                                   std::pair<double, double> range, std::optional<double> padding,
                                   const ConversionOptions& options);
