@@ -11,6 +11,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <limits>
 
 using namespace sparse;
 using namespace sparse::io;
@@ -426,4 +427,206 @@ TEST(NrrdEncodings, AListAxisOfThreeIsThreeFramesNotAColour)
     const std::vector<Modality> frames = readScanFrames(dir.file("three.nrrd"), ConversionOptions{}, 0, 2);
     ASSERT_EQ(frames.size(), 3u);
     for (int t = 0; t < 3; ++t) EXPECT_EQ(frameMismatches(frames[size_t(t)], t), 0) << t;
+}
+
+// --- NIfTI fields and frame metadata (issue 34) ---------------------------------------------
+
+namespace {
+
+/// The value of voxel (i, j, k) of @a m (frame @a t of series(), as read).
+float voxel(const Modality& m, int i, int j, int k)
+{
+    return m.gridAs<openvdb::FloatGrid>()->tree().getValue(openvdb::Coord(i, j, k));
+}
+
+/// @a n as a 3-D NIfTI-1, a 3-D NIfTI-2 and frame 1 of a 4-D NIfTI-1, each read: every way
+/// into sparse's NIfTI reader.
+std::vector<std::pair<std::string, Modality>> everyNiftiPath(const test::TempDir& dir, test::NiftiFile n)
+{
+    std::vector<std::pair<std::string, Modality>> out;
+    n.write(dir.file("v1.nii"));
+    out.emplace_back("NIfTI-1", readScan(dir.file("v1.nii"), ConversionOptions{}));
+    n.write(dir.file("v1.nii.gz"));
+    out.emplace_back("NIfTI-1 gz", readScan(dir.file("v1.nii.gz"), ConversionOptions{}));
+    test::NiftiFile two = n;
+    two.version = 2;
+    two.write(dir.file("v2.nii"));
+    out.emplace_back("NIfTI-2", readScan(dir.file("v2.nii"), ConversionOptions{}));
+    test::NiftiFile four = n;
+    four.dims.push_back(2);
+    four.values.insert(four.values.begin(), n.values.begin(), n.values.end());  // frame 1 is n's volume
+    four.write(dir.file("four.nii"));
+    ConversionOptions o;
+    o.frame = 1;
+    out.emplace_back("4-D frame", readScan(dir.file("four.nii"), o));
+    return out;
+}
+
+} // namespace
+
+TEST(NiftiFields, ASlopeOfZeroOrNaNMeansNoScalingWhateverTheIntercept)
+{
+    // The NIfTI standard and nibabel: scl_slope 0 means no scaling. ITK's niftilib read it as
+    // "the intercept alone" for a 3-D NIfTI-1, while sparse's reader did not scale.
+    test::TempDir dir;
+    for (double slope : {0.0, std::nan("")}) {
+        test::NiftiFile n = series({});
+        n.slope = slope;
+        n.inter = 5.0;
+        for (const auto& [path, m] : everyNiftiPath(dir, n)) {
+            EXPECT_EQ(frameMismatches(m, 0), 0) << path << ", slope " << slope;
+        }
+    }
+    // A slope with an intercept: v x slope + inter, the same in every way in.
+    test::NiftiFile n = series({});
+    n.slope = 2.0;
+    n.inter = 5.0;
+    for (const auto& [path, m] : everyNiftiPath(dir, n)) {
+        EXPECT_EQ(voxel(m, 4, 3, 2), float(2 * frameValue(4, 3, 2, 0) + 5)) << path;
+        EXPECT_EQ(voxel(m, 0, 0, 0), 7.0f) << path;
+    }
+    // A slope with a non-finite intercept: refused, as nibabel does.
+    n.inter = std::nan("");
+    n.write(dir.file("badinter.nii"));
+    const std::string why = message([&] { readScan(dir.file("badinter.nii"), ConversionOptions{}); });
+    EXPECT_NE(why.find("badinter.nii: NIfTI scl_inter (the intercept) is nan with scl_slope 2: expected a finite intercept"),
+              std::string::npos) << why;
+}
+
+TEST(NiftiFields, AnAllZeroSformFallsBackToTheQformOrIsRefused)
+{
+    test::TempDir dir;
+    test::NiftiFile n = series({});
+    std::fill(n.srow, n.srow + 12, 0.0);  // sform_code 1, every srow 0
+    n.qformCode = 1;
+    n.quatern[3] = 7.0; n.quatern[4] = -3.0; n.quatern[5] = 11.0;  // the origin, RAS
+    for (const auto& [path, m] : everyNiftiPath(dir, n)) {
+        const openvdb::Mat4d a = m.indexToWorld();
+        EXPECT_DOUBLE_EQ(a(0, 3), -7.0) << path;  // LPS
+        EXPECT_DOUBLE_EQ(a(1, 3), 3.0) << path;
+        EXPECT_DOUBLE_EQ(a(2, 3), 11.0) << path;
+        EXPECT_DOUBLE_EQ(a(0, 0), -0.5) << path;
+        EXPECT_DOUBLE_EQ(a(2, 2), 2.0) << path;
+    }
+    // No qform to fall back to: nothing says where the voxels are. Refused, not placed at 0.
+    n.qformCode = 0;
+    for (int version : {1, 2}) {
+        n.version = version;
+        n.write(dir.file("zero.nii"));
+        for (const std::string& why : {message([&] { readScan(dir.file("zero.nii"), ConversionOptions{}); }),
+                                       message([&] { listFrames(dir.file("zero.nii")); })}) {
+            EXPECT_NE(why.find("zero.nii: NIfTI sform (sform_code 1) is singular"), std::string::npos) << why;
+            EXPECT_NE(why.find("and qform_code is 0: no transform says where the voxels are"), std::string::npos) << why;
+        }
+    }
+}
+
+TEST(NiftiFields, AQuaternionThatIsNotARotationIsRefused)
+{
+    test::TempDir dir;
+    test::NiftiFile n = series({});
+    n.sformCode = 0;
+    n.qformCode = 1;
+    n.quatern[0] = n.quatern[1] = n.quatern[2] = 5.0;
+    n.write(dir.file("quat.nii"));
+    const std::string why = message([&] { readScan(dir.file("quat.nii"), ConversionOptions{}); });
+    EXPECT_NE(why.find("quat.nii: NIfTI qform quaternion (quatern_b, _c, _d) = (5, 5, 5) has b^2 + c^2 + d^2 = 75: expected at most 1"),
+              std::string::npos) << why;
+    // A unit quaternion as float32 stores it (a 180 degree turn about (1, 1, 0)/sqrt(2)): read.
+    n.quatern[0] = n.quatern[1] = std::sqrt(0.5);
+    n.quatern[2] = 0.0;
+    n.write(dir.file("quat.nii"));
+    const openvdb::Mat4d a = readScan(dir.file("quat.nii"), ConversionOptions{}).indexToWorld();
+    EXPECT_NEAR(a(0, 1), -0.8, 1e-5);  // x' = y, RAS -> LPS
+    EXPECT_NEAR(a(1, 0), -0.5, 1e-5);
+    EXPECT_NEAR(a(2, 2), -2.0, 1e-5);
+}
+
+TEST(NiftiFields, FrameTimesAndDurationsMustBeFiniteAndNotNegative)
+{
+    test::TempDir dir;
+    test::NiftiFile n = series({3});
+    n.xyztUnits = 2 | 8;
+    n.pixdim[4] = std::numeric_limits<double>::infinity();
+    n.write(dir.file("inf.nii"));
+    std::string why = message([&] { listFrames(dir.file("inf.nii")); });
+    EXPECT_NE(why.find("inf.nii: NIfTI pixdim[4] (the step along axis 4, the time between volumes) is inf: expected a finite number"),
+              std::string::npos) << why;
+    n.pixdim[4] = -2.0;
+    n.write(dir.file("negative.nii"));
+    ConversionOptions o;
+    o.frame = 0;
+    why = message([&] { readScan(dir.file("negative.nii"), o); });
+    EXPECT_NE(why.find("negative.nii: NIfTI pixdim[4] (the time between volumes) is -2: expected a duration >= 0"), std::string::npos)
+        << why;
+    n.pixdim[4] = 2.0;
+    n.toffset = std::nan("");
+    n.write(dir.file("toffset.nii"));
+    why = message([&] { listFrames(dir.file("toffset.nii")); });
+    EXPECT_NE(why.find("toffset.nii: NIfTI toffset (the time of the first volume) is nan"), std::string::npos) << why;
+
+    // A BIDS sidecar's negative duration, negative echo time, or a repetition time of 0.
+    n.toffset = 0.0;
+    n.write(dir.file("pet.nii"));
+    const std::pair<const char*, const char*> sidecars[] = {
+        {R"({"FrameTimesStart": [0, 10, 20], "FrameDuration": [10, -5, 10]})", "pet.json: FrameDuration of frame 1 is -5: expected a duration >= 0 (s)"},
+        {R"({"FrameDuration": -10})", "pet.json: FrameDuration is -10: expected a duration >= 0 (s)"},
+        {R"({"EchoTime": -0.03})", "pet.json: EchoTime is -0.03: expected a duration >= 0 (s)"},
+        {R"({"RepetitionTime": 0})", "pet.json: RepetitionTime is 0: expected a time > 0 (s)"},
+        {R"({"RepetitionTime": "2"})", "pet.json: RepetitionTime is \"2\": expected a time > 0 (s)"}};
+    for (const auto& [json, expected] : sidecars) {
+        std::ofstream(dir.file("pet.json"), std::ios::trunc) << json;
+        why = message([&] { listFrames(dir.file("pet.nii")); });
+        EXPECT_NE(why.find(expected), std::string::npos) << json << ": " << why;
+        why = message([&] { readScan(dir.file("pet.nii"), o); });
+        EXPECT_NE(why.find(expected), std::string::npos) << json << ": " << why;
+    }
+}
+
+TEST(NiftiFields, ARepetitionTimeAloneTimesTheFramesFromZero)
+{
+    // A BIDS fMRI sidecar: no FrameTimesStart, frame t starts at t x RepetitionTime.
+    test::TempDir dir;
+    test::NiftiFile n = series({4});
+    n.xyztUnits = 2;  // no time unit: the header gives no times
+    n.write(dir.file("bold.nii.gz"));
+    std::ofstream(dir.file("bold.json")) << R"({"RepetitionTime": 2.5, "EchoTime": 0.03})";
+    const ScanFrames listed = listFrames(dir.file("bold.nii.gz"));
+    EXPECT_EQ(listed.axis, "time");
+    ASSERT_EQ(listed.frames.size(), 4u);
+    for (int t = 0; t < 4; ++t) {
+        ASSERT_TRUE(listed.frames[size_t(t)].time) << t;
+        EXPECT_EQ(*listed.frames[size_t(t)].time, 2.5 * t) << t;
+        EXPECT_EQ(*listed.frames[size_t(t)].echoTime, 0.03) << t;
+        EXPECT_EQ(listed.frames[size_t(t)].origin, "bold.json");
+    }
+    const std::vector<Modality> frames = readScanFrames(dir.file("bold.nii.gz"), ConversionOptions{}, 0, 1);
+    ASSERT_EQ(frames.size(), 2u);
+    EXPECT_EQ(*frames[0].frame()->time, 0.0);
+    EXPECT_EQ(*frames[1].frame()->time, 2.5);
+}
+
+TEST(NrrdEncodings, ATimeAxisTimesTheFramesFromItsAxisMin)
+{
+    // A time axis: frame t at "axis mins" + t x "spacings" (1.5 s, then every 0.25 s).
+    test::TempDir dir;
+    std::vector<std::int16_t> v;
+    for (int t = 0; t < 3; ++t) {
+        for (int k = 0; k < 3; ++k) for (int j = 0; j < 4; ++j) for (int i = 0; i < 5; ++i) v.push_back(frameValue(i, j, k, t));
+    }
+    writeText(dir.file("dyn.nrrd"), "NRRD0004\ntype: short\ndimension: 4\nsizes: 5 4 3 3\nkinds: domain domain domain time\n"
+                                        "spacings: 1 1 1 0.25\naxis mins: 0 0 0 1.5\nendian: little\nencoding: raw\n\n" + rawBytes(v));
+    const ScanFrames listed = listFrames(dir.file("dyn.nrrd"));
+    EXPECT_EQ(listed.axis, "time");
+    ASSERT_EQ(listed.frames.size(), 3u);
+    for (int t = 0; t < 3; ++t) {
+        ASSERT_TRUE(listed.frames[size_t(t)].time) << t;
+        EXPECT_EQ(*listed.frames[size_t(t)].time, 1.5 + 0.25 * t) << t;
+        EXPECT_EQ(listed.frames[size_t(t)].origin, "NRRD time axis");
+    }
+    const std::vector<Modality> frames = readScanFrames(dir.file("dyn.nrrd"), ConversionOptions{}, 1, 2);
+    ASSERT_EQ(frames.size(), 2u);
+    EXPECT_EQ(frameMismatches(frames[1], 2), 0);
+    EXPECT_EQ(*frames[0].frame()->time, 1.75);
+    EXPECT_EQ(*frames[1].frame()->time, 2.0);
 }
