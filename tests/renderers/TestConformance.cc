@@ -137,21 +137,48 @@ TEST_P(EveryRenderer, AColourModalityEmitsItsColourWithItsChannelsOpacity)
 
 TEST_P(EveryRenderer, MaximumIntensityProjectionOfAConstantIsTheConstant)
 {
+    // The box holds 7.5 on voxels -10..10 (1 mm): seen along y, 40 mm over 64 pixels, the
+    // pixels whose centres lie within 9.5 mm of the axis in x and z see only the constant
+    // (on the top of the value range: white, opaque), and those more than 11 mm off it
+    // see nothing of it (no sample, or the background's 0).
     const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-10), openvdb::Coord(10)), 7.5f);
     Scene s = slabScene(0.1f, 0.5);
     s.settings.blend = BlendMode::Maximum;
     const Image img = render(study, s);
-    int checked = 0;
+    ASSERT_EQ(img.width(), 64);
+    const double mm = s.camera.orthoHeight / double(s.height);
+    int inside = 0, constant = 0, outside = 0, missed = 0;
     // To the float rounding of their sums: a trilinear cell and a normalised splat (a few
     // dozen weights) reproduce a constant.
-    for (int y = 20; y < 44; ++y) for (int x = 20; x < 44; ++x) {
-        EXPECT_NEAR(img.value(x, y), 7.5f, 1e-5f) << x << "," << y;
-        ++checked;
+    for (int y = 0; y < img.height(); ++y) {
+        for (int x = 0; x < img.width(); ++x) {
+            const double wx = std::abs((x + 0.5 - 32.0) * mm), wz = std::abs((y + 0.5 - 32.0) * mm);
+            const openvdb::Vec4s& c = img.rgba(x, y);
+            if (wx < 9.5 && wz < 9.5) {
+                ++inside;
+                const bool ok = std::abs(img.value(x, y) - 7.5f) <= 1e-5f && std::abs(c[0] - 1.0f) <= 1e-5f
+                                && std::abs(c[1] - 1.0f) <= 1e-5f && std::abs(c[2] - 1.0f) <= 1e-5f && c[3] == 1.0f;
+                constant += ok;
+                EXPECT_TRUE(ok) << x << "," << y << ": value " << img.value(x, y) << ", rgba " << c;
+            } else if (wx > 11.0 || wz > 11.0) {
+                // Past the box and its interpolation: missed, or the background's 0 (black).
+                ++outside;
+                const bool none = std::isnan(img.value(x, y)) ? c[3] == 0.0f
+                                                              : img.value(x, y) == 0.0f && c[0] == 0.0f && c[1] == 0.0f && c[2] == 0.0f;
+                missed += none;
+                EXPECT_TRUE(none) << x << "," << y << ": value " << img.value(x, y) << ", rgba " << c;
+            }
+        }
     }
-    EXPECT_EQ(checked, 24 * 24);
-    EXPECT_TRUE(std::isnan(img.value(0, 0)));  // the ray missed
+    EXPECT_EQ(inside, 30 * 30);
+    EXPECT_EQ(constant, inside) << "pixels of the constant";
+    EXPECT_EQ(missed, outside) << "pixels that missed the box";
+    EXPECT_GT(outside, 1500);
+    EXPECT_TRUE(std::isnan(img.value(0, 0)));  // the ray missed every leaf
     s.settings.blend = BlendMode::Minimum;
-    EXPECT_NEAR(render(study, s).value(32, 32), 7.5f, 1e-5f);
+    const Image minimum = render(study, s);
+    EXPECT_NEAR(minimum.value(32, 32), 7.5f, 1e-5f);
+    EXPECT_NEAR(minimum.value(20, 43), 7.5f, 1e-5f);
 }
 
 TEST_P(EveryRenderer, FusionWithBetaOneZeroEqualsTheFirstModality)
@@ -516,6 +543,130 @@ TEST_P(EveryRenderer, NonAlignedPairRendersLikeThePairResampledIntoOneGrid)
     EXPECT_LT(aligned, 0.01);
     // Measured (raycast): 0.008 against 0.022.
     EXPECT_LT(aligned * 2.0, misregistered) << aligned << " vs " << misregistered;
+}
+
+TEST_P(EveryRenderer, AovSharesFollowTheWeightedOpacities)
+{
+    // Two inputs on one box, the same value everywhere, opacities 0.02 and 0.08 per mm under
+    // equal weights: each layer's share of every sample, hence of the pixel, is its
+    // weighted opacity's share (0.2 and 0.8) in pgf, mf, sf and cf, which classify each
+    // input; pf's inputs have no opacity of their own, and split by weight (0.5 and 0.5).
+    const openvdb::CoordBBox box(openvdb::Coord(-12, -8, -12), openvdb::Coord(11, 7, 11));
+    Study study;
+    study.add(boxModality(box, 1.0f, nullptr, "a"));
+    study.add(boxModality(box, 1.0f, nullptr, "b"));
+    Scene s = slabScene(0.0f, 0.5);
+    s.width = s.height = 24;
+    s.aov = true;
+    for (FusionMode mode : {FusionMode::Property, FusionMode::PropertyGradient, FusionMode::Material, FusionMode::Shading,
+                            FusionMode::Colour}) {
+        FusionSpec f;
+        f.mode = mode;
+        FusionInput a, b;
+        a.modality = "a";
+        a.classification = stepFunction(0.5, openvdb::Vec3s(1.0f, 0.2f, 0.1f), 0.02f);
+        b.modality = "b";
+        b.classification = stepFunction(0.5, openvdb::Vec3s(0.1f, 0.3f, 1.0f), 0.08f);
+        f.inputs = {a, b};
+        f.weights.constant = {0.5f, 0.5f};
+        f.fused = stepFunction(0.5, openvdb::Vec3s(1.0f), 0.05f);
+        f.fusedGiven = true;
+        s.fusion = f;
+        const Image img = render(study, s);
+        ASSERT_EQ(img.layers().size(), 2u);
+        const double want = mode == FusionMode::Property ? 0.5 : 0.2;
+        int seen = 0;
+        double worst = 0.0;
+        for (int y = 0; y < img.height(); ++y) {
+            for (int x = 0; x < img.width(); ++x) {
+                const float alpha = img.rgba(x, y)[3];
+                if (alpha < 0.05f) continue;
+                const size_t p = img.layers()[0].index(x, y, img.width());
+                const double share = img.layers()[0].rgba[p][3] / alpha, other = img.layers()[1].rgba[p][3] / alpha;
+                worst = std::max(worst, std::max(std::abs(share - want), std::abs(other - (1.0 - want))));
+                ++seen;
+            }
+        }
+        EXPECT_GT(seen, 100) << fusionModeName(mode) << ": the box must show";
+        // cf composites step opacities, whose shares differ from the per-mm ones a little.
+        EXPECT_LT(worst, mode == FusionMode::Colour ? 0.01 : 1e-4) << fusionModeName(mode) << ": layer a's share of the opacity, want "
+                                                                 << want;
+    }
+}
+
+TEST_P(EveryRenderer, ACropBoxKeepsItsBoxOnly)
+{
+    // A constant box (1 mm voxels, -20..19) cropped to [-6.5, 9.5] x [-8.5, 3.5] x [-4.5,
+    // 11.5] mm (a scene file's "clip.box"; faces between voxels, so that shear-warp's slices
+    // at the voxels count 12 too), seen along y: inside the crop's footprint each ray crosses
+    // 12 mm of it, alpha 1 - (1 - a)^12; outside, nothing.
+    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-20), openvdb::Coord(19)), 1.0f);
+    const float a = 0.05f;
+    Scene s = slabScene(a, 0.25);
+    s.clip = parseScene(R"({"clip": {"box": {"min": [-6.5, -8.5, -4.5], "max": [9.5, 3.5, 11.5]}}})", "crop.json").clip;
+    ASSERT_EQ(s.clip.size(), 1u);
+    const Image img = render(study, s);
+    const Camera cam = resolveCamera(forRenderer(s), study);
+    const double expected = 1.0 - std::pow(1.0 - a, 12.0);
+    int in = 0, out = 0;
+    for (int y = 0; y < img.height(); ++y) {
+        for (int x = 0; x < img.width(); ++x) {
+            openvdb::Vec3d o, d;
+            cam.ray(x + 0.5, y + 0.5, o, d);
+            const double wx = o.x(), wz = o.z();
+            const float alpha = img.rgba(x, y)[3];
+            if (wx > -5.5 && wx < 8.5 && wz > -3.5 && wz < 10.5) {
+                EXPECT_NEAR(alpha, expected, 0.015) << x << "," << y << " (" << wx << ", " << wz << ")";
+                ++in;
+            } else if (wx < -7.5 || wx > 10.5 || wz < -5.5 || wz > 12.5) {
+                EXPECT_EQ(alpha, 0.0f) << x << "," << y << " (" << wx << ", " << wz << ")";
+                ++out;
+            }
+        }
+    }
+    EXPECT_GT(in, 400);
+    EXPECT_GT(out, 1000);
+}
+
+TEST_P(EveryRenderer, AClipPlaneKeepsTheBandBesideIt)
+{
+    // A box 20 mm thick along y whose voxels (1 mm) end at x = 7, the last of a leaf (x 0..7),
+    // kept where x >= 7.1 mm. Its cells reach on to x = 8, the values falling from 1 to 0:
+    // above the function's step at 0.5 up to x = 7.5. Seen along y at 1/16 mm a pixel, the
+    // rays of the band from the plane to 7.4 mm cross the whole slab; those before the plane
+    // or past 7.6 mm cross nothing. (Shear-warp composites at the voxels' columns, 7 cut away
+    // and 8 empty, and warps between them: it has no band.)
+    const Study study = boxStudy(openvdb::CoordBBox(openvdb::Coord(-16, -10, -16), openvdb::Coord(7, 9, 15)), 1.0f);
+    const float a = 0.05f;
+    Scene s = slabScene(a, 0.25);
+    s.camera.eye = openvdb::Vec3d(7, -100, 0);
+    s.camera.target = openvdb::Vec3d(7, 0, 0);
+    s.camera.orthoHeight = 4.0;
+    pipeline::ClipRegion keep;
+    keep.addPlane(openvdb::Vec3d(7.1, 0, 0), openvdb::Vec3d(1, 0, 0));
+    s.clip = {keep};
+    const Image img = render(study, s);
+    const Camera cam = resolveCamera(forRenderer(s), study);
+    const double expected = 1.0 - std::pow(1.0 - a, 20.0);
+    const bool band = GetParam() != "shearwarp";
+    int inBand = 0, outside = 0;
+    for (int y = 16; y < 48; ++y) {
+        for (int x = 0; x < img.width(); ++x) {
+            openvdb::Vec3d o, d;
+            cam.ray(x + 0.5, y + 0.5, o, d);
+            const double wx = o.x();
+            const float alpha = img.rgba(x, y)[3];
+            if (band && wx > 7.15 && wx < 7.4) {
+                EXPECT_NEAR(alpha, expected, 0.03) << x << "," << y << ": x = " << wx << " mm, in the band";
+                ++inBand;
+            } else if (wx < 7.05 || wx > 7.6) {
+                EXPECT_EQ(alpha, 0.0f) << x << "," << y << ": x = " << wx << " mm";
+                ++outside;
+            }
+        }
+    }
+    if (band) EXPECT_GE(inBand, 3 * 32);
+    EXPECT_GT(outside, 40 * 32);
 }
 
 INSTANTIATE_TEST_SUITE_P(Conformance, EveryRenderer, ::testing::ValuesIn(registeredRenderers()),

@@ -299,7 +299,10 @@ TEST(Raycast, OnlyTheRaycasterPreIntegrates)
     Scene s = slabScene(0.0f, 1.0);
     s.classification.points = shellFunction();
     s.settings.preintegration = true;
-    for (const char* name : {"splat", "shearwarp", "slice"}) {
+    int others = 0;
+    for (const std::string& name : registeredRenderers()) {
+        if (name == "raycast") continue;
+        ++others;
         s.renderer = name;
         try {
             makeRenderer(name)->render(study, s);
@@ -308,4 +311,6 @@ TEST(Raycast, OnlyTheRaycasterPreIntegrates)
             EXPECT_NE(std::string(e.what()).find("preintegration"), std::string::npos) << e.what();
         }
     }
+    EXPECT_EQ(others + 1, int(registeredRenderers().size())) << "raycast is registered";
+    EXPECT_GT(others, 0);
 }

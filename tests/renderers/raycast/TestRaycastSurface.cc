@@ -4,6 +4,7 @@
 #include "RenderScenes.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Renderer.h>
 #include <sparse/Surface.h>
 #include <sparse/pipeline/Jitter.h>
 #include <sparse/raycast/Raycaster.h>
@@ -298,7 +299,10 @@ TEST(RaycastSurface, OtherRenderersSayTheyCannotDrawSurfacesYet)
     Study study;
     study.add(sphere("sphere", 0.5));
     Scene s = surfaceScene(16, openvdb::Vec3d(0.0, 1.0, 0.0));
-    for (const char* name : {"splat", "shearwarp", "slice"}) {
+    int others = 0;
+    for (const std::string& name : registeredRenderers()) {
+        if (name == "raycast") continue;
+        ++others;
         auto r = makeRenderer(name);
         s.renderer = name;
         try {
@@ -309,6 +313,8 @@ TEST(RaycastSurface, OtherRenderersSayTheyCannotDrawSurfacesYet)
             EXPECT_NE(std::string(e.what()).find("raycast"), std::string::npos) << e.what();
         }
     }
+    EXPECT_EQ(others + 1, int(registeredRenderers().size())) << "raycast is registered";
+    EXPECT_GT(others, 0);
 }
 
 TEST(RaycastSurface, ASurfaceTakesNoTransferFunction)
@@ -316,10 +322,35 @@ TEST(RaycastSurface, ASurfaceTakesNoTransferFunction)
     Study study;
     study.add(sphere("sphere", 0.5));
     Scene s = surfaceScene(16, openvdb::Vec3d(0.0, 1.0, 0.0));
-    s.classification.preset = "grey";
     s.modality = "sphere";
     raycast::Raycaster r;
-    EXPECT_THROW(r.render(study, s), ValueError);
+    // Without a function it renders; with one, given alone or as a fusion input's, it is
+    // refused, naming the surface and why.
+    EXPECT_GT(r.render(study, s).rgba(8, 8)[3], 0.5f);
+    auto expectRefused = [&](const Scene& scene, const std::string& field) {
+        try {
+            r.render(study, scene);
+            ADD_FAILURE() << field << ": a transfer function on a surface was taken";
+        } catch (const ValueError& e) {
+            const std::string what = e.what();
+            for (const std::string& part : {field, std::string("'sphere' is a surface"), std::string("takes no transfer function")}) {
+                EXPECT_NE(what.find(part), std::string::npos) << "'" << part << "' not in: " << what;
+            }
+        }
+    };
+    s.classification.preset = "grey";
+    expectRefused(s, "transfer_function");
+    Scene fused = surfaceScene(16, openvdb::Vec3d(0.0, 1.0, 0.0));
+    fused.fusion.emplace();
+    fused.fusion->mode = FusionMode::Material;
+    FusionInput in;
+    in.modality = "sphere";
+    in.classification.kind = ClassificationSpec::Kind::Points;
+    ControlPoint p;
+    p.alpha = 0.5f;
+    in.classification.points = {p};
+    fused.fusion->inputs = {in};
+    expectRefused(fused, "fusion.inputs[0].transfer_function");
 }
 
 TEST(RaycastSurface, TheIntermediatePipelineDrawsTheSameCrossings)
