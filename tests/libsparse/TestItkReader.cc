@@ -1,5 +1,6 @@
 // Readers through ITK: files written here by ITK itself are read back and compared.
 #include "DicomWriter.h"
+#include "NiftiWriter.h"
 #include "TestUtil.h"
 
 #include <sparse/Exceptions.h>
@@ -8,6 +9,7 @@
 #include <itkGDCMImageIO.h>
 #include <itkImage.h>
 #include <itkRGBPixel.h>
+#include <itkImageFileReader.h>
 #include <itkImageFileWriter.h>
 #include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
@@ -438,5 +440,56 @@ TEST(ItkReader, FoldersWithoutADicomSeriesSayWhatTheyHold)
             EXPECT_NE(err.find(dir.file(name)), std::string::npos) << err;
             EXPECT_NE(err.find(why), std::string::npos) << "'" << why << "' not in: " << err;
         }
+    }
+}
+
+TEST(ItkReader, SparsesNiftiReaderPlacesAndScalesVoxelsAsItkDoes)
+{
+    // Every NIfTI is read by sparse's own reader (ITK's niftilib zeroes NaN voxels and reads
+    // scl_slope 0 as the intercept alone); where ITK follows the standard, the two agree.
+    using Image = itk::Image<float, 3>;
+    test::TempDir dir;
+    for (int transform = 0; transform < 3; ++transform) {
+        test::NiftiFile n;
+        n.dims = {5, 4, 3};
+        for (int v = 0; v < 60; ++v) n.values.push_back(std::int16_t(3 * v - 50));
+        n.slope = 0.5;
+        n.inter = -3.0;
+        if (transform == 0) {  // an oblique sform
+            const double c = std::cos(0.3), s = std::sin(0.3);
+            const double srow[12] = {0.5 * c, -0.8 * s, 0, 10, 0.5 * s, 0.8 * c, 0, -20, 0, 0, 2, 30};
+            std::copy(srow, srow + 12, n.srow);
+        } else if (transform == 1) {  // a qform only: 40 degrees about (1, 2, 2)/3, qfac -1
+            n.sformCode = 0;
+            n.qformCode = 1;
+            const double half = 0.5 * 40.0 * M_PI / 180.0;
+            n.quatern[0] = std::sin(half) / 3.0;
+            n.quatern[1] = 2.0 * std::sin(half) / 3.0;
+            n.quatern[2] = 2.0 * std::sin(half) / 3.0;
+            n.quatern[3] = -7.0; n.quatern[4] = 3.0; n.quatern[5] = 11.0;
+            n.pixdim[0] = -1.0;
+        } else {  // neither
+            n.sformCode = 0;
+        }
+        n.write(dir.file("scan.nii"));
+        auto reader = itk::ImageFileReader<Image>::New();
+        reader->SetImageIO(itk::NiftiImageIO::New());
+        reader->SetFileName(dir.file("scan.nii"));
+        reader->Update();
+        const Image::Pointer image = reader->GetOutput();
+        ConversionOptions o;
+        o.background = -1000.0;
+        const Modality m = readScan(dir.file("scan.nii"), o);
+        auto grid = m.gridAs<openvdb::FloatGrid>();
+        int bad = 0;
+        for (int k = 0; k < 3; ++k) for (int j = 0; j < 4; ++j) for (int i = 0; i < 5; ++i) {
+            bad += grid->tree().getValue(openvdb::Coord(i, j, k)) != image->GetPixel({{i, j, k}});
+            Image::PointType p;
+            image->TransformIndexToPhysicalPoint({{i, j, k}}, p);
+            const openvdb::Vec3d w = grid->transform().indexToWorld(openvdb::Vec3d(i, j, k));
+            for (int a = 0; a < 3; ++a) EXPECT_NEAR(w[a], p[a], 1e-4) << "transform " << transform;
+        }
+        EXPECT_EQ(bad, 0) << "transform " << transform;
+        EXPECT_EQ(grid->tree().getValue(openvdb::Coord(1, 0, 0)), -26.5f);  // (3 x 1 - 50) x 0.5 - 3
     }
 }

@@ -87,7 +87,7 @@ TEST(ScanFrames, EachFrameOfA4DNiftiIsTheFrameWritten)
             o.frame = t;
             const Modality m = readScan(dir.file(name), o);
             EXPECT_EQ(frameMismatches(m, t), 0) << name << " frame " << t;
-            // The same volume as a 3-D NIfTI-1, read through ITK: the same grid.
+            // The same volume as a 3-D NIfTI-1: the same grid.
             test::NiftiFile one = n;
             one.dims.resize(3);
             one.values.assign(n.values.begin() + 60 * t, n.values.begin() + 60 * (t + 1));
@@ -201,7 +201,7 @@ TEST_P(Nifti2, GeometryAndValuesMatchTheNifti1WithTheSameFields)
         break;
     }
     n.write(dir.file("v1.nii"));
-    const Modality one = readScan(dir.file("v1.nii"), ConversionOptions{});  // through ITK
+    const Modality one = readScan(dir.file("v1.nii"), ConversionOptions{});
     for (bool big : {false, true}) {
         test::NiftiFile two = n;
         two.version = 2;
