@@ -375,9 +375,10 @@ TEST(ModelStore, AFifoOrLinkUnderAnEntrysNameIsNeitherWaitedOnNorRemoved)
     // opened after a while so that the test fails instead of hanging.
     auto found = std::async(std::launch::async, [&] { return store.find(kKind, key(1)) != nullptr; });
     if (found.wait_for(std::chrono::seconds(10)) != std::future_status::ready) {
-        ADD_FAILURE() << "find() blocks on a FIFO";
         const int w = ::open(fifo.c_str(), O_WRONLY | O_NONBLOCK);
         if (w >= 0) ::close(w);
+        found.wait();
+        FAIL() << "find() blocks on a FIFO";  // the rest would block too
     }
     EXPECT_FALSE(found.get());
     EXPECT_EQ(store.stats().foreign, 1u);

@@ -121,9 +121,19 @@ int run(int argc, char** argv)
     app.add_option("--model-store", st.modelStore,
                    "directory of the persistent model store (the raycaster's bricks, found by the grids' content), or off "
                    "(default: $SPARSE_MODEL_STORE, else $XDG_CACHE_HOME/sparse/models or ~/.cache/sparse/models)");
+    // At most 2^44 - 1 MiB, so that the bound in bytes fits 64 bits.
+    constexpr double kMaxStoreMb = double((std::uint64_t(1) << 44) - 1);
     app.add_option("--model-store-mb", st.modelStoreMb, "size bound of the model store on disk in MiB (default 4096; least recently used out)")
-        ->check(CLI::PositiveNumber);
-    app.add_flag("--clear-model-store", st.clearStore, "remove every entry of the model store before rendering");
+        ->check(CLI::Validator(
+            [](std::string& text) -> std::string {
+                const std::optional<double> mb = parseNumber(text);
+                return mb && *mb > 0.0 && *mb <= kMaxStoreMb
+                           ? std::string()
+                           : "expected a size in MiB above 0 and at most 17592186044415 (16 EiB), got '" + text + "'";
+            },
+            "MIB"));
+    app.add_flag("--clear-model-store", st.clearStore,
+                 "remove every entry of the model store before rendering (its own entries only: any other file stays)");
     app.add_flag("--force", st.force, "overwrite an existing output image");
     app.add_flag("-v,--verbose", st.verbose,
                  "print a timing breakdown, the samples taken, and the intermediate models found and built");
