@@ -195,7 +195,10 @@ public:
     {
         if (depth > 16) corrupt("sequences nested more than 16 deep at byte " + std::to_string(pos));
         while (true) {
-            if (top && pos == mSrc.size()) return pos;
+            if (top && pos == mSrc.size()) {
+                mOut.dataSetEnd = pos;
+                return pos;
+            }
             const Element e = header(pos, s);
             if (e.group == 0xFFFE) {
                 if (!top && e.elem == 0xE00D) return e.valueAt;
@@ -281,6 +284,7 @@ public:
     void keep(const Element& e, const Syntax& s)
     {
         switch ((e.group << 16) | e.elem) {
+        case 0x00080016: mOut.sopClassUid = text(e); break;
         case 0x00080018: mOut.sopInstanceUid = text(e); break;
         case 0x0020000E: mOut.seriesUid = text(e); break;
         case 0x00200013: instanceNumber = text(e); break;
@@ -464,6 +468,7 @@ std::optional<DicomFile> readDicomFile(const std::string& path)
             if (e.length == kUndefined) metaParser.corrupt("element " + tagText(e.group, e.elem) + " has an undefined length");
             const std::uint64_t end = metaParser.valueEnd(e);
             if (e.is(0x0002, 0x0010)) f.transferSyntax = metaParser.text(e);
+            if (e.is(0x0002, 0x0002)) meta.sopClassUid = metaParser.text(e);
             pos = end;
         }
     }
@@ -475,6 +480,7 @@ std::optional<DicomFile> readDicomFile(const std::string& path)
         const ByteSource inflated(inflateDataSet(src, pos, path));
         Parser p(inflated, path, f, " (inflated data set)");
         p.elements(0, s, 0, true);
+        if (f.sopClassUid.empty()) f.sopClassUid = meta.sopClassUid;
         checkFields(f, p);
         return f;
     }
@@ -484,7 +490,9 @@ std::optional<DicomFile> readDicomFile(const std::string& path)
         const bool looksExplicit = p.explicitAt(pos);
         if (ts.empty() || (s.explicitVr && !looksExplicit)) s.explicitVr = looksExplicit;
     }
-    p.elements(pos, s, 0, true);
+    if (pos < src.size()) p.elements(pos, s, 0, true);
+    else f.dataSetEnd = pos;
+    if (f.sopClassUid.empty()) f.sopClassUid = meta.sopClassUid;
     checkFields(f, p);
     return f;
 }
@@ -556,7 +564,8 @@ DicomFolder scanDicomFolder(const std::string& dir)
         std::string path, name, why;
     };
     std::vector<Unread> unread;  // files that are not DICOM or cannot be read: judged by their names below
-    std::set<std::string> imageExtensions;
+    std::set<std::string> imageExtensions, imageClasses;
+    std::vector<DicomFile> withoutPixels;
     for (const auto& e : entries) {
         const std::string name = e.path().filename().string(), path = e.path().string();
         if (name.empty() || name[0] == '.') continue;  // hidden (.DS_Store)
@@ -583,16 +592,29 @@ DicomFolder scanDicomFolder(const std::string& dir)
             continue;
         }
         if (!f->hasPixels) {
-            out.nonImages.push_back(name);
+            withoutPixels.push_back(std::move(*f));
             continue;
         }
         imageExtensions.insert(extensionOf(name));
+        imageClasses.insert(f->sopClassUid);
         const auto [it, fresh] = seriesIndex.emplace(f->seriesUid, out.series.size());
         if (fresh) out.series.push_back({f->seriesUid, {}});
         out.series[it->second].files.push_back(std::move(*f));
     }
     size_t images = 0;
     for (const auto& s : out.series) images += s.files.size();
+    // A DICOM file without pixel data that looks like a slice is one cut short at an element's end.
+    for (const DicomFile& f : withoutPixels) {
+        const std::string name = fs::path(f.path).filename().string();
+        const bool slice = f.rows > 0 || f.columns > 0 || f.sopClassUid.empty() || imageClasses.count(f.sopClassUid)
+            || (!f.seriesUid.empty() && seriesIndex.count(f.seriesUid));
+        if (slice) {
+            unread.push_back({f.path, name, "a DICOM file without pixel data (7FE0,0010): its data set ends at byte "
+                                                + std::to_string(f.dataSetEnd) + " (truncated?)"});
+        } else {
+            out.nonImages.push_back(name);
+        }
+    }
     for (const Unread& u : unread) {
         const std::string ext = extensionOf(u.name);
         const bool dicomName = ext == ".dcm" || ext == ".dicom" || ext == ".ima" || ext == ".dic";

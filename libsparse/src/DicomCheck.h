@@ -20,6 +20,7 @@ struct DicomFile
 {
     std::string path;
     std::string transferSyntax;                         ///< (0002,0010); empty without a meta header
+    std::string sopClassUid;                            ///< (0008,0016), else the meta header's (0002,0002)
     std::string sopInstanceUid;                         ///< (0008,0018)
     std::string seriesUid;                              ///< SeriesInstanceUID (0020,000E)
     std::optional<long long> instanceNumber;            ///< (0020,0013)
@@ -30,6 +31,7 @@ struct DicomFile
     int bitsAllocated = 0, samplesPerPixel = 1;         ///< (0028,0100), (0028,0002)
     std::uint64_t frames = 1;                           ///< NumberOfFrames (0028,0008)
     bool hasPixels = false;                             ///< a PixelData element (7FE0,0010): an image
+    std::uint64_t dataSetEnd = 0;                       ///< where the data set ended, without pixel data
     bool encapsulated = false;                          ///< compressed pixel data (fragments)
     std::uint64_t pixelBytes = 0;                       ///< the pixel data's length (native)
 };
@@ -65,7 +67,10 @@ struct DicomFolder
 /// @brief Read every entry of the folder @a dir with readDicomFile() (subfolders are not
 /// read). A file that is not DICOM is set aside (DicomFolder::otherFiles), unless it is named
 /// like the folder's DICOM files (.dcm, .dicom, .ima, or the extension, or lack of one, that
-/// they share): then it is a damaged slice. A FIFO or device is never opened.
+/// they share): then it is a damaged slice. So is a DICOM file without pixel data that has
+/// what an image has (Rows, Columns), an image's series or SOP class, or no SOP class at all
+/// (a slice cut short at an element's end); one without (a DICOMDIR, a report) is set aside
+/// (DicomFolder::nonImages). A FIFO or device is never opened.
 /// @throw IoError for an unreadable folder; FormatError naming the file for a corrupt DICOM
 /// file, or one named like a slice that cannot be read or is not DICOM.
 DicomFolder scanDicomFolder(const std::string& dir);

@@ -297,6 +297,9 @@ TEST(ItkReader, DicomSlicesAreStackedAlongTheirNormal)
     std::vector<test::DicomSlice> slices = test::dicomSeries(4);
     for (size_t k = 0; k < slices.size(); ++k) slices[k].write(d + "/" + test::dicomSliceName(int(4 - k)));
     std::ofstream(d + "/notes.txt") << "not a slice\n";  // set aside: not named like the slices
+    // A DICOM file that is no image (a DICOMDIR's SOP class, no Rows, no pixel data): set aside.
+    std::ofstream(d + "/index.dcm", std::ios::binary) << std::string(128, '\0') << "DICM"
+        << "\x02\x00\x02\x00UI\x14\x00"s << "1.2.840.10008.1.3.10" << "\x04\x00\x30\x11" "CS\x06\x00"s << "SPARSE";
     ConversionOptions o;
     o.background = 0.0;
     const Modality m = readScan(d, o);
@@ -345,6 +348,11 @@ TEST(ItkReader, EveryDamagedDicomSliceIsRefusedByName)
         test::writeDicomSeries(d, s);
         s[2].write(d + "/" + third, s[2].bytes().size() - 7);
     }, third, "truncated DICOM file: element (7FE0,0010)");
+    // Cut at an element's end, before its pixel data (GDCM aborts on that too): not a non-image.
+    expectRefused([&](const std::string& d, auto& s) {
+        test::writeDicomSeries(d, s);
+        s[2].write(d + "/" + third, offsetOf(d + "/" + third, "\x28\x00\x10\x00US"s));
+    }, third, "a DICOM file without pixel data (7FE0,0010): its data set ends at byte");
     // Random bytes, a dangling link, a missing file.
     expectRefused([&](const std::string& d, auto& s) {
         test::writeDicomSeries(d, s);
