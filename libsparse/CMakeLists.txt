@@ -38,6 +38,7 @@ add_library(sparse SHARED
   src/Surface.cc
   src/PreIntegration.cc
   src/MeshReader.cc
+  src/MeshCheck.cc
 )
 add_library(sparse::sparse ALIAS sparse)
 set_target_properties(sparse PROPERTIES

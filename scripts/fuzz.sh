@@ -12,7 +12,8 @@ shift || true
 BUILD=${SPARSE_FUZZ_BUILD_DIR:-build-fuzz}
 RELEASE=${SPARSE_BUILD_DIR:-build}
 DATA=../shared/data
-ALL=(fuzz_scene fuzz_transfer_function fuzz_registration fuzz_raw fuzz_study fuzz_nifti fuzz_metaimage fuzz_nrrd)
+ALL=(fuzz_scene fuzz_transfer_function fuzz_registration fuzz_raw fuzz_study fuzz_nifti fuzz_metaimage fuzz_nrrd fuzz_mesh
+  fuzz_lookup_image)
 TARGETS=("$@")
 [ ${#TARGETS[@]} -eq 0 ] && TARGETS=("${ALL[@]}")
 
@@ -85,10 +86,41 @@ bodies = {'ascii': ' '.join(map(str, voxels)).encode(), 'hex': voxels.hex().enco
 for name, body in bodies.items():
     open(os.path.join(corpus, 'fuzz_nrrd', name + '.nrrd'), 'wb').write((head % name).encode() + body)
 PY
+# Meshes (the first byte picks the name: 0 .ply, 1 .stl, 2 .obj) and lookup images (0 PNG, 1 EXR).
+/usr/bin/python3 - "$CORPUS" <<'PY'
+import os, struct, sys, zlib
+corpus = sys.argv[1]
+def put(target, name, data): open(os.path.join(corpus, target, name), 'wb').write(data)
+box = [(x, y, z) for z in (0, 10) for y in (0, 10) for x in (0, 10)]
+tris = [(0, 2, 1), (1, 2, 3), (4, 5, 6), (5, 7, 6), (0, 1, 4), (1, 5, 4), (2, 6, 3), (3, 6, 7), (0, 4, 2), (2, 4, 6), (1, 3, 5), (3, 7, 5)]
+ply = 'ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n' \
+      'element face 12\nproperty list uchar int vertex_indices\nend_header\n'
+ply += ''.join('%d %d %d\n' % p for p in box) + ''.join('3 %d %d %d\n' % t for t in tris)
+put('fuzz_mesh', 'box.ply', b'\0' + ply.encode())
+binply = b'ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n' \
+         b'element face 12\nproperty list uchar int vertex_indices\nend_header\n'
+binply += b''.join(struct.pack('<3f', *p) for p in box) + b''.join(struct.pack('<B3i', 3, *t) for t in tris)
+put('fuzz_mesh', 'box_binary.ply', b'\0' + binply)
+stl = b'\0' * 80 + struct.pack('<I', len(tris))
+stl += b''.join(struct.pack('<12fH', 0, 0, 0, *box[t[0]], *box[t[1]], *box[t[2]], 0) for t in tris)
+put('fuzz_mesh', 'box.stl', b'\1' + stl)
+put('fuzz_mesh', 'box_ascii.stl', b'\1' + ('solid box\n' + ''.join('facet normal 0 0 0\nouter loop\n' + ''.join(
+    'vertex %d %d %d\n' % box[i] for i in t) + 'endloop\nendfacet\n' for t in tris) + 'endsolid box\n').encode())
+put('fuzz_mesh', 'box.obj', b'\2' + (''.join('v %d %d %d\n' % p for p in box) + ''.join('f %d %d %d\n' % tuple(i + 1 for i in t) for t in tris)).encode())
+def png(w, h, pixel):
+    rows = b''.join(b'\0' + b''.join(pixel(x, y) for x in range(w)) for y in range(h))
+    chunk = lambda t, d: struct.pack('>I', len(d)) + t + d + struct.pack('>I', zlib.crc32(t + d))
+    return b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', struct.pack('>2I5B', w, h, 8, 6, 0, 0, 0)) + chunk(b'IDAT', zlib.compress(rows)) + chunk(b'IEND', b'')
+put('fuzz_lookup_image', 'ramp.png', b'\0' + png(16, 8, lambda x, y: bytes((16 * x, 32 * y, 128, 255 if x > 3 else 0))))
+put('fuzz_lookup_image', 'claims.png', b'\0' + png(4, 4, lambda x, y: b'\0\0\0\0')[:16] + struct.pack('>2I', 20000, 20000) + png(4, 4, lambda x, y: b'\0\0\0\0')[24:])
+PY
 # Studies: real scans converted by the release build, described as text.
 if [ -x "$RELEASE/tools/sparse_convert" ]; then
   tmp=$(mktemp -d)
   "$RELEASE/tools/sparse_convert" -q -o "$tmp/phantom.vdb" --phantom && "$BUILD/fuzz/fuzz_describe_study" "$tmp/phantom.vdb" > "$CORPUS/fuzz_study/phantom.txt" || true
+  # An EXR lookup image: a small render of the phantom.
+  "$RELEASE/tools/sparse_render" -q "$tmp/phantom.vdb" --size 16x8 -o "$tmp/lut.exr" --model-store off 2>/dev/null \
+    && { printf '\x01'; cat "$tmp/lut.exr"; } > "$CORPUS/fuzz_lookup_image/lut.exr" || true
   for f in "${scans[@]:0:3}"; do
     n=$(basename "$f" .nii.gz)
     "$RELEASE/tools/sparse_convert" -q -o "$tmp/$n.vdb" -i "$f" --tolerance 1 >/dev/null 2>&1 \

@@ -21,6 +21,7 @@
 #include <filesystem>
 #include <limits>
 #include <memory>
+#include <sstream>
 
 // libjpeg's header needs size_t and FILE declared first.
 #include <jpeglib.h>
@@ -311,19 +312,61 @@ void Image::write(io::OutputFile& out, const openvdb::Vec4s& bg, bool withValue)
 
 namespace sparse {
 
+namespace {
+
+/// The largest side of an image read by readRgbaImage().
+constexpr int kMaxRgbaImageSide = 4096;
+
+/// Straight RGBA texels must be finite, colours and opacity in [0, 1] (half floats and the
+/// division by a premultiplied EXR's alpha may overshoot 1 by a rounding error, clamped).
+void checkTexels(const std::string& path, std::vector<openvdb::Vec4s>& texels, int width)
+{
+    constexpr float kSlack = 1e-3f;
+    static const char* kChannel[4] = {"red", "green", "blue", "alpha"};
+    for (size_t i = 0; i < texels.size(); ++i) {
+        for (int c = 0; c < 4; ++c) {
+            float& v = texels[i][c];
+            if (std::isfinite(v) && v >= 0.0f && v <= 1.0f + kSlack) {
+                v = std::min(v, 1.0f);
+                continue;
+            }
+            std::ostringstream msg;
+            msg << path << ": texel (" << i % size_t(width) << ", " << i / size_t(width) << ") has " << kChannel[c]
+                << (c < 3 ? " (straight, not premultiplied) " : " ") << v << ": expected a finite value in [0, 1]";
+            throw ValueError(msg.str());
+        }
+    }
+}
+
+} // namespace
+
 std::vector<openvdb::Vec4s> readRgbaImage(const std::string& path, int& width, int& height)
 {
     const std::string ext = imageFormat(path);
     std::error_code ec;
-    if (!fs::is_regular_file(path, ec)) throw IoError(path + ": no such image file");
+    const fs::file_status st = fs::status(path, ec);
+    if (!fs::exists(st)) throw IoError(path + ": no such image file");
+    if (!fs::is_regular_file(st)) {
+        const char* what = fs::is_directory(st) ? "a directory" : fs::is_fifo(st) ? "a FIFO" : fs::is_character_file(st) ? "a character device"
+            : fs::is_block_file(st) ? "a block device" : fs::is_socket(st) ? "a socket" : "not a regular file";
+        throw IoError(path + ": expected an image file, got " + std::string(what));
+    }
+    // Bounded by side before anything is decoded: a small compressed file can claim a huge image.
+    auto checkSize = [&](std::int64_t w, std::int64_t h) {
+        if (w < 1 || h < 1 || w > kMaxRgbaImageSide || h > kMaxRgbaImageSide) {
+            throw ValueError(path + ": a " + std::to_string(w) + "x" + std::to_string(h) + " image: expected 1 to " +
+                             std::to_string(kMaxRgbaImageSide) + " pixels on a side");
+        }
+        checkMemory("image " + path, saturatingMul(std::uint64_t(w) * std::uint64_t(h), 2 * sizeof(openvdb::Vec4s)));
+    };
     std::vector<openvdb::Vec4s> out;
     if (ext == ".exr") {
         try {
             Imf::RgbaInputFile file(path.c_str());
             const Imath::Box2i dw = file.dataWindow();
+            checkSize(std::int64_t(dw.max.x) - dw.min.x + 1, std::int64_t(dw.max.y) - dw.min.y + 1);
             width = dw.max.x - dw.min.x + 1;
             height = dw.max.y - dw.min.y + 1;
-            checkMemory("image " + path, saturatingMul(std::uint64_t(width) * std::uint64_t(height), 2 * sizeof(openvdb::Vec4s)));
             std::vector<Imf::Rgba> px(size_t(width) * size_t(height));
             file.setFrameBuffer(px.data() - std::ptrdiff_t(dw.min.x) - std::ptrdiff_t(dw.min.y) * std::ptrdiff_t(width), 1, size_t(width));
             file.readPixels(dw.min.y, dw.max.y);
@@ -340,6 +383,7 @@ std::vector<openvdb::Vec4s> readRgbaImage(const std::string& path, int& width, i
         } catch (const std::exception& e) {
             throw IoError(path + ": cannot read image: OpenEXR: " + e.what());
         }
+        checkTexels(path, out, width);
         return out;
     }
     if (ext != ".png") throw ValueError(path + ": expected a .png or .exr image here, got '" + ext + "'");
@@ -352,9 +396,14 @@ std::vector<openvdb::Vec4s> readRgbaImage(const std::string& path, int& width, i
         throw IoError(path + ": cannot read image: libpng: " + why);
     }
     image.format = PNG_FORMAT_RGBA;
+    try {
+        checkSize(std::int64_t(image.width), std::int64_t(image.height));
+    } catch (...) {
+        png_image_free(&image);
+        throw;
+    }
     width = int(image.width);
     height = int(image.height);
-    checkMemory("image " + path, saturatingMul(std::uint64_t(width) * std::uint64_t(height), sizeof(openvdb::Vec4s) + 4));
     std::vector<unsigned char> buf(PNG_IMAGE_SIZE(image));
     if (!png_image_finish_read(&image, nullptr, buf.data(), 0, nullptr)) {
         const std::string why = image.message;

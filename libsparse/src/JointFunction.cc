@@ -1,4 +1,5 @@
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/JointFunction.h>
 #include <sparse/ModelCache.h>
 
@@ -121,9 +122,12 @@ void JointFunction::validate(size_t inputs, const std::vector<bool>& labels, con
             throw ValueError(where + ".image: " + lookup->path + ": expected a non-empty image");
         }
         for (size_t a = 0; a < 2; ++a) {
-            if (!(lookup->range[a][1] > lookup->range[a][0])) {
-                throw ValueError(where + ".range[" + std::to_string(a) + "]: expected lo < hi");
+            const auto& r = lookup->range[a];
+            if (!std::isfinite(r[0]) || !std::isfinite(r[1]) || !std::isfinite(r[1] - r[0])) {
+                throw ValueError(where + ".range[" + std::to_string(a) + "]: expected finite bounds (single precision), got [" +
+                                 formatNumber(r[0]) + ", " + formatNumber(r[1]) + "]");
             }
+            if (!(r[1] > r[0])) throw ValueError(where + ".range[" + std::to_string(a) + "]: expected lo < hi");
         }
         return;
     }

@@ -1,5 +1,8 @@
 // Mesh files through Assimp (the only translation unit that includes it).
+#include "MeshCheck.h"
+
 #include <sparse/Exceptions.h>
+#include <sparse/Resources.h>
 #include <sparse/Surface.h>
 
 #include <assimp/postprocess.h>
@@ -8,6 +11,8 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <vector>
 
 namespace sparse::io {
 
@@ -44,6 +49,17 @@ Mesh readMesh(const std::string& path)
 {
     std::error_code ec;
     if (!std::filesystem::is_regular_file(path, ec)) throw IoError(path + ": cannot read mesh: no such file");
+    // What the header claims, against the file's size and the memory budget, before Assimp
+    // allocates for it.
+    {
+        std::ifstream in(path, std::ios::binary);
+        std::vector<char> head(1 << 16);
+        in.read(head.data(), std::streamsize(head.size()));
+        const auto size = std::uint64_t(std::filesystem::file_size(path, ec));
+        if (!in.good() && !in.eof()) throw IoError(path + ": cannot read mesh");
+        const detail::MeshClaim claim = detail::claimOfMesh(head.data(), size_t(in.gcount()), size, path);
+        checkMemory("mesh " + path, claim.importBytes());
+    }
     Assimp::Importer importer;
     const aiScene* scene = importer.ReadFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
                                                        aiProcess_SortByPType | aiProcess_ValidateDataStructure);

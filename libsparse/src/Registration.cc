@@ -1,4 +1,5 @@
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Numbers.h>
 #include <sparse/Registration.h>
 
@@ -65,30 +66,25 @@ void validateRegistration(const openvdb::Mat4d& m, const std::string& where)
         got << m(3, 0) << " " << m(3, 1) << " " << m(3, 2) << " " << m(3, 3);
         throw ValueError(where + ": not an affine matrix: expected last row 0 0 0 1, got " + got.str());
     }
-    const double det = m.getMat3().det();
-    // Relative to the scale of the linear part, so a 0.001 mm voxel grid is not "singular".
-    double scale = 0.0;
-    for (int r = 0; r < 3; ++r) for (int c = 0; c < 3; ++c) scale = std::max(scale, std::abs(m(r, c)));
-    if (!(std::abs(det) > 1e-12 * scale * scale * scale) || scale == 0.0) {
-        std::ostringstream got;
-        got << det;
-        throw ValueError(where + ": singular matrix (determinant " + got.str()
-            + "): expected an invertible rigid or affine transform");
+    // Singular: the axes span (nearly) no volume, relative to the box of their lengths (1 for
+    // orthogonal axes, whatever the voxel sizes: a 1e10 mm axis is no singularity).
+    double lengths[3];
+    for (int c = 0; c < 3; ++c) lengths[c] = std::sqrt(m(0, c) * m(0, c) + m(1, c) * m(1, c) + m(2, c) * m(2, c));
+    const double det = m.getMat3().det(), volume = lengths[0] * lengths[1] * lengths[2];
+    if (!(std::abs(det) > 1e-9 * volume)) {
+        throw ValueError(where + ": singular matrix (determinant " + formatNumber(det) + ", " +
+                         formatNumber(volume > 0.0 ? std::abs(det) / volume : 0.0) +
+                         " of the volume its axes' lengths span): expected an invertible rigid or affine transform");
     }
     // OpenVDB's maps lose their precision (and report misleading errors) far outside the
     // sizes of anything scanned: refuse those with the numbers.
     for (int c = 0; c < 3; ++c) {
-        const double length = std::sqrt(m(0, c) * m(0, c) + m(1, c) * m(1, c) + m(2, c) * m(2, c));
-        if (!(length >= 1e-6 && length <= 1e6)) {
-            std::ostringstream got;
-            got << length;
-            throw ValueError(where + ": axis " + std::to_string(c) + " has a scale (voxel size) of " + got.str()
+        if (!(lengths[c] >= 1e-6 && lengths[c] <= 1e6)) {
+            throw ValueError(where + ": axis " + std::to_string(c) + " has a scale (voxel size) of " + formatNumber(lengths[c])
                 + ": expected 1e-6 to 1e6 (mm)");
         }
         if (!(std::abs(m(c, 3)) <= 1e7)) {
-            std::ostringstream got;
-            got << m(c, 3);
-            throw ValueError(where + ": the translation (origin) is " + got.str() + " mm on axis "
+            throw ValueError(where + ": the translation (origin) is " + formatNumber(m(c, 3)) + " mm on axis "
                 + std::to_string(c) + ": expected at most 1e7 mm (10 km) from the world origin");
         }
     }

@@ -460,6 +460,12 @@ ControlPoint defaultSurfaceMaterial()
 Scene surfacesAsFusion(const Scene& scene, const Study& study)
 {
     if (scene.fusion || !sceneModality(scene, study).isSurface()) return scene;
+    if (scene.settings.blend != BlendMode::Composite) {
+        // A projection of signed distances shows nothing of the surface.
+        const char* blend = scene.settings.blend == BlendMode::Maximum ? "mip" : scene.settings.blend == BlendMode::Minimum ? "minip" : "average";
+        throw ValueError("renderer.blend: modality '" + sceneModality(scene, study).name() +
+                         "' is a surface (a level set), drawn by composition only: expected composite, got " + blend);
+    }
     Scene out = scene;
     FusionInput in;
     in.modality = sceneModality(scene, study).name();

@@ -2,9 +2,11 @@
 #include "SceneReader.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Image.h>
 
 #include <array>
+#include <cmath>
 #include <filesystem>
 #include <limits>
 
@@ -72,6 +74,13 @@ JointFunction readJoint(const json& j, const std::string& source, const InputInd
             for (size_t a = 0; a < 2; ++a) {
                 if (!range[a].is_array() || range[a].size() != 2 || !range[a][0].is_number() || !range[a][1].is_number()) {
                     r.fail("fusion.joint.range[" + std::to_string(a) + "]", "expected [lo, hi]", range[a]);
+                }
+                for (size_t k = 0; k < 2; ++k) {
+                    const double v = range[a][k].get<double>();
+                    if (!(std::abs(v) <= double(std::numeric_limits<float>::max()))) {
+                        throw FormatError(source + ": fusion.joint.range[" + std::to_string(a) + "][" + std::to_string(k) +
+                                          "]: expected a bound within single precision (|x| <= 3.4e+38), got " + formatNumber(v));
+                    }
                 }
                 lookup->range[a] = {float(range[a][0].get<double>()), float(range[a][1].get<double>())};
             }

@@ -88,6 +88,14 @@ void Study::save(io::OutputFile& out) const
 {
     openvdb::initialize();
     if (empty()) throw ValueError(out.path() + ": refusing to write a study with no modalities");
+    // Nothing is written that load() would refuse.
+    for (const auto& m : mModalities) {
+        try {
+            m.validateContents();
+        } catch (const Exception& e) {
+            throw ValueError(out.path() + ": refusing to write a study that cannot be read back: " + e.what());
+        }
+    }
     openvdb::GridCPtrVec grids;
     for (const auto& m : mModalities) grids.push_back(m.grid());
     openvdb::MetaMap fileMeta;

@@ -1,6 +1,10 @@
 // Surfaces: level sets from meshes, labels and isosurfaces, and their measures. The one
 // translation unit with OpenVDB's meshing and level-set tools.
+#include "MeshCheck.h"
+
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
+#include <sparse/Resources.h>
 #include <sparse/Surface.h>
 
 #include <openvdb/tools/LevelSetMeasure.h>
@@ -9,10 +13,21 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
 #include <sstream>
 
 namespace sparse {
+
+namespace {
+
+/// Surface voxels from 0.1 micrometre to 10 m, points within 10 km of the origin (as
+/// registrations, Registration.h).
+constexpr double kMinVoxel = 1e-4, kMaxVoxel = 1e4, kMaxReach = 1e7;
+
+double absMax(const openvdb::Vec3d& v) { return std::max({std::abs(v.x()), std::abs(v.y()), std::abs(v.z())}); }
+
+} // namespace
 
 void Mesh::transform(const openvdb::Mat4d& m)
 {
@@ -25,12 +40,12 @@ void Mesh::transform(const openvdb::Mat4d& m)
 void SurfaceOptions::validate() const
 {
     if (name.empty()) throw ValueError("surface: expected a modality name, got none");
-    if (!(std::isfinite(voxelSize) && voxelSize >= 0.0)) {
-        throw ValueError("surface '" + name + "': voxel size: expected a positive number of mm (or 0: by its source), got " +
-                         std::to_string(voxelSize));
+    if (!(voxelSize == 0.0 || (voxelSize >= kMinVoxel && voxelSize <= kMaxVoxel))) {
+        throw ValueError("surface '" + name + "': voxel size: expected " + formatNumber(kMinVoxel) + " to " + formatNumber(kMaxVoxel) +
+                         " mm (or 0: by its source), got " + formatNumber(voxelSize));
     }
     if (!(halfWidth >= 1.0 && halfWidth <= 64.0)) {
-        throw ValueError("surface '" + name + "': half-width: expected 1 to 64 voxels, got " + std::to_string(halfWidth));
+        throw ValueError("surface '" + name + "': half-width: expected 1 to 64 voxels, got " + formatNumber(halfWidth));
     }
 }
 
@@ -43,12 +58,48 @@ double finestVoxel(const Modality& m)
     return std::min(v.x(), std::min(v.y(), v.z()));
 }
 
+/// What a level set's narrow band takes per voxel while tools::meshToLevelSet builds it
+/// (distances, the closest polygons' indices, the threads' partial trees): measured 29 to
+/// 39 bytes of peak memory per estimated band voxel (a 10 mm cube on 0.015 to 0.1 mm voxels).
+constexpr double kBandVoxelBytes = 40.0;
+
+/// @brief Refuse a level set of @a mesh on voxels of @a voxel mm whose index coordinates
+/// would not fit OpenVDB's, or whose narrow band (the mesh's area over a voxel's face, times
+/// the band's width) would not fit the memory budget; before anything is built.
+void checkLevelSetSize(const Mesh& mesh, double voxel, const SurfaceOptions& options)
+{
+    const std::string where = "surface '" + options.name + "'";
+    openvdb::BBoxd box;
+    for (const openvdb::Vec3s& p : mesh.points) box.expand(openvdb::Vec3d(p));
+    const double reach = std::max(absMax(box.min()), absMax(box.max())) / voxel + options.halfWidth;
+    if (!(reach <= double(1 << 30))) {
+        throw ValueError(where + ": on voxels of " + formatNumber(voxel) + " mm the mesh reaches " + formatNumber(reach) +
+                         " voxels from the origin: expected at most 2^30 (a larger voxel size)");
+    }
+    auto area = [&](const openvdb::Vec3s& a, const openvdb::Vec3s& b, const openvdb::Vec3s& c) {
+        return 0.5 * (openvdb::Vec3d(b) - openvdb::Vec3d(a)).cross(openvdb::Vec3d(c) - openvdb::Vec3d(a)).length();
+    };
+    double total = 0.0;
+    for (const openvdb::Vec3I& t : mesh.triangles) total += area(mesh.points[t[0]], mesh.points[t[1]], mesh.points[t[2]]);
+    for (const openvdb::Vec4I& q : mesh.quads) {
+        total += area(mesh.points[q[0]], mesh.points[q[1]], mesh.points[q[2]]) + area(mesh.points[q[0]], mesh.points[q[2]], mesh.points[q[3]]);
+    }
+    // The band's voxels: a sheet 2 half-widths thick over the area, and a leaf around each
+    // polygon at least.
+    const double polygons = double(mesh.triangles.size() + mesh.quads.size());
+    const double voxels = total / (voxel * voxel) * 2.0 * options.halfWidth + polygons;
+    const double bytes = voxels * kBandVoxelBytes;
+    checkMemory(where + ": a level set of " + formatNumber(total) + " mm^2 on voxels of " + formatNumber(voxel) + " mm",
+                bytes >= 1.8e19 ? std::numeric_limits<std::uint64_t>::max() : std::uint64_t(bytes));
+}
+
 /// The level set of @a mesh on cubic voxels of @a voxel mm, with the metadata of a surface.
 Modality levelSetOf(const Mesh& mesh, double voxel, const SurfaceOptions& options)
 {
     if (mesh.triangles.empty() && mesh.quads.empty()) {
         throw ValueError("surface '" + options.name + "': expected a mesh with polygons, got none");
     }
+    checkLevelSetSize(mesh, voxel, options);
     const auto xform = openvdb::math::Transform::createLinearTransform(voxel);
     openvdb::FloatGrid::Ptr grid =
         openvdb::tools::meshToLevelSet<openvdb::FloatGrid>(*xform, mesh.points, mesh.triangles, mesh.quads, float(options.halfWidth));
@@ -87,6 +138,17 @@ Modality isosurfaceOf(const openvdb::FloatGrid& grid, double iso, const Modality
 Modality meshToSurface(const Mesh& mesh, const SurfaceOptions& options)
 {
     options.validate();
+    const std::string where = options.sourceFile.empty() ? "surface '" + options.name + "'" : options.sourceFile;
+    for (size_t i = 0; i < mesh.points.size(); ++i) {
+        const openvdb::Vec3s& p = mesh.points[i];
+        if (!(absMax(openvdb::Vec3d(p)) <= kMaxReach)) {
+            std::ostringstream msg;
+            msg << where << ": point " << i << " of the mesh lies at (" << p.x() << ", " << p.y() << ", " << p.z()
+                << "): expected coordinates within " << formatNumber(kMaxReach) << " mm of the world origin";
+            throw ValueError(msg.str());
+        }
+    }
+    io::detail::checkClosedMesh(mesh, where);
     double voxel = options.voxelSize;
     if (voxel == 0.0) {
         openvdb::BBoxd box;

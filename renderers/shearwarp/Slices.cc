@@ -40,7 +40,7 @@ public:
         mLoC = rec.lo[f.axis[2]];
         mDimsB = rec.dims[f.axis[1]];
         mDimsC = rec.dims[f.axis[2]];
-        mNoLeaves.assign(size_t(mLeavesA), nullptr);
+        mNoLeaves.assign(size_t(mLeavesA) + 2, nullptr);
         mShiftA = kShift[f.axis[0]];
         mStride = size_t(rec.stride);
         mEmpty = rec.empty.data();
@@ -126,10 +126,10 @@ private:
         r.any = false;
         const int lb = (b >> 3) - mLoB, lc = (k >> 3) - mLoC;
         if (unsigned(lb) >= unsigned(mDimsB) || unsigned(lc) >= unsigned(mDimsC)) {
-            r.leaves = mNoLeaves.data();
+            r.leaves = mNoLeaves.data() + 1;
             return;
         }
-        r.leaves = mRowLeaves.data() + (size_t(lb) * size_t(mDimsC) + size_t(lc)) * size_t(mLeavesA);
+        r.leaves = mRowLeaves.data() + (size_t(lb) * size_t(mDimsC) + size_t(lc)) * size_t(mLeavesA + 2) + 1;
         const int sa = kShift[f.axis[0]], sb = kShift[f.axis[1]], sc = kShift[f.axis[2]];
         r.base = ((b & 7) << sb) | ((k & 7) << sc);
         for (int la = 0; la < mLeavesA; ++la) {
@@ -154,8 +154,10 @@ private:
         }
     }
 
-    /// The records of voxel @a a of row @a r. A pixel reads the voxels next to a visible one,
-    /// and the records' box holds the mask dilated by a voxel, so aLo <= a <= aHi.
+    /// The records of voxel @a a of row @a r, aLo - 1 <= a <= aHi + 1: a pixel reads the
+    /// voxels next to a visible one, which may lie on the box's faces (a leaf that dilation
+    /// added can hold visible voxels on its far side), and each row's leaves have a null on
+    /// either side.
     SPARSE_INLINE const float* voxel(const Row& r, int a) const
     {
         const Records::Leaf* leaf = r.leaves[(a - mF.aLo) >> 3];
@@ -294,7 +296,7 @@ private:
     const std::vector<const Records::Leaf*>& mRowLeaves;  ///< the records' leaves by (b, c, a), see compositeSlices()
     Intermediate& mOut;
     int mLeavesA = 0, mLoB = 0, mLoC = 0, mDimsB = 0, mDimsC = 0;
-    std::vector<const Records::Leaf*> mNoLeaves;  ///< a row outside the records' box
+    std::vector<const Records::Leaf*> mNoLeaves;  ///< a row outside the records' box (nulls, with the sentinels)
     int mShiftA = 0;                              ///< axis a's shift in a leaf's voxel offset
     size_t mStride = 1;                           ///< floats per voxel record
     const float* mEmpty = nullptr;                ///< the record of empty space
@@ -333,10 +335,11 @@ std::uint64_t compositeSlices(const ShearFrame& f, bool threaded, Intermediate& 
         out.sum.assign(pixels, 0.0);
         out.bestT.assign(pixels, std::numeric_limits<float>::infinity());
     }
-    // The records' leaves ordered by (b, c, a): a row's leaves side by side.
+    // The records' leaves ordered by (b, c, a): a row's leaves side by side, between two
+    // nulls (the voxels a pixel reads just outside the box).
     const Records& rec = *f.records;
     const int da = rec.dims[f.axis[0]], db = rec.dims[f.axis[1]], dc = rec.dims[f.axis[2]];
-    std::vector<const Records::Leaf*> rowLeaves(size_t(da) * size_t(db) * size_t(dc), nullptr);
+    std::vector<const Records::Leaf*> rowLeaves(size_t(da + 2) * size_t(db) * size_t(dc), nullptr);
     for (int lb = 0; lb < db; ++lb) {
         for (int lc = 0; lc < dc; ++lc) {
             for (int la = 0; la < da; ++la) {
@@ -344,7 +347,7 @@ std::uint64_t compositeSlices(const ShearFrame& f, bool threaded, Intermediate& 
                 c[f.axis[0]] = (rec.lo[f.axis[0]] + la) * 8;
                 c[f.axis[1]] = (rec.lo[f.axis[1]] + lb) * 8;
                 c[f.axis[2]] = (rec.lo[f.axis[2]] + lc) * 8;
-                rowLeaves[(size_t(lb) * size_t(dc) + size_t(lc)) * size_t(da) + size_t(la)] = rec.leaf(c);
+                rowLeaves[(size_t(lb) * size_t(dc) + size_t(lc)) * size_t(da + 2) + size_t(la) + 1] = rec.leaf(c);
             }
         }
     }

@@ -7,8 +7,13 @@
 #include <sparse/Scene.h>
 
 #include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include <sys/stat.h>
 
 using namespace sparse;
+namespace fs = std::filesystem;
 
 namespace {
 
@@ -205,6 +210,13 @@ TEST(JointFunction, LookupImagesSampleBilinearlyOverTheirRanges)
     const Material mid = at(f, 1.0f, 0.75f);
     EXPECT_NEAR(mid.alpha, 0.5f * 0.75f, 1e-3f);
     EXPECT_NEAR(mid.diffuse.x(), 0.5f, 1e-3f);
+    // Half way between the left texels (rows): the mean of red and blue; a quarter of the way
+    // down, three quarters red.
+    const Material between = at(f, 0.5f, 0.5f);
+    EXPECT_NEAR(between.diffuse.x(), 0.5f, 1e-3f);
+    EXPECT_NEAR(between.diffuse.z(), 0.5f, 1e-3f);
+    EXPECT_NEAR(at(f, 0.5f, 0.625f).diffuse.x(), 0.75f, 1e-3f);
+    EXPECT_NEAR(at(f, 0.5f, 0.625f).diffuse.z(), 0.25f, 1e-3f);
     // Beyond the texel centres the edge texels hold; outside the ranges, nothing.
     EXPECT_FLOAT_EQ(at(f, 0.1f, 0.9f).alpha, 0.5f);
     EXPECT_EQ(at(f, 2.1f, 0.5f).alpha, 0.0f);
@@ -227,4 +239,54 @@ TEST(JointFunction, LookupImagesSampleBilinearlyOverTheirRanges)
     expectError("{" + axes + R"(, "image": "lut.exr", "regions": []})", "needs axes, and regions or an image");
     expectError("{" + axes + R"(, "image": "lut.exr", "range": [[1, 0], [0, 1]]})", "fusion.joint.range[0]: expected lo < hi");
     expectError("{" + axes + R"(, "regions": [{"box": {"min": [0, 0]}}], "alpha": 0.5})", "range and the material fields go with an image");
+}
+
+TEST(JointFunction, LookupImagesOutOfRangeAreRefusedBeforeTheyAreDecoded)
+{
+    test::TempDir dir;
+    auto parse = [&](const std::string& image, const std::string& range = "[[0, 1], [0, 1]]") {
+        parseScene(R"({"fusion": {"mode": "pgf", "inputs": [{"modality": "T1"}, {"modality": "SPECT"}],
+            "joint": {"axes": [{"modality": "T1"}, {"modality": "SPECT"}], "image": ")" + image + R"(", "range": )" + range + "}}}",
+                   (dir.path() / "scene.json").string());
+    };
+    auto expectError = [&](const std::string& image, const std::string& needle, const std::string& range = "[[0, 1], [0, 1]]") {
+        try {
+            parse(image, range);
+            ADD_FAILURE() << "accepted " << image << " " << range;
+        } catch (const Exception& e) {
+            EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+            EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << e.what();
+        }
+    };
+    auto exr = [&](const std::string& name, const openvdb::Vec4s& texel) {
+        Image img(2, 1);
+        img.rgba(0, 0) = openvdb::Vec4s(0.2f, 0.2f, 0.2f, 1.0f);
+        img.rgba(1, 0) = texel;  // premultiplied, as EXR stores it
+        img.write((dir.path() / name).string(), openvdb::Vec4s(0.0f), false);
+    };
+    const float inf = std::numeric_limits<float>::infinity();
+    exr("ok.exr", openvdb::Vec4s(0.5f, 0.0f, 0.0f, 0.5f));
+    EXPECT_NO_THROW(parse("ok.exr"));
+    exr("inf.exr", openvdb::Vec4s(inf, 0.0f, 0.0f, 1.0f));
+    expectError("inf.exr", "inf.exr: texel (1, 0) has red (straight, not premultiplied) inf: expected a finite value in [0, 1]");
+    exr("nan.exr", openvdb::Vec4s(std::nanf(""), 0.0f, 0.0f, 1.0f));
+    expectError("nan.exr", "texel (1, 0) has red");
+    exr("negative.exr", openvdb::Vec4s(0.0f, 0.0f, 0.0f, -0.5f));
+    expectError("negative.exr", "texel (1, 0) has alpha -0.5: expected a finite value in [0, 1]");
+    exr("bright.exr", openvdb::Vec4s(0.0f, 2.0f, 0.0f, 0.5f));  // straight green 4
+    expectError("bright.exr", "has green (straight, not premultiplied) 4");
+    // Bounded by side from the header: a 4097-pixel row is refused, 4096 accepted.
+    Image(4097, 1).write((dir.path() / "wide.png").string(), openvdb::Vec4s(0, 0, 0, 1), false);
+    expectError("wide.png", "wide.png: a 4097x1 image: expected 1 to 4096 pixels on a side");
+    Image(4096, 1).write((dir.path() / "widest.png").string(), openvdb::Vec4s(0, 0, 0, 1), false);
+    EXPECT_NO_THROW(parse("widest.png"));
+    // Not a regular file: said as what it is.
+    fs::create_directory(dir.path() / "folder.png");
+    expectError("folder.png", "folder.png: expected an image file, got a directory");
+    ASSERT_EQ(::mkfifo((dir.path() / "fifo.png").c_str(), 0600), 0);
+    expectError("fifo.png", "fifo.png: expected an image file, got a FIFO");
+    expectError("/dev/zero", "/dev/zero: unknown image format ''");
+    // Ranges beyond single precision, printed short.
+    expectError("ok.exr", "fusion.joint.range[0][1]: expected a bound within single precision (|x| <= 3.4e+38), got 1e+39",
+                "[[0, 1e39], [0, 1]]");
 }

@@ -153,4 +153,13 @@ TEST(JointHistogram, ThePlotShowsCountsAxesAndRegions)
     for (int y = 0; y < top; ++y) for (int x = 0; x < img.width(); ++x) text += img.rgba(x, y)[0] > 0.9f;
     EXPECT_GT(lit, 100);
     EXPECT_GT(text, 50);
+    // A joint function none of whose axes is b's (a T1 x SPECT function over a T1 x AAL
+    // histogram) has no place on b's axis: refused, naming b.
+    try {
+        drawJointHistogram(h, true, plot, &joint, 0, -1);
+        ADD_FAILURE() << "drew a joint function over an axis it does not span";
+    } catch (const ValueError& e) {
+        EXPECT_NE(std::string(e.what()).find("'" + b.name() + "' is none of the joint function's axes"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(drawJointHistogram(h, true, plot, &joint, -1, 1), ValueError);
 }

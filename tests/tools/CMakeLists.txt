@@ -10,7 +10,7 @@ target_compile_definitions(sparse_tool_tests PRIVATE
   SPARSE_INFO_EXE="$<TARGET_FILE:sparse_info>"
   SPARSE_RENDER_EXE="$<TARGET_FILE:sparse_render>"
   SPARSE_BENCH_EXE="$<TARGET_FILE:sparse_bench>")
-target_link_libraries(sparse_tool_tests PRIVATE sparse::sparse sparse_oiio ZLIB::ZLIB GTest::gtest_main nlohmann_json::nlohmann_json sparse_warnings)
+target_link_libraries(sparse_tool_tests PRIVATE sparse::sparse sparse_oiio ZLIB::ZLIB BZip2::BZip2 GTest::gtest_main nlohmann_json::nlohmann_json sparse_warnings)
 add_dependencies(sparse_tool_tests sparse_convert sparse_info sparse_render sparse_bench)
 gtest_discover_tests(sparse_tool_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS tools)
 

@@ -211,6 +211,9 @@ std::vector<Modality> convertInput(const InputSpec& s)
         if (!s.rawDims.empty()) throw tool::UsageError("input " + s.path + ": a mesh takes no --raw-dims");
         if (!s.nan.empty()) throw tool::UsageError("input " + s.path + ": a mesh has no voxels: --nan takes a scan");
         if (s.timeFrame || !s.frames.empty()) throw tool::UsageError("input " + s.path + ": a mesh has no frames");
+        if (!s.kind.empty() && parseModalityKind(s.kind) != ModalityKind::Surface) {
+            throw tool::UsageError("input " + s.path + ": a mesh converts to a surface: expected --kind surface (or none), got --kind " + s.kind);
+        }
         Mesh polygons = io::readMesh(s.path);
         if (frame == WorldFrame::RAS) polygons.transform(pointsToLps(frame));
         if (registration) polygons.transform(*registration);

@@ -50,6 +50,14 @@ int writeHistogram(const Settings& st, const Study& study)
     const Modality& b = study.at(st.histogram.substr(comma + 1));
     std::optional<Scene> scene;
     if (!st.scene.empty()) scene = loadScene(st.scene);
+    // No output over a file this run reads: the study, the scene, the scene's lookup image.
+    std::vector<std::string> inputs = {st.study, st.scene};
+    if (scene && scene->fusion && scene->fusion->joint && scene->fusion->joint->lookup) inputs.push_back(scene->fusion->joint->lookup->path);
+    for (const std::string& in : inputs) {
+        if (!in.empty() && tool::samePath(st.output, in)) {
+            throw tool::UsageError("--histogram2d: output " + st.output + " is also an input: refusing to write over it");
+        }
+    }
     // The scene's fusion windows, so that the axes are the joint function's coordinates.
     auto window = [&](const Modality& m, int& axis) -> std::optional<std::pair<double, double>> {
         axis = -1;
@@ -151,6 +159,7 @@ json describe(const Modality& m)
         j["robust_range"] = json::array({robust.first, robust.second});
     }
     j["background"] = m.backgroundNote();
+    j["nan_voxels"] = m.nanVoxelCount();
     if (m.isSurface()) {
         const SurfaceMeasures s = measureSurface(m);
         j["surface_area_mm2"] = s.area;
@@ -213,6 +222,9 @@ void printText(const json& info)
             std::cout << "  robust range   " << fmtVec(m["robust_range"]) << " (0.5th..99.5th percentile of the active voxels)\n";
         }
         if (!m["background"].get<std::string>().empty()) std::cout << "  background     " << m["background"].get<std::string>() << "\n";
+        if (const auto nan = m["nan_voxels"].get<std::uint64_t>()) {
+            std::cout << "  NaN voxels     " << nan << " (no data: inactive, left out of the value range)\n";
+        }
         if (m.contains("surface_area_mm2")) {
             char line[160];
             std::snprintf(line, sizeof line, "  surface        area %.6g mm^2, enclosed volume %.6g mm^3 (%.6g mL)\n",

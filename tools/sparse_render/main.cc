@@ -146,17 +146,19 @@ int run(int argc, char** argv)
     app.footer("renderers: " + names);
     if (!tool::parseArgs(app, std::vector<std::string>(argv + 1, argv + argc))) return tool::kOk;
 
-    if (tool::samePath(st.output, st.study) || (!st.scene.empty() && tool::samePath(st.output, st.scene))) {
-        throw tool::UsageError("output " + st.output + " is also an input: refusing to write over it");
-    }
+    // No output may name a file the render reads: the study, the scene, its lookup image.
     const size_t renders = std::max<size_t>(1, st.weights.size());
-    for (size_t k = 0; k < renders; ++k) {
-        const std::string out = numbered(st.output, k, renders);
-        if (tool::samePath(out, st.study) || (!st.scene.empty() && tool::samePath(out, st.scene))) {
-            throw tool::UsageError("output " + out + " is also an input: refusing to write over it");
+    auto refuseAsOutput = [&](const std::string& input) {
+        for (size_t k = 0; k < renders; ++k) {
+            const std::string out = numbered(st.output, k, renders);
+            if (tool::samePath(out, input) || tool::samePath(st.output, input)) {
+                throw tool::UsageError("output " + out + " is also an input: refusing to write over it");
+            }
         }
-        io::checkOutputPath(out, st.force);
-    }
+    };
+    refuseAsOutput(st.study);
+    if (!st.scene.empty()) refuseAsOutput(st.scene);
+    for (size_t k = 0; k < renders; ++k) io::checkOutputPath(numbered(st.output, k, renders), st.force);
     if (app.count("--step") > 0 && !(st.step >= 1e-3 && st.step <= 16.0)) {
         throw tool::UsageError("--step: expected 0.001 to 16 voxels, got " + std::to_string(st.step));
     }
@@ -167,6 +169,7 @@ int run(int argc, char** argv)
 
     // Scene first: a bad scene fails before the study is loaded.
     Scene scene = st.scene.empty() ? defaultScene() : loadScene(st.scene);
+    if (scene.fusion && scene.fusion->joint && scene.fusion->joint->lookup) refuseAsOutput(scene.fusion->joint->lookup->path);
     if (!st.modality.empty()) scene.modality = st.modality;
     if (!st.fuse.empty()) {
         FusionSpec f;

@@ -91,8 +91,8 @@ float linearToSrgb(float v);
 
 /// @brief Read a PNG (8-bit sRGB, decoded to linear) or an EXR (its R, G, B, A; linear) as
 /// straight (not premultiplied) RGBA, rows from the top; for images that parameterise a
-/// render (a joint transfer function's lookup image). @throw IoError for a file that cannot
-/// be read, ValueError for another extension.
+/// render (a joint transfer function's lookup image): 4096 pixels on a side at most, texels finite, in [0, 1].
+/// @throw IoError for a file that cannot be read, ValueError for another extension or a texel out of range.
 std::vector<openvdb::Vec4s> readRgbaImage(const std::string& path, int& width, int& height);
 
 } // namespace sparse

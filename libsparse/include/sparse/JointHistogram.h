@@ -64,9 +64,10 @@ JointHistogram jointHistogram(const Modality& a, const Modality& b, int bins,
 /// @brief The histogram as an image: counts on a black-red-yellow-white ramp (@a logScale:
 /// log(1 + count)), a on the horizontal axis growing to the right and b on the vertical one
 /// growing upwards, each axis labelled with its name and range, @a plot pixels square. With
-/// @a joint, whose axes @a axisA and @a axisB (-1: none) are a's and b's, its regions drawn
-/// in their colours: boxes as rectangles, Gaussians as their 1 and 2 sigma ellipses,
-/// triangles as triangles (a region projects over the axes it does not bound).
+/// @a joint, whose axes @a axisA and @a axisB are a's and b's, its regions drawn in their
+/// colours: boxes as rectangles, Gaussians as their 1 and 2 sigma ellipses, triangles as
+/// triangles (projected along its other axes). @throw ValueError when a or b is none of the
+/// joint function's axes (@a axisA or @a axisB is -1): its regions have no place on that axis.
 Image drawJointHistogram(const JointHistogram& h, bool logScale, int plot = 512, const JointFunction* joint = nullptr,
                          int axisA = -1, int axisB = -1);
 

@@ -168,7 +168,7 @@ struct Scene
 Scene defaultScene();
 
 /// @brief @a scene with a surface modality rendered alone made a fusion of that one input in
-/// mf (surfaces are drawn where the fused path finds their crossings); any other scene as it is.
+/// mf (surfaces are drawn where the fused path finds their crossings; @throw ValueError unless renderer.blend is composite); any other scene as it is.
 Scene surfacesAsFusion(const Scene& scene, const Study& study);
 
 /// @brief Whether @a scene draws a surface modality (alone or as a fusion input).

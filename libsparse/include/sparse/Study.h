@@ -29,7 +29,7 @@ public:
     /// locked and moved into place atomically. Nothing is left behind on failure.
     /// @throw IoError if @a path exists and @a overwrite is false, is not a regular file,
     /// is being written by another process, or on a write error; ValueError if the study
-    /// is empty.
+    /// is empty or a modality would not load back (Modality::validateContents).
     void save(const std::string& path, bool overwrite = false) const;
     /// Write to (and commit) an output claimed earlier, e.g. at the start of a tool's run.
     void save(io::OutputFile& out) const;

@@ -32,8 +32,8 @@ struct SurfaceOptions
     double halfWidth = 3.0;   ///< half the narrow band, in voxels (at least 1)
     std::string sourceFile;   ///< where it came from, for the metadata
 
-    /// @throw ValueError for an empty name, a voxel size that is not a positive finite
-    /// number (or 0), or a half-width below 1 or above 64.
+    /// @throw ValueError for an empty name, a voxel size that is not 0 or 1e-4 to 1e4 mm,
+    /// or a half-width below 1 or above 64.
     void validate() const;
 };
 
@@ -41,14 +41,19 @@ namespace io {
 /// @brief Read every mesh of a model file with Assimp (STL, OBJ, PLY and the other formats
 /// it reads), node transforms applied, polygons triangulated. Coordinates are taken as
 /// they are (the caller maps them to LPS).
-/// @throw IoError if the file cannot be read; FormatError if it holds no polygons or a
-/// coordinate is not finite.
+/// A PLY or binary STL header that claims more elements than the file holds is refused, and
+/// the import is budgeted (Resources.h) from the header's counts, before Assimp reads it.
+/// @throw IoError if the file cannot be read; FormatError if it holds no polygons, a
+/// coordinate is not finite or a header claims more than the file holds; ResourceError
+/// beyond the memory budget.
 Mesh readMesh(const std::string& path);
 } // namespace io
 
 /// @brief A surface modality from a closed mesh (tools::meshToLevelSet; the sign comes from
-/// the mesh's inside, not its winding). @throw ValueError for options that do not validate
-/// or a mesh with no polygons.
+/// the mesh's inside, not its winding). @throw ValueError for options that do not validate,
+/// a mesh with no polygons, an open one (an edge borders a single face), one that encloses
+/// no volume, or a point beyond 1e7 mm; ResourceError for a narrow band beyond the memory
+/// budget (the label and isosurface surfaces below are budgeted alike).
 Modality meshToSurface(const Mesh& mesh, const SurfaceOptions& options);
 
 /// @brief A surface modality around the voxels of label modality @a labels whose id is one

@@ -8,9 +8,13 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/RenderSession.h>
+#include <sparse/io/ScanReader.h>
 #include <sparse/shearwarp/ShearWarp.h>
 
 #include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <optional>
 
 using namespace sparse;
 using namespace sparse::test;
@@ -108,6 +112,55 @@ TEST(ShearWarp, ThreadedEqualsSerialInEveryModeAndAxis)
             const Image a = threaded.render(phantomStudy(), s);
             EXPECT_TRUE(a.identical(serial.render(phantomStudy(), s))) << fusionModeName(mode) << " " << azimuth;
             EXPECT_GT(meanAlpha(a), 0.05);
+        }
+    }
+}
+
+TEST(ShearWarp, CutawaysOnTheRecordsBoxFaceAgreeWithTheRaycaster)
+{
+    // A clip plane with normal +z through the Colin27 T1, and a crop box that keeps its upper
+    // part, from the anterior and left views: the leaves that the mask's dilation adds on the
+    // cut face hold visible voxels on the records' box, and a pixel reads the voxel just
+    // outside it (read from another row's leaves, or before the first row: a segfault, in
+    // every mode). pf and cf on T1 + AAL + SPECT too where ../shared/data is present.
+    const Study& mni = mniStudy();
+    Study t1;
+    if (mni.modalities().empty()) {
+        const std::string ch2 = "/usr/share/mricron/templates/ch2.nii.gz";
+        if (!std::filesystem::exists(ch2)) GTEST_SKIP() << "skipped: " << ch2 << " is absent (Debian's mricron-data)";
+        io::ConversionOptions o;
+        o.name = "T1";
+        o.kind = ModalityKind::MR;
+        t1.add(io::readScan(ch2, o));
+    }
+    const Study& study = mni.modalities().empty() ? t1 : mni;
+    std::vector<std::optional<FusionMode>> modes = {std::nullopt};
+    if (!mni.modalities().empty()) {
+        for (FusionMode m : {FusionMode::Property, FusionMode::Colour}) modes.push_back(m);
+    } else {
+        std::cout << "skipped: the fused modes (../shared/data is absent)\n";
+    }
+    for (int cut = 0; cut < 2; ++cut) {
+        for (const char* view : {"anterior", "left"}) {
+            for (const auto& mode : modes) {
+                Scene s = defaultScene();
+                s.modality = "T1";
+                if (mode) s.fusion = mniFusion(*mode);
+                s.width = s.height = 64;
+                s.camera.orthographic = true;
+                s.camera.view = view;
+                pipeline::ClipRegion region;
+                if (cut == 0) region.addPlane(openvdb::Vec3d(0.0), openvdb::Vec3d(0, 0, 1));
+                else region.addBox(openvdb::Vec3d(-500.0, -500.0, 10.0), openvdb::Vec3d(500.0));
+                s.clip = {region};
+                const std::string what = std::string(cut == 0 ? "plane" : "crop box") + ", " + view + ", " +
+                                         (mode ? fusionModeName(*mode) : std::string("T1"));
+                const Image sw = shearWarp(study, s);
+                const Image rc = renderWith("raycast", study, s, 0.25);
+                ASSERT_GT(meanAlpha(rc), 0.05) << what;
+                EXPECT_GT(psnr(sw, rc), 21.0) << what;  // measured: 22.8 dB at least
+                EXPECT_NEAR(meanAlpha(sw), meanAlpha(rc), 0.03) << what;
+            }
         }
     }
 }
