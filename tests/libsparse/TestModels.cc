@@ -10,6 +10,7 @@
 
 #include <openvdb/tools/Interpolation.h>
 
+#include <atomic>
 #include <cmath>
 
 using namespace sparse;
@@ -59,6 +60,38 @@ struct StopNow : openvdb::util::NullInterrupter
 {
     bool wasInterrupted(int = -1) override { return true; }
 };
+
+/// Stops once it has been asked more than @a after times (from any thread); counts them.
+struct StopAfter : openvdb::util::NullInterrupter
+{
+    explicit StopAfter(int stopAfter) : after(stopAfter) {}
+    bool wasInterrupted(int = -1) override { return ++asked > after; }
+    const int after;
+    std::atomic<int> asked{0};
+};
+
+/// @brief @a build(threaded, interrupter) stopped at once, and after a few leaves, threaded
+/// and serial: it throws InterruptedError naming @a what, soon after the stop (a leaf per
+/// thread at most), long before its @a leaves leaves are done.
+template<typename BuildFn>
+void expectStopsWhenInterrupted(const std::string& what, size_t leaves, const BuildFn& build)
+{
+    for (bool threaded : {true, false}) {
+        for (int after : {0, 5}) {
+            StopAfter stop(after);
+            try {
+                build(threaded, &stop);
+                ADD_FAILURE() << what << " ran to its end under an interrupter";
+            } catch (const InterruptedError& e) {
+                EXPECT_NE(std::string(e.what()).find(what + ": interrupted"), std::string::npos) << e.what();
+            }
+            EXPECT_GT(stop.asked.load(), after) << what << ": the interrupter was not asked";
+            EXPECT_LT(size_t(stop.asked.load()), size_t(after) + 64) << what << (threaded ? " threaded" : " serial")
+                                                                       << ": it went on after the stop";
+            EXPECT_LT(size_t(after) + 64, leaves / 2) << what << ": too few leaves to tell";
+        }
+    }
+}
 
 } // namespace
 
@@ -224,6 +257,52 @@ TEST(Models, AnInterrupterStopsTheBuild)
     EXPECT_THROW(preclassify(*mr, presetClassifier("MR", "grey"), nullptr, true, &stop), InterruptedError);
     EXPECT_THROW(worldGradient(*mr, true, &stop), InterruptedError);
     EXPECT_THROW(worldGradient(*phantomStudy().at("labels").gridAs<openvdb::Int32Grid>(), false, &stop), InterruptedError);
+}
+
+TEST(Models, PreshadeAndFusedPropertiesStopWhenInterruptedAndKeepNothing)
+{
+    const auto mr = phantomStudy().at("MR").gridAs<openvdb::FloatGrid>();
+    const MaterialGrids mats = preclassify(*mr, presetClassifier("MR", "mr-brain"));
+    const auto grad = worldGradient(*mr);
+    Lighting lights;
+    Light l;
+    l.direction = openvdb::Vec3d(0.3, 0.8, -0.52).unit();
+    lights.lights = {l};
+    const size_t shadedLeaves = mats.colourAlpha->tree().leafCount();
+    expectStopsWhenInterrupted("preshade", shadedLeaves, [&](bool threaded, openvdb::util::NullInterrupter* stop) {
+        return preshade(mats, *grad, lights, PreshadeOptions(), threaded, stop);
+    });
+    const Study& s = phantomStudy();
+    const auto target = openvdb::math::Transform::createLinearTransform(1.0);
+    const std::vector<FusionGrid> grids{{s.at("MR").grid(), s.at("MR").valueRange().first, s.at("MR").valueRange().second},
+                                        {s.at("PET").grid(), 0.0, 2.0}};
+    WeightFunction w;
+    w.constant = {0.25f, 0.75f};
+    const auto fused = fuseProperties(grids, w, *target);
+    expectStopsWhenInterrupted("fuseProperties", fused->tree().leafCount(), [&](bool threaded, openvdb::util::NullInterrupter* stop) {
+        return fuseProperties(grids, w, *target, {}, threaded, stop);
+    });
+    // Built through the model cache, an interrupted model is not kept: the next get builds
+    // it whole.
+    ModelCache cache;
+    const auto shadedBytes = [](const Vec4SGrid& g) { return size_t(g.memUsage()); };
+    const auto fusedBytes = [](const openvdb::FloatGrid& g) { return size_t(g.memUsage()); };
+    StopAfter stop(3);
+    EXPECT_THROW(cache.get<Vec4SGrid>("shaded", [&]() -> std::shared_ptr<const Vec4SGrid> {
+        return preshade(mats, *grad, lights, PreshadeOptions(), true, &stop); }, shadedBytes), InterruptedError);
+    StopAfter stop2(3);
+    EXPECT_THROW(cache.get<openvdb::FloatGrid>("fused", [&]() -> std::shared_ptr<const openvdb::FloatGrid> {
+        return fuseProperties(grids, w, *target, {}, true, &stop2); }, fusedBytes), InterruptedError);
+    EXPECT_EQ(cache.size(), 0u);
+    EXPECT_EQ(cache.bytes(), 0u);
+    EXPECT_FALSE(cache.contains("shaded"));
+    EXPECT_FALSE(cache.contains("fused"));
+    const auto shaded = cache.get<Vec4SGrid>("shaded", [&]() -> std::shared_ptr<const Vec4SGrid> {
+        return preshade(mats, *grad, lights); }, shadedBytes);
+    expectSameGrid(*shaded, *preshade(mats, *grad, lights, PreshadeOptions(), false));
+    expectSameGrid(*cache.get<openvdb::FloatGrid>("fused", [&]() -> std::shared_ptr<const openvdb::FloatGrid> {
+        return fuseProperties(grids, w, *target); }, fusedBytes), *fused);
+    EXPECT_EQ(cache.size(), 2u);
 }
 
 TEST(ModelCache, HitsDoNotRebuildAndTheBudgetHolds)

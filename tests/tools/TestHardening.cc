@@ -10,7 +10,9 @@
 
 #include <zlib.h>
 
+#include <fcntl.h>
 #include <signal.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -372,25 +374,63 @@ TEST(Hardening, RawSizesThatOverflowAreRefused)
     expectFailure(dir, convertArgs(dir, "four.raw", "--raw-dims 1 1 4 --raw-spacing nan 1 1"), 2, {"--raw-spacing"});
 }
 
-// 8. SIGINT, SIGTERM and SIGKILL during a conversion leave no temporaries and no partial output.
+// 8. SIGINT, SIGTERM and SIGKILL during a conversion leave no temporaries and no partial
+// output. Each signal arrives while the work runs: after the tool claimed its output (its
+// lock appeared), at a random fraction of the time an uninterrupted run then takes. The tool
+// must die of the signal, else the trial tested nothing: a run that finished first is tried
+// again, sooner.
 TEST(Hardening, InterruptsLeaveNothingBehind)
 {
     TempDir dir;
     std::mt19937 rng(8);
+    const std::string out = dir.file("k.vdb"), lock = dir.file(".k.vdb.lock");
+    using Clock = std::chrono::steady_clock;
+    // Start the conversion and wait until it holds its output: the time it did, or a time
+    // point of the epoch if it exited first (its status in @a status).
+    auto start = [&](pid_t& pid, int& status) {
+        pid = ::fork();
+        if (pid == 0) {
+            ::execl(SPARSE_CONVERT_EXE, SPARSE_CONVERT_EXE, "-q", "--force", "--phantom", "--phantom-scale", "0.6",
+                    "-o", out.c_str(), static_cast<char*>(nullptr));
+            ::_exit(127);
+        }
+        const Clock::time_point give = Clock::now() + std::chrono::seconds(120);
+        while (!fs::exists(lock)) {
+            if (::waitpid(pid, &status, WNOHANG) == pid || Clock::now() > give) return Clock::time_point();
+            std::this_thread::sleep_for(std::chrono::microseconds(200));
+        }
+        return Clock::now();
+    };
+    // An uninterrupted run: how long it works once it holds its output.
+    pid_t pid = 0;
+    int status = 0;
+    ASSERT_FALSE(fs::exists(lock));
+    const Clock::time_point claimed = start(pid, status);
+    ASSERT_NE(claimed, Clock::time_point()) << "sparse_convert exited before it claimed " << out;
+    ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+    const double work = std::chrono::duration<double>(Clock::now() - claimed).count();
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "status " << status;
+    fs::remove(out);
     for (int sig : {SIGINT, SIGTERM, SIGKILL}) {
         for (int trial = 0; trial < probeTrials(3); ++trial) {
-            const std::string out = dir.file("k.vdb");
-            const pid_t pid = ::fork();
-            ASSERT_GE(pid, 0);
-            if (pid == 0) {
-                ::execl(SPARSE_CONVERT_EXE, SPARSE_CONVERT_EXE, "-q", "--force", "--phantom", "--phantom-scale", "0.6",
-                        "-o", out.c_str(), static_cast<char*>(nullptr));
-                ::_exit(127);
+            double at = work * std::uniform_real_distribution<double>(0.02, 0.9)(rng);
+            bool interrupted = false;
+            for (int attempt = 0; attempt < 4 && !interrupted; ++attempt, at *= 0.5) {
+                ASSERT_FALSE(fs::exists(lock)) << "a lock left before signal " << sig << " trial " << trial;
+                const Clock::time_point t = start(pid, status);
+                ASSERT_NE(t, Clock::time_point()) << "sparse_convert exited before it claimed " << out;
+                std::this_thread::sleep_until(t + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(at)));
+                ::kill(pid, sig);
+                ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+                interrupted = WIFSIGNALED(status) && WTERMSIG(status) == sig;
+                if (!interrupted) {
+                    // It finished before the signal came: whole, and tried again sooner.
+                    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "signal " << sig << ": status " << status;
+                    fs::remove(out);
+                }
             }
-            std::this_thread::sleep_for(std::chrono::milliseconds(200 + rng() % 1200));
-            ::kill(pid, sig);
-            int status = 0;
-            ::waitpid(pid, &status, 0);
+            EXPECT_TRUE(interrupted) << "signal " << sig << " trial " << trial << " never arrived during the work ("
+                                     << work << " s uninterrupted)";
             if (sig == SIGKILL) {
                 // What a SIGKILL leaves (an empty lock at most) goes with the next write here.
                 ASSERT_EQ(convert(dir, "-q --phantom -o " + dir.file("next.vdb") + " --force").rc, 0);
@@ -407,7 +447,7 @@ TEST(Hardening, InterruptsLeaveNothingBehind)
                 EXPECT_TRUE(whole) << "a signal left a partial output";
                 fs::remove(out);
             }
-            probeNote("kill signal=" + std::to_string(sig) + " exited=" + std::to_string(WIFEXITED(status))
+            probeNote("kill signal=" + std::to_string(sig) + " interrupted=" + std::to_string(interrupted)
                       + " leftovers=" + std::to_string(left.size()) + " truncated=" + std::to_string(!whole));
         }
     }
@@ -469,6 +509,108 @@ TEST(Hardening, ConcurrentWritersDoNotLoseUpdates)
         EXPECT_EQ(leftovers(dir), std::vector<std::string>());
         fs::remove(dir.file("shared.vdb"));
     }
+}
+
+// 9b. A writer holds its output's lock while it works: every other writer of that output
+// fails at once, with --force too, and leaves the output and the held lock as they were.
+TEST(Hardening, AHeldLockKeepsOtherWritersOutEvenWithForce)
+{
+    TempDir dir;
+    const std::string shared = smallStudy(dir, "shared.vdb");
+    const std::string before = readAll(shared);
+    // This process takes the locks as a writer does (sparse_convert's own protocol).
+    std::vector<int> held;
+    for (const char* name : {".shared.vdb.lock", ".fresh.vdb.lock"}) {
+        const int fd = ::open(dir.file(name).c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+        ASSERT_GE(fd, 0) << name;
+        ASSERT_EQ(::flock(fd, LOCK_EX | LOCK_NB), 0) << name;
+        held.push_back(fd);
+    }
+    expectFailure(dir, "--phantom --phantom-scale 3 --force -o " + shared, 1,
+                  {"shared.vdb", "another process is writing", ".shared.vdb.lock"});
+    expectFailure(dir, "--phantom --phantom-scale 3 -o " + dir.file("fresh.vdb"), 1,
+                  {"fresh.vdb", "another process is writing", ".fresh.vdb.lock"});
+    EXPECT_EQ(readAll(shared), before);
+    EXPECT_TRUE(fs::exists(dir.file(".shared.vdb.lock"))) << "a held lock was removed as stale";
+    EXPECT_FALSE(fs::exists(dir.file("fresh.vdb")));
+    for (int fd : held) ::close(fd);
+    // Released and left behind (as a SIGKILL leaves them): the next writer goes through and
+    // removes both.
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 3 --force -o " + shared).rc, 0);
+    EXPECT_EQ(Study::load(shared).size(), 4u);
+    EXPECT_EQ(leftovers(dir), std::vector<std::string>());
+}
+
+// 9c. Without --force, an output that appears while the writer works (after it claimed
+// the output, before it writes it) is kept: the writer fails and says so.
+TEST(Hardening, AnOutputThatAppearsMeanwhileIsKept)
+{
+    TempDir dir;
+    const std::string out = dir.file("late.vdb"), lock = dir.file(".late.vdb.lock"), err = dir.file("late.err");
+    const std::string cmd = std::string(SPARSE_CONVERT_EXE) + " -q --phantom --phantom-scale 1 -o " + out + " 2>" + err;
+    const std::string theirs = "written by another program";
+    using Clock = std::chrono::steady_clock;
+    // Run the writer; @a appear (if >= 0) seconds after it claimed the output, the output
+    // appears. (status, whether it appeared: false if the writer had written it first).
+    auto writer = [&](double appear, int& status) {
+        const pid_t pid = ::fork();
+        if (pid == 0) {
+            ::execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+            ::_exit(127);
+        }
+        bool appeared = false;
+        while (!fs::exists(lock)) {
+            if (::waitpid(pid, &status, WNOHANG) == pid) return false;
+            std::this_thread::sleep_for(std::chrono::microseconds(200));
+        }
+        const Clock::time_point claimed = Clock::now();
+        if (appear >= 0.0) {
+            std::this_thread::sleep_until(claimed + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(appear)));
+            const int fd = ::open(out.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+            appeared = fd >= 0;
+            if (appeared) {
+                EXPECT_EQ(::write(fd, theirs.data(), theirs.size()), ssize_t(theirs.size()));
+                ::close(fd);
+            }
+        }
+        EXPECT_EQ(::waitpid(pid, &status, 0), pid);
+        return appeared;
+    };
+    int status = 0;
+    const Clock::time_point t0 = Clock::now();
+    writer(-1.0, status);
+    const double work = std::chrono::duration<double>(Clock::now() - t0).count();
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << readAll(err);
+    fs::remove(out);
+    // Halfway through the work; if the writer finished first, sooner; if it was still
+    // claiming the output (then it says "output exists"), later.
+    bool tested = false;
+    double at = 0.5 * work;
+    for (int attempt = 0; attempt < 4 && !tested; ++attempt) {
+        const bool appeared = writer(at, status);
+        const std::string e = readAll(err);
+        if (!appeared) {  // written first: whole
+            EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << e;
+            fs::remove(out);
+            at *= 0.5;
+            continue;
+        }
+        const std::string kept = readAll(out);
+        EXPECT_TRUE(kept == theirs) << "the output that appeared was replaced (" << kept.size() << " bytes)";
+        EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << "status " << status << ": " << e;
+        tested = e.find("appeared while") != std::string::npos;
+        if (!tested) {
+            EXPECT_NE(e.find("output exists"), std::string::npos) << e;
+            at = 0.5 * (at + work);
+        } else {
+            EXPECT_NE(e.find("late.vdb"), std::string::npos) << e;
+            EXPECT_NE(e.find("nothing was written"), std::string::npos) << e;
+        }
+        fs::remove(out);
+    }
+    EXPECT_TRUE(tested) << "the output never appeared while the writer worked (" << work << " s)";
+    fs::remove(err);
+    EXPECT_EQ(leftovers(dir), std::vector<std::string>());
 }
 
 // 10. Outputs never go over numbered images, the benchmark's study, or devices.

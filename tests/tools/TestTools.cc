@@ -2,6 +2,7 @@
 #include "NiftiWriter.h"
 #include "ToolRun.h"
 
+#include <sparse/Scene.h>
 #include <sparse/Study.h>
 
 #include <nlohmann/json.hpp>
@@ -240,12 +241,69 @@ TEST(SparseRender, WritesPngAndExrWithDepth)
     // A corner pixel misses: transparent, depth "infinitely" far.
     EXPECT_EQ(px[3], 0.0f);
     EXPECT_GT(px[4], 1e30f);
-    // The PNG went through sRGB and is opaque over the default black background.
+    // Every depth: a distance where the opacity reached the depth threshold (0.5), and there on
+    // the ray through the pixel's centre, in the skull's 7 mm bone shell under the skin
+    // (the head an ellipsoid of semi-axes 70, 85, 75 mm). The camera is the scene's.
+    const Study study = Study::load(d + "p.vdb");
+    Scene scene = defaultScene();
+    scene.modality = "CT";
+    scene.camera.view = "left";
+    scene.width = 96;
+    scene.height = 64;
+    const Camera cam = resolveCamera(scene, study);
+    int onSkull = 0;
+    for (int y = 0; y < 64; ++y) {
+        for (int x = 0; x < 96; ++x) {
+            const float* p = &px[(size_t(y) * 96 + size_t(x)) * 5];
+            if (p[3] < 0.49f) {  // never reached: "infinitely" far (the largest float)
+                EXPECT_GT(p[4], 1e30f) << x << "," << y << ": alpha " << p[3];
+                continue;
+            }
+            if (p[3] < 0.51f) continue;  // half precision at the threshold
+            ASSERT_LT(p[4], 1e4f) << x << "," << y << ": alpha " << p[3];
+            openvdb::Vec3d o, along;
+            cam.ray(x + 0.5, y + 0.5, o, along);
+            const openvdb::Vec3d hit = o + double(p[4]) * along.unit();
+            const openvdb::Vec3d q(hit.x() / 70.0, hit.y() / 85.0, hit.z() / 75.0);
+            const double rho = q.length();  // 1 at the skin, about 0.9 at the bone's inner side
+            EXPECT_GT(rho, 0.85) << x << "," << y << ": depth " << p[4];
+            EXPECT_LT(rho, 1.0) << x << "," << y << ": depth " << p[4];
+            ++onSkull;
+        }
+    }
+    EXPECT_GT(onSkull, 500) << "the skull must fill much of the view";
+    // The PNG: 8-bit RGBA tagged sRGB (libpng's sRGB chunk, before the pixels), every pixel
+    // opaque over the default black background, and each colour the sRGB encoding of the
+    // EXR's linear one (premultiplied: over black, the colour itself).
+    const std::string bytes = slurp(d + "ct.png");
+    const size_t srgbChunk = bytes.find("sRGB"), idat = bytes.find("IDAT");
+    EXPECT_NE(srgbChunk, std::string::npos) << "no sRGB chunk";
+    EXPECT_LT(srgbChunk, idat);
     auto pin = OIIO::ImageInput::open(d + "ct.png");
     ASSERT_TRUE(pin);
-    EXPECT_EQ(pin->spec().nchannels, 4);
+    ASSERT_EQ(pin->spec().nchannels, 4);
     EXPECT_EQ(pin->spec().format, OIIO::TypeDesc::UINT8);
+    EXPECT_EQ(pin->spec().width, 96);
+    EXPECT_EQ(pin->spec().height, 64);
+    std::vector<unsigned char> p8(size_t(96) * 64 * 4);
+    ASSERT_TRUE(pin->read_image(0, 0, 0, 4, OIIO::TypeDesc::UINT8, p8.data()));
     pin->close();
+    auto srgb = [](float v) {
+        v = std::min(1.0f, std::max(0.0f, v));
+        return 255.0f * (v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f);
+    };
+    int opaque = 0;
+    double colourErr = 0.0, lit = 0.0;
+    for (size_t i = 0; i < size_t(96) * 64; ++i) {
+        opaque += p8[i * 4 + 3] == 255;
+        for (int k = 0; k < 3; ++k) {
+            colourErr = std::max(colourErr, double(std::abs(float(p8[i * 4 + size_t(k)]) - srgb(px[i * 5 + size_t(k)]))));
+            lit += p8[i * 4 + size_t(k)];
+        }
+    }
+    EXPECT_EQ(opaque, 96 * 64);
+    EXPECT_LT(colourErr, 1.5) << "8-bit levels off the sRGB encoding of the EXR";  // half against 8 bits
+    EXPECT_GT(lit / (3.0 * 96 * 64), 10.0) << "something was rendered";
 }
 
 TEST(SparseRender, ExrLayersPngAndJpegReadBackAsWritten)
