@@ -14,6 +14,8 @@ suite runs to its end under each mutant and the table names every test that fail
   scripts/mutate.py --list          the mutants, without running anything
   scripts/mutate.py --table         the table of the last results, without running anything
   scripts/mutate.py --full          run the whole suite under each mutant (every killer named)
+  scripts/mutate.py --tests REGEX   only the CTest tests matching REGEX (a kill is a kill; a
+                                    survivor there may still die by the rest of the suite)
   scripts/mutate.py --readme        also write the table into README.md (between markers)
 
 The worktree and its build stay in $SPARSE_MUTATE_DIR (default /tmp/sparse-mutate) from
@@ -124,6 +126,19 @@ MUTANTS = [
     ("joint-lookup-texel-corners", "libsparse/src/JointFunction.cc",
      "fx * float(width) - 0.5f", "fx * float(width)",
      "joint lookup images interpolated between texel corners, not centres"),
+    # Issue 34's planted bugs that survived the suite of 08eb339.
+    ("joint-lookup-nearest-row", "libsparse/src/JointFunction.cc",
+     "return top + (bottom - top) * ty;", "return ty < 0.5f ? top : bottom;",
+     "joint lookup images take the nearest row instead of interpolating between rows"),
+    ("store-evicted-bytes-still-count", "libsparse/src/ModelStore.cc",
+     "kept -= e.bytes;", "(void)0;",
+     "an evicted store entry's bytes still count toward the budget"),
+    ("fingerprint-ignores-background", "libsparse/src/ModelStore.cc",
+     "add(&background, sizeof(background));", "(void)background;",
+     "the grid fingerprint ignores the background value"),
+    ("raycast-cells-key-without-threshold", "renderers/raycast/Volume.cc",
+     ".add(std::uint32_t(0x54485245)).add(threshold);", ".add(std::uint32_t(0x54485245));",
+     "stored visible-cell masks keyed without the visibility threshold (a new function reuses stale cells)"),
 ]
 
 MARK_BEGIN = "<!-- mutate.py table: begin -->"
@@ -156,10 +171,11 @@ def build(work, env, log):
     return run(["bash", "scripts/build.sh"], work, env, log)
 
 
-def test(work, jobs, log, full=False):
-    """The whole suite, stopping at the first failure unless @a full: (passed, failures, seconds)."""
-    rc, secs = run(["ctest", "-j", str(jobs), "--timeout", "600", "--output-on-failure"] + ([] if full else ["--stop-on-failure"]),
-                   work / "build", None, log)
+def test(work, jobs, log, full=False, regex=None):
+    """The whole suite (or the tests matching @a regex), stopping at the first failure unless
+    @a full: (passed, failures, seconds)."""
+    rc, secs = run(["ctest", "-j", str(jobs), "--timeout", "600", "--output-on-failure"] + ([] if full else ["--stop-on-failure"])
+                   + (["-R", regex] if regex else []), work / "build", None, log)
     failed = []
     text = Path(log).read_text(errors="replace")
     if "The following tests FAILED:" in text:
@@ -183,6 +199,8 @@ def table(results):
             killers += f" and {len(r['failed']) - 3} more"
         if r.get("full"):
             killers += " (whole suite run)"
+        elif r.get("tests") and r["result"] != "killed":
+            killers += f" (only tests matching `{r['tests']}` run)"
         rows.append(f"| `{name}` | `{path}` | {what} | **{r['result']}** | {killers} | {r['commit'][:7]} |")
     killed = sum(1 for n, *_ in MUTANTS if results.get(n, {}).get("result") == "killed")
     rows.append("")
@@ -211,6 +229,7 @@ def main():
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2, help="CTest jobs")
     ap.add_argument("--full", action="store_true", help="run the whole suite under each mutant, naming every test it fails")
     ap.add_argument("--skip-baseline", action="store_true", help="do not check that the unmutated suite passes")
+    ap.add_argument("--tests", help="run only the CTest tests matching this regular expression")
     args = ap.parse_args()
     # SIGTERM (and SIGINT, which a background job ignores) stop the run and restore the file.
     def stop(*_):
@@ -252,7 +271,7 @@ def main():
         sys.exit(f"mutate.py: the unmutated tree does not build; see {logs / 'baseline-build.log'}")
     print(f"baseline build: {secs:.0f} s", flush=True)
     if not args.skip_baseline:
-        ok, failed, secs = test(work, args.jobs, logs / "baseline-test.log")
+        ok, failed, secs = test(work, args.jobs, logs / "baseline-test.log", regex=args.tests)
         if not ok:
             sys.exit(f"mutate.py: the unmutated suite fails ({', '.join(failed)}); see {logs / 'baseline-test.log'}")
         print(f"baseline suite passes: {secs:.0f} s", flush=True)
@@ -266,10 +285,11 @@ def main():
             if rc != 0:
                 row = {"result": "does not build", "failed": [], "build_s": build_s, "test_s": 0.0}
             else:
-                ok, failed, test_s = test(work, args.jobs, logs / f"{name}-test.log", args.full)
+                ok, failed, test_s = test(work, args.jobs, logs / f"{name}-test.log", args.full, args.tests)
                 # A failing suite that names no failed test (CTest itself failed) is no kill.
                 result = "survived" if ok else "killed" if failed else "unclear (see its test log)"
-                row = {"result": result, "failed": failed, "build_s": build_s, "test_s": test_s, "full": args.full}
+                row = {"result": result, "failed": failed, "build_s": build_s, "test_s": test_s, "full": args.full,
+                       "tests": args.tests}
         except KeyboardInterrupt:  # the file is restored below
             sys.exit(f"mutate.py: interrupted at mutant {name}; its row is not recorded")
         finally:
