@@ -50,6 +50,14 @@ int writeHistogram(const Settings& st, const Study& study)
     const Modality& b = study.at(st.histogram.substr(comma + 1));
     std::optional<Scene> scene;
     if (!st.scene.empty()) scene = loadScene(st.scene);
+    // No output over a file this run reads: the study, the scene, the scene's lookup image.
+    std::vector<std::string> inputs = {st.study, st.scene};
+    if (scene && scene->fusion && scene->fusion->joint && scene->fusion->joint->lookup) inputs.push_back(scene->fusion->joint->lookup->path);
+    for (const std::string& in : inputs) {
+        if (!in.empty() && tool::samePath(st.output, in)) {
+            throw tool::UsageError("--histogram2d: output " + st.output + " is also an input: refusing to write over it");
+        }
+    }
     // The scene's fusion windows, so that the axes are the joint function's coordinates.
     auto window = [&](const Modality& m, int& axis) -> std::optional<std::pair<double, double>> {
         axis = -1;
