@@ -12,6 +12,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <thread>
 
 using namespace sparse;
 using sparse::test::phantomStudy;
@@ -85,10 +86,13 @@ void expectStopsWhenInterrupted(const std::string& what, size_t leaves, const Bu
             } catch (const InterruptedError& e) {
                 EXPECT_NE(std::string(e.what()).find(what + ": interrupted"), std::string::npos) << e.what();
             }
+            // After the stop, each thread asks once more at most before it throws.
+            const size_t threads = threaded ? std::max(1u, std::thread::hardware_concurrency()) : 1u;
+            const size_t bound = size_t(after) + 2 * threads + 8;
             EXPECT_GT(stop.asked.load(), after) << what << ": the interrupter was not asked";
-            EXPECT_LT(size_t(stop.asked.load()), size_t(after) + 64) << what << (threaded ? " threaded" : " serial")
-                                                                       << ": it went on after the stop";
-            EXPECT_LT(size_t(after) + 64, leaves / 2) << what << ": too few leaves to tell";
+            EXPECT_LE(size_t(stop.asked.load()), bound) << what << (threaded ? " threaded" : " serial")
+                                                        << ": it went on after the stop";
+            EXPECT_LT(size_t(stop.asked.load()), leaves / 2) << what << ": " << leaves << " leaves";
         }
     }
 }
@@ -273,7 +277,7 @@ TEST(Models, PreshadeAndFusedPropertiesStopWhenInterruptedAndKeepNothing)
         return preshade(mats, *grad, lights, PreshadeOptions(), threaded, stop);
     });
     const Study& s = phantomStudy();
-    const auto target = openvdb::math::Transform::createLinearTransform(1.0);
+    const auto target = openvdb::math::Transform::createLinearTransform(1.5);
     const std::vector<FusionGrid> grids{{s.at("MR").grid(), s.at("MR").valueRange().first, s.at("MR").valueRange().second},
                                         {s.at("PET").grid(), 0.0, 2.0}};
     WeightFunction w;
