@@ -26,7 +26,8 @@ add_library(sparse_fuzz_core STATIC
   ${SPARSE_LIB}/src/ScanFrames.cc
   ${SPARSE_LIB}/src/RawReader.cc
   ${SPARSE_LIB}/src/DenseToGrid.cc
-  ${SPARSE_LIB}/src/MeshCheck.cc)
+  ${SPARSE_LIB}/src/MeshCheck.cc
+  ${SPARSE_LIB}/src/DicomCheck.cc)
 configure_file(${SPARSE_LIB}/include/sparse/Version.h.in ${CMAKE_CURRENT_BINARY_DIR}/include/sparse/Version.h @ONLY)
 target_include_directories(sparse_fuzz_core PUBLIC ${SPARSE_LIB}/include ${CMAKE_CURRENT_BINARY_DIR}/include
   PRIVATE ${SPARSE_LIB}/src)
@@ -49,6 +50,7 @@ sparse_fuzz_target(fuzz_raw fuzz_raw.cc)
 sparse_fuzz_target(fuzz_study fuzz_study.cc)
 sparse_fuzz_target(fuzz_mesh fuzz_mesh.cc)
 sparse_fuzz_target(fuzz_lookup_image fuzz_lookup_image.cc)
+sparse_fuzz_target(fuzz_dicom fuzz_dicom.cc)
 foreach(format nifti metaimage nrrd)
   sparse_fuzz_target(fuzz_${format} fuzz_scan_headers.cc)
 endforeach()

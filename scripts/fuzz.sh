@@ -13,7 +13,7 @@ BUILD=${SPARSE_FUZZ_BUILD_DIR:-build-fuzz}
 RELEASE=${SPARSE_BUILD_DIR:-build}
 DATA=../shared/data
 ALL=(fuzz_scene fuzz_transfer_function fuzz_registration fuzz_raw fuzz_study fuzz_nifti fuzz_metaimage fuzz_nrrd fuzz_mesh
-  fuzz_lookup_image)
+  fuzz_lookup_image fuzz_dicom)
 TARGETS=("$@")
 [ ${#TARGETS[@]} -eq 0 ] && TARGETS=("${ALL[@]}")
 
@@ -114,6 +114,8 @@ def png(w, h, pixel):
 put('fuzz_lookup_image', 'ramp.png', b'\0' + png(16, 8, lambda x, y: bytes((16 * x, 32 * y, 128, 255 if x > 3 else 0))))
 put('fuzz_lookup_image', 'claims.png', b'\0' + png(4, 4, lambda x, y: b'\0\0\0\0')[:16] + struct.pack('>2I', 20000, 20000) + png(4, 4, lambda x, y: b'\0\0\0\0')[24:])
 PY
+# DICOM folders: small CT series in each transfer syntax, damaged ones, GDCM's example.
+/usr/bin/python3 fuzz/dicom_seeds.py "$CORPUS/fuzz_dicom"
 # Studies: real scans converted by the release build, described as text.
 if [ -x "$RELEASE/tools/sparse_convert" ]; then
   tmp=$(mktemp -d)
