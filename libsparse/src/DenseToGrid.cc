@@ -197,6 +197,7 @@ Range valueRange(const std::vector<float>& v, int components)
         [&](const tbb::blocked_range<size_t>& r, Range acc) {
             for (size_t i = r.begin(); i != r.end(); ++i) {
                 bool nan = false;
+                float lo = acc.lo, hi = acc.hi;
                 for (size_t k = 0; k < c; ++k) {
                     const float x = v[i * c + k];
                     if (std::isnan(x)) {
@@ -204,11 +205,16 @@ Range valueRange(const std::vector<float>& v, int components)
                     } else if (std::isinf(x)) {
                         if (acc.infinite++ == 0) acc.firstInfinite = i;
                     } else {
-                        acc.lo = std::min(acc.lo, x);
-                        acc.hi = std::max(acc.hi, x);
+                        lo = std::min(lo, x);
+                        hi = std::max(hi, x);
                     }
                 }
-                if (nan && acc.nanVoxels++ == 0) acc.firstNan = i;
+                if (nan) {
+                    if (acc.nanVoxels++ == 0) acc.firstNan = i;
+                } else {  // a NaN voxel's other channels are no data either
+                    acc.lo = lo;
+                    acc.hi = hi;
+                }
             }
             return acc;
         },

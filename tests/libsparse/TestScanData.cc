@@ -241,6 +241,7 @@ TEST(NanVoxels, InColourScansAVoxelWithANanChannelIsNoData)
     test::TempDir dir;
     std::vector<float> v(3 * 4 * 4 * 4, 0.5f);
     v[3 * 9 + 1] = kNan;  // voxel 9's green
+    v[3 * 9 + 2] = 9.0f;  // its blue is no data either
     writeBytes(dir.file("rgb.nrrd"), nrrdHeader("float", "3 4 4 4", "raw", "kinds: RGB-color domain domain domain\n")
                                          + rawBytes(v));
     const Modality m = readScan(dir.file("rgb.nrrd"), ConversionOptions{});
@@ -249,6 +250,7 @@ TEST(NanVoxels, InColourScansAVoxelWithANanChannelIsNoData)
     EXPECT_EQ(grid->activeVoxelCount(), 63u);
     EXPECT_FALSE(grid->tree().isValueOn(openvdb::Coord(1, 2, 0)));
     EXPECT_EQ(m.nanVoxelCount(), 1u);
+    EXPECT_EQ(m.valueRange(), std::make_pair(0.5, 0.5));
 }
 
 TEST(NanVoxels, InfinityIsRefusedAndSoIsNanWithThePolicyError)

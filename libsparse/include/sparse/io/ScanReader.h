@@ -129,7 +129,8 @@ struct RawLayout
 
 /// @brief Read a raw binary scan.
 /// @throw IoError if the file is missing or unreadable; FormatError if it is shorter
-/// ("truncated") or longer than header offset + dims x voxel size.
+/// ("truncated") or longer than header offset + dims x voxel size, or for values the
+/// conversion refuses (see readScan()).
 Modality readRaw(const std::string& path, const RawLayout& layout,
                  const ConversionOptions& options);
 
@@ -137,8 +138,9 @@ Modality readRaw(const std::string& path, const RawLayout& layout,
 /// A scan of several volumes needs options.frame; the modality records its frame (Modality::frame()).
 /// @throw IoError if the path is missing; FormatError for an unrecognised, corrupt or
 /// unsupported file, one of several volumes without options.frame (the message says how to
-/// pick one), or a directory without (or with several) DICOM series; ValueError for a frame
-/// out of range.
+/// pick one), or a directory without (or with several) DICOM series, infinite voxel values,
+/// float64 values beyond float range, NaN ones under NanPolicy::Error, a scan of NaN only;
+/// ValueError for a frame out of range.
 Modality readScan(const std::string& path, const ConversionOptions& options);
 
 /// @brief Read frames @a first to @a last (both included; 0-based) of a 4-D or 5-D scan, each
