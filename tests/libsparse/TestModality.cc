@@ -188,3 +188,27 @@ TEST(Registration, RasToLpsConjugatesByTheAxisFlip)
     EXPECT_EQ(parseWorldFrame("RAS"), WorldFrame::RAS);
     EXPECT_THROW(parseWorldFrame("xyz"), ValueError);
 }
+
+// The NaN voxels of a converted scan: grid metadata "sparse_nan_voxels", which a study read
+// from a file may get wrong.
+TEST(Modality, TheNanVoxelCountIsStoredOnTheGridAndChecked)
+{
+    Modality m(boxGrid("nan"));
+    m.setIndexDims(openvdb::Coord(4, 3, 2));
+    EXPECT_EQ(m.nanVoxelCount(), 0u);
+    m.setNanVoxelCount(5);
+    EXPECT_EQ(m.nanVoxelCount(), 5u);
+    EXPECT_EQ(m.grid()->metaValue<std::int64_t>("sparse_nan_voxels"), 5);
+    EXPECT_NO_THROW(m.validateContents());
+    m.setNanVoxelCount(0);
+    EXPECT_FALSE(m.grid()->getMetadata<openvdb::Int64Metadata>("sparse_nan_voxels"));
+    for (std::int64_t bad : {std::int64_t(-1), std::int64_t(24)}) {  // 24: every voxel of 4x3x2
+        m.grid()->insertMeta("sparse_nan_voxels", openvdb::Int64Metadata(bad));
+        try {
+            m.validateContents();
+            ADD_FAILURE() << bad << " accepted";
+        } catch (const ValueError& e) {
+            EXPECT_NE(std::string(e.what()).find("NaN voxel count"), std::string::npos) << e.what();
+        }
+    }
+}
