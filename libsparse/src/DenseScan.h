@@ -39,7 +39,7 @@ struct NiftiHeader;
 /// qform_code > 0 (RAS negated to LPS), else the voxel sizes along LPS (as ITK reads such a file).
 openvdb::Mat4d niftiIndexToWorld(const NiftiHeader& header);
 /// @brief Volumes @a first..@a last (0-based, included) of a NIfTI-1 or NIfTI-2 file, which
-/// the caller has checked with checkNifti() (its data are all there, finite), scaled by scl_slope/scl_inter, with their frames' metadata, given
+/// the caller has checked with checkNifti() (its data are all there, none infinite), scaled by scl_slope/scl_inter, with their frames' metadata, given
 /// to @a each one at a time with their frame numbers.
 void readNiftiFrames(const std::string& path, int first, int last, const std::function<void(int, DenseScan&)>& each);
 /// @brief The metadata of the @a count frames of @a path (see listFrames()).

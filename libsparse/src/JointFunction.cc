@@ -138,7 +138,7 @@ void JointFunction::validate(size_t inputs, const std::vector<bool>& labels, con
         for (size_t a = 0; a < axes.size(); ++a) {
             if (std::isnan(reg.lo[a]) || std::isnan(reg.hi[a]) || reg.lo[a] > reg.hi[a]) {
                 throw ValueError(w + ": axis " + std::to_string(a) + ": expected min <= max, got [" +
-                                 std::to_string(reg.lo[a]) + ", " + std::to_string(reg.hi[a]) + "]");
+                                 formatNumber(reg.lo[a]) + ", " + formatNumber(reg.hi[a]) + "]");
             }
             if (reg.shape == JointRegion::Shape::Gaussian) {
                 if (!std::isfinite(reg.centre[a]) || !(reg.sigma[a] >= 0.0f) || !std::isfinite(reg.sigma[a])) {

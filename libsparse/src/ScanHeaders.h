@@ -72,8 +72,8 @@ bool nrrdNeedsDecoding(const std::string& path);
 void decodeNrrd(const std::string& path, const std::string& out);
 
 /// @brief Check a NIfTI-1/-2 file (.nii, .nii.gz, .hdr/.img pair): header fields, finite
-/// transforms, dims >= 1, the voxel data present in full (decompressing .gz), and finite
-/// float voxels, and no bytes after them. @throw FormatError naming the field or byte; ResourceError over budget.
+/// transforms, dims >= 1, the voxel data present in full (decompressing .gz), no infinite
+/// float voxels (NaN ones are passed on: the conversion's NanPolicy decides), and no bytes after them. @throw FormatError naming the field or byte; ResourceError over budget.
 void checkNifti(const std::string& path);
 /// @brief Check a MetaImage header (.mha, .mhd) and its data file(s) (LOCAL, a file name or
 /// LIST): dims, element type, that the data hold every voxel. @throw FormatError, ResourceError.

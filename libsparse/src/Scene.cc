@@ -1,6 +1,7 @@
 #include "SceneReader.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
 
@@ -277,7 +278,7 @@ void RendererOptions::expectOnly(const std::vector<std::string>& known, const st
 
 void RenderSettings::validate() const
 {
-    if (!(step >= 1e-3 && step <= 16.0)) throw ValueError("renderer.step: expected 0.001 to 16 voxels, got " + std::to_string(step));
+    if (!(step >= 1e-3 && step <= 16.0)) throw ValueError("renderer.step: expected 0.001 to 16 voxels, got " + formatNumber(step));
     if (!(earlyTermination > 0.0f && earlyTermination <= 1.0f)) throw ValueError("renderer.early_termination: expected (0, 1]");
     if (!(opacityUnitMm > 0.0f)) throw ValueError("renderer.opacity_unit_mm: expected > 0");
     if (!(depthThreshold > 0.0f && depthThreshold <= 1.0f)) throw ValueError("renderer.depth_threshold: expected (0, 1]");

@@ -1,4 +1,5 @@
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/TransferFunction.h>
 
 #include <algorithm>
@@ -31,16 +32,16 @@ void checkPoint(const ControlPoint& p, size_t i)
     if (!std::isfinite(p.value)) throw ValueError(where + "value must be finite");
     for (int c = 0; c < 3; ++c) {
         if (!(p.colour[c] >= 0.0f && p.colour[c] <= 1.0f)) {
-            throw ValueError(where + "colour components must be in [0, 1], got " + std::to_string(p.colour[c]));
+            throw ValueError(where + "colour components must be in [0, 1], got " + formatNumber(p.colour[c]));
         }
     }
     if (!(p.alpha >= 0.0f && p.alpha <= 1.0f)) {
-        throw ValueError(where + "alpha must be in [0, 1], got " + std::to_string(p.alpha));
+        throw ValueError(where + "alpha must be in [0, 1], got " + formatNumber(p.alpha));
     }
     if (!(p.ka >= 0.0f && p.kd >= 0.0f && p.ks >= 0.0f && p.ke >= 0.0f)) {
         throw ValueError(where + "ke, ka, kd, ks must be >= 0");
     }
-    if (!(p.shininess >= 1.0f)) throw ValueError(where + "shininess must be >= 1, got " + std::to_string(p.shininess));
+    if (!(p.shininess >= 1.0f)) throw ValueError(where + "shininess must be >= 1, got " + formatNumber(p.shininess));
 }
 
 } // namespace
@@ -58,8 +59,8 @@ TransferFunction1D::TransferFunction1D(std::vector<ControlPoint> points)
         checkPoint(mPoints[i], i);
         if (i > 0 && !(mPoints[i].value > mPoints[i - 1].value)) {
             throw ValueError("transfer function point " + std::to_string(i)
-                + ": values must increase, got " + std::to_string(mPoints[i].value) + " after "
-                + std::to_string(mPoints[i - 1].value));
+                + ": values must increase, got " + formatNumber(mPoints[i].value) + " after "
+                + formatNumber(mPoints[i - 1].value));
         }
     }
     const double lo = mPoints.front().value;

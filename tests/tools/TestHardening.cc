@@ -273,7 +273,9 @@ TEST(Hardening, BrokenNiftiFilesAreRefused)
         n.values.assign(size_t(n.nx) * n.ny * n.nz, 1.0f);
         n.values[17] = bad;
         writeFile(dir.file("nan.nii"), n.bytes());
-        expectFailure(dir, convertArgs(dir, "nan.nii"), 1, {"NaN or infinite"});
+        // NaN is no data unless --nan error; infinity is refused either way.
+        if (std::isnan(bad)) expectFailure(dir, convertArgs(dir, "nan.nii", "--nan error"), 1, {"1 voxels are NaN"});
+        else expectFailure(dir, convertArgs(dir, "nan.nii"), 1, {"1 voxel values are infinite"});
         Nifti s = good;
         s.srow[5] = bad;
         writeFile(dir.file("sform.nii"), s.bytes());

@@ -6,6 +6,7 @@
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Numbers.h>
 #include <sparse/Resources.h>
 #include <sparse/io/OutputFile.h>
@@ -160,7 +161,7 @@ int run(int argc, char** argv)
     if (!st.scene.empty()) refuseAsOutput(st.scene);
     for (size_t k = 0; k < renders; ++k) io::checkOutputPath(numbered(st.output, k, renders), st.force);
     if (app.count("--step") > 0 && !(st.step >= 1e-3 && st.step <= 16.0)) {
-        throw tool::UsageError("--step: expected 0.001 to 16 voxels, got " + std::to_string(st.step));
+        throw tool::UsageError("--step: expected 0.001 to 16 voxels, got " + formatNumber(st.step));
     }
     auto threadLimit = tool::limitThreads(st.threads);
     tool::applyMemoryLimit(st.memoryLimit);

@@ -1,5 +1,6 @@
 #include <sparse/pipeline/Inputs.h>
 
+#include <sparse/Format.h>
 #include <sparse/pipeline/Fuse.h>
 #include <sparse/pipeline/Sample.h>
 
@@ -36,8 +37,8 @@ ResolvedInput resolveInput(const openvdb::GridBase& grid, double lo, double hi, 
                          grid.valueType());
     }
     if (!(hi > lo)) {
-        throw ValueError("fusion input '" + grid.getName() + "': expected a window lo < hi, got [" + std::to_string(lo) + ", " +
-                         std::to_string(hi) + "]");
+        throw ValueError("fusion input '" + grid.getName() + "': expected a window lo < hi, got [" + formatNumber(lo) + ", " +
+                         formatNumber(hi) + "]");
     }
     in.lo = float(lo);
     in.invRange = float(1.0 / (hi - lo));

@@ -1,10 +1,11 @@
 /// @file io/ScanReader.h
 /// @brief Conversion of medical and raw scans into modalities.
 ///
-/// Readers: NIfTI-1 (.nii, .nii.gz, .hdr/.img; scl_slope/scl_inter applied, sform/qform
-/// honoured, oblique grids kept oblique) and NRRD (.nrrd, .nhdr; raw, ascii, hex, gzip and
-/// bzip2), MetaImage (.mha, .mhd) and DICOM series (a directory) through ITK; NIfTI-2 and the
-/// volumes of 4-D/5-D NIfTI by sparse's own reader, with the same rules; headerless raw binary.
+/// Readers: NIfTI-1 and NIfTI-2 (.nii, .nii.gz, .hdr/.img; scl_slope/scl_inter applied, a
+/// slope of 0 or NaN meaning no scaling, sform/qform honoured, oblique grids kept oblique) by
+/// sparse's own reader; NRRD (.nrrd, .nhdr; raw, ascii, hex, gzip and bzip2, concatenated
+/// streams read whole), MetaImage (.mha, .mhd) and DICOM series (a directory, every file
+/// checked by sparse before GDCM reads any) through ITK; headerless raw binary.
 /// A 4-D or 5-D scan (fMRI, dynamic PET, diffusion) is read one volume (frame) at a time.
 /// The resulting grid's transform maps index space to world space in millimetres, LPS (the
 /// scanner frame as ITK reads it).
@@ -56,7 +57,8 @@ struct ConversionOptions
     std::optional<std::pair<double, double>> window;
     /// Store float grids as 16-bit half floats in the .vdb file.
     bool half = false;
-    /// For a DICOM directory holding several series, the SeriesInstanceUID to read.
+    /// For a DICOM directory holding several series, the one to read: its SeriesInstanceUID
+    /// (0020,000E) or ITK's decorated id.
     std::string dicomSeries;
     /// The volume of a 4-D or 5-D scan to read (0-based, in file order; see listFrames()).
     /// Unset: the scan must hold one volume.
@@ -138,7 +140,8 @@ Modality readRaw(const std::string& path, const RawLayout& layout,
 /// A scan of several volumes needs options.frame; the modality records its frame (Modality::frame()).
 /// @throw IoError if the path is missing; FormatError for an unrecognised, corrupt or
 /// unsupported file, one of several volumes without options.frame (the message says how to
-/// pick one), or a directory without (or with several) DICOM series, infinite voxel values,
+/// pick one), a directory without (or with several) DICOM series or whose slices are damaged,
+/// unreadable, missing, copied, tilted or off the stack (named), infinite voxel values,
 /// float64 values beyond float range, NaN ones under NanPolicy::Error, a scan of NaN only;
 /// ValueError for a frame out of range.
 Modality readScan(const std::string& path, const ConversionOptions& options);
@@ -160,8 +163,10 @@ struct ScanFrames
 /// @brief Where a frame's values come from, beside the header: a BIDS sidecar (NAME.json:
 /// FrameTimesStart, FrameDuration, RepetitionTime, EchoTime), FSL's NAME.bval and NAME.bvec,
 /// NRRD's DWMRI_b-value and DWMRI_gradient_NNNN keys, NIfTI's toffset + frame x pixdim[4]
-/// (in the time unit of xyzt_units), a NRRD time axis's "axis mins" + frame x "spacings".
-/// @throw IoError, FormatError (also for a sidecar whose lists do not match the frames).
+/// (in the time unit of xyzt_units), a NRRD time axis's "axis mins" + frame x "spacings". A
+/// DICOM directory's shape is "COLSxROWSxSLICES (DICOM series, N files)".
+/// @throw IoError, FormatError (also for a sidecar whose lists do not match the frames, and a
+/// directory that is empty, holds no DICOM, holds scan files instead, or several series).
 ScanFrames listFrames(const std::string& path);
 
 /// The default modality name for a path: its file name without ".nii.gz", ".nii", etc.
