@@ -36,7 +36,11 @@ groups = collections.OrderedDict([
     ("NIfTI/MetaImage/NRRD cut or corrupt", lambda a: any(x in a for x in (".nii", ".mh", ".nrrd"))),
     ("raw dims overflow", lambda a: "769546" in a or "65536" in a),
     ("32768x32768 image", lambda a: "32768x32768" in a),
-    ("--step 1e-9", lambda a: "1e-9" in a)])
+    ("--step 1e-9", lambda a: "1e-9" in a),
+    ("meshes and surfaces", lambda a: any(x in a for x in (".stl", ".obj", ".ply", "--surface-"))),
+    ("lookup images", lambda a: "bomb" in a or "lut." in a),
+    ("DICOM folders", lambda a: "dicom" in a.lower()),
+    ("model store", lambda a: "model-store" in a)])
 for name, match in groups.items():
     p = [x[0] for x in peaks if match(x[1])]
     if p: print("  %-38s %3d runs, peak %.0f MiB" % (name, len(p), max(p) / 1024))
