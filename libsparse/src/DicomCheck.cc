@@ -3,6 +3,7 @@
 #include "ScanHeaders.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Numbers.h>
 #include <sparse/Resources.h>
 
@@ -26,13 +27,6 @@ namespace fs = std::filesystem;
 namespace sparse::io::detail {
 
 namespace {
-
-std::string num(double v)
-{
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%.6g", v);
-    return buf;
-}
 
 std::string tagText(unsigned group, unsigned elem)
 {
@@ -664,7 +658,7 @@ std::vector<std::string> checkDicomSeries(const std::string& dir, const std::vec
             || (f.pixelSpacing && (std::abs((*f.pixelSpacing)[0] - (*first.pixelSpacing)[0]) > 1e-3 * (*first.pixelSpacing)[0]
                                    || std::abs((*f.pixelSpacing)[1] - (*first.pixelSpacing)[1]) > 1e-3 * (*first.pixelSpacing)[1]))) {
             auto text = [](const DicomFile& d) {
-                return d.pixelSpacing ? num((*d.pixelSpacing)[0]) + "\\" + num((*d.pixelSpacing)[1]) : std::string("none");
+                return d.pixelSpacing ? formatNumber((*d.pixelSpacing)[0]) + "\\" + formatNumber((*d.pixelSpacing)[1]) : std::string("none");
             };
             throw FormatError(f.path + ": PixelSpacing (0028,0030) " + text(f) + ", " + first.path + " has " + text(first)
                 + ": one series must hold slices of one pixel spacing");
@@ -702,7 +696,7 @@ std::vector<std::string> checkDicomSeries(const std::string& dir, const std::vec
     for (double& v : normal) v /= nl;
     auto orientationText = [](const std::array<double, 6>& v) {
         std::string s;
-        for (double x : v) s += (s.empty() ? "" : "\\") + num(x);
+        for (double x : v) s += (s.empty() ? "" : "\\") + formatNumber(x);
         return s;
     };
     struct Slice
@@ -734,7 +728,7 @@ std::vector<std::string> checkDicomSeries(const std::string& dir, const std::vec
             off2 += d * d;
         }
         if (std::sqrt(off2) > std::max(0.01, 0.05 * pixel)) {
-            throw FormatError(s.file->path + ": a slice off the stack: its ImagePositionPatient (0020,0032) is " + num(std::sqrt(off2))
+            throw FormatError(s.file->path + ": a slice off the stack: its ImagePositionPatient (0020,0032) is " + formatNumber(std::sqrt(off2))
                 + " mm across the slices' normal from " + stack.front().file->path
                 + "'s: the slices must lie along their normal (a sheared or gantry-tilted series is not read)");
         }
@@ -743,7 +737,7 @@ std::vector<std::string> checkDicomSeries(const std::string& dir, const std::vec
     for (size_t i = 1; i < stack.size(); ++i) {
         const double step = stack[i].along - stack[i - 1].along;
         if (step < 1e-3) {
-            throw FormatError(stack[i].file->path + ": at the same position as " + stack[i - 1].file->path + " (" + num(stack[i].along)
+            throw FormatError(stack[i].file->path + ": at the same position as " + stack[i - 1].file->path + " (" + formatNumber(stack[i].along)
                 + " mm along the slices' normal): two slices of one place (a copy, or a second volume, echo or time point in one series)");
         }
         steps.push_back(step);
@@ -753,8 +747,8 @@ std::vector<std::string> checkDicomSeries(const std::string& dir, const std::vec
     const double typical = sorted[sorted.size() / 2];
     for (size_t i = 0; i < steps.size(); ++i) {
         if (std::abs(steps[i] - typical) > std::max(0.01, 0.02 * typical)) {
-            throw FormatError(stack[i].file->path + " and " + stack[i + 1].file->path + " are " + num(steps[i]) + " mm apart, the series' other slices "
-                + num(typical) + " mm: " + (steps[i] > typical ? "a slice is missing between them" : "uneven slice spacing")
+            throw FormatError(stack[i].file->path + " and " + stack[i + 1].file->path + " are " + formatNumber(steps[i]) + " mm apart, the series' other slices "
+                + formatNumber(typical) + " mm: " + (steps[i] > typical ? "a slice is missing between them" : "uneven slice spacing")
                 + " (expected evenly spaced slices)");
         }
     }

@@ -6,6 +6,7 @@
 #include "ScanHeaders.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Numbers.h>
 
 #include <nlohmann/json.hpp>
@@ -27,13 +28,6 @@ namespace fs = std::filesystem;
 namespace sparse::io::detail {
 
 namespace {
-
-std::string num(double v)
-{
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%.7g", v);
-    return buf;
-}
 
 /// The VoxelType of a NIfTI datatype (RGB24: its bytes).
 VoxelType niftiVoxelType(int datatype, const std::string& path)
@@ -139,7 +133,7 @@ void readBidsSidecar(const std::string& base, std::vector<FrameInfo>& frames)
     auto number = [&](const char* key, const nlohmann::json& v, int frame, bool signedTime) {
         const double x = v.get<double>();
         if (!std::isfinite(x) || (!signedTime && x < 0.0)) {
-            throw FormatError(path + ": " + key + (frame >= 0 ? " of frame " + std::to_string(frame) : std::string()) + " is " + num(x)
+            throw FormatError(path + ": " + key + (frame >= 0 ? " of frame " + std::to_string(frame) : std::string()) + " is " + formatNumber(x)
                 + ": expected " + (signedTime ? "a finite time (s)" : "a duration >= 0 (s)"));
         }
         return x;

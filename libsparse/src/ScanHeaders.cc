@@ -2,6 +2,7 @@
 #include "ScanData.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Format.h>
 #include <sparse/Resources.h>
 
 #include <zlib.h>
@@ -44,13 +45,6 @@ std::uint64_t niftiBytes(int datatype, int& floatBytes, std::uint64_t& component
     case 1792: components = 2; return 8;     // complex128
     default: return 0;
     }
-}
-
-std::string num(double v)
-{
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%.7g", v);
-    return buf;
 }
 
 } // namespace
@@ -175,7 +169,7 @@ NiftiHeader readNiftiHeader(const std::string& path)
         n.sclSlope = 1.0;
         n.sclInter = 0.0;
     } else if (!std::isfinite(n.sclInter)) {
-        throw FormatError(where + ": NIfTI scl_inter (the intercept) is " + num(n.sclInter) + " with scl_slope " + num(n.sclSlope)
+        throw FormatError(where + ": NIfTI scl_inter (the intercept) is " + formatNumber(n.sclInter) + " with scl_slope " + formatNumber(n.sclSlope)
             + ": expected a finite intercept");
     }
     // The axes beyond the three of space: finite steps; a time axis's step, the time between
@@ -183,16 +177,16 @@ NiftiHeader readNiftiHeader(const std::string& path)
     for (int i = 4; i <= dim[0]; ++i) {
         if (!std::isfinite(pixdim[i])) {
             throw FormatError(where + ": NIfTI pixdim[" + std::to_string(i) + "] (the step along axis " + std::to_string(i)
-                + (i == 4 ? ", the time between volumes" : "") + ") is " + num(pixdim[i]) + ": expected a finite number");
+                + (i == 4 ? ", the time between volumes" : "") + ") is " + formatNumber(pixdim[i]) + ": expected a finite number");
         }
     }
     if (dim[0] >= 4 && dim[4] > 1 && niftiTimeScale(n.xyztUnits) > 0.0) {
         if (pixdim[4] < 0.0) {
-            throw FormatError(where + ": NIfTI pixdim[4] (the time between volumes) is " + num(pixdim[4])
+            throw FormatError(where + ": NIfTI pixdim[4] (the time between volumes) is " + formatNumber(pixdim[4])
                 + ": expected a duration >= 0 (0: no frame times)");
         }
         if (!std::isfinite(n.toffset)) {
-            throw FormatError(where + ": NIfTI toffset (the time of the first volume) is " + num(n.toffset) + ": expected a finite time");
+            throw FormatError(where + ": NIfTI toffset (the time of the first volume) is " + formatNumber(n.toffset) + ": expected a finite time");
         }
     }
     // The transform the readers place the voxels by (niftiIndexToWorld()): the sform, unless
@@ -202,16 +196,16 @@ NiftiHeader readNiftiHeader(const std::string& path)
     const bool sform = niftiSformUsable(n);
     if (n.sformCode > 0 && !sform && n.qformCode <= 0) {
         throw FormatError(where + ": NIfTI sform (sform_code " + std::to_string(n.sformCode) + ") is singular (srow_x/y/z: "
-            + num(n.srow[0]) + " " + num(n.srow[1]) + " " + num(n.srow[2]) + " / " + num(n.srow[4]) + " " + num(n.srow[5]) + " "
-            + num(n.srow[6]) + " / " + num(n.srow[8]) + " " + num(n.srow[9]) + " " + num(n.srow[10])
+            + formatNumber(n.srow[0]) + " " + formatNumber(n.srow[1]) + " " + formatNumber(n.srow[2]) + " / " + formatNumber(n.srow[4]) + " " + formatNumber(n.srow[5]) + " "
+            + formatNumber(n.srow[6]) + " / " + formatNumber(n.srow[8]) + " " + formatNumber(n.srow[9]) + " " + formatNumber(n.srow[10])
             + ") and qform_code is 0: no transform says where the voxels are (sform_code 0 would place them by their voxel sizes alone)");
     }
     if (!sform && n.qformCode > 0) {
         const double b = n.quatern[0], c = n.quatern[1], d = n.quatern[2];
         const double q2 = b * b + c * c + d * d;
         if (q2 > 1.0 + 1e-6) {
-            throw FormatError(where + ": NIfTI qform quaternion (quatern_b, _c, _d) = (" + num(b) + ", " + num(c) + ", " + num(d)
-                + ") has b^2 + c^2 + d^2 = " + num(q2) + ": expected at most 1 (a unit quaternion, a rotation)");
+            throw FormatError(where + ": NIfTI qform quaternion (quatern_b, _c, _d) = (" + formatNumber(b) + ", " + formatNumber(c) + ", " + formatNumber(d)
+                + ") has b^2 + c^2 + d^2 = " + formatNumber(q2) + ": expected at most 1 (a unit quaternion, a rotation)");
         }
     }
     const size_t headerBytes = v1 ? 348 : 540;
