@@ -253,8 +253,9 @@ Image drawJointHistogram(const JointHistogram& h, bool logScale, int plot, const
     const std::string bHi = h.b.label ? formatNumber(h.b.hi) : "1";
     canvas.text(left + plot - Canvas::textWidth("TOP " + bHi, 2), 22, "TOP " + bHi, 2, grey);
     if (!joint) return image;
-    if (axisA < 0 || axisB < 0 || size_t(std::max(axisA, axisB)) >= joint->axes.size()) {
-        throw ValueError("joint histogram: '" + (axisA < 0 ? h.a.name : h.b.name) +
+    auto none = [&](int axis) { return axis < 0 || size_t(axis) >= joint->axes.size(); };
+    if (none(axisA) || none(axisB)) {
+        throw ValueError("joint histogram: '" + (none(axisA) ? h.a.name : h.b.name) +
                          "' is none of the joint function's axes: expected a histogram of two modalities it spans");
     }
     // The regions, projected onto (a, b): in plot pixels, x = left + f_a plot, y = top + (1 - f_b) plot.

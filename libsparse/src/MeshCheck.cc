@@ -209,7 +209,7 @@ void checkClosedMesh(const Mesh& mesh, const std::string& where)
     for (size_t i = 0; i < edges.size();) {
         size_t j = i;
         while (j < edges.size() && edges[j] == edges[i]) ++j;
-        if (j - i == 1) {
+        if ((j - i) % 2 == 1) {
             if (open++ == 0) first = edges[i];
         }
         i = j;
@@ -223,7 +223,7 @@ void checkClosedMesh(const Mesh& mesh, const std::string& where)
             if (id[i] == b) pb = mesh.points[i];
         }
         std::ostringstream msg;
-        msg << where << ": the mesh is open: " << open << " edge" << (open == 1 ? "" : "s") << " border a single face (the first from ("
+        msg << where << ": the mesh is open: " << open << " edge" << (open == 1 ? "" : "s") << " border an odd number of faces, one where it is open (the first from ("
             << pa.x() << ", " << pa.y() << ", " << pa.z() << ") to (" << pb.x() << ", " << pb.y() << ", " << pb.z()
             << ")): expected a closed surface, whose inside a level set can tell";
         throw ValueError(msg.str());

@@ -27,9 +27,9 @@ struct MeshClaim
 /// is malformed.
 MeshClaim claimOfMesh(const char* bytes, size_t have, std::uint64_t size, const std::string& where);
 
-/// @brief The edges of @a mesh that border a single face (an open surface) and the volume it
-/// encloses: @throw ValueError naming @a where for an open mesh (with the number of such
-/// edges and the first one's points), one that encloses no volume (flat) or with faces on
+/// @brief The edges of @a mesh that border an odd number of faces (one: an open surface) and
+/// the volume it encloses: @throw ValueError naming @a where for an open mesh (with the number
+/// of such edges and the first one's points), one that encloses no volume (flat) or with faces on
 /// repeated points only.
 void checkClosedMesh(const Mesh& mesh, const std::string& where);
 

@@ -66,20 +66,12 @@ void validateRegistration(const openvdb::Mat4d& m, const std::string& where)
         got << m(3, 0) << " " << m(3, 1) << " " << m(3, 2) << " " << m(3, 3);
         throw ValueError(where + ": not an affine matrix: expected last row 0 0 0 1, got " + got.str());
     }
-    // Singular: the axes span (nearly) no volume, relative to the box of their lengths (1 for
-    // orthogonal axes, whatever the voxel sizes: a 1e10 mm axis is no singularity).
-    double lengths[3];
-    for (int c = 0; c < 3; ++c) lengths[c] = std::sqrt(m(0, c) * m(0, c) + m(1, c) * m(1, c) + m(2, c) * m(2, c));
-    const double det = m.getMat3().det(), volume = lengths[0] * lengths[1] * lengths[2];
-    if (!(std::abs(det) > 1e-9 * volume)) {
-        throw ValueError(where + ": singular matrix (determinant " + formatNumber(det) + ", " +
-                         formatNumber(volume > 0.0 ? std::abs(det) / volume : 0.0) +
-                         " of the volume its axes' lengths span): expected an invertible rigid or affine transform");
-    }
     // OpenVDB's maps lose their precision (and report misleading errors) far outside the
-    // sizes of anything scanned: refuse those with the numbers.
+    // sizes of anything scanned: refuse those with the numbers (a zero axis is singular, below).
+    double lengths[3];
     for (int c = 0; c < 3; ++c) {
-        if (!(lengths[c] >= 1e-6 && lengths[c] <= 1e6)) {
+        lengths[c] = std::sqrt(m(0, c) * m(0, c) + m(1, c) * m(1, c) + m(2, c) * m(2, c));
+        if (lengths[c] != 0.0 && !(lengths[c] >= 1e-6 && lengths[c] <= 1e6)) {
             throw ValueError(where + ": axis " + std::to_string(c) + " has a scale (voxel size) of " + formatNumber(lengths[c])
                 + ": expected 1e-6 to 1e6 (mm)");
         }
@@ -87,6 +79,14 @@ void validateRegistration(const openvdb::Mat4d& m, const std::string& where)
             throw ValueError(where + ": the translation (origin) is " + formatNumber(m(c, 3)) + " mm on axis "
                 + std::to_string(c) + ": expected at most 1e7 mm (10 km) from the world origin");
         }
+    }
+    // Singular: the axes span (nearly) no volume, relative to the box of their lengths (1 for
+    // orthogonal axes, whatever the voxel sizes: a 1e5 mm axis is no singularity).
+    const double det = m.getMat3().det(), volume = lengths[0] * lengths[1] * lengths[2];
+    if (!(std::abs(det) > 1e-9 * volume) || volume == 0.0) {
+        throw ValueError(where + ": singular matrix (determinant " + formatNumber(det) + ", " +
+                         formatNumber(volume > 0.0 ? std::abs(det) / volume : 0.0) +
+                         " of the volume its axes' lengths span): expected an invertible rigid or affine transform");
     }
 }
 

@@ -139,9 +139,11 @@ Modality meshToSurface(const Mesh& mesh, const SurfaceOptions& options)
 {
     options.validate();
     const std::string where = options.sourceFile.empty() ? "surface '" + options.name + "'" : options.sourceFile;
+    if (mesh.triangles.empty() && mesh.quads.empty()) throw ValueError(where + ": expected a mesh with polygons, got none");
     for (size_t i = 0; i < mesh.points.size(); ++i) {
         const openvdb::Vec3s& p = mesh.points[i];
-        if (!(absMax(openvdb::Vec3d(p)) <= kMaxReach)) {
+        // Written so that NaN fails too.
+        if (!(std::abs(p.x()) <= kMaxReach && std::abs(p.y()) <= kMaxReach && std::abs(p.z()) <= kMaxReach)) {
             std::ostringstream msg;
             msg << where << ": point " << i << " of the mesh lies at (" << p.x() << ", " << p.y() << ", " << p.z()
                 << "): expected coordinates within " << formatNumber(kMaxReach) << " mm of the world origin";

@@ -139,7 +139,7 @@ TEST(BadInput, OpenFlatAndFarMeshesAreRefused)
     fs::remove(d + "o.vdb");
     expectFailure(dir, surface("closed.obj", "--kind MR"), 2, {"closed.obj: a mesh converts to a surface", "got --kind MR"});
     writeBoxObj(d + "open.obj", {0, 1, 2, 3});  // two faces missing
-    expectFailure(dir, surface("open.obj"), 1, {"open.obj", "the mesh is open: 8 edges border a single face", "expected a closed surface"});
+    expectFailure(dir, surface("open.obj"), 1, {"open.obj", "the mesh is open: 8 edges border an odd number of faces", "expected a closed surface"});
     {
         std::ofstream(d + "triangle.obj") << "v 0 0 0\nv 10 0 0\nv 0 10 0\nf 1 2 3\n";
         // Both sides of a square: closed, but around nothing.

@@ -151,9 +151,8 @@ int run(int argc, char** argv)
     const size_t renders = std::max<size_t>(1, st.weights.size());
     auto refuseAsOutput = [&](const std::string& input) {
         for (size_t k = 0; k < renders; ++k) {
-            const std::string out = numbered(st.output, k, renders);
-            if (tool::samePath(out, input) || tool::samePath(st.output, input)) {
-                throw tool::UsageError("output " + out + " is also an input: refusing to write over it");
+            for (const std::string& out : {numbered(st.output, k, renders), st.output}) {
+                if (tool::samePath(out, input)) throw tool::UsageError("output " + out + " is also an input: refusing to write over it");
             }
         }
     };
