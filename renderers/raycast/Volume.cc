@@ -2,7 +2,6 @@
 
 #include <sparse/Exceptions.h>
 #include <sparse/Gradient.h>
-#include <sparse/ModelCache.h>
 #include <sparse/ModelStore.h>
 
 #include <type_traits>
