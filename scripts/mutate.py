@@ -16,7 +16,7 @@ suite runs to its end under each mutant and the table names every test that fail
   scripts/mutate.py --full          run the whole suite under each mutant (every killer named)
   scripts/mutate.py --tests REGEX   only the CTest tests matching REGEX (a kill is a kill; a
                                     survivor there may still die by the rest of the suite)
-  scripts/mutate.py --readme        also write the table into README.md (between markers)
+  scripts/mutate.py --readme        also write the table into docs/testing.md (between markers)
 
 The worktree and its build stay in $SPARSE_MUTATE_DIR (default /tmp/sparse-mutate) from
 run to run, so only what a mutant touches rebuilds (ccache keeps the rest). Results are kept
@@ -242,10 +242,10 @@ def table(results):
 
 
 def write_readme(text):
-    readme = ROOT / "README.md"
+    readme = ROOT / "docs" / "testing.md"
     body = readme.read_text()
     if MARK_BEGIN not in body or MARK_END not in body:
-        sys.exit(f"mutate.py: README.md has no {MARK_BEGIN} ... {MARK_END} markers to write the table between")
+        sys.exit(f"mutate.py: docs/testing.md has no {MARK_BEGIN} ... {MARK_END} markers to write the table between")
     head, rest = body.split(MARK_BEGIN, 1)
     _, tail = rest.split(MARK_END, 1)
     tmp = readme.with_name(".README.md.tmp")
@@ -258,7 +258,7 @@ def main():
     ap.add_argument("--only", help="comma-separated mutant names")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--table", action="store_true", help="print the last results' table and exit")
-    ap.add_argument("--readme", action="store_true", help="also write the table into README.md")
+    ap.add_argument("--readme", action="store_true", help="also write the table into docs/testing.md")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 2, help="CTest jobs")
     ap.add_argument("--full", action="store_true", help="run the whole suite under each mutant, naming every test it fails")
     ap.add_argument("--skip-baseline", action="store_true", help="do not check that the unmutated suite passes")
