@@ -1,12 +1,12 @@
 // ScanData: the byte-level checks every reader shares (streams, trailing data, non-finite values),
 // and what the conversion makes of NaN voxels (no data) and of infinite ones (refused).
 #include "NiftiWriter.h"
+#include "Compress.h"
 #include "TestUtil.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/io/ScanReader.h>
 
-#include <bzlib.h>
 #include <zlib.h>
 
 #include <algorithm>
@@ -20,6 +20,7 @@
 
 using namespace sparse;
 using namespace sparse::io;
+using sparse::test::bzip2Bytes;
 
 namespace {
 
@@ -104,15 +105,6 @@ std::string gzipBytes(const std::string& raw, size_t zeros = 0)
     }
     feed(std::string(), Z_FINISH);
     deflateEnd(&z);
-    return out;
-}
-
-std::string bzip2Bytes(const std::string& raw)
-{
-    std::string out(raw.size() + raw.size() / 100 + 700, '\0');
-    unsigned n = unsigned(out.size());
-    BZ2_bzBuffToBuffCompress(out.data(), &n, const_cast<char*>(raw.data()), unsigned(raw.size()), 9, 0, 0);
-    out.resize(n);
     return out;
 }
 

@@ -1,12 +1,12 @@
 // Readers beyond one 3-D volume: the frames of 4-D and 5-D scans, NIfTI-2, every NRRD
 // encoding, and data that do not match their headers.
 #include "NiftiWriter.h"
+#include "Compress.h"
 #include "TestUtil.h"
 
 #include <sparse/Exceptions.h>
 #include <sparse/io/ScanReader.h>
 
-#include <bzlib.h>
 #include <zlib.h>
 
 #include <cmath>
@@ -15,6 +15,7 @@
 
 using namespace sparse;
 using namespace sparse::io;
+using sparse::test::bzip2Bytes;
 namespace fs = std::filesystem;
 
 namespace {
@@ -263,15 +264,6 @@ std::string gzipBytes(const std::string& raw)
     deflate(&z, Z_FINISH);
     out.resize(z.total_out);
     deflateEnd(&z);
-    return out;
-}
-
-std::string bzip2Bytes(const std::string& raw)
-{
-    std::string out(raw.size() + raw.size() / 100 + 700, '\0');
-    unsigned n = unsigned(out.size());
-    BZ2_bzBuffToBuffCompress(out.data(), &n, const_cast<char*>(raw.data()), unsigned(raw.size()), 9, 0, 0);
-    out.resize(n);
     return out;
 }
 

@@ -1,13 +1,13 @@
 // Issue 34: bad input, round 3 (this file's part of it): NaN voxels read as no data, infinite
 // ones refused; compressed tails not inflated to their end; concatenated compressed streams.
 #include "NiftiWriter.h"
+#include "Compress.h"
 #include "ToolRun.h"
 
 #include <sparse/Image.h>
 
 #include <nlohmann/json.hpp>
 
-#include <bzlib.h>
 #include <zlib.h>
 
 #include <cmath>
@@ -54,15 +54,6 @@ std::vector<float> maskedBall(size_t& nan)
         nan += !in;
     }
     return v;
-}
-
-std::string bzip2(const std::string& raw)
-{
-    std::string out(raw.size() + raw.size() / 100 + 700, '\0');
-    unsigned n = unsigned(out.size());
-    BZ2_bzBuffToBuffCompress(out.data(), &n, const_cast<char*>(raw.data()), unsigned(raw.size()), 9, 0, 0);
-    out.resize(n);
-    return out;
 }
 
 } // namespace
@@ -155,7 +146,7 @@ TEST(BadInputNan, MultiStreamBzip2Converts)
     }
     std::ofstream(d + "multi.nrrd", std::ios::binary)
         << "NRRD0004\ntype: short\ndimension: 3\nsizes: 16 16 16\nendian: little\nencoding: bzip2\n\n"
-        << bzip2(raw.substr(0, 3000)) << bzip2(raw.substr(3000));
+        << bzip2Bytes(raw.substr(0, 3000)) << bzip2Bytes(raw.substr(3000));
     const Result r = convert(dir, "-o " + d + "s.vdb -i " + d + "multi.nrrd");
     ASSERT_EQ(r.rc, 0) << r.err;
     EXPECT_NE(r.out.find("multi: other, 16x16x16"), std::string::npos) << r.out;
