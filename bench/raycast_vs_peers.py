@@ -9,6 +9,11 @@ Needs python3-vtk9, xvfb and libopenvdb-tools (scripts/setup.sh --bench installs
 Prints ms per frame (min and median over all frames of all rounds) and the ratios of the
 per-round medians (min and median over the rounds): machines here are noisy, so each round
 runs all three back to back.
+
+sparse and VTK render from the same camera: the orbit about the volume's box centre at VTK's
+distance (vtk_common.orbit_frames), `sparse_bench render --fit study --distance D`. Each
+writes its last frame, and the script prints the fraction of the image each covers (pixels
+brighter than 2/255); the two must agree within 2 % (relative), or it fails.
 """
 import argparse
 import json
@@ -29,14 +34,30 @@ def run(cmd, **kw):
     return subprocess.run(cmd, check=True, capture_output=True, text=True, **kw).stdout
 
 
-def sparse_round(build, study, frames):
+# VTK's orbit distance (vtk_common.orbit_frames) for ch2's bounds (181 x 217 x 181 voxels
+# of 1 mm, voxel centres from first to last).
+VTK_DISTANCE = 0.5 * math.sqrt(180 ** 2 + 216 ** 2 + 180 ** 2) / math.sin(math.radians(15.0)) * 1.05
+
+
+def covered(path):
+    """The fraction of the image's pixels brighter than 2/255 in some channel."""
+    import numpy
+    import OpenImageIO as oiio
+    pixels = oiio.ImageInput.open(path)
+    rgb = pixels.read_image(format="uint8")[:, :, :3]
+    pixels.close()
+    return float(numpy.count_nonzero(rgb.max(axis=2) > 2)) / (rgb.shape[0] * rgb.shape[1])
+
+
+def sparse_round(build, study, frames, png):
     out = run([f"{build}/tools/sparse_bench", "raycast", study, "-m", "T1", "--size", "512x512",
-               "--step", "0.5", "--frames", str(frames), "--threads", "2", "--json"])
+               "--step", "0.5", "--frames", str(frames), "--threads", "2", "--json",
+               "--fit", "study", "--distance", f"{VTK_DISTANCE:.3f}", "--image", png])
     return json.loads(out)
 
 
-def vtk_round(frames):
-    out = run(["xvfb-run", "-a", "/usr/bin/python3", f"{HERE}/vtk_raycast.py", CH2, str(frames), "2"])
+def vtk_round(frames, png):
+    out = run(["xvfb-run", "-a", "/usr/bin/python3", f"{HERE}/vtk_raycast.py", CH2, str(frames), "2", png])
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -75,8 +96,10 @@ def main():
         run([f"{args.build}/tools/sparse_convert", "-q", "-o", study, "-i", CH2, "--name", "T1", "--kind", "MR"])
         rounds = []
         for r in range(args.rounds):
-            s = sparse_round(args.build, study, args.frames)
-            v = vtk_round(args.frames)
+            s = sparse_round(args.build, study, args.frames, f"{tmp}/sparse.png")
+            v = vtk_round(args.frames, f"{tmp}/vtk.png")
+            if r == 0:
+                cover = (covered(f"{tmp}/sparse.png"), covered(f"{tmp}/vtk.png"))
             d = vdb_render_round(study, max(3, args.frames // 4), tmp)
             rounds.append((s, v, d))
             print(f"round {r + 1}: sparse {s['median_ms']:.1f} ms, VTK {v['median_ms']:.1f} ms, "
@@ -87,6 +110,10 @@ def main():
     print("|---|---|---|")
     for i, name in enumerate(["sparse raycast", "VTK vtkFixedPointVolumeRayCastMapper", "vdb_render"]):
         print(f"| {name} | {min(col(i, 'min_ms')):.1f} | {statistics.median(col(i, 'median_ms')):.1f} |")
+    print(f"\ncovered pixels of the last frame: sparse {100 * cover[0]:.1f} %, VTK {100 * cover[1]:.1f} %")
+    if abs(cover[0] / cover[1] - 1.0) > 0.02:
+        sys.exit(f"raycast_vs_peers: sparse covers {100 * cover[0]:.1f} % of the image and VTK {100 * cover[1]:.1f} %: "
+                 "not the same framing (expected within 2 %)")
     vs_vtk = [s["median_ms"] / v["median_ms"] for s, v, _ in rounds]
     vs_vdb = [s["median_ms"] / d["median_ms"] for s, _, d in rounds]
     print(f"\nsparse / VTK: min {min(vs_vtk):.2f}x, median {statistics.median(vs_vtk):.2f}x")

@@ -13,6 +13,10 @@ add_executable(sparse_render sparse_render/main.cc)
 target_link_libraries(sparse_render PRIVATE sparse_toolsupport sparse::renderers sparse_warnings)
 install(TARGETS sparse_render RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
-add_executable(sparse_bench sparse_bench/main.cc)
+# The sampler's AVX2 gather baseline: built for AVX2, called only where the CPU has it.
+add_library(sparse_bench_gather OBJECT sparse_bench/DenseGather.cc)
+target_compile_options(sparse_bench_gather PRIVATE -mavx2)
+target_link_libraries(sparse_bench_gather PRIVATE sparse_warnings)
+add_executable(sparse_bench sparse_bench/main.cc $<TARGET_OBJECTS:sparse_bench_gather>)
 target_link_libraries(sparse_bench PRIVATE sparse_toolsupport sparse::renderers sparse_warnings)
 install(TARGETS sparse_bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

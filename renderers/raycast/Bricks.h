@@ -93,6 +93,9 @@ public:
 
     /// The gradient per quantisation unit (every gradient component lies within 32767 of them).
     float gradientStep() const { return mScale[0]; }
+    /// (gradient, value) = quantised x scales() + offsets(), channel by channel.
+    const float* scales() const { return mScale; }
+    const float* offsets() const { return mOffset; }
 
     /// Label bricks: the distinct ids, ascending.
     const std::vector<int>& labels() const { return mLabels; }

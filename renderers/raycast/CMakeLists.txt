@@ -11,8 +11,28 @@ add_library(sparse_raycast SHARED
   Volume.cc
   Spans.cc
   Bricks.cc
-  Proximity.cc)
+  Proximity.cc
+  lanes/Dispatch.cc)
 add_library(sparse::raycast ALIAS sparse_raycast)
+# The lane kernels (lanes/March.h): one source built once per instruction set with its own
+# flags, linked into the library beside the baseline code; lanes/Dispatch.cc picks one at run
+# time. They include no OpenVDB, TBB or standard-library template, so no inline function the
+# baseline uses is ever compiled for AVX. No contraction into FMA: every lane computes the
+# scalar loop's numbers.
+foreach(isa IN ITEMS sse2 avx2 avx512)
+  add_library(sparse_lanes_${isa} OBJECT lanes/March.cc)
+  set_target_properties(sparse_lanes_${isa} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  target_include_directories(sparse_lanes_${isa} PRIVATE ${PROJECT_SOURCE_DIR}/libsparse/include)
+  target_link_libraries(sparse_lanes_${isa} PRIVATE sparse_warnings)
+  target_compile_options(sparse_lanes_${isa} PRIVATE -ffp-contract=off -fno-math-errno)
+  target_sources(sparse_raycast PRIVATE $<TARGET_OBJECTS:sparse_lanes_${isa}>)
+endforeach()
+target_compile_definitions(sparse_lanes_sse2 PRIVATE SPARSE_LANES_ISA=1)
+target_compile_definitions(sparse_lanes_avx2 PRIVATE SPARSE_LANES_ISA=2)
+target_compile_options(sparse_lanes_avx2 PRIVATE -mavx2 -mpopcnt)
+target_compile_definitions(sparse_lanes_avx512 PRIVATE SPARSE_LANES_ISA=3)
+# (GCC 12 warns of its own AVX-512 intrinsics' self-initialised temporaries.)
+target_compile_options(sparse_lanes_avx512 PRIVATE -mavx512f -mavx512dq -mpopcnt -Wno-uninitialized -Wno-maybe-uninitialized)
 set_target_properties(sparse_raycast PROPERTIES VERSION ${PROJECT_VERSION} EXPORT_NAME raycast)
 target_include_directories(sparse_raycast PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>

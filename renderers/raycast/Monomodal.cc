@@ -1,4 +1,5 @@
 #include "Monomodal.h"
+#include "lanes/March.h"
 
 #include <sparse/Sampling.h>
 #include <sparse/pipeline/Inputs.h>
@@ -69,11 +70,60 @@ struct TaskState
 /// Tf1 with the sample's colour as its emission (colour modalities): Colour.
 enum class ClassKind { Tf1, Tf2, Labels, Colour };
 
+/// @brief What the lane kernel (lanes/March.h) reads of a frame: scalar grids classified by a
+/// 1D transfer function without pre-integration. Absent (kernel null) for anything else, or
+/// with SPARSE_ISA=scalar.
+struct LaneFrame
+{
+    const lanes::Kernel* kernel = nullptr;
+    lanes::Tables tables;
+    std::vector<lanes::Light> lights;
+
+    LaneFrame(const Bricks& bricks, const Classifier& cls, const Frame& frame)
+    {
+        static_assert(sizeof(Material) == lanes::kMaterialFloats * sizeof(float), "Material is not 17 floats");
+        if (cls.kind != Classifier::Kind::Function1D || frame.preintegrated) return;
+        kernel = lanes::kernel();
+        tables.stepAlpha = frame.stepAlpha.data();
+        tables.materials = &cls.tf1.tableEntry(0).alpha;
+        // Presets vary the colour along the table and keep the Phong terms: those are read once.
+        tables.uniform = (1u << lanes::kMaterialFloats) - 1u;
+        for (int i = 1; i < TransferFunction1D::kTableSize; ++i) {
+            for (int f = 0; f < lanes::kMaterialFloats; ++f) {
+                if (tables.materials[i * lanes::kMaterialFloats + f] != tables.materials[f]) tables.uniform &= ~(1u << f);
+            }
+        }
+        tables.tfLo = cls.tf1.tableLo();
+        tables.tfScale = cls.tf1.tableScale();
+        tables.tfLast = TransferFunction1D::kTableSize - 1;
+        for (int c = 0; c < 4; ++c) {
+            tables.scale[c] = bricks.scales()[c];
+            tables.offset[c] = bricks.offsets()[c];
+        }
+        const pipeline::StageFrame& stage = frame.stage;
+        tables.shade = stage.shade;
+        tables.ramp = stage.ramp;
+        for (const ShadingLights::Entry& e : stage.lights.lights) {
+            lanes::Light l;
+            l.point = e.point;
+            for (int k = 0; k < 3; ++k) {
+                l.vector[k] = e.vector[k];
+                l.radiance[k] = e.radiance[k];
+            }
+            lights.push_back(l);
+        }
+        for (int k = 0; k < 3; ++k) tables.lights.ambient[k] = stage.lights.ambient[k];
+        tables.lights.lights = {lights.data(), lights.data() + lights.size()};
+    }
+    LaneFrame(const LaneFrame&) = delete;
+};
+
 /// Front-to-back composition of one ray, equation (2). Templated on the classification and
-/// shading so the sample loop has no per-sample dispatch.
+/// shading so the sample loop has no per-sample dispatch. With @a lanes (Tf1 only) the
+/// samples of a brick go through the lane kernel, composited here in order.
 template<typename GridT, ClassKind K, bool Shade>
 RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& frame, const RayT& ray, double start,
-                    const openvdb::Vec3d& worldDir)
+                    const openvdb::Vec3d& worldDir, const LaneFrame* lanes)
 {
     RayResult r;
     pipeline::FrontToBack acc;
@@ -87,6 +137,29 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
     pipeline::BatchedFrontToBack batched(acc, stage, toEye);
     double t0, t1, k = -HUGE_VAL;
     const bool segments = frame.preintegrated || (K == ClassKind::Labels && frame.settings.preintegration);
+    // The lane kernel keeps samples in one interval of the ray: cutaways that keep the
+    // inside of their regions (an inverted region leaves this ray to the scalar loop).
+    const lanes::Kernel* kernel = nullptr;
+    lanes::Ray laneRay;
+    if constexpr (K == ClassKind::Tf1) {
+        kernel = lanes ? lanes->kernel : nullptr;
+        for (int i = 0; i < task.clip.count; ++i) {
+            if (task.clip.invert[i]) kernel = nullptr;
+        }
+        if (kernel) {
+            for (int a = 0; a < 3; ++a) {
+                laneRay.eye[a] = eye[a];
+                laneRay.dir[a] = dir[a];
+                laneRay.toEye[a] = toEye[a];
+                laneRay.origin[a] = task.origin[a];
+                laneRay.worldDir[a] = worldDir[a];
+            }
+            laneRay.step = frame.step;
+            laneRay.clipLo = task.clip.lo;
+            laneRay.clipHi = task.clip.hi;
+            laneRay.pointLights = stage.lights.anyPoint;
+        }
+    }
     while (spans.next(t0, t1)) {
         if (t0 > task.clip.hi) break;  // past what the cutaway keeps
         // Samples sit on a lattice fixed to the ray origin, so spans never shift them; k
@@ -110,6 +183,25 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                 continue;
             } else {
                 task.lastOn = true;
+            }
+            if (kernel) {
+                // This sample and those after it in its brick, W at a time.
+                const Bricks::Brick& b = task.cursor.brick();
+                const lanes::Brick brick{b.voxels[0].data(), reinterpret_cast<const std::uint32_t*>(&task.cursor.visible()),
+                                         {b.origin.x() >> 3, b.origin.y() >> 3, b.origin.z() >> 3}};
+                lanes::Batch out;
+                kernel->march(lanes->tables, laneRay, brick, k, t1, out);
+                for (int i = 0; i < out.taken; ++i) {
+                    if (!((out.sampled >> i) & 1u)) continue;
+                    ++r.samples;
+                    if (out.alpha[i] <= 0.0f) continue;
+                    const openvdb::Vec3s c(out.rgb[0][i], out.rgb[1][i], out.rgb[2][i]);
+                    if (acc.add(c, out.alpha[i], out.t[i], frame.settings.earlyTermination, frame.settings.depthThreshold)) {
+                        return finished(acc, r);
+                    }
+                }
+                k += double(out.taken - 1);
+                continue;
             }
             ++r.samples;
             const Material* mat = nullptr;
@@ -284,11 +376,13 @@ void renderVolume(const Volume<GridT>& vol, const Classifier& cls, const Frame& 
     case BlendMode::Average: return projection(std::integral_constant<BlendMode, BlendMode::Average>{});
     case BlendMode::Composite: break;
     }
+    const LaneFrame laneFrame(*vol.bricks, cls, frame);
+    const LaneFrame* lanes = laneFrame.kernel ? &laneFrame : nullptr;
     auto compose = [&](auto kind, auto shade) {
         constexpr ClassKind K = decltype(kind)::value;
         constexpr bool S = decltype(shade)::value;
         run([&](TaskState<GridT>& task, const RayT& r, double t, const openvdb::Vec3d& d) {
-            return composite<GridT, K, S>(task, cls, frame, r, t, d);
+            return composite<GridT, K, S>(task, cls, frame, r, t, d, lanes);
         });
     };
     using Shaded = std::true_type;

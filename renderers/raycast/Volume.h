@@ -146,6 +146,10 @@ public:
         return mBricks->trilinear(*mBrick, c.x() & 7, c.y() & 7, c.z() & 7, fx, fy, fz);
     }
 
+    /// The brick and visible cells of the last state() call (not kNoLeaf).
+    const Bricks::Brick& brick() const { return *mBrick; }
+    const Bricks::CellMask& visible() const { return *mMask; }
+
     /// Index of the brick of the last state() call (not kNoLeaf).
     size_t index() const { return mBricks->indexOf(mBrick); }
 

@@ -16,6 +16,7 @@
 // of a transfer-function change. sampler prints samples per second on one thread of the
 // raycaster (monomodal and per fusion mode) beside plain dense trilinear sampling of the
 // same grid along the same kind of rays: the distance to the machine's limit as a number.
+#include "DenseGather.h"
 #include "ToolSupport.h"
 
 #include <sparse/Exceptions.h>
@@ -240,9 +241,10 @@ int table1(const std::string& studyPath, const std::string& rendererName, const 
 /// `sparse_bench sampler`. Rays of an orbit of @a frames orthographic views, @a width x
 /// @a height of them across the box's bounding sphere, @a step voxels apart; each sample
 /// is eight loads and seven lerps from a dense float copy, summed so that none is dropped.
+/// With @a gather, eight samples of a ray at a time by AVX2 gathers (DenseGather.cc).
 /// Returns samples per second.
 double denseTrilinearRate(const openvdb::FloatGrid& grid, const openvdb::CoordBBox& box, int width, int height, int frames,
-                          double step, double elevation, std::uint64_t& count)
+                          double step, double elevation, std::uint64_t& count, bool gather = false)
 {
     const openvdb::Coord dim = box.dim();
     const size_t nx = size_t(dim.x()), ny = size_t(dim.y()), nz = size_t(dim.z());
@@ -280,6 +282,13 @@ double denseTrilinearRate(const openvdb::FloatGrid& grid, const openvdb::CoordBB
                 t1 = std::min(t1, a1 - 1e-6);
             }
             float acc1 = 0.0f;
+            if (gather) {
+                const int n = t1 > t0 ? int(std::ceil((t1 - t0) / step)) : 0;
+                const float of[3] = {float(o[0]), float(o[1]), float(o[2])}, df[3] = {float(d[0]), float(d[1]), float(d[2])};
+                sum += bench::denseGatherRay(dense.data(), int(nx), int(ny), int(nz), of, df, float(t0), float(step), n);
+                count += std::uint64_t(n);
+                continue;
+            }
             for (double t = t0; t < t1; t += step) {
                 const float px = float(o[0] + t * d[0]), py = float(o[1] + t * d[1]), pz = float(o[2] + t * d[2]);
                 const int x = std::min(int(px), int(nx) - 2), y = std::min(int(py), int(ny) - 2), z = std::min(int(pz), int(nz) - 2);
@@ -335,6 +344,13 @@ int sampler(const std::string& studyPath, const std::string& modality, const std
                 "|---|---|---|---|\n", width, height, frames, step);
     std::printf("| dense trilinear baseline (%s, plain scalar code, no classification) | %.1f | 1.00 | %.0f |\n",
                 m.name().c_str(), 1e-6 * base, double(baseCount) / frames);
+    if (__builtin_cpu_supports("avx2")) {
+        std::uint64_t gatherCount = 0;
+        const double gathered = denseTrilinearRate(*m.gridAs<openvdb::FloatGrid>(), m.indexBBox(), width, height, frames, step,
+                                                   elevation, gatherCount, true);
+        std::printf("| dense trilinear baseline, AVX2 gathers (8 samples of a ray at a time) | %.1f | %.2f | %.0f |\n",
+                    1e-6 * gathered, gathered / base, double(gatherCount) / frames);
+    }
     Scene mono = defaultScene();
     mono.modality = m.name();
     const auto [ms, mt] = orbit(mono);
@@ -387,6 +403,13 @@ int run(int argc, char** argv)
     rc->add_option("--frames", frames, "frames over a full orbit (>= 1)")->check(CLI::Range(1, 10000));
     rc->add_option("--threads", threads, "worker threads (0 = all cores)");
     rc->add_flag("--json", json, "print one JSON line");
+    std::string fit = "visible", imagePath;
+    double distance = 0.0;
+    rc->add_option("--fit", fit, "what the orbit frames: the visible cells or the study's box")
+        ->check(CLI::IsMember({"visible", "study"}));
+    rc->add_option("--distance", distance, "eye distance from the framed box's centre in mm (0: fit the box)")
+        ->check(CLI::NonNegativeNumber);
+    rc->add_option("--image", imagePath, "write the last frame to this image (PNG, EXR, JPEG)");
     std::string inputs = "T1,AAL,SPECT", modeList = "pf,pgf,mf,sf,cf", jsonPath;
     int repeats = 5;
     CLI::App* t1 = app.add_subcommand("table1", "the paper's Table 1: full vs intermediate pipeline per fusion mode");
@@ -461,6 +484,8 @@ int run(int argc, char** argv)
     }
     scene.camera.view.clear();
     scene.camera.elevation = elevation;
+    scene.camera.fit = fit == "study" ? CameraSpec::Fit::Study : CameraSpec::Fit::Visible;
+    scene.camera.distance = distance;
     scene.validate();
 
     const Study s = Study::load(study);
@@ -484,12 +509,14 @@ int run(int argc, char** argv)
     for (int i = 0; i < frames; ++i) {
         scene.camera.azimuth = 360.0 * i / frames;
         RenderStats stats;
+        Image image;
         if (session) {
             session->setCamera(scene.camera);
-            session->render(&stats);
+            image = session->render(&stats);
         } else {
-            renderer->render(s, scene, &stats);
+            image = renderer->render(s, scene, &stats);
         }
+        if (i + 1 == frames && !imagePath.empty()) image.write(imagePath, scene.background, true);
         if (i == 0) setup = stats.setupSeconds;
         if (slicer && i > 0) {
             uploaded += slicer->brickStats().uploaded;

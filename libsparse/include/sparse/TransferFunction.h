@@ -57,6 +57,9 @@ public:
         return int(t + 0.5f);
     }
     const Material& tableEntry(int index) const { return mTable[size_t(index)]; }
+    /// tableIndex() in lanes (raycast/lanes): (value - tableLo()) * tableScale(), clamped, rounded.
+    float tableLo() const { return mLo; }
+    float tableScale() const { return mScale; }
 
     /// Exact piecewise-linear evaluation (no table), for tests and table building.
     Material evaluate(double value) const;
