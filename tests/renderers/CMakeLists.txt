@@ -10,6 +10,7 @@ add_executable(sparse_render_tests
   raycast/TestRaycastFusion.cc
   raycast/TestRaycastReplay.cc
   raycast/TestRaycastSurface.cc
+  raycast/TestRaycastLanes.cc
   TestModalityDefaults.cc
   splat/TestSplat.cc
   shearwarp/TestShearWarp.cc
@@ -20,3 +21,12 @@ target_compile_definitions(sparse_render_tests PRIVATE SPARSE_SHARED_DATA_DIR="$
   SPARSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(sparse_render_tests PRIVATE sparse::renderers GTest::gtest_main sparse_warnings)
 gtest_discover_tests(sparse_render_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS render)
+# The lane kernels define nothing but their kernel (tests/scripts/lane_symbols.sh).
+add_test(NAME raycast.LaneObjectsDefineOnlyTheirKernel
+  COMMAND bash ${PROJECT_SOURCE_DIR}/tests/scripts/lane_symbols.sh
+    $<TARGET_OBJECTS:sparse_lanes_sse2> $<TARGET_OBJECTS:sparse_lanes_avx2> $<TARGET_OBJECTS:sparse_lanes_avx512>)
+set_tests_properties(raycast.LaneObjectsDefineOnlyTheirKernel PROPERTIES LABELS render)
+# The raycaster's tests again with the SSE2 lane kernel forced (the native ISA runs above).
+gtest_discover_tests(sparse_render_tests DISCOVERY_TIMEOUT 60 TEST_PREFIX "sse2:"
+  TEST_FILTER "Raycast*:*/raycast"
+  PROPERTIES LABELS render ENVIRONMENT SPARSE_ISA=sse2)

@@ -544,3 +544,48 @@ TEST(SparseConvert, FramesOfADynamicPetBecomeModalitiesCarryingTheirTimes)
     ASSERT_EQ(convert(dir, "-q -o " + d + "late.vdb -i " + d + "pet.nii.gz --frames 2:").rc, 0);
     EXPECT_EQ(Study::load(d + "late.vdb").size(), 2u);
 }
+
+// The raycaster's lane kernels (SPARSE_ISA) render the scalar loop's image: the EXR (RGBA,
+// depth) and PNG byte for byte, on the phantom and on Colin27 (opaque skin, a translucent
+// preset with point-free lighting, a cutaway), for every instruction set this CPU runs. An
+// unknown or unrunnable SPARSE_ISA is one error line and exit 1.
+TEST(SparseRender, EveryLaneKernelRendersTheScalarLoopsImage)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 2 -o " + d + "p.vdb").rc, 0);
+    std::vector<std::pair<std::string, std::string>> cases = {{"p.vdb", "--size 96x96"}, {"p.vdb", "--size 96x96 --tf hot-metal"}};
+    const std::string ch2 = "/usr/share/mricron/templates/ch2.nii.gz";
+    if (fs::exists(ch2)) {
+        ASSERT_EQ(convert(dir, "-q -o " + d + "c.vdb -i " + ch2 + " --name T1 --kind MR").rc, 0);
+        cases.push_back({"c.vdb", "--size 128x128"});
+        cases.push_back({"c.vdb", "--size 128x128 --tf hot-metal --view left --no-jitter"});
+        std::ofstream(d + "cut.json") << R"({"clip": {"planes": [{"point": [0, 10, 20], "normal": [0, 0.3, 1]}]}})";
+        cases.push_back({"c.vdb", "--size 128x128 -s " + d + "cut.json"});
+    } else {
+        std::cout << "skipped Colin27: " << ch2 << " is absent (Debian's mricron-data)\n";
+    }
+    std::vector<std::string> isas = {"sse2"};
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt")) isas.push_back("avx2");
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq")) isas.push_back("avx512");
+    for (size_t c = 0; c < cases.size(); ++c) {
+        for (const std::string ext : {".exr", ".png"}) {
+            const std::string args = d + cases[c].first + " " + cases[c].second + " -q --force -o ";
+            ASSERT_EQ(run(dir, "SPARSE_ISA=scalar " + std::string(SPARSE_RENDER_EXE), args + d + "scalar" + ext).rc, 0) << args;
+            const std::string want = slurp(d + "scalar" + ext);
+            ASSERT_GT(want.size(), 1000u);
+            for (const std::string& isa : isas) {
+                ASSERT_EQ(run(dir, "SPARSE_ISA=" + isa + " " + std::string(SPARSE_RENDER_EXE), args + d + isa + ext).rc, 0);
+                EXPECT_TRUE(slurp(d + isa + ext) == want) << isa << " differs from the scalar loop: " << args << ext;
+            }
+        }
+    }
+    for (const std::string bad : {"avx3", "AVX2", "neon"}) {
+        const Result r = run(dir, "SPARSE_ISA=" + bad + " " + std::string(SPARSE_RENDER_EXE), d + "p.vdb --size 16x16 -o " + d + "bad.png");
+        EXPECT_EQ(r.rc, 1) << bad;
+        EXPECT_EQ(r.errLines(), 1) << r.err;
+        EXPECT_NE(r.err.find("SPARSE_ISA=" + bad + ": unknown instruction set; expected scalar, sse2, avx2 or avx512"),
+                  std::string::npos) << r.err;
+        EXPECT_FALSE(fs::exists(d + "bad.png"));
+    }
+}

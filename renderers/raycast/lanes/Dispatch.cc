@@ -17,8 +17,10 @@ const Kernel kAvx512{"avx512", 16, &marchAvx512};
 
 bool runs(const Kernel& k)
 {
-    if (&k == &kAvx512) return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq");
-    if (&k == &kAvx2) return __builtin_cpu_supports("avx2");
+    if (&k == &kAvx512) {
+        return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("popcnt");
+    }
+    if (&k == &kAvx2) return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt");
     return true;  // x86-64 has SSE2
 }
 
@@ -26,11 +28,10 @@ const Kernel* pick()
 {
     __builtin_cpu_init();
     const char* forced = std::getenv("SPARSE_ISA");
-    if (!forced || !*forced) {
-        if (runs(kAvx512)) return &kAvx512;
-        if (runs(kAvx2)) return &kAvx2;
-        return &kSse2;
-    }
+    // Measured (docs/performance.md): eight AVX2 lanes beat sixteen AVX-512 ones (a ray's
+    // samples in one brick fill eight, not sixteen), and the scalar loop, whose trilinear
+    // step is already SSE over the four channels, beats four SSE2 lanes.
+    if (!forced || !*forced) return runs(kAvx2) ? &kAvx2 : nullptr;
     const std::string isa(forced);
     if (isa == "scalar") return nullptr;
     for (const Kernel* k : {&kSse2, &kAvx2, &kAvx512}) {

@@ -103,8 +103,8 @@ struct Kernel
     MarchFn march;
 };
 
-/// @brief The kernel for this process, picked once: the widest the CPU runs, or the one
-/// SPARSE_ISA names (sse2, avx2, avx512; "scalar" gives null: the scalar sample loop).
+/// @brief The kernel for this process, picked once: AVX2 where the CPU runs it, else null
+/// (the scalar sample loop); or the one SPARSE_ISA names (sse2, avx2, avx512; "scalar": null).
 /// @throw ValueError for an unknown SPARSE_ISA or one this CPU cannot run.
 const Kernel* kernel();
 
