@@ -3,7 +3,7 @@
 the same run, on Colin27 T1 at 512x512, step 0.5 voxel, one directional light,
 surface-and-volume shading, 2 threads. Load time excluded for all three.
 
-  bench/raycast_vs_peers.py [--rounds 3] [--frames 12] [--build build]
+  bench/raycast_vs_peers.py [--rounds 3] [--frames 12] [--build build] [--isa avx2,scalar]
 
 Needs python3-vtk9, xvfb and libopenvdb-tools (scripts/setup.sh --bench installs them).
 Prints ms per frame (min and median over all frames of all rounds) and the ratios of the
@@ -12,8 +12,10 @@ runs all three back to back.
 
 sparse and VTK render from the same camera: the orbit about the volume's box centre at VTK's
 distance (vtk_common.orbit_frames), `sparse_bench render --fit study --distance D`. Each
-writes its last frame, and the script prints the fraction of the image each covers (pixels
-brighter than 2/255); the two must agree within 2 % (relative), or it fails.
+writes its first (anterior) frame, and the script prints the fraction of the image each covers (pixels
+brighter than 2/255); the two must agree within 2 % (relative), or it fails. --isa runs
+sparse once per SPARSE_ISA value in each round (default: the process's own choice only), so
+that the lane kernels and the scalar loop are compared in one run.
 """
 import argparse
 import json
@@ -49,10 +51,11 @@ def covered(path):
     return float(numpy.count_nonzero(rgb.max(axis=2) > 2)) / (rgb.shape[0] * rgb.shape[1])
 
 
-def sparse_round(build, study, frames, png):
+def sparse_round(build, study, frames, png, isa=None):
+    env = dict(os.environ, SPARSE_ISA=isa) if isa else None
     out = run([f"{build}/tools/sparse_bench", "raycast", study, "-m", "T1", "--size", "512x512",
                "--step", "0.5", "--frames", str(frames), "--threads", "2", "--json",
-               "--fit", "study", "--distance", f"{VTK_DISTANCE:.3f}", "--image", png])
+               "--fit", "study", "--distance", f"{VTK_DISTANCE:.3f}", "--image", png], env=env)
     return json.loads(out)
 
 
@@ -90,34 +93,39 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--build", default=os.path.join(ROOT, "build"))
+    ap.add_argument("--isa", default="", help="comma-separated SPARSE_ISA values for sparse (default: its own choice)")
     args = ap.parse_args()
+    isas = [i for i in args.isa.split(",") if i] or [None]
+    names = [f"sparse raycast ({i})" if i else "sparse raycast" for i in isas]
     with tempfile.TemporaryDirectory() as tmp:
         study = f"{tmp}/mni.vdb"
         run([f"{args.build}/tools/sparse_convert", "-q", "-o", study, "-i", CH2, "--name", "T1", "--kind", "MR"])
         rounds = []
         for r in range(args.rounds):
-            s = sparse_round(args.build, study, args.frames, f"{tmp}/sparse.png")
+            sparse = [sparse_round(args.build, study, args.frames, f"{tmp}/sparse.png", i) for i in isas]
             v = vtk_round(args.frames, f"{tmp}/vtk.png")
             if r == 0:
                 cover = (covered(f"{tmp}/sparse.png"), covered(f"{tmp}/vtk.png"))
             d = vdb_render_round(study, max(3, args.frames // 4), tmp)
-            rounds.append((s, v, d))
-            print(f"round {r + 1}: sparse {s['median_ms']:.1f} ms, VTK {v['median_ms']:.1f} ms, "
-                  f"vdb_render {d['median_ms']:.1f} ms (medians)", file=sys.stderr)
+            rounds.append(sparse + [v, d])
+            print(f"round {r + 1}: " + ", ".join(f"{n} {s['median_ms']:.1f} ms" for n, s in zip(names, sparse)) +
+                  f", VTK {v['median_ms']:.1f} ms, vdb_render {d['median_ms']:.1f} ms (medians)", file=sys.stderr)
     def col(i, key):
         return [rd[i][key] for rd in rounds]
-    print("| renderer (512x512, Colin27 T1, step 0.5 voxel, 2 threads) | min ms/frame | median ms/frame |")
+    n = len(isas)
+    print("| renderer (512x512, Colin27 T1, step 0.5 voxel, 2 threads, one camera) | min ms/frame | median ms/frame |")
     print("|---|---|---|")
-    for i, name in enumerate(["sparse raycast", "VTK vtkFixedPointVolumeRayCastMapper", "vdb_render"]):
+    for i, name in enumerate(names + ["VTK vtkFixedPointVolumeRayCastMapper", "vdb_render"]):
         print(f"| {name} | {min(col(i, 'min_ms')):.1f} | {statistics.median(col(i, 'median_ms')):.1f} |")
-    print(f"\ncovered pixels of the last frame: sparse {100 * cover[0]:.1f} %, VTK {100 * cover[1]:.1f} %")
+    print(f"\ncovered pixels of the anterior frame: sparse {100 * cover[0]:.1f} %, VTK {100 * cover[1]:.1f} %")
     if abs(cover[0] / cover[1] - 1.0) > 0.02:
         sys.exit(f"raycast_vs_peers: sparse covers {100 * cover[0]:.1f} % of the image and VTK {100 * cover[1]:.1f} %: "
                  "not the same framing (expected within 2 %)")
-    vs_vtk = [s["median_ms"] / v["median_ms"] for s, v, _ in rounds]
-    vs_vdb = [s["median_ms"] / d["median_ms"] for s, _, d in rounds]
-    print(f"\nsparse / VTK: min {min(vs_vtk):.2f}x, median {statistics.median(vs_vtk):.2f}x")
-    print(f"sparse / vdb_render: min {min(vs_vdb):.2f}x, median {statistics.median(vs_vdb):.2f}x")
+    for i, name in enumerate(names):
+        vs_vtk = [rd[i]["median_ms"] / rd[n]["median_ms"] for rd in rounds]
+        vs_vdb = [rd[i]["median_ms"] / rd[n + 1]["median_ms"] for rd in rounds]
+        print(f"{name} / VTK: min {min(vs_vtk):.2f}x, median {statistics.median(vs_vtk):.2f}x; "
+              f"/ vdb_render: min {min(vs_vdb):.2f}x, median {statistics.median(vs_vdb):.2f}x")
 
 
 if __name__ == "__main__":

@@ -38,8 +38,8 @@ def mr_skin_property(lo, hi):
 
 
 def orbit_frames(volume, bounds, frames, size=512, png=None):
-    """Render @a frames frames of the orbit; return their times in ms (and write the last
-    frame to @a png if given)."""
+    """Render @a frames frames of the orbit; return their times in ms (and write the first,
+    anterior frame to @a png if given)."""
     renderer = vtk.vtkRenderer()
     renderer.AddVolume(volume)
     renderer.SetBackground(0, 0, 0)
@@ -71,12 +71,12 @@ def orbit_frames(volume, bounds, frames, size=512, png=None):
         t0 = time.perf_counter()
         window.Render()
         times.append(1000.0 * (time.perf_counter() - t0))
-    if png:
-        w2i = vtk.vtkWindowToImageFilter()
-        w2i.SetInput(window)
-        w2i.Update()
-        writer = vtk.vtkPNGWriter()
-        writer.SetFileName(png)
-        writer.SetInputConnection(w2i.GetOutputPort())
-        writer.Write()
+        if png and i == 0:
+            w2i = vtk.vtkWindowToImageFilter()
+            w2i.SetInput(window)
+            w2i.Update()
+            writer = vtk.vtkPNGWriter()
+            writer.SetFileName(png)
+            writer.SetInputConnection(w2i.GetOutputPort())
+            writer.Write()
     return times, window

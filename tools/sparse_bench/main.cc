@@ -409,7 +409,7 @@ int run(int argc, char** argv)
         ->check(CLI::IsMember({"visible", "study"}));
     rc->add_option("--distance", distance, "eye distance from the framed box's centre in mm (0: fit the box)")
         ->check(CLI::NonNegativeNumber);
-    rc->add_option("--image", imagePath, "write the last frame to this image (PNG, EXR, JPEG)");
+    rc->add_option("--image", imagePath, "write the first frame (azimuth 0) to this image (PNG, EXR, JPEG)");
     std::string inputs = "T1,AAL,SPECT", modeList = "pf,pgf,mf,sf,cf", jsonPath;
     int repeats = 5;
     CLI::App* t1 = app.add_subcommand("table1", "the paper's Table 1: full vs intermediate pipeline per fusion mode");
@@ -516,7 +516,7 @@ int run(int argc, char** argv)
         } else {
             image = renderer->render(s, scene, &stats);
         }
-        if (i + 1 == frames && !imagePath.empty()) image.write(imagePath, scene.background, true);
+        if (i == 0 && !imagePath.empty()) image.write(imagePath, scene.background, true);
         if (i == 0) setup = stats.setupSeconds;
         if (slicer && i > 0) {
             uploaded += slicer->brickStats().uploaded;
