@@ -1,5 +1,5 @@
 #include "Monomodal.h"
-#include "lanes/March.h"
+#include "lanes/Setup.h"
 
 #include <sparse/Sampling.h>
 #include <sparse/pipeline/Inputs.h>
@@ -103,17 +103,7 @@ struct LaneFrame
         const pipeline::StageFrame& stage = frame.stage;
         tables.shade = stage.shade;
         tables.ramp = stage.ramp;
-        for (const ShadingLights::Entry& e : stage.lights.lights) {
-            lanes::Light l;
-            l.point = e.point;
-            for (int k = 0; k < 3; ++k) {
-                l.vector[k] = e.vector[k];
-                l.radiance[k] = e.radiance[k];
-            }
-            lights.push_back(l);
-        }
-        for (int k = 0; k < 3; ++k) tables.lights.ambient[k] = stage.lights.ambient[k];
-        tables.lights.lights = {lights.data(), lights.data() + lights.size()};
+        lanes::setLights(stage.lights, lights, tables.lights);
     }
     LaneFrame(const LaneFrame&) = delete;
 };

@@ -1,6 +1,6 @@
 /// @file raycast/lanes/Dispatch.cc
 /// @brief Picks the lane kernel once per process (baseline code: no AVX here).
-#include "March.h"
+#include "Setup.h"
 
 #include <sparse/Exceptions.h>
 
@@ -46,6 +46,22 @@ const Kernel* pick()
 }
 
 } // namespace
+
+void setLights(const ShadingLights& lights, std::vector<Light>& storage, Lights& out)
+{
+    storage.clear();
+    for (const ShadingLights::Entry& e : lights.lights) {
+        Light l;
+        l.point = e.point;
+        for (int k = 0; k < 3; ++k) {
+            l.vector[k] = e.vector[k];
+            l.radiance[k] = e.radiance[k];
+        }
+        storage.push_back(l);
+    }
+    for (int k = 0; k < 3; ++k) out.ambient[k] = lights.ambient[k];
+    out.lights = {storage.data(), storage.data() + storage.size()};
+}
 
 const Kernel* kernel()
 {

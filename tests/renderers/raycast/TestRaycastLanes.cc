@@ -5,7 +5,7 @@
 #include "TestUtil.h"
 
 #include "Bricks.h"
-#include "lanes/March.h"
+#include "lanes/Setup.h"
 
 #include <sparse/TransferFunction.h>
 #include <sparse/pipeline/Shading.h>
@@ -105,17 +105,7 @@ TEST(RaycastLanes, EveryLaneIsTheScalarSampleBitForBit)
     tables.shade = true;
     tables.ramp = ramp;
     std::vector<lanes::Light> laneLights;
-    for (const ShadingLights::Entry& e : lights.lights) {
-        lanes::Light l;
-        l.point = e.point;
-        for (int k = 0; k < 3; ++k) {
-            l.vector[k] = e.vector[k];
-            l.radiance[k] = e.radiance[k];
-        }
-        laneLights.push_back(l);
-    }
-    for (int k = 0; k < 3; ++k) tables.lights.ambient[k] = lights.ambient[k];
-    tables.lights.lights = {laneLights.data(), laneLights.data() + laneLights.size()};
+    lanes::setLights(lights, laneLights, tables.lights);
 
     std::mt19937 rng(7);
     std::uniform_real_distribution<double> u(-1.0, 1.0);
