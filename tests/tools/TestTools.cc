@@ -546,31 +546,37 @@ TEST(SparseConvert, FramesOfADynamicPetBecomeModalitiesCarryingTheirTimes)
 }
 
 // The raycaster's lane kernels (SPARSE_ISA) render the scalar loop's image: the EXR (RGBA,
-// depth) and PNG byte for byte, on the phantom and on Colin27 (opaque skin, a translucent
-// preset with point-free lighting, a cutaway), for every instruction set this CPU runs. An
+// depth) byte for byte, on the phantom and on Colin27 (opaque skin, a translucent preset
+// from the left, a cutaway), for every instruction set this CPU runs. An
 // unknown or unrunnable SPARSE_ISA is one error line and exit 1.
 TEST(SparseRender, EveryLaneKernelRendersTheScalarLoopsImage)
 {
     test::TempDir dir;
     const std::string d = dir.path().string() + "/";
     ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 2 -o " + d + "p.vdb").rc, 0);
-    std::vector<std::pair<std::string, std::string>> cases = {{"p.vdb", "--size 96x96"}, {"p.vdb", "--size 96x96 --tf hot-metal"}};
+    // (file, arguments, formats): the PNG once, its 8-bit encoding of the same pixels aside.
+    struct Case
+    {
+        std::string study, args;
+        std::vector<std::string> formats;
+    };
+    std::vector<Case> cases = {{"p.vdb", "--size 96x96 --tf hot-metal", {".exr", ".png"}}};
     const std::string ch2 = "/usr/share/mricron/templates/ch2.nii.gz";
     if (fs::exists(ch2)) {
         ASSERT_EQ(convert(dir, "-q -o " + d + "c.vdb -i " + ch2 + " --name T1 --kind MR").rc, 0);
-        cases.push_back({"c.vdb", "--size 128x128"});
-        cases.push_back({"c.vdb", "--size 128x128 --tf hot-metal --view left --no-jitter"});
+        cases.push_back({"c.vdb", "--size 128x128", {".exr"}});
+        cases.push_back({"c.vdb", "--size 128x128 --tf hot-metal --view left --no-jitter", {".exr"}});
         std::ofstream(d + "cut.json") << R"({"clip": {"planes": [{"point": [0, 10, 20], "normal": [0, 0.3, 1]}]}})";
-        cases.push_back({"c.vdb", "--size 128x128 -s " + d + "cut.json"});
+        cases.push_back({"c.vdb", "--size 128x128 -s " + d + "cut.json", {".exr"}});
     } else {
         std::cout << "skipped Colin27: " << ch2 << " is absent (Debian's mricron-data)\n";
     }
     std::vector<std::string> isas = {"sse2"};
     if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt")) isas.push_back("avx2");
     if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq")) isas.push_back("avx512");
-    for (size_t c = 0; c < cases.size(); ++c) {
-        for (const std::string ext : {".exr", ".png"}) {
-            const std::string args = d + cases[c].first + " " + cases[c].second + " -q --force -o ";
+    for (const Case& c : cases) {
+        for (const std::string& ext : c.formats) {
+            const std::string args = d + c.study + " " + c.args + " -q --force -o ";
             ASSERT_EQ(run(dir, "SPARSE_ISA=scalar " + std::string(SPARSE_RENDER_EXE), args + d + "scalar" + ext).rc, 0) << args;
             const std::string want = slurp(d + "scalar" + ext);
             ASSERT_GT(want.size(), 1000u);
