@@ -1,7 +1,7 @@
 /// @file raycast/lanes/March.cc
 /// @brief The lane kernel of March.h, built once per instruction set: SPARSE_LANES_ISA is
-/// 1 (SSE2, Float4), 2 (AVX2, Float8) or 3 (AVX-512, Float16). Only the loads and gathers
-/// are written per set; the arithmetic is the pipeline's templates on the lane type, the
+/// 1 (SSE2, Float4), 2 (AVX2, Float8) or 3 (AVX-512, Float16). Only the loads, gathers and
+/// transposes are written per set; the arithmetic is the pipeline's templates on the lane type, the
 /// same operations in the same order as the scalar loop (built with -ffp-contract=off), so
 /// every lane gives the scalar sample's numbers bit for bit.
 #include "March.h"
@@ -20,11 +20,9 @@ constexpr int W = 16;
 using F = Float16;
 using I = Int16;
 using M = Mask16;
-SPARSE_INLINE I iload(const int* p) { return {_mm512_load_si512(p)}; }
 SPARSE_INLINE void istore(I a, int* p) { _mm512_store_si512(p, a.v); }
 SPARSE_INLINE I iset(int x) { return {_mm512_set1_epi32(x)}; }
 SPARSE_INLINE I add(I a, I b) { return {_mm512_add_epi32(a.v, b.v)}; }
-SPARSE_INLINE I sub(I a, I b) { return {_mm512_sub_epi32(a.v, b.v)}; }
 SPARSE_INLINE I mul(I a, int b) { return {_mm512_mullo_epi32(a.v, _mm512_set1_epi32(b))}; }
 SPARSE_INLINE I andc(I a, int c) { return {_mm512_and_si512(a.v, _mm512_set1_epi32(c))}; }
 SPARSE_INLINE I shr(I a, int n) { return {_mm512_srai_epi32(a.v, n)}; }
@@ -47,11 +45,9 @@ constexpr int W = 8;
 using F = Float8;
 using I = Int8;
 using M = Mask8;
-SPARSE_INLINE I iload(const int* p) { return {_mm256_load_si256(reinterpret_cast<const __m256i*>(p))}; }
 SPARSE_INLINE void istore(I a, int* p) { _mm256_store_si256(reinterpret_cast<__m256i*>(p), a.v); }
 SPARSE_INLINE I iset(int x) { return {_mm256_set1_epi32(x)}; }
 SPARSE_INLINE I add(I a, I b) { return {_mm256_add_epi32(a.v, b.v)}; }
-SPARSE_INLINE I sub(I a, I b) { return {_mm256_sub_epi32(a.v, b.v)}; }
 SPARSE_INLINE I mul(I a, int b) { return {_mm256_mullo_epi32(a.v, _mm256_set1_epi32(b))}; }
 SPARSE_INLINE I andc(I a, int c) { return {_mm256_and_si256(a.v, _mm256_set1_epi32(c))}; }
 SPARSE_INLINE I shr(I a, int n) { return {_mm256_srai_epi32(a.v, n)}; }
@@ -87,7 +83,6 @@ using M = Mask4;
 SPARSE_INLINE I iload(const int* p) { return {_mm_load_si128(reinterpret_cast<const __m128i*>(p))}; }
 SPARSE_INLINE I iset(int x) { return {_mm_set1_epi32(x)}; }
 SPARSE_INLINE I add(I a, I b) { return {_mm_add_epi32(a.v, b.v)}; }
-SPARSE_INLINE I sub(I a, I b) { return {_mm_sub_epi32(a.v, b.v)}; }
 SPARSE_INLINE I shr(I a, int n) { return {_mm_srai_epi32(a.v, n)}; }
 SPARSE_INLINE I shl(I a, int n) { return {_mm_slli_epi32(a.v, n)}; }
 SPARSE_INLINE I andc(I a, int c) { return {_mm_and_si128(a.v, _mm_set1_epi32(c))}; }
