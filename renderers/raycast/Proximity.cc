@@ -62,6 +62,29 @@ LeafProximity::LeafProximity(const std::vector<openvdb::Coord>& leafOrigins, siz
         chessboardPass(&mDist[size_t(y) * sy + size_t(z)], sx, dim.x(), scratch);
 }
 
+LeafProximity::LeafProximity(StoredModel& in)
+{
+    const openvdb::Coord lo = *in.read<openvdb::Coord>(), dim = *in.read<openvdb::Coord>();
+    const std::uint64_t n = *in.read<std::uint64_t>();
+    const double cells = double(dim.x()) * double(dim.y()) * double(dim.z());
+    if (n != 0 && (dim.x() <= 0 || dim.y() <= 0 || dim.z() <= 0 || double(n) != cells)) {
+        throw FormatError("stored proximity: " + std::to_string(n) + " distances for a box of " + std::to_string(dim.x()) + " x " +
+                          std::to_string(dim.y()) + " x " + std::to_string(dim.z()) + " leaves");
+    }
+    const std::uint8_t* d = in.read<std::uint8_t>(size_t(n));
+    mMin = lo;
+    mDim = dim;
+    mDist.assign(d, d + n);
+}
+
+void LeafProximity::save(ModelWriter& out) const
+{
+    out.write(&mMin);
+    out.write(&mDim);
+    out.value(std::uint64_t(mDist.size()));
+    out.write(mDist.data(), mDist.size());
+}
+
 bool LeafProximity::advance(const RayT& ray, double& t) const
 {
     if (mDist.empty()) return true;

@@ -12,6 +12,8 @@
 /// image, are unchanged.
 #pragma once
 
+#include <sparse/ModelStore.h>
+
 #include <openvdb/openvdb.h>
 #include <openvdb/math/Ray.h>
 
@@ -30,6 +32,11 @@ public:
     explicit LeafProximity(const std::vector<openvdb::Coord>& leafOrigins, size_t maxCells = size_t(1) << 24);
 
     bool empty() const { return mDist.empty(); }
+
+    /// Read back what save() wrote. @throw FormatError for distances that do not fill the box.
+    explicit LeafProximity(StoredModel& in);
+    /// Write the box and the distances into @a out (by reference: keep this alive until stored).
+    void save(ModelWriter& out) const;
 
     /// @brief Move @a t forward along the index-space @a ray past empty leaves, up to where
     /// the ray enters the first mask leaf it meets.

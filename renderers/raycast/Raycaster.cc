@@ -155,6 +155,46 @@ Frame makeFrame(const Scene& scene, const Study& study, double finest)
     return frame;
 }
 
+/// @brief The union of @a inputs' spans in the index space of @a common (unionLeaves()), from
+/// @a store when it holds them (keyed by the inputs' mask leaves and transforms), else made
+/// and stored.
+Spans storedUnion(const std::vector<const VolumeBase*>& inputs, const VolumeBase& common, ModelStore* store)
+{
+    ModelKey key;
+    if (store) {
+        constexpr std::uint32_t kFormat = 1;  // bump when what the union or its store holds changes
+        key.add(std::uint32_t(0x554e494f)).add(kFormat);  // "UNIO"
+        key.bytes(common.spans.worldToIndex.asPointer(), 16 * sizeof(double));
+        std::vector<openvdb::Coord> origins;
+        for (const VolumeBase* in : inputs) {
+            origins.clear();
+            for (auto leaf = in->spans.mask->tree().cbeginLeaf(); leaf; ++leaf) origins.push_back(leaf->origin());
+            key.bytes(in->indexToWorld.asPointer(), 16 * sizeof(double));
+            key.add(std::uint64_t(origins.size())).add(hashBytes(origins.data(), origins.size() * sizeof(openvdb::Coord)));
+        }
+    }
+    auto make = [&] {
+        Spans s;
+        s.worldToIndex = common.spans.worldToIndex;
+        return s;
+    };
+    std::vector<openvdb::Coord> origins;  // kept until the store has written them
+    return findOrBuild<Spans>(
+        key.empty() ? nullptr : store, "raycast-spans", key,
+        [&](StoredModel& in) {
+            Spans s = make();
+            s.loadAllOn(in);
+            if (!in.atEnd()) throw FormatError("stored spans: bytes after the proximity cloud");
+            return s;
+        },
+        [&] {
+            Spans s = make();
+            s.set(unionLeaves(inputs, common));
+            return s;
+        },
+        [&](const Spans& s, ModelWriter& out) { s.saveAllOn(out, origins); });
+}
+
 /// @brief The cache key of a fused frame's ray record: what the fusion stage's inputs along
 /// each ray depend on (the weights only by what they read). Grids and models are named by
 /// address; @a keyed receives them, for the record to hold.
@@ -323,8 +363,7 @@ const Spans* Raycaster::prepareInputs(const Study& study, const FusionSpec& spec
     for (const VolumeBase* v : visible) key.push_back(v->spans.mask);
     Prepared& p = *mPrepared;
     if (key != p.unionKey) {
-        p.unionSpans.worldToIndex = common->spans.worldToIndex;
-        p.unionSpans.set(unionLeaves(visible, *common));
+        p.unionSpans = storedUnion(visible, *common, p.store);
         p.unionKey = key;
     }
     return &p.unionSpans;

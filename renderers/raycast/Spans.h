@@ -37,6 +37,14 @@ struct Spans
     /// Use @a leaves (in the index space of worldToIndex); false if it is empty.
     bool set(openvdb::BoolGrid::Ptr leaves);
 
+    /// @brief Spans over leaves whose voxels are all on (unionLeaves()) as saveAllOn() wrote
+    /// them: the leaves' origins and the proximity cloud, so neither is found again.
+    /// @throw FormatError for origins that are not leaves'.
+    void loadAllOn(StoredModel& in);
+    /// Write the mask's leaf origins (into @a origins, which must outlive @a out's storing)
+    /// and the proximity cloud.
+    void saveAllOn(ModelWriter& out, std::vector<openvdb::Coord>& origins) const;
+
     RayT indexRay(const openvdb::Vec3d& o, const openvdb::Vec3d& d) const
     {
         const openvdb::Vec4d oi = worldToIndex * openvdb::Vec4d(o.x(), o.y(), o.z(), 1.0);
