@@ -1,5 +1,6 @@
 // The camera a scene resolves to on a study: what the transfer functions show
 // (visibleWorldBBox()) and the view that fits it (resolveCamera()).
+#include <sparse/Framing.h>
 #include <sparse/ModelCache.h>
 #include <sparse/Scene.h>
 #include <sparse/Study.h>
@@ -78,20 +79,26 @@ struct VisibleBoxCache
     std::vector<Entry> entries;  ///< most recent last
 };
 
-openvdb::BBoxd visibleBox(const Modality& m, const pipeline::ResolvedInput& in)
+/// What, besides the grid, decides which of @a in's voxels are visible.
+std::string visibleKey(const pipeline::ResolvedInput& in)
 {
-    static VisibleBoxCache cache;
     std::ostringstream key;
     key.precision(17);
     key << in.visibleFrom << "/" << in.labelVisibleFrom << "/" << int(in.cls.channel) << "/" << in.field;
     if (in.label) key << "/" << std::hex << fingerprint(in.cls);
     if (in.surface) key << "/surface";
+    return key.str();
+}
+
+openvdb::BBoxd visibleBox(const Modality& m, const pipeline::ResolvedInput& in, const std::string& key)
+{
+    static VisibleBoxCache cache;
     const openvdb::GridBase::ConstPtr grid = m.grid();
     const openvdb::Index64 active = grid->activeVoxelCount();
     {
         std::lock_guard<std::mutex> lock(cache.mutex);
         for (const auto& e : cache.entries) {
-            if (e.address == grid.get() && !e.grid.expired() && e.active == active && e.key == key.str()) return e.box;
+            if (e.address == grid.get() && !e.grid.expired() && e.active == active && e.key == key) return e.box;
         }
     }
     openvdb::CoordBBox b;
@@ -107,16 +114,16 @@ openvdb::BBoxd visibleBox(const Modality& m, const pipeline::ResolvedInput& in)
     // The world box of the voxel centres (Transform maps all eight corners).
     const openvdb::BBoxd box = b.empty() ? openvdb::BBoxd() : grid->transform().indexToWorld(b);
     std::lock_guard<std::mutex> lock(cache.mutex);
-    cache.entries.push_back({grid, grid.get(), active, key.str(), box});
+    cache.entries.push_back({grid, grid.get(), active, key, box});
     if (cache.entries.size() > 16) cache.entries.erase(cache.entries.begin());
     return box;
 }
 
-} // namespace
-
-openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study)
+openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study, const VisibleBoxHook& hook)
 {
-    if (!scene.fusion && sceneModality(scene, study).isSurface()) return visibleWorldBBox(surfacesAsFusion(scene, study), study);
+    if (!scene.fusion && sceneModality(scene, study).isSurface()) {
+        return visibleWorldBBox(surfacesAsFusion(scene, study), study, hook);
+    }
     std::vector<const Modality*> modalities;
     std::vector<pipeline::ResolvedInput> inputs;
     if (scene.fusion) {
@@ -139,18 +146,26 @@ openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study)
     }
     openvdb::BBoxd out;
     for (size_t i = 0; i < inputs.size(); ++i) {
-        const openvdb::BBoxd b = visibleBox(*modalities[i], inputs[i]);
+        const std::string key = visibleKey(inputs[i]);
+        auto compute = [&] { return visibleBox(*modalities[i], inputs[i], key); };
+        const openvdb::BBoxd b = hook ? hook(*modalities[i], key, compute) : compute();
         if (b.max().x() >= b.min().x()) out.expand(b);
     }
     return out;
 }
 
-Camera resolveCamera(const Scene& scene, const Study& study)
+} // namespace
+
+openvdb::BBoxd visibleWorldBBox(const Scene& scene, const Study& study) { return visibleWorldBBox(scene, study, {}); }
+
+Camera resolveCamera(const Scene& scene, const Study& study) { return resolveCamera(scene, study, {}); }
+
+Camera resolveCamera(const Scene& scene, const Study& study, const VisibleBoxHook& hook)
 {
     const CameraSpec& c = scene.camera;
     openvdb::BBoxd box = study.worldBBox();
     if (c.fit == CameraSpec::Fit::Visible) {
-        const openvdb::BBoxd visible = visibleWorldBBox(scene, study);
+        const openvdb::BBoxd visible = visibleWorldBBox(scene, study, hook);
         if (visible.max().x() >= visible.min().x()) box = visible;
     }
     const openvdb::Vec3d centre = box.getCenter();

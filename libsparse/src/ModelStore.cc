@@ -281,7 +281,7 @@ std::string ModelStore::defaultDirectory()
 
 const std::vector<std::string>& ModelStore::kinds()
 {
-    static const std::vector<std::string> kinds = {"raycast-bricks", "raycast-cells", "raycast-spans"};
+    static const std::vector<std::string> kinds = {"raycast-bricks", "raycast-cells", "raycast-spans", "raycast-boxes"};
     return kinds;
 }
 

@@ -5,6 +5,7 @@
 #include "RayRecord.h"
 
 #include <sparse/Exceptions.h>
+#include <sparse/Framing.h>
 #include <sparse/ModelCache.h>
 #include <sparse/Models.h>
 #include <sparse/pipeline/Composite.h>
@@ -88,6 +89,28 @@ struct Raycaster::Prepared
     }
 
     /// The preparation of modality @a m (colours: read on @a channel).
+    /// @brief The camera fit's visible box of each input from the store when it holds it
+    /// (keyed by the input's bricks, so by its grid's content, and by what makes its voxels
+    /// visible), else computed and stored.
+    VisibleBoxHook storedBoxes()
+    {
+        return [this](const Modality& m, const std::string& key, const std::function<openvdb::BBoxd()>& compute) {
+            const VolumeBase* volume = nullptr;
+            for (const Entry& e : entries) if (e.source == m.grid()) volume = e.volume();
+            if (!store || !volume || volume->storeKey.empty()) return compute();
+            constexpr std::uint32_t kFormat = 1;
+            const ModelKey k = ModelKey(volume->storeKey).add(std::uint32_t(0x46495442)).add(kFormat).bytes(key.data(), key.size());  // "FITB"
+            return findOrBuild<openvdb::BBoxd>(
+                store, "raycast-boxes", k,
+                [](StoredModel& in) {
+                    const openvdb::BBoxd box = *in.read<openvdb::BBoxd>();
+                    if (!in.atEnd()) throw FormatError("stored visible box: bytes after the box");
+                    return box;
+                },
+                compute, [](const openvdb::BBoxd& box, ModelWriter& out) { out.write(&box); });
+        };
+    }
+
     Entry& get(const Modality& m, ColourChannel channel)
     {
         for (Entry& e : entries) if (e.source == m.grid() && (!e.colour || e.channel == channel)) return e;
@@ -142,10 +165,10 @@ void checkColourClassifier(const Modality& m, const Classifier& cls)
 }
 
 /// Per-frame camera, lights and step, for a frame whose finest voxel is @a finest.
-Frame makeFrame(const Scene& scene, const Study& study, double finest)
+Frame makeFrame(const Scene& scene, const Study& study, double finest, const VisibleBoxHook& boxes)
 {
     Frame frame;
-    frame.camera = resolveCamera(scene, study);
+    frame.camera = resolveCamera(scene, study, boxes);
     frame.stage.lights = ShadingLights(resolveLighting(scene, frame.camera));
     frame.stage.shade = scene.shading == ShadingModel::SurfaceAndVolume;
     frame.settings = scene.settings;
@@ -262,7 +285,7 @@ Image Raycaster::renderMonomodal(const Study& study, const Scene& scene, RenderS
     checkColourClassifier(m, cls);
     Prepared::Entry& e = mPrepared->get(m, cls.channel);
     const double finest = e.volume()->finestVoxel;
-    Frame frame = makeFrame(scene, study, finest);
+    Frame frame = makeFrame(scene, study, finest, mPrepared->storedBoxes());
     const auto [lo, hi] = m.valueRange();
     const double range = hi > lo ? hi - lo : 1.0;
     // Label surfaces: the indicator's gradient is ~0.5 per voxel at a boundary.
@@ -417,7 +440,7 @@ Image Raycaster::renderFused(const Study& study, const Scene& scene, const Rende
     if (spec.mode == FusionMode::Property) fused = resolveFusedClassifier(spec);
     double finest = 1.0;
     fusedFrame.spans = prepareInputs(study, spec, scene.clip, models, spec.mode == FusionMode::Property ? &fused : nullptr, fusedFrame, finest);
-    Frame frame = makeFrame(scene, study, finest);
+    Frame frame = makeFrame(scene, study, finest, mPrepared->storedBoxes());
     frame.stage.fused = std::move(fused);
     frame.stage.setJoint(spec);
     for (FusedInput& in : fusedFrame.inputs) in.shadedEmptyAlpha = frame.stage.stepOpacity(in.shadedEmptyAlpha);

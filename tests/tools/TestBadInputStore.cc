@@ -65,10 +65,10 @@ TEST(BadInputStore, TheStoreRemovesAndEvictsOnlyItsOwnEntries)
     const std::string args = study + " -m CT --size 32x32 --model-store " + d + " -v --force -o " + d;
     const Result first = render(dir, args + "a.png");
     ASSERT_EQ(first.rc, 0) << first.err;
-    EXPECT_NE(first.err.find("2 built and stored"), std::string::npos) << first.err;
+    EXPECT_NE(first.err.find("3 built and stored"), std::string::npos) << first.err;
     const Result cleared = render(dir, args + "a.png --clear-model-store");
     ASSERT_EQ(cleared.rc, 0) << cleared.err;
-    EXPECT_NE(cleared.err.find("cleared 2 entries"), std::string::npos) << cleared.err;
+    EXPECT_NE(cleared.err.find("cleared 3 entries"), std::string::npos) << cleared.err;
     for (const auto& [path, text] : theirs) EXPECT_EQ(slurp(path), text) << path << " changed by --clear-model-store";
     // Another modality's entries stored under a bound that the user's files alone exceed:
     // the store's older entries go, theirs stay.
@@ -154,14 +154,15 @@ TEST(BadInputStore, ModelStoreMbIsAFiniteSizeThatFits)
     // The largest bound is a bound, not zero: entries are stored.
     const Result r = render(dir, args + "17592186044415 -v");
     ASSERT_EQ(r.rc, 0) << r.err;
-    EXPECT_NE(r.err.find("2 built and stored"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("3 built and stored"), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("of 17592186044415 MiB"), std::string::npos) << r.err;
 }
 
 TEST(BadInputStore, ANewTransferFunctionDoesNotReuseTheStoredCellsOfTheOld)
 {
-    // The visible cells are stored per grid and per visibility threshold: rendered with one
-    // preset, then another from the same store, the second draws what it draws without one.
+    // The visible cells and the camera fit's box are stored per grid and per visibility
+    // threshold: rendered with one preset, then another from the same store, the second
+    // draws (and frames) what it draws without one.
     TempDir dir;
     const std::string d = dir.path().string() + "/";
     const std::string study = smallPhantom(dir);

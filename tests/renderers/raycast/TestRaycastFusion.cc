@@ -80,8 +80,8 @@ TEST(Fusion, NonAlignedMultiResolutionPairFusesInOneRender)
 
 TEST(RaycastFusion, BricksFromTheModelStoreRenderTheSameImage)
 {
-    // MR, PET and the label grid fused: scalar and label bricks, their visible cells and the
-    // union of the inputs' spans, built, stored, read back by another renderer (as a second
+    // MR, PET and the label grid fused: scalar and label bricks, their visible cells and
+    // boxes, and the union of the inputs' spans, built, stored, read back by another renderer (as a second
     // process would), then the largest entry (bricks) rebuilt when it is corrupt.
     const Study& study = phantomStudy();
     Scene s = phantomScene();
@@ -96,14 +96,14 @@ TEST(RaycastFusion, BricksFromTheModelStoreRenderTheSameImage)
     RenderContext context;
     const Image plain = raycast::Raycaster().render(study, s, context);
     context.store = &store;
-    // Per input two entries, its bricks and its visible cells under the scene's functions;
-    // and the union of the inputs' spans.
+    // Per input three entries, its bricks, its visible cells under the scene's functions and
+    // their box for the camera's fit; and the union of the inputs' spans.
     const Image built = raycast::Raycaster().render(study, s, context);
-    EXPECT_EQ(store.stats().written, 7u);
+    EXPECT_EQ(store.stats().written, 10u);
     EXPECT_EQ(store.stats().hits, 0u);
     const Image stored = raycast::Raycaster().render(study, s, context);
-    EXPECT_EQ(store.stats().hits, 7u);
-    EXPECT_EQ(store.stats().written, 7u);
+    EXPECT_EQ(store.stats().hits, 10u);
+    EXPECT_EQ(store.stats().written, 10u);
     // Flip one byte deep in the largest entry: it is rejected and built again.
     fs::path largest;
     for (const auto& e : fs::directory_iterator(store.directory())) {
@@ -118,7 +118,7 @@ TEST(RaycastFusion, BricksFromTheModelStoreRenderTheSameImage)
     }
     const Image rebuilt = raycast::Raycaster().render(study, s, context);
     EXPECT_EQ(store.stats().rejected, 1u);
-    EXPECT_EQ(store.stats().written, 8u);
+    EXPECT_EQ(store.stats().written, 11u);
     for (const Image* img : {&built, &stored, &rebuilt}) {
         for (int y = 0; y < s.height; ++y) for (int x = 0; x < s.width; ++x) {
             ASSERT_EQ(plain.rgba(x, y), img->rgba(x, y)) << x << "," << y;
