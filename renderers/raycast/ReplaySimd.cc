@@ -1,10 +1,12 @@
 // Packed re-fusion from a ray record under constant weights (without SSE2, replayRecord()
 // serves). The shading is the pipeline's (pipeline/Shading.h) on four lanes, one sample a
-// lane, so it computes what the scalar re-fusion computes.
+// lane, and sf's and cf's mixes are the pipeline's (pipeline/Fuse.h) on the four channels of
+// a sample, so it computes what the scalar re-fusion computes.
 #include "RayRecord.h"
 
 #if defined(__SSE2__)
 
+#include <sparse/pipeline/Fuse.h>
 #include <sparse/pipeline/Lanes.h>
 #include <sparse/pipeline/Shading.h>
 
@@ -168,23 +170,23 @@ bool replayPackedShaded(bool colour, const RayRecord& rec, const RayRecord::Tile
     const __m128i zeroi = _mm_setzero_si128();
     for (std::uint32_t j = ray.begin; j < ray.begin + ray.count; ++j) {
         const RayRecord::Channels* ch = &tile.stage[size_t(j) * n];
-        __m128 sum = _mm_setzero_ps();
+        // The pipeline's mixes (pipeline/Fuse.h) on the four channels of one sample.
+        Float4 sum(0.0f);
         for (size_t l = 0; l < count; ++l) {
             const size_t i = live[l];
             const __m128i raw = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(ch[i].data()));
             const __m128 v = _mm_mul_ps(_mm_cvtepi32_ps(_mm_unpacklo_epi16(raw, zeroi)), unit);
             if (!colour) {
-                // (colour, opacity) += beta (shaded colour, material opacity)
-                sum = _mm_add_ps(sum, _mm_mul_ps(_mm_set1_ps(beta[i]), v));
+                sum = pipeline::mixShading(sum, beta[i], Float4(v));
             } else {
-                // (premultiplied colour, opacity) += beta alpha (shaded colour, 1)
-                const __m128 ba = _mm_mul_ps(_mm_set1_ps(beta[i]), _mm_shuffle_ps(v, v, _MM_SHUFFLE(3, 3, 3, 3)));
-                sum = _mm_add_ps(sum, _mm_mul_ps(ba, _mm_or_ps(_mm_andnot_ps(opacityLane, v), _mm_and_ps(opacityLane, _mm_set1_ps(1.0f)))));
+                const float alpha = _mm_cvtss_f32(_mm_shuffle_ps(v, v, _MM_SHUFFLE(3, 3, 3, 3)));
+                const __m128 one = _mm_or_ps(_mm_andnot_ps(opacityLane, v), _mm_and_ps(opacityLane, _mm_set1_ps(1.0f)));
+                sum = pipeline::mixColour(sum, beta[i], alpha, Float4(one));
             }
         }
         ++r.samples;
         alignas(16) float x[4];
-        _mm_store_ps(x, sum);
+        sum.store(x);
         float a;
         openvdb::Vec3s c(x[0], x[1], x[2]);
         if (!colour) {

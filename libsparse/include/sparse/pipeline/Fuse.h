@@ -39,6 +39,23 @@ SPARSE_INLINE openvdb::Vec3s fuseGradient(const float* beta, const openvdb::Vec3
     return out;
 }
 
+/// @brief sf's mix of one input into (colour, opacity): @a sum + beta (shaded colour, material
+/// opacity). V4 is four channels (r, g, b, opacity) of one sample: openvdb::Vec4s, or
+/// Float4 in the SSE re-fusion (raycast/ReplaySimd.cc), with the same operations.
+template<typename V4>
+SPARSE_INLINE V4 mixShading(const V4& sum, float beta, const V4& shadedAlpha)
+{
+    return sum + V4(beta) * shadedAlpha;
+}
+
+/// @brief cf's mix of one input into (premultiplied colour, opacity): @a sum + beta alpha
+/// (shaded colour, 1), @a alpha its step opacity (V4 as for mixShading()).
+template<typename V4>
+SPARSE_INLINE V4 mixColour(const V4& sum, float beta, float alpha, const V4& shadedOne)
+{
+    return sum + V4(beta * alpha) * shadedOne;
+}
+
 /// Whether mode @a M fuses into one material that is then shaded (pf, pgf, mf): its
 /// samples can be fused now and shaded later (fuseMaterial(), ShadeBatch).
 constexpr bool fusesMaterial(FusionMode M)
@@ -102,26 +119,26 @@ SPARSE_INLINE bool fuseSample(const SampleInputs& s, size_t n, const StageFrame&
         if (!fuseMaterial<M>(s, n, frame, m, g, a)) return false;
         c = shadeSample<float>(m, g, frame.shade, frame.ramp, frame.lights, toEye, position);
     } else if constexpr (M == FusionMode::Shading) {
-        float am = 0.0f;
-        c = openvdb::Vec3s(0.0f);
+        openvdb::Vec4s sum(0.0f);
         for (size_t i = 0; i < n; ++i) {
             if (s.beta[i] <= 0.0f) continue;
-            am += s.beta[i] * s.alphas[i];
-            c += s.beta[i] * s.shaded[i];
+            const openvdb::Vec3s& x = s.shaded[i];
+            sum = mixShading(sum, s.beta[i], openvdb::Vec4s(x[0], x[1], x[2], s.alphas[i]));
         }
-        a = frame.stepOpacity(am);
+        c = openvdb::Vec3s(sum[0], sum[1], sum[2]);
+        a = frame.stepOpacity(sum[3]);
         if (a <= 0.0f) return false;
     } else {  // Colour: opacity-weighted RGBA of each input's whole pipeline
         static_assert(M == FusionMode::Colour);
-        openvdb::Vec3s premult(0.0f);
-        a = 0.0f;
+        openvdb::Vec4s sum(0.0f);
         for (size_t i = 0; i < n; ++i) {
             if (s.beta[i] <= 0.0f || s.alphas[i] <= 0.0f) continue;
-            a += s.beta[i] * s.alphas[i];
-            premult += s.beta[i] * s.alphas[i] * s.shaded[i];
+            const openvdb::Vec3s& x = s.shaded[i];
+            sum = mixColour(sum, s.beta[i], s.alphas[i], openvdb::Vec4s(x[0], x[1], x[2], 1.0f));
         }
+        a = sum[3];
         if (a <= 0.0f) return false;
-        c = premult / a;
+        c = openvdb::Vec3s(sum[0], sum[1], sum[2]) / a;
     }
     return true;
 }
