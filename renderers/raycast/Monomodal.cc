@@ -190,8 +190,11 @@ RayResult composite(TaskState<GridT>& task, const Classifier& cls, const Frame& 
                         return finished(acc, r);
                     }
                 }
-                k += double(out.taken - 1);
-                continue;
+                // (Lane 0 is this sample, in this brick and span: taken is at least 1.)
+                if (out.taken > 0) {
+                    k += double(out.taken - 1);
+                    continue;
+                }
             }
             ++r.samples;
             const Material* mat = nullptr;
