@@ -595,3 +595,25 @@ TEST(SparseRender, EveryLaneKernelRendersTheScalarLoopsImage)
         EXPECT_FALSE(fs::exists(d + "bad.png"));
     }
 }
+
+// sparse_bench render keeps the scene's camera unless --fit or --distance is given: the
+// same orbit with and without them repeated takes the same samples, another distance not;
+// --image writes the first frame.
+TEST(SparseBench, FitAndDistanceOverrideTheScenesCameraOnlyWhenGiven)
+{
+    test::TempDir dir;
+    const std::string d = dir.path().string() + "/";
+    ASSERT_EQ(convert(dir, "-q --phantom --phantom-scale 2 -o " + d + "p.vdb").rc, 0);
+    std::ofstream(d + "far.json") << R"({"camera": {"distance": 400, "fit": "study"}})";
+    auto samples = [&](const std::string& extra) {
+        const Result r = run(dir, SPARSE_BENCH_EXE, "render " + d + "p.vdb -s " + d + "far.json --size 64x64 --frames 2 --json " + extra);
+        EXPECT_EQ(r.rc, 0) << r.err;
+        return json::parse(r.out.empty() ? "{}" : r.out).value("samples_per_frame", -1.0);
+    };
+    const double scene = samples("");
+    EXPECT_GT(scene, 0.0);
+    EXPECT_EQ(samples("--fit study --distance 400 --image " + d + "first.png"), scene);
+    EXPECT_TRUE(fs::exists(d + "first.png"));
+    EXPECT_NE(samples("--distance 200"), scene);
+    EXPECT_NE(samples("--fit visible --distance 0"), scene);
+}

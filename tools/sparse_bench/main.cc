@@ -405,10 +405,11 @@ int run(int argc, char** argv)
     rc->add_flag("--json", json, "print one JSON line");
     std::string fit = "visible", imagePath;
     double distance = 0.0;
-    rc->add_option("--fit", fit, "what the orbit frames: the visible cells or the study's box")
+    CLI::Option* fitOption = rc->add_option("--fit", fit, "what the orbit frames: the visible cells or the study's box (default: the scene's)")
         ->check(CLI::IsMember({"visible", "study"}));
-    rc->add_option("--distance", distance, "eye distance from the framed box's centre in mm (0: fit the box)")
-        ->check(CLI::NonNegativeNumber);
+    CLI::Option* distanceOption =
+        rc->add_option("--distance", distance, "eye distance from the framed box's centre in mm (default: the scene's; 0: fit the box)")
+            ->check(CLI::NonNegativeNumber);
     rc->add_option("--image", imagePath, "write the first frame (azimuth 0) to this image (PNG, EXR, JPEG)");
     std::string inputs = "T1,AAL,SPECT", modeList = "pf,pgf,mf,sf,cf", jsonPath;
     int repeats = 5;
@@ -484,8 +485,8 @@ int run(int argc, char** argv)
     }
     scene.camera.view.clear();
     scene.camera.elevation = elevation;
-    scene.camera.fit = fit == "study" ? CameraSpec::Fit::Study : CameraSpec::Fit::Visible;
-    scene.camera.distance = distance;
+    if (fitOption->count()) scene.camera.fit = fit == "study" ? CameraSpec::Fit::Study : CameraSpec::Fit::Visible;
+    if (distanceOption->count()) scene.camera.distance = distance;
     scene.validate();
 
     const Study s = Study::load(study);
