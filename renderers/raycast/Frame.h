@@ -87,10 +87,11 @@ inline RayResult finished(const pipeline::FrontToBack& acc, RayResult r)
 
 /// @brief Render every pixel of @a image: @a pixel(TaskT&, x, y) returns its RayResult, with
 /// one TaskT per thread from @a makeTask, kept across its tiles (caches stay warm; pixels do
-/// not depend on them, so the image does not depend on the schedule).
+/// not depend on them, so the image does not depend on the schedule). Tiles that @a live
+/// (tilesReaching(); empty: all) marks 0 keep the image's empty pixels, their rays unmarched.
 template<typename TaskT, typename MakeFn, typename PixelFn>
 void renderTiles(Image& image, bool threaded, RenderStats& stats, const ProgressFn& progress, const MakeFn& makeTask,
-                 const PixelFn& pixel)
+                 const PixelFn& pixel, const std::vector<std::uint8_t>& live = {})
 {
     const int w = image.width(), h = image.height();
     const int tilesX = (w + kTile - 1) / kTile, tilesY = (h + kTile - 1) / kTile;
@@ -99,6 +100,17 @@ void renderTiles(Image& image, bool threaded, RenderStats& stats, const Progress
     std::mutex progressMutex;
     tbb::enumerable_thread_specific<std::unique_ptr<TaskT>> states;
     auto tile = [&](int tx, int ty) {
+        if (!live.empty() && !live[size_t(ty) * size_t(tilesX) + size_t(tx)]) {
+            const RayResult none;
+            for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
+                for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
+                    image.rgba(x, y) = none.rgba;
+                    image.depth(x, y) = none.depth;
+                    image.value(x, y) = none.value;
+                }
+            }
+            return;
+        }
         auto& state = states.local();
         if (!state) state = makeTask();
         std::uint64_t localSamples = 0, localReplayed = 0, localHits = 0;

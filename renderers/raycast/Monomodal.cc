@@ -349,7 +349,8 @@ void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& fr
             if (start < 0.0) return RayResult{};
             task.origin = o;
             return unshifted(rayFn(task, ray, std::max(start, task.clip.lo), d), shift);
-        });
+        },
+        vol.spans.mask ? tilesReaching(*vol.spans.mask, vol.indexToWorld, frame.camera, kTile) : std::vector<std::uint8_t>());
 }
 
 } // namespace

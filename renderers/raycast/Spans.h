@@ -6,6 +6,8 @@
 
 #include "Proximity.h"
 
+#include <sparse/Camera.h>
+
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/RayIntersector.h>
 
@@ -13,6 +15,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <vector>
 
 namespace sparse::raycast::detail {
 
@@ -61,6 +64,14 @@ struct Spans
         return proximity->advance(ray, t) ? std::max(0.0, t - 1e-3) : -1.0;
     }
 };
+
+/// @brief Per tile of @a tile x @a tile pixels of @a camera's image (row by row), whether a
+/// pixel's ray there can meet the box of one of @a mask's leaves (in the index space of
+/// @a indexToWorld): each box's eight corners projected, two pixels wider on each side. Empty
+/// (every tile) where a box reaches behind the eye or the mask has more than @a maxLeaves
+/// leaves. Rays of other tiles meet no span.
+std::vector<std::uint8_t> tilesReaching(const openvdb::BoolGrid& mask, const openvdb::Mat4d& indexToWorld, const Camera& camera,
+                                        int tile, size_t maxLeaves = 200000);
 
 /// Ray parameter where @a ray leaves the 8^3 block at @a origin.
 inline double blockExit(const RayT& ray, const openvdb::Coord& origin)

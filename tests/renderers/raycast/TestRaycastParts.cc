@@ -4,6 +4,7 @@
 
 #include "Bricks.h"
 #include "Proximity.h"
+#include "Spans.h"
 
 #include <sparse/Gradient.h>
 
@@ -180,4 +181,46 @@ TEST(RaycastProximity, LeapingNeverPassesAMaskLeaf)
     EXPECT_GT(hits, 300);
     EXPECT_GT(misses, 300);
     EXPECT_GT(rejected, misses * 9 / 10);  // and misses are told apart without marching
+}
+
+TEST(RaycastTiles, EveryPixelWhoseRayMeetsALeafIsInALiveTile)
+{
+    // A scattered mask under an oblique, anisotropic transform, seen in perspective and
+    // orthographic from many sides: a tile tilesReaching() leaves out holds no pixel whose
+    // ray (Camera::ray through its centre) meets a leaf's box; and some tiles are left out.
+    openvdb::initialize();
+    auto mask = openvdb::BoolGrid::create(false);
+    std::mt19937 rng(11);
+    std::uniform_int_distribution<int> at(-6, 6);
+    for (int i = 0; i < 40; ++i) mask->tree().touchLeaf(openvdb::Coord(8 * at(rng), 8 * at(rng), 4 * at(rng)))->setValuesOn();
+    openvdb::Mat4d indexToWorld = openvdb::Mat4d::identity();
+    indexToWorld.preScale(openvdb::Vec3d(0.8, 1.0, 2.5));
+    indexToWorld.preRotate(openvdb::math::X_AXIS, 0.3);
+    indexToWorld.preTranslate(openvdb::Vec3d(5.0, -3.0, 2.0));
+    const openvdb::Mat4d worldToIndex = indexToWorld.inverse();
+    size_t culled = 0, checked = 0;
+    for (int view = 0; view < 12; ++view) {
+        Camera camera = Camera::orbit(openvdb::Vec3d(5.0, -3.0, 2.0), 30.0 * view, 10.0 * (view % 5) - 20.0, 160.0 + 20.0 * (view % 3));
+        camera.setImageSize(96, 80);
+        if (view % 4 == 3) camera.setOrthographic(140.0);
+        else camera.setPerspective(35.0);
+        const std::vector<std::uint8_t> live = raycast::detail::tilesReaching(*mask, indexToWorld, camera, 16);
+        ASSERT_FALSE(live.empty()) << view;
+        for (int y = 0; y < 80; ++y) for (int x = 0; x < 96; ++x) {
+            if (live[size_t(y / 16) * 6 + size_t(x / 16)]) continue;
+            ++culled;
+            openvdb::Vec3d o, d;
+            camera.ray(x + 0.5, y + 0.5, o, d);
+            const openvdb::Vec4d oi = worldToIndex * openvdb::Vec4d(o.x(), o.y(), o.z(), 1.0);
+            const openvdb::Vec4d di = worldToIndex * openvdb::Vec4d(d.x(), d.y(), d.z(), 0.0);
+            for (auto leaf = mask->tree().cbeginLeaf(); leaf; ++leaf) {
+                openvdb::math::Ray<double> ray(openvdb::Vec3d(oi.x(), oi.y(), oi.z()), openvdb::Vec3d(di.x(), di.y(), di.z()));
+                const openvdb::Vec3d lo = leaf->origin().asVec3d();
+                ++checked;
+                ASSERT_FALSE(ray.clip(openvdb::BBoxd(lo, lo + openvdb::Vec3d(8.0)))) << "view " << view << " pixel " << x << "," << y;
+            }
+        }
+    }
+    EXPECT_GT(culled, 1000u);
+    EXPECT_GT(checked, 10000u);
 }
