@@ -29,6 +29,8 @@ namespace sparse::raycast::detail {
 
 /// Image tiles rendered as one task (pixels).
 constexpr int kTile = 16;
+/// Blocks of pixels culled together when no span leaf projects onto them (tilesReaching()).
+constexpr int kBlock = 4;
 
 /// Per-frame constants of the sample loops.
 struct Frame
@@ -87,8 +89,9 @@ inline RayResult finished(const pipeline::FrontToBack& acc, RayResult r)
 
 /// @brief Render every pixel of @a image: @a pixel(TaskT&, x, y) returns its RayResult, with
 /// one TaskT per thread from @a makeTask, kept across its tiles (caches stay warm; pixels do
-/// not depend on them, so the image does not depend on the schedule). Tiles that @a live
-/// (tilesReaching(); empty: all) marks 0 keep the image's empty pixels, their rays unmarched.
+/// not depend on them, so the image does not depend on the schedule). Blocks of kBlock^2
+/// pixels that @a live (tilesReaching(); empty: all) marks 0 keep the image's empty pixels,
+/// their rays unmarched.
 template<typename TaskT, typename MakeFn, typename PixelFn>
 void renderTiles(Image& image, bool threaded, RenderStats& stats, const ProgressFn& progress, const MakeFn& makeTask,
                  const PixelFn& pixel, const std::vector<std::uint8_t>& live = {})
@@ -99,24 +102,15 @@ void renderTiles(Image& image, bool threaded, RenderStats& stats, const Progress
     std::atomic<int> done{0};
     std::mutex progressMutex;
     tbb::enumerable_thread_specific<std::unique_ptr<TaskT>> states;
+    const int blocksX = (w + kBlock - 1) / kBlock;
     auto tile = [&](int tx, int ty) {
-        if (!live.empty() && !live[size_t(ty) * size_t(tilesX) + size_t(tx)]) {
-            const RayResult none;
-            for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
-                for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
-                    image.rgba(x, y) = none.rgba;
-                    image.depth(x, y) = none.depth;
-                    image.value(x, y) = none.value;
-                }
-            }
-            return;
-        }
         auto& state = states.local();
         if (!state) state = makeTask();
         std::uint64_t localSamples = 0, localReplayed = 0, localHits = 0;
         for (int y = ty * kTile; y < std::min(h, (ty + 1) * kTile); ++y) {
             for (int x = tx * kTile; x < std::min(w, (tx + 1) * kTile); ++x) {
-                const RayResult r = pixel(*state, x, y);
+                const bool culled = !live.empty() && !live[size_t(y / kBlock) * size_t(blocksX) + size_t(x / kBlock)];
+                const RayResult r = culled ? RayResult{} : pixel(*state, x, y);
                 localSamples += r.samples;
                 localReplayed += r.replayed;
                 localHits += r.samples > 0;

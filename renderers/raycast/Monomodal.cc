@@ -350,7 +350,7 @@ void renderImage(const Volume<GridT>& vol, const Bricks* colour, const Frame& fr
             task.origin = o;
             return unshifted(rayFn(task, ray, std::max(start, task.clip.lo), d), shift);
         },
-        vol.spans.mask ? tilesReaching(*vol.spans.mask, vol.indexToWorld, frame.camera, kTile) : std::vector<std::uint8_t>());
+        vol.spans.mask ? tilesReaching(*vol.spans.mask, vol.indexToWorld, frame.camera, kBlock) : std::vector<std::uint8_t>());
 }
 
 } // namespace

@@ -204,10 +204,10 @@ TEST(RaycastTiles, EveryPixelWhoseRayMeetsALeafIsInALiveTile)
         camera.setImageSize(96, 80);
         if (view % 4 == 3) camera.setOrthographic(140.0);
         else camera.setPerspective(35.0);
-        const std::vector<std::uint8_t> live = raycast::detail::tilesReaching(*mask, indexToWorld, camera, 16);
+        const std::vector<std::uint8_t> live = raycast::detail::tilesReaching(*mask, indexToWorld, camera, 4);
         ASSERT_FALSE(live.empty()) << view;
         for (int y = 0; y < 80; ++y) for (int x = 0; x < 96; ++x) {
-            if (live[size_t(y / 16) * 6 + size_t(x / 16)]) continue;
+            if (live[size_t(y / 4) * 24 + size_t(x / 4)]) continue;
             ++culled;
             openvdb::Vec3d o, d;
             camera.ray(x + 0.5, y + 0.5, o, d);
