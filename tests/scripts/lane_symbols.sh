@@ -6,7 +6,10 @@
 set -euo pipefail
 status=0
 for obj in "$@"; do
-  defined=$(nm -C --defined-only --extern-only "$obj" | awk '{ $1 = ""; print substr($0, 2) }')
+  # (DW.ref.__gxx_personality_v0, which sanitizer builds add, is the exception-handling
+  # personality's address: data, the same in every object.)
+  defined=$(nm -C --defined-only --extern-only "$obj" | awk '{ $1 = ""; print substr($0, 2) }' |
+            grep -v '^V DW\.ref\.__gxx_personality_v0$' || true)
   count=$(printf '%s\n' "$defined" | grep -c . || true)
   if [ "$count" -ne 1 ] || ! printf '%s\n' "$defined" | grep -q '^T sparse::raycast::lanes::march'; then
     echo "lane_symbols: $obj defines $count external symbols, expected one kernel (T sparse::raycast::lanes::march...):" >&2
