@@ -88,7 +88,6 @@ struct Raycaster::Prepared
         return *shaded.back().bricks;
     }
 
-    /// The preparation of modality @a m (colours: read on @a channel).
     /// @brief The camera fit's visible box of each input from the store when it holds it
     /// (keyed by the input's bricks, so by its grid's content, and by what makes its voxels
     /// visible), else computed and stored.
@@ -111,6 +110,7 @@ struct Raycaster::Prepared
         };
     }
 
+    /// The preparation of modality @a m (colours: read on @a channel).
     Entry& get(const Modality& m, ColourChannel channel)
     {
         for (Entry& e : entries) if (e.source == m.grid() && (!e.colour || e.channel == channel)) return e;

@@ -38,7 +38,7 @@ std::vector<std::uint8_t> tilesReaching(const openvdb::BoolGrid& mask, const ope
             y1 = std::max(y1, y);
         }
         if (x1 < -2.0 || y1 < -2.0 || x0 > w + 2.0 || y0 > h + 2.0) continue;  // off the image
-        // Pixels whose centres (x + 0.5) lie within a pixel of the box's projection.
+        // Pixels whose centres (x + 0.5) lie within two pixels of the box's projection.
         auto first = [&](double lo, int n) { return std::max(0, std::min(n - 1, int(std::floor((lo - 2.0) / tile)))); };
         auto last = [&](double hi, int n) { return std::max(0, std::min(n - 1, int(std::floor((hi + 2.0) / tile)))); };
         const int tx0 = first(x0, tilesX), tx1 = last(x1, tilesX), ty0 = first(y0, tilesY), ty1 = last(y1, tilesY);
