@@ -370,20 +370,20 @@ void ModelStore::discard(const std::string& kind, const ModelKey& key, const std
     mStats.lastProblem = file + ": " + why + "; removed, the model is built again";
 }
 
-void ModelStore::put(const std::string& kind, const ModelKey& key, const ModelWriter& payload)
+namespace {
+
+/// @brief An entry being written: a file in the store's directory, unnamed where the file
+/// system can (nothing is left if the process dies), else under a temporary name, until
+/// name() moves it over @a file. Not synced: the store is a cache, and an entry torn by a
+/// crash fails its hash and is built again. Removed unless named.
+struct Draft
 {
-    checkKind(kind);
-    const auto start = std::chrono::steady_clock::now();
-    const size_t keyBytes = key.data().size();
-    const std::uint64_t total = sizeof(Header) + aligned(keyBytes) + payload.size();
-    if (total > mBudget || keyBytes > kMaxKeySize) {
-        mStats.seconds += since(start);
-        return;
-    }
-    const std::string file = path(kind, key);
+    std::string file, temporary;  ///< temporary: set only once this process made it
     int fd = -1;
-    std::string temporary;  // set only once this process made it
-    try {
+    bool named = false;           ///< it has the temporary name
+
+    Draft(const std::string& directory, const std::string& kind, std::string entry) : file(std::move(entry))
+    {
         {
             // Never replace what is not the store's own (a user's file, a FIFO).
             const EntryFile existing(file);
@@ -395,61 +395,43 @@ void ModelStore::put(const std::string& kind, const ModelKey& key, const ModelWr
             }
         }
         std::error_code ec;
-        fs::create_directories(mDirectory, ec);
-        if (ec) throw IoError("model store " + mDirectory + ": cannot create it: " + ec.message());
-        // Written unnamed where the file system can (nothing is left if the process dies),
-        // else under a temporary name; not synced: the store is a cache, and an entry torn
-        // by a crash fails its hash and is built again.
-        const std::string tmpName = file + ".tmp." + std::to_string(::getpid());
-        bool named = false;
-        fd = ::open(mDirectory.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0644);
+        fs::create_directories(directory, ec);
+        if (ec) throw IoError("model store " + directory + ": cannot create it: " + ec.message());
+        fd = ::open(directory.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0644);
         if (fd < 0) {
+            const std::string tmpName = file + ".tmp." + std::to_string(::getpid());
             fd = ::open(tmpName.c_str(), O_CREAT | O_EXCL | O_RDWR | O_CLOEXEC | O_NOFOLLOW, 0644);
             if (fd >= 0) {
                 temporary = tmpName;
                 named = true;
             }
         }
-        if (fd < 0) throw IoError("model store " + mDirectory + ": cannot write in it: " + std::strerror(errno));
-        auto writeAll = [&](const void* data, size_t n) {
-            const char* p = static_cast<const char*>(data);
-            while (n > 0) {
-                const ssize_t w = ::write(fd, p, n);
-                if (w < 0 && errno == EINTR) continue;
-                if (w <= 0) throw IoError(file + ": cannot write: " + std::strerror(errno));
-                p += w;
-                n -= size_t(w);
-            }
-        };
-        static const char zeros[kAlign] = {};
+        if (fd < 0) throw IoError("model store " + directory + ": cannot write in it: " + std::strerror(errno));
+    }
+    Draft(const Draft&) = delete;
+    ~Draft()
+    {
+        if (fd >= 0) ::close(fd);
+        if (!temporary.empty()) ::unlink(temporary.c_str());
+    }
+
+    /// Write the header of an entry of @a kind under @a key whose payload (@a payloadSize
+    /// bytes) hashes to @a hash, then move the file into place.
+    void name(const std::string& kind, const ModelKey& key, std::uint64_t payloadSize, std::uint64_t hash)
+    {
         Header h{};
-        writeAll(&h, sizeof h);  // replaced once the payload's hash is known
-        writeAll(key.data().data(), keyBytes);
-        writeAll(zeros, aligned(keyBytes) - keyBytes);
-        const size_t payloadAt = sizeof(Header) + aligned(keyBytes);
-        size_t at = 0;
-        for (const ModelWriter::Piece& p : payload.pieces()) {
-            const size_t pad = aligned(at) - at;
-            writeAll(zeros, pad);
-            writeAll(p.data, p.size);
-            at += pad + p.size;
-        }
-        // The payload's hash, read back through the page cache (no copy of it in memory).
-        void* map = ::mmap(nullptr, payloadAt + at, PROT_READ, MAP_SHARED, fd, 0);
-        if (map == MAP_FAILED) throw IoError(file + ": cannot map what was written: " + std::strerror(errno));
-        const std::uint64_t hash = hashBytes(static_cast<const char*>(map) + payloadAt, at);
-        ::munmap(map, payloadAt + at);
         std::memcpy(h.magic, kMagic, 8);
         h.version = kVersion;
         h.headerSize = sizeof(Header);
         h.key = key.value();
-        h.payloadSize = at;
+        h.payloadSize = payloadSize;
         h.payloadHash = hash;
         std::strncpy(h.kind, kind.c_str(), sizeof h.kind - 1);
-        h.keySize = keyBytes;
+        h.keySize = key.data().size();
         if (::pwrite(fd, &h, sizeof h, 0) != ssize_t(sizeof h)) throw IoError(file + ": cannot write its header: " + std::strerror(errno));
         if (!named) {
             // Named under a temporary name, then moved over any older entry.
+            const std::string tmpName = file + ".tmp." + std::to_string(::getpid());
             const std::string self = "/proc/self/fd/" + std::to_string(fd);
             if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, tmpName.c_str(), AT_SYMLINK_FOLLOW) != 0) {
                 throw IoError(file + ": cannot name it: " + std::strerror(errno));
@@ -460,16 +442,134 @@ void ModelStore::put(const std::string& kind, const ModelKey& key, const ModelWr
         fd = -1;
         if (::rename(temporary.c_str(), file.c_str()) != 0) throw IoError(file + ": cannot move it into place: " + std::strerror(errno));
         temporary.clear();
+    }
+};
+
+/// Where the payload starts in an entry under @a key.
+size_t payloadOffset(const ModelKey& key) { return sizeof(Header) + aligned(key.data().size()); }
+
+/// Whether the store takes an entry under @a key with @a payload bytes within @a budget.
+bool fits(const ModelKey& key, std::uint64_t payload, std::uint64_t budget)
+{
+    return payloadOffset(key) + payload <= budget && key.data().size() <= kMaxKeySize;
+}
+
+} // namespace
+
+void ModelStore::put(const std::string& kind, const ModelKey& key, const ModelWriter& payload)
+{
+    checkKind(kind);
+    for (const ModelWriter::Piece& p : payload.pieces()) {
+        if (!p.data && p.size > 0) throw ValueError("model store: put() of a payload with a reserved piece; place() fills those");
+    }
+    const auto start = std::chrono::steady_clock::now();
+    if (!fits(key, payload.size(), mBudget)) {
+        mStats.seconds += since(start);
+        return;
+    }
+    try {
+        Draft draft(mDirectory, kind, path(kind, key));
+        auto writeAll = [&](const void* data, size_t n) {
+            const char* p = static_cast<const char*>(data);
+            while (n > 0) {
+                const ssize_t w = ::write(draft.fd, p, n);
+                if (w < 0 && errno == EINTR) continue;
+                if (w <= 0) throw IoError(draft.file + ": cannot write: " + std::strerror(errno));
+                p += w;
+                n -= size_t(w);
+            }
+        };
+        static const char zeros[kAlign] = {};
+        const Header blank{};
+        writeAll(&blank, sizeof blank);  // replaced once the payload's hash is known
+        writeAll(key.data().data(), key.data().size());
+        const size_t payloadAt = payloadOffset(key);
+        writeAll(zeros, payloadAt - sizeof(Header) - key.data().size());
+        size_t at = 0;
+        for (const ModelWriter::Piece& p : payload.pieces()) {
+            const size_t pad = aligned(at) - at;
+            writeAll(zeros, pad);
+            writeAll(p.data, p.size);
+            at += pad + p.size;
+        }
+        // The payload's hash, read back through the page cache (no copy of it in memory).
+        void* map = ::mmap(nullptr, payloadAt + at, PROT_READ, MAP_SHARED, draft.fd, 0);
+        if (map == MAP_FAILED) throw IoError(draft.file + ": cannot map what was written: " + std::strerror(errno));
+        const std::uint64_t hash = hashBytes(static_cast<const char*>(map) + payloadAt, at);
+        ::munmap(map, payloadAt + at);
+        draft.name(kind, key, at, hash);
         ++mStats.written;
         mStats.bytesWritten += payloadAt + at;
     } catch (const std::exception& e) {
-        if (fd >= 0) ::close(fd);
-        if (!temporary.empty()) ::unlink(temporary.c_str());
         ++mStats.writeFailures;
         mStats.lastProblem = e.what();
     }
     evict();
     mStats.seconds += since(start);
+}
+
+struct PlacedModel::File : Draft
+{
+    using Draft::Draft;
+};
+
+PlacedModel::PlacedModel(ModelStore& store, std::string kind, ModelKey key) : mStore(store), mKind(std::move(kind)), mKey(std::move(key)) {}
+
+PlacedModel::~PlacedModel() = default;
+
+void PlacedModel::commit()
+{
+    if (!mFile) return;
+    const auto start = std::chrono::steady_clock::now();
+    ModelStore::Stats& stats = mStore.mStats;
+    try {
+        const char* payload = static_cast<const char*>(mMapping.get()) + mPayloadAt;
+        mFile->name(mKind, mKey, mPayloadSize, hashBytes(payload, mPayloadSize));
+        ++stats.written;
+        stats.bytesWritten += mPayloadAt + mPayloadSize;
+    } catch (const std::exception& e) {
+        ++stats.writeFailures;
+        stats.lastProblem = e.what();
+    }
+    mFile.reset();
+    mStore.evict();
+    stats.seconds += since(start);
+}
+
+std::unique_ptr<PlacedModel> ModelStore::place(const std::string& kind, const ModelKey& key, const ModelWriter& layout)
+{
+    checkKind(kind);
+    const auto start = std::chrono::steady_clock::now();
+    if (!fits(key, layout.size(), mBudget)) return nullptr;
+    auto placed = std::unique_ptr<PlacedModel>(new PlacedModel(*this, kind, key));
+    try {
+        placed->mFile = std::make_unique<PlacedModel::File>(mDirectory, kind, path(kind, key));
+        const int fd = placed->mFile->fd;
+        const size_t payloadAt = payloadOffset(key), total = payloadAt + layout.size();
+        // Blocks reserved now: a write through the mapping can never find the disk full.
+        if (const int err = ::posix_fallocate(fd, 0, off_t(total)); err != 0) {
+            throw IoError(placed->mFile->file + ": cannot reserve " + std::to_string(total) + " bytes: " + std::strerror(err));
+        }
+        void* map = ::mmap(nullptr, total, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+        if (map == MAP_FAILED) throw IoError(placed->mFile->file + ": cannot map it: " + std::strerror(errno));
+        placed->mMapping = std::shared_ptr<const void>(map, [total](const void* m) { ::munmap(const_cast<void*>(m), total); });
+        char* base = static_cast<char*>(map);
+        std::memcpy(base + sizeof(Header), key.data().data(), key.data().size());
+        placed->mPayloadAt = payloadAt;
+        placed->mPayloadSize = layout.size();
+        size_t at = 0;
+        for (const ModelWriter::Piece& p : layout.pieces()) {
+            at = aligned(at);
+            placed->mPieces.push_back(base + payloadAt + at);
+            if (p.data) std::memcpy(base + payloadAt + at, p.data, p.size);
+            at += p.size;
+        }
+    } catch (const std::exception&) {
+        // put() takes over where an entry cannot be placed (and reports what stops it).
+        placed.reset();
+    }
+    mStats.seconds += since(start);
+    return placed;
 }
 
 namespace {

@@ -92,7 +92,7 @@ std::int16_t quantise(float v, float offset, float inverseScale)
 } // namespace
 
 template<typename GridT, typename>
-Bricks::Bricks(const GridT& grid, bool threaded)
+Bricks::Bricks(const GridT& grid, bool threaded, const Placement& place)
 {
     using ValueT = typename GridT::ValueType;
     // Leaves whose cells reach an active voxel: the leaves of the gradient (the grid's, with
@@ -116,7 +116,6 @@ Bricks::Bricks(const GridT& grid, bool threaded)
     origins.reserve(topology.leafCount());
     for (auto leaf = topology.cbeginLeaf(); leaf; ++leaf) origins.push_back(leaf->origin());
     if (origins.empty()) return;
-    mBricks = PageArray<Brick>(origins.size());
 
     // Quantisation: each gradient component over [-g, g]; scalar values over [lo, hi], label
     // ids as their index among the distinct ids. g is the largest gradient component in a
@@ -161,6 +160,8 @@ Bricks::Bricks(const GridT& grid, bool threaded)
     mScale[3] = half / 32767.0f;
     mOffset[3] = 0.5f * (lo + hi);
     const float invValue = 1.0f / mScale[3], invGrad = 1.0f / gScale, mid = mOffset[3];
+    buildLookup(origins, grid.getName());
+    mBricks = place ? place(*this, origins.size()) : PageArray<Brick>(origins.size());
 
     ProgressTask progress("bricks", mBricks.size());
     forRange(mBricks.size(), 16, threaded, [&](size_t begin, size_t end) {
@@ -196,18 +197,15 @@ Bricks::Bricks(const GridT& grid, bool threaded)
             }
         }
     });
-
-    buildLookup(grid.getName());
 }
 
-void Bricks::buildLookup(const std::string& gridName)
+void Bricks::buildLookup(const std::vector<openvdb::Coord>& origins, const std::string& gridName)
 {
     // Bricks by leaf: a dense table of 128^3-voxel blocks, each a table of its 16^3 leaves.
     openvdb::Coord leafMax(std::numeric_limits<int>::min());
     mLeafMin = openvdb::Coord(std::numeric_limits<int>::max());
-    for (size_t i = 0; i < mBricks.size(); ++i) {
-        const Brick& b = mBricks[i];
-        const openvdb::Coord l(b.origin.x() >> 3, b.origin.y() >> 3, b.origin.z() >> 3);
+    for (const openvdb::Coord& o : origins) {
+        const openvdb::Coord l(o.x() >> 3, o.y() >> 3, o.z() >> 3);
         mLeafMin.minComponent(l);
         leafMax.maxComponent(l);
     }
@@ -219,8 +217,8 @@ void Bricks::buildLookup(const std::string& gridName)
                          "too sparse for the raycaster's brick table");
     }
     mTop.assign(size_t(topSize), -1);
-    for (size_t b = 0; b < mBricks.size(); ++b) {
-        const openvdb::Coord o = mBricks[b].origin;
+    for (size_t b = 0; b < origins.size(); ++b) {
+        const openvdb::Coord o = origins[b];
         const openvdb::Coord l = openvdb::Coord(o.x() >> 3, o.y() >> 3, o.z() >> 3) - mLeafMin;
         std::int32_t& block = mTop[size_t(((l.x() >> 4) * mTopDim.y() + (l.y() >> 4)) * mTopDim.z() + (l.z() >> 4))];
         if (block < 0) {
@@ -233,6 +231,12 @@ void Bricks::buildLookup(const std::string& gridName)
 
 void Bricks::save(ModelWriter& out) const
 {
+    saveTables(out, mBricks.size());
+    out.write(mBricks.data(), mBricks.size());
+}
+
+void Bricks::saveTables(ModelWriter& out, size_t count) const
+{
     out.value(mLeafMin);
     out.value(mLeafDim);
     out.value(mTopDim);
@@ -241,8 +245,7 @@ void Bricks::save(ModelWriter& out) const
     out.vector(mTop);
     out.vector(mBlocks);
     out.vector(mLabels);
-    out.value(std::uint64_t(mBricks.size()));
-    out.write(mBricks.data(), mBricks.size());
+    out.value(std::uint64_t(count));
 }
 
 Bricks::Bricks(StoredModel& in)
@@ -358,8 +361,8 @@ std::vector<Bricks::CellMask> Bricks::cellsWithLabels(const std::function<bool(i
     return cellsWith([&](const Voxel& v) { return byCode[size_t(int(v[3]) + 32768)] != 0 ? 1u : 0u; }, 1u, threaded);
 }
 
-template Bricks::Bricks(const openvdb::FloatGrid&, bool);
-template Bricks::Bricks(const openvdb::Int32Grid&, bool);
+template Bricks::Bricks(const openvdb::FloatGrid&, bool, const Placement&);
+template Bricks::Bricks(const openvdb::Int32Grid&, bool, const Placement&);
 template Bricks::Bricks(const Bricks&, const Vec4SGrid&, bool);
 template Bricks::Bricks(const Bricks&, const openvdb::Vec3SGrid&, bool);
 

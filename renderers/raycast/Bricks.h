@@ -55,8 +55,13 @@ public:
     /// brick by brick: no gradient grid is built). Leaf-parallel when @a threaded; the result
     /// does not depend on it. GridT is FloatGrid (scalars) or Int32Grid (labels; at most
     /// 65536 distinct ids).
+    ///
+    /// @a place, when given, is where the bricks go: called once the tables are made (all
+    /// that saveTables() writes) with their count, it returns the memory to fill, e.g. a store
+    /// entry placed to be filled in place (ModelStore::place()); without it, pages of their own.
+    using Placement = std::function<PageArray<Brick>(const Bricks& tables, size_t count)>;
     template<typename GridT, typename = std::enable_if_t<!std::is_same_v<GridT, Bricks>>>
-    explicit Bricks(const GridT& grid, bool threaded = true);
+    explicit Bricks(const GridT& grid, bool threaded = true, const Placement& place = {});
 
     /// @brief Bricks with the leaves (and so the brick indices) of @a layout, holding the
     /// four channels of @a grid (a grid of Vec4s in the same index space, e.g. pre-shaded
@@ -71,6 +76,9 @@ public:
     /// Write everything into @a out (the bricks themselves by reference: keep this alive
     /// until @a out is stored).
     void save(ModelWriter& out) const;
+    /// What save() writes before the bricks themselves, for @a count bricks (by reference:
+    /// keep this alive until @a out is stored).
+    void saveTables(ModelWriter& out, size_t count) const;
 
     size_t size() const { return mBricks.size(); }
     const Brick& brick(size_t i) const { return mBricks[i]; }
@@ -167,9 +175,9 @@ public:
     }
 
 private:
-    /// Fill the lookup tables from the bricks' origins. @throw ValueError for leaves spread
+    /// Fill the lookup tables from the bricks' @a origins. @throw ValueError for leaves spread
     /// too thinly (@a gridName names the grid).
-    void buildLookup(const std::string& gridName);
+    void buildLookup(const std::vector<openvdb::Coord>& origins, const std::string& gridName);
 
     PageArray<Brick> mBricks;  ///< made in parallel: the first write to a page is slow
     /// Brick lookup by leaf: a dense table of 16^3-leaf blocks (128^3 voxels) over the leaves'

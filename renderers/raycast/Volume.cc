@@ -52,18 +52,40 @@ bool VolumeBase::setVisible(std::vector<Bricks::CellMask> masks, const pipeline:
 namespace {
 
 /// The bricks of @a grid, from @a store when it holds them (@a key: the grid's content and
-/// the bricks' layout), else built and stored.
+/// the bricks' layout), else built in place in a new entry of the store (or, where it cannot
+/// place one, built in memory and stored).
 template<typename GridT>
 std::unique_ptr<Bricks> storedBricks(const GridT& grid, ModelStore* store, ModelKey& key)
 {
     constexpr std::uint32_t kFormat = 1;  // bump when what Bricks stores changes
-    if (store) {
-        key = ModelKey().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick)))
-                  .add(std::uint32_t(Bricks::kSide));
+    if (!store) return std::make_unique<Bricks>(grid);
+    key = ModelKey().add(fingerprint(grid)).add(kFormat).add(std::uint32_t(sizeof(Bricks::Brick))).add(std::uint32_t(Bricks::kSide));
+    const std::string kind = "raycast-bricks";
+    if (std::unique_ptr<StoredModel> stored = store->find(kind, key)) {
+        try {
+            return std::make_unique<Bricks>(*stored);
+        } catch (const FormatError& e) {
+            store->discard(kind, key, e.what());
+        }
     }
-    return findOrBuild<std::unique_ptr<Bricks>>(
-        store, "raycast-bricks", key, [](StoredModel& in) { return std::make_unique<Bricks>(in); },
-        [&] { return std::make_unique<Bricks>(grid); }, [](const std::unique_ptr<Bricks>& b, ModelWriter& out) { b->save(out); });
+    std::unique_ptr<PlacedModel> placed;
+    auto place = [&](const Bricks& tables, size_t count) {
+        ModelWriter layout;
+        tables.saveTables(layout, count);
+        const size_t piece = layout.reserve<Bricks::Brick>(count);
+        placed = store->place(kind, key, layout);
+        if (!placed) return PageArray<Bricks::Brick>(count);
+        return PageArray<Bricks::Brick>(placed->mapping(), static_cast<const Bricks::Brick*>(placed->piece(piece)), count);
+    };
+    auto bricks = std::make_unique<Bricks>(grid, true, place);
+    if (placed) {
+        placed->commit();
+    } else {
+        ModelWriter out;
+        bricks->save(out);
+        store->put(kind, key, out);
+    }
+    return bricks;
 }
 
 /// The visible cells of @a bricks bricks (stored under @a key, which names the bricks and

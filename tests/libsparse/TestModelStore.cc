@@ -413,3 +413,102 @@ TEST(ModelStore, AStoreThatCannotBeWrittenOnlyCountsTheFailure)
     EXPECT_EQ(store.find(kKind, key(1)), nullptr);
     EXPECT_EQ(store.entries(), 0u);
 }
+
+TEST(ModelStore, APlacedEntryIsFilledInPlaceAndReadsBackAsIfPut)
+{
+    test::TempDir dir;
+    const std::string where = dir.file("store");
+    const std::vector<std::int32_t> tables = ramp(100, -50);
+    {
+        ModelStore store(where, 1 << 20);
+        ModelWriter layout;
+        layout.value(std::uint32_t(7));
+        layout.vector(tables);
+        const size_t piece = layout.reserve<std::int32_t>(1000);
+        std::unique_ptr<PlacedModel> placed = store.place(kKind, key(5), layout);
+        ASSERT_NE(placed, nullptr);
+        EXPECT_EQ(store.entries(), 0u) << "not named before commit()";
+        EXPECT_EQ(reinterpret_cast<std::uintptr_t>(placed->piece(piece)) % 64, 0u);
+        auto* out = static_cast<std::int32_t*>(placed->piece(piece));
+        const std::vector<std::int32_t> want = ramp(1000, 3);
+        std::copy(want.begin(), want.end(), out);
+        placed->commit();
+        EXPECT_EQ(store.stats().written, 1u);
+        EXPECT_EQ(store.entries(), 1u);
+        // The mapping outlives the entry's file.
+        std::shared_ptr<const void> mapping = placed->mapping();
+        placed.reset();
+        EXPECT_EQ(store.clear(), 1u);
+        EXPECT_EQ(out[999], 1002);
+    }
+    {
+        // The same payload put, for comparison, then placed again over it.
+        ModelStore store(where, 1 << 20);
+        ModelWriter layout;
+        layout.value(std::uint32_t(7));
+        layout.vector(tables);
+        const std::vector<std::int32_t> bricks = ramp(1000, 3);
+        layout.write(bricks.data(), bricks.size());
+        store.put(kKind, key(6), layout);
+        EXPECT_THROW(store.put(kKind, key(7), [] {
+            ModelWriter w;
+            w.reserve<std::int32_t>(4);
+            return w;
+        }()), ValueError) << "a reserved piece has nothing to write";
+        ModelWriter l2;
+        l2.value(std::uint32_t(7));
+        l2.vector(tables);
+        const size_t piece = l2.reserve<std::int32_t>(1000);
+        std::unique_ptr<PlacedModel> placed = store.place(kKind, key(5), l2);
+        ASSERT_NE(placed, nullptr);
+        std::copy(bricks.begin(), bricks.end(), static_cast<std::int32_t*>(placed->piece(piece)));
+        placed->commit();
+        EXPECT_EQ(readText(entryPath(store, 5)).substr(128 + 64), readText(entryPath(store, 6)).substr(128 + 64))
+            << "the payload as put() writes it";
+    }
+    ModelStore again(where, 1 << 20);
+    std::unique_ptr<StoredModel> m = again.find(kKind, key(5));
+    ASSERT_NE(m, nullptr);
+    EXPECT_EQ(*m->read<std::uint32_t>(), 7u);
+    EXPECT_EQ(m->vector<std::int32_t>(), tables);
+    const std::int32_t* v = m->read<std::int32_t>(1000);
+    EXPECT_EQ(std::vector<std::int32_t>(v, v + 1000), ramp(1000, 3));
+    EXPECT_TRUE(m->atEnd());
+}
+
+TEST(ModelStore, APlacedEntryNotCommittedLeavesNothing)
+{
+    test::TempDir dir;
+    const std::string where = dir.file("store");
+    ModelStore store(where, 1 << 20);
+    {
+        ModelWriter layout;
+        layout.reserve<std::int32_t>(1000);
+        std::unique_ptr<PlacedModel> placed = store.place(kKind, key(1), layout);
+        ASSERT_NE(placed, nullptr);
+    }  // the builder threw, say
+    EXPECT_EQ(store.entries(), 0u);
+    EXPECT_TRUE(fs::is_empty(where)) << "no temporary file left";
+    EXPECT_EQ(store.stats().written, 0u);
+    EXPECT_EQ(store.stats().writeFailures, 0u);
+}
+
+TEST(ModelStore, AnEntryThatCannotBePlacedIsLeftToPut)
+{
+    test::TempDir dir;
+    ModelStore store(dir.file("store"), 4096);
+    ModelWriter big;
+    big.reserve<std::int32_t>(4096);
+    EXPECT_EQ(store.place(kKind, key(1), big), nullptr) << "over the budget";
+    // A foreign file under the entry's name is left alone.
+    fs::create_directories(dir.file("store"));
+    writeText(entryPath(store, 2), "not an entry");
+    ModelWriter small;
+    small.reserve<std::int32_t>(16);
+    EXPECT_EQ(store.place(kKind, key(2), small), nullptr);
+    EXPECT_EQ(readText(entryPath(store, 2)), "not an entry");
+    { std::ofstream(dir.file("file")) << "x"; }
+    ModelStore unwritable(dir.file("file") + "/store", 1 << 20);
+    EXPECT_EQ(unwritable.place(kKind, key(3), small), nullptr);
+    EXPECT_EQ(store.stats().writeFailures + unwritable.stats().writeFailures, 0u) << "put() reports why";
+}

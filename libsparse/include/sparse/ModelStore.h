@@ -19,7 +19,8 @@
 /// (one under an entry's name is reported and the model is built without the store).
 ///
 /// put() writes an unnamed or temporary file and renames it into place, so concurrent
-/// processes never see half an entry. The store keeps its entries within a byte budget,
+/// processes never see half an entry; place() makes such a file at its final size and maps it,
+/// for a builder to fill in place before it is named. The store keeps its entries within a byte budget,
 /// least recently used out (a hit refreshes an entry's time). Failures to write (a read-only
 /// or full disk) are counted and reported, never thrown: the store only ever saves work.
 #pragma once
@@ -140,6 +141,15 @@ public:
         std::memcpy(mOwned.back().data(), &v, sizeof(T));
         add(mOwned.back().data(), sizeof(T));
     }
+    /// @brief Room for @a n objects of type T that ModelStore::place() leaves for its caller
+    /// to fill (PlacedModel::piece() of the index returned).
+    template<typename T>
+    size_t reserve(size_t n)
+    {
+        static_assert(std::is_trivially_copyable_v<T>);
+        add(nullptr, n * sizeof(T));
+        return mPieces.size() - 1;
+    }
     /// A vector (its size, then its elements).
     template<typename T>
     void vector(const std::vector<T>& v)
@@ -162,6 +172,39 @@ private:
     std::vector<Piece> mPieces;
     std::vector<std::vector<char>> mOwned;
     size_t mSize = 0;
+};
+
+class ModelStore;
+
+/// @brief An entry written in place (ModelStore::place()): a file of the store's, its blocks
+/// reserved and its payload mapped writable, so that a large model is built straight into it
+/// instead of in memory and then copied out. Until commit() it is unnamed (nothing is left of
+/// it if the process dies); the mapping outlives the entry's file, whatever becomes of it.
+class PlacedModel
+{
+public:
+    PlacedModel(const PlacedModel&) = delete;
+    ~PlacedModel();
+    /// Where piece @a i of the layout lies: the layout's own data were copied there; a
+    /// reserved piece is the caller's to fill before commit().
+    void* piece(size_t i) const { return mPieces[i]; }
+    /// The mapping, which whoever reads the model keeps alive.
+    const std::shared_ptr<const void>& mapping() const { return mMapping; }
+    /// @brief Hash the payload, write the header and name the entry, then evict to the budget.
+    /// Failures are counted in the store's stats, never thrown; the mapping stays valid.
+    void commit();
+
+private:
+    friend class ModelStore;
+    struct File;
+    PlacedModel(ModelStore& store, std::string kind, ModelKey key);
+    ModelStore& mStore;
+    std::string mKind;
+    ModelKey mKey;
+    std::unique_ptr<File> mFile;  ///< until commit()
+    std::shared_ptr<const void> mMapping;
+    size_t mPayloadAt = 0, mPayloadSize = 0;
+    std::vector<void*> mPieces;
 };
 
 class ModelStore
@@ -198,8 +241,14 @@ public:
     std::unique_ptr<StoredModel> find(const std::string& kind, const ModelKey& key);
     /// @brief Store @a payload as the entry of @a kind under @a key (replacing the store's own
     /// entry, never a foreign file), then evict to the budget. A payload larger than the
-    /// budget is not stored. @throw ValueError for a kind not in kinds().
+    /// budget is not stored. @throw ValueError for a kind not in kinds(), or a payload with
+    /// a reserved piece.
     void put(const std::string& kind, const ModelKey& key, const ModelWriter& payload);
+    /// @brief An entry of @a kind under @a key laid out as @a layout, to be filled in place
+    /// and committed (PlacedModel); null where the store cannot place it (over the budget, a
+    /// foreign file in its way, a file system without reserved blocks): then put() the model
+    /// built in memory, which reports why. @throw ValueError for a kind not in kinds().
+    std::unique_ptr<PlacedModel> place(const std::string& kind, const ModelKey& key, const ModelWriter& layout);
     /// @brief Remove the entry of @a kind under @a key, which find() returned but whose
     /// payload its reader refused (@a why), and count it as rejected.
     void discard(const std::string& kind, const ModelKey& key, const std::string& why);
@@ -217,6 +266,7 @@ public:
     const Stats& stats() const { return mStats; }
 
 private:
+    friend class PlacedModel;
     void evict();
     std::string mDirectory;
     std::uint64_t mBudget;
