@@ -553,6 +553,9 @@ std::unique_ptr<PlacedModel> ModelStore::place(const std::string& kind, const Mo
         void* map = ::mmap(nullptr, total, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
         if (map == MAP_FAILED) throw IoError(placed->mFile->file + ": cannot map it: " + std::strerror(errno));
         placed->mMapping = std::shared_ptr<const void>(map, [total](const void* m) { ::munmap(const_cast<void*>(m), total); });
+        // Large page-cache folios, as write() makes: in 4 KiB ones the next process's
+        // find() and render of the entry were 0.04-0.15 s slower (porcine bricks, 790 MiB).
+        ::madvise(map, total, MADV_HUGEPAGE);  // advice only
         char* base = static_cast<char*>(map);
         std::memcpy(base + sizeof(Header), key.data().data(), key.data().size());
         placed->mPayloadAt = payloadAt;
