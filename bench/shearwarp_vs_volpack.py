@@ -7,7 +7,7 @@ frames; runs alternate, --rounds of them (the table gives the min of the mins an
 of the medians, and the ratios to VolPack per round).
 
 Rows: VolPack pre-classified (vpRenderClassifiedVolume) and on the fly (vpRenderRawVolume),
-1 thread; sparse's shearwarp monomodal on the fly (post-classification) and from the
+1 thread; sparse's shearwarp (one sample per slice, as VolPack: --step 2) monomodal on the fly (post-classification) and from the
 session's pre-shaded (cf) and pre-classified (sf) models of T1 alone, 1 and 2 threads; and
 the MNI study's three modalities (T1, AAL, SPECT) from the models. Then the PSNR of every
 fusion mode against an orthographic reference raycast at step 0.25 of the finest voxel, at
@@ -102,8 +102,11 @@ def main():
                 times.setdefault(f"VolPack {mode}", []).append(json.loads(out))
             for name, path in sparse_rows:
                 for threads in (1, 2):
+                    # Step 2 voxels: one sample per slice (they lie at most sqrt(3) voxels
+                    # apart along a ray), as VolPack takes; the default step 0.5 takes two
+                    # or three.
                     out = run([f"{args.build}/tools/sparse_bench", "render", study, "-s", path, "--frames", str(args.frames),
-                               "--threads", str(threads), "--step", "1", "--elevation", "0", "--json"])
+                               "--threads", str(threads), "--step", "2", "--elevation", "0", "--json"])
                     times.setdefault(f"{name}, {threads} thread{'s' if threads > 1 else ''}", []).append(json.loads(out))
             print(f"round {r + 1} done", file=sys.stderr)
 

@@ -83,11 +83,14 @@ struct ShearFrame : pipeline::LatticeFrame
     int u0 = 0, v0 = 0;           ///< the intermediate image's origin (index units)
     int width = 0, height = 0;    ///< its size
     int k0 = 0, k1 = 0, kStep = 1;  ///< slices front to back: k0, k0 + kStep, ..., k1
+    /// Samples per slice interval along a ray: on slice k, then at k + j / subSlices toward
+    /// the next (j = 1 .. subSlices - 1), so that they lie no more than the scene's step apart.
+    int subSlices = 1;
     int aLo = 0, aHi = -1;        ///< the records' voxel range along a
     int bLo = 0, bHi = -1;        ///< and along b
     /// World position of sample (u, v) on slice k: w0 + u wu + v wv + k wk.
     openvdb::Vec3d w0, wu, wv, wk;
-    double dz = 1.0;              ///< world distance between slices along a ray (mm)
+    double dz = 1.0;              ///< world distance between slices along a ray (mm; between samples: dz / subSlices)
     /// The warp: image point (pixels, centres at +0.5) of intermediate pixel (u, v) is
     /// (x0 + u xu + v xv, y0 + u yu + v yv); inverse likewise.
     double warp[6] = {0, 1, 0, 0, 0, 1}, unwarp[6] = {0, 1, 0, 0, 0, 1};

@@ -177,7 +177,12 @@ Image ShearWarp::renderScene(const Study& study, const Scene& scene, const Rende
         }
         f.records = &prep.records;
         factorView(f, lattice);
-        f.setStep(f.dz);
+        // Samples no more than the scene's step apart along a ray: one sample per slice
+        // (1 / cos of the view's angle to the principal axis apart) shows the slices as
+        // rings on surfaces seen obliquely, as a raycast at that step does.
+        const double stepMm = scene.settings.step * (lattice.reference >= 0 ? lattice.finest : 1.0);
+        f.subSlices = std::max(1, int(std::ceil(f.dz / stepMm - 1e-9)));
+        f.setStep(f.dz / f.subSlices);
         stats.setupSeconds = secondsSince(setupStart);
         const auto renderStart = std::chrono::steady_clock::now();
         Intermediate buffer;

@@ -24,7 +24,9 @@ constexpr int kBlock = 8;
 constexpr int kShift[3] = {6, 3, 0};
 
 /// @brief One block of intermediate scanlines swept through every slice front to back: the
-/// sheared slices resampled bilinearly (the weights are one pair per slice), transparent
+/// sheared slices resampled bilinearly (the weights are one pair per slice), and between two
+/// slices, where the frame takes several samples per slice interval (ShearFrame::subSlices),
+/// the two slices' bilinear samples mixed linearly (trilinear); transparent
 /// voxels skipped by the records' visibility masks, opaque pixels by a run/offset image
 /// (each opaque pixel holds the distance to a pixel that may not be, path-compressed as in
 /// Lacroute's algorithm).
@@ -51,8 +53,10 @@ public:
         mSample.assign(size_t(K), 0.0f);
         mWords = size_t((f.aHi - f.aLo + 1 + 63) / 64 + 1);
         mVisible.assign(mWords, 0);
-        mRows.resize(size_t(kBlock + 1));
-        for (Row& r : mRows) r.bits.assign(mWords, 0);
+        for (std::vector<Row>* rows : {&mRows, &mNextRows}) {
+            rows->resize(size_t(kBlock + 1));
+            for (Row& r : *rows) r.bits.assign(mWords, 0);
+        }
         mToEye = openvdb::Vec3s(-f.camera.forward());
         // Each input's index position of sample (u, v, k) is linear in u, v, k.
         for (size_t i = 0; i < mN; ++i) {
@@ -74,24 +78,37 @@ public:
         mSkip.assign(size_t(W) * size_t(vEnd - vBegin), 0);
         mOpaque.assign(size_t(vEnd - vBegin), 0);
         int rowsDone = 0;
-        const int slices = (f.k1 - f.k0) / f.kStep + 1;
-        for (int s = 0; s < slices && rowsDone < vEnd - vBegin; ++s) {
-            const int k = f.k0 + s * f.kStep;
-            const double fa = f.u0 + k * f.sa, fb = f.v0 + k * f.sb;
+        const int slices = (f.k1 - f.k0) / f.kStep + 1, n = f.subSlices;
+        // Sample s lies on slice k + j / n along the principal axis (toward the next slice).
+        for (int s = 0; s < (slices - 1) * n + 1 && rowsDone < vEnd - vBegin; ++s) {
+            const int k = f.k0 + (s / n) * f.kStep, j = s % n;
+            const double kk = k + double(f.kStep) * double(j) / double(n);
+            const double fa = f.u0 + kk * f.sa, fb = f.v0 + kk * f.sb;
             const int ia = int(std::floor(fa)), ib = int(std::floor(fb));
             const float wa = float(fa - ia), wb = float(fb - ib);
-            // The voxel rows this block's scanlines read on slice k: vBegin + ib to vEnd + ib.
-            for (int v = vBegin; v <= vEnd; ++v) setRow(mRows[size_t(v - vBegin)], v + ib, k);
+            mWc = float(double(j) / double(n));
+            // The voxel rows this block's scanlines read on slice k (and the next): vBegin + ib
+            // to vEnd + ib.
+            for (int v = vBegin; v <= vEnd; ++v) {
+                setRow(mRows[size_t(v - vBegin)], v + ib, k);
+                if (j > 0) setRow(mNextRows[size_t(v - vBegin)], v + ib, k + f.kStep);
+            }
             for (int v = vBegin; v < vEnd; ++v) {
                 const int row = v - vBegin;
                 if (mOpaque[size_t(row)] == W) continue;
                 const Row& r0 = mRows[size_t(row)];
                 const Row& r1 = mRows[size_t(row) + 1];
-                if (!r0.any && !r1.any) continue;
+                const Row& r2 = mNextRows[size_t(row)];
+                const Row& r3 = mNextRows[size_t(row) + 1];
+                const bool next = j > 0 && (r2.any || r3.any);
+                if (!r0.any && !r1.any && !next) continue;
                 for (size_t w = 0; w < mWords; ++w) mVisible[w] = r0.bits[w] | r1.bits[w];
+                if (next) for (size_t w = 0; w < mWords; ++w) mVisible[w] |= r2.bits[w] | r3.bits[w];
                 mRow0 = &r0;
                 mRow1 = &r1;
-                setRowBase(v, k);
+                mRow2 = &r2;
+                mRow3 = &r3;
+                setRowBase(v, kk);
                 // Pixel u reads voxels u + ia and u + ia + 1: a run of visible voxels [r0, r1]
                 // reaches the pixels [r0 - ia - 1, r1 - ia].
                 forEachRun([&](int r0, int r1) {
@@ -201,17 +218,23 @@ private:
         return x;
     }
 
-    /// Column i of the bilinear pair: the rows mixed by @a wb.
+    /// Column i of the bilinear pair: the rows mixed by @a wb; between slices, mixed by mWc
+    /// with the next slice's.
     SPARSE_INLINE void column(int i, float wb, float* out) const
     {
         const float* p = voxel(*mRow0, i);
         const float* q = voxel(*mRow1, i);
         for (int c = 0; c < mF.channels; ++c) out[c] = p[c] + wb * (q[c] - p[c]);
+        if (mWc == 0.0f) return;
+        const float* p2 = voxel(*mRow2, i);
+        const float* q2 = voxel(*mRow3, i);
+        for (int c = 0; c < mF.channels; ++c) out[c] = out[c] + mWc * (p2[c] + wb * (q2[c] - p2[c]) - out[c]);
     }
 
-    /// Set the current row's linear bases (scanline @a v, slice @a k): sample u then lies at
-    /// world mRowW + u wu and at each input's index mRowQ[i] + u mQu[i].
-    void setRowBase(int v, int k)
+    /// Set the current row's linear bases (scanline @a v, slice @a k, fractional between
+    /// slices): sample u then lies at world mRowW + u wu and at each input's index
+    /// mRowQ[i] + u mQu[i].
+    void setRowBase(int v, double k)
     {
         mRowW = mF.w0 + double(v) * mF.wv + double(k) * mF.wk;
         for (size_t i = 0; i < mN; ++i) mRowQ[i] = mQ0[i] + double(v) * mQv[i] + double(k) * mQk[i];
@@ -251,7 +274,9 @@ private:
             cached = i + 1;
             for (int c = 0; c < K; ++c) a[c] = colA[c] + wa * (colB[c] - colA[c]);
             if (L) {
-                const float* near = voxel(wb < 0.5f ? *mRow0 : *mRow1, wa < 0.5f ? i : i + 1) + K;
+                const bool nextSlice = mWc >= 0.5f;
+                const Row& nearRow = wb < 0.5f ? (nextSlice ? *mRow2 : *mRow0) : (nextSlice ? *mRow3 : *mRow1);
+                const float* near = voxel(nearRow, wa < 0.5f ? i : i + 1) + K;
                 for (int l = 0; l < L; ++l) ids[l] = int(near[l]);
             }
             const size_t p = size_t(v) * size_t(W) + size_t(u);
@@ -301,8 +326,12 @@ private:
     size_t mStride = 1;                           ///< floats per voxel record
     const float* mEmpty = nullptr;                ///< the record of empty space
     std::vector<Row> mRows;                       ///< the block's rows on the current slice
+    std::vector<Row> mNextRows;                   ///< and on the next, between slices
     const Row* mRow0 = nullptr;                   ///< the pair the current scanline reads
     const Row* mRow1 = nullptr;
+    const Row* mRow2 = nullptr;                   ///< and on the next slice
+    const Row* mRow3 = nullptr;
+    float mWc = 0.0f;                             ///< the next slice's weight (0 on a slice)
     const size_t mN;
     const pipeline::ResolvedInput* mInputs[kMaxInputs];
     std::vector<float> mColA, mColB, mSample;
@@ -402,7 +431,7 @@ void warpImage(const ShearFrame& f, const Intermediate& in, bool threaded, Image
                 lo = std::max(lo, std::min(k0, k1));
                 hi = std::min(hi, std::max(k0, k1));
             }
-            if (hi >= lo) total = std::max(total, std::floor(hi) - std::ceil(lo) + 1.0);
+            if (hi >= lo) total = std::max(total, (std::floor(hi) - std::ceil(lo)) * f.subSlices + 1.0);
         }
         return double(res0.background) + in.sum[p] / total;
     };

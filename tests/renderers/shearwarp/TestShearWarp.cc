@@ -85,6 +85,44 @@ TEST(ShearWarp, EveryPrincipalAxisAgreesWithTheRaycaster)
     }
 }
 
+TEST(ShearWarp, SamplesLieNoMoreThanTheStepApartAndTheSlicesShowNoRings)
+{
+    // Colin27's forehead seen 40 degrees off the principal axis: the slices lie 1.31 voxels
+    // apart along a ray. One sample per slice (step 2, Lacroute's) shows them as concentric
+    // rings on the skin; at the default step 0.5 the sweep takes three samples per slice
+    // interval, and the image comes near the raycast at step 0.25. Measured at 128x128 (linear
+    // RGB): 32.8 dB one per slice, 41.5 dB at step 0.5 (512x512 sRGB: 33.8 and 36.1).
+    const std::string ch2 = "/usr/share/mricron/templates/ch2.nii.gz";
+    if (!std::filesystem::exists(ch2)) GTEST_SKIP() << "skipped: " << ch2 << " is absent (Debian's mricron-data)";
+    Study study;
+    io::ConversionOptions o;
+    o.name = "T1";
+    o.kind = ModalityKind::MR;
+    study.add(io::readScan(ch2, o));
+    Scene s = defaultScene();
+    s.modality = "T1";
+    s.width = s.height = 128;
+    s.camera.orthographic = true;
+    s.camera.azimuth = 40.0;
+    s.camera.elevation = 20.0;
+    s.renderer = "shearwarp";
+    RenderStats perSlice, dense;
+    s.settings.step = 2.0;
+    const Image classic = ShearWarp().render(study, s, &perSlice);
+    s.settings.step = 0.5;
+    const Image sampled = ShearWarp().render(study, s, &dense);
+    const Image rc = renderWith("raycast", study, s, 0.25);
+    ASSERT_GT(meanAlpha(rc), 0.1);
+    // Three per slice interval, fewer where a ray stops at the skin (measured 2.80).
+    const double ratio = double(dense.samples) / double(perSlice.samples);
+    EXPECT_GT(ratio, 2.5);
+    EXPECT_LE(ratio, 3.0);
+    const double before = psnr(classic, rc), after = psnr(sampled, rc);
+    EXPECT_GT(after, 39.0);
+    EXPECT_GT(after, before + 5.0) << before << " dB one sample per slice, " << after << " dB at step 0.5";
+    EXPECT_NEAR(meanAlpha(sampled), meanAlpha(rc), 0.01);
+}
+
 TEST(ShearWarp, ViewsEitherSideOfAnAxisSwitchAgree)
 {
     // At azimuth 45 the principal axis turns from y to x. The step from 44 to 46 degrees
