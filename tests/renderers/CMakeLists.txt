@@ -27,6 +27,10 @@ add_test(NAME raycast.LaneObjectsDefineOnlyTheirKernel
     $<TARGET_OBJECTS:sparse_lanes_sse2> $<TARGET_OBJECTS:sparse_lanes_avx2> $<TARGET_OBJECTS:sparse_lanes_avx512>)
 set_tests_properties(raycast.LaneObjectsDefineOnlyTheirKernel PROPERTIES LABELS render)
 # The raycaster's tests again with the SSE2 lane kernel forced (the native ISA runs above).
-gtest_discover_tests(sparse_render_tests DISCOVERY_TIMEOUT 60 TEST_PREFIX "sse2:"
-  TEST_FILTER "Raycast*:*/raycast"
-  PROPERTIES LABELS render ENVIRONMENT SPARSE_ISA=sse2)
+# Not under the sanitizers: the SSE2 kernel reads the same voxels and tables as the native
+# one, which the sanitized suite runs, and the second pass cost CI minutes.
+if(NOT SPARSE_SANITIZERS)
+  gtest_discover_tests(sparse_render_tests DISCOVERY_TIMEOUT 60 TEST_PREFIX "sse2:"
+    TEST_FILTER "Raycast*:*/raycast"
+    PROPERTIES LABELS render ENVIRONMENT SPARSE_ISA=sse2)
+endif()
