@@ -131,6 +131,7 @@ private:
         int base = 0;
         bool any = false;
         std::vector<std::uint64_t> bits;
+        int b = std::numeric_limits<int>::min(), k = 0;  ///< the row it holds
     };
 
     /// Row (b, k): its leaves, and the visible voxels from the leaves' masks read a word at a
@@ -138,6 +139,11 @@ private:
     /// of each word).
     void setRow(Row& r, int b, int k) const
     {
+        // The samples between two slices read the rows their slices did, until the shear
+        // moves them on.
+        if (r.b == b && r.k == k) return;
+        r.b = b;
+        r.k = k;
         const ShearFrame& f = mF;
         std::fill(r.bits.begin(), r.bits.end(), 0);
         r.any = false;
